@@ -1,0 +1,99 @@
+"""`ankle`: the single command-line entry point of every workflow (see README.md)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from agents.config import ConfigError, ProjectConfig, load_config
+
+USAGE_ERROR = 2
+
+
+def _add_config_args(p: argparse.ArgumentParser, default: str | None = "configs/paper.yaml") -> None:
+    p.add_argument("--config", type=Path, default=default, help="YAML file (default: %(default)s)")
+    p.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help="override one value, e.g. --set ankle.inertia_kg_m2=0.02 (repeatable)",
+    )
+
+
+def _config(args: argparse.Namespace) -> ProjectConfig:
+    return load_config(args.config, args.overrides)
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from agents.simulate import format_summary, simulate, write_outputs
+
+    cfg = _config(args)
+    run = simulate(cfg, args.controller, args.strides)
+    summary = write_outputs(cfg, args.controller, run, args.out)
+    print(format_summary(summary))
+    print(f"wrote {args.out}/trajectory.csv, summary.json, trajectory.png, config.yaml")
+    return 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from agents.calibrate import calibrate_schedule
+    from agents.config import dump_config
+    from agents.simulate import format_summary, simulate, write_outputs
+
+    cfg = _config(args)
+    print(f"calibrating the feedforward schedule of {args.config} (differential evolution)")
+    schedule, rmse = calibrate_schedule(cfg, max_iterations=args.iterations, seed=args.seed)
+    cfg.controllers.feedforward = schedule
+    args.out.mkdir(parents=True, exist_ok=True)
+    dump_config(cfg, args.out / "calibrated.yaml")
+    summary = write_outputs(cfg, "feedforward", simulate(cfg, "feedforward", 1), args.out)
+    print(format_summary(summary))
+    print("controllers.feedforward.points:")
+    for p in schedule.points:
+        print(f"  - {{gait_pct: {p.gait_pct:.2f}, damper_deg: {p.damper_deg:.1f}}}")
+    print(f"best RMSE 10-55 % = {rmse:.3f} deg; wrote {args.out}/calibrated.yaml and the run")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="ankle",
+        description="Semi-active prosthetic ankle testbed: simulate, calibrate, sense, train, deploy.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("simulate", help="run a controller over N strides; write CSV, JSON, PNG")
+    _add_config_args(p)
+    p.add_argument("--controller", default="feedforward", help="feedforward | fixed:DEG")
+    p.add_argument("--strides", type=int, default=1, help="strides to run (default 1)")
+    p.add_argument("--out", type=Path, default=Path("runs/simulate"), help="output directory")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("calibrate", help="fit the feedforward schedule to the reference (scipy)")
+    _add_config_args(p)
+    p.add_argument("--iterations", type=int, default=40, help="evolution generations")
+    p.add_argument("--seed", type=int, default=0, help="optimiser seed")
+    p.add_argument("--out", type=Path, default=Path("runs/calibrate"), help="output directory")
+    p.set_defaults(func=cmd_calibrate)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func: Callable[[argparse.Namespace], int] = args.func
+    try:
+        return func(args)
+    except ConfigError as exc:
+        print(f"ankle: config error: {exc}", file=sys.stderr)
+        return USAGE_ERROR
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"ankle: error: {exc}", file=sys.stderr)
+        return USAGE_ERROR
+    except KeyboardInterrupt:
+        print("ankle: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

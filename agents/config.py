@@ -1,0 +1,146 @@
+"""The project's configuration: YAML files in `configs/` validated into typed objects.
+
+`load_config(path, overrides)` reads a YAML file, applies `key.path=value` overrides (values
+parsed as YAML, so `--set ankle.end_stops.enabled=false` gives a bool) and validates the
+result. Any problem raises ConfigError with one line naming the key, the value and what is
+allowed; the command line turns it into exit code 2.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import BaseModel, Field, ValidationError, field_validator
+
+from envs.config import DynamicsConfig, StrictModel
+
+
+class ConfigError(ValueError):
+    """A configuration value is wrong; the message is one line for the user."""
+
+
+class FeedforwardPoint(StrictModel):
+    """From `gait_pct` on (until the next point), the schedule asks for `damper_deg`."""
+
+    gait_pct: float = Field(ge=0.0, lt=100.0)
+    damper_deg: float = Field(ge=0.0, le=270.0)
+
+
+class FeedforwardConfig(StrictModel):
+    """The paper's feedforward damping schedule: adjustment points over the gait cycle."""
+
+    points: list[FeedforwardPoint] = [
+        FeedforwardPoint(gait_pct=0.0, damper_deg=0.0),
+        FeedforwardPoint(gait_pct=8.0, damper_deg=200.0),
+        FeedforwardPoint(gait_pct=25.0, damper_deg=230.0),
+        FeedforwardPoint(gait_pct=55.0, damper_deg=0.0),
+    ]
+
+    @field_validator("points")
+    @classmethod
+    def _increasing(cls, points: list[FeedforwardPoint]) -> list[FeedforwardPoint]:
+        pct = [p.gait_pct for p in points]
+        if not points or any(b <= a for a, b in zip(pct, pct[1:])):
+            raise ValueError(f"gait_pct values {pct} must be non-empty and increase")
+        return points
+
+
+class ControllersConfig(StrictModel):
+    feedforward: FeedforwardConfig = FeedforwardConfig()
+
+
+class ProjectConfig(DynamicsConfig):
+    """The root of every YAML file in `configs/`."""
+
+    seed: int = Field(0, ge=0)
+    controllers: ControllersConfig = ControllersConfig()
+
+    def dynamics(self) -> DynamicsConfig:
+        return DynamicsConfig(**{k: getattr(self, k) for k in DynamicsConfig.model_fields})
+
+
+def _allowed_keys(model: type[BaseModel], loc: tuple) -> list[str]:
+    """The field names allowed at the level where an unknown key `loc[-1]` appeared."""
+    for part in loc[:-1]:
+        field = model.model_fields.get(str(part))
+        annotation = getattr(field, "annotation", None)
+        if not (isinstance(annotation, type) and issubclass(annotation, BaseModel)):
+            return []
+        model = annotation
+    return sorted(model.model_fields)
+
+
+def format_validation_error(err: ValidationError, model: type[BaseModel], source: str) -> str:
+    """One line: where, which key, which value, what is allowed."""
+    first = err.errors()[0]
+    loc = tuple(first["loc"])
+    key = ".".join(str(p) for p in loc) or "(root)"
+    if first["type"] == "extra_forbidden":
+        allowed = ", ".join(_allowed_keys(model, loc))
+        return f"{source}: unknown key '{key}'; allowed here: {allowed}"
+    value = first.get("input")
+    msg = first["msg"].removeprefix("Value error, ")
+    more = f" (and {len(err.errors()) - 1} more)" if len(err.errors()) > 1 else ""
+    return f"{source}: {key}={value!r}: {msg}{more}"
+
+
+def _set_path(tree: dict, dotted: str, value: Any) -> None:
+    parts = dotted.split(".")
+    node = tree
+    for part in parts[:-1]:
+        child = node.setdefault(part, {})
+        if not isinstance(child, dict):
+            raise ConfigError(f"--set {dotted}: '{part}' is a value, not a section")
+        node = child
+    node[parts[-1]] = value
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """`a.b.c=value` into ('a.b.c', parsed value)."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"--set {text!r}: expected key.path=value")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"--set {key}: value {raw!r} is not valid YAML ({exc})") from None
+    return key.strip(), value
+
+
+def load_tree(path: Path | None) -> dict:
+    if path is None:
+        return {}
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"--config {path}: file not found")
+    try:
+        tree = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML: {str(exc).splitlines()[0]}") from None
+    if not isinstance(tree, dict):
+        raise ConfigError(f"{path}: the top level must be a mapping of sections")
+    return tree
+
+
+def load_config(
+    path: Path | None, overrides: list[str] | None = None, model: type[BaseModel] = ProjectConfig
+) -> Any:
+    """Validated configuration from a YAML file (or the defaults) plus `--set` overrides."""
+    tree = load_tree(path)
+    for text in overrides or []:
+        key, value = parse_override(text)
+        _set_path(tree, key, value)
+    source = str(path) if path else "defaults"
+    if overrides:
+        source += " with --set"
+    try:
+        return model.model_validate(tree)
+    except ValidationError as err:
+        raise ConfigError(format_validation_error(err, model, source)) from None
+
+
+def dump_config(cfg: BaseModel, path: Path) -> None:
+    """Write the fully resolved configuration; `--config` reads it back unchanged."""
+    path.write_text(yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False))

@@ -1,0 +1,48 @@
+"""Matplotlib figures (PNG, headless) of trajectories; the numbers sit beside them in files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from agents.rollout import Trajectory  # noqa: E402
+
+
+def trajectory_figure(runs: dict[str, Trajectory], stride: int = 0, title: str = "") -> Figure:
+    """Ankle angle of each run against the reference over one stride's gait cycle, with the
+    damper setting beneath (the paper's Simulation 1 figure; Fig. 7 style for several runs)."""
+    fig, (ax_angle, ax_damper) = plt.subplots(
+        2, 1, figsize=(7, 5.5), sharex=True, gridspec_kw={"height_ratios": [2.2, 1]}
+    )
+    reference_drawn = False
+    for name, run in runs.items():
+        sel = run.stride == stride
+        pct = run.column("gait_pct")[sel]
+        if not reference_drawn:
+            ax_angle.plot(pct, run.column("theta_ref_deg")[sel], "k--", lw=1.6, label="reference")
+            ax_angle.axvspan(10, 55, color="0.92", zorder=0, label="10-55 % (RMSE window)")
+            reference_drawn = True
+        ax_angle.plot(pct, run.column("theta_deg")[sel], lw=1.8, label=name)
+        ax_damper.plot(pct, run.column("damper_deg")[sel], lw=1.4, label=name)
+    ax_angle.set_ylabel("ankle angle [deg]\n(dorsiflexion +)")
+    ax_angle.legend(fontsize=8, loc="lower left")
+    ax_angle.grid(alpha=0.3)
+    ax_damper.set_ylabel("damper angle [deg]")
+    ax_damper.set_xlabel("gait cycle [%]")
+    ax_damper.set_ylim(-10, 280)
+    ax_damper.grid(alpha=0.3)
+    if title:
+        ax_angle.set_title(title, fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def save(fig: Figure, path: Path) -> Path:
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

@@ -1,0 +1,118 @@
+"""Run a controller on a batch of simulated ankles and record what happened, step by step.
+
+The recorded trajectory has the columns of `trajectory.csv` (TRAJECTORY_COLUMNS) at the
+control rate, plus the bookkeeping needed for per-stride metrics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.controllers import Controller, ControllerInput
+from envs.metrics import stride_metrics
+from envs.simulator import (
+    S_DAMPER_DEG,
+    S_DAMPING,
+    S_ENERGY,
+    S_HITS,
+    S_OMEGA,
+    S_SERVO,
+    S_THETA,
+    S_TRAVEL,
+    AnkleBatch,
+)
+
+TRAJECTORY_COLUMNS = (
+    "time_s", "gait_pct", "theta_deg", "theta_dot_deg_s", "theta_ref_deg", "tau_ext_Nm",
+    "servo_cmd_deg", "servo_deg", "damper_deg", "damping_Ns_per_m", "force_rear_N",
+    "force_fore_N",
+)
+
+
+@dataclass
+class Trajectory:
+    """One ankle's run: `rows` (steps x TRAJECTORY_COLUMNS), stride index of each row, and the
+    stride metrics."""
+
+    rows: np.ndarray
+    stride: np.ndarray
+    metrics: list[dict[str, float]]
+
+    def column(self, name: str) -> np.ndarray:
+        return self.rows[:, TRAJECTORY_COLUMNS.index(name)]
+
+
+def reading_of(batch: AnkleBatch) -> ControllerInput:
+    """The true readings of every ankle at its current control step."""
+    s = batch.state
+    return ControllerInput(
+        time_s=batch.time_s.copy(),
+        gait_pct=batch.current(batch.gait_pct),
+        force_rear_N=batch.current(batch.force_rear_N),
+        force_fore_N=batch.current(batch.force_fore_N),
+        theta_deg=np.degrees(s[:, S_THETA]),
+        theta_dot_deg_s=np.degrees(s[:, S_OMEGA]),
+        last_command_deg=batch.last_command_deg.copy(),
+    )
+
+
+def run_strides(batch: AnkleBatch, controller: Controller, n_strides: int) -> list[Trajectory]:
+    """Run every ankle of an already reset batch for n_strides strides; one Trajectory each."""
+    n = batch.n_envs
+    controller.reset(n)
+    rows: list[np.ndarray] = []
+    stride_of_row: list[np.ndarray] = []
+    bookkeeping: list[np.ndarray] = []
+    stance_pct: list[list[float]] = [[] for _ in range(n)]
+    for i in range(n):
+        stance_pct[i].append(batch.current_stance_pct[i])
+    while (batch.stride_count < n_strides).any():
+        reading = reading_of(batch)
+        ref = batch.current(batch.theta_ref_deg)
+        tau = batch.current(batch.tau_ext_Nm)
+        stride_now = batch.stride_count.copy()
+        command = np.asarray(controller.act(reading), dtype=float)
+        done = batch.step(command)
+        s = batch.state
+        rows.append(np.column_stack([
+            reading.time_s, reading.gait_pct, reading.theta_deg, reading.theta_dot_deg_s, ref,
+            tau, command, s[:, S_SERVO], s[:, S_DAMPER_DEG], s[:, S_DAMPING],
+            reading.force_rear_N, reading.force_fore_N,
+        ]))
+        stride_of_row.append(stride_now)
+        bookkeeping.append(s[:, [S_HITS, S_TRAVEL, S_ENERGY]].copy())
+        for i in np.flatnonzero(done):
+            stance_pct[i].append(batch.current_stance_pct[i])
+    table = np.stack(rows, axis=1)  # (n, steps, columns)
+    strides = np.stack(stride_of_row, axis=1)
+    totals = np.stack(bookkeeping, axis=1)
+    return [
+        _trajectory(table[i], strides[i], totals[i], stance_pct[i], n_strides) for i in range(n)
+    ]
+
+
+def _trajectory(
+    rows: np.ndarray, strides: np.ndarray, totals: np.ndarray, stance: list[float], n: int
+) -> Trajectory:
+    keep = strides < n
+    rows, strides, totals = rows[keep], strides[keep], totals[keep]
+    metrics = []
+    previous = np.zeros(3)
+    col = TRAJECTORY_COLUMNS.index
+    for k in range(n):
+        sel = strides == k
+        end = totals[sel][-1]
+        hits, travel, energy = end - previous
+        previous = end
+        r = rows[sel]
+        metrics.append(stride_metrics(
+            r[:, col("gait_pct")], r[:, col("theta_deg")], r[:, col("theta_ref_deg")],
+            stance[k], hits, travel, energy,
+        ))
+    return Trajectory(rows=rows, stride=strides, metrics=metrics)
+
+
+def mean_metrics(metrics: list[dict[str, float]]) -> dict[str, float]:
+    return {k: float(np.mean([m[k] for m in metrics])) for k in metrics[0]} if metrics else {}

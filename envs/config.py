@@ -1,0 +1,140 @@
+"""Typed, validated configuration of the ankle model, damper, servo, gait input and integrator.
+
+Every field carries its unit in its name. Values the paper gives are marked "paper"; the others
+are estimates whose reason is written in `configs/paper.yaml` beside each value.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+
+class StrictModel(BaseModel):
+    """Base for every config section: unknown keys are errors, values are validated on set."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False)
+
+
+class EndStopConfig(StrictModel):
+    """Mechanical stops of the ankle joint, modelled as a stiff unilateral spring with damping."""
+
+    enabled: bool = True
+    plantarflexion_deg: float = Field(0.0, ge=-60.0, le=60.0)
+    dorsiflexion_deg: float = Field(25.0, ge=-60.0, le=60.0)
+    stiffness_Nm_per_rad: float = Field(500.0, gt=0.0)
+    damping_Nms_per_rad: float = Field(2.0, ge=0.0)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> EndStopConfig:
+        if self.plantarflexion_deg >= self.dorsiflexion_deg:
+            raise ValueError(
+                f"ankle.end_stops: plantarflexion_deg ({self.plantarflexion_deg}) must be below "
+                f"dorsiflexion_deg ({self.dorsiflexion_deg})"
+            )
+        return self
+
+
+class AnkleConfig(StrictModel):
+    """Reduced-order linkage (paper eqs. 1-8): links a = |AB|, h = |BC|, spring, preload, inertia."""
+
+    link_a_m: float = Field(0.10, gt=0.0, le=1.0)
+    link_h_m: float = Field(0.10, gt=0.0, le=1.0)
+    inertia_kg_m2: float = Field(0.01, gt=0.0, le=10.0)
+    spring_k_N_per_m: float = Field(2000.0, ge=0.0)
+    preload_N: float = Field(20.0, ge=0.0)
+    end_stops: EndStopConfig = EndStopConfig()
+
+
+class DamperConfig(StrictModel):
+    """Damping fit b(phi) = A exp(k phi) + c over the valve adjustment angle phi (paper eq. 9)."""
+
+    fit_A_Ns_per_m: float = Field(74.41, gt=0.0)
+    fit_k_per_deg: float = Field(0.02556, gt=0.0)
+    fit_c_Ns_per_m: float = Field(310.47, ge=0.0)
+    adjustment_max_deg: float = Field(270.0, gt=0.0, le=360.0)
+
+
+class ServoConfig(StrictModel):
+    """Micro servo turning the damper valve through a gear: travel, gear, speed and latency."""
+
+    travel_deg: float = Field(120.0, gt=0.0, le=180.0)
+    gear_ratio: float = Field(2.25, gt=0.0)
+    slew_deg_per_s: float = Field(400.0, gt=0.0)
+    latency_s: float = Field(0.02, ge=0.0, le=0.5)
+
+    @property
+    def min_deg(self) -> float:
+        return -0.5 * self.travel_deg
+
+    @property
+    def max_deg(self) -> float:
+        return 0.5 * self.travel_deg
+
+
+class IntegratorConfig(StrictModel):
+    """Control rate (one row of trajectory.csv per control step) and the integrator sub-step."""
+
+    control_rate_hz: float = Field(100.0, gt=0.0, le=10000.0)
+    step_s: float = Field(0.001, gt=0.0, le=0.05)
+
+    @property
+    def control_dt_s(self) -> float:
+        return 1.0 / self.control_rate_hz
+
+    @property
+    def substeps(self) -> int:
+        """Integrator sub-steps per control step (the control period rounded to whole steps)."""
+        return max(1, round(self.control_dt_s / self.step_s))
+
+
+class CopConfig(StrictModel):
+    """Centre-of-pressure progression (fraction of foot length against fraction of stance) and
+    the two sensing modules' positions, used to split the vertical force by the lever rule."""
+
+    stance_fraction: list[float] = [0.0, 0.15, 0.80, 1.0]
+    cop_fraction: list[float] = [0.075, 0.30, 0.725, 0.90]
+    rear_sensor_fraction: float = Field(0.15, ge=0.0, le=1.0)
+    fore_sensor_fraction: float = Field(0.70, ge=0.0, le=1.0)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> CopConfig:
+        if len(self.stance_fraction) != len(self.cop_fraction) or len(self.stance_fraction) < 2:
+            raise ValueError("gait.cop: stance_fraction and cop_fraction need the same length >= 2")
+        if any(b <= a for a, b in zip(self.stance_fraction, self.stance_fraction[1:])):
+            raise ValueError(f"gait.cop.stance_fraction={self.stance_fraction}: must increase")
+        if self.rear_sensor_fraction >= self.fore_sensor_fraction:
+            raise ValueError(
+                f"gait.cop.rear_sensor_fraction={self.rear_sensor_fraction}: must be below "
+                f"fore_sensor_fraction={self.fore_sensor_fraction}"
+            )
+        return self
+
+
+GAIT_TASKS = ("Natural", "XS", "S", "M", "L", "Toe", "Heel", "Ascending", "Descending")
+
+
+class GaitConfig(StrictModel):
+    """Gait input: normative curves (Bovi et al. 2011) scaled to a subject, or a user's own CSVs."""
+
+    body_mass_kg: float = Field(75.0, gt=20.0, le=250.0)
+    subject_height_m: float = Field(1.71, gt=1.0, le=2.5)
+    task: Literal[GAIT_TASKS] = "Natural"  # type: ignore[valid-type]
+    walking_speed_m_s: float | None = Field(None, gt=0.0, le=5.0)
+    stride_variability: float = Field(0.0, ge=0.0, le=3.0)
+    torque_csv: Path | None = None
+    torque_unit: Literal["Nm", "Nm_per_kg"] = "Nm_per_kg"
+    reference_csv: Path | None = None
+    cop: CopConfig = CopConfig()
+
+
+class DynamicsConfig(StrictModel):
+    """Everything the ankle simulator needs, in one object."""
+
+    ankle: AnkleConfig = AnkleConfig()
+    damper: DamperConfig = DamperConfig()
+    servo: ServoConfig = ServoConfig()
+    integrator: IntegratorConfig = IntegratorConfig()
+    gait: GaitConfig = GaitConfig()

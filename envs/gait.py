@@ -1,0 +1,252 @@
+"""Gait input: external ankle torque, reference angle and plantar forces for each stride.
+
+Source: normative adult curves of Bovi et al. 2011 (`envs/data/gait/`, see its README), at 1 %
+of the gait cycle and five walking speeds. A stride is drawn for a body mass and a walking speed
+(interpolated between the speed classes XS, S, M, L), with stride-to-stride variability drawn
+from the data's SD under the caller's random generator. Users may give their own digitised
+torque and reference-angle curves as CSVs instead.
+
+Sign conventions: dorsiflexion positive. Bovi's moment is the internal plantarflexor moment,
+which equals the external dorsiflexing torque tau_A that the ground applies at the ankle, so
+tau_A = moment_per_kg * body mass. The reference angle is Bovi's angle minus its 0 % value, so
+foot strike is at 0 deg as in the paper's figure.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from envs.config import GaitConfig
+
+DATA_DIR = Path(__file__).resolve().parent / "data" / "gait"
+CURVES_CSV = DATA_DIR / "bovi2011_adult_curves.csv"
+PARAMETERS_CSV = DATA_DIR / "bovi2011_adult_parameters.csv"
+SPEED_CLASSES = ("XS", "S", "M", "L")
+GRAVITY_M_S2 = 9.81
+PCT_GRID = np.arange(101, dtype=float)
+
+
+class GaitDataError(ValueError):
+    """A gait CSV is malformed; the message names the file, the line and what is wrong."""
+
+
+def _read_numeric_csv(path: Path, required: list[str]) -> dict[str, list]:
+    """Read a CSV with a header; every column in `required` must be present and numeric.
+
+    A column named "task" is kept as text. Raises GaitDataError with file and line.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise GaitDataError(f"{path}: file not found")
+    with path.open(newline="") as f:
+        reader = csv.reader(f)
+        try:
+            header = [h.strip() for h in next(reader)]
+        except StopIteration:
+            raise GaitDataError(f"{path}:1: empty file, expected a header row") from None
+        missing = [c for c in required if c not in header]
+        if missing:
+            raise GaitDataError(
+                f"{path}:1: missing column(s) {', '.join(missing)}; header has {', '.join(header)}"
+            )
+        idx = {c: header.index(c) for c in required}
+        out: dict[str, list] = {c: [] for c in required}
+        for line_no, row in enumerate(reader, start=2):
+            if not row or all(not cell.strip() for cell in row):
+                continue
+            if len(row) < len(header):
+                raise GaitDataError(
+                    f"{path}:{line_no}: {len(row)} cells, header has {len(header)}"
+                )
+            for c, i in idx.items():
+                cell = row[i].strip()
+                if c == "task":
+                    out[c].append(cell)
+                    continue
+                try:
+                    value = float(cell)
+                except ValueError:
+                    raise GaitDataError(
+                        f"{path}:{line_no}: column {c}: {cell!r} is not a number"
+                    ) from None
+                if not np.isfinite(value):
+                    raise GaitDataError(f"{path}:{line_no}: column {c}: {cell!r} is not finite")
+                out[c].append(value)
+    if not out[required[0]]:
+        raise GaitDataError(f"{path}: no data rows")
+    return out
+
+
+def _check_covers_cycle(path: Path, pct: np.ndarray) -> None:
+    if np.any(np.diff(pct) <= 0):
+        raise GaitDataError(f"{path}: gait_pct must increase strictly")
+    if pct[0] > 0.0 or pct[-1] < 100.0:
+        raise GaitDataError(
+            f"{path}: gait_pct covers {pct[0]:g}..{pct[-1]:g} %, it must cover 0..100 %"
+        )
+
+
+def load_user_curve(path: Path, value_column: str) -> np.ndarray:
+    """A user's digitised curve (columns gait_pct and `value_column`) resampled to 0..100 %."""
+    data = _read_numeric_csv(path, ["gait_pct", value_column])
+    pct = np.asarray(data["gait_pct"])
+    _check_covers_cycle(Path(path), pct)
+    return np.interp(PCT_GRID, pct, np.asarray(data[value_column]))
+
+
+@dataclass(frozen=True)
+class TaskCurves:
+    """Mean and SD curves of one task over 0..100 % of the gait cycle, plus timing."""
+
+    angle_deg: np.ndarray
+    angle_sd_deg: np.ndarray
+    moment_Nm_per_kg: np.ndarray
+    moment_sd_Nm_per_kg: np.ndarray
+    grf_vertical_bw: np.ndarray
+    grf_vertical_sd_bw: np.ndarray
+    stride_time_s: float
+    stride_time_sd_s: float
+    stance_pct: float
+    speed_per_height_1_s: float
+
+    def blend(self, other: TaskCurves, weight: float) -> TaskCurves:
+        """Linear interpolation toward `other` (weight 0 gives self, 1 gives other)."""
+        mix = {}
+        for name in self.__dataclass_fields__:
+            a, b = getattr(self, name), getattr(other, name)
+            mix[name] = (1.0 - weight) * a + weight * b
+        return TaskCurves(**mix)
+
+
+def load_bovi(curves_csv: Path = CURVES_CSV, parameters_csv: Path = PARAMETERS_CSV) -> dict:
+    """All tasks of the bundled Bovi 2011 data as TaskCurves, keyed by task name."""
+    columns = [
+        "task", "pct_gait_cycle", "ankle_angle_deg_mean", "ankle_angle_deg_sd",
+        "ankle_moment_Nm_per_kg_mean", "ankle_moment_Nm_per_kg_sd",
+        "grf_vertical_bw_mean", "grf_vertical_bw_sd",
+    ]
+    curves = _read_numeric_csv(curves_csv, columns)
+    params = _read_numeric_csv(parameters_csv, ["mean", "sd"])
+    with Path(parameters_csv).open(newline="") as f:
+        names = [(r["parameter"], r["task"]) for r in csv.DictReader(f)]
+    table = {key: (m, s) for key, m, s in zip(names, params["mean"], params["sd"])}
+    tasks = np.asarray(curves["task"])
+    result = {}
+    for task in dict.fromkeys(curves["task"]):
+        rows = tasks == task
+        pct = np.asarray(curves["pct_gait_cycle"])[rows]
+        _check_covers_cycle(Path(curves_csv), pct)
+
+        def col(name: str, rows: np.ndarray = rows, pct: np.ndarray = pct) -> np.ndarray:
+            return np.interp(PCT_GRID, pct, np.asarray(curves[name])[rows])
+
+        result[task] = TaskCurves(
+            angle_deg=col("ankle_angle_deg_mean"),
+            angle_sd_deg=col("ankle_angle_deg_sd"),
+            moment_Nm_per_kg=col("ankle_moment_Nm_per_kg_mean"),
+            moment_sd_Nm_per_kg=col("ankle_moment_Nm_per_kg_sd"),
+            grf_vertical_bw=col("grf_vertical_bw_mean"),
+            grf_vertical_sd_bw=col("grf_vertical_bw_sd"),
+            stride_time_s=table[("Stride time [s]", task)][0],
+            stride_time_sd_s=table[("Stride time [s]", task)][1],
+            stance_pct=table[("Stance time [%GC]", task)][0],
+            speed_per_height_1_s=table[("Gait speed / BH [%BH / s]", task)][0] / 100.0,
+        )
+    return result
+
+
+@dataclass(frozen=True)
+class Stride:
+    """One stride's inputs over 0..100 % of its gait cycle (PCT_GRID) and its duration."""
+
+    duration_s: float
+    stance_pct: float
+    tau_ext_Nm: np.ndarray
+    theta_ref_deg: np.ndarray
+    force_vertical_N: np.ndarray
+    force_rear_N: np.ndarray
+    force_fore_N: np.ndarray
+
+
+class GaitModel:
+    """Draws strides for a subject: body mass, walking speed, variability (see module doc)."""
+
+    def __init__(self, cfg: GaitConfig) -> None:
+        self.cfg = cfg
+        self.tasks = load_bovi()
+        self.speed_classes_m_s = {
+            t: self.tasks[t].speed_per_height_1_s * cfg.subject_height_m for t in SPEED_CLASSES
+        }
+        if cfg.walking_speed_m_s is not None:
+            self.check_speed(cfg.walking_speed_m_s, "gait.walking_speed_m_s")
+        self.user_torque = (
+            load_user_curve(cfg.torque_csv, f"torque_{cfg.torque_unit}") if cfg.torque_csv else None
+        )
+        self.user_reference_deg = (
+            load_user_curve(cfg.reference_csv, "angle_deg") if cfg.reference_csv else None
+        )
+
+    @property
+    def speed_range_m_s(self) -> tuple[float, float]:
+        speeds = self.speed_classes_m_s.values()
+        return min(speeds), max(speeds)
+
+    def check_speed(self, speed_m_s: float, field: str) -> None:
+        lo, hi = self.speed_range_m_s
+        if not lo <= speed_m_s <= hi:
+            raise ValueError(
+                f"{field}={speed_m_s}: must lie between the slowest and fastest class, "
+                f"{lo:.2f}..{hi:.2f} m/s (XS..L for a {self.cfg.subject_height_m} m subject)"
+            )
+
+    def curves_at(self, speed_m_s: float | None) -> TaskCurves:
+        """The configured task, or the speed classes interpolated at `speed_m_s`."""
+        if speed_m_s is None:
+            return self.tasks[self.cfg.task]
+        classes = sorted(SPEED_CLASSES, key=self.speed_classes_m_s.get)
+        speeds = [self.speed_classes_m_s[c] for c in classes]
+        k = int(np.clip(np.searchsorted(speeds, speed_m_s) - 1, 0, len(classes) - 2))
+        weight = float(np.clip((speed_m_s - speeds[k]) / (speeds[k + 1] - speeds[k]), 0.0, 1.0))
+        return self.tasks[classes[k]].blend(self.tasks[classes[k + 1]], weight)
+
+    def split_forces(self, fz_N: np.ndarray, stance_pct: float) -> tuple[np.ndarray, np.ndarray]:
+        """Rearfoot and forefoot forces from the vertical force by the lever rule on the CoP."""
+        cop = self.cfg.cop
+        stance_fraction = np.clip(PCT_GRID / stance_pct, 0.0, 1.0)
+        x_cop = np.interp(stance_fraction, cop.stance_fraction, cop.cop_fraction)
+        x_rear, x_fore = cop.rear_sensor_fraction, cop.fore_sensor_fraction
+        rear = np.clip(fz_N * (x_fore - x_cop) / (x_fore - x_rear), 0.0, fz_N)
+        return rear, fz_N - rear
+
+    def sample_stride(
+        self,
+        rng: np.random.Generator,
+        body_mass_kg: float | None = None,
+        speed_m_s: float | None = None,
+        variability: float | None = None,
+    ) -> Stride:
+        """One stride; variability scales the data's SD (0 gives the mean curves exactly)."""
+        mass = self.cfg.body_mass_kg if body_mass_kg is None else body_mass_kg
+        speed = self.cfg.walking_speed_m_s if speed_m_s is None else speed_m_s
+        spread = self.cfg.stride_variability if variability is None else variability
+        c = self.curves_at(speed)
+        z_time, z_moment, z_angle, z_force = rng.standard_normal(4) * spread
+        duration = max(c.stride_time_s + z_time * c.stride_time_sd_s, 0.3 * c.stride_time_s)
+        if self.user_torque is not None:
+            per_kg = self.cfg.torque_unit == "Nm_per_kg"
+            tau = self.user_torque * (mass if per_kg else 1.0)
+        else:
+            tau = (c.moment_Nm_per_kg + z_moment * c.moment_sd_Nm_per_kg) * mass
+        if self.user_reference_deg is not None:
+            ref = self.user_reference_deg
+        else:
+            angle = c.angle_deg + z_angle * c.angle_sd_deg
+            ref = angle - angle[0]
+        fz = np.maximum(c.grf_vertical_bw + z_force * c.grf_vertical_sd_bw, 0.0)
+        fz = fz * mass * GRAVITY_M_S2
+        rear, fore = self.split_forces(fz, c.stance_pct)
+        return Stride(duration, c.stance_pct, tau, ref, fz, rear, fore)

@@ -1,0 +1,243 @@
+"""A batch of simulated ankles, each walking its own sequence of strides.
+
+`AnkleBatch` owns the state of n ankles (angle, velocity, servo, accumulators) and the inputs of
+each one's current stride, tabulated at the control rate (reference, forces) and at the
+integrator rate (external torque). `step(command_deg)` advances every ankle by one control
+period in a single compiled call; when an ankle's stride ends, its next stride is drawn from
+its own random generator, so ankle i of a batch reproduces a lone ankle seeded the same way.
+One environment is a batch of one; `ankle simulate`, the Gymnasium environments and
+`ankle compare` all run on this class.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from envs.config import DynamicsConfig
+from envs.damper import Damper
+from envs.dynamics import P_DT, integrate_interval, pack_ankle_params
+from envs.gait import PCT_GRID, GaitModel, Stride
+from envs.servo import servo_advance
+
+# Columns of AnkleBatch.state.
+S_THETA, S_OMEGA, S_SERVO, S_DAMPER_DEG, S_DAMPING, S_CONTACT, S_ENERGY, S_HITS, S_TRAVEL = range(9)
+N_STATE = 9
+# Damper/servo constants handed to the kernel.
+D_FIT_A, D_FIT_K, D_FIT_C, D_SERVO_MIN, D_SERVO_MAX, D_GEAR = range(6)
+
+
+@njit(cache=True)
+def _step_kernel(
+    state: np.ndarray,
+    delay_line: np.ndarray,
+    latency_steps: np.ndarray,
+    max_servo_step_deg: np.ndarray,
+    damping_scale: np.ndarray,
+    command_deg: np.ndarray,
+    step_index: np.ndarray,
+    tau_ext_sub: np.ndarray,
+    n_sub: int,
+    p_ankle: np.ndarray,
+    p_damper: np.ndarray,
+) -> None:
+    for i in range(state.shape[0]):
+        servo_old = state[i, S_SERVO]
+        servo = servo_advance(
+            delay_line[i], latency_steps[i], command_deg[i], servo_old,
+            max_servo_step_deg[i], p_damper[D_SERVO_MIN], p_damper[D_SERVO_MAX],
+        )
+        damper_deg = (servo - p_damper[D_SERVO_MIN]) * p_damper[D_GEAR]
+        damping = damping_scale[i] * (
+            p_damper[D_FIT_A] * math.exp(p_damper[D_FIT_K] * damper_deg) + p_damper[D_FIT_C]
+        )
+        theta, omega, dissipated, touched = integrate_interval(
+            state[i, S_THETA], state[i, S_OMEGA], tau_ext_sub[i], step_index[i] * n_sub,
+            n_sub, damping, p_ankle,
+        )
+        if touched and state[i, S_CONTACT] == 0.0:
+            state[i, S_HITS] += 1.0
+        state[i, S_THETA] = theta
+        state[i, S_OMEGA] = omega
+        state[i, S_SERVO] = servo
+        state[i, S_DAMPER_DEG] = damper_deg
+        state[i, S_DAMPING] = damping
+        state[i, S_CONTACT] = 1.0 if touched else 0.0
+        state[i, S_ENERGY] += dissipated
+        state[i, S_TRAVEL] += abs(servo - servo_old)
+        step_index[i] += 1
+
+
+@dataclass
+class SubjectParameters:
+    """Per-ankle conditions (one value per ankle), the target of domain randomisation."""
+
+    body_mass_kg: np.ndarray
+    walking_speed_m_s: np.ndarray  # NaN: the configured task's own speed
+    stride_variability: np.ndarray
+    servo_slew_deg_per_s: np.ndarray
+    servo_latency_s: np.ndarray
+    damping_scale: np.ndarray  # multiplies b(phi): the damper fit's error
+
+    @classmethod
+    def nominal(cls, cfg: DynamicsConfig, n: int) -> SubjectParameters:
+        speed = cfg.gait.walking_speed_m_s
+        return cls(
+            body_mass_kg=np.full(n, cfg.gait.body_mass_kg),
+            walking_speed_m_s=np.full(n, np.nan if speed is None else speed),
+            stride_variability=np.full(n, cfg.gait.stride_variability),
+            servo_slew_deg_per_s=np.full(n, cfg.servo.slew_deg_per_s),
+            servo_latency_s=np.full(n, cfg.servo.latency_s),
+            damping_scale=np.ones(n),
+        )
+
+
+class AnkleBatch:
+    """n ankles stepped together at the control rate (see module docstring)."""
+
+    def __init__(self, cfg: DynamicsConfig, n_envs: int, gait: GaitModel | None = None) -> None:
+        self.cfg = cfg
+        self.n_envs = n_envs
+        self.gait = gait or GaitModel(cfg.gait)
+        self.damper = Damper(cfg.damper, cfg.servo)
+        self.control_dt_s = cfg.integrator.control_dt_s
+        self.n_sub = cfg.integrator.substeps
+        self.p_ankle = pack_ankle_params(cfg.ankle, self.control_dt_s / self.n_sub)
+        self.p_damper = np.array([
+            cfg.damper.fit_A_Ns_per_m, cfg.damper.fit_k_per_deg, cfg.damper.fit_c_Ns_per_m,
+            cfg.servo.min_deg, cfg.servo.max_deg, cfg.servo.gear_ratio,
+        ])
+        self.state = np.zeros((n_envs, N_STATE))
+        self.step_index = np.zeros(n_envs, dtype=np.int64)
+        self.steps_in_stride = np.zeros(n_envs, dtype=np.int64)
+        self.stride_count = np.zeros(n_envs, dtype=np.int64)
+        self.current_stance_pct = np.zeros(n_envs)
+        self.time_s = np.zeros(n_envs)
+        self.last_command_deg = np.zeros(n_envs)
+        self.rngs = [np.random.default_rng(i) for i in range(n_envs)]
+        self.subjects = SubjectParameters.nominal(cfg, n_envs)
+        self._capacity = 0
+        self._allocate_tables(int(math.ceil(2.0 / self.control_dt_s)))
+        self._apply_subjects()
+
+    @property
+    def integrator_dt_s(self) -> float:
+        return float(self.p_ankle[P_DT])
+
+    def _allocate_tables(self, capacity: int) -> None:
+        """Per-ankle tables of the current stride; grown when a longer stride comes."""
+        old = self._capacity
+        self._capacity = capacity
+        n = self.n_envs
+
+        def grow(name: str, shape: tuple[int, ...]) -> None:
+            new = np.zeros(shape)
+            if old:
+                prev = getattr(self, name)
+                new[:, : prev.shape[1]] = prev
+            setattr(self, name, new)
+
+        for name in ("gait_pct", "theta_ref_deg", "force_rear_N", "force_fore_N", "tau_ext_Nm"):
+            grow(name, (n, capacity + 1))
+        grow("tau_ext_sub_Nm", (n, (capacity + 1) * self.n_sub))
+
+    def _apply_subjects(self) -> None:
+        s = self.subjects
+        self.latency_steps = np.rint(s.servo_latency_s / self.control_dt_s).astype(np.int64)
+        self.max_servo_step_deg = s.servo_slew_deg_per_s * self.control_dt_s
+        self.delay_line = np.zeros((self.n_envs, int(self.latency_steps.max()) + 1))
+
+    def reset(
+        self,
+        seeds: list[int | None] | None = None,
+        subjects: SubjectParameters | None = None,
+        env_ids: np.ndarray | None = None,
+    ) -> None:
+        """Reset the chosen ankles (all by default): state at rest on the plantarflexion
+        stop (or 0 deg without stops), servo at minimum damping, a new stride drawn."""
+        ids = np.arange(self.n_envs) if env_ids is None else np.asarray(env_ids)
+        if subjects is not None:
+            for field in SubjectParameters.__dataclass_fields__:
+                getattr(self.subjects, field)[ids] = getattr(subjects, field)
+            old_line = self.delay_line
+            self._apply_subjects()
+            keep = min(old_line.shape[1], self.delay_line.shape[1])
+            self.delay_line[:, :keep] = old_line[:, :keep]
+        stops = self.cfg.ankle.end_stops
+        theta0 = math.radians(stops.plantarflexion_deg) if stops.enabled else 0.0
+        servo0 = self.cfg.servo.min_deg
+        for k, i in enumerate(ids):
+            if seeds is not None:
+                self.rngs[i] = np.random.default_rng(seeds[k])
+            self.state[i] = 0.0
+            self.state[i, S_THETA] = theta0
+            self.state[i, S_SERVO] = servo0
+            self.state[i, S_DAMPER_DEG] = 0.0
+            self.state[i, S_DAMPING] = self.subjects.damping_scale[i] * float(
+                self.damper.damping_Ns_per_m(0.0)
+            )
+            self.delay_line[i] = servo0
+            self.last_command_deg[i] = servo0
+            self.time_s[i] = 0.0
+            self.stride_count[i] = 0
+            self._begin_stride(i)
+
+    def _begin_stride(self, i: int) -> None:
+        s = self.subjects
+        speed = float(s.walking_speed_m_s[i])
+        stride = self.gait.sample_stride(
+            self.rngs[i],
+            body_mass_kg=float(s.body_mass_kg[i]),
+            speed_m_s=None if math.isnan(speed) else speed,
+            variability=float(s.stride_variability[i]),
+        )
+        self._tabulate(i, stride)
+
+    def _tabulate(self, i: int, stride: Stride) -> None:
+        """Sample the stride's curves at control times and at integrator mid-steps."""
+        n_steps = max(2, round(stride.duration_s / self.control_dt_s))
+        if n_steps > self._capacity:
+            self._allocate_tables(n_steps + 16)
+        pct = 100.0 * np.arange(n_steps + 1) * self.control_dt_s / stride.duration_s
+        pct = np.minimum(pct, 100.0)
+        self.gait_pct[i, : n_steps + 1] = pct
+        self.theta_ref_deg[i, : n_steps + 1] = np.interp(pct, PCT_GRID, stride.theta_ref_deg)
+        self.force_rear_N[i, : n_steps + 1] = np.interp(pct, PCT_GRID, stride.force_rear_N)
+        self.force_fore_N[i, : n_steps + 1] = np.interp(pct, PCT_GRID, stride.force_fore_N)
+        self.tau_ext_Nm[i, : n_steps + 1] = np.interp(pct, PCT_GRID, stride.tau_ext_Nm)
+        t_mid = (np.arange(n_steps * self.n_sub) + 0.5) * self.integrator_dt_s
+        pct_mid = np.minimum(100.0 * t_mid / stride.duration_s, 100.0)
+        self.tau_ext_sub_Nm[i, : n_steps * self.n_sub] = np.interp(
+            pct_mid, PCT_GRID, stride.tau_ext_Nm
+        )
+        self.steps_in_stride[i] = n_steps
+        self.current_stance_pct[i] = stride.stance_pct
+        self.step_index[i] = 0
+
+    def current(self, table: np.ndarray) -> np.ndarray:
+        """This control step's entry of a per-stride table, for every ankle."""
+        return table[np.arange(self.n_envs), self.step_index]
+
+    def step(self, command_deg: np.ndarray) -> np.ndarray:
+        """Advance every ankle by one control period under the servo commands (deg).
+
+        Returns a boolean array: True where that ankle finished a stride with this step
+        (its next stride has been drawn already).
+        """
+        command = np.ascontiguousarray(command_deg, dtype=np.float64)
+        self.last_command_deg[:] = command
+        _step_kernel(
+            self.state, self.delay_line, self.latency_steps, self.max_servo_step_deg,
+            self.subjects.damping_scale, command, self.step_index, self.tau_ext_sub_Nm,
+            self.n_sub, self.p_ankle, self.p_damper,
+        )
+        self.time_s += self.control_dt_s
+        done = self.step_index >= self.steps_in_stride
+        if done.any():
+            for i in np.flatnonzero(done):
+                self.stride_count[i] += 1
+                self._begin_stride(int(i))
+        return done
