@@ -55,6 +55,34 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_damper_fit(args: argparse.Namespace) -> int:
+    from agents.plots import damper_fit_figure, save
+    from envs.damper_fit import fit_damper_csv
+
+    fit = fit_damper_csv(args.data, args.quasi_static_m_s)
+    args.out.mkdir(parents=True, exist_ok=True)
+    print(f"quasi-static: k_r = {fit.spring_k_N_per_m:.1f} N/m, F0 = {fit.preload_N:.2f} N")
+    for phi, b in zip(fit.angles_deg, fit.damping_Ns_per_m):
+        print(f"  phi = {phi:6.1f} deg: b = {b:10.1f} N s/m")
+    print(
+        f"b(phi) = {fit.fit_A_Ns_per_m:.3f} exp({fit.fit_k_per_deg:.5f} phi) + "
+        f"{fit.fit_c_Ns_per_m:.2f} N s/m, R^2 = {fit.r_squared:.4f}"
+    )
+    (args.out / "damper_fit.yaml").write_text(fit.config_snippet())
+    save(damper_fit_figure(fit), args.out / "damper_fit.png")
+    print(f"wrote {args.out}/damper_fit.yaml (config snippet) and damper_fit.png")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from agents import bench
+
+    cfg = _config(args)
+    if args.target == "dynamics":
+        print(bench.bench_dynamics(cfg))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ankle",
@@ -75,6 +103,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="optimiser seed")
     p.add_argument("--out", type=Path, default=Path("runs/calibrate"), help="output directory")
     p.set_defaults(func=cmd_calibrate)
+
+    damper = sub.add_parser("damper", help="damper characterisation tools").add_subparsers(
+        dest="damper_command", required=True, metavar="TOOL"
+    )
+    p = damper.add_parser("fit", help="fit F0, k_r and b(phi) = A exp(k phi) + c to bench data")
+    p.add_argument("--data", type=Path, required=True,
+                   help="CSV: adjustment_deg, displacement_m, velocity_m_s, force_N")
+    p.add_argument("--quasi-static-m-s", type=float, default=1e-3,
+                   help="rows slower than this form the quasi-static test (default 1e-3)")
+    p.add_argument("--out", type=Path, default=Path("runs/damper_fit"), help="output directory")
+    p.set_defaults(func=cmd_damper_fit)
+
+    p = sub.add_parser("bench", help="speed benchmarks")
+    p.add_argument("target", choices=["dynamics"], help="what to measure")
+    _add_config_args(p)
+    p.set_defaults(func=cmd_bench)
     return parser
 
 

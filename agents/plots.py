@@ -46,3 +46,23 @@ def save(fig: Figure, path: Path) -> Path:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def damper_fit_figure(fit) -> Figure:  # noqa: ANN001 - envs.damper_fit.DamperFit
+    """Per-angle damping coefficients and the fitted exponential (the paper's Fig. of eq. 9)."""
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    phi = np.linspace(0.0, max(270.0, fit.angles_deg.max()), 200)
+    ax.plot(fit.angles_deg, fit.damping_Ns_per_m, "o", label="measured b per angle")
+    ax.plot(phi, fit.model(phi), "-", label=(
+        f"{fit.fit_A_Ns_per_m:.2f} e^({fit.fit_k_per_deg:.4f} phi) + {fit.fit_c_Ns_per_m:.1f}, "
+        f"R^2 = {fit.r_squared:.4f}"
+    ))
+    ax.set_xlabel("damper adjustment angle phi [deg]")
+    ax.set_ylabel("damping coefficient b [N s/m]")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig

@@ -15,8 +15,8 @@ ankle:
     plantarflexion_deg: 0.0   # estimate: the paper's simulated angle rests at 0 deg outside
                               # mid-stance; preload and a free one-way damper push it there
     dorsiflexion_deg: 25.0    # estimate: above the ~15 deg mid-stance peak with margin
-    stiffness_Nm_per_rad: 500.0  # estimate: a stiff printed stop, 0.1 deg under 1 N m
-    damping_Nms_per_rad: 2.0     # estimate: settles the stop contact within a few ms
+    stiffness_Nm_per_rad: 5000.0 # estimate: a stiff printed stop, ~1 deg under a 100 N m peak
+    damping_Nms_per_rad: 10.0    # estimate: settles the stop contact within a few ms
 
 damper:
   fit_A_Ns_per_m: 74.41     # paper eq. 9

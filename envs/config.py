@@ -24,8 +24,8 @@ class EndStopConfig(StrictModel):
     enabled: bool = True
     plantarflexion_deg: float = Field(0.0, ge=-60.0, le=60.0)
     dorsiflexion_deg: float = Field(25.0, ge=-60.0, le=60.0)
-    stiffness_Nm_per_rad: float = Field(500.0, gt=0.0)
-    damping_Nms_per_rad: float = Field(2.0, ge=0.0)
+    stiffness_Nm_per_rad: float = Field(5000.0, gt=0.0)
+    damping_Nms_per_rad: float = Field(10.0, ge=0.0)
 
     @model_validator(mode="after")
     def _ordered(self) -> EndStopConfig:

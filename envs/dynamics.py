@@ -91,6 +91,19 @@ def _relax(omega: float, accel: float, rate: float, dt: float) -> float:
 
 
 @njit(cache=True)
+def _mean_square_velocity(omega: float, accel: float, rate: float, dt: float) -> float:
+    """Time average of omega(t)^2 over the step for the solution of `_relax` (exact)."""
+    z = rate * dt
+    if z < 1e-12:
+        return omega * omega + omega * accel * dt + accel * accel * dt * dt / 3.0
+    terminal = accel / rate
+    start = omega - terminal
+    first = -math.expm1(-z) / z
+    second = -math.expm1(-2.0 * z) / (2.0 * z)
+    return terminal * terminal + 2.0 * terminal * start * first + start * start * second
+
+
+@njit(cache=True)
 def substep(
     theta: float, omega: float, tau_ext: float, damping_Ns_per_m: float, p: np.ndarray
 ) -> tuple[float, float, float, bool]:
@@ -106,16 +119,17 @@ def substep(
 
     omega_free = _relax(omega, accel, rate_stop, dt)
     omega_new = omega_free
-    damper_on = False
+    dissipated = 0.0
     if g * omega > 0.0 or g * omega_free > 0.0:
-        omega_damped = _relax(omega, accel, rate_stop + rate_damper, dt)
-        if g * omega_damped > 0.0:
-            omega_new = omega_damped
-            damper_on = True
-        elif g * omega_free > 0.0:
-            omega_new = 0.0  # the damped motion stops within the step: the valve holds it
+        rate = rate_stop + rate_damper
+        omega_damped = _relax(omega, accel, rate, dt)
+        if g * omega_damped > 0.0 or g * omega_free > 0.0:
+            # damped compression; if it stops within the step the valve holds it at rest
+            omega_new = max(omega_damped, 0.0) if g > 0.0 else min(omega_damped, 0.0)
+            dissipated = (
+                damping_Ns_per_m * g * g * _mean_square_velocity(omega, accel, rate, dt) * dt
+            )
         # else: the ankle reverses into extension, where the one-way damper is free
-    dissipated = damping_Ns_per_m * (g * omega_new) ** 2 * dt if damper_on else 0.0
     theta_new = theta + omega_new * dt
     return theta_new, omega_new, dissipated, tau_stop != 0.0
 

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from envs.config import GaitConfig
+from envs.tables import CsvFormatError, read_numeric_csv
 
 DATA_DIR = Path(__file__).resolve().parent / "data" / "gait"
 CURVES_CSV = DATA_DIR / "bovi2011_adult_curves.csv"
@@ -30,69 +31,18 @@ GRAVITY_M_S2 = 9.81
 PCT_GRID = np.arange(101, dtype=float)
 
 
-class GaitDataError(ValueError):
-    """A gait CSV is malformed; the message names the file, the line and what is wrong."""
-
-
-def _read_numeric_csv(path: Path, required: list[str]) -> dict[str, list]:
-    """Read a CSV with a header; every column in `required` must be present and numeric.
-
-    A column named "task" is kept as text. Raises GaitDataError with file and line.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise GaitDataError(f"{path}: file not found")
-    with path.open(newline="") as f:
-        reader = csv.reader(f)
-        try:
-            header = [h.strip() for h in next(reader)]
-        except StopIteration:
-            raise GaitDataError(f"{path}:1: empty file, expected a header row") from None
-        missing = [c for c in required if c not in header]
-        if missing:
-            raise GaitDataError(
-                f"{path}:1: missing column(s) {', '.join(missing)}; header has {', '.join(header)}"
-            )
-        idx = {c: header.index(c) for c in required}
-        out: dict[str, list] = {c: [] for c in required}
-        for line_no, row in enumerate(reader, start=2):
-            if not row or all(not cell.strip() for cell in row):
-                continue
-            if len(row) < len(header):
-                raise GaitDataError(
-                    f"{path}:{line_no}: {len(row)} cells, header has {len(header)}"
-                )
-            for c, i in idx.items():
-                cell = row[i].strip()
-                if c == "task":
-                    out[c].append(cell)
-                    continue
-                try:
-                    value = float(cell)
-                except ValueError:
-                    raise GaitDataError(
-                        f"{path}:{line_no}: column {c}: {cell!r} is not a number"
-                    ) from None
-                if not np.isfinite(value):
-                    raise GaitDataError(f"{path}:{line_no}: column {c}: {cell!r} is not finite")
-                out[c].append(value)
-    if not out[required[0]]:
-        raise GaitDataError(f"{path}: no data rows")
-    return out
-
-
 def _check_covers_cycle(path: Path, pct: np.ndarray) -> None:
     if np.any(np.diff(pct) <= 0):
-        raise GaitDataError(f"{path}: gait_pct must increase strictly")
+        raise CsvFormatError(f"{path}: gait_pct must increase strictly")
     if pct[0] > 0.0 or pct[-1] < 100.0:
-        raise GaitDataError(
+        raise CsvFormatError(
             f"{path}: gait_pct covers {pct[0]:g}..{pct[-1]:g} %, it must cover 0..100 %"
         )
 
 
 def load_user_curve(path: Path, value_column: str) -> np.ndarray:
     """A user's digitised curve (columns gait_pct and `value_column`) resampled to 0..100 %."""
-    data = _read_numeric_csv(path, ["gait_pct", value_column])
+    data = read_numeric_csv(path, ["gait_pct", value_column])
     pct = np.asarray(data["gait_pct"])
     _check_covers_cycle(Path(path), pct)
     return np.interp(PCT_GRID, pct, np.asarray(data[value_column]))
@@ -129,8 +79,8 @@ def load_bovi(curves_csv: Path = CURVES_CSV, parameters_csv: Path = PARAMETERS_C
         "ankle_moment_Nm_per_kg_mean", "ankle_moment_Nm_per_kg_sd",
         "grf_vertical_bw_mean", "grf_vertical_bw_sd",
     ]
-    curves = _read_numeric_csv(curves_csv, columns)
-    params = _read_numeric_csv(parameters_csv, ["mean", "sd"])
+    curves = read_numeric_csv(curves_csv, columns)
+    params = read_numeric_csv(parameters_csv, ["mean", "sd"])
     with Path(parameters_csv).open(newline="") as f:
         names = [(r["parameter"], r["task"]) for r in csv.DictReader(f)]
     table = {key: (m, s) for key, m, s in zip(names, params["mean"], params["sd"])}

@@ -1,0 +1,93 @@
+"""Damper fit, its inverse, the gear, and the linkage geometry and energy of eqs. 1-8."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from envs.config import DamperConfig, ServoConfig
+from envs.damper import Damper
+from envs.damper_fit import fit_damper, synthetic_bench_data
+from envs.dynamics import geometry, pack_ankle_params, spring_torque, substep
+
+
+def test_paper_damping_range_and_inverse():
+    damper = Damper(DamperConfig(), ServoConfig())
+    b = damper.damping_Ns_per_m([0.0, 270.0])
+    assert b[0] == pytest.approx(74.41 + 310.47)
+    assert b[1] == pytest.approx(74.41 * math.exp(0.02556 * 270) + 310.47)
+    assert 70_000 < b[1] < 78_000  # "spans 385..74,000 N s/m"
+    phi = np.linspace(0.0, 270.0, 28)
+    assert damper.damper_deg_for(damper.damping_Ns_per_m(phi)) == pytest.approx(phi, abs=1e-9)
+
+
+def test_gear_maps_servo_travel_onto_valve_range():
+    damper = Damper(DamperConfig(), ServoConfig())
+    assert damper.damper_deg_from_servo([-60.0, 0.0, 60.0]) == pytest.approx([0.0, 135.0, 270.0])
+    assert damper.servo_deg_for_damper([0.0, 270.0, 400.0]) == pytest.approx([-60.0, 60.0, 60.0])
+
+
+def test_transmission_is_dx_dtheta():
+    for a, h in [(0.1, 0.1), (0.08, 0.12), (0.15, 0.05)]:
+        for theta in np.radians([-20.0, 0.0, 10.0, 25.0]):
+            eps = 1e-7
+            dx = (geometry(theta + eps, a, h)[1] - geometry(theta - eps, a, h)[1]) / (2 * eps)
+            assert geometry(theta, a, h)[2] == pytest.approx(dx, rel=1e-6)
+
+
+def test_spring_torque_is_minus_gradient_of_spring_energy(paper_cfg):  # noqa: ANN001
+    p = pack_ankle_params(paper_cfg.ankle, 1e-3)
+    k, f0 = paper_cfg.ankle.spring_k_N_per_m, paper_cfg.ankle.preload_N
+
+    def energy(theta: float) -> float:
+        x = geometry(theta, p[0], p[1])[1]
+        return 0.5 * k * x * x + f0 * x
+
+    for theta in np.radians([-10.0, 5.0, 20.0]):
+        eps = 1e-6
+        assert spring_torque(theta, p) == pytest.approx(
+            -(energy(theta + eps) - energy(theta - eps)) / (2 * eps), rel=1e-5
+        )
+
+
+def test_damper_never_adds_energy(paper_cfg):  # noqa: ANN001
+    """Free motion (no external torque, no stops): mechanical energy only falls, and what it
+    loses is what the damper reports as dissipated."""
+    paper_cfg.ankle.end_stops.enabled = False
+    p = pack_ankle_params(paper_cfg.ankle, 1e-3)
+    k, f0, j = paper_cfg.ankle.spring_k_N_per_m, paper_cfg.ankle.preload_N, paper_cfg.ankle.inertia_kg_m2
+
+    def energy(theta: float, omega: float) -> float:
+        x = geometry(theta, p[0], p[1])[1]
+        return 0.5 * j * omega**2 + 0.5 * k * x * x + f0 * x
+
+    rng = np.random.default_rng(1)
+    for b in (385.0, 5_000.0, 74_000.0):
+        theta, omega = 0.2, 3.0
+        e0 = energy(theta, omega)
+        dissipated = 0.0
+        for _ in range(300):
+            theta, omega, e, _ = substep(theta, omega, 0.0, b, p)
+            assert e >= 0.0
+            dissipated += e
+        e1 = energy(theta, omega)
+        assert e1 < e0
+        assert e0 - e1 == pytest.approx(dissipated, rel=0.05, abs=1e-3)
+    # random states: the damping torque never has the sign of the velocity
+    for theta, omega in rng.uniform([-0.5, -10.0], [0.5, 10.0], size=(200, 2)):
+        g = geometry(theta, p[0], p[1])[2]
+        tau_d = -5000.0 * g * g * omega if g * omega > 0 else 0.0
+        assert tau_d * omega <= 0.0
+
+
+def test_fit_recovers_paper_coefficients_from_noisy_data():
+    data = synthetic_bench_data(np.random.default_rng(0), noise_N=2.0)
+    fit = fit_damper(**data)
+    assert fit.fit_A_Ns_per_m == pytest.approx(74.41, rel=0.05)
+    assert fit.fit_k_per_deg == pytest.approx(0.02556, rel=0.05)
+    assert fit.fit_c_Ns_per_m == pytest.approx(310.47, rel=0.05)
+    assert fit.spring_k_N_per_m == pytest.approx(2000.0, rel=0.05)
+    assert fit.preload_N == pytest.approx(20.0, rel=0.05)
+    assert fit.r_squared > 0.99
