@@ -74,6 +74,24 @@ def cmd_damper_fit(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_damper_example(args: argparse.Namespace) -> int:
+    import csv
+
+    import numpy as np
+
+    from envs.damper_fit import COLUMNS, synthetic_bench_data
+
+    data = synthetic_bench_data(np.random.default_rng(args.seed), noise_N=args.noise_N)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    with args.out.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(COLUMNS)
+        writer.writerows(zip(*(data[c] for c in COLUMNS)))
+    print(f"wrote {args.out}: {len(data['force_N'])} rows generated from the paper's fit "
+          f"(74.41, 0.02556, 310.47; k_r 2000 N/m, F0 20 N) with {args.noise_N} N noise")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from agents import bench
 
@@ -114,6 +132,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="rows slower than this form the quasi-static test (default 1e-3)")
     p.add_argument("--out", type=Path, default=Path("runs/damper_fit"), help="output directory")
     p.set_defaults(func=cmd_damper_fit)
+
+    p = damper.add_parser("example", help="write bench data generated from the paper's fit")
+    p.add_argument("--out", type=Path, default=Path("runs/damper_bench.csv"), help="CSV to write")
+    p.add_argument("--noise-N", type=float, default=2.0, help="force noise SD (default 2 N)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_damper_example)
 
     p = sub.add_parser("bench", help="speed benchmarks")
     p.add_argument("target", choices=["dynamics"], help="what to measure")
