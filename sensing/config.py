@@ -1,0 +1,77 @@
+"""Typed configuration of the sensing stack (sensing/ imports nothing else of the project, so
+the strict base model used by every config section lives here)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class StrictModel(BaseModel):
+    """Base for every config section: unknown keys are errors, values are validated on set."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class MagnetometerConfig(StrictModel):
+    """MLX90393 read-out. Defaults follow the eFlesh recordings: 2.4 uT (x, y) and 3.872 uT (z)
+    steps; the chip saturates at +/-50 mT whatever the gain (datasheet's maximum field)."""
+
+    lsb_xy_uT: float = Field(2.4, gt=0.0)
+    lsb_z_uT: float = Field(3.872, gt=0.0)
+    full_scale_uT: float = Field(50_000.0, gt=0.0)
+    noise_xy_uT: float = Field(3.0, ge=0.0)      # eFlesh rest noise 3-13 uT per channel
+    noise_z_uT: float = Field(6.0, ge=0.0)
+    drift_uT_per_sqrt_s: float = Field(0.5, ge=0.0)  # slow random-walk baseline drift
+    session_offset_uT: float = Field(20.0, ge=0.0)   # baseline shift between sessions (SD)
+    temperature_coeff_per_degC: float = Field(-0.0012, le=0.0, ge=-0.01)  # NdFeB Br
+    temperature_swing_degC: float = Field(2.0, ge=0.0)
+
+
+class LatticeConfig(StrictModel):
+    """BCC lattice under the magnets: force-displacement F = k d (1 + (d / d_stiff)^2), with k
+    scaling as (4.75 mm / cell)^3 (smaller cells are stiffer, paper Fig. 4a), loading/unloading
+    hysteresis and the magnet layout over five magnetometers."""
+
+    cell_size_mm: Literal[4.0, 4.5, 4.75] = 4.75
+    stiffness_N_per_mm_at_4_75: float = Field(120.0, gt=0.0)
+    stiffening_mm: float = Field(3.0, gt=0.0)
+    hysteresis_fraction: float = Field(0.04, ge=0.0, le=0.5)
+    hysteresis_force_N: float = Field(40.0, gt=0.0)
+    magnet_height_mm: float = Field(7.0, gt=0.0)
+    magnet_moment_A_m2: float = Field(0.009, gt=0.0)
+    sensor_pitch_mm: float = Field(9.0, gt=0.0)
+    shear_compliance_mm_per_N: float = Field(0.002, ge=0.0)
+
+
+class FootSensingConfig(StrictModel):
+    """Two modules (rearfoot, forefoot) and the cross-talk between them."""
+
+    magnetometer: MagnetometerConfig = MagnetometerConfig()
+    lattice: LatticeConfig = LatticeConfig()
+    module_spacing_mm: float = Field(110.0, gt=20.0)
+    cross_talk: bool = True
+
+
+class ForceModelRecipe(StrictModel):
+    """The force MLP's training recipe; the default is the paper's, exactly."""
+
+    hidden: list[int] = [64, 32]
+    epochs: int = Field(200, ge=1)
+    learning_rate: float = Field(1e-3, gt=0.0)
+    batch_size: int = Field(64, ge=1)  # not in the paper: a common Adam default
+    split: tuple[float, float, float] = (0.70, 0.15, 0.15)
+    baseline_subtraction: bool = False  # option: subtract each session's unloaded field
+    baseline_samples: int = Field(50, ge=1)
+    seed: int = 0
+
+
+class StanceConfig(StrictModel):
+    """Rule-based stance classifier on the forefoot share of the total plantar force."""
+
+    contact_N: float = Field(50.0, ge=0.0)
+    heel_strike_max_fore_share: float = Field(0.15, ge=0.0, le=1.0)
+    foot_flat_max_fore_share: float = Field(0.50, ge=0.0, le=1.0)
+    dorsiflexion_max_fore_share: float = Field(0.85, ge=0.0, le=1.0)
+    debounce_samples: int = Field(1, ge=1)

@@ -1,0 +1,201 @@
+"""The force estimator: an MLP from 15 field channels to one force, trained as in the paper.
+
+Default recipe (paper II-C): inputs standardised with the training set's mean and SD,
+15 -> 64 -> 32 -> 1 with ReLU, Adam at 1e-3, MSE loss, 200 epochs, random 70/15/15 split,
+seeded. Options (never silent): other widths, per-session baseline subtraction (each session's
+mean unloaded field is subtracted, which removes the offset that moves between sessions).
+
+A saved model directory holds `weights.npz` (layers, standardisation, baseline policy) and
+`metadata.json` (format version, channel layout, recipe, metrics). `NumpyMLP` evaluates it
+without torch for the real-time path; torch is needed only to train.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sensing.config import ForceModelRecipe
+from sensing.datasets import Dataset
+from sensing.magnetometer import CHANNEL_NAMES
+
+FORMAT_VERSION = 1
+
+
+class ModelFormatError(ValueError):
+    """A model directory is missing, from another format version or another channel layout."""
+
+
+def session_baselines(ds: Dataset, n_samples: int) -> dict[int, np.ndarray]:
+    """Per session, the mean field of its `n_samples` least-loaded samples (the rest state)."""
+    out = {}
+    for s in np.unique(ds.session):
+        sel = np.flatnonzero(ds.session == s)
+        rest = sel[np.argsort(ds.force_N[sel], kind="stable")[:n_samples]]
+        out[int(s)] = ds.channels_uT[rest].mean(axis=0)
+    return out
+
+
+def model_inputs(ds: Dataset, recipe: ForceModelRecipe) -> np.ndarray:
+    """Channels as the network sees them before standardisation (baseline removed if asked)."""
+    if not recipe.baseline_subtraction:
+        return ds.channels_uT
+    base = session_baselines(ds, recipe.baseline_samples)
+    return ds.channels_uT - np.stack([base[int(s)] for s in ds.session])
+
+
+@dataclass
+class NumpyMLP:
+    """Torch-free evaluator of a saved force model: standardise, then dense ReLU layers."""
+
+    weights: list[np.ndarray]
+    biases: list[np.ndarray]
+    mean: np.ndarray
+    scale: np.ndarray
+    metadata: dict
+
+    @classmethod
+    def load(cls, model_dir: Path) -> NumpyMLP:
+        model_dir = Path(model_dir)
+        meta_path, weights_path = model_dir / "metadata.json", model_dir / "weights.npz"
+        if not meta_path.is_file() or not weights_path.is_file():
+            raise ModelFormatError(f"{model_dir}: not a force model (needs metadata.json and weights.npz)")
+        meta = json.loads(meta_path.read_text())
+        if meta.get("format_version") != FORMAT_VERSION:
+            raise ModelFormatError(
+                f"{model_dir}: format_version {meta.get('format_version')!r}, this version reads {FORMAT_VERSION}"
+            )
+        if meta.get("channels") != CHANNEL_NAMES:
+            raise ModelFormatError(
+                f"{model_dir}: channel layout {meta.get('channels')} differs from {CHANNEL_NAMES}"
+            )
+        npz = np.load(weights_path)
+        n = int(npz["n_layers"])
+        return cls(
+            [npz[f"w{k}"] for k in range(n)], [npz[f"b{k}"] for k in range(n)],
+            npz["mean"], npz["scale"], meta,
+        )
+
+    def __call__(self, channels_uT: np.ndarray) -> np.ndarray:
+        """Force for (15,) or (T, 15) inputs (already baseline-corrected if the recipe says so)."""
+        h = (np.asarray(channels_uT, dtype=np.float64) - self.mean) / self.scale
+        last = len(self.weights) - 1
+        for k, (w, b) in enumerate(zip(self.weights, self.biases)):
+            h = h @ w + b
+            if k < last:
+                np.maximum(h, 0.0, out=h)
+        return h[..., 0]
+
+
+@dataclass
+class TrainingReport:
+    validation_mse: float
+    validation_rmse: float
+    test_mae: float
+    seconds: float
+    n_train: int
+
+
+def train_force_model(
+    ds: Dataset, recipe: ForceModelRecipe, progress: bool = False
+) -> tuple[NumpyMLP, TrainingReport, object]:
+    """Train the MLP; returns the numpy evaluator, the paper's figures and the torch module."""
+    import torch
+    from torch import nn
+
+    rng = np.random.default_rng(recipe.seed)
+    torch.manual_seed(recipe.seed)
+    x_all = model_inputs(ds, recipe)
+    y_all = ds.force_N
+    order = rng.permutation(len(ds))
+    n_train = int(round(recipe.split[0] * len(ds)))
+    n_val = int(round(recipe.split[1] * len(ds)))
+    tr, va, te = order[:n_train], order[n_train : n_train + n_val], order[n_train + n_val :]
+    mean = x_all[tr].mean(axis=0)
+    scale = x_all[tr].std(axis=0)
+    scale[scale < 1e-9] = 1.0
+    sizes = [x_all.shape[1], *recipe.hidden, 1]
+    layers: list[nn.Module] = []
+    for k in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[k], sizes[k + 1]))
+        if k < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    net = nn.Sequential(*layers).double()
+    opt = torch.optim.Adam(net.parameters(), lr=recipe.learning_rate)
+    loss_fn = nn.MSELoss()
+
+    def tensor(idx: np.ndarray) -> tuple:
+        return (torch.from_numpy((x_all[idx] - mean) / scale), torch.from_numpy(y_all[idx][:, None]))
+
+    x_tr, y_tr = tensor(tr)
+    x_va, y_va = tensor(va)
+    t0 = time.perf_counter()
+    gen = torch.Generator().manual_seed(recipe.seed)
+    for epoch in range(recipe.epochs):
+        net.train()
+        perm = torch.randperm(len(tr), generator=gen)
+        for start in range(0, len(tr), recipe.batch_size):
+            batch = perm[start : start + recipe.batch_size]
+            opt.zero_grad()
+            loss = loss_fn(net(x_tr[batch]), y_tr[batch])
+            loss.backward()
+            opt.step()
+        if progress and (epoch + 1) % max(1, recipe.epochs // 10) == 0:
+            with torch.no_grad():
+                val = float(loss_fn(net(x_va), y_va))
+            print(f"  epoch {epoch + 1:4d}/{recipe.epochs}: validation MSE {val:.3f}", flush=True)
+    seconds = time.perf_counter() - t0
+    linears = [m for m in net if isinstance(m, nn.Linear)]
+    model = NumpyMLP(
+        [m.weight.detach().numpy().T.copy() for m in linears],
+        [m.bias.detach().numpy().copy() for m in linears],
+        mean, scale, {},
+    )
+    val_err = model(x_all[va]) - y_all[va]
+    test_err = model(x_all[te]) - y_all[te]
+    report = TrainingReport(
+        validation_mse=float(np.mean(val_err**2)),
+        validation_rmse=float(np.sqrt(np.mean(val_err**2))),
+        test_mae=float(np.mean(np.abs(test_err))),
+        seconds=seconds,
+        n_train=len(tr),
+    )
+    model.metadata = {
+        "format_version": FORMAT_VERSION,
+        "channels": CHANNEL_NAMES,
+        "recipe": recipe.model_dump(mode="json"),
+        "force_unit": ds.force_unit,
+        "full_scale": float(np.max(np.abs(y_all))),
+        "training": report.__dict__,
+    }
+    return model, report, net
+
+
+def save_model(model: NumpyMLP, model_dir: Path) -> None:
+    model_dir = Path(model_dir)
+    model_dir.mkdir(parents=True, exist_ok=True)
+    arrays = {f"w{k}": w for k, w in enumerate(model.weights)}
+    arrays.update({f"b{k}": b for k, b in enumerate(model.biases)})
+    np.savez(model_dir / "weights.npz", n_layers=len(model.weights), mean=model.mean,
+             scale=model.scale, **arrays)
+    (model_dir / "metadata.json").write_text(json.dumps(model.metadata, indent=2))
+
+
+def predict(model: NumpyMLP, ds: Dataset) -> np.ndarray:
+    """Estimates for a dataset, with the model's own baseline policy applied to its sessions."""
+    recipe = ForceModelRecipe(**model.metadata["recipe"])
+    return model(model_inputs(ds, recipe))
+
+
+def error_figures(estimate: np.ndarray, reference: np.ndarray, full_scale: float) -> dict[str, float]:
+    err = estimate - reference
+    rmse = float(np.sqrt(np.mean(err**2)))
+    return {
+        "rmse": rmse,
+        "mae": float(np.mean(np.abs(err))),
+        "rmse_pct_full_scale": 100.0 * rmse / full_scale,
+    }
