@@ -54,3 +54,47 @@ def bench_dynamics(cfg: ProjectConfig, repeats: int = 5) -> str:
         f"one stride of the paper's simulation (feedforward, recorded): {stride_s * 1e3:.2f} ms"
     )
     return "\n".join(lines)
+
+
+def bench_sensing(repeats: int = 2000) -> str:
+    """Single-frame latency and batch throughput of the numpy force evaluator against torch
+    eager inference of the same network, measured side by side."""
+    import torch
+
+    from sensing.config import ForceModelRecipe
+    from sensing.datasets import Dataset
+    from sensing.force_model import train_force_model
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(0.0, 1.0, (2000, 15)) * 100.0 + 5000.0
+    ds = Dataset(np.arange(2000) * 0.01, x[:, 2] - 5000.0, x)
+    model, _, net = train_force_model(ds, ForceModelRecipe(epochs=1))
+    net.eval()
+    frame = x[0]
+    mean32 = torch.from_numpy(model.mean.astype(np.float32))
+    scale32 = torch.from_numpy(model.scale.astype(np.float32))
+
+    def torch_eval(batch: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            t = (torch.from_numpy(batch.astype(np.float32)) - mean32) / scale32
+            return net(t).numpy()
+
+    def per_call_us(fn, arg, n: int) -> float:  # noqa: ANN001
+        fn(arg)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn(arg)
+        return (time.perf_counter() - t0) / n * 1e6
+
+    single_np = min(per_call_us(model, frame, repeats) for _ in range(3))
+    single_torch = min(per_call_us(torch_eval, frame[None], repeats) for _ in range(3))
+    big = np.repeat(x, 50, axis=0)  # 100k frames
+    batch_np = min(per_call_us(model, big, 3) for _ in range(3))
+    batch_torch = min(per_call_us(torch_eval, big, 3) for _ in range(3))
+    return "\n".join([
+        f"single frame: numpy {single_np:7.1f} us   torch eager {single_torch:7.1f} us   "
+        f"(numpy {single_torch / single_np:.1f}x faster)",
+        f"batch of {len(big):,}: numpy {len(big) / batch_np * 1e6:12,.0f} frames/s   "
+        f"torch {len(big) / batch_torch * 1e6:12,.0f} frames/s",
+        f"agreement: max |numpy - torch| = {np.max(np.abs(model(x) - torch_eval(x)[:, 0])):.2e}",
+    ])

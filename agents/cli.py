@@ -98,6 +98,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     cfg = _config(args)
     if args.target == "dynamics":
         print(bench.bench_dynamics(cfg))
+    elif args.target == "sensing":
+        print(bench.bench_sensing())
     return 0
 
 
@@ -139,8 +141,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_damper_example)
 
+    from agents import cli_sensing
+
+    cli_sensing.add_parser(sub, _add_config_args)
+
     p = sub.add_parser("bench", help="speed benchmarks")
-    p.add_argument("target", choices=["dynamics"], help="what to measure")
+    p.add_argument("target", choices=["dynamics", "sensing"], help="what to measure")
     _add_config_args(p)
     p.set_defaults(func=cmd_bench)
     return parser
@@ -149,13 +155,15 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    func: Callable[[argparse.Namespace], int] = args.func
+    func: Callable[..., int] = args.func
     try:
+        if getattr(args, "sensing_command", None):
+            return func(args, _config(args))
         return func(args)
     except ConfigError as exc:
         print(f"ankle: config error: {exc}", file=sys.stderr)
         return USAGE_ERROR
-    except (ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError, OSError) as exc:
         print(f"ankle: error: {exc}", file=sys.stderr)
         return USAGE_ERROR
     except KeyboardInterrupt:

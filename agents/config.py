@@ -15,6 +15,7 @@ import yaml
 from pydantic import BaseModel, Field, ValidationError, field_validator
 
 from envs.config import DynamicsConfig, StrictModel
+from sensing.config import FootSensingConfig, ForceModelRecipe, StanceConfig
 
 
 class ConfigError(ValueError):
@@ -51,11 +52,21 @@ class ControllersConfig(StrictModel):
     feedforward: FeedforwardConfig = FeedforwardConfig()
 
 
+class SensingSection(StrictModel):
+    """The plantar-force sensing stack: simulated hardware, force-model recipe, classifier."""
+
+    foot: FootSensingConfig = FootSensingConfig()
+    force_model: ForceModelRecipe = ForceModelRecipe()
+    stance: StanceConfig = StanceConfig()
+    sample_rate_hz: float = Field(100.0, gt=0.0)
+
+
 class ProjectConfig(DynamicsConfig):
     """The root of every YAML file in `configs/`."""
 
     seed: int = Field(0, ge=0)
     controllers: ControllersConfig = ControllersConfig()
+    sensing: SensingSection = SensingSection()
 
     def dynamics(self) -> DynamicsConfig:
         return DynamicsConfig(**{k: getattr(self, k) for k in DynamicsConfig.model_fields})

@@ -66,3 +66,18 @@ def damper_fit_figure(fit) -> Figure:  # noqa: ANN001 - envs.damper_fit.DamperFi
     ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def force_estimate_figure(time_s, reference, estimate, figures: dict, unit: str) -> Figure:  # noqa: ANN001
+    """Estimated against reference force over time (the paper's Fig. 5b)."""
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    ax.plot(time_s, reference, "k-", lw=1.2, label="reference")
+    ax.plot(time_s, estimate, "r-", lw=1.0, alpha=0.8, label="MLP estimate")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(f"force [{unit}]")
+    ax.set_title(f"RMSE {figures['rmse']:.2f}, MAE {figures['mae']:.2f}, "
+                 f"{figures['rmse_pct_full_scale']:.2f} % FS", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig

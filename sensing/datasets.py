@@ -66,7 +66,7 @@ def instron_force_profile(
     parts = []
     for k, level in enumerate(levels):
         if k:
-            parts.append(np.linspace(levels[k - 1], level, ramp, endpoint=False))
+            parts.append(np.linspace(levels[k - 1], level, ramp + 2)[1:-1])
         parts.append(np.full(samples_per_level, level))
     return np.concatenate(parts)
 

@@ -31,12 +31,13 @@ class ModelFormatError(ValueError):
 
 
 def session_baselines(ds: Dataset, n_samples: int) -> dict[int, np.ndarray]:
-    """Per session, the mean field of its `n_samples` least-loaded samples (the rest state)."""
+    """Per session, the mean field of its first `n_samples` samples in time: a session starts
+    unloaded, as on the bench, so no label is needed to find the rest state."""
     out = {}
     for s in np.unique(ds.session):
         sel = np.flatnonzero(ds.session == s)
-        rest = sel[np.argsort(ds.force_N[sel], kind="stable")[:n_samples]]
-        out[int(s)] = ds.channels_uT[rest].mean(axis=0)
+        first = sel[np.argsort(ds.time_s[sel], kind="stable")[:n_samples]]
+        out[int(s)] = ds.channels_uT[first].mean(axis=0)
     return out
 
 
@@ -109,6 +110,8 @@ def train_force_model(
 
     rng = np.random.default_rng(recipe.seed)
     torch.manual_seed(recipe.seed)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # a 15-64-32-1 net trains faster on one thread than on many
     x_all = model_inputs(ds, recipe)
     y_all = ds.force_N
     order = rng.permutation(len(ds))
@@ -124,12 +127,13 @@ def train_force_model(
         layers.append(nn.Linear(sizes[k], sizes[k + 1]))
         if k < len(sizes) - 2:
             layers.append(nn.ReLU())
-    net = nn.Sequential(*layers).double()
+    net = nn.Sequential(*layers)
     opt = torch.optim.Adam(net.parameters(), lr=recipe.learning_rate)
     loss_fn = nn.MSELoss()
 
     def tensor(idx: np.ndarray) -> tuple:
-        return (torch.from_numpy((x_all[idx] - mean) / scale), torch.from_numpy(y_all[idx][:, None]))
+        x = torch.from_numpy(((x_all[idx] - mean) / scale).astype(np.float32))
+        return x, torch.from_numpy(y_all[idx][:, None].astype(np.float32))
 
     x_tr, y_tr = tensor(tr)
     x_va, y_va = tensor(va)
@@ -149,10 +153,11 @@ def train_force_model(
                 val = float(loss_fn(net(x_va), y_va))
             print(f"  epoch {epoch + 1:4d}/{recipe.epochs}: validation MSE {val:.3f}", flush=True)
     seconds = time.perf_counter() - t0
+    torch.set_num_threads(threads)
     linears = [m for m in net if isinstance(m, nn.Linear)]
     model = NumpyMLP(
-        [m.weight.detach().numpy().T.copy() for m in linears],
-        [m.bias.detach().numpy().copy() for m in linears],
+        [m.weight.detach().numpy().T.astype(np.float64) for m in linears],
+        [m.bias.detach().numpy().astype(np.float64) for m in linears],
         mean, scale, {},
     )
     val_err = model(x_all[va]) - y_all[va]
