@@ -21,10 +21,10 @@ class MagnetometerConfig(StrictModel):
     lsb_xy_uT: float = Field(2.4, gt=0.0)
     lsb_z_uT: float = Field(3.872, gt=0.0)
     full_scale_uT: float = Field(50_000.0, gt=0.0)
-    noise_xy_uT: float = Field(3.0, ge=0.0)      # eFlesh rest noise 3-13 uT per channel
+    noise_xy_uT: float = Field(3.0, ge=0.0)  # eFlesh rest noise 3-13 uT per channel
     noise_z_uT: float = Field(6.0, ge=0.0)
     drift_uT_per_sqrt_s: float = Field(0.5, ge=0.0)  # slow random-walk baseline drift
-    session_offset_uT: float = Field(20.0, ge=0.0)   # baseline shift between sessions (SD)
+    session_offset_uT: float = Field(20.0, ge=0.0)  # baseline shift between sessions (SD)
     temperature_coeff_per_degC: float = Field(-0.0012, le=0.0, ge=-0.01)  # NdFeB Br
     temperature_swing_degC: float = Field(2.0, ge=0.0)
 

@@ -161,13 +161,11 @@ def read_eflesh(folder: Path) -> Dataset:
     order = np.argsort(states[:, 0])
     t_state, force = states[order, 0], states[order, 4]
     k = np.clip(np.searchsorted(t_state, sensor[:, 0]), 1, len(t_state) - 1)
-    nearest = np.where(
-        np.abs(t_state[k - 1] - sensor[:, 0]) <= np.abs(t_state[k] - sensor[:, 0]), k - 1, k
-    )
+    nearest = np.where(np.abs(t_state[k - 1] - sensor[:, 0]) <= np.abs(t_state[k] - sensor[:, 0]), k - 1, k)
     label = force[nearest]
     keep = label != -1
     t = sensor[keep, 0]
-    return Dataset(t - t[0], label[keep], sensor[keep, 1:], force_unit="eFlesh units (probably gf)")
+    return Dataset(t - t[0], label[keep], sensor[keep, 1:], force_unit="eFlesh units")
 
 
 def _read_headerless(path: Path, n_cols: int) -> np.ndarray:

@@ -68,7 +68,8 @@ class NumpyMLP:
         meta = json.loads(meta_path.read_text())
         if meta.get("format_version") != FORMAT_VERSION:
             raise ModelFormatError(
-                f"{model_dir}: format_version {meta.get('format_version')!r}, this version reads {FORMAT_VERSION}"
+                f"{model_dir}: format_version {meta.get('format_version')!r}, "
+                f"this version reads {FORMAT_VERSION}"
             )
         if meta.get("channels") != CHANNEL_NAMES:
             raise ModelFormatError(
@@ -77,8 +78,11 @@ class NumpyMLP:
         npz = np.load(weights_path)
         n = int(npz["n_layers"])
         return cls(
-            [npz[f"w{k}"] for k in range(n)], [npz[f"b{k}"] for k in range(n)],
-            npz["mean"], npz["scale"], meta,
+            [npz[f"w{k}"] for k in range(n)],
+            [npz[f"b{k}"] for k in range(n)],
+            npz["mean"],
+            npz["scale"],
+            meta,
         )
 
     def __call__(self, channels_uT: np.ndarray) -> np.ndarray:
@@ -158,7 +162,9 @@ def train_force_model(
     model = NumpyMLP(
         [m.weight.detach().numpy().T.astype(np.float64) for m in linears],
         [m.bias.detach().numpy().astype(np.float64) for m in linears],
-        mean, scale, {},
+        mean,
+        scale,
+        {},
     )
     val_err = model(x_all[va]) - y_all[va]
     test_err = model(x_all[te]) - y_all[te]
@@ -185,8 +191,9 @@ def save_model(model: NumpyMLP, model_dir: Path) -> None:
     model_dir.mkdir(parents=True, exist_ok=True)
     arrays = {f"w{k}": w for k, w in enumerate(model.weights)}
     arrays.update({f"b{k}": b for k, b in enumerate(model.biases)})
-    np.savez(model_dir / "weights.npz", n_layers=len(model.weights), mean=model.mean,
-             scale=model.scale, **arrays)
+    np.savez(
+        model_dir / "weights.npz", n_layers=len(model.weights), mean=model.mean, scale=model.scale, **arrays
+    )
     (model_dir / "metadata.json").write_text(json.dumps(model.metadata, indent=2))
 
 

@@ -92,9 +92,7 @@ class SensingModule:
         rest[:, 2] = lattice.magnet_height_mm * 1e-3
         self.magnets_rest_m = rest
 
-    def magnet_positions_m(
-        self, compression_mm: np.ndarray, shear_N: np.ndarray | None = None
-    ) -> np.ndarray:
+    def magnet_positions_m(self, compression_mm: np.ndarray, shear_N: np.ndarray | None = None) -> np.ndarray:
         """(T, 5, 3) magnet positions for compressions (T,) and optional tangential loads (T, 2)."""
         d = np.asarray(compression_mm, dtype=float)[:, None] * LOAD_SHARE[None, :] * 1e-3
         pos = np.repeat(self.magnets_rest_m[None], d.shape[0], axis=0)
@@ -123,7 +121,11 @@ class FootSensor:
         magnets = []
         for k in range(n_mod):
             lat = self.modules[k].lattice
-            d = lat.compression_with_hysteresis_mm(forces[:, k]) if hysteresis else lat.compression_mm(forces[:, k])
+            d = (
+                lat.compression_with_hysteresis_mm(forces[:, k])
+                if hysteresis
+                else lat.compression_mm(forces[:, k])
+            )
             magnets.append(self.modules[k].magnet_positions_m(d, None if shear_N is None else shear_N[:, k]))
         channels = []
         for k in range(n_mod):

@@ -71,7 +71,9 @@ def test_cross_talk_is_switchable():
     off = FootSensor(FootSensingConfig(cross_talk=False))
     forces = np.array([[0.0, 700.0]])
     assert not np.allclose(on.true_field_uT(forces)[:, :15], off.true_field_uT(forces)[:, :15])
-    assert np.allclose(on.true_field_uT(forces)[:, :15], on.true_field_uT(np.array([[0.0, 0.0]]))[:, :15], atol=5.0)
+    assert np.allclose(
+        on.true_field_uT(forces)[:, :15], on.true_field_uT(np.array([[0.0, 0.0]]))[:, :15], atol=5.0
+    )
 
 
 # ---- datasets ---------------------------------------------------------------------------
@@ -95,7 +97,10 @@ def test_csv_round_trip_and_bad_files(tmp_path):  # noqa: ANN001
     cases = {
         "nan": [lines[0], lines[1].replace(lines[1].split(",")[3], "nan", 1)],
         "text": [lines[0], lines[1].replace(lines[1].split(",")[3], "abc", 1)],
-        "channels": [lines[0].replace(",m5_z_uT", ""), *[",".join(r.split(",")[:-2] + r.split(",")[-1:]) for r in lines[1:3]]],
+        "channels": [
+            lines[0].replace(",m5_z_uT", ""),
+            *[",".join(r.split(",")[:-2] + r.split(",")[-1:]) for r in lines[1:3]],
+        ],
         "labels": [lines[0].replace("force_N", "load"), lines[1]],
     }
     words = {"nan": ":2: NaN", "text": ":2: 'abc'", "channels": "14 field channels", "labels": "no labels"}
@@ -122,7 +127,11 @@ def test_eflesh_reader_matches_nearest_label_and_drops_missing():
 def test_default_recipe_is_the_papers():
     r = ForceModelRecipe()
     assert (r.hidden, r.epochs, r.learning_rate, r.split, r.baseline_subtraction) == (
-        [64, 32], 200, 1e-3, (0.70, 0.15, 0.15), False
+        [64, 32],
+        200,
+        1e-3,
+        (0.70, 0.15, 0.15),
+        False,
     )
 
 
@@ -130,7 +139,9 @@ def test_numpy_evaluator_equals_torch_and_round_trips(tmp_path):  # noqa: ANN001
     import torch
 
     forces = instron_force_profile(step_N=100.0, samples_per_level=40)
-    ds = Dataset(np.arange(forces.size) * 0.01, forces, synthesize(forces, FootSensingConfig(), 100.0, 0)[:, :15])
+    ds = Dataset(
+        np.arange(forces.size) * 0.01, forces, synthesize(forces, FootSensingConfig(), 100.0, 0)[:, :15]
+    )
     model, report, net = train_force_model(ds, ForceModelRecipe(epochs=3))
     x = ds.channels_uT
     with torch.no_grad():
@@ -172,8 +183,10 @@ def test_cross_session_on_real_eflesh_data():
 # ---- stance classifier and pipeline -----------------------------------------------------
 
 TABLE_I = [  # posture, forefoot N, rearfoot N (paper Table I)
-    ("heel-strike", 0.00, 597.88), ("foot-flat", 259.06, 346.09),
-    ("dorsiflexion", 319.88, 288.90), ("toe-off", 626.78, 0.00),
+    ("heel-strike", 0.00, 597.88),
+    ("foot-flat", 259.06, 346.09),
+    ("dorsiflexion", 319.88, 288.90),
+    ("toe-off", 626.78, 0.00),
 ]
 
 
