@@ -134,3 +134,33 @@ class DynamicsConfig(StrictModel):
     servo: ServoConfig = ServoConfig()
     integrator: IntegratorConfig = IntegratorConfig()
     gait: GaitConfig = GaitConfig()
+
+
+class ObservationConfig(StrictModel):
+    """Which terms the policy sees; each is something the prototype can measure."""
+
+    forces: bool = True  # sensed rearfoot and forefoot force
+    ankle_angle: bool = True
+    ankle_velocity: bool = True
+    last_command: bool = True
+    time_since_heel_strike: bool = True
+    force_noise_N: float = Field(5.0, ge=0.0)  # sensed-force error SD (cf. paper test MAE 3.79 N)
+    heel_strike_threshold_N: float = Field(50.0, ge=0.0)
+
+
+class RewardConfig(StrictModel):
+    """Reward per control step: tracking over stance, minus servo effort and end-stop impacts."""
+
+    tracking_weight_per_deg2: float = Field(0.01, ge=0.0)
+    early_mid_stance_weight: float = Field(1.0, ge=0.0)  # 10-55 %: where a damper can act
+    other_stance_weight: float = Field(0.1, ge=0.0)
+    effort_weight_per_deg: float = Field(0.001, ge=0.0)
+    end_stop_penalty: float = Field(1.0, ge=0.0)
+
+
+class EnvConfig(StrictModel):
+    """The Gymnasium environment: episode length, observation and reward."""
+
+    strides_per_episode: int = Field(3, ge=1)
+    observation: ObservationConfig = ObservationConfig()
+    reward: RewardConfig = RewardConfig()

@@ -1,0 +1,61 @@
+"""The Gymnasium environment: checkers, determinism, bad actions."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import envs  # noqa: F401 - registers SemiActiveAnkle-v0
+from envs.ankle_env import SemiActiveAnkleEnv
+from envs.config import EnvConfig
+
+
+def test_passes_gymnasium_and_sb3_checkers_without_warnings():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(gym.make("SemiActiveAnkle-v0").unwrapped)
+        sb3_check_env(SemiActiveAnkleEnv(), warn=True)
+
+
+def rollout(seed: int, steps: int = 150) -> np.ndarray:
+    env = gym.make("SemiActiveAnkle-v0")
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(0)
+    out = [obs]
+    for _ in range(steps):
+        obs, reward, _, _, _ = env.step(rng.uniform(-1, 1, 1).astype(np.float32))
+        out.append(np.append(obs, reward))
+    return np.concatenate(out)
+
+
+def test_deterministic_under_a_seed():
+    assert np.array_equal(rollout(3), rollout(3))
+    assert not np.array_equal(rollout(3), rollout(4))
+
+
+def test_nan_action_raises_and_out_of_range_is_clipped_and_counted():
+    env = SemiActiveAnkleEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([np.nan], dtype=np.float32))
+    _, _, _, _, info = env.step(np.array([3.0], dtype=np.float32))
+    assert info["clipped_actions"] == 1
+
+
+def test_episode_is_n_strides_and_terms_are_switchable():
+    env = SemiActiveAnkleEnv(env=EnvConfig(strides_per_episode=1))
+    env.reset(seed=0)
+    steps, truncated = 0, False
+    while not truncated:
+        _, _, _, truncated, _ = env.step(np.zeros(1, dtype=np.float32))
+        steps += 1
+    assert 100 <= steps <= 120  # one 1.1 s stride at 100 Hz
+    cfg = EnvConfig()
+    cfg.observation.time_since_heel_strike = False
+    cfg.observation.last_command = False
+    assert SemiActiveAnkleEnv(env=cfg).observation_space.shape == (4,)
