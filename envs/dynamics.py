@@ -69,7 +69,7 @@ def spring_torque(theta: float, p: np.ndarray) -> float:
 
 
 @njit(cache=True)
-def end_stop_torque(theta: float, omega: float, p: np.ndarray) -> tuple[float, float]:
+def end_stop_torque(theta: float, p: np.ndarray) -> tuple[float, float]:
     """Spring torque (N m) and damping rate (N m s/rad) of the end stop in contact, else 0."""
     if p[P_STOPS_ON] == 0.0:
         return 0.0, 0.0
@@ -112,7 +112,7 @@ def substep(
     inv_j = 1.0 / p[P_J]
     _, x, g = geometry(theta, p[P_A], p[P_H])
     tau_spring = -g * (p[P_KR] * x + p[P_F0])
-    tau_stop, rate_stop = end_stop_torque(theta, omega, p)
+    tau_stop, rate_stop = end_stop_torque(theta, p)
     accel = (tau_ext + tau_spring + tau_stop) * inv_j
     rate_stop *= inv_j
     rate_damper = damping_Ns_per_m * g * g * inv_j

@@ -45,7 +45,6 @@ def test_speed_interpolates_between_classes_and_rejects_out_of_range():
     slow, fast = model.curves_at(lo), model.curves_at(hi)
     mid = model.curves_at(0.5 * (lo + hi))
     assert fast.stride_time_s < mid.stride_time_s < slow.stride_time_s
-    assert mid.stride_time_s == pytest.approx(model.curves_at(0.5 * (lo + hi)).stride_time_s)
     with pytest.raises(ValueError, match="gait.walking_speed_m_s=3.5"):
         GaitModel(GaitConfig(walking_speed_m_s=3.5))
 
