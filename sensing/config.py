@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 
 class StrictModel(BaseModel):
@@ -75,3 +75,11 @@ class StanceConfig(StrictModel):
     foot_flat_max_fore_share: float = Field(0.50, ge=0.0, le=1.0)
     dorsiflexion_max_fore_share: float = Field(0.85, ge=0.0, le=1.0)
     debounce_samples: int = Field(1, ge=1)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> StanceConfig:
+        edges = [self.heel_strike_max_fore_share, self.foot_flat_max_fore_share,
+                 self.dorsiflexion_max_fore_share]
+        if any(b <= a for a, b in zip(edges, edges[1:])):
+            raise ValueError(f"sensing.stance: fore-share thresholds {edges} must increase")
+        return self

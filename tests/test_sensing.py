@@ -223,3 +223,8 @@ def test_pipeline_forces_stance_and_faults():
     for _ in range(60):
         faults = pipe.process(raw[-1]).faults
     assert any("stuck" in f for f in faults)
+
+
+def test_stance_thresholds_must_increase():
+    with pytest.raises(ValueError, match="must increase"):
+        StanceConfig(heel_strike_max_fore_share=0.6)
