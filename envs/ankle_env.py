@@ -26,6 +26,7 @@ import gymnasium as gym
 import numpy as np
 
 from envs.config import DynamicsConfig, EnvConfig
+from envs.metrics import EARLY_MID_STANCE_PCT
 from envs.simulator import S_HITS, S_OMEGA, S_THETA, AnkleBatch
 
 OBSERVATION_TERMS = (
@@ -35,7 +36,6 @@ OBSERVATION_TERMS = (
     ("last_command", ("last_command",)),
     ("time_since_heel_strike", ("time_since_heel_strike_s",)),
 )
-EARLY_MID_PCT = (10.0, 55.0)
 # Bounds of each observation entry (values are clipped into them).
 OBSERVATION_BOUNDS = {
     "force_rear_kN": (-1.0, 5.0),
@@ -132,7 +132,7 @@ class SemiActiveAnkleEnv(gym.Env):
         self._command[0] = self._servo_deg(a)
         b.step(self._command)
         error_deg = math.degrees(b.state[0, S_THETA]) - b.theta_ref_deg[0, b.step_index[0]]
-        if EARLY_MID_PCT[0] <= pct <= EARLY_MID_PCT[1]:
+        if EARLY_MID_STANCE_PCT[0] <= pct <= EARLY_MID_STANCE_PCT[1]:
             weight = r.early_mid_stance_weight
         else:
             weight = r.other_stance_weight if stance else 0.0

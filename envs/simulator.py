@@ -175,7 +175,6 @@ class AnkleBatch:
             self.state[i] = 0.0
             self.state[i, S_THETA] = theta0
             self.state[i, S_SERVO] = servo0
-            self.state[i, S_DAMPER_DEG] = 0.0
             self.state[i, S_DAMPING] = self.subjects.damping_scale[i] * float(
                 self.damper.damping_Ns_per_m(0.0)
             )

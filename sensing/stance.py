@@ -26,10 +26,6 @@ class Stance(IntEnum):
     def label(self) -> str:
         return self.name.lower().replace("_", "-")
 
-    @classmethod
-    def from_label(cls, label: str) -> Stance:
-        return cls[label.upper().replace("-", "_")]
-
 
 def classify(fore_N: np.ndarray | float, rear_N: np.ndarray | float, cfg: StanceConfig) -> np.ndarray:
     """Stance codes (Stance values) for forces in N; arrays broadcast."""
