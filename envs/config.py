@@ -137,15 +137,44 @@ class DynamicsConfig(StrictModel):
 
 
 class ObservationConfig(StrictModel):
-    """Which terms the policy sees; each is something the prototype can measure."""
+    """Which terms the policy sees (each is something the prototype can measure) and how the
+    plantar forces are sensed: `gaussian` adds the subject's noise, offset and drift to the
+    true force; `magnetometer` runs the magnetometer simulator and the force MLP."""
 
     forces: bool = True  # sensed rearfoot and forefoot force
     ankle_angle: bool = True
     ankle_velocity: bool = True
     last_command: bool = True
     time_since_heel_strike: bool = True
-    force_noise_N: float = Field(5.0, ge=0.0)  # sensed-force error SD (cf. paper test MAE 3.79 N)
     heel_strike_threshold_N: float = Field(50.0, ge=0.0)
+    force_sensing: Literal["gaussian", "magnetometer"] = "gaussian"
+    force_model_dir: Path | None = None  # magnetometer: rear/ and fore/ model dirs; None trains one
+
+
+Range = tuple[float, float]
+
+
+class RandomisationConfig(StrictModel):
+    """Per-episode conditions, each drawn uniformly from [low, high] (low == high: fixed).
+    null keeps the value of the gait or servo section (walking speed: the task's own)."""
+
+    body_mass_kg: Range | None = None
+    walking_speed_m_s: Range | None = None
+    stride_variability: Range | None = None
+    force_noise_N: Range = (5.0, 5.0)  # sensed-force error SD (cf. paper test MAE 3.79 N)
+    force_offset_N: Range = (0.0, 0.0)  # constant sensor bias over the episode
+    force_drift_N_per_s: Range = (0.0, 0.0)  # bias growing through the episode
+    servo_slew_deg_per_s: Range | None = None  # None: the servo section's value
+    servo_latency_s: Range | None = None
+    damping_scale: Range = (1.0, 1.0)  # true b(phi) / fitted b(phi): the damper fit's error
+
+    @model_validator(mode="after")
+    def _ordered(self) -> RandomisationConfig:
+        for name in type(self).model_fields:
+            value = getattr(self, name)
+            if value is not None and value[0] > value[1]:
+                raise ValueError(f"randomisation.{name}={list(value)}: low must not exceed high")
+        return self
 
 
 class RewardConfig(StrictModel):
@@ -159,8 +188,9 @@ class RewardConfig(StrictModel):
 
 
 class EnvConfig(StrictModel):
-    """The Gymnasium environment: episode length, observation and reward."""
+    """The Gymnasium environment: episode length, observation, reward, randomisation."""
 
     strides_per_episode: int = Field(3, ge=1)
     observation: ObservationConfig = ObservationConfig()
     reward: RewardConfig = RewardConfig()
+    randomisation: RandomisationConfig = RandomisationConfig()

@@ -81,26 +81,21 @@ def end_stop_torque(theta: float, p: np.ndarray) -> tuple[float, float]:
 
 
 @njit(cache=True)
-def _relax(omega: float, accel: float, rate: float, dt: float) -> float:
-    """Exact omega(dt) of omega' = accel - rate * omega (rate >= 0), stable for any rate."""
+def _relax(omega: float, accel: float, rate: float, dt: float) -> tuple[float, float]:
+    """Exact omega(dt) of omega' = accel - rate * omega (rate >= 0), stable for any rate, and
+    the time average of omega(t)^2 over the step (for the energy the damping dissipates)."""
     z = rate * dt
     if z < 1e-12:
-        return omega + accel * dt
-    decay = math.exp(-z)
-    return omega * decay - accel * math.expm1(-z) / rate
-
-
-@njit(cache=True)
-def _mean_square_velocity(omega: float, accel: float, rate: float, dt: float) -> float:
-    """Time average of omega(t)^2 over the step for the solution of `_relax` (exact)."""
-    z = rate * dt
-    if z < 1e-12:
-        return omega * omega + omega * accel * dt + accel * accel * dt * dt / 3.0
+        mean_square = omega * omega + omega * accel * dt + accel * accel * dt * dt / 3.0
+        return omega + accel * dt, mean_square
+    # one expm1 gives everything: 1 - e^-z = e1, 1 - e^-2z = e1 (2 - e1)
+    e1 = -math.expm1(-z)
     terminal = accel / rate
     start = omega - terminal
-    first = -math.expm1(-z) / z
-    second = -math.expm1(-2.0 * z) / (2.0 * z)
-    return terminal * terminal + 2.0 * terminal * start * first + start * start * second
+    mean_square = (
+        terminal * terminal + 2.0 * terminal * start * e1 / z + start * start * e1 * (2.0 - e1) / (2.0 * z)
+    )
+    return terminal + start * (1.0 - e1), mean_square
 
 
 @njit(cache=True)
@@ -117,18 +112,15 @@ def substep(
     rate_stop *= inv_j
     rate_damper = damping_Ns_per_m * g * g * inv_j
 
-    omega_free = _relax(omega, accel, rate_stop, dt)
+    omega_free, _ = _relax(omega, accel, rate_stop, dt)
     omega_new = omega_free
     dissipated = 0.0
     if g * omega > 0.0 or g * omega_free > 0.0:
-        rate = rate_stop + rate_damper
-        omega_damped = _relax(omega, accel, rate, dt)
+        omega_damped, mean_square = _relax(omega, accel, rate_stop + rate_damper, dt)
         if g * omega_damped > 0.0 or g * omega_free > 0.0:
             # damped compression; if it stops within the step the valve holds it at rest
             omega_new = max(omega_damped, 0.0) if g > 0.0 else min(omega_damped, 0.0)
-            dissipated = (
-                damping_Ns_per_m * g * g * _mean_square_velocity(omega, accel, rate, dt) * dt
-            )
+            dissipated = damping_Ns_per_m * g * g * mean_square * dt
         # else: the ankle reverses into extension, where the one-way damper is free
     theta_new = theta + omega_new * dt
     return theta_new, omega_new, dissipated, tau_stop != 0.0

@@ -15,6 +15,7 @@ foot strike is at 0 deg as in the paper's figure.
 from __future__ import annotations
 
 import csv
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +30,17 @@ PARAMETERS_CSV = DATA_DIR / "bovi2011_adult_parameters.csv"
 SPEED_CLASSES = ("XS", "S", "M", "L")
 GRAVITY_M_S2 = 9.81
 PCT_GRID = np.arange(101, dtype=float)
+
+
+# Fields of TaskCurves a stride needs, in the order `GaitModel._packed_curves` packs them.
+PACKED_FIELDS = (
+    "angle_deg", "angle_sd_deg", "moment_Nm_per_kg", "moment_sd_Nm_per_kg", "grf_vertical_bw",
+    "grf_vertical_sd_bw", "stride_time_s", "stride_time_sd_s", "stance_pct", "rear_share",
+)
+_SIZES = [PCT_GRID.size] * 6 + [1, 1, 1, PCT_GRID.size]
+PACKED_SLICES = {
+    f: (int(sum(_SIZES[:k])), int(sum(_SIZES[: k + 1]))) for k, f in enumerate(PACKED_FIELDS)
+}
 
 
 def _check_covers_cycle(path: Path, pct: np.ndarray) -> None:
@@ -111,15 +123,20 @@ def load_bovi(curves_csv: Path = CURVES_CSV, parameters_csv: Path = PARAMETERS_C
 
 @dataclass(frozen=True)
 class Stride:
-    """One stride's inputs over 0..100 % of its gait cycle (PCT_GRID) and its duration."""
+    """One stride's inputs over 0..100 % of its gait cycle (PCT_GRID) and its duration; from
+    `sample_strides`, every field has a leading axis over strides."""
 
-    duration_s: float
-    stance_pct: float
+    duration_s: float | np.ndarray
+    stance_pct: float | np.ndarray
     tau_ext_Nm: np.ndarray
     theta_ref_deg: np.ndarray
     force_vertical_N: np.ndarray
     force_rear_N: np.ndarray
     force_fore_N: np.ndarray
+
+    def row(self, k: int) -> Stride:
+        """Stride k of a batch."""
+        return Stride(*(np.asarray(getattr(self, f))[k] for f in self.__dataclass_fields__))
 
 
 class GaitModel:
@@ -163,14 +180,22 @@ class GaitModel:
         weight = float(np.clip((speed_m_s - speeds[k]) / (speeds[k + 1] - speeds[k]), 0.0, 1.0))
         return self.tasks[classes[k]].blend(self.tasks[classes[k + 1]], weight)
 
-    def split_forces(self, fz_N: np.ndarray, stance_pct: float) -> tuple[np.ndarray, np.ndarray]:
-        """Rearfoot and forefoot forces from the vertical force by the lever rule on the CoP."""
+    @functools.lru_cache(maxsize=4096)  # noqa: B019 - one model per batch, few speeds/episode
+    def _packed_curves(self, speed_m_s: float | None) -> np.ndarray:
+        """The curves at a speed plus the rearfoot share, packed in one row (PACKED_FIELDS)
+        so that a batch of strides stacks them in one call."""
+        c = self.curves_at(speed_m_s)
+        values = [getattr(c, f) for f in PACKED_FIELDS[:-1]] + [self.rear_share(c.stance_pct)]
+        return np.concatenate([np.atleast_1d(v) for v in values])
+
+    def rear_share(self, stance_pct: float) -> np.ndarray:
+        """The rearfoot's share of the vertical force over the cycle, by the lever rule on the
+        CoP between the two sensing modules (0..1)."""
         cop = self.cfg.cop
         stance_fraction = np.clip(PCT_GRID / stance_pct, 0.0, 1.0)
         x_cop = np.interp(stance_fraction, cop.stance_fraction, cop.cop_fraction)
         x_rear, x_fore = cop.rear_sensor_fraction, cop.fore_sensor_fraction
-        rear = np.clip(fz_N * (x_fore - x_cop) / (x_fore - x_rear), 0.0, fz_N)
-        return rear, fz_N - rear
+        return np.clip((x_fore - x_cop) / (x_fore - x_rear), 0.0, 1.0)
 
     def sample_stride(
         self,
@@ -181,22 +206,44 @@ class GaitModel:
     ) -> Stride:
         """One stride; variability scales the data's SD (0 gives the mean curves exactly)."""
         mass = self.cfg.body_mass_kg if body_mass_kg is None else body_mass_kg
-        speed = self.cfg.walking_speed_m_s if speed_m_s is None else speed_m_s
         spread = self.cfg.stride_variability if variability is None else variability
-        c = self.curves_at(speed)
-        z_time, z_moment, z_angle, z_force = rng.standard_normal(4) * spread
-        duration = max(c.stride_time_s + z_time * c.stride_time_sd_s, 0.3 * c.stride_time_s)
+        speed = np.nan if speed_m_s is None else speed_m_s
+        return self.sample_strides([rng], np.array([mass]), np.array([speed]), np.array([spread])).row(0)
+
+    def sample_strides(
+        self,
+        rngs: list[np.random.Generator],
+        body_mass_kg: np.ndarray,
+        speed_m_s: np.ndarray,
+        variability: np.ndarray,
+    ) -> Stride:
+        """One stride per generator, in one go (fields gain a leading axis). Speed NaN: the
+        configured speed, or the task's own. Generator i decides stride i alone."""
+        default_speed = self.cfg.walking_speed_m_s
+        packed = np.stack([
+            self._packed_curves(default_speed if np.isnan(v) else float(v)) for v in speed_m_s
+        ])
+        z = np.stack([rng.standard_normal(4) for rng in rngs]) * variability[:, None]
+        z_time, z_moment, z_angle, z_force = (z[:, k : k + 1] for k in range(4))
+
+        def field(name: str) -> np.ndarray:
+            start, stop = PACKED_SLICES[name]
+            return packed[:, start] if stop == start + 1 else packed[:, start:stop]
+
+        stride_time = field("stride_time_s")
+        duration = np.maximum(stride_time + z_time[:, 0] * field("stride_time_sd_s"), 0.3 * stride_time)
+        mass = body_mass_kg[:, None]
         if self.user_torque is not None:
             per_kg = self.cfg.torque_unit == "Nm_per_kg"
-            tau = self.user_torque * (mass if per_kg else 1.0)
+            tau = np.broadcast_to(self.user_torque * (mass if per_kg else 1.0), (len(rngs), PCT_GRID.size))
         else:
-            tau = (c.moment_Nm_per_kg + z_moment * c.moment_sd_Nm_per_kg) * mass
+            tau = (field("moment_Nm_per_kg") + z_moment * field("moment_sd_Nm_per_kg")) * mass
         if self.user_reference_deg is not None:
-            ref = self.user_reference_deg
+            ref = np.broadcast_to(self.user_reference_deg, tau.shape)
         else:
-            angle = c.angle_deg + z_angle * c.angle_sd_deg
-            ref = angle - angle[0]
-        fz = np.maximum(c.grf_vertical_bw + z_force * c.grf_vertical_sd_bw, 0.0)
+            angle = field("angle_deg") + z_angle * field("angle_sd_deg")
+            ref = angle - angle[:, :1]
+        fz = np.maximum(field("grf_vertical_bw") + z_force * field("grf_vertical_sd_bw"), 0.0)
         fz = fz * mass * GRAVITY_M_S2
-        rear, fore = self.split_forces(fz, c.stance_pct)
-        return Stride(duration, c.stance_pct, tau, ref, fz, rear, fore)
+        rear = fz * field("rear_share")
+        return Stride(duration, field("stance_pct"), tau, ref, fz, rear, fz - rear)

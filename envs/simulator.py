@@ -17,27 +17,72 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from envs.config import DynamicsConfig
+from envs.config import DynamicsConfig, RandomisationConfig
 from envs.damper import Damper
 from envs.dynamics import P_DT, integrate_interval, pack_ankle_params
-from envs.gait import PCT_GRID, GaitModel, Stride
+from envs.force_sensing import ForceSensing, GaussianForceSensing
+from envs.gait import GaitModel
 from envs.servo import servo_advance
 
 # Columns of AnkleBatch.state.
 S_THETA, S_OMEGA, S_SERVO, S_DAMPER_DEG, S_DAMPING, S_CONTACT, S_ENERGY, S_HITS, S_TRAVEL = range(9)
 N_STATE = 9
 # Damper/servo constants handed to the kernel.
+# Second seed word of each ankle's sensor-noise generator (independent of its gait draws).
+SENSOR_STREAM = 1
 D_FIT_A, D_FIT_K, D_FIT_C, D_SERVO_MIN, D_SERVO_MAX, D_GEAR = range(6)
 
 
 @njit(cache=True)
-def _step_kernel(
+def advance_ankle(
+    i: int,
+    command_deg: float,
     state: np.ndarray,
     delay_line: np.ndarray,
     latency_steps: np.ndarray,
     max_servo_step_deg: np.ndarray,
     damping_scale: np.ndarray,
+    step_index: np.ndarray,
+    tau_ext_sub: np.ndarray,
+    n_sub: int,
+    p_ankle: np.ndarray,
+    p_damper: np.ndarray,
+) -> None:
+    """Ankle i through one control period: servo (latency, slew), damping, dynamics."""
+    servo_old = state[i, S_SERVO]
+    servo = servo_advance(
+        delay_line[i], latency_steps[i], command_deg, servo_old,
+        max_servo_step_deg[i], p_damper[D_SERVO_MIN], p_damper[D_SERVO_MAX],
+    )
+    damper_deg = (servo - p_damper[D_SERVO_MIN]) * p_damper[D_GEAR]
+    damping = damping_scale[i] * (
+        p_damper[D_FIT_A] * math.exp(p_damper[D_FIT_K] * damper_deg) + p_damper[D_FIT_C]
+    )
+    theta, omega, dissipated, touched = integrate_interval(
+        state[i, S_THETA], state[i, S_OMEGA], tau_ext_sub[i], step_index[i] * n_sub,
+        n_sub, damping, p_ankle,
+    )
+    if touched and state[i, S_CONTACT] == 0.0:
+        state[i, S_HITS] += 1.0
+    state[i, S_THETA] = theta
+    state[i, S_OMEGA] = omega
+    state[i, S_SERVO] = servo
+    state[i, S_DAMPER_DEG] = damper_deg
+    state[i, S_DAMPING] = damping
+    state[i, S_CONTACT] = 1.0 if touched else 0.0
+    state[i, S_ENERGY] += dissipated
+    state[i, S_TRAVEL] += abs(servo - servo_old)
+    step_index[i] += 1
+
+
+@njit(cache=True)
+def _step_kernel(
     command_deg: np.ndarray,
+    state: np.ndarray,
+    delay_line: np.ndarray,
+    latency_steps: np.ndarray,
+    max_servo_step_deg: np.ndarray,
+    damping_scale: np.ndarray,
     step_index: np.ndarray,
     tau_ext_sub: np.ndarray,
     n_sub: int,
@@ -45,30 +90,41 @@ def _step_kernel(
     p_damper: np.ndarray,
 ) -> None:
     for i in range(state.shape[0]):
-        servo_old = state[i, S_SERVO]
-        servo = servo_advance(
-            delay_line[i], latency_steps[i], command_deg[i], servo_old,
-            max_servo_step_deg[i], p_damper[D_SERVO_MIN], p_damper[D_SERVO_MAX],
+        advance_ankle(
+            i, command_deg[i], state, delay_line, latency_steps, max_servo_step_deg,
+            damping_scale, step_index, tau_ext_sub, n_sub, p_ankle, p_damper,
         )
-        damper_deg = (servo - p_damper[D_SERVO_MIN]) * p_damper[D_GEAR]
-        damping = damping_scale[i] * (
-            p_damper[D_FIT_A] * math.exp(p_damper[D_FIT_K] * damper_deg) + p_damper[D_FIT_C]
-        )
-        theta, omega, dissipated, touched = integrate_interval(
-            state[i, S_THETA], state[i, S_OMEGA], tau_ext_sub[i], step_index[i] * n_sub,
-            n_sub, damping, p_ankle,
-        )
-        if touched and state[i, S_CONTACT] == 0.0:
-            state[i, S_HITS] += 1.0
-        state[i, S_THETA] = theta
-        state[i, S_OMEGA] = omega
-        state[i, S_SERVO] = servo
-        state[i, S_DAMPER_DEG] = damper_deg
-        state[i, S_DAMPING] = damping
-        state[i, S_CONTACT] = 1.0 if touched else 0.0
-        state[i, S_ENERGY] += dissipated
-        state[i, S_TRAVEL] += abs(servo - servo_old)
-        step_index[i] += 1
+
+
+@njit(cache=True)
+def _interp_pct(curve: np.ndarray, pct: float) -> float:
+    """Linear interpolation of a curve given at 0, 1, ..., 100 % (PCT_GRID)."""
+    k = min(int(pct), 99)
+    return curve[k] + (pct - k) * (curve[k + 1] - curve[k])
+
+
+@njit(cache=True)
+def _tabulate_kernel(
+    ids: np.ndarray, n_steps: np.ndarray, duration_s: np.ndarray, control_dt_s: float, n_sub: int,
+    curves: np.ndarray, gait_pct: np.ndarray, theta_ref_deg: np.ndarray,
+    force_rear_N: np.ndarray, force_fore_N: np.ndarray, tau_ext_Nm: np.ndarray,
+    tau_ext_sub_Nm: np.ndarray,
+) -> None:
+    """Rows `ids` of the stride tables: curves[r] (reference, rear, fore, torque over
+    PCT_GRID) at control times 0..n_steps[r], and the torque at the integrator's mid-steps."""
+    sub_dt_s = control_dt_s / n_sub
+    for r in range(ids.shape[0]):
+        i, c, d = ids[r], curves[r], duration_s[r]
+        for k in range(n_steps[r] + 1):
+            pct = min(100.0 * k * control_dt_s / d, 100.0)
+            gait_pct[i, k] = pct
+            theta_ref_deg[i, k] = _interp_pct(c[0], pct)
+            force_rear_N[i, k] = _interp_pct(c[1], pct)
+            force_fore_N[i, k] = _interp_pct(c[2], pct)
+            tau_ext_Nm[i, k] = _interp_pct(c[3], pct)
+        for j in range(n_steps[r] * n_sub):
+            pct = min(100.0 * (j + 0.5) * sub_dt_s / d, 100.0)
+            tau_ext_sub_Nm[i, j] = _interp_pct(c[3], pct)
 
 
 @dataclass
@@ -81,6 +137,9 @@ class SubjectParameters:
     servo_slew_deg_per_s: np.ndarray
     servo_latency_s: np.ndarray
     damping_scale: np.ndarray  # multiplies b(phi): the damper fit's error
+    force_noise_N: np.ndarray  # sensed-force error (Gaussian sensing)
+    force_offset_N: np.ndarray
+    force_drift_N_per_s: np.ndarray
 
     @classmethod
     def nominal(cls, cfg: DynamicsConfig, n: int) -> SubjectParameters:
@@ -92,14 +151,55 @@ class SubjectParameters:
             servo_slew_deg_per_s=np.full(n, cfg.servo.slew_deg_per_s),
             servo_latency_s=np.full(n, cfg.servo.latency_s),
             damping_scale=np.ones(n),
+            force_noise_N=np.full(n, RandomisationConfig().force_noise_N[0]),
+            force_offset_N=np.zeros(n),
+            force_drift_N_per_s=np.zeros(n),
         )
+
+    @classmethod
+    def draw(
+        cls, cfg: DynamicsConfig, randomisation: RandomisationConfig, rng: np.random.Generator
+    ) -> SubjectParameters:
+        """One subject drawn from the randomisation ranges (fields in declaration order, so a
+        seed gives the same subject whatever the batch)."""
+        r = randomisation
+
+        def draw(span: tuple[float, float] | None, default: float) -> np.ndarray:
+            if span is None:
+                return np.array([default])
+            lo, hi = span
+            return np.array([lo if lo == hi else rng.uniform(lo, hi)])
+
+        speed = cfg.gait.walking_speed_m_s
+        return cls(
+            body_mass_kg=draw(r.body_mass_kg, cfg.gait.body_mass_kg),
+            walking_speed_m_s=draw(r.walking_speed_m_s, np.nan if speed is None else speed),
+            stride_variability=draw(r.stride_variability, cfg.gait.stride_variability),
+            servo_slew_deg_per_s=draw(r.servo_slew_deg_per_s, cfg.servo.slew_deg_per_s),
+            servo_latency_s=draw(r.servo_latency_s, cfg.servo.latency_s),
+            damping_scale=draw(r.damping_scale, 1.0),
+            force_noise_N=draw(r.force_noise_N, 0.0),
+            force_offset_N=draw(r.force_offset_N, 0.0),
+            force_drift_N_per_s=draw(r.force_drift_N_per_s, 0.0),
+        )
+
+    @staticmethod
+    def stack(subjects: list[SubjectParameters]) -> SubjectParameters:
+        return SubjectParameters(**{
+            f: np.concatenate([getattr(s, f) for s in subjects])
+            for f in SubjectParameters.__dataclass_fields__
+        })
 
 
 class AnkleBatch:
     """n ankles stepped together at the control rate (see module docstring)."""
 
-    def __init__(self, cfg: DynamicsConfig, n_envs: int, gait: GaitModel | None = None) -> None:
+    def __init__(
+        self, cfg: DynamicsConfig, n_envs: int, gait: GaitModel | None = None,
+        force_sensing: ForceSensing | None = None,
+    ) -> None:
         self.cfg = cfg
+        self.force_sensing = force_sensing or GaussianForceSensing()
         self.n_envs = n_envs
         self.gait = gait or GaitModel(cfg.gait)
         self.damper = Damper(cfg.damper, cfg.servo)
@@ -118,6 +218,7 @@ class AnkleBatch:
         self.time_s = np.zeros(n_envs)
         self.last_command_deg = np.zeros(n_envs)
         self.rngs = [np.random.default_rng(i) for i in range(n_envs)]
+        self.sensor_rngs = [np.random.default_rng([i, SENSOR_STREAM]) for i in range(n_envs)]
         self.subjects = SubjectParameters.nominal(cfg, n_envs)
         self._capacity = 0
         self._allocate_tables(int(math.ceil(2.0 / self.control_dt_s)))
@@ -140,7 +241,8 @@ class AnkleBatch:
                 new[:, : prev.shape[1]] = prev
             setattr(self, name, new)
 
-        for name in ("gait_pct", "theta_ref_deg", "force_rear_N", "force_fore_N", "tau_ext_Nm"):
+        for name in ("gait_pct", "theta_ref_deg", "force_rear_N", "force_fore_N", "tau_ext_Nm",
+                     "sensed_rear_N", "sensed_fore_N"):
             grow(name, (n, capacity + 1))
         grow("tau_ext_sub_Nm", (n, (capacity + 1) * self.n_sub))
 
@@ -170,8 +272,9 @@ class AnkleBatch:
         theta0 = math.radians(stops.plantarflexion_deg) if stops.enabled else 0.0
         servo0 = self.cfg.servo.min_deg
         for k, i in enumerate(ids):
-            if seeds is not None:
+            if seeds is not None and seeds[k] is not None:
                 self.rngs[i] = np.random.default_rng(seeds[k])
+                self.sensor_rngs[i] = np.random.default_rng([seeds[k], SENSOR_STREAM])
             self.state[i] = 0.0
             self.state[i, S_THETA] = theta0
             self.state[i, S_SERVO] = servo0
@@ -182,39 +285,39 @@ class AnkleBatch:
             self.last_command_deg[i] = servo0
             self.time_s[i] = 0.0
             self.stride_count[i] = 0
-            self._begin_stride(i)
+        self._begin_strides(ids)
 
-    def _begin_stride(self, i: int) -> None:
+    def _begin_strides(self, ids: np.ndarray) -> None:
+        """Draw the next stride of each chosen ankle and tabulate its inputs and sensed forces
+        (in one go: at the scale of thousands of ankles this is a visible share of a step)."""
         s = self.subjects
-        speed = float(s.walking_speed_m_s[i])
-        stride = self.gait.sample_stride(
-            self.rngs[i],
-            body_mass_kg=float(s.body_mass_kg[i]),
-            speed_m_s=None if math.isnan(speed) else speed,
-            variability=float(s.stride_variability[i]),
+        stride = self.gait.sample_strides(
+            [self.rngs[i] for i in ids], s.body_mass_kg[ids], s.walking_speed_m_s[ids],
+            s.stride_variability[ids],
         )
-        self._tabulate(i, stride)
-
-    def _tabulate(self, i: int, stride: Stride) -> None:
-        """Sample the stride's curves at control times and at integrator mid-steps."""
-        n_steps = max(2, round(stride.duration_s / self.control_dt_s))
-        if n_steps > self._capacity:
-            self._allocate_tables(n_steps + 16)
-        pct = 100.0 * np.arange(n_steps + 1) * self.control_dt_s / stride.duration_s
-        pct = np.minimum(pct, 100.0)
-        self.gait_pct[i, : n_steps + 1] = pct
-        self.theta_ref_deg[i, : n_steps + 1] = np.interp(pct, PCT_GRID, stride.theta_ref_deg)
-        self.force_rear_N[i, : n_steps + 1] = np.interp(pct, PCT_GRID, stride.force_rear_N)
-        self.force_fore_N[i, : n_steps + 1] = np.interp(pct, PCT_GRID, stride.force_fore_N)
-        self.tau_ext_Nm[i, : n_steps + 1] = np.interp(pct, PCT_GRID, stride.tau_ext_Nm)
-        t_mid = (np.arange(n_steps * self.n_sub) + 0.5) * self.integrator_dt_s
-        pct_mid = np.minimum(100.0 * t_mid / stride.duration_s, 100.0)
-        self.tau_ext_sub_Nm[i, : n_steps * self.n_sub] = np.interp(
-            pct_mid, PCT_GRID, stride.tau_ext_Nm
+        n_steps = np.maximum(2, np.rint(stride.duration_s / self.control_dt_s)).astype(np.int64)
+        if n_steps.max() > self._capacity:
+            self._allocate_tables(int(n_steps.max()) + 16)
+        curves = np.stack(
+            [stride.theta_ref_deg, stride.force_rear_N, stride.force_fore_N, stride.tau_ext_Nm], axis=1
         )
-        self.steps_in_stride[i] = n_steps
-        self.current_stance_pct[i] = stride.stance_pct
-        self.step_index[i] = 0
+        _tabulate_kernel(
+            np.asarray(ids, dtype=np.int64), n_steps, stride.duration_s, self.control_dt_s,
+            self.n_sub, curves, self.gait_pct, self.theta_ref_deg, self.force_rear_N,
+            self.force_fore_N, self.tau_ext_Nm, self.tau_ext_sub_Nm,
+        )
+        for k, i in enumerate(ids):
+            n = n_steps[k] + 1
+            sensed = self.force_sensing.sense(
+                np.column_stack([self.force_rear_N[i, :n], self.force_fore_N[i, :n]]),
+                float(self.time_s[i]), self.control_dt_s, self.sensor_rngs[i],
+                float(s.force_noise_N[i]), float(s.force_offset_N[i]), float(s.force_drift_N_per_s[i]),
+            )
+            self.sensed_rear_N[i, :n] = sensed[:, 0]
+            self.sensed_fore_N[i, :n] = sensed[:, 1]
+        self.steps_in_stride[ids] = n_steps
+        self.current_stance_pct[ids] = stride.stance_pct
+        self.step_index[ids] = 0
 
     def current(self, table: np.ndarray) -> np.ndarray:
         """This control step's entry of a per-stride table, for every ankle."""
@@ -228,15 +331,27 @@ class AnkleBatch:
         """
         command = np.ascontiguousarray(command_deg, dtype=np.float64)
         self.last_command_deg[:] = command
-        _step_kernel(
+        _step_kernel(command, *self.kernel_arrays())
+        return self.finish_step()
+
+    def kernel_arrays(self) -> tuple:
+        """The arguments `advance_ankle` takes after the command, in order."""
+        return (
             self.state, self.delay_line, self.latency_steps, self.max_servo_step_deg,
-            self.subjects.damping_scale, command, self.step_index, self.tau_ext_sub_Nm,
-            self.n_sub, self.p_ankle, self.p_damper,
+            self.subjects.damping_scale, self.step_index, self.tau_ext_sub_Nm, self.n_sub,
+            self.p_ankle, self.p_damper,
         )
+
+    def finish_step(self) -> np.ndarray:
+        """Clock and stride bookkeeping after the kernel ran: ankles whose stride ended
+        start their next one. Returns the boolean array of those ankles."""
         self.time_s += self.control_dt_s
         done = self.step_index >= self.steps_in_stride
         if done.any():
-            for i in np.flatnonzero(done):
-                self.stride_count[i] += 1
-                self._begin_stride(int(i))
+            self.next_strides(np.flatnonzero(done))
         return done
+
+    def next_strides(self, ids: np.ndarray) -> None:
+        """The chosen ankles finished their stride: count it and draw the next one."""
+        self.stride_count[ids] += 1
+        self._begin_strides(ids)

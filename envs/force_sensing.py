@@ -1,0 +1,123 @@
+"""How the simulated prototype senses its plantar forces, stride by stride.
+
+The gait input prescribes each stride's true rearfoot and forefoot forces before the stride
+starts (they do not depend on the damper), so the sensed forces of a whole stride are made at
+once when the stride is drawn, in numpy, and the environment only reads a table per step:
+
+- `GaussianForceSensing`: true force + the subject's offset + drift x time + white noise;
+- `MagnetometerForceSensing`: the full stack of the prototype: the magnetometer simulator
+  turns the two modules' forces into 30 raw channels, and the force MLPs turn them back into
+  forces. Each stride is one sensor session (its own offset, temperature path and drift).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from envs.config import DynamicsConfig, ObservationConfig
+from sensing.config import FootSensingConfig, ForceModelRecipe, StanceConfig
+from sensing.datasets import Dataset, instron_force_profile, synthesize
+from sensing.force_model import save_model, train_force_model
+from sensing.pipeline import SensingPipeline
+
+DEFAULT_CACHE_DIR = Path.home() / ".cache" / "semi-active-ankle" / "force-models"
+
+
+class ForceSensing(Protocol):
+    def sense(
+        self, true_N: np.ndarray, t0_s: float, dt_s: float, rng: np.random.Generator,
+        noise_N: float, offset_N: float, drift_N_per_s: float,
+    ) -> np.ndarray:
+        """Sensed (steps, 2) [rear, fore] forces for true forces (steps, 2) starting at t0_s."""
+        ...
+
+
+class GaussianForceSensing:
+    """Additive sensor error with the subject's noise SD, offset and drift (see module doc)."""
+
+    def sense(
+        self, true_N: np.ndarray, t0_s: float, dt_s: float, rng: np.random.Generator,
+        noise_N: float, offset_N: float, drift_N_per_s: float,
+    ) -> np.ndarray:
+        sensed = rng.standard_normal(true_N.shape)
+        sensed *= noise_N
+        sensed += true_N
+        if offset_N or drift_N_per_s:
+            sensed += (offset_N + drift_N_per_s * (t0_s + dt_s * np.arange(true_N.shape[0])))[:, None]
+        return sensed
+
+
+class MagnetometerForceSensing:
+    """Forces through the magnetometer simulator and the force MLPs (see module doc).
+
+    The subject's Gaussian terms are not added: the sensor's own imperfections (noise, drift,
+    offsets, hysteresis, cross-talk, quantisation) are in the simulator's configuration.
+    """
+
+    def __init__(self, foot: FootSensingConfig, pipeline: SensingPipeline, rate_hz: float) -> None:
+        self.foot = foot
+        self.pipeline = pipeline
+        self.rate_hz = rate_hz
+
+    def sense(
+        self, true_N: np.ndarray, t0_s: float, dt_s: float, rng: np.random.Generator,
+        noise_N: float, offset_N: float, drift_N_per_s: float,
+    ) -> np.ndarray:
+        channels = synthesize(true_N, self.foot, self.rate_hz, int(rng.integers(2**31)))
+        return self.pipeline.forces(channels)
+
+
+def default_force_models(
+    dynamics: DynamicsConfig, foot: FootSensingConfig, recipe: ForceModelRecipe,
+    cache_dir: Path = DEFAULT_CACHE_DIR, rate_hz: float = 100.0,
+) -> Path:
+    """Directory with rear/ and fore/ models trained on simulated bench and gait loading for
+    this foot, made once and cached under a hash of everything that shaped it."""
+    key = json.dumps([dynamics.gait.model_dump(mode="json"), foot.model_dump(mode="json"),
+                      recipe.model_dump(mode="json"), rate_hz], sort_keys=True)
+    out = Path(cache_dir) / hashlib.sha256(key.encode()).hexdigest()[:16]
+    if (out / "fore" / "weights.npz").is_file():
+        return out
+    from envs.gait import PCT_GRID, GaitModel
+
+    gait = GaitModel(dynamics.gait)
+    rng = np.random.default_rng(recipe.seed)
+    parts = []
+    for mass in np.linspace(50.0, 110.0, 7):  # the randomised scenarios' range of body mass
+        for _ in range(3):
+            s = gait.sample_stride(rng, body_mass_kg=float(mass), variability=1.0)
+            pct = np.linspace(0.0, 100.0, int(s.duration_s * rate_hz))
+            parts.append(np.column_stack([np.interp(pct, PCT_GRID, s.force_rear_N),
+                                          np.interp(pct, PCT_GRID, s.force_fore_N)]))
+    bench = instron_force_profile(max_N=float(np.concatenate(parts).max()) + 50.0, rate_hz=rate_hz)
+    parts.append(np.column_stack([bench, bench[::-1]]))
+    forces = np.concatenate(parts)
+    channels = synthesize(forces, foot, rate_hz, recipe.seed)
+    t = np.arange(len(forces)) / rate_hz
+    for k, module in enumerate(("rear", "fore")):
+        print(f"training the {module}foot force model for the magnetometer environment "
+              f"(once; cached in {out})", flush=True)
+        ds = Dataset(t, forces[:, k], channels[:, 15 * k : 15 * (k + 1)])
+        model, _, _ = train_force_model(ds, recipe)
+        save_model(model, out / module)
+    return out
+
+
+def make_force_sensing(
+    obs: ObservationConfig, dynamics: DynamicsConfig, foot: FootSensingConfig | None = None,
+    recipe: ForceModelRecipe | None = None,
+) -> ForceSensing:
+    """The configured sensing of plantar forces."""
+    if obs.force_sensing == "gaussian":
+        return GaussianForceSensing()
+    foot = foot or FootSensingConfig()
+    model_dir = obs.force_model_dir or default_force_models(
+        dynamics, foot, recipe or ForceModelRecipe()
+    )
+    pipeline = SensingPipeline.load(Path(model_dir) / "rear", Path(model_dir) / "fore", StanceConfig())
+    return MagnetometerForceSensing(foot, pipeline, dynamics.integrator.control_rate_hz)
