@@ -98,3 +98,52 @@ def bench_sensing(repeats: int = 2000) -> str:
         f"torch {len(big) / batch_torch * 1e6:12,.0f} frames/s",
         f"agreement: max |numpy - torch| = {np.max(np.abs(model(x) - torch_eval(x)[:, 0])):.2e}",
     ])
+
+
+def _env_rate(env, steps: int) -> float:  # noqa: ANN001 - gymnasium Env
+    """Steps per second of a single environment under random actions (resets included)."""
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, 1)).astype(np.float32)
+    env.reset(seed=0)
+    t0 = time.perf_counter()
+    for a in actions:
+        _, _, terminated, truncated, _ = env.step(a)
+        if terminated or truncated:
+            env.reset()
+    return steps / (time.perf_counter() - t0)
+
+
+def _vector_rate(venv, steps: int) -> float:  # noqa: ANN001 - AnkleVectorEnv
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, venv.num_envs, 1)).astype(np.float32)
+    venv.reset(seed=0)
+    t0 = time.perf_counter()
+    for a in actions:
+        venv.step(a)
+    return steps * venv.num_envs / (time.perf_counter() - t0)
+
+
+def bench_env(repeats: int = 3, single_steps: int = 20_000, batch_steps: int = 300) -> str:
+    """Steps per second of Pendulum-v1, our single environment (both through gymnasium.make)
+    and the batched environment at 256 and 1024, interleaved in one run; best of `repeats`."""
+    import gymnasium as gym
+
+    import envs  # noqa: F401 - registers the environments
+    from envs.vector_env import AnkleVectorEnv
+
+    subjects = {
+        "Pendulum-v1 (gymnasium.make)": (gym.make("Pendulum-v1"), _env_rate, single_steps),
+        "SemiActiveAnkle-v0 (gymnasium.make)": (gym.make("SemiActiveAnkle-v0"), _env_rate, single_steps),
+        "AnkleVectorEnv, 256 envs": (AnkleVectorEnv(256), _vector_rate, batch_steps),
+        "AnkleVectorEnv, 1024 envs": (AnkleVectorEnv(1024), _vector_rate, batch_steps),
+    }
+    for env, rate, _ in subjects.values():
+        rate(env, 200 if rate is _env_rate else 5)  # compile and warm up outside the timing
+    best = {name: 0.0 for name in subjects}
+    for _ in range(repeats):
+        for name, (env, rate, steps) in subjects.items():
+            best[name] = max(best[name], rate(env, steps))
+    pendulum = best["Pendulum-v1 (gymnasium.make)"]
+    lines = [f"{'environment':40s} {'steps/s':>12s} {'vs Pendulum-v1':>15s}"]
+    for name, value in best.items():
+        lines.append(f"{name:40s} {value:12,.0f} {value / pendulum:14.1f}x")
+    lines.append(f"targets: single >= 1x, batched >= 20x (best of {repeats} interleaved runs)")
+    return "\n".join(lines)

@@ -35,6 +35,20 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    from agents.compare import compare, write_outputs
+
+    cfg = _config(args)
+    specs = [s.strip() for s in args.controllers.split(",") if s.strip()]
+    scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
+    rows, examples = compare(cfg, specs, scenarios, jobs=args.jobs)
+    summary = write_outputs(rows, examples, specs, scenarios, args.out, args.tensorboard)
+    print(summary)
+    print(f"wrote {args.out}/results.csv ({len(rows)} rows), summary.md, rmse.png, "
+          f"trajectories_*.png" + (f"; TensorBoard logs in {args.tensorboard}" if args.tensorboard else ""))
+    return 0
+
+
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from agents.calibrate import calibrate_schedule
     from agents.config import dump_config
@@ -100,6 +114,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         print(bench.bench_dynamics(cfg))
     elif args.target == "sensing":
         print(bench.bench_sensing())
+    elif args.target == "env":
+        print(bench.bench_env())
     return 0
 
 
@@ -112,10 +128,23 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("simulate", help="run a controller over N strides; write CSV, JSON, PNG")
     _add_config_args(p)
-    p.add_argument("--controller", default="feedforward", help="feedforward | fixed:DEG")
+    p.add_argument("--controller", default="feedforward",
+                   help="feedforward[:sensed] | rule-based | fixed:DEG | oracle | policy:BUNDLE_DIR")
     p.add_argument("--strides", type=int, default=1, help="strides to run (default 1)")
     p.add_argument("--out", type=Path, default=Path("runs/simulate"), help="output directory")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("compare", help="run controllers on scenario sets; CSV, summary, plots")
+    _add_config_args(p)
+    p.add_argument("--controllers", default="feedforward,feedforward:sensed,rule-based,fixed:135,oracle",
+                   help="comma-separated: feedforward[:sensed], rule-based, fixed:DEG, oracle, "
+                   "policy:BUNDLE_DIR (default: %(default)s)")
+    p.add_argument("--scenarios", default="nominal", help="comma-separated scenario sets in "
+                   "configs/scenarios/ or YAML paths (default: %(default)s)")
+    p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--out", type=Path, default=Path("runs/compare"), help="output directory")
+    p.add_argument("--tensorboard", type=Path, default=None, help="also log to this TensorBoard dir")
+    p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("calibrate", help="fit the feedforward schedule to the reference (scipy)")
     _add_config_args(p)
@@ -146,7 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
     cli_sensing.add_parser(sub, _add_config_args)
 
     p = sub.add_parser("bench", help="speed benchmarks")
-    p.add_argument("target", choices=["dynamics", "sensing"], help="what to measure")
+    p.add_argument("target", choices=["dynamics", "sensing", "env"], help="what to measure")
     _add_config_args(p)
     p.set_defaults(func=cmd_bench)
     return parser

@@ -9,13 +9,16 @@ allowed; the command line turns it into exit code 2.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 from pydantic import BaseModel, Field, ValidationError, field_validator
 
-from envs.config import DynamicsConfig, StrictModel
+from envs.config import DynamicsConfig, EnvConfig, StrictModel
 from sensing.config import FootSensingConfig, ForceModelRecipe, StanceConfig
+from sensing.stance import Stance
+
+STANCE_LABELS = tuple(s.label for s in Stance)
 
 
 class ConfigError(ValueError):
@@ -48,8 +51,56 @@ class FeedforwardConfig(StrictModel):
         return points
 
 
+class PhaseEstimateConfig(StrictModel):
+    """Gait phase from the sensed forces, as the prototype must: a heel strike is the total
+    force rising past `heel_strike_N`; the stride time is the mean of the last strides."""
+
+    heel_strike_N: float = Field(50.0, gt=0.0)
+    initial_stride_time_s: float = Field(1.1, gt=0.2, le=5.0)  # before two strikes are seen
+    strides_averaged: int = Field(3, ge=1)
+    min_stride_time_s: float = Field(0.4, gt=0.0)  # shorter intervals are bounces, ignored
+
+
+class RuleBasedConfig(StrictModel):
+    """Damper setting (valve deg, 0..270) for each label of the stance classifier."""
+
+    damper_deg: dict[Literal[STANCE_LABELS], float] = {  # type: ignore[valid-type]
+        "no-contact": 67.9,  # swing: low, ready for the next heel strike
+        "heel-strike": 67.9,  # low at heel contact, as the schedule's first point
+        "foot-flat": 195.1,  # raised for dorsiflexion control
+        "dorsiflexion": 270.0,  # high for mid-stance stabilisation
+        "toe-off": 114.6,  # reduced for unloading and reset
+    }
+
+    @field_validator("damper_deg")
+    @classmethod
+    def _complete(cls, mapping: dict[str, float]) -> dict[str, float]:
+        missing = [label for label in STANCE_LABELS if label not in mapping]
+        if missing:
+            raise ValueError(f"missing labels {missing}; every one of {list(STANCE_LABELS)} needs a setting")
+        bad = {k: v for k, v in mapping.items() if not 0.0 <= v <= 270.0}
+        if bad:
+            raise ValueError(f"settings {bad} outside the valve's 0..270 deg")
+        return mapping
+
+
+class OracleConfig(StrictModel):
+    """The oracle's optimiser: knots of the servo command over each stride, differential
+    evolution with restarts (their agreement is reported)."""
+
+    knot_spacing_pct: float = Field(5.0, gt=0.5, le=50.0)
+    last_knot_pct: float = Field(70.0, gt=0.0, le=100.0)  # the command holds after it
+    population_per_knot: int = Field(6, ge=2)
+    generations: int = Field(150, ge=1)
+    restarts: int = Field(2, ge=1)
+    polish: bool = True  # refine the best candidate with L-BFGS-B
+
+
 class ControllersConfig(StrictModel):
     feedforward: FeedforwardConfig = FeedforwardConfig()
+    phase_estimate: PhaseEstimateConfig = PhaseEstimateConfig()
+    rule_based: RuleBasedConfig = RuleBasedConfig()
+    oracle: OracleConfig = OracleConfig()
 
 
 class SensingSection(StrictModel):
@@ -67,6 +118,7 @@ class ProjectConfig(DynamicsConfig):
     seed: int = Field(0, ge=0)
     controllers: ControllersConfig = ControllersConfig()
     sensing: SensingSection = SensingSection()
+    env: EnvConfig = EnvConfig()
 
     def dynamics(self) -> DynamicsConfig:
         return DynamicsConfig(**{k: getattr(self, k) for k in DynamicsConfig.model_fields})

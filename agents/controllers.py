@@ -2,19 +2,30 @@
 
 Every controller works on a batch of n ankles at once (n = 1 on the prototype) and returns the
 servo command in degrees, one per ankle. What a controller may read is `ControllerInput`:
-quantities the prototype can measure, plus `gait_pct`, the simulator's true gait clock, which is
-NaN on hardware (only the paper's feedforward set-up reads it).
+quantities the prototype can measure (sensed forces, ankle angle and velocity, its last
+command, the time), plus `gait_pct`, the simulator's true gait clock, which is NaN on hardware
+and read only by the paper's feedforward set-up. Controllers that plan with knowledge of the
+future (the oracle) get the simulator in `plan` before the run.
+
+Names on the command line: CONTROLLER_NAMES; `make_controller` builds one from its name.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from agents.config import FeedforwardConfig
+from agents.config import FeedforwardConfig, PhaseEstimateConfig, ProjectConfig, RuleBasedConfig
+from agents.phase import PhaseEstimator
 from envs.damper import Damper
+from sensing.config import StanceConfig
+from sensing.stance import Stance, StanceTracker
+
+if TYPE_CHECKING:
+    from envs.simulator import AnkleBatch
 
 
 @dataclass
@@ -22,9 +33,9 @@ class ControllerInput:
     """What the controller sees at one control step, one entry per ankle."""
 
     time_s: np.ndarray
-    gait_pct: np.ndarray
-    force_rear_N: np.ndarray
-    force_fore_N: np.ndarray
+    gait_pct: np.ndarray  # the simulator's gait clock; NaN on hardware
+    force_rear_N: np.ndarray  # sensed
+    force_fore_N: np.ndarray  # sensed
     theta_deg: np.ndarray
     theta_dot_deg_s: np.ndarray
     last_command_deg: np.ndarray
@@ -37,6 +48,9 @@ class Controller(ABC):
 
     def reset(self, n_envs: int) -> None:  # noqa: B027 - stateless controllers need nothing
         """Forget any state; called before each run with the number of ankles."""
+
+    def plan(self, batch: AnkleBatch, n_strides: int) -> None:  # noqa: B027 - most do not plan
+        """Look at the freshly reset simulator before the run (only the oracle does)."""
 
     @abstractmethod
     def act(self, reading: ControllerInput) -> np.ndarray: ...
@@ -60,37 +74,86 @@ class FixedController(Controller):
 class FeedforwardController(Controller):
     """The paper's schedule: each point sets the damper from its gait % until the next one.
 
-    Phase source here is the simulator's true gait clock (the paper's set-up).
+    Phase source `clock`: the simulator's true gait clock (the paper's set-up); `sensed`: the
+    phase estimated from the sensed forces (what the prototype can do).
     """
 
-    name = "feedforward"
-
-    def __init__(self, damper: Damper, schedule: FeedforwardConfig) -> None:
+    def __init__(
+        self, damper: Damper, schedule: FeedforwardConfig, phase_source: str = "clock",
+        phase: PhaseEstimateConfig | None = None,
+    ) -> None:
         self.pct = np.array([p.gait_pct for p in schedule.points])
         self.servo_deg = damper.servo_deg_for_damper([p.damper_deg for p in schedule.points])
+        self.phase_source = phase_source
+        self.name = "feedforward" if phase_source == "clock" else "feedforward:sensed"
+        self.estimator = PhaseEstimator(phase or PhaseEstimateConfig()) if phase_source == "sensed" else None
 
     def servo_for_phase(self, gait_pct: np.ndarray) -> np.ndarray:
         """Servo angle the schedule asks for at each gait % (before the first point, the last
-        point's setting still holds: the schedule wraps around the cycle)."""
-        k = np.searchsorted(self.pct, gait_pct, side="right") - 1
+        point's setting still holds: the schedule wraps around the cycle; so does NaN)."""
+        k = np.searchsorted(self.pct, np.nan_to_num(gait_pct, nan=100.0), side="right") - 1
         return self.servo_deg[k]  # k = -1 picks the last point
 
+    def reset(self, n_envs: int) -> None:
+        if self.estimator is not None:
+            self.estimator.reset(n_envs)
+
     def act(self, reading: ControllerInput) -> np.ndarray:
-        return self.servo_for_phase(reading.gait_pct)
+        if self.estimator is None:
+            return self.servo_for_phase(reading.gait_pct)
+        phase = self.estimator.update(reading.time_s, reading.force_rear_N, reading.force_fore_N)
+        return self.servo_for_phase(phase)
 
 
-CONTROLLER_NAMES = ("feedforward", "fixed:DEG")
+class RuleBasedController(Controller):
+    """The stance classifier's label (debounced) mapped to a damper setting (map in config)."""
+
+    name = "rule-based"
+
+    def __init__(self, damper: Damper, rules: RuleBasedConfig, stance: StanceConfig) -> None:
+        self.stance = stance
+        self.servo_by_code = np.array([
+            damper.servo_deg_for_damper(rules.damper_deg[s.label]) for s in Stance
+        ], dtype=float)
+        self.reset(1)
+
+    def reset(self, n_envs: int) -> None:
+        self.trackers = [StanceTracker(self.stance) for _ in range(n_envs)]
+
+    def act(self, reading: ControllerInput) -> np.ndarray:
+        codes = [
+            t.update(float(f), float(r))
+            for t, f, r in zip(self.trackers, reading.force_fore_N, reading.force_rear_N)
+        ]
+        return self.servo_by_code[np.asarray(codes, dtype=int)]
 
 
-def make_controller(spec: str, damper: Damper, feedforward: FeedforwardConfig) -> Controller:
+CONTROLLER_NAMES = (
+    "feedforward", "feedforward:sensed", "rule-based", "fixed:DEG", "oracle", "policy:BUNDLE_DIR",
+)
+
+
+def make_controller(spec: str, cfg: ProjectConfig) -> Controller:
     """A controller from its command-line name; unknown names list the valid ones."""
+    damper = Damper(cfg.damper, cfg.servo)
+    c = cfg.controllers
     name, _, arg = spec.partition(":")
-    if name == "feedforward" and not arg:
-        return FeedforwardController(damper, feedforward)
+    if name == "feedforward" and arg in ("", "clock", "sensed"):
+        return FeedforwardController(damper, c.feedforward, arg or "clock", c.phase_estimate)
+    if name == "rule-based" and not arg:
+        return RuleBasedController(damper, c.rule_based, cfg.sensing.stance)
     if name == "fixed":
         try:
             angle = float(arg)
         except ValueError:
             raise ValueError(f"controller {spec!r}: fixed needs an angle, e.g. fixed:135") from None
         return FixedController(damper, angle)
+    if name == "oracle" and not arg:
+        from agents.oracle import OracleController
+
+        return OracleController(c.oracle)
+    if name == "policy" and arg:
+        from agents.policy import PolicyController
+
+        return PolicyController.load(arg, cfg)
     raise ValueError(f"unknown controller {spec!r}; valid: {', '.join(CONTROLLER_NAMES)}")

@@ -42,6 +42,27 @@ def trajectory_figure(runs: dict[str, Trajectory], stride: int = 0, title: str =
     return fig
 
 
+def rmse_figure(stats_by_scenario: dict[str, dict[str, tuple[float, float]]]) -> Figure:
+    """RMSE 10-55 % per controller (mean and 95 % interval), one group of bars per scenario."""
+    scenarios = list(stats_by_scenario)
+    controllers = list(next(iter(stats_by_scenario.values())))
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(controllers) * len(scenarios)), 4))
+    width = 0.8 / len(controllers)
+    for k, spec in enumerate(controllers):
+        x = [j + (k - (len(controllers) - 1) / 2) * width for j in range(len(scenarios))]
+        means = [stats_by_scenario[s][spec][0] for s in scenarios]
+        halves = [stats_by_scenario[s][spec][1] for s in scenarios]
+        ax.bar(x, means, width, yerr=halves, capsize=3, label=spec)
+        for xi, m in zip(x, means):
+            ax.text(xi, m, f"{m:.2f}", ha="center", va="bottom", fontsize=7)
+    ax.set_xticks(range(len(scenarios)), scenarios)
+    ax.set_ylabel("RMSE 10-55 % stance [deg]")
+    ax.legend(fontsize=8, ncol=2)
+    ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    return fig
+
+
 def save(fig: Figure, path: Path) -> Path:
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -45,13 +45,13 @@ class Trajectory:
 
 
 def reading_of(batch: AnkleBatch) -> ControllerInput:
-    """The true readings of every ankle at its current control step."""
+    """What every ankle's sensors read at its current control step (forces as sensed)."""
     s = batch.state
     return ControllerInput(
         time_s=batch.time_s.copy(),
         gait_pct=batch.current(batch.gait_pct),
-        force_rear_N=batch.current(batch.force_rear_N),
-        force_fore_N=batch.current(batch.force_fore_N),
+        force_rear_N=batch.current(batch.sensed_rear_N),
+        force_fore_N=batch.current(batch.sensed_fore_N),
         theta_deg=np.degrees(s[:, S_THETA]),
         theta_dot_deg_s=np.degrees(s[:, S_OMEGA]),
         last_command_deg=batch.last_command_deg.copy(),
@@ -62,6 +62,7 @@ def run_strides(batch: AnkleBatch, controller: Controller, n_strides: int) -> li
     """Run every ankle of an already reset batch for n_strides strides; one Trajectory each."""
     n = batch.n_envs
     controller.reset(n)
+    controller.plan(batch, n_strides)
     rows: list[np.ndarray] = []
     stride_of_row: list[np.ndarray] = []
     bookkeeping: list[np.ndarray] = []
@@ -72,14 +73,14 @@ def run_strides(batch: AnkleBatch, controller: Controller, n_strides: int) -> li
         reading = reading_of(batch)
         ref = batch.current(batch.theta_ref_deg)
         tau = batch.current(batch.tau_ext_Nm)
+        true_rear, true_fore = batch.current(batch.force_rear_N), batch.current(batch.force_fore_N)
         stride_now = batch.stride_count.copy()
         command = np.asarray(controller.act(reading), dtype=float)
         done = batch.step(command)
         s = batch.state
         rows.append(np.column_stack([
             reading.time_s, reading.gait_pct, reading.theta_deg, reading.theta_dot_deg_s, ref,
-            tau, command, s[:, S_SERVO], s[:, S_DAMPER_DEG], s[:, S_DAMPING],
-            reading.force_rear_N, reading.force_fore_N,
+            tau, command, s[:, S_SERVO], s[:, S_DAMPER_DEG], s[:, S_DAMPING], true_rear, true_fore,
         ]))
         stride_of_row.append(stride_now)
         bookkeeping.append(s[:, [S_HITS, S_TRAVEL, S_ENERGY]].copy())

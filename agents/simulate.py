@@ -16,7 +16,7 @@ from envs.simulator import AnkleBatch
 def simulate(cfg: ProjectConfig, controller_spec: str, n_strides: int) -> Trajectory:
     """One ankle under the configured conditions, seeded by `cfg.seed`."""
     batch = AnkleBatch(cfg.dynamics(), n_envs=1)
-    controller = make_controller(controller_spec, batch.damper, cfg.controllers.feedforward)
+    controller = make_controller(controller_spec, cfg)
     batch.reset(seeds=[cfg.seed])
     return run_strides(batch, controller, n_strides)[0]
 

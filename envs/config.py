@@ -156,10 +156,11 @@ Range = tuple[float, float]
 
 class RandomisationConfig(StrictModel):
     """Per-episode conditions, each drawn uniformly from [low, high] (low == high: fixed).
-    null keeps the value of the gait or servo section (walking speed: the task's own)."""
+    null keeps the value of the gait or servo section (walking speed: the task's own; "all":
+    the whole range of the data's speed classes, XS..L)."""
 
     body_mass_kg: Range | None = None
-    walking_speed_m_s: Range | None = None
+    walking_speed_m_s: Range | Literal["all"] | None = None
     stride_variability: Range | None = None
     force_noise_N: Range = (5.0, 5.0)  # sensed-force error SD (cf. paper test MAE 3.79 N)
     force_offset_N: Range = (0.0, 0.0)  # constant sensor bias over the episode
@@ -172,7 +173,7 @@ class RandomisationConfig(StrictModel):
     def _ordered(self) -> RandomisationConfig:
         for name in type(self).model_fields:
             value = getattr(self, name)
-            if value is not None and value[0] > value[1]:
+            if isinstance(value, tuple) and value[0] > value[1]:
                 raise ValueError(f"randomisation.{name}={list(value)}: low must not exceed high")
         return self
 

@@ -95,6 +95,22 @@ def _env_step(
     return n_done
 
 
+@njit(cache=True)
+def _observe_rows(
+    ids: np.ndarray, obs: np.ndarray, obs_state: np.ndarray, sensed_rear_N: np.ndarray,
+    sensed_fore_N: np.ndarray, state: np.ndarray, step_index: np.ndarray, flags: np.ndarray,
+    low: np.ndarray, high: np.ndarray, threshold_N: float,
+) -> None:
+    """Observations of environments `ids` at their current step (after a reset or a new
+    stride, where the step kernel leaves them to the caller)."""
+    for i in ids:
+        k = step_index[i]
+        observe_into(
+            obs[i], obs_state[i], sensed_rear_N[i, k], sensed_fore_N[i, k], state[i, S_THETA],
+            state[i, S_OMEGA], flags, low, high, threshold_N,
+        )
+
+
 def _renamed(fn: FunctionType, name: str) -> FunctionType:
     """The same function under another name: numba's on-disk cache is keyed by name, so the
     serial and the parallel compilation of one function need two."""
@@ -155,13 +171,11 @@ class AnkleEnvCore:
 
     def _observe(self, ids: np.ndarray) -> None:
         b = self.batch
-        for i in ids:
-            k = b.step_index[i]
-            observe_into(
-                self.obs[i], self.obs_state[i], b.sensed_rear_N[i, k], b.sensed_fore_N[i, k],
-                b.state[i, S_THETA], b.state[i, S_OMEGA], self.flags, self.low, self.high,
-                self.p_env[E_THRESHOLD],
-            )
+        _observe_rows(
+            np.asarray(ids, dtype=np.int64), self.obs, self.obs_state, b.sensed_rear_N,
+            b.sensed_fore_N, b.state, b.step_index, self.flags, self.low, self.high,
+            self.p_env[E_THRESHOLD],
+        )
 
     def reset(self, ids: np.ndarray) -> None:
         """New episodes for environments `ids`: a subject drawn from the randomisation ranges
@@ -169,7 +183,9 @@ class AnkleEnvCore:
         subjects, seeds = [], []
         for i in ids:
             rng = self.np_randoms[i]
-            subjects.append(SubjectParameters.draw(self.dynamics_cfg, self.cfg.randomisation, rng))
+            subjects.append(SubjectParameters.draw(
+                self.dynamics_cfg, self.cfg.randomisation, rng, self.batch.gait.speed_range_m_s
+            ))
             seeds.append(int(rng.integers(2**31)))
         self.batch.reset(seeds, SubjectParameters.stack(subjects), ids)
         self.obs_state[ids] = 0.0

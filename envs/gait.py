@@ -188,6 +188,13 @@ class GaitModel:
         values = [getattr(c, f) for f in PACKED_FIELDS[:-1]] + [self.rear_share(c.stance_pct)]
         return np.concatenate([np.atleast_1d(v) for v in values])
 
+    def packed_curves(self, speed_m_s: np.ndarray) -> np.ndarray:
+        """Rows of `_packed_curves` for each speed (NaN: the configured speed or the task's)."""
+        default_speed = self.cfg.walking_speed_m_s
+        unique, inverse = np.unique(speed_m_s, return_inverse=True)
+        rows = [self._packed_curves(default_speed if np.isnan(v) else float(v)) for v in unique]
+        return np.stack(rows)[inverse.reshape(-1)]
+
     def rear_share(self, stance_pct: float) -> np.ndarray:
         """The rearfoot's share of the vertical force over the cycle, by the lever rule on the
         CoP between the two sensing modules (0..1)."""
@@ -216,13 +223,12 @@ class GaitModel:
         body_mass_kg: np.ndarray,
         speed_m_s: np.ndarray,
         variability: np.ndarray,
+        packed: np.ndarray | None = None,
     ) -> Stride:
         """One stride per generator, in one go (fields gain a leading axis). Speed NaN: the
-        configured speed, or the task's own. Generator i decides stride i alone."""
-        default_speed = self.cfg.walking_speed_m_s
-        packed = np.stack([
-            self._packed_curves(default_speed if np.isnan(v) else float(v)) for v in speed_m_s
-        ])
+        configured speed, or the task's own. Generator i decides stride i alone. `packed`:
+        `packed_curves(speed_m_s)` if the caller keeps it (it changes only with the speed)."""
+        packed = self.packed_curves(speed_m_s) if packed is None else packed
         z = np.stack([rng.standard_normal(4) for rng in rngs]) * variability[:, None]
         z_time, z_moment, z_angle, z_force = (z[:, k : k + 1] for k in range(4))
 

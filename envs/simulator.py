@@ -11,6 +11,7 @@ One environment is a batch of one; `ankle simulate`, the Gymnasium environments 
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -28,6 +29,12 @@ from envs.servo import servo_advance
 S_THETA, S_OMEGA, S_SERVO, S_DAMPER_DEG, S_DAMPING, S_CONTACT, S_ENERGY, S_HITS, S_TRAVEL = range(9)
 N_STATE = 9
 # Damper/servo constants handed to the kernel.
+# Everything AnkleBatch keeps per ankle (one row or entry each), besides generators and subjects.
+PER_ANKLE_ARRAYS = (
+    "state", "delay_line", "step_index", "steps_in_stride", "stride_count", "current_stance_pct",
+    "time_s", "last_command_deg", "gait_pct", "theta_ref_deg", "force_rear_N", "force_fore_N",
+    "tau_ext_Nm", "sensed_rear_N", "sensed_fore_N", "tau_ext_sub_Nm",
+)
 # Second seed word of each ankle's sensor-noise generator (independent of its gait draws).
 SENSOR_STREAM = 1
 D_FIT_A, D_FIT_K, D_FIT_C, D_SERVO_MIN, D_SERVO_MAX, D_GEAR = range(6)
@@ -158,11 +165,13 @@ class SubjectParameters:
 
     @classmethod
     def draw(
-        cls, cfg: DynamicsConfig, randomisation: RandomisationConfig, rng: np.random.Generator
+        cls, cfg: DynamicsConfig, randomisation: RandomisationConfig, rng: np.random.Generator,
+        speed_range_m_s: tuple[float, float],
     ) -> SubjectParameters:
         """One subject drawn from the randomisation ranges (fields in declaration order, so a
         seed gives the same subject whatever the batch)."""
         r = randomisation
+        speeds = speed_range_m_s if r.walking_speed_m_s == "all" else r.walking_speed_m_s
 
         def draw(span: tuple[float, float] | None, default: float) -> np.ndarray:
             if span is None:
@@ -173,7 +182,7 @@ class SubjectParameters:
         speed = cfg.gait.walking_speed_m_s
         return cls(
             body_mass_kg=draw(r.body_mass_kg, cfg.gait.body_mass_kg),
-            walking_speed_m_s=draw(r.walking_speed_m_s, np.nan if speed is None else speed),
+            walking_speed_m_s=draw(speeds, np.nan if speed is None else speed),
             stride_variability=draw(r.stride_variability, cfg.gait.stride_variability),
             servo_slew_deg_per_s=draw(r.servo_slew_deg_per_s, cfg.servo.slew_deg_per_s),
             servo_latency_s=draw(r.servo_latency_s, cfg.servo.latency_s),
@@ -248,6 +257,7 @@ class AnkleBatch:
 
     def _apply_subjects(self) -> None:
         s = self.subjects
+        self._packed_curves = self.gait.packed_curves(s.walking_speed_m_s)
         self.latency_steps = np.rint(s.servo_latency_s / self.control_dt_s).astype(np.int64)
         self.max_servo_step_deg = s.servo_slew_deg_per_s * self.control_dt_s
         self.delay_line = np.zeros((self.n_envs, int(self.latency_steps.max()) + 1))
@@ -293,7 +303,7 @@ class AnkleBatch:
         s = self.subjects
         stride = self.gait.sample_strides(
             [self.rngs[i] for i in ids], s.body_mass_kg[ids], s.walking_speed_m_s[ids],
-            s.stride_variability[ids],
+            s.stride_variability[ids], packed=self._packed_curves[ids],
         )
         n_steps = np.maximum(2, np.rint(stride.duration_s / self.control_dt_s)).astype(np.int64)
         if n_steps.max() > self._capacity:
@@ -306,11 +316,11 @@ class AnkleBatch:
             self.n_sub, curves, self.gait_pct, self.theta_ref_deg, self.force_rear_N,
             self.force_fore_N, self.tau_ext_Nm, self.tau_ext_sub_Nm,
         )
+        true_N = np.stack([self.force_rear_N[ids], self.force_fore_N[ids]], axis=-1)
         for k, i in enumerate(ids):
             n = n_steps[k] + 1
             sensed = self.force_sensing.sense(
-                np.column_stack([self.force_rear_N[i, :n], self.force_fore_N[i, :n]]),
-                float(self.time_s[i]), self.control_dt_s, self.sensor_rngs[i],
+                true_N[k, :n], float(self.time_s[i]), self.control_dt_s, self.sensor_rngs[i],
                 float(s.force_noise_N[i]), float(s.force_offset_N[i]), float(s.force_drift_N_per_s[i]),
             )
             self.sensed_rear_N[i, :n] = sensed[:, 0]
@@ -318,6 +328,22 @@ class AnkleBatch:
         self.steps_in_stride[ids] = n_steps
         self.current_stance_pct[ids] = stride.stance_pct
         self.step_index[ids] = 0
+
+    def clone_ankle(self, i: int, n: int) -> AnkleBatch:
+        """n copies of ankle i in its present state, down to its random generators: each copy
+        walks the strides ankle i would walk (the oracle tries commands on them)."""
+        twin = AnkleBatch(self.cfg, n, gait=self.gait, force_sensing=self.force_sensing)
+        twin.subjects = SubjectParameters(**{
+            f: np.repeat(getattr(self.subjects, f)[i : i + 1], n)
+            for f in SubjectParameters.__dataclass_fields__
+        })
+        twin._apply_subjects()
+        twin._allocate_tables(self._capacity)
+        for name in PER_ANKLE_ARRAYS:
+            getattr(twin, name)[:] = getattr(self, name)[i]
+        twin.rngs = [copy.deepcopy(self.rngs[i]) for _ in range(n)]
+        twin.sensor_rngs = [copy.deepcopy(self.sensor_rngs[i]) for _ in range(n)]
+        return twin
 
     def current(self, table: np.ndarray) -> np.ndarray:
         """This control step's entry of a per-stride table, for every ankle."""

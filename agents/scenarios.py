@@ -1,0 +1,71 @@
+"""Scenario sets: named lists of conditions and seeds that controllers are compared on.
+
+A set lives in `configs/scenarios/NAME.yaml`: a description, the seeds, strides per seed and
+the ranges subjects are drawn from (the environment's `randomisation` section). Seed s gives
+exactly the first episode of the environment reset with seed s under those ranges, so a
+policy evaluated in the environment and in `ankle compare` meets the same subjects.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field
+
+from agents.config import ConfigError, ProjectConfig, load_config
+from envs.config import RandomisationConfig, StrictModel
+from envs.env_core import AnkleEnvCore
+from envs.force_sensing import make_force_sensing
+from envs.simulator import AnkleBatch
+
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "configs" / "scenarios"
+
+
+class SeedRange(StrictModel):
+    start: int = Field(0, ge=0)
+    count: int = Field(10, ge=1, le=100_000)
+
+
+class ScenarioSet(StrictModel):
+    name: str = ""
+    description: str = ""
+    seeds: SeedRange = SeedRange()
+    strides: int = Field(3, ge=1, le=1000)
+    randomisation: RandomisationConfig = RandomisationConfig()
+
+    @property
+    def seed_list(self) -> list[int]:
+        return list(range(self.seeds.start, self.seeds.start + self.seeds.count))
+
+
+def scenario_names() -> list[str]:
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
+
+
+def load_scenario(name_or_path: str) -> ScenarioSet:
+    """A scenario set by name (configs/scenarios/NAME.yaml) or by YAML path."""
+    path = Path(name_or_path)
+    if path.suffix not in (".yaml", ".yml"):
+        path = SCENARIO_DIR / f"{name_or_path}.yaml"
+        if not path.is_file():
+            raise ConfigError(
+                f"unknown scenario set {name_or_path!r}; valid: {', '.join(scenario_names())} "
+                "(or a path to a YAML file)"
+            )
+    scenario = load_config(path, model=ScenarioSet)
+    scenario.name = scenario.name or path.stem
+    return scenario
+
+
+def scenario_batch(cfg: ProjectConfig, scenario: ScenarioSet, seeds: list[int] | None = None) -> AnkleBatch:
+    """The simulator reset to the scenario's subjects and strides (optionally a subset of its
+    seeds), sensing forces as the configuration says."""
+    seeds = scenario.seed_list if seeds is None else seeds
+    env_cfg = cfg.env.model_copy(update={"randomisation": scenario.randomisation})
+    dynamics = cfg.dynamics()
+    sensing = make_force_sensing(env_cfg.observation, dynamics, cfg.sensing.foot, cfg.sensing.force_model)
+    core = AnkleEnvCore(dynamics, env_cfg, len(seeds), sensing)
+    for i, s in enumerate(seeds):
+        core.seed(i, s)
+    core.reset(list(range(len(seeds))))
+    return core.batch

@@ -1,0 +1,84 @@
+"""Controllers: sensed gait phase, rule-based map, the oracle's optimum and its replay."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.config import ProjectConfig
+from agents.controllers import ControllerInput, FeedforwardController, make_controller
+from agents.oracle import OracleController
+from agents.phase import PhaseEstimator
+from agents.rollout import reading_of, run_strides
+from envs.damper import Damper
+from envs.simulator import AnkleBatch
+
+
+def test_sensed_phase_follows_the_true_gait_clock_after_the_first_strides(paper_cfg):
+    batch = AnkleBatch(paper_cfg.dynamics(), 1)
+    batch.reset(seeds=[0])
+    estimator = PhaseEstimator(paper_cfg.controllers.phase_estimate)
+    estimator.reset(1)
+    errors = []
+    while batch.stride_count[0] < 4:
+        r = reading_of(batch)
+        phase = estimator.update(r.time_s, r.force_rear_N, r.force_fore_N)
+        if batch.stride_count[0] >= 2 and r.gait_pct[0] < 60:
+            errors.append((phase[0] - r.gait_pct[0] + 50.0) % 100.0 - 50.0)  # circular
+        batch.step(np.zeros(1))
+    assert estimator.strikes[0] == 4
+    assert abs(estimator.stride_time_s[0] - batch.steps_in_stride[0] * batch.control_dt_s) < 0.03
+    assert np.max(np.abs(errors)) < 3.0  # % of the gait cycle
+
+
+def test_feedforward_with_sensed_phase_is_close_to_but_not_the_clock(paper_cfg):
+    results = {}
+    for spec in ("feedforward", "feedforward:sensed"):
+        batch = AnkleBatch(paper_cfg.dynamics(), 1)
+        batch.reset(seeds=[0])
+        run = run_strides(batch, make_controller(spec, paper_cfg), 3)[0]
+        results[spec] = run.metrics[2]["rmse_10_55_deg"]
+    assert results["feedforward"] < results["feedforward:sensed"] < results["feedforward"] + 1.5
+
+
+def test_rule_based_maps_each_stance_label_to_its_setting(paper_cfg):
+    controller = make_controller("rule-based", paper_cfg)
+    controller.reset(4)
+    damper = Damper(paper_cfg.damper, paper_cfg.servo)
+    rules = paper_cfg.controllers.rule_based.damper_deg
+    z = np.zeros(4)
+    reading = ControllerInput(
+        time_s=z, gait_pct=z * np.nan, force_rear_N=np.array([0.0, 500.0, 400.0, 20.0]),
+        force_fore_N=np.array([0.0, 10.0, 600.0, 600.0]), theta_deg=z, theta_dot_deg_s=z,
+        last_command_deg=z,
+    )
+    expected = [rules[k] for k in ("no-contact", "heel-strike", "dorsiflexion", "toe-off")]
+    np.testing.assert_allclose(controller.act(reading), damper.servo_deg_for_damper(expected))
+
+
+def test_oracle_beats_every_fixed_setting_and_its_replay_matches_its_plan(paper_cfg: ProjectConfig):
+    cfg = paper_cfg.model_copy(deep=True)
+    o = cfg.controllers.oracle
+    o.knot_spacing_pct, o.generations, o.population_per_knot, o.restarts = 10.0, 25, 4, 2
+    batch = AnkleBatch(cfg.dynamics(), 1)
+    batch.reset(seeds=[0])
+    oracle = OracleController(o)
+    run = run_strides(batch, oracle, 1)[0]
+    achieved = run.metrics[0]["rmse_10_55_deg"]
+    assert achieved == pytest.approx(oracle.report.best_rmse_deg[0][0], rel=1e-9)
+    assert len(oracle.report.restart_spread_deg[0]) == 1
+    for angle in (0.0, 100.0, 200.0, 270.0):
+        batch.reset(seeds=[0])
+        fixed = run_strides(batch, make_controller(f"fixed:{angle:g}", cfg), 1)[0]
+        assert achieved < fixed.metrics[0]["rmse_10_55_deg"]
+
+
+def test_unknown_controller_lists_the_valid_ones(paper_cfg):
+    with pytest.raises(ValueError, match="valid: feedforward, feedforward:sensed, rule-based"):
+        make_controller("pid", paper_cfg)
+
+
+def test_schedule_wraps_and_nan_phase_holds_the_last_point(paper_cfg):
+    ff = FeedforwardController(Damper(paper_cfg.damper, paper_cfg.servo), paper_cfg.controllers.feedforward)
+    out = ff.servo_for_phase(np.array([np.nan, 99.0, 0.0]))
+    assert out[0] == out[1] == ff.servo_deg[-1] and out[2] == ff.servo_deg[0]
