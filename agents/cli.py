@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -32,6 +33,25 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     summary = write_outputs(cfg, args.controller, run, args.out)
     print(format_summary(summary))
     print(f"wrote {args.out}/trajectory.csv, summary.json, trajectory.png, config.yaml")
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from agents.train_config import load_train_config
+    from agents.training import train
+
+    if args.resume:
+        result = train(args.resume, resume=True, overrides=args.overrides)
+        out = args.resume
+    else:
+        tcfg = load_train_config(args.config, args.overrides)
+        out = args.out or Path("runs/train") / f"{tcfg.algorithm}-{time.strftime('%Y%m%d-%H%M%S')}"
+        print(f"training {tcfg.algorithm.upper()} for {tcfg.total_timesteps:,} steps on "
+              f"{tcfg.n_envs} {tcfg.vectorization} environments; run directory {out}")
+        result = train(out, tcfg)
+    print(result["last_eval"])
+    print(f"wrote {out}/best and {out}/final (policy bundles), tb/ (tensorboard --logdir {out}), "
+          "eval/evaluations.csv, checkpoints/latest")
     return 0
 
 
@@ -133,6 +153,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strides", type=int, default=1, help="strides to run (default 1)")
     p.add_argument("--out", type=Path, default=Path("runs/simulate"), help="output directory")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("train", help="train a damping policy with Stable-Baselines3 (resumable)")
+    p.add_argument("--config", type=Path, default=Path("configs/train/ppo.yaml"),
+                   help="training YAML (default: %(default)s)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a training value, e.g. --set total_timesteps=100000")
+    p.add_argument("--out", type=Path, default=None, help="run directory (default runs/train/ALGO-TIME)")
+    p.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR",
+                   help="continue a run from its last checkpoint")
+    p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("compare", help="run controllers on scenario sets; CSV, summary, plots")
     _add_config_args(p)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import math
+import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -79,7 +80,8 @@ def compare(
             results.append(run_unit(cfg, *unit))
             bar.update()
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        # spawn, not fork: a forked child of a process that has run torch can deadlock
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
             futures = [pool.submit(run_unit, cfg, *unit) for unit in units]
             for future in futures:
                 results.append(future.result())

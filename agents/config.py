@@ -145,6 +145,8 @@ def format_validation_error(err: ValidationError, model: type[BaseModel], source
         return f"{source}: unknown key '{key}'; allowed here: {allowed}"
     value = first.get("input")
     msg = first["msg"].removeprefix("Value error, ")
+    if not loc:  # a check across fields: its message names them
+        return f"{source}: {msg}"
     more = f" (and {len(err.errors()) - 1} more)" if len(err.errors()) > 1 else ""
     return f"{source}: {key}={value!r}: {msg}{more}"
 

@@ -24,17 +24,11 @@ import numpy as np
 
 from agents.config import ConfigError, ProjectConfig, dump_config
 from agents.controllers import Controller, ControllerInput
+from agents.train_config import algorithm_class
 from envs.config import ObservationConfig
 from envs.observation import ObservationBuilder, observation_names
 
 BUNDLE_FORMAT = 1
-ALGORITHMS = ("ppo", "sac", "td3")
-
-
-def _algorithm_class(name: str) -> type:
-    import stable_baselines3 as sb3
-
-    return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[name]
 
 
 def git_commit() -> str:
@@ -55,6 +49,31 @@ def project_version() -> str:
         return "unknown"
 
 
+def normalisation_of(vecnormalize) -> dict | None:  # noqa: ANN001 - VecNormalize or None
+    """VecNormalize's observation statistics as plain numbers (no pickle in a bundle)."""
+    if vecnormalize is None or not vecnormalize.norm_obs:
+        return None
+    rms = vecnormalize.obs_rms
+    return {"mean": rms.mean.tolist(), "var": rms.var.tolist(),
+            "clip_obs": float(vecnormalize.clip_obs), "epsilon": float(vecnormalize.epsilon)}
+
+
+def bundle_info(cfg: ProjectConfig, algorithm: str) -> dict:
+    """bundle.json's content: what the policy observes and commands, and where it came from."""
+    obs = cfg.env.observation
+    return {
+        "format_version": BUNDLE_FORMAT,
+        "algorithm": algorithm,
+        "observation": {"names": observation_names(obs), "config": obs.model_dump(mode="json")},
+        "action": {"low": -1.0, "high": 1.0, "servo_min_deg": cfg.servo.min_deg,
+                   "servo_max_deg": cfg.servo.max_deg},
+        "sensing": {"force_sensing": obs.force_sensing},
+        "control_rate_hz": cfg.integrator.control_rate_hz,
+        "project_version": project_version(),
+        "commit": git_commit(),
+    }
+
+
 def save_bundle(model, vecnormalize, cfg: ProjectConfig, algorithm: str, out: Path) -> Path:  # noqa: ANN001
     """Write a bundle atomically (a half-written bundle never replaces a whole one)."""
     out = Path(out)
@@ -62,28 +81,12 @@ def save_bundle(model, vecnormalize, cfg: ProjectConfig, algorithm: str, out: Pa
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     model.save(tmp / "model.zip")
-    norm = None
-    if vecnormalize is not None and vecnormalize.norm_obs:
-        rms = vecnormalize.obs_rms
-        norm = {"mean": rms.mean.tolist(), "var": rms.var.tolist(),
-                "clip_obs": float(vecnormalize.clip_obs), "epsilon": float(vecnormalize.epsilon)}
-    (tmp / "normalisation.json").write_text(json.dumps(norm, indent=2))
+    (tmp / "normalisation.json").write_text(json.dumps(normalisation_of(vecnormalize), indent=2))
+    info = bundle_info(cfg, algorithm)
     obs = cfg.env.observation
-    sensing = {"force_sensing": obs.force_sensing}
     if obs.force_sensing == "magnetometer" and obs.force_model_dir:
         shutil.copytree(obs.force_model_dir, tmp / "force_model")
-        sensing["force_model_dir"] = "force_model"
-    info = {
-        "format_version": BUNDLE_FORMAT,
-        "algorithm": algorithm,
-        "observation": {"names": observation_names(obs), "config": obs.model_dump(mode="json")},
-        "action": {"low": -1.0, "high": 1.0, "servo_min_deg": cfg.servo.min_deg,
-                   "servo_max_deg": cfg.servo.max_deg},
-        "sensing": sensing,
-        "control_rate_hz": cfg.integrator.control_rate_hz,
-        "project_version": project_version(),
-        "commit": git_commit(),
-    }
+        info["sensing"]["force_model_dir"] = "force_model"
     (tmp / "bundle.json").write_text(json.dumps(info, indent=2))
     dump_config(cfg, tmp / "config.yaml")
     if out.exists():
@@ -120,10 +123,16 @@ class PolicyController(Controller):
                 f"this version reads {BUNDLE_FORMAT}"
             )
         check_observation(info, cfg.env.observation, str(bundle_dir))
-        model = _algorithm_class(info["algorithm"]).load(path / "model.zip", device="cpu")
+        model = algorithm_class(info["algorithm"]).load(path / "model.zip", device="cpu")
         norm = json.loads((path / "normalisation.json").read_text())
         return cls(model, info, norm, cfg.servo.min_deg, cfg.servo.max_deg,
                    cfg.integrator.control_dt_s, name or f"policy:{bundle_dir}")
+
+    @classmethod
+    def from_model(cls, model, vecnormalize, cfg: ProjectConfig, algorithm: str) -> PolicyController:  # noqa: ANN001
+        """The in-memory policy (during training) as a controller, statistics frozen now."""
+        return cls(model, bundle_info(cfg, algorithm), normalisation_of(vecnormalize),
+                   cfg.servo.min_deg, cfg.servo.max_deg, cfg.integrator.control_dt_s)
 
     def reset(self, n_envs: int) -> None:
         self.builder.reset(n_envs)

@@ -1,0 +1,95 @@
+"""Typed configuration of `ankle train` (`configs/train/*.yaml`), hyperparameters checked
+against the chosen Stable-Baselines3 algorithm before anything is built."""
+
+from __future__ import annotations
+
+import inspect
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import Field, model_validator
+
+from agents.config import ConfigError, load_config
+from envs.config import StrictModel
+
+# Constructor arguments the trainer sets itself (not hyperparameters).
+MANAGED_ARGUMENTS = {"self", "policy", "env", "tensorboard_log", "policy_kwargs", "verbose", "seed",
+                     "device", "_init_setup_model"}
+# Ranges of the common hyperparameters: (low, high, low inclusive).
+RANGES = {
+    "learning_rate": (0.0, 1.0, False), "gamma": (0.0, 1.0, False), "gae_lambda": (0.0, 1.0, True),
+    "n_steps": (1, 1e9, True), "batch_size": (1, 1e9, True), "n_epochs": (1, 1e6, True),
+    "clip_range": (0.0, 10.0, False), "ent_coef": (0.0, 10.0, True), "vf_coef": (0.0, 100.0, True),
+    "max_grad_norm": (0.0, 1e6, False), "buffer_size": (1, 1e9, True), "tau": (0.0, 1.0, False),
+    "learning_starts": (0, 1e9, True), "gradient_steps": (-1, 1e6, True),
+}
+
+
+class EvalConfig(StrictModel):
+    """Periodic evaluation against the feedforward schedule on a fixed scenario set."""
+
+    scenario: str = "randomised"
+    seeds: int | None = Field(8, ge=1)  # the set's first seeds (None: all)
+    every_steps: int = Field(200_000, ge=1)
+    baseline: str = "feedforward:sensed"  # the prototype's phase source
+
+
+class TrainConfig(StrictModel):
+    """One training run: which project configuration, which algorithm, how long, how often."""
+
+    project_config: Path = Path("configs/paper.yaml")
+    overrides: list[str] = []  # `--set` lines applied to the project configuration
+    training_scenario: str | None = "randomised"  # its ranges become env.randomisation
+    algorithm: Literal["ppo", "sac", "td3"] = "ppo"
+    total_timesteps: int = Field(1_000_000, ge=1)
+    n_envs: int = Field(64, ge=1)
+    vectorization: Literal["batched", "dummy"] = "batched"
+    seed: int = Field(0, ge=0)
+    normalize_observations: bool = True
+    normalize_rewards: bool = True
+    checkpoint_every_steps: int = Field(100_000, ge=1)
+    eval: EvalConfig = EvalConfig()
+    torch_threads: int = Field(1, ge=1)
+    hyperparameters: dict[str, Any] = {}
+    policy_kwargs: dict[str, Any] = {}
+
+    @model_validator(mode="after")
+    def _hyperparameters_fit_the_algorithm(self) -> TrainConfig:
+        check_hyperparameters(self.algorithm, self.hyperparameters)
+        return self
+
+
+def algorithm_class(name: str) -> type:
+    import stable_baselines3 as sb3
+
+    return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[name]
+
+
+def check_hyperparameters(algorithm: str, hyperparameters: dict[str, Any]) -> None:
+    """Unknown names, wrong types and out-of-range values, each named with what is allowed."""
+    params = inspect.signature(algorithm_class(algorithm).__init__).parameters
+    allowed = sorted(set(params) - MANAGED_ARGUMENTS)
+    for key, value in hyperparameters.items():
+        if key not in allowed:
+            raise ValueError(
+                f"hyperparameters.{key}: not a {algorithm.upper()} hyperparameter; allowed: "
+                + ", ".join(allowed)
+            )
+        default = params[key].default
+        numeric = isinstance(default, int | float) and not isinstance(default, bool)
+        if numeric and (isinstance(value, bool) or not isinstance(value, int | float)):
+            raise ValueError(f"hyperparameters.{key}={value!r}: must be a number")
+        if key in RANGES and isinstance(value, int | float):
+            lo, hi, inclusive = RANGES[key]
+            if not ((lo <= value if inclusive else lo < value) and value <= hi):
+                bracket = "[" if inclusive else "("
+                raise ValueError(f"hyperparameters.{key}={value!r}: must lie in {bracket}{lo:g}, {hi:g}]")
+
+
+def load_train_config(path: Path | None, overrides: list[str] | None = None) -> TrainConfig:
+    try:
+        return load_config(path, overrides, model=TrainConfig)
+    except ConfigError:
+        raise
+    except ValueError as exc:
+        raise ConfigError(f"{path}: {exc}") from None

@@ -1,0 +1,136 @@
+"""`ankle train` on budgets of seconds: TensorBoard events, resume after SIGKILL, bundles that
+act as the in-memory policy, clear errors for bad hyperparameters and mismatched bundles."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from agents.cli import main
+from agents.config import ConfigError, load_config
+from agents.policy import PolicyController
+from agents.rollout import run_strides
+from agents.scenarios import load_scenario, scenario_batch
+from agents.train_config import load_train_config
+from agents.training import train
+from tests.conftest import ROOT
+
+TINY = [
+    "total_timesteps=3072", "n_envs=8", "hyperparameters.n_steps=128", "hyperparameters.batch_size=256",
+    "hyperparameters.n_epochs=1", "eval.seeds=2", "eval.every_steps=1024",
+    "checkpoint_every_steps=1024", "torch_threads=1",
+]
+PPO_YAML = ROOT / "configs" / "train" / "ppo.yaml"
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory) -> Path:
+    run = tmp_path_factory.mktemp("train") / "run"
+    os.chdir(ROOT)  # the training YAML names configs/paper.yaml relative to the project
+    train(run, load_train_config(PPO_YAML, TINY), progress=False)
+    return run
+
+
+def test_run_writes_tensorboard_events_that_tensorboard_reads(tiny_run: Path):
+    events = list((tiny_run / "tb").glob("run_*"))
+    assert len(events) == 1
+    acc = EventAccumulator(str(events[0]), size_guidance={"images": 0, "tensors": 0})
+    acc.Reload()
+    scalars = acc.Tags()["scalars"]
+    for tag in ("eval/policy_rmse_10_55_deg", "eval/baseline_rmse_10_55_deg", "eval/policy_end_stop_hits",
+                "eval/policy_servo_travel_deg", "eval/policy_rmse_stance_deg", "rollout/ep_rew_mean"):
+        assert tag in scalars, tag
+    assert "eval/trajectory" in acc.Tags()["images"]
+    steps = [e.step for e in acc.Scalars("eval/policy_rmse_10_55_deg")]
+    assert steps[0] <= 8 and steps[-1] == 3072
+    rows = (tiny_run / "eval" / "evaluations.csv").read_text().splitlines()
+    assert len(rows) == 1 + len(steps)
+    for bundle in ("best", "final"):
+        info = json.loads((tiny_run / bundle / "bundle.json").read_text())
+        assert info["observation"]["names"][0] == "force_rear_kN" and info["algorithm"] == "ppo"
+        assert len(info["commit"]) in (40, 7) or info["commit"] == "unknown"
+
+
+def test_bundle_acts_exactly_as_the_in_memory_policy(tiny_run: Path):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from envs.ankle_env import SemiActiveAnkleEnv
+
+    cfg = load_config(tiny_run / "config.yaml")
+    loaded = PolicyController.load(tiny_run / "final", cfg)
+    ckpt = tiny_run / "checkpoints" / "latest"
+    model = PPO.load(ckpt / "model.zip", device="cpu")
+    vecnorm = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), DummyVecEnv([SemiActiveAnkleEnv]))
+    memory = PolicyController.from_model(model, vecnorm, cfg, "ppo")
+    obs = np.random.default_rng(0).uniform(-1, 1, (50, 6)).astype(np.float32)
+    np.testing.assert_array_equal(loaded.act_on_observation(obs), memory.act_on_observation(obs))
+    expected = np.clip(model.predict(vecnorm.normalize_obs(obs), deterministic=True)[0], -1, 1)
+    np.testing.assert_array_equal(loaded.act_on_observation(obs), expected)
+    scenario = load_scenario("nominal")
+    metrics = [run_strides(scenario_batch(cfg, scenario, [0, 1]), c, 1)[0].metrics for c in (loaded, memory)]
+    assert metrics[0] == metrics[1]
+
+
+def test_policy_in_the_environment_and_as_a_controller_see_the_same_observations(tiny_run: Path):
+    from envs.ankle_env import SemiActiveAnkleEnv
+
+    cfg = load_config(tiny_run / "config.yaml")
+    controller = PolicyController.load(tiny_run / "final", cfg)
+    scenario = load_scenario("nominal")
+    env = SemiActiveAnkleEnv(cfg.dynamics(), cfg.env.model_copy(update={"randomisation": scenario.randomisation}))
+    obs, _ = env.reset(seed=0)
+    actions_env = []
+    for _ in range(150):
+        action = controller.act_on_observation(obs[None])[0]
+        actions_env.append(action[0])
+        obs, *_ = env.step(action)
+    batch = scenario_batch(cfg, scenario, [0])
+    run = run_strides(batch, controller, 2)[0]
+    commands = run.column("servo_cmd_deg")[:150]
+    np.testing.assert_allclose(controller.servo_min_deg + (np.array(actions_env) + 1) * 60.0, commands,
+                               atol=1e-4)
+
+
+def test_killed_run_resumes_with_the_step_count_continuing(tmp_path: Path):
+    run = tmp_path / "killed"
+    args = [sys.executable, "-m", "agents.cli", "train", "--config", str(PPO_YAML), "--out", str(run),
+            *[a for kv in TINY for a in ("--set", kv)], "--set", "total_timesteps=400000"]
+    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    state = run / "checkpoints" / "latest" / "state.json"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (state.is_file() and json.loads(state.read_text())["num_timesteps"] >= 2048):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    saved = json.loads(state.read_text())["num_timesteps"]
+    assert saved >= 2048
+    result = train(run, resume=True, progress=False, overrides=[f"total_timesteps={saved + 2048}"])
+    assert result["steps"] >= saved + 2048
+    acc = EventAccumulator(str(next((run / "tb").glob("run_*"))))
+    acc.Reload()
+    steps = [e.step for e in acc.Scalars("eval/policy_rmse_10_55_deg")]
+    assert steps[-1] == result["steps"] and len(list((run / "tb").glob("run_*"))) == 1
+
+
+def test_bad_hyperparameter_fails_naming_the_key(capsys):
+    assert main(["train", "--config", str(PPO_YAML), "--set", "hyperparameters.learnin_rate=0.1"]) == 2
+    err = capsys.readouterr().err
+    assert "hyperparameters.learnin_rate" in err and "learning_rate" in err and err.count("\n") == 1
+    assert main(["train", "--config", str(PPO_YAML), "--set", "hyperparameters.n_steps=-5"]) == 2
+    assert "hyperparameters.n_steps=-5: must lie in [1" in capsys.readouterr().err
+
+
+def test_bundle_with_another_observation_is_refused(tiny_run: Path):
+    cfg = load_config(tiny_run / "config.yaml", ["env.observation.last_command=false"])
+    with pytest.raises(ConfigError, match="the policy observes .* but the environment provides"):
+        PolicyController.load(tiny_run / "final", cfg)
