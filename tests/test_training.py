@@ -87,7 +87,8 @@ def test_policy_in_the_environment_and_as_a_controller_see_the_same_observations
     cfg = load_config(tiny_run / "config.yaml")
     controller = PolicyController.load(tiny_run / "final", cfg)
     scenario = load_scenario("nominal")
-    env = SemiActiveAnkleEnv(cfg.dynamics(), cfg.env.model_copy(update={"randomisation": scenario.randomisation}))
+    env_cfg = cfg.env.model_copy(update={"randomisation": scenario.randomisation})
+    env = SemiActiveAnkleEnv(cfg.dynamics(), env_cfg)
     obs, _ = env.reset(seed=0)
     actions_env = []
     for _ in range(150):
@@ -108,7 +109,11 @@ def test_killed_run_resumes_with_the_step_count_continuing(tmp_path: Path):
     proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     state = run / "checkpoints" / "latest" / "state.json"
     deadline = time.time() + 120
-    while time.time() < deadline and not (state.is_file() and json.loads(state.read_text())["num_timesteps"] >= 2048):
+
+    def saved_steps() -> int:
+        return json.loads(state.read_text())["num_timesteps"] if state.is_file() else 0
+
+    while time.time() < deadline and saved_steps() < 2048:
         time.sleep(0.2)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
