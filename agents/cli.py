@@ -16,7 +16,11 @@ USAGE_ERROR = 2
 def _add_config_args(p: argparse.ArgumentParser, default: str | None = "configs/paper.yaml") -> None:
     p.add_argument("--config", type=Path, default=default, help="YAML file (default: %(default)s)")
     p.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
         help="override one value, e.g. --set ankle.inertia_kg_m2=0.02 (repeatable)",
     )
 
@@ -46,12 +50,16 @@ def cmd_train(args: argparse.Namespace) -> int:
     else:
         tcfg = load_train_config(args.config, args.overrides)
         out = args.out or Path("runs/train") / f"{tcfg.algorithm}-{time.strftime('%Y%m%d-%H%M%S')}"
-        print(f"training {tcfg.algorithm.upper()} for {tcfg.total_timesteps:,} steps on "
-              f"{tcfg.n_envs} {tcfg.vectorization} environments; run directory {out}")
+        print(
+            f"training {tcfg.algorithm.upper()} for {tcfg.total_timesteps:,} steps on "
+            f"{tcfg.n_envs} {tcfg.vectorization} environments; run directory {out}"
+        )
         result = train(out, tcfg)
     print(result["last_eval"])
-    print(f"wrote {out}/best and {out}/final (policy bundles), tb/ (tensorboard --logdir {out}), "
-          "eval/evaluations.csv, checkpoints/latest")
+    print(
+        f"wrote {out}/best and {out}/final (policy bundles), tb/ (tensorboard --logdir {out}), "
+        "eval/evaluations.csv, checkpoints/latest"
+    )
     return 0
 
 
@@ -64,8 +72,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     rows, examples = compare(cfg, specs, scenarios, jobs=args.jobs)
     summary = write_outputs(rows, examples, specs, scenarios, args.out, args.tensorboard)
     print(summary)
-    print(f"wrote {args.out}/results.csv ({len(rows)} rows), summary.md, rmse.png, "
-          f"trajectories_*.png" + (f"; TensorBoard logs in {args.tensorboard}" if args.tensorboard else ""))
+    print(
+        f"wrote {args.out}/results.csv ({len(rows)} rows), summary.md, rmse.png, "
+        f"trajectories_*.png" + (f"; TensorBoard logs in {args.tensorboard}" if args.tensorboard else "")
+    )
     return 0
 
 
@@ -121,8 +131,10 @@ def cmd_damper_example(args: argparse.Namespace) -> int:
         writer = csv.writer(f)
         writer.writerow(COLUMNS)
         writer.writerows(zip(*(data[c] for c in COLUMNS)))
-    print(f"wrote {args.out}: {len(data['force_N'])} rows generated from the paper's fit "
-          f"(74.41, 0.02556, 310.47; k_r 2000 N/m, F0 20 N) with {args.noise_N} N noise")
+    print(
+        f"wrote {args.out}: {len(data['force_N'])} rows generated from the paper's fit "
+        f"(74.41, 0.02556, 310.47; k_r 2000 N/m, F0 20 N) with {args.noise_N} N noise"
+    )
     return 0
 
 
@@ -136,6 +148,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
         print(bench.bench_sensing())
     elif args.target == "env":
         print(bench.bench_env())
+    elif args.target == "train":
+        print(bench.bench_train())
+    elif args.target == "deploy":
+        from hardware.bench import bench_deploy
+
+        print(bench_deploy(cfg))
     return 0
 
 
@@ -148,29 +166,49 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("simulate", help="run a controller over N strides; write CSV, JSON, PNG")
     _add_config_args(p)
-    p.add_argument("--controller", default="feedforward",
-                   help="feedforward[:sensed] | rule-based | fixed:DEG | oracle | policy:BUNDLE_DIR")
+    p.add_argument(
+        "--controller",
+        default="feedforward",
+        help="feedforward[:sensed] | rule-based | fixed:DEG | oracle | policy:BUNDLE_DIR",
+    )
     p.add_argument("--strides", type=int, default=1, help="strides to run (default 1)")
     p.add_argument("--out", type=Path, default=Path("runs/simulate"), help="output directory")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("train", help="train a damping policy with Stable-Baselines3 (resumable)")
-    p.add_argument("--config", type=Path, default=Path("configs/train/ppo.yaml"),
-                   help="training YAML (default: %(default)s)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a training value, e.g. --set total_timesteps=100000")
+    p.add_argument(
+        "--config",
+        type=Path,
+        default=Path("configs/train/ppo.yaml"),
+        help="training YAML (default: %(default)s)",
+    )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a training value, e.g. --set total_timesteps=100000",
+    )
     p.add_argument("--out", type=Path, default=None, help="run directory (default runs/train/ALGO-TIME)")
-    p.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR",
-                   help="continue a run from its last checkpoint")
+    p.add_argument(
+        "--resume", type=Path, default=None, metavar="RUN_DIR", help="continue a run from its last checkpoint"
+    )
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("compare", help="run controllers on scenario sets; CSV, summary, plots")
     _add_config_args(p)
-    p.add_argument("--controllers", default="feedforward,feedforward:sensed,rule-based,fixed:135,oracle",
-                   help="comma-separated: feedforward[:sensed], rule-based, fixed:DEG, oracle, "
-                   "policy:BUNDLE_DIR (default: %(default)s)")
-    p.add_argument("--scenarios", default="nominal", help="comma-separated scenario sets in "
-                   "configs/scenarios/ or YAML paths (default: %(default)s)")
+    p.add_argument(
+        "--controllers",
+        default="feedforward,feedforward:sensed,rule-based,fixed:135,oracle",
+        help="comma-separated: feedforward[:sensed], rule-based, fixed:DEG, oracle, "
+        "policy:BUNDLE_DIR (default: %(default)s)",
+    )
+    p.add_argument(
+        "--scenarios",
+        default="nominal",
+        help="comma-separated scenario sets in configs/scenarios/ or YAML paths (default: %(default)s)",
+    )
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--out", type=Path, default=Path("runs/compare"), help="output directory")
     p.add_argument("--tensorboard", type=Path, default=None, help="also log to this TensorBoard dir")
@@ -187,10 +225,15 @@ def build_parser() -> argparse.ArgumentParser:
         dest="damper_command", required=True, metavar="TOOL"
     )
     p = damper.add_parser("fit", help="fit F0, k_r and b(phi) = A exp(k phi) + c to bench data")
-    p.add_argument("--data", type=Path, required=True,
-                   help="CSV: adjustment_deg, displacement_m, velocity_m_s, force_N")
-    p.add_argument("--quasi-static-m-s", type=float, default=1e-3,
-                   help="rows slower than this form the quasi-static test (default 1e-3)")
+    p.add_argument(
+        "--data", type=Path, required=True, help="CSV: adjustment_deg, displacement_m, velocity_m_s, force_N"
+    )
+    p.add_argument(
+        "--quasi-static-m-s",
+        type=float,
+        default=1e-3,
+        help="rows slower than this form the quasi-static test (default 1e-3)",
+    )
     p.add_argument("--out", type=Path, default=Path("runs/damper_fit"), help="output directory")
     p.set_defaults(func=cmd_damper_fit)
 
@@ -204,8 +247,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     cli_sensing.add_parser(sub, _add_config_args)
 
+    from hardware.cli import register  # the command-line front end is hardware's only importer
+
+    register(sub)
+
     p = sub.add_parser("bench", help="speed benchmarks")
-    p.add_argument("target", choices=["dynamics", "sensing", "env"], help="what to measure")
+    p.add_argument(
+        "target", choices=["dynamics", "sensing", "env", "train", "deploy"], help="what to measure"
+    )
     _add_config_args(p)
     p.set_defaults(func=cmd_bench)
     return parser

@@ -32,8 +32,12 @@ class StreamCounters:
 class AnySkinReader:
     """`feed(bytes)` returns the complete, valid frames as arrays (chips, 4): t, x, y, z."""
 
-    def __init__(self, chips: int, max_field_uT: float = 50_000.0,
-                 temperature_range_degC: tuple[float, float] = (-40.0, 125.0)) -> None:
+    def __init__(
+        self,
+        chips: int,
+        max_field_uT: float = 50_000.0,
+        temperature_range_degC: tuple[float, float] = (-40.0, 125.0),
+    ) -> None:
         self.chips = chips
         self.frame_bytes = CHIP_BYTES * chips + len(TERMINATOR)
         self.max_field_uT = max_field_uT
@@ -83,7 +87,8 @@ class AnySkinReader:
         ok = (
             np.isfinite(values).all()
             and (np.abs(values[:, 1:]) <= self.max_field_uT).all()
-            and (values[:, 0] >= self.t_lo).all() and (values[:, 0] <= self.t_hi).all()
+            and (values[:, 0] >= self.t_lo).all()
+            and (values[:, 0] <= self.t_hi).all()
         )
         if not ok:
             self.counters.rejected_values += 1

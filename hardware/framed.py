@@ -2,9 +2,10 @@
 
     0xA5 0x5A | type u8 | seq u16 LE | length u16 LE | payload | CRC-16/CCITT-FALSE u16 LE
 
-with the CRC over type..payload (`binascii.crc_hqx`, init 0xFFFF). Types: SENSOR (chips x
-float32 {t, x, y, z} then float32 ankle angle deg, NaN if the board has no encoder), SERVO
-(float32 servo angle deg), ACK (u16 seq of the command, float32 angle applied).
+with the CRC over type..payload (`binascii.crc_hqx`, init 0xFFFF). Types: SENSOR (u32 board
+time ms, chips x float32 {t, x, y, z}, float32 ankle angle deg, NaN if the board has no
+encoder), SERVO (float32 servo angle deg, u16 seq of the sensor frame it answers), ACK (u16
+seq of the command, float32 angle applied).
 
 `FramedReader.feed(bytes)` returns the packets whose CRC checks, never raises, and counts
 skipped bytes, CRC failures, oversize lengths and sequence gaps (lost packets).
@@ -120,26 +121,38 @@ class FramedReader:
 # ---- payloads ------------------------------------------------------------------------------
 
 
-def sensor_payload(values: np.ndarray, ankle_deg: float = float("nan")) -> bytes:
-    """Chips x {t, x, y, z} float32 and the ankle encoder angle (deg, NaN: none)."""
-    return np.asarray(values, dtype="<f4").tobytes() + struct.pack("<f", ankle_deg)
+@dataclass(frozen=True)
+class SensorFrame:
+    time_ms: int
+    values: np.ndarray  # (chips, 4): t degC, x, y, z uT
+    ankle_deg: float  # NaN: no encoder on this board
 
 
-def parse_sensor(payload: bytes, chips: int) -> tuple[np.ndarray, float] | None:
-    """(chips, 4) values and the ankle angle, or None if the length is not this board's."""
-    if len(payload) != 16 * chips + 4:
+def sensor_payload(values: np.ndarray, ankle_deg: float = float("nan"), time_ms: int = 0) -> bytes:
+    return (
+        struct.pack("<I", time_ms & 0xFFFFFFFF)
+        + np.asarray(values, dtype="<f4").tobytes()
+        + struct.pack("<f", ankle_deg)
+    )
+
+
+def parse_sensor(payload: bytes, chips: int) -> SensorFrame | None:
+    """The frame, or None if the payload length is not this board's."""
+    if len(payload) != 4 + 16 * chips + 4:
         return None
-    values = np.frombuffer(payload, dtype="<f4", count=4 * chips).astype(float).reshape(chips, 4)
-    (ankle,) = struct.unpack_from("<f", payload, 16 * chips)
-    return values, float(ankle)
+    (time_ms,) = struct.unpack_from("<I", payload)
+    values = np.frombuffer(payload, dtype="<f4", count=4 * chips, offset=4).astype(float)
+    (ankle,) = struct.unpack_from("<f", payload, 4 + 16 * chips)
+    return SensorFrame(time_ms, values.reshape(chips, 4), float(ankle))
 
 
-def servo_payload(angle_deg: float) -> bytes:
-    return struct.pack("<f", angle_deg)
+def servo_payload(angle_deg: float, sensor_seq: int = 0) -> bytes:
+    return struct.pack("<fH", angle_deg, sensor_seq & 0xFFFF)
 
 
-def parse_servo(payload: bytes) -> float | None:
-    return struct.unpack("<f", payload)[0] if len(payload) == 4 else None
+def parse_servo(payload: bytes) -> tuple[float, int] | None:
+    """(servo angle deg, seq of the sensor frame it answers)."""
+    return struct.unpack("<fH", payload) if len(payload) == 6 else None
 
 
 def ack_payload(command_seq: int, applied_deg: float) -> bytes:

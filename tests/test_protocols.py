@@ -65,7 +65,7 @@ def test_anyskin_rejects_out_of_range_and_non_finite_frames_and_counts_them():
 
 
 def packet(seq: int, values: np.ndarray) -> bytes:
-    return encode(PacketType.SENSOR, seq, sensor_payload(values, 5.0))
+    return encode(PacketType.SENSOR, seq, sensor_payload(values, 5.0, time_ms=7))
 
 
 @SETTINGS
@@ -103,6 +103,6 @@ def test_framed_resynchronises_after_garbage_and_counts_lost_packets(frames, jun
     got = feed_all(reader, chunks(junk + b"".join(packets), cuts))
     assert [p.seq for p in got] == [0, *range(2, len(frames))]  # nothing lost to the garbage
     assert reader.counters.lost == 1
-    values, ankle = parse_sensor(got[-1].payload, CHIPS)
-    np.testing.assert_array_equal(values, frames[-1].astype(np.float32).astype(float))
-    assert ankle == 5.0
+    frame = parse_sensor(got[-1].payload, CHIPS)
+    np.testing.assert_array_equal(frame.values, frames[-1].astype(np.float32).astype(float))
+    assert frame.ankle_deg == 5.0 and frame.time_ms == 7

@@ -1,0 +1,189 @@
+"""`ankle emulate`: the whole prototype with no hardware attached.
+
+Two pseudo-terminals stand in for the sensing board and the servo board. The emulator walks
+the ankle model under the gait input at the control rate, makes each stride's raw channels
+with the magnetometer simulator, sends one sensor frame per step in either protocol, reads
+servo commands (framed protocol) and applies them through the servo's latency and slew, and
+acknowledges each one. Faults on request: stalls, garbage bytes, dropped frames, unplug and
+replug (the sensor pseudo-terminal closes and a new one opens under the same link name).
+
+It records, per frame, the true forces and when the frame left, and per command when it came
+back, so tests and `ankle bench deploy` can check tracking and latency end to end.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import select
+import time
+import tty
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agents.config import ProjectConfig
+from envs.simulator import S_THETA, AnkleBatch
+from hardware.anyskin import encode_anyskin
+from hardware.config import HardwareConfig
+from hardware.framed import FramedReader, PacketType, ack_payload, encode, parse_servo, sensor_payload
+from sensing.datasets import synthesize
+
+
+@dataclass
+class Faults:
+    """Fault injection: stall windows (start s, length s), garbage bursts per second, the
+    share of frames dropped, unplug windows (start s, length s)."""
+
+    stalls: list[tuple[float, float]] = field(default_factory=list)
+    garbage_per_s: float = 0.0
+    drop_fraction: float = 0.0
+    unplugs: list[tuple[float, float]] = field(default_factory=list)
+
+    @staticmethod
+    def within(windows: list[tuple[float, float]], t: float) -> bool:
+        return any(start <= t < start + length for start, length in windows)
+
+
+class PseudoTerminal:
+    """A pty whose slave side a pyserial URL can open (raw: no newline translation)."""
+
+    def __init__(self) -> None:
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        self.name = os.ttyname(self.slave)
+        os.set_blocking(self.master, False)
+
+    def write(self, data: bytes) -> None:
+        with contextlib.suppress(OSError):  # nobody reading: lost, as on an unplugged cable
+            os.write(self.master, data)
+
+    def read(self) -> bytes:
+        try:
+            return os.read(self.master, 4096)
+        except (BlockingIOError, OSError):
+            return b""
+
+    def close(self) -> None:
+        for fd in (self.master, self.slave):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+
+class Emulator:
+    def __init__(
+        self,
+        cfg: ProjectConfig,
+        hw: HardwareConfig,
+        faults: Faults | None = None,
+        seed: int = 0,
+        link_dir: str | None = None,
+    ) -> None:
+        self.cfg, self.hw = cfg, hw
+        self.faults = faults or Faults()
+        self.rng = np.random.default_rng(seed)
+        self.batch = AnkleBatch(cfg.dynamics(), 1)
+        self.batch.reset(seeds=[seed])
+        self.sensor = PseudoTerminal()
+        self.servo = PseudoTerminal()
+        self.link_dir = link_dir
+        self.sensor_link = self._link("sensor", self.sensor.name)
+        self.servo_link = self._link("servo", self.servo.name)
+        self.commands = FramedReader()
+        self.command_deg = cfg.servo.min_deg
+        self.seq = 0
+        self.truth: list[tuple[int, float, float, float, float]] = []  # seq, t_sent, rear, fore, ankle
+        self.command_log: list[tuple[float, float, int]] = []  # t_received, angle, sensor seq
+        self._stride_channels = self._channels_for_stride()
+        self.unplugged = False
+
+    def _link(self, kind: str, name: str) -> str:
+        """A stable path for a link (a symlink in link_dir), so replug keeps the URL."""
+        if self.link_dir is None:
+            return name
+        path = os.path.join(self.link_dir, kind)
+        if os.path.lexists(path):
+            os.remove(path)
+        os.symlink(name, path)
+        return path
+
+    def _channels_for_stride(self) -> np.ndarray:
+        """Raw channels (steps + 1, 30) of the current stride from the magnetometer simulator."""
+        b = self.batch
+        n = int(b.steps_in_stride[0]) + 1
+        forces = np.column_stack([b.force_rear_N[0, :n], b.force_fore_N[0, :n]])
+        return synthesize(forces, self.cfg.sensing.foot, self.hw.loop_rate_hz, int(self.rng.integers(2**31)))
+
+    def _frame(self, t_s: float) -> bytes:
+        b = self.batch
+        k = int(b.step_index[0])
+        channels = self._stride_channels[k].reshape(-1, 3)
+        temperature = np.full((channels.shape[0], 1), 25.0)
+        values = np.hstack([temperature, channels])
+        ankle_deg = float(np.degrees(b.state[0, S_THETA]))
+        self.seq += 1
+        self.truth.append(
+            (self.seq, t_s, float(b.force_rear_N[0, k]), float(b.force_fore_N[0, k]), ankle_deg)
+        )
+        if self.hw.sensor.protocol == "anyskin":
+            return encode_anyskin(values)
+        angle = ankle_deg if self.hw.ankle_angle_in_frames else float("nan")
+        return encode(PacketType.SENSOR, self.seq, sensor_payload(values, angle, int(t_s * 1e3) + 1))
+
+    def _read_commands(self, now_s: float) -> None:
+        for packet in self.commands.feed(self.servo.read()):
+            if packet.type != PacketType.SERVO:
+                continue
+            parsed = parse_servo(packet.payload)
+            if parsed is None:
+                continue
+            angle, sensor_seq = parsed
+            self.command_log.append((now_s, angle, sensor_seq))
+            if np.isfinite(angle):
+                self.command_deg = float(np.clip(angle, self.cfg.servo.min_deg, self.cfg.servo.max_deg))
+            self.servo.write(encode(PacketType.ACK, packet.seq, ack_payload(packet.seq, self.command_deg)))
+
+    def _unplug(self, now_s: float) -> None:
+        plugged = not Faults.within(self.faults.unplugs, now_s)
+        if plugged and self.unplugged:
+            self.sensor = PseudoTerminal()
+            self.sensor_link = self._link("sensor", self.sensor.name)
+            self.unplugged = False
+        elif not plugged and not self.unplugged:
+            self.sensor.close()
+            self.unplugged = True
+
+    def run(self, duration_s: float, on_ready=None) -> None:  # noqa: ANN001 - Callable[[], None]
+        """Run in real time for duration_s (until SIGINT if None is not allowed: pass a large
+        number); `on_ready` is called once the links exist."""
+        period = 1.0 / self.hw.loop_rate_hz
+        if on_ready is not None:
+            on_ready()
+        t0 = time.perf_counter()
+        next_frame = t0
+        while True:
+            now = time.perf_counter()
+            t = now - t0
+            if t >= duration_s:
+                break
+            if now >= next_frame:
+                next_frame += period
+                self._unplug(t)
+                self.batch.step(np.array([self.command_deg]))
+                if self.batch.step_index[0] == 0:  # a new stride began
+                    self._stride_channels = self._channels_for_stride()
+                frame = self._frame(t)
+                if self.faults.garbage_per_s and self.rng.random() < self.faults.garbage_per_s * period:
+                    frame = self.rng.bytes(int(self.rng.integers(1, 64))) + frame
+                stalled = Faults.within(self.faults.stalls, t)
+                dropped = self.rng.random() < self.faults.drop_fraction
+                if not (stalled or dropped or self.unplugged):
+                    self.sensor.write(frame)
+            wait = max(0.0, next_frame - time.perf_counter())
+            ready, _, _ = select.select([self.servo.master], [], [], wait)
+            if ready:
+                self._read_commands(time.perf_counter() - t0)
+
+    def close(self) -> None:
+        self.sensor.close()
+        self.servo.close()
