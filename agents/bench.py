@@ -50,9 +50,7 @@ def bench_dynamics(cfg: ProjectConfig, repeats: int = 5) -> str:
 
     one_stride()
     stride_s = _best_of(one_stride, repeats)
-    lines.append(
-        f"one stride of the paper's simulation (feedforward, recorded): {stride_s * 1e3:.2f} ms"
-    )
+    lines.append(f"one stride of the paper's simulation (feedforward, recorded): {stride_s * 1e3:.2f} ms")
     return "\n".join(lines)
 
 
@@ -91,13 +89,15 @@ def bench_sensing(repeats: int = 2000) -> str:
     big = np.repeat(x, 50, axis=0)  # 100k frames
     batch_np = min(per_call_us(model, big, 3) for _ in range(3))
     batch_torch = min(per_call_us(torch_eval, big, 3) for _ in range(3))
-    return "\n".join([
-        f"single frame: numpy {single_np:7.1f} us   torch eager {single_torch:7.1f} us   "
-        f"(numpy {single_torch / single_np:.1f}x faster)",
-        f"batch of {len(big):,}: numpy {len(big) / batch_np * 1e6:12,.0f} frames/s   "
-        f"torch {len(big) / batch_torch * 1e6:12,.0f} frames/s",
-        f"agreement: max |numpy - torch| = {np.max(np.abs(model(x) - torch_eval(x)[:, 0])):.2e}",
-    ])
+    return "\n".join(
+        [
+            f"single frame: numpy {single_np:7.1f} us   torch eager {single_torch:7.1f} us   "
+            f"(numpy {single_torch / single_np:.1f}x faster)",
+            f"batch of {len(big):,}: numpy {len(big) / batch_np * 1e6:12,.0f} frames/s   "
+            f"torch {len(big) / batch_torch * 1e6:12,.0f} frames/s",
+            f"agreement: max |numpy - torch| = {np.max(np.abs(model(x) - torch_eval(x)[:, 0])):.2e}",
+        ]
+    )
 
 
 def _env_rate(env, steps: int) -> float:  # noqa: ANN001 - gymnasium Env
@@ -146,4 +146,54 @@ def bench_env(repeats: int = 3, single_steps: int = 20_000, batch_steps: int = 3
     for name, value in best.items():
         lines.append(f"{name:40s} {value:12,.0f} {value / pendulum:14.1f}x")
     lines.append(f"targets: single >= 1x, batched >= 20x (best of {repeats} interleaved runs)")
+    return "\n".join(lines)
+
+
+def bench_train(total_steps: int = 65_536, n_envs: int = 64) -> str:
+    """PPO's training throughput on the batched environment and on SB3's DummyVecEnv over
+    single environments, in the same run and with the same hyperparameters, and the share of
+    the time spent inside the environment."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper
+
+    from agents.vec_env import SB3VecEnv
+    from envs.ankle_env import SemiActiveAnkleEnv
+    from envs.vector_env import AnkleVectorEnv
+
+    class Timed(VecEnvWrapper):
+        """Seconds spent in the wrapped environment's reset and step."""
+
+        def __init__(self, venv) -> None:  # noqa: ANN001
+            super().__init__(venv)
+            self.seconds = 0.0
+
+        def reset(self):  # noqa: ANN202
+            t0 = time.perf_counter()
+            obs = self.venv.reset()
+            self.seconds += time.perf_counter() - t0
+            return obs
+
+        def step_wait(self):  # noqa: ANN202
+            t0 = time.perf_counter()
+            out = self.venv.step_wait()
+            self.seconds += time.perf_counter() - t0
+            return out
+
+    torch.set_num_threads(2)
+    makers = {
+        "batched (AnkleVectorEnv + SB3VecEnv)": lambda: SB3VecEnv(AnkleVectorEnv(n_envs)),
+        "DummyVecEnv over SemiActiveAnkleEnv": lambda: DummyVecEnv([SemiActiveAnkleEnv] * n_envs),
+    }
+    lines = [f"PPO, {n_envs} environments, {total_steps:,} steps each, n_steps 256, batch 2048, 5 epochs:"]
+    for name, make in makers.items():
+        venv = Timed(make())
+        model = PPO("MlpPolicy", venv, n_steps=256, batch_size=2048, n_epochs=5, seed=0, device="cpu")
+        t0 = time.perf_counter()
+        model.learn(total_steps)
+        seconds = time.perf_counter() - t0
+        lines.append(
+            f"  {name:38s} {total_steps / seconds:9,.0f} steps/s   "
+            f"environment {100 * venv.seconds / seconds:4.1f} % of the time"
+        )
     return "\n".join(lines)
