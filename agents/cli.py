@@ -150,14 +150,19 @@ def cmd_bench(args: argparse.Namespace) -> int:
         print(bench.bench_env())
     elif args.target == "train":
         print(bench.bench_train())
-    elif args.target == "deploy":
-        from hardware.bench import bench_deploy
-
-        print(bench_deploy(cfg))
+    else:
+        print(args.extra_benches[args.target](cfg))
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+Register = Callable[[argparse._SubParsersAction], None]
+
+
+def build_parser(
+    register: Register | None = None, benches: dict[str, Callable[[ProjectConfig], str]] | None = None
+) -> argparse.ArgumentParser:
+    """The `ankle` parser; `register` and `benches` let hardware/ add its subcommands
+    (nothing imports hardware/: its own entry point extends this one)."""
     parser = argparse.ArgumentParser(
         prog="ankle",
         description="Semi-active prosthetic ankle testbed: simulate, calibrate, sense, train, deploy.",
@@ -247,21 +252,25 @@ def build_parser() -> argparse.ArgumentParser:
 
     cli_sensing.add_parser(sub, _add_config_args)
 
-    from hardware.cli import register  # the command-line front end is hardware's only importer
+    if register is not None:
+        register(sub)
 
-    register(sub)
-
+    benches = benches or {}
     p = sub.add_parser("bench", help="speed benchmarks")
     p.add_argument(
-        "target", choices=["dynamics", "sensing", "env", "train", "deploy"], help="what to measure"
+        "target", choices=["dynamics", "sensing", "env", "train", *benches], help="what to measure"
     )
     _add_config_args(p)
-    p.set_defaults(func=cmd_bench)
+    p.set_defaults(func=cmd_bench, extra_benches=benches)
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+def main(
+    argv: list[str] | None = None,
+    register: Register | None = None,
+    benches: dict[str, Callable[[ProjectConfig], str]] | None = None,
+) -> int:
+    parser = build_parser(register, benches)
     args = parser.parse_args(argv)
     func: Callable[..., int] = args.func
     try:

@@ -1,6 +1,6 @@
 """The prototype's side of the testbed: serial protocols, links, the fixed-rate deployment loop
 with its safety layer, the emulator of the whole prototype, and reference firmware.
 
-`hardware/` may import `sensing/`, `envs/` and `agents/`; nothing imports `hardware/` except the
-command-line front end (`agents/cli.py` registers the hardware subcommands).
+`hardware/` may import `sensing/`, `envs/` and `agents/`; nothing imports `hardware/`. The
+`ankle` entry point is `hardware.cli:main`, which extends agents' command line.
 """

@@ -27,7 +27,7 @@ def bench_deploy(cfg: ProjectConfig, seconds: float = 6.0, controller: str = "fe
         [
             sys.executable,
             "-m",
-            "agents.cli",
+            "hardware.cli",
             "emulate",
             "--duration",
             str(seconds + 4),

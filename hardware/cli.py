@@ -1,7 +1,6 @@
-"""The hardware subcommands of `ankle`: deploy, emulate, review (and `ankle bench deploy`).
-
-`agents/cli.py` calls `register` to add them; this is the only place outside `hardware/` that
-reaches into it.
+"""The `ankle` entry point: agents' command line plus the hardware subcommands (deploy,
+emulate, review, `ankle bench deploy`). Living here keeps the dependency one way: hardware/
+imports agents/, nothing imports hardware/.
 """
 
 from __future__ import annotations
@@ -220,3 +219,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, default=Path("runs/review"))
     p.add_argument("--tensorboard", type=Path, default=None)
     p.set_defaults(func=cmd_review)
+
+
+def bench_deploy(cfg: ProjectConfig) -> str:
+    from hardware.bench import bench_deploy as run
+
+    return run(cfg)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from agents.cli import main as agents_main
+
+    return agents_main(argv, register=register, benches={"deploy": bench_deploy})
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -82,7 +82,7 @@ def emulated_run(tmp_path_factory):
     default_force_models(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)  # before the clock runs
     truth = work / "truth.csv"
     emulator = subprocess.Popen(
-        [sys.executable, "-m", "agents.cli", "emulate", "--duration", "9", "--link-dir", str(work),
+        [sys.executable, "-m", "hardware.cli", "emulate", "--duration", "9", "--link-dir", str(work),
          "--truth", str(truth), "--stall", "1.5:0.3", "--unplug", "3.5:0.6", "--garbage-per-s", "3",
          *[a for kv in QUICK_FORCE_MODEL for a in ("--set", kv)]],
         cwd=ROOT, stdout=subprocess.PIPE, text=True,

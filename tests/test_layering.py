@@ -1,0 +1,53 @@
+"""The dependency direction of DESIGN.md 2: sensing imports nothing of ours, envs may import
+sensing, agents imports envs and sensing, hardware imports sensing/envs/agents; nothing imports
+hardware. Checked on the source's import statements."""
+
+from __future__ import annotations
+
+import ast
+
+import pytest
+
+from tests.conftest import ROOT
+
+ALLOWED = {
+    "sensing": set(),
+    "envs": {"sensing"},
+    "agents": {"envs", "sensing"},
+    "hardware": {"envs", "sensing", "agents"},
+}
+
+
+def imported_packages(path) -> set[str]:  # noqa: ANN001
+    tree = ast.parse(path.read_text())
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module.split(".")[0])
+    return names & set(ALLOWED)
+
+
+@pytest.mark.parametrize("package", sorted(ALLOWED))
+def test_imports_point_one_way(package):
+    for path in sorted((ROOT / package).rglob("*.py")):
+        wrong = imported_packages(path) - ALLOWED[package] - {package}
+        assert not wrong, f"{path.relative_to(ROOT)} imports {sorted(wrong)}"
+
+
+def test_sensing_and_the_dynamics_do_not_import_gymnasium_sb3_or_pyserial():
+    for path in [
+        *(ROOT / "sensing").rglob("*.py"),
+        ROOT / "envs" / "dynamics.py",
+        ROOT / "envs" / "simulator.py",
+    ]:
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            mods = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else ([node.module] if isinstance(node, ast.ImportFrom) and node.module else [])
+            )
+            for m in mods:
+                assert m.split(".")[0] not in ("gymnasium", "stable_baselines3", "serial"), (path, m)
