@@ -5,14 +5,26 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean-venv
+.PHONY: demo test lint bench headline clean-venv
 
 $(STAMP): pyproject.toml scripts/install.sh
 	PYTHON=$(PYTHON) VENV=$(VENV) bash scripts/install.sh
 	touch $(STAMP)
 
+# The main job on a short budget: train a small PPO policy, compare it with the feedforward
+# schedule on the held-out scenarios, print the table; TensorBoard logs in runs/demo/train/tb.
 demo: $(STAMP)
-	$(BIN)/ankle simulate --config configs/paper.yaml --controller feedforward --strides 1 --out runs/demo
+	rm -rf runs/demo
+	$(BIN)/ankle train --config configs/train/demo.yaml --out runs/demo/train
+	$(BIN)/ankle compare --controllers feedforward,feedforward:sensed,rule-based,policy:runs/demo/train/best \
+		--scenarios held-out --out runs/demo/compare --tensorboard runs/demo/train/tb/compare
+
+# The headline result (about 25 min on 2 cores): the full PPO run, then every controller,
+# the oracle included, on the held-out scenarios.
+headline: $(STAMP)
+	$(BIN)/ankle train --config configs/train/ppo.yaml --out runs/headline/train
+	$(BIN)/ankle compare --controllers feedforward,feedforward:sensed,rule-based,fixed:135,oracle,policy:runs/headline/train/best \
+		--scenarios held-out --out runs/headline/compare --tensorboard runs/headline/train/tb/compare
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
@@ -22,6 +34,10 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/ankle bench dynamics
+	$(BIN)/ankle bench env
+	$(BIN)/ankle bench sensing
+	$(BIN)/ankle bench train
+	$(BIN)/ankle bench deploy
 
 clean-venv:
 	rm -rf $(VENV)

@@ -63,6 +63,27 @@ def rmse_figure(stats_by_scenario: dict[str, dict[str, tuple[float, float]]]) ->
     return fig
 
 
+def training_figure(evaluations: dict[str, list[float]], rewards: list[tuple[float, float]],
+                    baseline: str) -> Figure:
+    """Evaluation RMSE of the policy against the baseline over training steps, and the mean
+    episode reward beneath (from the run's TensorBoard events)."""
+    fig, (ax_rmse, ax_reward) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
+    steps = evaluations["step"]
+    ax_rmse.plot(steps, evaluations["policy_rmse_10_55_deg"], "o-", ms=3, label="policy")
+    ax_rmse.plot(steps, evaluations["baseline_rmse_10_55_deg"], "--", label=baseline)
+    ax_rmse.set_ylabel("RMSE 10-55 % [deg]\n(evaluation seeds)")
+    ax_rmse.legend(fontsize=8)
+    ax_rmse.grid(alpha=0.3)
+    if rewards:
+        x, y = zip(*rewards)
+        ax_reward.plot(x, y, lw=1.2)
+    ax_reward.set_ylabel("mean episode reward")
+    ax_reward.set_xlabel("environment steps")
+    ax_reward.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
 def save(fig: Figure, path: Path) -> Path:
     fig.savefig(path, dpi=120)
     plt.close(fig)

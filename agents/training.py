@@ -221,6 +221,8 @@ def train(run_dir: Path, tcfg: TrainConfig | None = None, resume: bool = False,
         (run_dir / "train.yaml").write_text(yaml.safe_dump(tcfg.model_dump(mode="json"), sort_keys=False))
     elif tcfg is None:
         raise ValueError("train: a TrainConfig is needed unless resuming")
+    elif (latest / "state.json").is_file():
+        raise ConfigError(f"--out {run_dir}: holds a run already; --resume {run_dir} or choose another --out")
     torch.set_num_threads(tcfg.torch_threads)
     cfg = project_config(tcfg)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -252,8 +254,20 @@ def train(run_dir: Path, tcfg: TrainConfig | None = None, resume: bool = False,
         model.learn(remaining, callback=monitor, tb_log_name="run", reset_num_timesteps=not resume)
     save_bundle(model, venv, cfg, tcfg.algorithm, run_dir / "final")
     venv.close()
+    write_training_figure(run_dir, tcfg.eval.baseline)
     return {"steps": model.num_timesteps, "last_eval": monitor.last_eval, "best": monitor.best_rmse,
             "baseline": baseline.metrics["rmse_10_55_deg"]}
+
+
+def write_training_figure(run_dir: Path, baseline: str) -> Path:
+    """RUN_DIR/training_curves.png from evaluations.csv and the TensorBoard reward curve."""
+    from agents.plots import save, training_figure
+
+    with (run_dir / "eval" / "evaluations.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    columns = {k: [float(r[k]) for r in rows] for k in rows[0]}
+    rewards = [tuple(p) for p in episode_rewards(run_dir).tolist()]
+    return save(training_figure(columns, rewards, baseline), run_dir / "training_curves.png")
 
 
 def episode_rewards(run_dir: Path) -> np.ndarray:

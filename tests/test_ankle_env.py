@@ -59,3 +59,24 @@ def test_episode_is_n_strides_and_terms_are_switchable():
     cfg.observation.time_since_heel_strike = False
     cfg.observation.last_command = False
     assert SemiActiveAnkleEnv(env=cfg).observation_space.shape == (4,)
+
+
+def test_magnetometer_variant_senses_forces_through_the_simulator_and_mlp():
+    from agents.config import load_config
+    from envs.force_sensing import MagnetometerForceSensing, default_force_models
+    from tests.conftest import PAPER_YAML
+
+    cfg = load_config(PAPER_YAML, ["sensing.force_model.epochs=50"])  # quick model, cached
+    model_dir = default_force_models(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
+    env_cfg = EnvConfig(observation={"force_model_dir": str(model_dir)})
+    env = gym.make("SemiActiveAnkleMagnetometer-v0", env=env_cfg).unwrapped
+    assert isinstance(env.core.batch.force_sensing, MagnetometerForceSensing)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env)
+    env.reset(seed=0)
+    b = env.core.batch
+    n = int(b.steps_in_stride[0]) + 1
+    for sensed, true in ((b.sensed_rear_N, b.force_rear_N), (b.sensed_fore_N, b.force_fore_N)):
+        rmse = np.sqrt(np.mean((sensed[0, :n] - true[0, :n]) ** 2))
+        assert rmse < 0.08 * true[0, :n].max()
