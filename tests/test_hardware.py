@@ -82,14 +82,40 @@ def emulated_run(tmp_path_factory):
     default_force_models(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)  # before the clock runs
     truth = work / "truth.csv"
     emulator = subprocess.Popen(
-        [sys.executable, "-m", "hardware.cli", "emulate", "--duration", "9", "--link-dir", str(work),
-         "--truth", str(truth), "--stall", "1.5:0.3", "--unplug", "3.5:0.6", "--garbage-per-s", "3",
-         *[a for kv in QUICK_FORCE_MODEL for a in ("--set", kv)]],
-        cwd=ROOT, stdout=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "hardware.cli",
+            "emulate",
+            "--duration",
+            "9",
+            "--link-dir",
+            str(work),
+            "--truth",
+            str(truth),
+            "--stall",
+            "1.5:0.3",
+            "--unplug",
+            "3.5:0.6",
+            "--garbage-per-s",
+            "3",
+            *[a for kv in QUICK_FORCE_MODEL for a in ("--set", kv)],
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
     )
     ports = json.loads(emulator.stdout.readline())
-    deployer = build_deployer(cfg, HardwareConfig(), "feedforward:sensed", ports["sensor_port"],
-                              ports["servo_port"], work / "log.csv", dry_run=False, live=False)
+    deployer = build_deployer(
+        cfg,
+        HardwareConfig(),
+        "feedforward:sensed",
+        ports["sensor_port"],
+        ports["servo_port"],
+        work / "log.csv",
+        dry_run=False,
+        live=False,
+    )
     summary = deployer.run(6.0)
     emulator.wait(timeout=30)
     with (work / "log.csv").open() as f:
@@ -155,3 +181,62 @@ def test_exceptions_in_a_cycle_send_the_safe_setting(emulated_run):
     g.fault("RuntimeError: test")
     assert g.in_safe and g.counters.exceptions >= 1
     time.sleep(0)
+
+
+def test_a_trained_policy_bundle_deploys_against_the_emulator(tmp_path):
+    from agents.train_config import load_train_config
+    from agents.training import train
+
+    os.chdir(ROOT)
+    run = tmp_path / "run"
+    tiny = [
+        "total_timesteps=2048",
+        "n_envs=8",
+        "hyperparameters.n_steps=128",
+        "hyperparameters.batch_size=256",
+        "hyperparameters.n_epochs=1",
+        "eval.seeds=1",
+        "eval.every_steps=100000",
+        "torch_threads=1",
+        *(f"overrides={QUICK_FORCE_MODEL}",),
+    ]
+    train(run, load_train_config(ROOT / "configs" / "train" / "ppo.yaml", tiny), progress=False)
+    cfg = load_config(run / "config.yaml")
+    emulator = subprocess.Popen(
+        [sys.executable, "-m", "hardware.cli", "emulate", "--duration", "6", "--link-dir", str(tmp_path)],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    ports = json.loads(emulator.stdout.readline())
+    deployer = build_deployer(
+        cfg,
+        HardwareConfig(),
+        f"policy:{run / 'final'}",
+        ports["sensor_port"],
+        ports["servo_port"],
+        tmp_path / "log.csv",
+        dry_run=False,
+        live=False,
+    )
+    summary = deployer.run(3.0)
+    emulator.wait(timeout=30)
+    assert summary.loop["on_time_fraction"] >= 0.99 and summary.frames > 250
+    with (tmp_path / "log.csv").open() as f:
+        rows = [r for r in csv.DictReader(f) if r["observation"]]
+    assert len(rows) > 250 and len(rows[-1]["observation"].split()) == 6
+    assert summary.safety["exceptions"] == 0
+    from agents.config import ConfigError
+
+    anyskin = HardwareConfig(sensor={"protocol": "anyskin"})  # no ankle encoder in that stream
+    with pytest.raises(ConfigError, match="observes the ankle angle"):
+        build_deployer(
+            cfg,
+            anyskin,
+            f"policy:{run / 'final'}",
+            "loop://",
+            "loop://",
+            tmp_path / "l.csv",
+            dry_run=True,
+            live=False,
+        )
