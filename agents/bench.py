@@ -189,11 +189,11 @@ def bench_train(total_steps: int = 65_536, n_envs: int = 64) -> str:
     for name, make in makers.items():
         venv = Timed(make())
         model = PPO("MlpPolicy", venv, n_steps=256, batch_size=2048, n_epochs=5, seed=0, device="cpu")
+        model.learn(256 * n_envs)  # warm-up: compiled kernels load, thread pools start
+        venv.seconds = 0.0
         t0 = time.perf_counter()
-        model.learn(total_steps)
+        model.learn(total_steps, reset_num_timesteps=False)
         seconds = time.perf_counter() - t0
-        lines.append(
-            f"  {name:38s} {total_steps / seconds:9,.0f} steps/s   "
-            f"environment {100 * venv.seconds / seconds:4.1f} % of the time"
-        )
+        lines.append(f"  {name:38s} {total_steps / seconds:9,.0f} steps/s   "
+                     f"environment {100 * venv.seconds / seconds:4.1f} % of the time")
     return "\n".join(lines)

@@ -85,6 +85,9 @@ def advance_ankle(
 @njit(cache=True)
 def _step_kernel(
     command_deg: np.ndarray,
+    time_s: np.ndarray,
+    steps_in_stride: np.ndarray,
+    control_dt_s: float,
     state: np.ndarray,
     delay_line: np.ndarray,
     latency_steps: np.ndarray,
@@ -95,12 +98,18 @@ def _step_kernel(
     n_sub: int,
     p_ankle: np.ndarray,
     p_damper: np.ndarray,
-) -> None:
+) -> int:
+    """Every ankle through one control period; returns how many finished their stride."""
+    n_done = 0
     for i in range(state.shape[0]):
         advance_ankle(
             i, command_deg[i], state, delay_line, latency_steps, max_servo_step_deg,
             damping_scale, step_index, tau_ext_sub, n_sub, p_ankle, p_damper,
         )
+        time_s[i] += control_dt_s
+        if step_index[i] >= steps_in_stride[i]:
+            n_done += 1
+    return n_done
 
 
 @njit(cache=True)
@@ -226,6 +235,8 @@ class AnkleBatch:
         self.current_stance_pct = np.zeros(n_envs)
         self.time_s = np.zeros(n_envs)
         self.last_command_deg = np.zeros(n_envs)
+        self._none_done = np.zeros(n_envs, dtype=bool)
+        self._none_done.flags.writeable = False  # returned by step() when no stride ended
         self.rngs = [np.random.default_rng(i) for i in range(n_envs)]
         self.sensor_rngs = [np.random.default_rng([i, SENSOR_STREAM]) for i in range(n_envs)]
         self.subjects = SubjectParameters.nominal(cfg, n_envs)
@@ -357,8 +368,13 @@ class AnkleBatch:
         """
         command = np.ascontiguousarray(command_deg, dtype=np.float64)
         self.last_command_deg[:] = command
-        _step_kernel(command, *self.kernel_arrays())
-        return self.finish_step()
+        n_done = _step_kernel(
+            command, self.time_s, self.steps_in_stride, self.control_dt_s, *self.kernel_arrays()
+        )
+        done = self.step_index >= self.steps_in_stride if n_done else self._none_done
+        if n_done:
+            self.next_strides(np.flatnonzero(done))
+        return done
 
     def kernel_arrays(self) -> tuple:
         """The arguments `advance_ankle` takes after the command, in order."""
@@ -367,15 +383,6 @@ class AnkleBatch:
             self.subjects.damping_scale, self.step_index, self.tau_ext_sub_Nm, self.n_sub,
             self.p_ankle, self.p_damper,
         )
-
-    def finish_step(self) -> np.ndarray:
-        """Clock and stride bookkeeping after the kernel ran: ankles whose stride ended
-        start their next one. Returns the boolean array of those ankles."""
-        self.time_s += self.control_dt_s
-        done = self.step_index >= self.steps_in_stride
-        if done.any():
-            self.next_strides(np.flatnonzero(done))
-        return done
 
     def next_strides(self, ids: np.ndarray) -> None:
         """The chosen ankles finished their stride: count it and draw the next one."""
