@@ -127,12 +127,20 @@ class Deployer:
             float(damper.servo_deg_for_damper(hw.safety.safe_damper_deg)),
             self.period_s,
         )
-        self.controller.reset(1)
+        self._warm_up()
         self.command_seq = 0
         self.requested: float | None = None
         self.previous_ankle: tuple[float, float] | None = None  # (time s, deg)
         self.loop = FixedRateLoop(hw.loop_rate_hz)
         self.display = ""
+
+    def _warm_up(self) -> None:
+        """One act() before the clock runs: a policy's first inference initialises torch
+        (hundreds of ms), which must not land in the first control cycle."""
+        z = np.zeros(1)
+        self.controller.reset(1)
+        self.controller.act(ControllerInput(z, z * np.nan, z, z, z, z, z + self.guard.safe_servo_deg))
+        self.controller.reset(1)
 
     def _send(self, angle_deg: float, sensor_seq: int) -> bool:
         if self.dry_run:
