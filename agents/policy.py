@@ -34,8 +34,12 @@ BUNDLE_FORMAT = 1
 def git_commit() -> str:
     try:
         out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True,
-            text=True, timeout=5, check=True,
+            ["git", "rev-parse", "HEAD"],
+            cwd=Path(__file__).parent,
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
         )
         return out.stdout.strip()
     except (OSError, subprocess.SubprocessError):
@@ -54,8 +58,12 @@ def normalisation_of(vecnormalize) -> dict | None:  # noqa: ANN001 - VecNormaliz
     if vecnormalize is None or not vecnormalize.norm_obs:
         return None
     rms = vecnormalize.obs_rms
-    return {"mean": rms.mean.tolist(), "var": rms.var.tolist(),
-            "clip_obs": float(vecnormalize.clip_obs), "epsilon": float(vecnormalize.epsilon)}
+    return {
+        "mean": rms.mean.tolist(),
+        "var": rms.var.tolist(),
+        "clip_obs": float(vecnormalize.clip_obs),
+        "epsilon": float(vecnormalize.epsilon),
+    }
 
 
 def bundle_info(cfg: ProjectConfig, algorithm: str) -> dict:
@@ -65,8 +73,12 @@ def bundle_info(cfg: ProjectConfig, algorithm: str) -> dict:
         "format_version": BUNDLE_FORMAT,
         "algorithm": algorithm,
         "observation": {"names": observation_names(obs), "config": obs.model_dump(mode="json")},
-        "action": {"low": -1.0, "high": 1.0, "servo_min_deg": cfg.servo.min_deg,
-                   "servo_max_deg": cfg.servo.max_deg},
+        "action": {
+            "low": -1.0,
+            "high": 1.0,
+            "servo_min_deg": cfg.servo.min_deg,
+            "servo_max_deg": cfg.servo.max_deg,
+        },
         "sensing": {"force_sensing": obs.force_sensing},
         "control_rate_hz": cfg.integrator.control_rate_hz,
         "project_version": project_version(),
@@ -84,8 +96,11 @@ def save_bundle(model, vecnormalize, cfg: ProjectConfig, algorithm: str, out: Pa
     (tmp / "normalisation.json").write_text(json.dumps(normalisation_of(vecnormalize), indent=2))
     info = bundle_info(cfg, algorithm)
     obs = cfg.env.observation
-    if obs.force_sensing == "magnetometer" and obs.force_model_dir:
-        shutil.copytree(obs.force_model_dir, tmp / "force_model")
+    if obs.force_sensing == "magnetometer":  # the sensing model the observation was made with
+        from envs.force_sensing import resolve_force_model_dir
+
+        source = resolve_force_model_dir(obs, cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
+        shutil.copytree(source, tmp / "force_model")
         info["sensing"]["force_model_dir"] = "force_model"
     (tmp / "bundle.json").write_text(json.dumps(info, indent=2))
     dump_config(cfg, tmp / "config.yaml")
@@ -98,8 +113,16 @@ def save_bundle(model, vecnormalize, cfg: ProjectConfig, algorithm: str, out: Pa
 class PolicyController(Controller):
     """A trained policy as a controller (see module docstring)."""
 
-    def __init__(self, model, info: dict, normalisation: dict | None, servo_min_deg: float,  # noqa: ANN001
-                 servo_max_deg: float, control_dt_s: float, name: str = "policy") -> None:
+    def __init__(
+        self,
+        model,
+        info: dict,
+        normalisation: dict | None,
+        servo_min_deg: float,  # noqa: ANN001
+        servo_max_deg: float,
+        control_dt_s: float,
+        name: str = "policy",
+    ) -> None:
         self.model = model
         self.info = info
         self.name = name
@@ -125,14 +148,27 @@ class PolicyController(Controller):
         check_observation(info, cfg.env.observation, str(bundle_dir))
         model = algorithm_class(info["algorithm"]).load(path / "model.zip", device="cpu")
         norm = json.loads((path / "normalisation.json").read_text())
-        return cls(model, info, norm, cfg.servo.min_deg, cfg.servo.max_deg,
-                   cfg.integrator.control_dt_s, name or f"policy:{bundle_dir}")
+        return cls(
+            model,
+            info,
+            norm,
+            cfg.servo.min_deg,
+            cfg.servo.max_deg,
+            cfg.integrator.control_dt_s,
+            name or f"policy:{bundle_dir}",
+        )
 
     @classmethod
     def from_model(cls, model, vecnormalize, cfg: ProjectConfig, algorithm: str) -> PolicyController:  # noqa: ANN001
         """The in-memory policy (during training) as a controller, statistics frozen now."""
-        return cls(model, bundle_info(cfg, algorithm), normalisation_of(vecnormalize),
-                   cfg.servo.min_deg, cfg.servo.max_deg, cfg.integrator.control_dt_s)
+        return cls(
+            model,
+            bundle_info(cfg, algorithm),
+            normalisation_of(vecnormalize),
+            cfg.servo.min_deg,
+            cfg.servo.max_deg,
+            cfg.integrator.control_dt_s,
+        )
 
     def reset(self, n_envs: int) -> None:
         self.builder.reset(n_envs)
@@ -153,8 +189,11 @@ class PolicyController(Controller):
     def act(self, reading: ControllerInput) -> np.ndarray:
         last_action = (reading.last_command_deg - self.servo_min_deg) / self.half_travel_deg - 1.0
         obs = self.builder.build(
-            reading.force_rear_N, reading.force_fore_N, np.radians(reading.theta_deg),
-            np.radians(reading.theta_dot_deg_s), np.clip(last_action, -1.0, 1.0),
+            reading.force_rear_N,
+            reading.force_fore_N,
+            np.radians(reading.theta_deg),
+            np.radians(reading.theta_dot_deg_s),
+            np.clip(last_action, -1.0, 1.0),
         )
         action = self.act_on_observation(obs)[:, 0]
         return self.servo_min_deg + (action + 1.0) * self.half_travel_deg

@@ -30,8 +30,14 @@ DEFAULT_CACHE_DIR = Path.home() / ".cache" / "semi-active-ankle" / "force-models
 
 class ForceSensing(Protocol):
     def sense(
-        self, true_N: np.ndarray, t0_s: float, dt_s: float, rng: np.random.Generator,
-        noise_N: float, offset_N: float, drift_N_per_s: float,
+        self,
+        true_N: np.ndarray,
+        t0_s: float,
+        dt_s: float,
+        rng: np.random.Generator,
+        noise_N: float,
+        offset_N: float,
+        drift_N_per_s: float,
     ) -> np.ndarray:
         """Sensed (steps, 2) [rear, fore] forces for true forces (steps, 2) starting at t0_s."""
         ...
@@ -41,8 +47,14 @@ class GaussianForceSensing:
     """Additive sensor error with the subject's noise SD, offset and drift (see module doc)."""
 
     def sense(
-        self, true_N: np.ndarray, t0_s: float, dt_s: float, rng: np.random.Generator,
-        noise_N: float, offset_N: float, drift_N_per_s: float,
+        self,
+        true_N: np.ndarray,
+        t0_s: float,
+        dt_s: float,
+        rng: np.random.Generator,
+        noise_N: float,
+        offset_N: float,
+        drift_N_per_s: float,
     ) -> np.ndarray:
         sensed = rng.standard_normal(true_N.shape)
         sensed *= noise_N
@@ -65,21 +77,37 @@ class MagnetometerForceSensing:
         self.rate_hz = rate_hz
 
     def sense(
-        self, true_N: np.ndarray, t0_s: float, dt_s: float, rng: np.random.Generator,
-        noise_N: float, offset_N: float, drift_N_per_s: float,
+        self,
+        true_N: np.ndarray,
+        t0_s: float,
+        dt_s: float,
+        rng: np.random.Generator,
+        noise_N: float,
+        offset_N: float,
+        drift_N_per_s: float,
     ) -> np.ndarray:
         channels = synthesize(true_N, self.foot, self.rate_hz, int(rng.integers(2**31)))
         return self.pipeline.forces(channels)
 
 
 def default_force_models(
-    dynamics: DynamicsConfig, foot: FootSensingConfig, recipe: ForceModelRecipe,
-    cache_dir: Path = DEFAULT_CACHE_DIR, rate_hz: float = 100.0,
+    dynamics: DynamicsConfig,
+    foot: FootSensingConfig,
+    recipe: ForceModelRecipe,
+    cache_dir: Path = DEFAULT_CACHE_DIR,
+    rate_hz: float = 100.0,
 ) -> Path:
     """Directory with rear/ and fore/ models trained on simulated bench and gait loading for
     this foot, made once and cached under a hash of everything that shaped it."""
-    key = json.dumps([dynamics.gait.model_dump(mode="json"), foot.model_dump(mode="json"),
-                      recipe.model_dump(mode="json"), rate_hz], sort_keys=True)
+    key = json.dumps(
+        [
+            dynamics.gait.model_dump(mode="json"),
+            foot.model_dump(mode="json"),
+            recipe.model_dump(mode="json"),
+            rate_hz,
+        ],
+        sort_keys=True,
+    )
     out = Path(cache_dir) / hashlib.sha256(key.encode()).hexdigest()[:16]
     if (out / "fore" / "weights.npz").is_file():
         return out
@@ -92,32 +120,49 @@ def default_force_models(
         for _ in range(3):
             s = gait.sample_stride(rng, body_mass_kg=float(mass), variability=1.0)
             pct = np.linspace(0.0, 100.0, int(s.duration_s * rate_hz))
-            parts.append(np.column_stack([np.interp(pct, PCT_GRID, s.force_rear_N),
-                                          np.interp(pct, PCT_GRID, s.force_fore_N)]))
+            parts.append(
+                np.column_stack(
+                    [np.interp(pct, PCT_GRID, s.force_rear_N), np.interp(pct, PCT_GRID, s.force_fore_N)]
+                )
+            )
     bench = instron_force_profile(max_N=float(np.concatenate(parts).max()) + 50.0, rate_hz=rate_hz)
     parts.append(np.column_stack([bench, bench[::-1]]))
     forces = np.concatenate(parts)
     channels = synthesize(forces, foot, rate_hz, recipe.seed)
     t = np.arange(len(forces)) / rate_hz
     for k, module in enumerate(("rear", "fore")):
-        print(f"training the {module}foot force model for the magnetometer environment "
-              f"(once; cached in {out})", flush=True)
+        print(
+            f"training the {module}foot force model for the magnetometer environment (once; cached in {out})",
+            flush=True,
+        )
         ds = Dataset(t, forces[:, k], channels[:, 15 * k : 15 * (k + 1)])
         model, _, _ = train_force_model(ds, recipe)
         save_model(model, out / module)
     return out
 
 
+def resolve_force_model_dir(
+    obs: ObservationConfig,
+    dynamics: DynamicsConfig,
+    foot: FootSensingConfig | None = None,
+    recipe: ForceModelRecipe | None = None,
+) -> Path:
+    """The force models the magnetometer sensing uses: the configured ones or the default."""
+    if obs.force_model_dir is not None:
+        return Path(obs.force_model_dir)
+    return default_force_models(dynamics, foot or FootSensingConfig(), recipe or ForceModelRecipe())
+
+
 def make_force_sensing(
-    obs: ObservationConfig, dynamics: DynamicsConfig, foot: FootSensingConfig | None = None,
+    obs: ObservationConfig,
+    dynamics: DynamicsConfig,
+    foot: FootSensingConfig | None = None,
     recipe: ForceModelRecipe | None = None,
 ) -> ForceSensing:
     """The configured sensing of plantar forces."""
     if obs.force_sensing == "gaussian":
         return GaussianForceSensing()
     foot = foot or FootSensingConfig()
-    model_dir = obs.force_model_dir or default_force_models(
-        dynamics, foot, recipe or ForceModelRecipe()
-    )
-    pipeline = SensingPipeline.load(Path(model_dir) / "rear", Path(model_dir) / "fore", StanceConfig())
+    model_dir = resolve_force_model_dir(obs, dynamics, foot, recipe)
+    pipeline = SensingPipeline.load(model_dir / "rear", model_dir / "fore", StanceConfig())
     return MagnetometerForceSensing(foot, pipeline, dynamics.integrator.control_rate_hz)

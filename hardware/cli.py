@@ -24,16 +24,19 @@ def load_hardware(path: Path | None, overrides: list[str]) -> HardwareConfig:
     return load_config(chosen, overrides, model=HardwareConfig)
 
 
-def force_model_dir(cfg: ProjectConfig, given: Path | None) -> Path:
-    """The force models: given, else the configuration's, else the simulated-foot models the
-    magnetometer environment uses (right for the emulator; a real foot needs its own)."""
+def force_model_dir(cfg: ProjectConfig, given: Path | None, bundle: Path | None = None) -> Path:
+    """The force models: given, else the policy bundle's own, else the configuration's, else
+    the simulated-foot models the magnetometer environment uses (right for the emulator; a
+    real foot needs its own, from `ankle sensing train`)."""
     if given is not None:
         return given
-    if cfg.env.observation.force_model_dir is not None:
-        return cfg.env.observation.force_model_dir
-    from envs.force_sensing import default_force_models
+    if bundle is not None and (bundle / "force_model" / "rear").is_dir():
+        return bundle / "force_model"
+    from envs.force_sensing import resolve_force_model_dir
 
-    return default_force_models(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
+    return resolve_force_model_dir(
+        cfg.env.observation, cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model
+    )
 
 
 def build_deployer(
@@ -60,7 +63,8 @@ def build_deployer(
             f"controller {controller_spec}: the policy observes the ankle angle, but the sensor stream "
             f"({hw.sensor.protocol}, ankle_angle_in_frames={hw.ankle_angle_in_frames}) carries none"
         )
-    model_dir = force_model_dir(cfg, models)
+    bundle = Path(controller_spec.partition(":")[2]) if controller_spec.startswith("policy:") else None
+    model_dir = force_model_dir(cfg, models, bundle)
     pipeline = SensingPipeline.load(
         model_dir / "rear", model_dir / "fore", cfg.sensing.stance, full_scale_uT=hw.sensor.max_field_uT
     )

@@ -25,9 +25,15 @@ from agents.training import train
 from tests.conftest import ROOT
 
 TINY = [
-    "total_timesteps=3072", "n_envs=8", "hyperparameters.n_steps=128", "hyperparameters.batch_size=256",
-    "hyperparameters.n_epochs=1", "eval.seeds=2", "eval.every_steps=1024",
-    "checkpoint_every_steps=1024", "torch_threads=1",
+    "total_timesteps=3072",
+    "n_envs=8",
+    "hyperparameters.n_steps=128",
+    "hyperparameters.batch_size=256",
+    "hyperparameters.n_epochs=1",
+    "eval.seeds=2",
+    "eval.every_steps=1024",
+    "checkpoint_every_steps=1024",
+    "torch_threads=1",
 ]
 PPO_YAML = ROOT / "configs" / "train" / "ppo.yaml"
 
@@ -46,8 +52,14 @@ def test_run_writes_tensorboard_events_that_tensorboard_reads(tiny_run: Path):
     acc = EventAccumulator(str(events[0]), size_guidance={"images": 0, "tensors": 0})
     acc.Reload()
     scalars = acc.Tags()["scalars"]
-    for tag in ("eval/policy_rmse_10_55_deg", "eval/baseline_rmse_10_55_deg", "eval/policy_end_stop_hits",
-                "eval/policy_servo_travel_deg", "eval/policy_rmse_stance_deg", "rollout/ep_rew_mean"):
+    for tag in (
+        "eval/policy_rmse_10_55_deg",
+        "eval/baseline_rmse_10_55_deg",
+        "eval/policy_end_stop_hits",
+        "eval/policy_servo_travel_deg",
+        "eval/policy_rmse_stance_deg",
+        "rollout/ep_rew_mean",
+    ):
         assert tag in scalars, tag
     assert "eval/trajectory" in acc.Tags()["images"]
     steps = [e.step for e in acc.Scalars("eval/policy_rmse_10_55_deg")]
@@ -98,14 +110,26 @@ def test_policy_in_the_environment_and_as_a_controller_see_the_same_observations
     batch = scenario_batch(cfg, scenario, [0])
     run = run_strides(batch, controller, 2)[0]
     commands = run.column("servo_cmd_deg")[:150]
-    np.testing.assert_allclose(controller.servo_min_deg + (np.array(actions_env) + 1) * 60.0, commands,
-                               atol=1e-4)
+    np.testing.assert_allclose(
+        controller.servo_min_deg + (np.array(actions_env) + 1) * 60.0, commands, atol=1e-4
+    )
 
 
 def test_killed_run_resumes_with_the_step_count_continuing(tmp_path: Path):
     run = tmp_path / "killed"
-    args = [sys.executable, "-m", "agents.cli", "train", "--config", str(PPO_YAML), "--out", str(run),
-            *[a for kv in TINY for a in ("--set", kv)], "--set", "total_timesteps=400000"]
+    args = [
+        sys.executable,
+        "-m",
+        "agents.cli",
+        "train",
+        "--config",
+        str(PPO_YAML),
+        "--out",
+        str(run),
+        *[a for kv in TINY for a in ("--set", kv)],
+        "--set",
+        "total_timesteps=400000",
+    ]
     proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     state = run / "checkpoints" / "latest" / "state.json"
     deadline = time.time() + 120
@@ -139,3 +163,45 @@ def test_bundle_with_another_observation_is_refused(tiny_run: Path):
     cfg = load_config(tiny_run / "config.yaml", ["env.observation.last_command=false"])
     with pytest.raises(ConfigError, match="the policy observes .* but the environment provides"):
         PolicyController.load(tiny_run / "final", cfg)
+
+
+@pytest.mark.parametrize("algorithm", ["sac", "td3"])
+def test_off_policy_algorithms_train_checkpoint_and_bundle(tmp_path: Path, algorithm: str):
+    os.chdir(ROOT)
+    yaml_path = ROOT / "configs" / "train" / f"{algorithm}.yaml"
+    tiny = [
+        "total_timesteps=1200",
+        "n_envs=4",
+        "hyperparameters.learning_starts=200",
+        "hyperparameters.buffer_size=5000",
+        "hyperparameters.gradient_steps=1",
+        "eval.seeds=1",
+        "eval.every_steps=600",
+        "checkpoint_every_steps=600",
+        "torch_threads=1",
+    ]
+    result = train(tmp_path / algorithm, load_train_config(yaml_path, tiny), progress=False)
+    assert result["steps"] >= 1200
+    assert (tmp_path / algorithm / "checkpoints" / "latest" / "replay_buffer.pkl").is_file()
+    cfg = load_config(tmp_path / algorithm / "config.yaml")
+    controller = PolicyController.load(tmp_path / algorithm / "final", cfg)
+    assert controller.info["algorithm"] == algorithm
+
+
+def test_bundle_of_a_magnetometer_policy_carries_its_force_models(tiny_run: Path, tmp_path: Path):
+    from stable_baselines3 import PPO
+
+    from agents.policy import save_bundle
+    from envs.force_sensing import default_force_models
+
+    cfg = load_config(tiny_run / "config.yaml", ["sensing.force_model.epochs=50"])
+    models = default_force_models(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
+    cfg.env.observation.force_sensing = "magnetometer"
+    model = PPO.load(tiny_run / "final" / "model.zip", device="cpu")
+    bundle = save_bundle(model, None, cfg, "ppo", tmp_path / "bundle")
+    info = json.loads((bundle / "bundle.json").read_text())
+    assert info["sensing"] == {"force_sensing": "magnetometer", "force_model_dir": "force_model"}
+    for module in ("rear", "fore"):
+        assert (bundle / "force_model" / module / "weights.npz").read_bytes() == (
+            models / module / "weights.npz"
+        ).read_bytes()
