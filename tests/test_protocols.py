@@ -75,14 +75,14 @@ def test_framed_never_accepts_a_corrupted_packet(frames, data):
     stream = bytearray()
     corrupted = set()
     for k, p in enumerate(packets):
-        p = bytearray(p)
+        original, p = p, bytearray(p)
         if data.draw(st.booleans(), label=f"corrupt {k}"):
-            for _ in range(data.draw(st.integers(1, 3))):
-                bit = data.draw(st.integers(0, 8 * len(p) - 1))
+            bits = data.draw(st.sets(st.integers(0, 8 * len(p) - 1), min_size=1, max_size=3))
+            for bit in bits:  # distinct bits: flipping one twice would undo it
                 p[bit // 8] ^= 1 << (bit % 8)
-            corrupted.add(k)
         if data.draw(st.booleans(), label=f"truncate {k}"):
             p = p[: data.draw(st.integers(0, len(p) - 1))]
+        if bytes(p) != original:
             corrupted.add(k)
         stream += p
         stream += data.draw(st.binary(max_size=40), label="interleaved garbage")
