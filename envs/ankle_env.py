@@ -21,8 +21,7 @@ import gymnasium as gym
 import numpy as np
 
 from envs.config import DynamicsConfig, EnvConfig
-from envs.env_core import AnkleEnvCore
-from envs.force_sensing import make_force_sensing
+from envs.env_core import configured_core
 
 
 class SemiActiveAnkleEnv(gym.Env):
@@ -34,12 +33,8 @@ class SemiActiveAnkleEnv(gym.Env):
         self, dynamics: DynamicsConfig | None = None, env: EnvConfig | None = None,
         force_sensing: str | None = None,
     ) -> None:
-        self.dynamics_cfg = dynamics or DynamicsConfig()
-        self.cfg = (env or EnvConfig()).model_copy(deep=True)
-        if force_sensing is not None:
-            self.cfg.observation.force_sensing = force_sensing
-        sensing = make_force_sensing(self.cfg.observation, self.dynamics_cfg)
-        self.core = AnkleEnvCore(self.dynamics_cfg, self.cfg, 1, sensing)
+        self.core = configured_core(dynamics, env, force_sensing, 1)
+        self.dynamics_cfg, self.cfg = self.core.dynamics_cfg, self.core.cfg
         self.names = self.core.names
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.observation_space = gym.spaces.Box(self.core.low, self.core.high, dtype=np.float32)

@@ -18,8 +18,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from envs.config import DynamicsConfig, EnvConfig
-from envs.env_core import AnkleEnvCore
-from envs.force_sensing import make_force_sensing
+from envs.env_core import configured_core
 
 
 class AnkleVectorEnv(VectorEnv):
@@ -31,13 +30,9 @@ class AnkleVectorEnv(VectorEnv):
         self, num_envs: int = 256, dynamics: DynamicsConfig | None = None,
         env: EnvConfig | None = None, force_sensing: str | None = None, **_unused: Any,
     ) -> None:
-        self.dynamics_cfg = dynamics or DynamicsConfig()
-        self.cfg = (env or EnvConfig()).model_copy(deep=True)
-        if force_sensing is not None:
-            self.cfg.observation.force_sensing = force_sensing
-        sensing = make_force_sensing(self.cfg.observation, self.dynamics_cfg)
         self.num_envs = num_envs
-        self.core = AnkleEnvCore(self.dynamics_cfg, self.cfg, num_envs, sensing)
+        self.core = configured_core(dynamics, env, force_sensing, num_envs)
+        self.dynamics_cfg, self.cfg = self.core.dynamics_cfg, self.core.cfg
         self.names = self.core.names
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.single_observation_space = gym.spaces.Box(self.core.low, self.core.high, dtype=np.float32)

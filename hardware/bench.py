@@ -7,9 +7,6 @@ measured on one clock, and includes both serial hops, parsing, sensing, control 
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
@@ -18,28 +15,13 @@ import numpy as np
 from agents.config import ProjectConfig
 from hardware.cli import build_deployer
 from hardware.config import HardwareConfig
+from hardware.emulator import spawn_emulator
 
 
 def bench_deploy(cfg: ProjectConfig, seconds: float = 6.0, controller: str = "feedforward:sensed") -> str:
     work = Path(tempfile.mkdtemp(prefix="ankle-bench-deploy-"))
     truth = work / "truth.csv"
-    emulator = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "hardware.cli",
-            "emulate",
-            "--duration",
-            str(seconds + 4),
-            "--link-dir",
-            str(work),
-            "--truth",
-            str(truth),
-        ],
-        stdout=subprocess.PIPE,
-        text=True,
-    )
-    ports = json.loads(emulator.stdout.readline())
+    emulator, ports = spawn_emulator(seconds + 4, work, ["--truth", str(truth)])
     deployer = build_deployer(
         cfg,
         HardwareConfig(),
@@ -62,10 +44,12 @@ def bench_deploy(cfg: ProjectConfig, seconds: float = 6.0, controller: str = "fe
     lat = np.array(latency_ms)
     p50, p99 = np.percentile(lat, [50, 99])
     loop = summary.loop
-    return "\n".join([
-        f"frame-in to command-out latency over {len(lat)} frames ({controller}, 100 Hz loop, ptys):",
-        f"  p50 {p50:.2f} ms   p99 {p99:.2f} ms   max {lat.max():.2f} ms",
-        "  (a frame waits for the next loop cycle, so up to one 10 ms period is scheduling)",
-        f"loop: on time {100 * loop['on_time_fraction']:.2f} %, work p50 {loop['work_p50_ms']:.2f} ms "
-        f"p99 {loop['work_p99_ms']:.2f} ms",
-    ])
+    return "\n".join(
+        [
+            f"frame-in to command-out latency over {len(lat)} frames ({controller}, 100 Hz loop, ptys):",
+            f"  p50 {p50:.2f} ms   p99 {p99:.2f} ms   max {lat.max():.2f} ms",
+            "  (a frame waits for the next loop cycle, so up to one 10 ms period is scheduling)",
+            f"loop: on time {100 * loop['on_time_fraction']:.2f} %, work p50 {loop['work_p50_ms']:.2f} ms "
+            f"p99 {loop['work_p99_ms']:.2f} ms",
+        ]
+    )

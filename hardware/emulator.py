@@ -14,11 +14,15 @@ back, so tests and `ankle bench deploy` can check tracking and latency end to en
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import select
+import subprocess
+import sys
 import time
 import tty
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -187,3 +191,27 @@ class Emulator:
     def close(self) -> None:
         self.sensor.close()
         self.servo.close()
+
+
+def spawn_emulator(
+    duration_s: float, link_dir: Path, extra_args: list[str] | None = None, cwd: Path | None = None
+) -> tuple[subprocess.Popen, dict]:
+    """`ankle emulate` in its own process (so its timing and the deployer's do not share a
+    GIL); returns the process and the link names it printed."""
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "hardware.cli",
+            "emulate",
+            "--duration",
+            str(duration_s),
+            "--link-dir",
+            str(link_dir),
+            *(extra_args or []),
+        ],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    return proc, json.loads(proc.stdout.readline())

@@ -4,12 +4,9 @@ against the emulator (stall, unplug and garbage injected)."""
 from __future__ import annotations
 
 import csv
-import json
 import math
 import os
 import signal
-import subprocess
-import sys
 import threading
 import time
 
@@ -19,6 +16,7 @@ import pytest
 from agents.config import load_config
 from hardware.cli import build_deployer
 from hardware.config import HardwareConfig, LinkConfig, SafetyConfig
+from hardware.emulator import spawn_emulator
 from hardware.link import SerialLink
 from hardware.loop import FixedRateLoop
 from hardware.safety import SafetyGuard
@@ -81,31 +79,13 @@ def emulated_run(tmp_path_factory):
 
     default_force_models(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)  # before the clock runs
     truth = work / "truth.csv"
-    emulator = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "hardware.cli",
-            "emulate",
-            "--duration",
-            "9",
-            "--link-dir",
-            str(work),
-            "--truth",
-            str(truth),
-            "--stall",
-            "1.5:0.3",
-            "--unplug",
-            "3.5:0.6",
-            "--garbage-per-s",
-            "3",
-            *[a for kv in QUICK_FORCE_MODEL for a in ("--set", kv)],
-        ],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        text=True,
+    faults = ["--stall", "1.5:0.3", "--unplug", "3.5:0.6", "--garbage-per-s", "3"]
+    emulator, ports = spawn_emulator(
+        9,
+        work,
+        ["--truth", str(truth), *faults, *[a for kv in QUICK_FORCE_MODEL for a in ("--set", kv)]],
+        ROOT,
     )
-    ports = json.loads(emulator.stdout.readline())
     deployer = build_deployer(
         cfg,
         HardwareConfig(),
@@ -202,13 +182,7 @@ def test_a_trained_policy_bundle_deploys_against_the_emulator(tmp_path):
     ]
     train(run, load_train_config(ROOT / "configs" / "train" / "ppo.yaml", tiny), progress=False)
     cfg = load_config(run / "config.yaml")
-    emulator = subprocess.Popen(
-        [sys.executable, "-m", "hardware.cli", "emulate", "--duration", "6", "--link-dir", str(tmp_path)],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        text=True,
-    )
-    ports = json.loads(emulator.stdout.readline())
+    emulator, ports = spawn_emulator(6, tmp_path, cwd=ROOT)
     deployer = build_deployer(
         cfg,
         HardwareConfig(),
