@@ -13,7 +13,7 @@ from agents.config import ConfigError, ProjectConfig, load_config
 USAGE_ERROR = 2
 
 
-def _add_config_args(p: argparse.ArgumentParser, default: str | None = "configs/paper.yaml") -> None:
+def add_config_args(p: argparse.ArgumentParser, default: str | None = "configs/paper.yaml") -> None:
     p.add_argument("--config", type=Path, default=default, help="YAML file (default: %(default)s)")
     p.add_argument(
         "--set",
@@ -170,7 +170,7 @@ def build_parser(
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("simulate", help="run a controller over N strides; write CSV, JSON, PNG")
-    _add_config_args(p)
+    add_config_args(p)
     p.add_argument(
         "--controller",
         default="feedforward",
@@ -202,7 +202,7 @@ def build_parser(
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("compare", help="run controllers on scenario sets; CSV, summary, plots")
-    _add_config_args(p)
+    add_config_args(p)
     p.add_argument(
         "--controllers",
         default="feedforward,feedforward:sensed,rule-based,fixed:135,oracle",
@@ -220,7 +220,7 @@ def build_parser(
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("calibrate", help="fit the feedforward schedule to the reference (scipy)")
-    _add_config_args(p)
+    add_config_args(p)
     p.add_argument("--iterations", type=int, default=40, help="evolution generations")
     p.add_argument("--seed", type=int, default=0, help="optimiser seed")
     p.add_argument("--out", type=Path, default=Path("runs/calibrate"), help="output directory")
@@ -250,7 +250,7 @@ def build_parser(
 
     from agents import cli_sensing
 
-    cli_sensing.add_parser(sub, _add_config_args)
+    cli_sensing.add_parser(sub, add_config_args)
 
     if register is not None:
         register(sub)
@@ -260,7 +260,7 @@ def build_parser(
     p.add_argument(
         "target", choices=["dynamics", "sensing", "env", "train", *benches], help="what to measure"
     )
-    _add_config_args(p)
+    add_config_args(p)
     p.set_defaults(func=cmd_bench, extra_benches=benches)
     return parser
 

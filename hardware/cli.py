@@ -171,8 +171,10 @@ def cmd_review(args: argparse.Namespace) -> int:
 
 
 def _hardware_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", type=Path, default=Path("configs/paper.yaml"), help="project YAML")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    """The project configuration's arguments (as every command has) plus the hardware's."""
+    from agents.cli import add_config_args
+
+    add_config_args(p)
     p.add_argument(
         "--hardware-config",
         type=Path,
