@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import curve_fit
 
-from envs.tables import read_numeric_csv
+from sensing.tables import read_numeric_csv
 
 COLUMNS = ["adjustment_deg", "displacement_m", "velocity_m_s", "force_N"]
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from envs.config import GaitConfig
-from envs.tables import CsvFormatError, read_numeric_csv
+from sensing.tables import CsvFormatError, read_numeric_csv
 
 DATA_DIR = Path(__file__).resolve().parent / "data" / "gait"
 CURVES_CSV = DATA_DIR / "bovi2011_adult_curves.csv"
@@ -91,7 +91,7 @@ def load_bovi(curves_csv: Path = CURVES_CSV, parameters_csv: Path = PARAMETERS_C
         "ankle_moment_Nm_per_kg_mean", "ankle_moment_Nm_per_kg_sd",
         "grf_vertical_bw_mean", "grf_vertical_bw_sd",
     ]
-    curves = read_numeric_csv(curves_csv, columns)
+    curves = read_numeric_csv(curves_csv, columns, text=("task",))
     params = read_numeric_csv(parameters_csv, ["mean", "sd"])
     with Path(parameters_csv).open(newline="") as f:
         names = [(r["parameter"], r["task"]) for r in csv.DictReader(f)]

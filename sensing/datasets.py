@@ -15,12 +15,13 @@ import numpy as np
 
 from sensing.config import FootSensingConfig
 from sensing.magnetometer import CHANNEL_NAMES, CHANNELS_PER_MODULE, FootSensor
+from sensing.tables import CsvFormatError, read_numeric_csv
 
 HEADER = ["time_s", "force_N", *CHANNEL_NAMES]
 EFLESH_DIR = Path(__file__).resolve().parent / "data" / "eflesh" / "normal_force"
 
 
-class DatasetError(ValueError):
+class DatasetError(CsvFormatError):
     """A dataset file is malformed; the message names the file, line and reason."""
 
 
@@ -120,35 +121,13 @@ def read_csv(path: Path) -> Dataset:
                 f"{path}:1: {len(channels)} field channels, expected {CHANNELS_PER_MODULE} "
                 f"named m1_x_uT..m5_z_uT"
             )
-        cols = [header.index(c) for c in ["time_s", "force_N", *CHANNEL_NAMES]]
-        has_session = "session" in header
-        rows, sessions = [], []
-        for line_no, row in enumerate(reader, start=2):
-            if not row:
-                continue
-            if len(row) != len(header):
-                raise DatasetError(f"{path}:{line_no}: {len(row)} cells, header has {len(header)}")
-            try:
-                values = [float(row[i]) for i in cols]
-            except ValueError:
-                bad = next(row[i] for i in cols if not _is_number(row[i]))
-                raise DatasetError(f"{path}:{line_no}: {bad!r} is not a number") from None
-            if not np.all(np.isfinite(values)):
-                raise DatasetError(f"{path}:{line_no}: NaN or infinite value")
-            rows.append(values)
-            sessions.append(int(float(row[header.index("session")])) if has_session else 0)
-    if not rows:
-        raise DatasetError(f"{path}: no data rows")
-    data = np.asarray(rows)
-    return Dataset(data[:, 0], data[:, 1], data[:, 2:], np.asarray(sessions))
-
-
-def _is_number(text: str) -> bool:
     try:
-        float(text)
-    except ValueError:
-        return False
-    return True
+        table = read_numeric_csv(path, ["time_s", "force_N", *CHANNEL_NAMES], optional=("session",))
+    except CsvFormatError as exc:
+        raise DatasetError(str(exc)) from None
+    channels_uT = np.column_stack([table[c] for c in CHANNEL_NAMES])
+    session = np.asarray(table.get("session", np.zeros(len(table["time_s"]))), dtype=int)
+    return Dataset(np.asarray(table["time_s"]), np.asarray(table["force_N"]), channels_uT, session)
 
 
 def read_eflesh(folder: Path) -> Dataset:

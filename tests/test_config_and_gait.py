@@ -9,7 +9,7 @@ from agents.cli import main
 from agents.config import ConfigError, load_config
 from envs.config import GaitConfig
 from envs.gait import GaitModel
-from envs.tables import CsvFormatError
+from sensing.tables import CsvFormatError
 from tests.conftest import PAPER_YAML
 
 
