@@ -33,6 +33,9 @@ from envs.config import AnkleConfig
 # Layout of the parameter vector handed to the compiled kernels.
 P_A, P_H, P_J, P_KR, P_F0, P_STOPS_ON, P_STOP_LO, P_STOP_HI, P_K_STOP, P_C_STOP, P_DT = range(11)
 N_PARAMS = 11
+# Floating-point licences for the integrator: reordering and fused multiply-add, but NaN and
+# infinity keep their meaning (the kernels test for them).
+FAST = {"contract", "arcp", "reassoc", "nsz"}
 
 
 def pack_ankle_params(ankle: AnkleConfig, step_s: float) -> np.ndarray:
@@ -52,7 +55,7 @@ def pack_ankle_params(ankle: AnkleConfig, step_s: float) -> np.ndarray:
     return p
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def geometry(theta: float, a: float, h: float) -> tuple[float, float, float]:
     """Damper length L (m), compression x (m) and transmission g = dx/dtheta (m/rad)."""
     length = math.sqrt(a * a + h * h - 2.0 * a * h * math.sin(theta))
@@ -61,14 +64,14 @@ def geometry(theta: float, a: float, h: float) -> tuple[float, float, float]:
     return length, compression, transmission
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def spring_torque(theta: float, p: np.ndarray) -> float:
     """Return-spring and preload torque tau_s (N m), eq. 5."""
     _, x, g = geometry(theta, p[P_A], p[P_H])
     return -g * (p[P_KR] * x + p[P_F0])
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def end_stop_torque(theta: float, p: np.ndarray) -> tuple[float, float]:
     """Spring torque (N m) and damping rate (N m s/rad) of the end stop in contact, else 0."""
     if p[P_STOPS_ON] == 0.0:
@@ -80,7 +83,7 @@ def end_stop_torque(theta: float, p: np.ndarray) -> tuple[float, float]:
     return 0.0, 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def _relax(omega: float, accel: float, rate: float, dt: float) -> tuple[float, float]:
     """Exact omega(dt) of omega' = accel - rate * omega (rate >= 0), stable for any rate, and
     the time average of omega(t)^2 over the step (for the energy the damping dissipates)."""
@@ -98,7 +101,7 @@ def _relax(omega: float, accel: float, rate: float, dt: float) -> tuple[float, f
     return terminal + start * (1.0 - e1), mean_square
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def substep(
     theta: float, omega: float, tau_ext: float, damping_Ns_per_m: float, p: np.ndarray
 ) -> tuple[float, float, float, bool]:
@@ -126,7 +129,7 @@ def substep(
     return theta_new, omega_new, dissipated, tau_stop != 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def integrate_interval(
     theta: float,
     omega: float,
