@@ -118,7 +118,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         parse_windows(args.stall), args.garbage_per_s, args.drop_fraction, parse_windows(args.unplug)
     )
     link_dir = args.link_dir or tempfile.mkdtemp(prefix="ankle-emulator-")
-    emulator = Emulator(cfg, hw, faults, seed=args.seed, link_dir=link_dir)
+    emulator = Emulator(cfg, hw, faults, seed=args.seed, link_dir=link_dir, transport=args.transport)
 
     def ready() -> None:
         print(
@@ -213,6 +213,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=3600.0, help="seconds (default 3600)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--link-dir", default=None, help="where the stable link names go")
+    p.add_argument(
+        "--transport",
+        choices=["pty", "socket"],
+        default="pty",
+        help="pseudo-terminals (default) or TCP sockets (socket://127.0.0.1:PORT)",
+    )
     p.add_argument("--stall", default=None, help="stall windows START:LENGTH[,...] in s")
     p.add_argument("--unplug", default=None, help="unplug windows START:LENGTH[,...] in s")
     p.add_argument("--garbage-per-s", type=float, default=0.0, help="garbage bursts per second")

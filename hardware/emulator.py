@@ -1,6 +1,7 @@
 """`ankle emulate`: the whole prototype with no hardware attached.
 
-Two pseudo-terminals stand in for the sensing board and the servo board. The emulator walks
+Two pseudo-terminals (or two TCP sockets, `--transport socket`) stand in for the sensing
+board and the servo board. The emulator walks
 the ankle model under the gait input at the control rate, makes each stride's raw channels
 with the magnetometer simulator, sends one sensor frame per step in either protocol, reads
 servo commands (framed protocol) and applies them through the servo's latency and slew, and
@@ -17,6 +18,7 @@ import contextlib
 import json
 import os
 import select
+import socket
 import subprocess
 import sys
 import time
@@ -68,10 +70,66 @@ class PseudoTerminal:
         except (BlockingIOError, OSError):
             return b""
 
+    def fileno(self) -> int:
+        return self.master
+
     def close(self) -> None:
         for fd in (self.master, self.slave):
             with contextlib.suppress(OSError):
                 os.close(fd)
+
+
+class SocketEndpoint:
+    """A TCP server for one client, the other transport (pyserial URL `socket://host:port`).
+    Unplugging drops the client and refuses new ones until the replug."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 0) -> None:
+        self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.server.bind((host, port))
+        self.server.listen(1)
+        self.server.setblocking(False)
+        self.name = f"socket://{host}:{self.server.getsockname()[1]}"
+        self.client: socket.socket | None = None
+        self.accepting = True
+
+    def _client(self) -> socket.socket | None:
+        if self.client is None and self.accepting:
+            with contextlib.suppress(BlockingIOError, OSError):
+                self.client, _ = self.server.accept()
+                self.client.setblocking(False)
+                self.client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        return self.client
+
+    def write(self, data: bytes) -> None:
+        client = self._client()
+        if client is not None:
+            with contextlib.suppress(BlockingIOError, OSError):  # a full buffer drops the frame
+                client.send(data)
+
+    def read(self) -> bytes:
+        client = self._client()
+        if client is None:
+            return b""
+        try:
+            data = client.recv(4096)
+        except (BlockingIOError, OSError):
+            return b""
+        if not data:  # the deployer went away
+            self.disconnect()
+        return data
+
+    def fileno(self) -> int:
+        return (self.client or self.server).fileno()
+
+    def disconnect(self) -> None:
+        if self.client is not None:
+            self.client.close()
+            self.client = None
+
+    def close(self) -> None:
+        self.disconnect()
+        self.server.close()
 
 
 class Emulator:
@@ -82,14 +140,17 @@ class Emulator:
         faults: Faults | None = None,
         seed: int = 0,
         link_dir: str | None = None,
+        transport: str = "pty",
     ) -> None:
         self.cfg, self.hw = cfg, hw
         self.faults = faults or Faults()
         self.rng = np.random.default_rng(seed)
         self.batch = AnkleBatch(cfg.dynamics(), 1)
         self.batch.reset(seeds=[seed])
-        self.sensor = PseudoTerminal()
-        self.servo = PseudoTerminal()
+        self.transport = transport
+        endpoint = SocketEndpoint if transport == "socket" else PseudoTerminal
+        self.sensor: PseudoTerminal | SocketEndpoint = endpoint()
+        self.servo: PseudoTerminal | SocketEndpoint = endpoint()
         self.link_dir = link_dir
         self.sensor_link = self._link("sensor", self.sensor.name)
         self.servo_link = self._link("servo", self.servo.name)
@@ -103,7 +164,7 @@ class Emulator:
 
     def _link(self, kind: str, name: str) -> str:
         """A stable path for a link (a symlink in link_dir), so replug keeps the URL."""
-        if self.link_dir is None:
+        if self.link_dir is None or self.transport == "socket":
             return name
         path = os.path.join(self.link_dir, kind)
         if os.path.lexists(path):
@@ -150,11 +211,18 @@ class Emulator:
     def _unplug(self, now_s: float) -> None:
         plugged = not Faults.within(self.faults.unplugs, now_s)
         if plugged and self.unplugged:
-            self.sensor = PseudoTerminal()
-            self.sensor_link = self._link("sensor", self.sensor.name)
+            if isinstance(self.sensor, SocketEndpoint):
+                self.sensor.accepting = True
+            else:
+                self.sensor = PseudoTerminal()
+                self.sensor_link = self._link("sensor", self.sensor.name)
             self.unplugged = False
         elif not plugged and not self.unplugged:
-            self.sensor.close()
+            if isinstance(self.sensor, SocketEndpoint):
+                self.sensor.accepting = False
+                self.sensor.disconnect()
+            else:
+                self.sensor.close()
             self.unplugged = True
 
     def run(self, duration_s: float, on_ready=None) -> None:  # noqa: ANN001 - Callable[[], None]
@@ -184,7 +252,7 @@ class Emulator:
                 if not (stalled or dropped or self.unplugged):
                     self.sensor.write(frame)
             wait = max(0.0, next_frame - time.perf_counter())
-            ready, _, _ = select.select([self.servo.master], [], [], wait)
+            ready, _, _ = select.select([self.servo.fileno()], [], [], wait)
             if ready:
                 self._read_commands(time.perf_counter() - t0)
 

@@ -30,7 +30,7 @@ class SerialLink:
             self.port = serial.serial_for_url(
                 self.url,
                 baudrate=self.baud,
-                timeout=self.cfg.read_timeout_s,
+                timeout=0.0 if self.url.startswith("socket://") else self.cfg.read_timeout_s,
                 write_timeout=self.cfg.write_timeout_s,
             )
             return True
@@ -59,7 +59,11 @@ class SerialLink:
             return b""
         try:
             waiting = self.port.in_waiting
-            return self.port.read(min(max(waiting, 1), limit)) if waiting else b""
+            if not waiting:
+                return b""
+            # socket:// reports only that something is there (1): take all that has come (its
+            # read timeout is 0, so this never waits); other ports report the exact count
+            return self.port.read(limit if self.url.startswith("socket://") else min(waiting, limit))
         except (serial.SerialException, OSError, TypeError):
             self._lost()
             return b""

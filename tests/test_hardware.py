@@ -214,3 +214,24 @@ def test_a_trained_policy_bundle_deploys_against_the_emulator(tmp_path):
             dry_run=True,
             live=False,
         )
+
+
+def test_deploy_over_tcp_sockets_with_a_stall(tmp_path):
+    os.chdir(ROOT)
+    cfg = load_config(PAPER_YAML, QUICK_FORCE_MODEL)
+    emulator, ports = spawn_emulator(5, tmp_path, ["--transport", "socket", "--stall", "1.5:0.3"], ROOT)
+    assert ports["sensor_port"].startswith("socket://127.0.0.1:")
+    deployer = build_deployer(
+        cfg,
+        HardwareConfig(),
+        "rule-based",
+        ports["sensor_port"],
+        ports["servo_port"],
+        tmp_path / "log.csv",
+        dry_run=False,
+        live=False,
+    )
+    summary = deployer.run(3.0)
+    emulator.wait(timeout=30)
+    assert summary.loop["on_time_fraction"] >= 0.99 and summary.frames > 250 and summary.acks > 250
+    assert summary.safety["watchdog_trips"] == 1
