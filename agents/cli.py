@@ -69,8 +69,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     cfg = _config(args)
     specs = [s.strip() for s in args.controllers.split(",") if s.strip()]
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
-    rows, examples = compare(cfg, specs, scenarios, jobs=args.jobs)
-    summary = write_outputs(rows, examples, specs, scenarios, args.out, args.tensorboard)
+    rows, examples, spreads = compare(cfg, specs, scenarios, jobs=args.jobs)
+    summary = write_outputs(rows, examples, specs, scenarios, args.out, args.tensorboard, spreads)
     print(summary)
     print(
         f"wrote {args.out}/results.csv ({len(rows)} rows), summary.md, rmse.png, "

@@ -38,6 +38,7 @@ class UnitResult:
     scenario: str
     rows: list[dict]
     example: Trajectory | None  # the first seed's run, for the trajectory plot
+    restart_spread_deg: list[float]  # the oracle's: best minus worst restart, per ankle-stride
 
 
 def run_unit(cfg: ProjectConfig, spec: str, scenario: ScenarioSet, seeds: list[int]) -> UnitResult:
@@ -51,7 +52,9 @@ def run_unit(cfg: ProjectConfig, spec: str, scenario: ScenarioSet, seeds: list[i
         for k, metrics in enumerate(run.metrics)
     ]
     first = scenario.seed_list[0]
-    return UnitResult(spec, scenario.name, rows, runs[0] if seeds[0] == first else None)
+    report = getattr(controller, "report", None)
+    spread = [v for per_ankle in report.restart_spread_deg for v in per_ankle] if report else []
+    return UnitResult(spec, scenario.name, rows, runs[0] if seeds[0] == first else None, spread)
 
 
 def plan_units(specs: list[str], scenarios: list[ScenarioSet]) -> list[tuple[str, ScenarioSet, list[int]]]:
@@ -65,10 +68,14 @@ def plan_units(specs: list[str], scenarios: list[ScenarioSet]) -> list[tuple[str
 
 
 def compare(
-    cfg: ProjectConfig, specs: list[str], scenario_names: list[str], jobs: int = 2,
+    cfg: ProjectConfig,
+    specs: list[str],
+    scenario_names: list[str],
+    jobs: int = 2,
     progress: bool = True,
-) -> tuple[list[dict], dict[str, dict[str, Trajectory]]]:
-    """Rows of results.csv and, per scenario, each controller's first-seed trajectory."""
+) -> tuple[list[dict], dict[str, dict[str, Trajectory]], dict[str, list[float]]]:
+    """Rows of results.csv; per scenario, each controller's first-seed trajectory and the
+    oracle's restart spreads (how far its optimiser may be from the optimum)."""
     scenarios = [load_scenario(name) for name in scenario_names]
     for spec in specs:
         make_controller(spec, cfg)  # bad names fail now, before any work starts
@@ -89,10 +96,12 @@ def compare(
     bar.close()
     rows = [row for r in results for row in r.rows]
     examples: dict[str, dict[str, Trajectory]] = {}
+    spreads: dict[str, list[float]] = {}
     for r in results:
         if r.example is not None:
             examples.setdefault(r.scenario, {})[r.controller] = r.example
-    return rows, examples
+        spreads.setdefault(r.scenario, []).extend(r.restart_spread_deg)
+    return rows, examples, spreads
 
 
 def interval95(values: np.ndarray) -> tuple[float, float]:
@@ -114,20 +123,32 @@ def per_seed(rows: list[dict], controller: str, scenario: str, metric: str) -> d
     return {s: float(np.mean(v)) for s, v in sorted(by_seed.items())}
 
 
-def summary_markdown(rows: list[dict], specs: list[str], scenario_names: list[str]) -> str:
-    lines = ["# Controller comparison", "",
-             "Mean over seeds (each seed averaged over its strides) with the 95 % t-interval. "
-             "Gap to oracle: the paired difference in RMSE 10-55 % to the oracle on the same "
-             "seeds; gap closed: the share of the feedforward schedule's gap (sensed phase if "
-             "run, else the clock) that a controller closes.", ""]
+def summary_markdown(
+    rows: list[dict],
+    specs: list[str],
+    scenario_names: list[str],
+    spreads: dict[str, list[float]] | None = None,
+) -> str:
+    lines = [
+        "# Controller comparison",
+        "",
+        "Mean over seeds (each seed averaged over its strides) with the 95 % t-interval. "
+        "Gap to oracle: the paired difference in RMSE 10-55 % to the oracle on the same "
+        "seeds; gap closed: the share of the feedforward schedule's gap (sensed phase if "
+        "run, else the clock) that a controller closes.",
+        "",
+    ]
     baseline = "feedforward:sensed" if "feedforward:sensed" in specs else "feedforward"
     for scenario in scenario_names:
         name = load_scenario(scenario).name
         oracle = per_seed(rows, "oracle", name, HEADLINE) if "oracle" in specs else {}
-        lines += [f"## {name}", "",
-                  "| controller | seeds | RMSE 10-55 % [deg] | RMSE stance [deg] | end-stop hits "
-                  "| servo travel [deg] | gap to oracle [deg] | gap closed |",
-                  "|---|---|---|---|---|---|---|---|"]
+        lines += [
+            f"## {name}",
+            "",
+            "| controller | seeds | RMSE 10-55 % [deg] | RMSE stance [deg] | end-stop hits "
+            "| servo travel [deg] | gap to oracle [deg] | gap closed |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
         base = per_seed(rows, baseline, name, HEADLINE)
         for spec in specs:
             head = per_seed(rows, spec, name, HEADLINE)
@@ -145,6 +166,13 @@ def summary_markdown(rows: list[dict], specs: list[str], scenario_names: list[st
                     base_gap = np.mean([base[s] - oracle[s] for s in base])
                     closed = f"{100.0 * (1.0 - mean / base_gap):.0f} %" if base_gap > 0 else "-"
             lines.append(f"| {spec} | {len(head)} | " + " | ".join(cells) + f" | {gap} | {closed} |")
+        spread = (spreads or {}).get(name)
+        if spread:
+            lines += [
+                "",
+                f"Oracle optimiser: over {len(spread)} ankle-strides its restarts' best RMSE "
+                f"differ by {np.mean(spread):.3f} deg on average, {np.max(spread):.3f} deg at most.",
+            ]
         lines.append("")
     return "\n".join(lines)
 
@@ -158,26 +186,31 @@ def write_results_csv(rows: list[dict], path: Path) -> None:
 
 
 def write_outputs(
-    rows: list[dict], examples: dict[str, dict[str, Trajectory]], specs: list[str],
-    scenario_names: list[str], out: Path, tensorboard: Path | None = None,
+    rows: list[dict],
+    examples: dict[str, dict[str, Trajectory]],
+    specs: list[str],
+    scenario_names: list[str],
+    out: Path,
+    tensorboard: Path | None = None,
+    spreads: dict[str, list[float]] | None = None,
 ) -> str:
     """results.csv, summary.md, trajectories_SCENARIO.png, rmse.png (+ TensorBoard)."""
     from agents.plots import rmse_figure, save, trajectory_figure
 
     out.mkdir(parents=True, exist_ok=True)
     write_results_csv(rows, out / "results.csv")
-    summary = summary_markdown(rows, specs, scenario_names)
+    summary = summary_markdown(rows, specs, scenario_names, spreads)
     (out / "summary.md").write_text(summary)
     scenarios = [load_scenario(n).name for n in scenario_names]
     figures = {
-        f"trajectories_{name}": trajectory_figure(
-            examples[name], title=f"{name}: first seed, first stride"
-        )
-        for name in scenarios if name in examples
+        f"trajectories_{name}": trajectory_figure(examples[name], title=f"{name}: first seed, first stride")
+        for name in scenarios
+        if name in examples
     }
     stats_by = {
-        name: {spec: interval95(np.array(list(per_seed(rows, spec, name, HEADLINE).values())))
-               for spec in specs}
+        name: {
+            spec: interval95(np.array(list(per_seed(rows, spec, name, HEADLINE).values()))) for spec in specs
+        }
         for name in scenarios
     }
     figures["rmse"] = rmse_figure(stats_by)

@@ -56,3 +56,19 @@ def test_bench_env_reports_every_subject_with_ratios():
     for name in ("Pendulum-v1", "SemiActiveAnkle-v0", "256 envs", "1024 envs"):
         assert name in text
     assert text.count("x\n") >= 3
+
+
+def test_compare_reports_the_oracle_gap_and_its_restart_agreement(tmp_path, capsys):
+    path = tmp_path / "one.yaml"
+    path.write_text(yaml.safe_dump({"seeds": {"start": 0, "count": 2}, "strides": 1}))
+    out = tmp_path / "cmp"
+    fast = ["controllers.oracle.generations=8", "controllers.oracle.population_per_knot=3",
+            "controllers.oracle.knot_spacing_pct=10", "controllers.oracle.polish=false"]
+    code = main(["compare", "--controllers", "feedforward,fixed:135,oracle", "--scenarios", str(path),
+                 "--jobs", "1", "--out", str(out), *[a for kv in fast for a in ("--set", kv)]])
+    assert code == 0
+    summary = (out / "summary.md").read_text()
+    assert "Oracle optimiser: over 2 ankle-strides its restarts' best RMSE differ by" in summary
+    fixed_row = next(line for line in summary.splitlines() if line.startswith("| fixed:135 |"))
+    gap = float(fixed_row.split("|")[7].split("±")[0])
+    assert gap > 0  # a fixed valve is worse than the oracle
