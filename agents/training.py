@@ -19,6 +19,7 @@ import csv
 import json
 import os
 import shutil
+import signal
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -93,8 +94,15 @@ def _replace_dir(tmp: Path, final: Path) -> None:
 class TrainingMonitor(BaseCallback):
     """Progress bar, periodic checkpoints, evaluations against the baseline, best bundle."""
 
-    def __init__(self, run_dir: Path, cfg: ProjectConfig, tcfg: TrainConfig, baseline: Evaluation,
-                 best_rmse: float, progress: bool) -> None:
+    def __init__(
+        self,
+        run_dir: Path,
+        cfg: ProjectConfig,
+        tcfg: TrainConfig,
+        baseline: Evaluation,
+        best_rmse: float,
+        progress: bool,
+    ) -> None:
         super().__init__()
         self.run_dir, self.cfg, self.tcfg, self.baseline = run_dir, cfg, tcfg, baseline
         self.best_rmse = best_rmse
@@ -105,18 +113,34 @@ class TrainingMonitor(BaseCallback):
         start = self.model.num_timesteps
         self.next_checkpoint = start + self.tcfg.checkpoint_every_steps
         self.next_eval = start + self.tcfg.eval.every_steps if start else 0
-        self.bar = tqdm(total=self.tcfg.total_timesteps, initial=start, unit="step", unit_scale=True,
-                        desc=f"train {self.tcfg.algorithm}", disable=not self.progress, smoothing=0.05)
+        self.bar = tqdm(
+            total=self.tcfg.total_timesteps,
+            initial=start,
+            unit="step",
+            unit_scale=True,
+            desc=f"train {self.tcfg.algorithm}",
+            disable=not self.progress,
+            smoothing=0.05,
+        )
         if start == 0:
             self._log_run_description()
 
     def _log_run_description(self) -> None:
-        hp = {"algorithm": self.tcfg.algorithm, "n_envs": self.tcfg.n_envs, "seed": self.tcfg.seed,
-              "training_scenario": str(self.tcfg.training_scenario)}
-        hp.update({k: v if isinstance(v, int | float | str | bool) else str(v)
-                   for k, v in self.tcfg.hyperparameters.items()})
-        self.logger.record("hparams", HParam(hp, {"eval/policy_rmse_10_55_deg": 0.0}),
-                           exclude=NOT_TO_TEXT_LOGS)
+        hp = {
+            "algorithm": self.tcfg.algorithm,
+            "n_envs": self.tcfg.n_envs,
+            "seed": self.tcfg.seed,
+            "training_scenario": str(self.tcfg.training_scenario),
+        }
+        hp.update(
+            {
+                k: v if isinstance(v, int | float | str | bool) else str(v)
+                for k, v in self.tcfg.hyperparameters.items()
+            }
+        )
+        self.logger.record(
+            "hparams", HParam(hp, {"eval/policy_rmse_10_55_deg": 0.0}), exclude=NOT_TO_TEXT_LOGS
+        )
         text = yaml.safe_dump(self.tcfg.model_dump(mode="json"), sort_keys=False)
         self.logger.record("config/train", f"```\n{text}\n```", exclude=NOT_TO_TEXT_LOGS)
 
@@ -159,9 +183,11 @@ class TrainingMonitor(BaseCallback):
             self.best_rmse = rmse
             save_bundle(self.model, vecnorm, self.cfg, self.tcfg.algorithm, self.run_dir / "best")
         append_evaluation(self.run_dir / "eval" / "evaluations.csv", n, result, self.baseline)
-        self.last_eval = (f"step {n:,}: RMSE 10-55 % policy {rmse:.2f} deg, "
-                          f"{self.tcfg.eval.baseline} {self.baseline.metrics['rmse_10_55_deg']:.2f}, "
-                          f"best {self.best_rmse:.2f}")
+        self.last_eval = (
+            f"step {n:,}: RMSE 10-55 % policy {rmse:.2f} deg, "
+            f"{self.tcfg.eval.baseline} {self.baseline.metrics['rmse_10_55_deg']:.2f}, "
+            f"best {self.best_rmse:.2f}"
+        )
         self.bar.set_postfix_str(f"eval {rmse:.2f} (ff {self.baseline.metrics['rmse_10_55_deg']:.2f})")
         if self.progress:
             tqdm.write(self.last_eval)
@@ -175,8 +201,11 @@ class TrainingMonitor(BaseCallback):
         self.model.get_vec_normalize_env().save(str(tmp / "vecnormalize.pkl"))
         if hasattr(self.model, "replay_buffer"):
             self.model.save_replay_buffer(tmp / "replay_buffer.pkl")
-        state = {"num_timesteps": self.model.num_timesteps, "best_rmse_10_55_deg": self.best_rmse,
-                 "saved_at": time.time()}
+        state = {
+            "num_timesteps": self.model.num_timesteps,
+            "best_rmse_10_55_deg": self.best_rmse,
+            "saved_at": time.time(),
+        }
         (tmp / "state.json").write_text(json.dumps(state))
         _replace_dir(tmp, ckpt / "latest")
 
@@ -187,10 +216,16 @@ def append_evaluation(path: Path, step: int, result: Evaluation, baseline: Evalu
     with path.open("a", newline="") as f:
         writer = csv.writer(f)
         if new:
-            writer.writerow(["step", *(f"policy_{k}" for k in EVAL_METRICS),
-                             *(f"baseline_{k}" for k in EVAL_METRICS)])
-        writer.writerow([step, *(f"{result.metrics[k]:.6g}" for k in EVAL_METRICS),
-                         *(f"{baseline.metrics[k]:.6g}" for k in EVAL_METRICS)])
+            writer.writerow(
+                ["step", *(f"policy_{k}" for k in EVAL_METRICS), *(f"baseline_{k}" for k in EVAL_METRICS)]
+            )
+        writer.writerow(
+            [
+                step,
+                *(f"{result.metrics[k]:.6g}" for k in EVAL_METRICS),
+                *(f"{baseline.metrics[k]:.6g}" for k in EVAL_METRICS),
+            ]
+        )
         f.flush()
         os.fsync(f.fileno())
 
@@ -198,16 +233,29 @@ def append_evaluation(path: Path, step: int, result: Evaluation, baseline: Evalu
 def _build_model(tcfg: TrainConfig, venv: VecNormalize, run_dir: Path):  # noqa: ANN202
     algo = algorithm_class(tcfg.algorithm)
     try:
-        return algo("MlpPolicy", venv, seed=tcfg.seed, device="cpu", verbose=0,
-                    tensorboard_log=str(run_dir / "tb"), policy_kwargs=tcfg.policy_kwargs or None,
-                    **tcfg.hyperparameters)
+        return algo(
+            "MlpPolicy",
+            venv,
+            seed=tcfg.seed,
+            device="cpu",
+            verbose=0,
+            tensorboard_log=str(run_dir / "tb"),
+            policy_kwargs=tcfg.policy_kwargs or None,
+            **tcfg.hyperparameters,
+        )
     except (AssertionError, ValueError, TypeError) as exc:
-        raise ConfigError(f"{tcfg.algorithm} rejected the hyperparameters "
-                          f"{tcfg.hyperparameters} or policy_kwargs: {exc}") from None
+        raise ConfigError(
+            f"{tcfg.algorithm} rejected the hyperparameters {tcfg.hyperparameters} or policy_kwargs: {exc}"
+        ) from None
 
 
-def train(run_dir: Path, tcfg: TrainConfig | None = None, resume: bool = False,
-          progress: bool = True, overrides: list[str] | None = None) -> dict:
+def train(
+    run_dir: Path,
+    tcfg: TrainConfig | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    overrides: list[str] | None = None,
+) -> dict:
     """Train (or resume, with optional overrides such as a longer total) a run; returns the
     step count, the last evaluation line, the best and the baseline RMSE."""
     import torch
@@ -234,15 +282,17 @@ def train(run_dir: Path, tcfg: TrainConfig | None = None, resume: bool = False,
     if resume:
         state = json.loads((latest / "state.json").read_text())
         venv = VecNormalize.load(str(latest / "vecnormalize.pkl"), venv)
-        model = algorithm_class(tcfg.algorithm).load(latest / "model.zip", env=venv, device="cpu",
-                                                     tensorboard_log=str(run_dir / "tb"))
+        model = algorithm_class(tcfg.algorithm).load(
+            latest / "model.zip", env=venv, device="cpu", tensorboard_log=str(run_dir / "tb")
+        )
         if (latest / "replay_buffer.pkl").is_file():
             model.load_replay_buffer(latest / "replay_buffer.pkl")
         best = state["best_rmse_10_55_deg"]
         print(f"resuming {run_dir} at step {model.num_timesteps:,} (best RMSE so far {best:.2f} deg)")
     else:
-        venv = VecNormalize(venv, norm_obs=tcfg.normalize_observations,
-                            norm_reward=tcfg.normalize_rewards, gamma=gamma)
+        venv = VecNormalize(
+            venv, norm_obs=tcfg.normalize_observations, norm_reward=tcfg.normalize_rewards, gamma=gamma
+        )
         model = _build_model(tcfg, venv, run_dir)
         best = float("inf")
     baseline = evaluate(cfg, tcfg, make_controller(tcfg.eval.baseline, cfg))
@@ -251,12 +301,27 @@ def train(run_dir: Path, tcfg: TrainConfig | None = None, resume: bool = False,
     if remaining <= 0:
         print(f"{run_dir} has finished its {tcfg.total_timesteps:,} steps already")
     else:
-        model.learn(remaining, callback=monitor, tb_log_name="run", reset_num_timesteps=not resume)
+        try:
+            model.learn(remaining, callback=monitor, tb_log_name="run", reset_num_timesteps=not resume)
+        except KeyboardInterrupt:  # Ctrl-C: keep everything up to now, then stop
+            previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the save
+            monitor.save_checkpoint()
+            signal.signal(signal.SIGINT, previous)
+            monitor.bar.close()
+            print(
+                f"\ninterrupted at step {model.num_timesteps:,}; checkpoint saved; "
+                f"continue with: ankle train --resume {run_dir}"
+            )
+            raise
     save_bundle(model, venv, cfg, tcfg.algorithm, run_dir / "final")
     venv.close()
     write_training_figure(run_dir, tcfg.eval.baseline)
-    return {"steps": model.num_timesteps, "last_eval": monitor.last_eval, "best": monitor.best_rmse,
-            "baseline": baseline.metrics["rmse_10_55_deg"]}
+    return {
+        "steps": model.num_timesteps,
+        "last_eval": monitor.last_eval,
+        "best": monitor.best_rmse,
+        "baseline": baseline.metrics["rmse_10_55_deg"],
+    }
 
 
 def write_training_figure(run_dir: Path, baseline: str) -> Path:
