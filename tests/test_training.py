@@ -205,3 +205,39 @@ def test_bundle_of_a_magnetometer_policy_carries_its_force_models(tiny_run: Path
         assert (bundle / "force_model" / module / "weights.npz").read_bytes() == (
             models / module / "weights.npz"
         ).read_bytes()
+
+
+def test_ctrl_c_saves_a_checkpoint_at_the_step_it_stops(tmp_path: Path):
+    run = tmp_path / "interrupted"
+    args = [
+        sys.executable,
+        "-m",
+        "hardware.cli",
+        "train",
+        "--config",
+        str(PPO_YAML),
+        "--out",
+        str(run),
+        *[a for kv in TINY for a in ("--set", kv)],
+        "--set",
+        "total_timesteps=400000",
+    ]
+    proc = subprocess.Popen(
+        args,
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    state = run / "checkpoints" / "latest" / "state.json"
+    deadline = time.time() + 120
+    while time.time() < deadline and not state.is_file():
+        time.sleep(0.2)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode != 0
+    line = next(x for x in out.replace("\r", "\n").splitlines() if x.startswith("interrupted at step"))
+    stopped = int(line.split()[3].rstrip(";").replace(",", ""))
+    assert json.loads(state.read_text())["num_timesteps"] == stopped
