@@ -221,9 +221,6 @@ class AnkleEnvCore:
         """Seed environment i's episode generator (subjects and stride seeds come from it)."""
         self.np_randoms[i], _ = seeding.np_random(seed)
 
-    def servo_deg(self, action: np.ndarray) -> np.ndarray:
-        return self.p_env[E_SERVO_MIN] + (np.asarray(action) + 1.0) * self.p_env[E_HALF_TRAVEL]
-
     def _bind(self) -> None:
         """Gather the kernel's arguments (again whenever a table or delay line was replaced)."""
         b = self.batch

@@ -22,7 +22,7 @@ from envs.config import DynamicsConfig, RandomisationConfig
 from envs.damper import Damper
 from envs.dynamics import P_DT, integrate_interval, pack_ankle_params
 from envs.force_sensing import ForceSensing, GaussianForceSensing
-from envs.gait import GaitModel
+from envs.gait import PACKED_SLICES, GaitModel
 from envs.servo import servo_advance
 
 # Columns of AnkleBatch.state.
@@ -35,6 +35,7 @@ PER_ANKLE_ARRAYS = (
     "time_s", "last_command_deg", "gait_pct", "theta_ref_deg", "force_rear_N", "force_fore_N",
     "tau_ext_Nm", "sensed_rear_N", "sensed_fore_N", "tau_ext_sub_Nm",
 )
+PACKED_SIZE = max(stop for _, stop in PACKED_SLICES.values())  # one row of GaitModel.packed_curves
 # Second seed word of each ankle's sensor-noise generator (independent of its gait draws).
 SENSOR_STREAM = 1
 D_FIT_A, D_FIT_K, D_FIT_C, D_SERVO_MIN, D_SERVO_MAX, D_GEAR = range(6)
@@ -240,9 +241,13 @@ class AnkleBatch:
         self.rngs = [np.random.default_rng(i) for i in range(n_envs)]
         self.sensor_rngs = [np.random.default_rng([i, SENSOR_STREAM]) for i in range(n_envs)]
         self.subjects = SubjectParameters.nominal(cfg, n_envs)
+        self._packed_curves = np.zeros((n_envs, PACKED_SIZE))
+        self.latency_steps = np.zeros(n_envs, dtype=np.int64)
+        self.max_servo_step_deg = np.zeros(n_envs)
+        self.delay_line = np.zeros((n_envs, 1))
+        self._apply_subjects(np.arange(n_envs))
         self._capacity = 0
         self._allocate_tables(int(math.ceil(2.0 / self.control_dt_s)))
-        self._apply_subjects()
 
     @property
     def integrator_dt_s(self) -> float:
@@ -266,12 +271,19 @@ class AnkleBatch:
             grow(name, (n, capacity + 1))
         grow("tau_ext_sub_Nm", (n, (capacity + 1) * self.n_sub))
 
-    def _apply_subjects(self) -> None:
+    def _apply_subjects(self, ids: np.ndarray) -> None:
+        """What the chosen ankles' subjects imply: their curves, latency in steps and slew per
+        step. The delay line is as long as the longest latency needs and only ever grows (an
+        ankle reads only its own latency's entry)."""
         s = self.subjects
-        self._packed_curves = self.gait.packed_curves(s.walking_speed_m_s)
-        self.latency_steps = np.rint(s.servo_latency_s / self.control_dt_s).astype(np.int64)
-        self.max_servo_step_deg = s.servo_slew_deg_per_s * self.control_dt_s
-        self.delay_line = np.zeros((self.n_envs, int(self.latency_steps.max()) + 1))
+        self._packed_curves[ids] = self.gait.packed_curves(s.walking_speed_m_s[ids])
+        self.latency_steps[ids] = np.rint(s.servo_latency_s[ids] / self.control_dt_s).astype(np.int64)
+        self.max_servo_step_deg[ids] = s.servo_slew_deg_per_s[ids] * self.control_dt_s
+        width = int(self.latency_steps.max()) + 1
+        if width > self.delay_line.shape[1]:
+            grown = np.zeros((self.n_envs, width))
+            grown[:, : self.delay_line.shape[1]] = self.delay_line
+            self.delay_line = grown
 
     def reset(
         self,
@@ -285,10 +297,7 @@ class AnkleBatch:
         if subjects is not None:
             for field in SubjectParameters.__dataclass_fields__:
                 getattr(self.subjects, field)[ids] = getattr(subjects, field)
-            old_line = self.delay_line
-            self._apply_subjects()
-            keep = min(old_line.shape[1], self.delay_line.shape[1])
-            self.delay_line[:, :keep] = old_line[:, :keep]
+            self._apply_subjects(ids)
         stops = self.cfg.ankle.end_stops
         theta0 = math.radians(stops.plantarflexion_deg) if stops.enabled else 0.0
         servo0 = self.cfg.servo.min_deg
@@ -348,7 +357,8 @@ class AnkleBatch:
             f: np.repeat(getattr(self.subjects, f)[i : i + 1], n)
             for f in SubjectParameters.__dataclass_fields__
         })
-        twin._apply_subjects()
+        twin._apply_subjects(np.arange(n))
+        twin.delay_line = np.zeros((n, self.delay_line.shape[1]))  # the same width as the original
         twin._allocate_tables(self._capacity)
         for name in PER_ANKLE_ARRAYS:
             getattr(twin, name)[:] = getattr(self, name)[i]
