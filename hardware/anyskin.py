@@ -19,6 +19,18 @@ TERMINATOR = b"\r\n"
 CHIP_BYTES = 16
 
 
+def plausible(values: np.ndarray, max_field_uT: float, temperature_range_degC: tuple[float, float]) -> bool:
+    """A frame (chips, 4: t, x, y, z) a working MLX90393 can report: finite, every field
+    within full scale, every temperature within the chip's operating range."""
+    lo, hi = temperature_range_degC
+    return bool(
+        np.isfinite(values).all()
+        and (np.abs(values[:, 1:]) <= max_field_uT).all()
+        and (values[:, 0] >= lo).all()
+        and (values[:, 0] <= hi).all()
+    )
+
+
 @dataclass
 class StreamCounters:
     """Everything a reader dropped, by cause."""
@@ -41,7 +53,7 @@ class AnySkinReader:
         self.chips = chips
         self.frame_bytes = CHIP_BYTES * chips + len(TERMINATOR)
         self.max_field_uT = max_field_uT
-        self.t_lo, self.t_hi = temperature_range_degC
+        self.temperature_range_degC = temperature_range_degC
         self.buffer = bytearray()
         self.synced = False
         self.counters = StreamCounters()
@@ -84,13 +96,7 @@ class AnySkinReader:
 
     def _decode(self, payload: bytes) -> np.ndarray | None:
         values = np.array(struct.unpack(self._format, payload)).reshape(self.chips, 4)
-        ok = (
-            np.isfinite(values).all()
-            and (np.abs(values[:, 1:]) <= self.max_field_uT).all()
-            and (values[:, 0] >= self.t_lo).all()
-            and (values[:, 0] <= self.t_hi).all()
-        )
-        if not ok:
+        if not plausible(values, self.max_field_uT, self.temperature_range_degC):
             self.counters.rejected_values += 1
             return None
         self.counters.frames += 1

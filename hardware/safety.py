@@ -63,7 +63,6 @@ class SafetyGuard:
             if not self.in_safe:
                 self.counters.events.append("watchdog: sensor stream stalled")
             self._enter_safe()
-            self.healthy_run = 0
             return False
         if self.in_safe and self.healthy_run >= self.cfg.healthy_frames_to_recover:
             self.in_safe = False

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hardware.anyskin import AnySkinReader
+from hardware.anyskin import AnySkinReader, plausible
 from hardware.config import SensorStreamConfig
 from hardware.framed import FramedReader, PacketType, SensorFrame, parse_sensor
 from hardware.link import SerialLink
@@ -37,7 +37,9 @@ class SensorStream:
                 frame = (
                     parse_sensor(packet.payload, self.cfg.chips) if packet.type == PacketType.SENSOR else None
                 )
-                if frame is None or not self._valid(frame.values):
+                if frame is None or not plausible(
+                    frame.values, self.cfg.max_field_uT, self.cfg.temperature_range_degC
+                ):
                     self.bad_payloads += 1
                     continue
                 self.last_seq = packet.seq
@@ -46,15 +48,6 @@ class SensorStream:
         if self.order is not None:
             frames = [SensorFrame(f.time_ms, f.values[self.order], f.ankle_deg) for f in frames]
         return frames
-
-    def _valid(self, values: np.ndarray) -> bool:
-        lo, hi = self.cfg.temperature_range_degC
-        return bool(
-            np.isfinite(values).all()
-            and (np.abs(values[:, 1:]) <= self.cfg.max_field_uT).all()
-            and (values[:, 0] >= lo).all()
-            and (values[:, 0] <= hi).all()
-        )
 
     def drops(self) -> dict[str, int]:
         c = self.reader.counters
