@@ -15,13 +15,16 @@ import numpy as np
 from agents.config import ProjectConfig
 from hardware.cli import build_deployer
 from hardware.config import HardwareConfig
+from hardware.deploy import Deployer, DeploySummary
 from hardware.emulator import spawn_emulator
 
 
-def bench_deploy(cfg: ProjectConfig, seconds: float = 6.0, controller: str = "feedforward:sensed") -> str:
-    work = Path(tempfile.mkdtemp(prefix="ankle-bench-deploy-"))
-    truth = work / "truth.csv"
-    emulator, ports = spawn_emulator(seconds + 4, work, ["--truth", str(truth)])
+def deploy_on_emulator(
+    cfg: ProjectConfig, controller: str, seconds: float, work: Path, emulator_args: list[str] | None = None
+) -> tuple[DeploySummary, Deployer, dict]:
+    """Deploy `controller` for `seconds` against an emulator process (which runs 3 s longer,
+    writing into `work`); returns the summary, the deployer and the emulator's link names."""
+    emulator, ports = spawn_emulator(seconds + 3, work, emulator_args)
     deployer = build_deployer(
         cfg,
         HardwareConfig(),
@@ -34,6 +37,13 @@ def bench_deploy(cfg: ProjectConfig, seconds: float = 6.0, controller: str = "fe
     )
     summary = deployer.run(seconds)
     emulator.wait(timeout=seconds + 30)
+    return summary, deployer, ports
+
+
+def bench_deploy(cfg: ProjectConfig, seconds: float = 6.0, controller: str = "feedforward:sensed") -> str:
+    work = Path(tempfile.mkdtemp(prefix="ankle-bench-deploy-"))
+    truth = work / "truth.csv"
+    summary, _, _ = deploy_on_emulator(cfg, controller, seconds, work, ["--truth", str(truth)])
     sent = {int(row[0]): row[1] for row in np.loadtxt(truth, delimiter=",", skiprows=1, ndmin=2)}
     commands = np.loadtxt(truth.with_suffix(".commands.csv"), delimiter=",", skiprows=1, ndmin=2)
     latency_ms, answered = [], set()

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from agents.config import load_config
+from hardware.bench import deploy_on_emulator
 from hardware.cli import build_deployer
 from hardware.config import HardwareConfig, LinkConfig, SafetyConfig
-from hardware.emulator import spawn_emulator
 from hardware.link import SerialLink
 from hardware.loop import FixedRateLoop
 from hardware.safety import SafetyGuard
@@ -80,24 +80,8 @@ def emulated_run(tmp_path_factory):
     default_force_models(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)  # before the clock runs
     truth = work / "truth.csv"
     faults = ["--stall", "1.5:0.3", "--unplug", "3.5:0.6", "--garbage-per-s", "3"]
-    emulator, ports = spawn_emulator(
-        9,
-        work,
-        ["--truth", str(truth), *faults, *[a for kv in QUICK_FORCE_MODEL for a in ("--set", kv)]],
-        ROOT,
-    )
-    deployer = build_deployer(
-        cfg,
-        HardwareConfig(),
-        "feedforward:sensed",
-        ports["sensor_port"],
-        ports["servo_port"],
-        work / "log.csv",
-        dry_run=False,
-        live=False,
-    )
-    summary = deployer.run(6.0)
-    emulator.wait(timeout=30)
+    args = ["--truth", str(truth), *faults, *[a for kv in QUICK_FORCE_MODEL for a in ("--set", kv)]]
+    summary, deployer, _ = deploy_on_emulator(cfg, "feedforward:sensed", 6.0, work, args)
     with (work / "log.csv").open() as f:
         rows = list(csv.DictReader(f))
     return rows, np.loadtxt(truth, delimiter=",", skiprows=1), summary, deployer
@@ -182,19 +166,7 @@ def test_a_trained_policy_bundle_deploys_against_the_emulator(tmp_path):
     ]
     train(run, load_train_config(ROOT / "configs" / "train" / "ppo.yaml", tiny), progress=False)
     cfg = load_config(run / "config.yaml")
-    emulator, ports = spawn_emulator(6, tmp_path, cwd=ROOT)
-    deployer = build_deployer(
-        cfg,
-        HardwareConfig(),
-        f"policy:{run / 'final'}",
-        ports["sensor_port"],
-        ports["servo_port"],
-        tmp_path / "log.csv",
-        dry_run=False,
-        live=False,
-    )
-    summary = deployer.run(3.0)
-    emulator.wait(timeout=30)
+    summary, _, _ = deploy_on_emulator(cfg, f"policy:{run / 'final'}", 3.0, tmp_path)
     assert summary.loop["on_time_fraction"] >= 0.99 and summary.frames > 250
     with (tmp_path / "log.csv").open() as f:
         rows = [r for r in csv.DictReader(f) if r["observation"]]
@@ -219,19 +191,9 @@ def test_a_trained_policy_bundle_deploys_against_the_emulator(tmp_path):
 def test_deploy_over_tcp_sockets_with_a_stall(tmp_path):
     os.chdir(ROOT)
     cfg = load_config(PAPER_YAML, QUICK_FORCE_MODEL)
-    emulator, ports = spawn_emulator(5, tmp_path, ["--transport", "socket", "--stall", "1.5:0.3"], ROOT)
-    assert ports["sensor_port"].startswith("socket://127.0.0.1:")
-    deployer = build_deployer(
-        cfg,
-        HardwareConfig(),
-        "rule-based",
-        ports["sensor_port"],
-        ports["servo_port"],
-        tmp_path / "log.csv",
-        dry_run=False,
-        live=False,
+    summary, _, ports = deploy_on_emulator(
+        cfg, "rule-based", 3.0, tmp_path, ["--transport", "socket", "--stall", "1.5:0.3"]
     )
-    summary = deployer.run(3.0)
-    emulator.wait(timeout=30)
+    assert ports["sensor_port"].startswith("socket://127.0.0.1:")
     assert summary.loop["on_time_fraction"] >= 0.99 and summary.frames > 250 and summary.acks > 250
     assert summary.safety["watchdog_trips"] == 1

@@ -115,12 +115,13 @@ def test_policy_in_the_environment_and_as_a_controller_see_the_same_observations
     )
 
 
-def test_killed_run_resumes_with_the_step_count_continuing(tmp_path: Path):
-    run = tmp_path / "killed"
+def start_long_run(run: Path, **popen: object) -> subprocess.Popen:
+    """`ankle train` of the tiny configuration with a budget far beyond the test's patience,
+    in its own process (to be killed or interrupted)."""
     args = [
         sys.executable,
         "-m",
-        "agents.cli",
+        "hardware.cli",
         "train",
         "--config",
         str(PPO_YAML),
@@ -130,7 +131,12 @@ def test_killed_run_resumes_with_the_step_count_continuing(tmp_path: Path):
         "--set",
         "total_timesteps=400000",
     ]
-    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return subprocess.Popen(args, cwd=ROOT, **popen)
+
+
+def test_killed_run_resumes_with_the_step_count_continuing(tmp_path: Path):
+    run = tmp_path / "killed"
+    proc = start_long_run(run, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     state = run / "checkpoints" / "latest" / "state.json"
     deadline = time.time() + 120
 
@@ -209,22 +215,8 @@ def test_bundle_of_a_magnetometer_policy_carries_its_force_models(tiny_run: Path
 
 def test_ctrl_c_saves_a_checkpoint_at_the_step_it_stops(tmp_path: Path):
     run = tmp_path / "interrupted"
-    args = [
-        sys.executable,
-        "-m",
-        "hardware.cli",
-        "train",
-        "--config",
-        str(PPO_YAML),
-        "--out",
-        str(run),
-        *[a for kv in TINY for a in ("--set", kv)],
-        "--set",
-        "total_timesteps=400000",
-    ]
-    proc = subprocess.Popen(
-        args,
-        cwd=ROOT,
+    proc = start_long_run(
+        run,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
