@@ -157,7 +157,3 @@ def parse_servo(payload: bytes) -> tuple[float, int] | None:
 
 def ack_payload(command_seq: int, applied_deg: float) -> bytes:
     return struct.pack("<Hf", command_seq & 0xFFFF, applied_deg)
-
-
-def parse_ack(payload: bytes) -> tuple[int, float] | None:
-    return struct.unpack("<Hf", payload) if len(payload) == 6 else None
