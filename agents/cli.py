@@ -65,12 +65,14 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from agents.compare import compare, write_outputs
+    from agents.scenarios import load_scenario
 
     cfg = _config(args)
     specs = [s.strip() for s in args.controllers.split(",") if s.strip()]
-    scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
+    scenarios = [load_scenario(s.strip()) for s in args.scenarios.split(",") if s.strip()]
     rows, examples, spreads = compare(cfg, specs, scenarios, jobs=args.jobs)
-    summary = write_outputs(rows, examples, specs, scenarios, args.out, args.tensorboard, spreads)
+    names = [s.name for s in scenarios]
+    summary = write_outputs(rows, examples, specs, names, args.out, args.tensorboard, spreads)
     print(summary)
     print(
         f"wrote {args.out}/results.csv ({len(rows)} rows), summary.md, rmse.png, "

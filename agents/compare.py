@@ -22,8 +22,8 @@ from tqdm import tqdm
 
 from agents.config import ProjectConfig
 from agents.controllers import make_controller
-from agents.rollout import Trajectory, run_strides
-from agents.scenarios import ScenarioSet, load_scenario, scenario_batch
+from agents.rollout import Trajectory
+from agents.scenarios import ScenarioSet, run_scenario
 from envs.metrics import METRIC_NAMES
 
 RESULT_COLUMNS = ("controller", "scenario", "seed", "stride", *METRIC_NAMES)
@@ -44,8 +44,7 @@ class UnitResult:
 def run_unit(cfg: ProjectConfig, spec: str, scenario: ScenarioSet, seeds: list[int]) -> UnitResult:
     """One controller on some seeds of one scenario set (runs in a worker process)."""
     controller = make_controller(spec, cfg)
-    batch = scenario_batch(cfg, scenario, seeds)
-    runs = run_strides(batch, controller, scenario.strides)
+    runs = run_scenario(cfg, scenario, controller, seeds)
     rows = [
         {"controller": spec, "scenario": scenario.name, "seed": seed, "stride": k, **metrics}
         for seed, run in zip(seeds, runs)
@@ -70,13 +69,12 @@ def plan_units(specs: list[str], scenarios: list[ScenarioSet]) -> list[tuple[str
 def compare(
     cfg: ProjectConfig,
     specs: list[str],
-    scenario_names: list[str],
+    scenarios: list[ScenarioSet],
     jobs: int = 2,
     progress: bool = True,
 ) -> tuple[list[dict], dict[str, dict[str, Trajectory]], dict[str, list[float]]]:
     """Rows of results.csv; per scenario, each controller's first-seed trajectory and the
     oracle's restart spreads (how far its optimiser may be from the optimum)."""
-    scenarios = [load_scenario(name) for name in scenario_names]
     for spec in specs:
         make_controller(spec, cfg)  # bad names fail now, before any work starts
     units = plan_units(specs, scenarios)
@@ -139,8 +137,7 @@ def summary_markdown(
         "",
     ]
     baseline = "feedforward:sensed" if "feedforward:sensed" in specs else "feedforward"
-    for scenario in scenario_names:
-        name = load_scenario(scenario).name
+    for name in scenario_names:
         oracle = per_seed(rows, "oracle", name, HEADLINE) if "oracle" in specs else {}
         lines += [
             f"## {name}",
@@ -189,7 +186,7 @@ def write_outputs(
     rows: list[dict],
     examples: dict[str, dict[str, Trajectory]],
     specs: list[str],
-    scenario_names: list[str],
+    scenario_names: list[str],  # ScenarioSet.name of each set, in order
     out: Path,
     tensorboard: Path | None = None,
     spreads: dict[str, list[float]] | None = None,
@@ -201,17 +198,16 @@ def write_outputs(
     write_results_csv(rows, out / "results.csv")
     summary = summary_markdown(rows, specs, scenario_names, spreads)
     (out / "summary.md").write_text(summary)
-    scenarios = [load_scenario(n).name for n in scenario_names]
     figures = {
         f"trajectories_{name}": trajectory_figure(examples[name], title=f"{name}: first seed, first stride")
-        for name in scenarios
+        for name in scenario_names
         if name in examples
     }
     stats_by = {
         name: {
             spec: interval95(np.array(list(per_seed(rows, spec, name, HEADLINE).values()))) for spec in specs
         }
-        for name in scenarios
+        for name in scenario_names
     }
     figures["rmse"] = rmse_figure(stats_by)
     if tensorboard is not None:

@@ -13,6 +13,8 @@ from pathlib import Path
 from pydantic import Field
 
 from agents.config import ConfigError, ProjectConfig, load_config
+from agents.controllers import Controller
+from agents.rollout import Trajectory, run_strides
 from envs.config import RandomisationConfig, StrictModel
 from envs.env_core import AnkleEnvCore
 from envs.force_sensing import make_force_sensing
@@ -55,6 +57,14 @@ def load_scenario(name_or_path: str) -> ScenarioSet:
     scenario = load_config(path, model=ScenarioSet)
     scenario.name = scenario.name or path.stem
     return scenario
+
+
+def run_scenario(
+    cfg: ProjectConfig, scenario: ScenarioSet, controller: Controller, seeds: list[int] | None = None
+) -> list[Trajectory]:
+    """A controller on the scenario's subjects (optionally a subset of its seeds), one
+    trajectory per seed over the set's strides."""
+    return run_strides(scenario_batch(cfg, scenario, seeds), controller, scenario.strides)
 
 
 def scenario_batch(cfg: ProjectConfig, scenario: ScenarioSet, seeds: list[int] | None = None) -> AnkleBatch:

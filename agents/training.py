@@ -34,8 +34,8 @@ from tqdm import tqdm
 from agents.config import ConfigError, ProjectConfig, dump_config, load_config
 from agents.controllers import Controller, make_controller
 from agents.policy import PolicyController, save_bundle
-from agents.rollout import Trajectory, mean_metrics, run_strides
-from agents.scenarios import load_scenario, scenario_batch
+from agents.rollout import Trajectory, mean_metrics
+from agents.scenarios import load_scenario, run_scenario
 from agents.train_config import TrainConfig, algorithm_class, load_train_config
 from agents.vec_env import SB3VecEnv
 from envs.ankle_env import SemiActiveAnkleEnv
@@ -76,7 +76,7 @@ class Evaluation:
 def evaluate(cfg: ProjectConfig, tcfg: TrainConfig, controller: Controller) -> Evaluation:
     scenario = load_scenario(tcfg.eval.scenario)
     seeds = scenario.seed_list[: tcfg.eval.seeds]
-    runs = run_strides(scenario_batch(cfg, scenario, seeds), controller, scenario.strides)
+    runs = run_scenario(cfg, scenario, controller, seeds)
     metrics = mean_metrics([m for run in runs for m in run.metrics])
     return Evaluation(metrics, runs[0])
 
