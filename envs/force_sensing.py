@@ -90,15 +90,15 @@ class MagnetometerForceSensing:
         return self.pipeline.forces(channels)
 
 
-def default_force_models(
+def default_force_model_dir(
     dynamics: DynamicsConfig,
     foot: FootSensingConfig,
     recipe: ForceModelRecipe,
     cache_dir: Path = DEFAULT_CACHE_DIR,
     rate_hz: float = 100.0,
 ) -> Path:
-    """Directory with rear/ and fore/ models trained on simulated bench and gait loading for
-    this foot, made once and cached under a hash of everything that shaped it."""
+    """Where `default_force_models` keeps the models for this foot (made or not): a hash of
+    everything that shapes them. The deployer looks here and never trains."""
     key = json.dumps(
         [
             dynamics.gait.model_dump(mode="json"),
@@ -108,7 +108,19 @@ def default_force_models(
         ],
         sort_keys=True,
     )
-    out = Path(cache_dir) / hashlib.sha256(key.encode()).hexdigest()[:16]
+    return Path(cache_dir) / hashlib.sha256(key.encode()).hexdigest()[:16]
+
+
+def default_force_models(
+    dynamics: DynamicsConfig,
+    foot: FootSensingConfig,
+    recipe: ForceModelRecipe,
+    cache_dir: Path = DEFAULT_CACHE_DIR,
+    rate_hz: float = 100.0,
+) -> Path:
+    """Directory with rear/ and fore/ models trained on simulated bench and gait loading for
+    this foot, made once and cached under a hash of everything that shaped it."""
+    out = default_force_model_dir(dynamics, foot, recipe, cache_dir, rate_hz)
     if (out / "fore" / "weights.npz").is_file():
         return out
     from envs.gait import PCT_GRID, GaitModel
