@@ -21,7 +21,7 @@ from scipy import stats
 from tqdm import tqdm
 
 from agents.config import ProjectConfig
-from agents.controllers import make_controller
+from agents.registry import make_controller
 from agents.rollout import Trajectory
 from agents.scenarios import ScenarioSet, run_scenario
 from envs.metrics import METRIC_NAMES

@@ -94,6 +94,25 @@ class OracleConfig(StrictModel):
     generations: int = Field(150, ge=1)
     restarts: int = Field(2, ge=1)
     polish: bool = True  # refine the best candidate with L-BFGS-B
+    # baselines whose command sequences seed the search (and stand as candidates themselves),
+    # so that the oracle is never worse than any of them
+    seed_controllers: list[str] = [
+        "feedforward", "feedforward:sensed", "rule-based", "fixed:0", "fixed:135", "fixed:270",
+    ]
+
+    @field_validator("seed_controllers")
+    @classmethod
+    def _baselines_only(cls, specs: list[str]) -> list[str]:
+        for spec in specs:
+            name, _, arg = spec.partition(":")
+            ok = (name == "feedforward" and arg in ("", "clock", "sensed")) or (
+                name == "rule-based" and not arg) or name == "fixed"
+            if not ok:
+                raise ValueError(
+                    f"seed_controllers: {spec!r} is not a baseline; allowed: feedforward, "
+                    "feedforward:sensed, rule-based, fixed:DEG"
+                )
+        return specs
 
 
 class ControllersConfig(StrictModel):

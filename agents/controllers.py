@@ -7,18 +7,20 @@ command, the time), plus `gait_pct`, the simulator's true gait clock, which is N
 and read only by the paper's feedforward set-up. Controllers that plan with knowledge of the
 future (the oracle) get the simulator in `plan` before the run.
 
-Names on the command line: CONTROLLER_NAMES; `make_controller` builds one from its name.
+What callers may ask of any controller is declared here (`observation_names`,
+`last_observation`, `report`), so the deployer and `ankle compare` never reach into one.
+Names on the command line and `make_controller` live in `agents/registry.py`.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from agents.config import FeedforwardConfig, PhaseEstimateConfig, ProjectConfig, RuleBasedConfig
+from agents.config import FeedforwardConfig, PhaseEstimateConfig, RuleBasedConfig
 from agents.phase import PhaseEstimator
 from envs.damper import Damper
 from sensing.config import StanceConfig
@@ -26,6 +28,15 @@ from sensing.stance import Stance, StanceTracker
 
 if TYPE_CHECKING:
     from envs.simulator import AnkleBatch
+
+
+@dataclass
+class PlanReport:
+    """A planning controller's diagnostics, per ankle and stride: the best cost it found (RMSE
+    10-55 %, deg) and how far its optimiser's restarts disagree (best minus worst, deg)."""
+
+    best_rmse_deg: list[list[float]] = field(default_factory=list)
+    restart_spread_deg: list[list[float]] = field(default_factory=list)
 
 
 @dataclass
@@ -42,9 +53,24 @@ class ControllerInput:
 
 
 class Controller(ABC):
-    """Base class: `act` maps readings of n ankles to n servo commands in degrees."""
+    """Base class: `act` maps readings of n ankles to n servo commands in degrees.
+
+    Controllers that build an observation vector (policies) override `observation_names` and
+    `last_observation`; planners (the oracle) fill `report`. The defaults say "none".
+    """
 
     name: str = "controller"
+    report: PlanReport | None = None
+
+    @property
+    def observation_names(self) -> list[str]:
+        """Names of the observation entries the controller builds (empty: it builds none)."""
+        return []
+
+    @property
+    def last_observation(self) -> np.ndarray | None:
+        """The observations (n, d) behind the last `act`, for logs (None: it builds none)."""
+        return None
 
     def reset(self, n_envs: int) -> None:  # noqa: B027 - stateless controllers need nothing
         """Forget any state; called before each run with the number of ankles."""
@@ -126,34 +152,3 @@ class RuleBasedController(Controller):
             for t, f, r in zip(self.trackers, reading.force_fore_N, reading.force_rear_N)
         ]
         return self.servo_by_code[np.asarray(codes, dtype=int)]
-
-
-CONTROLLER_NAMES = (
-    "feedforward", "feedforward:sensed", "rule-based", "fixed:DEG", "oracle", "policy:BUNDLE_DIR",
-)
-
-
-def make_controller(spec: str, cfg: ProjectConfig) -> Controller:
-    """A controller from its command-line name; unknown names list the valid ones."""
-    damper = Damper(cfg.damper, cfg.servo)
-    c = cfg.controllers
-    name, _, arg = spec.partition(":")
-    if name == "feedforward" and arg in ("", "clock", "sensed"):
-        return FeedforwardController(damper, c.feedforward, arg or "clock", c.phase_estimate)
-    if name == "rule-based" and not arg:
-        return RuleBasedController(damper, c.rule_based, cfg.sensing.stance)
-    if name == "fixed":
-        try:
-            angle = float(arg)
-        except ValueError:
-            raise ValueError(f"controller {spec!r}: fixed needs an angle, e.g. fixed:135") from None
-        return FixedController(damper, angle)
-    if name == "oracle" and not arg:
-        from agents.oracle import OracleController
-
-        return OracleController(c.oracle)
-    if name == "policy" and arg:
-        from agents.policy import PolicyController
-
-        return PolicyController.load(arg, cfg)
-    raise ValueError(f"unknown controller {spec!r}; valid: {', '.join(CONTROLLER_NAMES)}")

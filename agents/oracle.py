@@ -9,27 +9,26 @@ itself, on copies of the ankle (`AnkleBatch.clone_ankle`), so the optimiser sees
 the run will do. Differential evolution (scipy, vectorised: one copy of the ankle per
 candidate) searches the knots; several restarts with different seeds report how far from
 optimal the answer may be (`restart_spread_deg`).
+
+The oracle is a limit only if it is never worse than what it is compared with, so every
+baseline in `controllers.oracle.seed_controllers` (the feedforward schedule on both clocks,
+the rule-based map, fixed settings) is first run on a copy of the ankle: its command
+sequence for each stride, projected onto the knots (least squares), seeds each restart's
+initial population, and the sequence itself stands as a candidate beside the optimiser's
+answer. A stride's plan is thus never worse than any baseline's commands from the same state.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 from scipy.optimize import differential_evolution
+from scipy.stats import qmc
 
 from agents.config import OracleConfig
-from agents.controllers import Controller, ControllerInput
+from agents.controllers import Controller, ControllerInput, PlanReport
+from agents.rollout import run_strides
 from envs.metrics import EARLY_MID_STANCE_PCT
 from envs.simulator import S_THETA, AnkleBatch
-
-
-@dataclass
-class OracleReport:
-    """Per ankle and stride: best RMSE (deg) and the spread of the restarts' best RMSEs."""
-
-    best_rmse_deg: list[list[float]] = field(default_factory=list)
-    restart_spread_deg: list[list[float]] = field(default_factory=list)
 
 
 def knots_to_commands(knots_deg: np.ndarray, knot_pct: np.ndarray, gait_pct: np.ndarray) -> np.ndarray:
@@ -40,8 +39,13 @@ def knots_to_commands(knots_deg: np.ndarray, knot_pct: np.ndarray, gait_pct: np.
 def stride_costs(start: AnkleBatch, commands_deg: np.ndarray) -> np.ndarray:
     """RMSE over 10-55 % of the current stride for each candidate command sequence, each run on
     its own copy of the single ankle in `start` (which is left untouched)."""
+    return run_stride(start.clone_ankle(0, len(commands_deg)), commands_deg)
+
+
+def run_stride(trial: AnkleBatch, commands_deg: np.ndarray) -> np.ndarray:
+    """Step the ankles of `trial` (copies of one ankle, so they share the stride's gait)
+    through the current stride, one command row each; their RMSE over 10-55 %."""
     n, steps = commands_deg.shape
-    trial = start.clone_ankle(0, n)
     lo, hi = EARLY_MID_STANCE_PCT
     pct = trial.gait_pct[0, :steps]
     ref = trial.theta_ref_deg[0, :steps]
@@ -54,53 +58,132 @@ def stride_costs(start: AnkleBatch, commands_deg: np.ndarray) -> np.ndarray:
     return np.sqrt(sq / max(int(window.sum()), 1))
 
 
-def plan_ankle(start: AnkleBatch, n_strides: int, cfg: OracleConfig, report: OracleReport) -> np.ndarray:
+def plan_costs(start: AnkleBatch, plans_deg: list[np.ndarray], n_strides: int) -> np.ndarray:
+    """RMSE over 10-55 % (plans, strides) of whole multi-stride command sequences, each on its
+    own copy of the single ankle in `start` (left untouched)."""
+    trial = start.clone_ankle(0, len(plans_deg))
+    costs = np.zeros((len(plans_deg), n_strides))
+    offset = 0
+    for k in range(n_strides):
+        steps = int(trial.steps_in_stride[0])
+        costs[:, k] = run_stride(trial, np.stack([p[offset : offset + steps] for p in plans_deg]))
+        offset += steps
+    return costs
+
+
+def project_to_knots(
+    commands_deg: np.ndarray, knot_pct: np.ndarray, gait_pct: np.ndarray, low: float, high: float
+) -> np.ndarray:
+    """The knot values whose linear interpolation is closest (least squares, up to the last
+    knot) to a command sequence, within the servo's travel."""
+    basis = knots_to_commands(np.eye(len(knot_pct)), knot_pct, gait_pct).T  # (steps, knots)
+    use = gait_pct <= knot_pct[-1]
+    knots, *_ = np.linalg.lstsq(basis[use], commands_deg[use], rcond=None)
+    return np.clip(knots, low, high)
+
+
+def baseline_commands(
+    start: AnkleBatch, baselines: list[Controller], n_strides: int
+) -> list[list[np.ndarray]]:
+    """Per stride, each baseline's commands (deg) when it drives a copy of the single ankle in
+    `start` for n_strides strides (the copy meets the same gait, so the same stride lengths)."""
+    per_stride: list[list[np.ndarray]] = [[] for _ in range(n_strides)]
+    for controller in baselines:
+        run = run_strides(start.clone_ankle(0, 1), controller, n_strides)[0]
+        commands = run.column("servo_cmd_deg")
+        for k in range(n_strides):
+            per_stride[k].append(commands[run.stride == k])
+    return per_stride
+
+
+def initial_population(
+    size: int, bounds: np.ndarray, seeds_deg: np.ndarray, restart: int
+) -> np.ndarray:
+    """A Latin-hypercube population over the bounds (what scipy draws by default) whose first
+    rows are the baselines' projected knots."""
+    sample = qmc.LatinHypercube(d=len(bounds), seed=restart).random(max(size, len(seeds_deg) + 5))
+    population = qmc.scale(sample, bounds[:, 0], bounds[:, 1])
+    population[: len(seeds_deg)] = seeds_deg
+    return population
+
+
+def plan_ankle(
+    start: AnkleBatch, n_strides: int, cfg: OracleConfig, report: PlanReport,
+    baselines: list[Controller] | None = None,
+) -> np.ndarray:
     """Optimal commands (deg) for every control step of n_strides strides of the single ankle
-    in `start` (advanced through them as it goes)."""
+    in `start` (advanced through them as it goes), stride by stride; never worse over the run
+    than any baseline's whole command sequence.
+
+    Stride by stride, a baseline's own commands replace the optimiser's answer when they are
+    better from the same state. Greedy strides can still leave the next stride a worse start
+    than a baseline's run does (the command after the stance window shapes the next heel
+    strike), so at the end each baseline's whole run stands against the plan, judged by the
+    mean over strides as `ankle compare` judges a seed."""
     servo = start.cfg.servo
+    origin = start.clone_ankle(0, 1)
     knot_pct = np.arange(0.0, cfg.last_knot_pct + 1e-9, cfg.knot_spacing_pct)
-    bounds = [(servo.min_deg, servo.max_deg)] * len(knot_pct)
+    bounds = np.array([(servo.min_deg, servo.max_deg)] * len(knot_pct))
+    references = baseline_commands(start, baselines or [], n_strides)
     planned, best_rmse, spread = [], [], []
-    for _ in range(n_strides):
+    for k in range(n_strides):
         steps = int(start.steps_in_stride[0])
         pct = start.gait_pct[0, :steps]
 
         def cost(x: np.ndarray, pct: np.ndarray = pct) -> np.ndarray:  # x: (knots, candidates)
             return stride_costs(start, knots_to_commands(np.atleast_2d(x.T), knot_pct, pct))
 
+        exact = references[k]
+        seeds = np.array([project_to_knots(c, knot_pct, pct, servo.min_deg, servo.max_deg) for c in exact])
+        size = cfg.population_per_knot * len(knot_pct)
         results = [
             differential_evolution(
-                cost, bounds, popsize=cfg.population_per_knot, maxiter=cfg.generations,
-                seed=restart, vectorized=True, updating="deferred", polish=cfg.polish, tol=1e-4,
+                cost, bounds, maxiter=cfg.generations, seed=restart, vectorized=True,
+                updating="deferred", polish=cfg.polish, tol=1e-4,
+                init=initial_population(size, bounds, seeds.reshape(-1, len(knot_pct)), restart),
             )
             for restart in range(cfg.restarts)
         ]
         best = min(results, key=lambda r: r.fun)
-        commands = knots_to_commands(best.x[None, :], knot_pct, pct)[0]
-        best_rmse.append(float(best.fun))
-        spread.append(float(max(r.fun for r in results) - best.fun))
+        commands, rmse = knots_to_commands(best.x[None, :], knot_pct, pct)[0], float(best.fun)
+        if exact:  # a baseline's own sequence, when no knot sequence beats it
+            exact_costs = stride_costs(start, np.stack(exact))
+            j = int(np.argmin(exact_costs))
+            if exact_costs[j] < rmse:
+                commands, rmse = np.asarray(exact[j], dtype=float), float(exact_costs[j])
+        best_rmse.append(rmse)
+        spread.append(float(max(r.fun for r in results) - min(r.fun for r in results)))
         planned.append(commands)
         for t in range(steps):
             start.step(commands[t : t + 1])
+    plan = np.concatenate(planned)
+    if baselines:
+        whole = [np.concatenate([stride[j] for stride in references]) for j in range(len(baselines))]
+        runs = [plan, *whole]
+        costs = plan_costs(origin, runs, n_strides)
+        j = int(np.argmin(costs.mean(axis=1)))
+        plan, best_rmse = runs[j], costs[j].tolist()
     report.best_rmse_deg.append(best_rmse)
     report.restart_spread_deg.append(spread)
-    return np.concatenate(planned)
+    return plan
 
 
 class OracleController(Controller):
-    """Plans on copies of the simulator before the run, then replays the plan."""
+    """Plans on copies of the simulator before the run, then replays the plan; `baselines`
+    seed the search (see the module docstring)."""
 
     name = "oracle"
 
-    def __init__(self, cfg: OracleConfig) -> None:
+    def __init__(self, cfg: OracleConfig, baselines: list[Controller] | None = None) -> None:
         self.cfg = cfg
-        self.report = OracleReport()
+        self.baselines = baselines or []
+        self.report = PlanReport()
         self.plans: list[np.ndarray] = []
 
     def plan(self, batch: AnkleBatch, n_strides: int) -> None:
-        self.report = OracleReport()
+        self.report = PlanReport()
         self.plans = [
-            plan_ankle(batch.clone_ankle(i, 1), n_strides, self.cfg, self.report)
+            plan_ankle(batch.clone_ankle(i, 1), n_strides, self.cfg, self.report, self.baselines)
             for i in range(batch.n_envs)
         ]
         self.step = 0

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from agents.config import ProjectConfig, dump_config
-from agents.controllers import make_controller
+from agents.registry import make_controller
 from agents.plots import save, trajectory_figure
 from agents.rollout import TRAJECTORY_COLUMNS, Trajectory, mean_metrics, run_strides
 from envs.simulator import AnkleBatch

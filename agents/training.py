@@ -32,8 +32,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, Ve
 from tqdm import tqdm
 
 from agents.config import ConfigError, ProjectConfig, dump_config, load_config
-from agents.controllers import Controller, make_controller
+from agents.controllers import Controller
 from agents.policy import PolicyController, save_bundle
+from agents.registry import make_controller
 from agents.rollout import Trajectory, mean_metrics
 from agents.scenarios import load_scenario, run_scenario
 from agents.train_config import TrainConfig, algorithm_class, load_train_config

@@ -50,7 +50,7 @@ def build_deployer(
     live: bool,
     models: Path | None = None,
 ):  # noqa: ANN201
-    from agents.controllers import make_controller
+    from agents.registry import make_controller
     from hardware.deploy import Deployer
     from hardware.link import SerialLink
     from sensing.pipeline import SensingPipeline

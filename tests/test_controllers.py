@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from agents.config import ProjectConfig
-from agents.controllers import ControllerInput, FeedforwardController, make_controller
+from agents.controllers import ControllerInput, FeedforwardController
 from agents.oracle import OracleController
 from agents.phase import PhaseEstimator
+from agents.registry import make_controller
 from agents.rollout import reading_of, run_strides
 from envs.damper import Damper
 from envs.simulator import AnkleBatch
@@ -82,3 +83,35 @@ def test_schedule_wraps_and_nan_phase_holds_the_last_point(paper_cfg):
     ff = FeedforwardController(Damper(paper_cfg.damper, paper_cfg.servo), paper_cfg.controllers.feedforward)
     out = ff.servo_for_phase(np.array([np.nan, 99.0, 0.0]))
     assert out[0] == out[1] == ff.servo_deg[-1] and out[2] == ff.servo_deg[0]
+
+
+def test_knot_projection_recovers_a_piecewise_linear_command():
+    from agents.oracle import knots_to_commands, project_to_knots
+
+    knot_pct = np.arange(0.0, 70.0 + 1e-9, 10.0)
+    pct = np.linspace(0.0, 99.0, 120)
+    knots = np.array([-50.0, 20.0, 55.0, -10.0, 0.0, 30.0, -60.0, 10.0])
+    commands = knots_to_commands(knots[None, :], knot_pct, pct)[0]
+    np.testing.assert_allclose(project_to_knots(commands, knot_pct, pct, -60.0, 60.0), knots, atol=1e-9)
+    clipped = project_to_knots(commands * 3.0, knot_pct, pct, -60.0, 60.0)
+    assert clipped.min() == -60.0 and clipped.max() == 60.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["nominal", "randomised"])
+def test_oracle_is_never_worse_than_the_baselines_that_seed_it(paper_cfg: ProjectConfig, scenario):
+    """The oracle is a limit: on no seed does a baseline beat it (mean over strides, as compare
+    judges), even on an optimiser budget far too small to find the schedule's quality alone."""
+    from agents.scenarios import load_scenario, run_scenario
+
+    cfg = paper_cfg.model_copy(deep=True)
+    o = cfg.controllers.oracle
+    o.knot_spacing_pct, o.generations, o.population_per_knot, o.restarts, o.polish = 10.0, 5, 3, 1, False
+    sc = load_scenario(scenario).model_copy(update={"strides": 2})
+    seeds = sc.seed_list[:2]
+    oracle_runs = run_scenario(cfg, sc, make_controller("oracle", cfg), seeds)
+    for spec in o.seed_controllers:
+        runs = run_scenario(cfg, sc, make_controller(spec, cfg), seeds)
+        for mine, theirs in zip(oracle_runs, runs):
+            mean = [np.mean([m["rmse_10_55_deg"] for m in r.metrics]) for r in (mine, theirs)]
+            assert mean[0] <= mean[1] + 1e-9, spec

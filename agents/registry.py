@@ -1,0 +1,48 @@
+"""Controllers by their command-line names: the one place that knows every kind.
+
+`make_controller` builds one from its name (`ankle simulate --controller`, `ankle compare
+--controllers`, `ankle deploy --controller`, the training baseline). It sits apart from
+`agents/controllers.py` so that the base classes import nothing of the oracle or the policy,
+which themselves build on them.
+"""
+
+from __future__ import annotations
+
+from agents.config import ProjectConfig
+from agents.controllers import (
+    Controller,
+    FeedforwardController,
+    FixedController,
+    RuleBasedController,
+)
+from envs.damper import Damper
+
+CONTROLLER_NAMES = (
+    "feedforward", "feedforward:sensed", "rule-based", "fixed:DEG", "oracle", "policy:BUNDLE_DIR",
+)
+
+
+def make_controller(spec: str, cfg: ProjectConfig) -> Controller:
+    """A controller from its command-line name; unknown names list the valid ones."""
+    damper = Damper(cfg.damper, cfg.servo)
+    c = cfg.controllers
+    name, _, arg = spec.partition(":")
+    if name == "feedforward" and arg in ("", "clock", "sensed"):
+        return FeedforwardController(damper, c.feedforward, arg or "clock", c.phase_estimate)
+    if name == "rule-based" and not arg:
+        return RuleBasedController(damper, c.rule_based, cfg.sensing.stance)
+    if name == "fixed":
+        try:
+            angle = float(arg)
+        except ValueError:
+            raise ValueError(f"controller {spec!r}: fixed needs an angle, e.g. fixed:135") from None
+        return FixedController(damper, angle)
+    if name == "oracle" and not arg:
+        from agents.oracle import OracleController
+
+        return OracleController(c.oracle, [make_controller(s, cfg) for s in c.oracle.seed_controllers])
+    if name == "policy" and arg:
+        from agents.policy import PolicyController
+
+        return PolicyController.load(arg, cfg)
+    raise ValueError(f"unknown controller {spec!r}; valid: {', '.join(CONTROLLER_NAMES)}")
