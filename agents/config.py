@@ -14,15 +14,13 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, Field, ValidationError, field_validator
 
-from envs.config import DynamicsConfig, EnvConfig, StrictModel
+from configs import find_config
+from configs.schema import ConfigError, StrictModel, safe_load_yaml, short_repr
+from envs.config import DynamicsConfig, EnvConfig
 from sensing.config import FootSensingConfig, ForceModelRecipe, StanceConfig
 from sensing.stance import Stance
 
 STANCE_LABELS = tuple(s.label for s in Stance)
-
-
-class ConfigError(ValueError):
-    """A configuration value is wrong; the message is one line for the user."""
 
 
 class FeedforwardPoint(StrictModel):
@@ -155,7 +153,7 @@ def _allowed_keys(model: type[BaseModel], loc: tuple) -> list[str]:
 
 
 def format_validation_error(err: ValidationError, model: type[BaseModel], source: str) -> str:
-    """One line: where, which key, which value, what is allowed."""
+    """One line: where, which key, which value (bounded), what is allowed."""
     first = err.errors()[0]
     loc = tuple(first["loc"])
     key = ".".join(str(p) for p in loc) or "(root)"
@@ -166,8 +164,21 @@ def format_validation_error(err: ValidationError, model: type[BaseModel], source
     msg = first["msg"].removeprefix("Value error, ")
     if not loc:  # a check across fields: its message names them
         return f"{source}: {msg}"
+    if first["type"] == "value_error" and isinstance(value, dict):  # a section's own check
+        return f"{source}: {msg}" if msg.startswith(str(loc[0])) else f"{source}: {key}.{msg}"
     more = f" (and {len(err.errors()) - 1} more)" if len(err.errors()) > 1 else ""
-    return f"{source}: {key}={value!r}: {msg}{more}"
+    return f"{source}: {key}={short_repr(value)}: {msg}{more}"
+
+
+def _annotation_at(model: type[BaseModel], dotted: str) -> Any:
+    """The annotation of the field at a dotted key path (None if there is no such field)."""
+    annotation: Any = model
+    for part in dotted.split("."):
+        fields = getattr(annotation, "model_fields", None)
+        if not isinstance(annotation, type) or fields is None or part not in fields:
+            return None
+        annotation = fields[part].annotation
+    return annotation
 
 
 def _set_path(tree: dict, dotted: str, value: Any) -> None:
@@ -185,42 +196,43 @@ def parse_override(text: str) -> tuple[str, Any]:
     """`a.b.c=value` into ('a.b.c', parsed value)."""
     key, sep, raw = text.partition("=")
     if not sep or not key.strip():
-        raise ConfigError(f"--set {text!r}: expected key.path=value")
-    try:
-        value = yaml.safe_load(raw) if raw.strip() else None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"--set {key}: value {raw!r} is not valid YAML ({exc})") from None
+        raise ConfigError(f"--set {short_repr(text)}: expected key.path=value")
+    value = safe_load_yaml(raw, f"--set {key.strip()}") if raw.strip() else None
     return key.strip(), value
 
 
-def load_tree(path: Path | None) -> dict:
-    if path is None:
-        return {}
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"--config {path}: file not found")
-    try:
-        tree = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {str(exc).splitlines()[0]}") from None
+def load_tree(path: Path) -> dict:
+    """The mapping in a YAML file, read safely (see `configs.schema.safe_load_yaml`)."""
+    tree = safe_load_yaml(path.read_text(), str(path)) or {}
     if not isinstance(tree, dict):
         raise ConfigError(f"{path}: the top level must be a mapping of sections")
     return tree
 
 
+def _is_path_field(model: type[BaseModel], dotted: str) -> bool:
+    return "Path" in str(_annotation_at(model, dotted))
+
+
 def load_config(
-    path: Path | None, overrides: list[str] | None = None, model: type[BaseModel] = ProjectConfig
+    path: Path | str | None, overrides: list[str] | None = None, model: type[BaseModel] = ProjectConfig,
+    option: str = "--config",
 ) -> Any:
-    """Validated configuration from a YAML file (or the defaults) plus `--set` overrides."""
-    tree = load_tree(path)
+    """Validated configuration from a YAML file (found as `configs.find_config` says, or the
+    defaults) plus `--set` overrides. Relative paths in the file resolve against its
+    directory; those given with `--set`, against the working directory."""
+    found = find_config(path, option=option) if path is not None else None
+    tree = load_tree(found) if found is not None else {}
     for text in overrides or []:
         key, value = parse_override(text)
+        if isinstance(value, str) and _is_path_field(model, key):
+            value = str(Path(value).expanduser().absolute())
         _set_path(tree, key, value)
-    source = str(path) if path else "defaults"
+    source = str(path) if path is not None else "defaults"
     if overrides:
         source += " with --set"
+    context = {"base_dir": found.resolve().parent if found is not None else None}
     try:
-        return model.model_validate(tree)
+        return model.model_validate(tree, context=context)
     except ValidationError as err:
         raise ConfigError(format_validation_error(err, model, source)) from None
 

@@ -15,12 +15,12 @@ from pydantic import Field
 from agents.config import ConfigError, ProjectConfig, load_config
 from agents.controllers import Controller
 from agents.rollout import Trajectory, run_strides
-from envs.config import RandomisationConfig, StrictModel
+from configs import packaged, packaged_names
+from configs.schema import StrictModel
+from envs.config import RandomisationConfig
 from envs.env_core import AnkleEnvCore
 from envs.force_sensing import make_force_sensing
 from envs.simulator import AnkleBatch
-
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "configs" / "scenarios"
 
 
 class SeedRange(StrictModel):
@@ -41,20 +41,20 @@ class ScenarioSet(StrictModel):
 
 
 def scenario_names() -> list[str]:
-    return sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
+    return packaged_names("scenarios")
 
 
 def load_scenario(name_or_path: str) -> ScenarioSet:
-    """A scenario set by name (configs/scenarios/NAME.yaml) or by YAML path."""
+    """A scenario set by name (shipped configs/scenarios/NAME.yaml) or by YAML path."""
     path = Path(name_or_path)
     if path.suffix not in (".yaml", ".yml"):
-        path = SCENARIO_DIR / f"{name_or_path}.yaml"
-        if not path.is_file():
+        if name_or_path not in scenario_names():
             raise ConfigError(
                 f"unknown scenario set {name_or_path!r}; valid: {', '.join(scenario_names())} "
                 "(or a path to a YAML file)"
             )
-    scenario = load_config(path, model=ScenarioSet)
+        path = packaged(f"scenarios/{name_or_path}.yaml")
+    scenario = load_config(path, model=ScenarioSet, option="scenario set")
     scenario.name = scenario.name or path.stem
     return scenario
 

@@ -10,7 +10,8 @@ from typing import Any, Literal
 from pydantic import Field, model_validator
 
 from agents.config import ConfigError, load_config
-from envs.config import StrictModel
+from configs import packaged
+from configs.schema import ConfigReference, RelPath, StrictModel, short_repr
 
 # Constructor arguments the trainer sets itself (not hyperparameters).
 MANAGED_ARGUMENTS = {"self", "policy", "env", "tensorboard_log", "policy_kwargs", "verbose", "seed",
@@ -28,7 +29,7 @@ RANGES = {
 class EvalConfig(StrictModel):
     """Periodic evaluation against the feedforward schedule on a fixed scenario set."""
 
-    scenario: str = "randomised"
+    scenario: ConfigReference = "randomised"  # a shipped set's name or a YAML path
     seeds: int | None = Field(8, ge=1)  # the set's first seeds (None: all)
     every_steps: int = Field(200_000, ge=1)
     baseline: str = "feedforward:sensed"  # the prototype's phase source
@@ -37,9 +38,10 @@ class EvalConfig(StrictModel):
 class TrainConfig(StrictModel):
     """One training run: which project configuration, which algorithm, how long, how often."""
 
-    project_config: Path = Path("configs/paper.yaml")
+    # Paths in a training YAML resolve against that YAML's directory (configs.schema.RelPath).
+    project_config: RelPath = packaged("paper.yaml")
     overrides: list[str] = []  # `--set` lines applied to the project configuration
-    training_scenario: str | None = "randomised"  # its ranges become env.randomisation
+    training_scenario: ConfigReference | None = "randomised"  # its ranges become env.randomisation
     algorithm: Literal["ppo", "sac", "td3"] = "ppo"
     total_timesteps: int = Field(1_000_000, ge=1)
     n_envs: int = Field(64, ge=1)
@@ -78,12 +80,14 @@ def check_hyperparameters(algorithm: str, hyperparameters: dict[str, Any]) -> No
         default = params[key].default
         numeric = isinstance(default, int | float) and not isinstance(default, bool)
         if numeric and (isinstance(value, bool) or not isinstance(value, int | float)):
-            raise ValueError(f"hyperparameters.{key}={value!r}: must be a number")
+            raise ValueError(f"hyperparameters.{key}={short_repr(value)}: must be a number")
         if key in RANGES and isinstance(value, int | float):
             lo, hi, inclusive = RANGES[key]
             if not ((lo <= value if inclusive else lo < value) and value <= hi):
                 bracket = "[" if inclusive else "("
-                raise ValueError(f"hyperparameters.{key}={value!r}: must lie in {bracket}{lo:g}, {hi:g}]")
+                raise ValueError(
+                    f"hyperparameters.{key}={short_repr(value)}: must lie in {bracket}{lo:g}, {hi:g}]"
+                )
 
 
 def load_train_config(path: Path | None, overrides: list[str] | None = None) -> TrainConfig:

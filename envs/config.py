@@ -6,12 +6,11 @@ are estimates whose reason is written in `configs/paper.yaml` beside each value.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Literal
 
 from pydantic import Field, model_validator
 
-from sensing.config import StrictModel
+from configs.schema import Range, RelPath, StrictModel
 
 
 class EndStopConfig(StrictModel):
@@ -120,9 +119,9 @@ class GaitConfig(StrictModel):
     task: Literal[GAIT_TASKS] = "Natural"  # type: ignore[valid-type]
     walking_speed_m_s: float | None = Field(None, gt=0.0, le=5.0)
     stride_variability: float = Field(0.0, ge=0.0, le=3.0)
-    torque_csv: Path | None = None
+    torque_csv: RelPath | None = None
     torque_unit: Literal["Nm", "Nm_per_kg"] = "Nm_per_kg"
-    reference_csv: Path | None = None
+    reference_csv: RelPath | None = None
     cop: CopConfig = CopConfig()
 
 
@@ -148,10 +147,7 @@ class ObservationConfig(StrictModel):
     time_since_heel_strike: bool = True
     heel_strike_threshold_N: float = Field(50.0, ge=0.0)
     force_sensing: Literal["gaussian", "magnetometer"] = "gaussian"
-    force_model_dir: Path | None = None  # magnetometer: rear/ and fore/ model dirs; None trains one
-
-
-Range = tuple[float, float]
+    force_model_dir: RelPath | None = None  # magnetometer: rear/ and fore/ model dirs; None trains one
 
 
 class RandomisationConfig(StrictModel):
@@ -168,14 +164,6 @@ class RandomisationConfig(StrictModel):
     servo_slew_deg_per_s: Range | None = None  # None: the servo section's value
     servo_latency_s: Range | None = None
     damping_scale: Range = (1.0, 1.0)  # true b(phi) / fitted b(phi): the damper fit's error
-
-    @model_validator(mode="after")
-    def _ordered(self) -> RandomisationConfig:
-        for name in type(self).model_fields:
-            value = getattr(self, name)
-            if isinstance(value, tuple) and value[0] > value[1]:
-                raise ValueError(f"randomisation.{name}={list(value)}: low must not exceed high")
-        return self
 
 
 class RewardConfig(StrictModel):

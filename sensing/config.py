@@ -1,17 +1,12 @@
-"""Typed configuration of the sensing stack (sensing/ imports nothing else of the project, so
-the strict base model used by every config section lives here)."""
+"""Typed configuration of the sensing stack (on the shared base, `configs.schema.StrictModel`)."""
 
 from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
-
-class StrictModel(BaseModel):
-    """Base for every config section: unknown keys are errors, values are validated on set."""
-
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+from configs.schema import StrictModel
 
 
 class MagnetometerConfig(StrictModel):

@@ -7,8 +7,11 @@ import pytest
 
 from agents.cli import main
 from agents.config import ConfigError, load_config
+from agents.train_config import TrainConfig
+from configs.schema import MAX_REPR_CHARS
 from envs.config import GaitConfig
 from envs.gait import GaitModel
+from hardware.config import HardwareConfig
 from sensing.tables import CsvFormatError
 from tests.conftest import PAPER_YAML
 
@@ -27,15 +30,109 @@ def test_override_sets_a_nested_value():
         ("gait.task=Jog", ["gait.task", "'Jog'", "Natural"]),
     ],
 )
-def test_bad_values_fail_with_one_line_naming_key_value_and_rule(override, words, capsys):  # noqa: ANN001
+def test_bad_values_fail_with_one_line_naming_key_value_and_rule(override, words, capsys, tmp_path):
     with pytest.raises(ConfigError) as err:
         load_config(PAPER_YAML, [override])
     message = str(err.value)
     assert "\n" not in message
     for w in words:
         assert w in message
-    assert main(["simulate", "--set", override, "--out", "/tmp/never"]) == 2
+    assert main(["simulate", "--set", override, "--out", str(tmp_path / "never")]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert not (tmp_path / "never").exists()
+
+
+def _alias_bomb() -> str:
+    """The billion-laughs shape: nine levels of nine aliases each (~470 bytes, 9^9 strings)."""
+    lines = ['a: &a ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]']
+    for prev, name in zip("abcdefgh", "bcdefghi"):
+        lines.append(f"{name}: &{name} [" + ",".join([f"*{prev}"] * 9) + "]")
+    return "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        (_alias_bomb(), ["line 2", "aliases"]),
+        ("seed: " + "[" * 5000 + "]" * 5000 + "\n", ["nested deeper than"]),
+        ("seed: " + "9" * 5000 + "\n", ["integer of 5000 digits"]),
+        ("ankle: {inertia_kg_m2: .inf}\n", ["ankle.inertia_kg_m2=inf", "finite"]),
+        ("ankle: {inertia_kg_m2: .nan}\n", ["ankle.inertia_kg_m2=nan", "finite"]),
+        ("env: {randomisation: {body_mass_kg: [110, 50]}}\n",
+         ["env.randomisation.body_mass_kg=[110.0, 50.0]", "low must not exceed high"]),
+        ("gait: {body_mass_kg: [" + ",".join(["1"] * 10_000) + "]}\n", ["gait.body_mass_kg=[1, 1,", "..."]),
+        ("ankle: {link_a_m: " + "'" + "x" * 10_000 + "'}\n", ["ankle.link_a_m='xxx", "..."]),
+        ("ankle: [1, 2\n", ["not valid YAML", "line"]),
+    ],
+)
+def test_hostile_yaml_fails_fast_with_one_bounded_line(tmp_path, capsys, text, words):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as err:
+        load_config(path)
+    message = str(err.value)
+    assert "\n" not in message and len(message) < len(str(path)) + 200, message
+    for w in words:
+        assert w in message
+    assert main(["simulate", "--config", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_alias_bomb_is_small_and_refused_in_overrides_too():
+    assert len(_alias_bomb()) < 480
+    with pytest.raises(ConfigError, match="aliases"):
+        load_config(None, ["seed=[&a 1, *a]"])
+
+
+@pytest.mark.parametrize(
+    "model, text, words",
+    [
+        (HardwareConfig, "safety: {watchdog_s: .inf}", ["safety.watchdog_s=inf", "finite"]),
+        (HardwareConfig, "safety: {max_rate_deg_per_s: .inf}", ["safety.max_rate_deg_per_s=inf"]),
+        (HardwareConfig, "sensor: {max_field_uT: .inf}", ["sensor.max_field_uT=inf"]),
+        (HardwareConfig, "sensor: {temperature_range_degC: [200, -200]}",
+         ["sensor.temperature_range_degC=[200.0, -200.0]", "low must not exceed high"]),
+        (TrainConfig, "hyperparameters: {learning_rate: .inf}", ["hyperparameters.learning_rate", "finite"]),
+        (TrainConfig, "policy_kwargs: {net_arch: [64, .nan]}", ["policy_kwargs.net_arch.1", "finite"]),
+    ],
+)
+def test_every_config_model_refuses_infinity_and_inverted_ranges(tmp_path, model, text, words):
+    path = tmp_path / "x.yaml"
+    path.write_text(text + "\n")
+    with pytest.raises(ConfigError) as err:
+        load_config(path, model=model)
+    for w in words:
+        assert w in str(err.value)
+
+
+def test_error_values_are_bounded():
+    with pytest.raises(ConfigError) as err:
+        load_config(None, ["gait.task=" + "J" * 10_000])
+    assert len(str(err.value)) < 300 and "..." in str(err.value)
+    assert MAX_REPR_CHARS < 100
+
+
+def test_paths_in_a_yaml_resolve_against_its_directory(tmp_path):
+    data = tmp_path / "data"
+    data.mkdir()
+    pct = np.linspace(0, 100, 11)
+    (data / "ref.csv").write_text("gait_pct,angle_deg\n" + "\n".join(f"{p},{p / 10}" for p in pct))
+    sub = tmp_path / "cfg"
+    sub.mkdir()
+    (sub / "mine.yaml").write_text("gait: {reference_csv: ../data/ref.csv}\n")
+    cfg = load_config(sub / "mine.yaml")
+    assert cfg.gait.reference_csv == sub.resolve() / "../data/ref.csv"
+    assert cfg.gait.reference_csv.is_file()
+    # --set paths are the user's, relative to the working directory: made absolute
+    cfg = load_config(sub / "mine.yaml", ["gait.torque_csv=t.csv"])
+    assert cfg.gait.torque_csv.is_absolute() and cfg.gait.torque_csv.name == "t.csv"
+
+
+def test_shipped_configs_are_found_by_name_or_path(tmp_path):
+    by_path, by_name = load_config("configs/paper.yaml"), load_config("paper")
+    assert by_path == by_name == load_config(PAPER_YAML)
+    with pytest.raises(ConfigError, match="file not found.*paper"):
+        load_config(tmp_path / "nope.yaml")
 
 
 def test_speed_interpolates_between_classes_and_rejects_out_of_range():
@@ -66,7 +163,7 @@ def test_strides_scale_with_mass_and_vary_under_a_seed():
     assert heavy.force_fore_N[55] > heavy.force_rear_N[55]  # forefoot at push-off
 
 
-def test_user_torque_and_reference_csvs(tmp_path):  # noqa: ANN001
+def test_user_torque_and_reference_csvs(tmp_path):
     pct = np.linspace(0, 100, 21)
     (tmp_path / "tau.csv").write_text(
         "gait_pct,torque_Nm\n" + "\n".join(f"{p},{50 * np.sin(np.pi * p / 60) if p < 60 else 0}" for p in pct)
@@ -88,7 +185,7 @@ def test_user_torque_and_reference_csvs(tmp_path):  # noqa: ANN001
         ("gait_pct,torque_Nm_per_kg\n0,1\n50\n100,2\n", [":3:", "1 cells"]),
     ],
 )
-def test_malformed_csv_names_file_line_and_problem(tmp_path, text, words):  # noqa: ANN001
+def test_malformed_csv_names_file_line_and_problem(tmp_path, text, words):
     path = tmp_path / "bad.csv"
     path.write_text(text)
     with pytest.raises(CsvFormatError) as err:

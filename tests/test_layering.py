@@ -1,5 +1,5 @@
-"""The dependency direction of DESIGN.md 2: sensing imports nothing of ours, envs may import
-sensing, agents imports envs and sensing, hardware imports sensing/envs/agents; nothing imports
+"""The layering rule of docs/architecture.md: configs (the shared foundation) imports nothing
+of ours, sensing only configs, envs sensing, agents envs, hardware agents; nothing imports
 hardware. Checked on the source's import statements."""
 
 from __future__ import annotations
@@ -11,14 +11,15 @@ import pytest
 from tests.conftest import ROOT
 
 ALLOWED = {
-    "sensing": set(),
-    "envs": {"sensing"},
-    "agents": {"envs", "sensing"},
-    "hardware": {"envs", "sensing", "agents"},
+    "configs": set(),
+    "sensing": {"configs"},
+    "envs": {"configs", "sensing"},
+    "agents": {"configs", "envs", "sensing"},
+    "hardware": {"configs", "envs", "sensing", "agents"},
 }
 
 
-def imported_packages(path) -> set[str]:  # noqa: ANN001
+def imported_packages(path) -> set[str]:
     tree = ast.parse(path.read_text())
     names = set()
     for node in ast.walk(tree):
@@ -38,6 +39,7 @@ def test_imports_point_one_way(package):
 
 def test_sensing_and_the_dynamics_do_not_import_gymnasium_sb3_or_pyserial():
     for path in [
+        *(ROOT / "configs").rglob("*.py"),
         *(ROOT / "sensing").rglob("*.py"),
         ROOT / "envs" / "dynamics.py",
         ROOT / "envs" / "simulator.py",

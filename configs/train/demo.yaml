@@ -1,6 +1,6 @@
 # `make demo`: the main job on a short budget (about two minutes on 2 cores). The policy is
 # young at this budget; configs/train/ppo.yaml is the headline run (see README).
-project_config: configs/paper.yaml
+project_config: ../paper.yaml   # relative to this file
 training_scenario: randomised
 algorithm: ppo
 total_timesteps: 2000000

@@ -1,5 +1,5 @@
 # PPO on the batched environment, randomised subjects; the headline run (see README).
-project_config: configs/paper.yaml
+project_config: ../paper.yaml   # relative to this file
 overrides: []
 training_scenario: randomised     # configs/scenarios/randomised.yaml: its ranges randomise the env
 algorithm: ppo

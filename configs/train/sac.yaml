@@ -1,5 +1,5 @@
 # SAC on the batched environment (off-policy: fewer environment steps, more updates per step).
-project_config: configs/paper.yaml
+project_config: ../paper.yaml   # relative to this file
 training_scenario: randomised
 algorithm: sac
 total_timesteps: 500000

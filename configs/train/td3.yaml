@@ -1,5 +1,5 @@
 # TD3 on the batched environment.
-project_config: configs/paper.yaml
+project_config: ../paper.yaml   # relative to this file
 training_scenario: randomised
 algorithm: td3
 total_timesteps: 500000

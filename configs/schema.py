@@ -1,0 +1,158 @@
+"""The foundation every configuration model stands on: the strict base class, the path and
+range types, the safe YAML reader and the bounded repr used in error lines.
+
+Everything here is imported by sensing/, envs/, agents/ and hardware/ alike, so it imports
+nothing of the project (see docs/architecture.md).
+"""
+
+from __future__ import annotations
+
+import math
+import reprlib
+import types
+import typing
+from pathlib import Path
+from typing import Annotated, Any
+
+import yaml
+from pydantic import AfterValidator, BaseModel, ConfigDict, ValidationInfo, model_validator
+
+MAX_YAML_DEPTH = 32  # sections nest 4 deep; deeper input is an attack or a mistake
+MAX_INT_DIGITS = 30  # no setting is a 30-digit integer
+MAX_REPR_CHARS = 80
+
+
+class ConfigError(ValueError):
+    """A configuration value is wrong; the message is one line for the user."""
+
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxtuple, _REPR.maxdict = 2, 6, 6, 6
+_REPR.maxstring, _REPR.maxother, _REPR.maxlong = 40, 40, 40
+
+
+def short_repr(value: Any) -> str:
+    """repr() of a value a user wrote, bounded: error lines never print a whole input."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 100:
+        return f"<integer of about {int(value.bit_length() * math.log10(2)) + 1} digits>"
+    try:
+        text = _REPR.repr(value)
+    except ValueError:  # an integer past Python's str-conversion limit inside a container
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= MAX_REPR_CHARS else text[: MAX_REPR_CHARS - 3] + "..."
+
+
+class _SafeLoader(yaml.SafeLoader):
+    """SafeLoader that refuses aliases (a 470-byte alias bomb expands to gigabytes), nesting
+    deeper than MAX_YAML_DEPTH (the composer recurses) and integers longer than
+    MAX_INT_DIGITS digits (Python refuses to convert past 4300)."""
+
+    _depth = 0
+
+    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node | None:
+        if self.check_event(yaml.AliasEvent):
+            mark = self.peek_event().start_mark
+            raise ConfigError(f"line {mark.line + 1}: YAML aliases (*name) are not allowed in a config")
+        if self._depth >= MAX_YAML_DEPTH:
+            mark = self.peek_event().start_mark
+            raise ConfigError(f"line {mark.line + 1}: nested deeper than {MAX_YAML_DEPTH} levels")
+        self._depth += 1
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def construct_yaml_int(self, node: yaml.ScalarNode) -> int:
+        digits = sum(ch.isdigit() for ch in str(node.value))
+        if digits > MAX_INT_DIGITS:
+            raise ConfigError(
+                f"line {node.start_mark.line + 1}: an integer of {digits} digits (at most {MAX_INT_DIGITS})"
+            )
+        return super().construct_yaml_int(node)
+
+
+_SafeLoader.add_constructor("tag:yaml.org,2002:int", _SafeLoader.construct_yaml_int)
+
+
+def safe_load_yaml(text: str, source: str) -> Any:
+    """Parse YAML text; any problem is a one-line ConfigError starting with `source`."""
+    try:
+        return yaml.load(text, Loader=_SafeLoader)  # noqa: S506 - _SafeLoader is a SafeLoader
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}: " if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"{source}: not valid YAML: {where}{problem}") from None
+
+
+def _resolve_relative(path: Path, info: ValidationInfo) -> Path:
+    base = (info.context or {}).get("base_dir")
+    path = Path(path).expanduser()
+    return path if base is None or path.is_absolute() else Path(base) / path
+
+
+# A path inside a YAML file: relative paths resolve against the directory of that file (the
+# loader passes it as the validation context); built in code, a path stays as given.
+RelPath = Annotated[Path, AfterValidator(_resolve_relative)]
+
+
+def resolve_reference(value: str, info: ValidationInfo) -> str:
+    """A name of a packaged file ("randomised") stays a name; a YAML path given in a YAML
+    file resolves against that file's directory, as RelPath does."""
+    if Path(value).suffix in (".yaml", ".yml"):
+        return str(_resolve_relative(Path(value), info))
+    return value
+
+
+# A reference to another YAML file: a packaged name or a path (see `resolve_reference`).
+ConfigReference = Annotated[str, AfterValidator(resolve_reference)]
+
+# A [low, high] pair: StrictModel checks every field of this shape is ordered.
+Range = tuple[float, float]
+
+
+def _holds_range(annotation: Any) -> bool:
+    if annotation == Range:
+        return True
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        return any(_holds_range(a) for a in typing.get_args(annotation))
+    return False
+
+
+def _first_non_finite(value: Any, where: str) -> str | None:
+    """The dotted place of the first inf or NaN inside a free-form value (dicts, lists)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return where
+    if isinstance(value, dict):
+        items: typing.Iterable = value.items()
+    elif isinstance(value, list | tuple):
+        items = enumerate(value)
+    else:
+        return None
+    for key, item in items:
+        found = _first_non_finite(item, f"{where}.{key}")
+        if found:
+            return found
+    return None
+
+
+class StrictModel(BaseModel):
+    """Base for every config section: unknown keys are errors, values are validated on set,
+    every float is finite (inf and NaN are refused, also inside free-form dicts) and every
+    `Range` field is an ordered [low, high] pair."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
+
+    @model_validator(mode="after")
+    def _finite_and_ordered(self) -> StrictModel:
+        for name, field in type(self).model_fields.items():
+            value = getattr(self, name)
+            if _holds_range(field.annotation) and isinstance(value, tuple) and value[0] > value[1]:
+                raise ValueError(f"{name}={list(value)}: a [low, high] range, low must not exceed high")
+            if not isinstance(value, BaseModel):
+                place = _first_non_finite(value, name)
+                if place:
+                    raise ValueError(f"{place}: must be a finite number, not inf or NaN")
+        return self
