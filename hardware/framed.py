@@ -8,7 +8,13 @@ encoder), SERVO (float32 servo angle deg, u16 seq of the sensor frame it answers
 seq of the command, float32 angle applied).
 
 `FramedReader.feed(bytes)` returns the packets whose CRC checks, never raises, and counts
-skipped bytes, CRC failures, oversize lengths and sequence gaps (lost packets).
+every byte and packet it refused. It loses nothing: a header with an unknown type or a length
+the type cannot have, or a candidate whose CRC fails, costs one byte, and the search resumes at
+the next byte, so an intact packet inside a refused candidate is still found. Each type has
+its own payload length (SERVO and ACK 6 bytes, SENSOR 8 + 16 per chip), so a false header
+holds back at most one real packet. Each packet says whether its sequence number is new
+(`fresh`); duplicates and older numbers (replayed, reordered) are counted and must not count
+as a sign of life.
 """
 
 from __future__ import annotations
@@ -23,7 +29,9 @@ import numpy as np
 SYNC = b"\xa5\x5a"
 HEADER = struct.Struct("<2sBHH")  # sync, type, seq, length
 CRC = struct.Struct("<H")
-MAX_PAYLOAD = 1024
+COMMAND_PAYLOAD_BYTES = 6  # SERVO and ACK
+MAX_CHIPS = 32  # sensor.chips_per_module (<= 16) x modules (<= 2)
+SEQ_WINDOW = 0x8000  # a seq up to this far ahead of the last fresh one is new
 
 
 class PacketType(IntEnum):
@@ -32,23 +40,47 @@ class PacketType(IntEnum):
     ACK = 3
 
 
+def sensor_payload_bytes(chips: int) -> int:
+    """u32 time, chips x 4 float32, float32 ankle angle."""
+    return 8 + 16 * chips
+
+
+def length_allowed(kind: int, length: int, sensor_chips: int | None = None) -> bool:
+    """Whether a packet of this type can have this payload length (the header check)."""
+    if kind in (PacketType.SERVO, PacketType.ACK):
+        return length == COMMAND_PAYLOAD_BYTES
+    if kind == PacketType.SENSOR:
+        if sensor_chips is not None:
+            return length == sensor_payload_bytes(sensor_chips)
+        chips, rest = divmod(length - 8, 16)
+        return rest == 0 and 1 <= chips <= MAX_CHIPS
+    return False
+
+
 @dataclass(frozen=True)
 class Packet:
+    """A packet whose CRC checked; `fresh`: its seq is new for its type."""
+
     type: PacketType
     seq: int
     payload: bytes
+    fresh: bool = True
 
 
 @dataclass
 class FramedCounters:
-    packets: int = 0
+    """Everything a reader accepted and refused, by cause."""
+
+    packets: int = 0  # CRC-good packets, fresh or not
+    fresh: int = 0
+    duplicates: int = 0  # the same seq as the last fresh packet of its type
+    stale: int = 0  # a seq older than the last fresh one (replayed or reordered)
     crc_errors: int = 0
     bad_lengths: int = 0
     unknown_types: int = 0
     skipped_bytes: int = 0
-    lost: int = 0  # sequence numbers skipped over, per type
-    repeated: int = 0  # a sequence number at or before the last one (resend or restart)
-    last_seq: dict[int, int] = field(default_factory=dict)
+    lost: int = 0  # sequence numbers skipped over between fresh packets, per type
+    last_seq: dict[int, int] = field(default_factory=dict)  # the last fresh seq per type
 
 
 def crc16(data: bytes) -> int:
@@ -61,11 +93,18 @@ def encode(kind: PacketType, seq: int, payload: bytes) -> bytes:
 
 
 class FramedReader:
-    """Stream parser of the framed protocol (see module docstring)."""
+    """Stream parser of the framed protocol (see module docstring); `sensor_chips` fixes the
+    one SENSOR length accepted (None: any chip count up to MAX_CHIPS)."""
 
-    def __init__(self) -> None:
+    def __init__(self, sensor_chips: int | None = None) -> None:
+        self.sensor_chips = sensor_chips
         self.buffer = bytearray()
         self.counters = FramedCounters()
+
+    def forget_sequence(self) -> None:
+        """The next packet of each type is fresh whatever its seq: call it when the link was
+        silent long enough for the sender to have restarted (the watchdog tripped)."""
+        self.counters.last_seq.clear()
 
     def feed(self, data: bytes) -> list[Packet]:
         self.buffer += data
@@ -77,10 +116,17 @@ class FramedReader:
                 self._skip(len(self.buffer) - keep)
                 return packets
             self._skip(start)
+            if len(self.buffer) < 3:
+                return packets
+            kind = self.buffer[2]
+            if kind not in PacketType._value2member_map_:
+                self.counters.unknown_types += 1
+                self._skip(1)
+                continue
             if len(self.buffer) < HEADER.size:
                 return packets
-            _, kind, seq, length = HEADER.unpack_from(self.buffer)
-            if length > MAX_PAYLOAD:
+            _, _, seq, length = HEADER.unpack_from(self.buffer)
+            if not length_allowed(kind, length, self.sensor_chips):
                 self.counters.bad_lengths += 1
                 self._skip(1)
                 continue
@@ -93,29 +139,30 @@ class FramedReader:
                 self.counters.crc_errors += 1
                 self._skip(1)
                 continue
-            if kind not in PacketType._value2member_map_:
-                self.counters.unknown_types += 1
-                self._skip(total)
-                continue
             del self.buffer[:total]
-            self._count(kind, seq)
-            packets.append(Packet(PacketType(kind), seq, body[HEADER.size - 2 :]))
+            packets.append(Packet(PacketType(kind), seq, body[HEADER.size - 2 :], self._count(kind, seq)))
 
     def _skip(self, n: int) -> None:
         if n > 0:
             self.counters.skipped_bytes += n
             del self.buffer[:n]
 
-    def _count(self, kind: int, seq: int) -> None:
+    def _count(self, kind: int, seq: int) -> bool:
+        """Count the packet; True if its seq is new for its type."""
         c = self.counters
         c.packets += 1
         if kind in c.last_seq:
-            gap = (seq - c.last_seq[kind] - 1) & 0xFFFF
-            if gap < 0x8000:
-                c.lost += gap
-            else:
-                c.repeated += 1
+            ahead = (seq - c.last_seq[kind]) & 0xFFFF
+            if ahead == 0:
+                c.duplicates += 1
+                return False
+            if ahead >= SEQ_WINDOW:
+                c.stale += 1
+                return False
+            c.lost += ahead - 1
         c.last_seq[kind] = seq
+        c.fresh += 1
+        return True
 
 
 # ---- payloads ------------------------------------------------------------------------------

@@ -1,9 +1,18 @@
-"""Shared test vectors of the framed protocol (hardware/firmware/test_vectors.txt): the
-Python encoder writes them, and both the Python tests and the firmware's host test (g++)
-check their encoders against the same file."""
+"""Shared test vectors of the framed protocol (hardware/firmware/test_vectors.txt), checked by
+the Python tests, by the firmware's host test (g++) and by the servo receiver running in
+simavr, all against the same file.
+
+Two kinds of line:
+- `packet KIND SEQ PAYLOAD_HEX PACKET_HEX`: a packet both encoders must produce byte for byte;
+- `stream NAME CHIPS STREAM_HEX DECODED`: a damaged byte stream and what a decoder must return
+  (CHIPS: the SENSOR chip count it is told, `-` for any; DECODED: `type:seq:fresh` per packet,
+  `-` for none). The expected packets come from how the stream was built (the intact packets
+  in it), never from running a decoder.
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -11,10 +20,21 @@ import numpy as np
 from hardware.framed import PacketType, ack_payload, encode, sensor_payload, servo_payload
 
 VECTORS = Path(__file__).resolve().parent / "firmware" / "test_vectors.txt"
+FALSE_HEADER = bytes.fromhex("a55a0200000004")  # SERVO, seq 0, length 1024: the issue's case
 
 
-def vectors() -> list[tuple[str, int, bytes, bytes]]:
-    """Deterministic cases: 5- and 10-chip sensor frames, servo commands, acks, edge seqs."""
+@dataclass(frozen=True)
+class StreamCase:
+    """A damaged stream and the packets (type, seq, fresh) a lossless decoder returns."""
+
+    name: str
+    chips: int | None
+    stream: bytes
+    decoded: list[tuple[int, int, bool]]
+
+
+def packets() -> list[tuple[str, int, bytes, bytes]]:
+    """Deterministic packets: 5- and 10-chip sensor frames, servo commands, acks, edge seqs."""
     rng = np.random.default_rng(2026)
     cases: list[tuple[PacketType, int, bytes]] = []
     for chips, seq in ((5, 0), (10, 1), (10, 65535)):
@@ -25,16 +45,151 @@ def vectors() -> list[tuple[str, int, bytes, bytes]]:
     cases.append((PacketType.SENSOR, 7, sensor_payload(np.zeros((5, 4)), float("nan"), 0)))
     for seq, angle in ((1, -60.0), (2, 0.0), (300, 59.75), (65535, 12.5)):
         cases.append((PacketType.SERVO, seq, servo_payload(angle, seq // 2)))
-    cases += [(PacketType.ACK, 9, ack_payload(9, -12.25)), (PacketType.SERVO, 3, b"")]
+    cases.append((PacketType.ACK, 9, ack_payload(9, -12.25)))
     return [(kind.name.lower(), seq, payload, encode(kind, seq, payload)) for kind, seq, payload in cases]
 
 
-def write_vectors(path: Path = VECTORS) -> None:
-    lines = ["# kind seq payload_hex packet_hex (payload '-' when empty); from hardware/vectors.py"]
-    lines += [
-        f"{kind} {seq} {payload.hex() or '-'} {packet.hex()}" for kind, seq, payload, packet in vectors()
+def servo(seq: int, angle_deg: float = 10.0) -> bytes:
+    return encode(PacketType.SERVO, seq, servo_payload(angle_deg, seq))
+
+
+def _sensor(seq: int, chips: int, rng: np.random.Generator) -> bytes:
+    values = np.column_stack([rng.uniform(20, 35, chips), rng.uniform(-2000, 2000, (chips, 3))])
+    return encode(PacketType.SENSOR, seq, sensor_payload(values, 3.0, seq))
+
+
+def _servo_run(seqs: list[int]) -> list[tuple[int, int, bool]]:
+    return [(int(PacketType.SERVO), s, True) for s in seqs]
+
+
+def _mixed(rng: np.random.Generator) -> StreamCase:
+    """Servo packets with random damage between and inside them (truncated, bit-flipped,
+    duplicated, garbage with sync bytes): the intact ones are the expected output."""
+    stream, decoded = bytearray(), []
+    for seq in range(1, 61):
+        p = bytearray(servo(seq, float(rng.uniform(-60, 60))))
+        damage = rng.integers(6)
+        if damage == 1:
+            p = p[: rng.integers(1, len(p))]
+        elif damage == 2:
+            p[rng.integers(len(p))] ^= 1 << int(rng.integers(8))
+        else:
+            decoded.append((int(PacketType.SERVO), seq, True))
+            if damage == 3:  # sent twice: the copy is not fresh
+                p = p + p
+                decoded.append((int(PacketType.SERVO), seq, False))
+        stream += p
+        if rng.random() < 0.4:
+            stream += [b"\xa5", b"\xa5\x5a", b"\xa5\x5a\x02", rng.bytes(5)][rng.integers(4)]
+    return StreamCase("mixed_servo_damage", None, bytes(stream), decoded)
+
+
+def streams() -> list[StreamCase]:
+    """The damaged streams of the shared vectors (the issue's cases first)."""
+    rng = np.random.default_rng(13)
+    servo_t, sensor_t = int(PacketType.SERVO), int(PacketType.SENSOR)
+    s5 = [_sensor(k, 5, rng) for k in range(1, 5)]
+    false_sensor = bytes.fromhex("a55a0100000802")  # SENSOR, length 520 (32 chips)
+    return [
+        StreamCase(
+            "truncated_to_8_then_2_3_4",
+            None,
+            servo(1)[:8] + servo(2) + servo(3) + servo(4),
+            _servo_run([2, 3, 4]),
+        ),
+        StreamCase(
+            "false_header_then_100",
+            None,
+            FALSE_HEADER + b"".join(servo(k) for k in range(1, 101)),
+            _servo_run(list(range(1, 101))),
+        ),
+        StreamCase(
+            "false_header_right_length",
+            None,
+            bytes.fromhex("a55a0205000600") + b"".join(servo(k) for k in range(1, 6)),
+            _servo_run([1, 2, 3, 4, 5]),
+        ),
+        StreamCase(
+            "false_sensor_header_any_chips",
+            None,
+            false_sensor + b"".join(servo(k) for k in range(1, 41)),
+            _servo_run(list(range(1, 41))),
+        ),
+        StreamCase(
+            "false_sensor_header_5_chips",
+            5,
+            false_sensor + b"".join(servo(k) for k in range(1, 41)),
+            _servo_run(list(range(1, 41))),
+        ),
+        StreamCase(
+            "duplicated_and_replayed",
+            None,
+            b"".join(servo(k) for k in (1, 2, 2, 3, 1, 4, 3, 5)),
+            [
+                (servo_t, s, f)
+                for s, f in (
+                    (1, True),
+                    (2, True),
+                    (2, False),
+                    (3, True),
+                    (1, False),
+                    (4, True),
+                    (3, False),
+                    (5, True),
+                )
+            ],
+        ),
+        StreamCase(
+            "bit_flip_costs_one",
+            None,
+            servo(1) + bytes([servo(2)[0]]) + bytes([servo(2)[1] ^ 4]) + servo(2)[2:] + servo(3),
+            _servo_run([1, 3]),
+        ),
+        StreamCase(
+            "seq_wraps",
+            None,
+            b"".join(servo(k) for k in (65534, 65535, 0, 1)),
+            _servo_run([65534, 65535, 0, 1]),
+        ),
+        StreamCase(
+            "sync_bytes_inside_payload",
+            None,
+            encode(PacketType.SERVO, 7, bytes.fromhex("a55a02070006")) + servo(8),
+            _servo_run([7, 8]),
+        ),
+        StreamCase(
+            "empty_and_unknown_types",
+            None,
+            encode(PacketType.SERVO, 3, b"") + encode(9, 4, bytes(6)) + servo(4),  # type: ignore[arg-type]
+            _servo_run([4]),
+        ),
+        StreamCase(
+            "sensor_truncated_then_more",
+            5,
+            s5[0][:40] + s5[1] + s5[2][:60] + s5[3],
+            [(sensor_t, 2, True), (sensor_t, 4, True)],
+        ),
+        StreamCase("sensor_wrong_chip_count", 5, _sensor(1, 10, rng) + s5[1], [(sensor_t, 2, True)]),
+        _mixed(rng),
     ]
-    path.write_text("\n".join(lines) + "\n")
+
+
+def write_vectors(path: Path = VECTORS) -> None:
+    lines = [
+        "# from hardware/vectors.py (python -m hardware.vectors); formats:",
+        "# packet KIND SEQ PAYLOAD_HEX PACKET_HEX",
+        "# stream NAME CHIPS(-: any) STREAM_HEX DECODED(type:seq:fresh,... or -)",
+    ]
+    lines += [
+        f"packet {kind} {seq} {payload.hex()} {packet.hex()}" for kind, seq, payload, packet in packets()
+    ]
+    for case in streams():
+        decoded = ",".join(f"{t}:{s}:{int(f)}" for t, s, f in case.decoded) or "-"
+        chips = "-" if case.chips is None else str(case.chips)
+        lines.append(f"stream {case.name} {chips} {case.stream.hex()} {decoded}")
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text("\n".join(lines) + "\n")
+    tmp.replace(path)
 
 
 if __name__ == "__main__":

@@ -5,6 +5,8 @@
 //
 // CRC over type..payload, polynomial 0x1021, initial value 0xFFFF, no reflection, no xor-out
 // (Python: binascii.crc_hqx(data, 0xFFFF)). Plain C++ without the STL: it builds for AVR too.
+// The decoder is the same algorithm as hardware/framed.py (FramedReader): byte-by-byte resync,
+// per-type payload lengths, and fresh/duplicate/stale sequence numbers.
 #pragma once
 #include <stdint.h>
 #include <string.h>
@@ -13,8 +15,12 @@ namespace ankle {
 
 const uint8_t SYNC0 = 0xA5, SYNC1 = 0x5A;
 const uint8_t TYPE_SENSOR = 1, TYPE_SERVO = 2, TYPE_ACK = 3;
-const uint16_t MAX_PAYLOAD = 1024;
 const uint16_t HEADER_BYTES = 7, CRC_BYTES = 2;
+const uint16_t COMMAND_PAYLOAD_BYTES = 6;  // SERVO and ACK
+const uint8_t MAX_CHIPS = 32;
+const uint16_t SEQ_WINDOW = 0x8000;  // a seq up to this far ahead of the last fresh one is new
+
+inline uint16_t sensor_payload_bytes(uint8_t chips) { return (uint16_t)(8 + 16 * chips); }
 
 inline uint16_t crc16(const uint8_t* data, uint16_t n, uint16_t crc = 0xFFFF) {
   for (uint16_t i = 0; i < n; ++i) {
@@ -33,6 +39,14 @@ inline float get_f32(const uint8_t* p) {
   float v; memcpy(&v, &u, 4); return v;
 }
 
+// Whether a packet of this type can have this payload length (sensor_chips 0: any 1..MAX_CHIPS).
+inline bool length_allowed(uint8_t type, uint16_t n, uint8_t sensor_chips) {
+  if (type == TYPE_SERVO || type == TYPE_ACK) return n == COMMAND_PAYLOAD_BYTES;
+  if (type != TYPE_SENSOR) return false;
+  if (sensor_chips) return n == sensor_payload_bytes(sensor_chips);
+  return n >= 24 && (n - 8) % 16 == 0 && (n - 8) / 16 <= MAX_CHIPS;
+}
+
 // Write one packet into out (room for HEADER_BYTES + n + CRC_BYTES); returns its length.
 inline uint16_t encode(uint8_t type, uint16_t seq, const uint8_t* payload, uint16_t n, uint8_t* out) {
   out[0] = SYNC0; out[1] = SYNC1; out[2] = type;
@@ -47,38 +61,90 @@ inline uint16_t sensor_payload(uint32_t time_ms, const float* values, uint8_t ch
   put_u32(out, time_ms);
   for (uint16_t k = 0; k < 4u * chips; ++k) put_f32(out + 4 + 4 * k, values[k]);
   put_f32(out + 4 + 16 * chips, ankle_deg);
-  return (uint16_t)(8 + 16 * chips);
+  return sensor_payload_bytes(chips);
 }
 
 inline uint16_t ack_payload(uint16_t command_seq, float applied_deg, uint8_t* out) {
   put_u16(out, command_seq); put_f32(out + 2, applied_deg);
-  return 6;
+  return COMMAND_PAYLOAD_BYTES;
 }
 
-// Byte-at-a-time decoder: feed() returns true when a packet with a good CRC is complete.
+// Everything a decoder accepted and refused, by cause (as FramedCounters in framed.py).
+struct Counters {
+  uint32_t packets = 0, fresh = 0, duplicates = 0, stale = 0;
+  uint32_t crc_errors = 0, bad_lengths = 0, unknown_types = 0, skipped = 0, lost = 0;
+};
+
+// Stream decoder holding at most CAPACITY bytes: packets longer than that are refused at the
+// header, so a servo board needs 15 bytes of RAM for it. Use:
+//   decoder.push(byte); while (decoder.poll()) { use type, seq, fresh, length, payload() }
+// A refused candidate (unknown type, a length its type cannot have, a failed CRC) costs one
+// byte: the search resumes at the next buffered byte, so a packet inside it is still found.
+template <uint16_t CAPACITY>
 struct Decoder {
-  uint8_t buf[HEADER_BYTES + MAX_PAYLOAD + CRC_BYTES];
-  uint16_t have = 0, need = HEADER_BYTES;
-  uint32_t crc_errors = 0, skipped = 0;
-  uint8_t type = 0; uint16_t seq = 0, length = 0;
+  uint8_t buf[CAPACITY];
+  uint16_t have = 0, frame = 0;  // frame: bytes of the packet the last poll() returned
+  uint8_t sensor_chips;          // the one SENSOR length accepted (0: any)
+  uint8_t type = 0; uint16_t seq = 0, length = 0; bool fresh = false;
+  uint16_t last_seq[4] = {0, 0, 0, 0};
+  bool known_seq[4] = {false, false, false, false};
+  Counters counters;
+
+  explicit Decoder(uint8_t chips = 0) : sensor_chips(chips) {}
   const uint8_t* payload() const { return buf + HEADER_BYTES; }
 
-  bool feed(uint8_t byte) {
-    if (have == 0 && byte != SYNC0) { ++skipped; return false; }
-    if (have == 1 && byte != SYNC1) { have = 0; ++skipped; return feed(byte); }
+  void push(uint8_t byte) {
+    if (frame) drop(frame, false);
+    if (have == CAPACITY) drop(1, true);  // only if the caller skipped poll(): cannot happen otherwise
     buf[have++] = byte;
-    if (have == HEADER_BYTES) {
-      length = get_u16(buf + 5);
-      if (length > MAX_PAYLOAD) { have = 0; ++skipped; return false; }
-      need = (uint16_t)(HEADER_BYTES + length + CRC_BYTES);
+  }
+
+  // The next complete packet with a good CRC in what was pushed (true), or false: need more.
+  bool poll() {
+    if (frame) drop(frame, false);
+    while (have > 0) {
+      if (buf[0] != SYNC0) { drop(1, true); continue; }
+      if (have < 2) return false;
+      if (buf[1] != SYNC1) { drop(1, true); continue; }
+      if (have < 3) return false;
+      if (buf[2] < TYPE_SENSOR || buf[2] > TYPE_ACK) { ++counters.unknown_types; drop(1, true); continue; }
+      if (have < HEADER_BYTES) return false;
+      uint16_t n = get_u16(buf + 5);
+      if (!length_allowed(buf[2], n, sensor_chips) || n > CAPACITY - HEADER_BYTES - CRC_BYTES) {
+        ++counters.bad_lengths; drop(1, true); continue;
+      }
+      uint16_t total = (uint16_t)(HEADER_BYTES + n + CRC_BYTES);
+      if (have < total) return false;
+      if (get_u16(buf + HEADER_BYTES + n) != crc16(buf + 2, (uint16_t)(HEADER_BYTES - 2 + n))) {
+        ++counters.crc_errors; drop(1, true); continue;
+      }
+      type = buf[2]; seq = get_u16(buf + 3); length = n; frame = total;
+      fresh = count();
+      return true;
     }
-    if (have < HEADER_BYTES || have < need) return false;
-    have = 0; need = HEADER_BYTES;
-    if (get_u16(buf + HEADER_BYTES + length) != crc16(buf + 2, (uint16_t)(HEADER_BYTES - 2 + length))) {
-      ++crc_errors;
-      return false;
+    return false;
+  }
+
+  // The next packet of each type is fresh whatever its seq (the sender may have restarted).
+  void forget_sequence() { for (uint8_t k = 0; k < 4; ++k) known_seq[k] = false; }
+
+ private:
+  void drop(uint16_t n, bool skipped) {
+    memmove(buf, buf + n, have - n);
+    have = (uint16_t)(have - n);
+    if (skipped) counters.skipped += n; else frame = 0;
+  }
+
+  bool count() {
+    ++counters.packets;
+    if (known_seq[type]) {
+      uint16_t ahead = (uint16_t)(seq - last_seq[type]);
+      if (ahead == 0) { ++counters.duplicates; return false; }
+      if (ahead >= SEQ_WINDOW) { ++counters.stale; return false; }
+      counters.lost += ahead - 1u;
     }
-    type = buf[2]; seq = get_u16(buf + 3);
+    known_seq[type] = true; last_seq[type] = seq;
+    ++counters.fresh;
     return true;
   }
 };
