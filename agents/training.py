@@ -33,7 +33,8 @@ from tqdm import tqdm
 
 from agents.config import ConfigError, ProjectConfig, dump_config, load_config
 from agents.controllers import Controller
-from agents.policy import PolicyController, save_bundle
+from agents.bundle import save_bundle
+from agents.policy import PolicyController
 from agents.registry import make_controller
 from agents.rollout import Trajectory, mean_metrics
 from agents.scenarios import load_scenario, run_scenario

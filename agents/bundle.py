@@ -1,0 +1,255 @@
+"""Policy bundles: one directory with everything deployment needs, and no pickle anywhere.
+
+    weights.npz         every tensor of the SB3 policy's state dict, by its state-dict name
+                        (read with allow_pickle=False: arrays only)
+    bundle.json         format version, algorithm, the architecture (the SB3 policy's
+                        constructor arguments as plain values, and the deterministic actor as
+                        operations, agents/numpy_policy.py), observation names and their
+                        configuration, the action definition, force sensing (and the force
+                        model files, copied into force_model/ when used), version and commit
+    normalisation.json  observation mean, variance, clip and epsilon of VecNormalize (or null)
+    config.yaml         the full project configuration the policy was trained with
+    COMPLETE            written last (agents/atomic_dir.py): the bundle is whole
+
+A bundle replaces its predecessor atomically. `load_bundle` gives the numpy actor that
+`ankle compare`, `ankle simulate` and `ankle deploy` run; `load_sb3_policy` rebuilds the
+Stable-Baselines3 policy itself for users who want torch:
+
+    from agents.bundle import load_sb3_policy
+    policy = load_sb3_policy("runs/train/ppo/best")   # an SB3 BasePolicy, eval mode
+    action, _ = policy.predict(normalised_obs, deterministic=True)
+
+(observations normalised as normalisation.json says, which `PolicyController` does).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import zipfile
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from agents.atomic_dir import newest_complete, write_dir
+from agents.config import ConfigError, ProjectConfig, dump_config
+from agents.numpy_policy import NumpyActor, actor_ops
+from envs.observation import observation_names
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.base_class import BaseAlgorithm
+    from stable_baselines3.common.policies import BasePolicy
+    from stable_baselines3.common.vec_env import VecNormalize
+
+BUNDLE_FORMAT = 2
+# Classes a bundle's architecture may name, by constructor argument (nothing else is built).
+ALLOWED_CLASSES = {
+    "activation_fn": ("torch.nn", {"Tanh", "ReLU", "ELU", "LeakyReLU", "Hardtanh"}),
+    "optimizer_class": ("torch.optim", {"Adam", "AdamW", "SGD", "RMSprop"}),
+    "features_extractor_class": ("stable_baselines3.common.torch_layers", {"FlattenExtractor"}),
+}
+SPACES = ("observation_space", "action_space")
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=Path(__file__).parent,
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
+        )
+        return out.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def project_version() -> str:
+    try:
+        return metadata.version("semi-active-ankle")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def normalisation_of(vecnormalize: VecNormalize | None) -> dict | None:
+    """VecNormalize's observation statistics as plain numbers."""
+    if vecnormalize is None or not vecnormalize.norm_obs:
+        return None
+    rms = vecnormalize.obs_rms
+    return {
+        "mean": rms.mean.tolist(),
+        "var": rms.var.tolist(),
+        "clip_obs": float(vecnormalize.clip_obs),
+        "epsilon": float(vecnormalize.epsilon),
+    }
+
+
+def _box_json(space: Any) -> dict:
+    return {
+        "low": np.asarray(space.low).tolist(),
+        "high": np.asarray(space.high).tolist(),
+        "shape": list(space.shape),
+        "dtype": str(space.dtype),
+    }
+
+
+def architecture_of(policy: BasePolicy, algorithm: str) -> dict:
+    """The policy's constructor arguments as JSON values and its actor as operations."""
+    params = {}
+    for key, value in policy._get_constructor_parameters().items():
+        if key == "lr_schedule":  # training-only; a constant stands in when rebuilding
+            continue
+        if key in SPACES:
+            params[key] = _box_json(value)
+        elif key in ALLOWED_CLASSES:
+            module, names = ALLOWED_CLASSES[key]
+            if value.__name__ not in names or not value.__module__.startswith(module):
+                raise ConfigError(f"policy_kwargs.{key}={value.__name__}: bundles support {sorted(names)}")
+            params[key] = value.__name__
+        else:
+            params[key] = value
+    ops, squash = actor_ops(policy, algorithm)
+    return {"policy_class": type(policy).__name__, "constructor": params, "actor_ops": ops, "squash": squash}
+
+
+def bundle_info(cfg: ProjectConfig, algorithm: str, policy: BasePolicy) -> dict:
+    """bundle.json's content: what the policy observes and commands, how it is built, and
+    where it came from."""
+    obs = cfg.env.observation
+    action: dict[str, Any] = {
+        "low": -1.0,
+        "high": 1.0,
+        "servo_min_deg": cfg.servo.min_deg,
+        "servo_max_deg": cfg.servo.max_deg,
+    }
+    if "action" in type(cfg.env).model_fields:  # the action mode (absolute or residual)
+        action["config"] = cfg.env.action.model_dump(mode="json")
+    return {
+        "format_version": BUNDLE_FORMAT,
+        "algorithm": algorithm,
+        "architecture": architecture_of(policy, algorithm),
+        "observation": {"names": observation_names(obs), "config": obs.model_dump(mode="json")},
+        "action": action,
+        "sensing": {"force_sensing": obs.force_sensing},
+        "control_rate_hz": cfg.integrator.control_rate_hz,
+        "project_version": project_version(),
+        "commit": git_commit(),
+    }
+
+
+def save_bundle(
+    model: BaseAlgorithm, vecnormalize: VecNormalize | None, cfg: ProjectConfig, algorithm: str, out: Path
+) -> Path:
+    """Write a bundle whole, then swap it in for `out` (a kill at any point leaves the old or
+    the new bundle; a failure removes the half-written one)."""
+    out = Path(out)
+    info = bundle_info(cfg, algorithm, model.policy)
+    with write_dir(out, model.num_timesteps) as tmp:
+        weights = {k: v.detach().cpu().numpy() for k, v in model.policy.state_dict().items()}
+        np.savez(tmp / "weights.npz", **weights)
+        (tmp / "normalisation.json").write_text(json.dumps(normalisation_of(vecnormalize), indent=2))
+        obs = cfg.env.observation
+        if obs.force_sensing == "magnetometer":  # the sensing model the observation was made with
+            from envs.force_sensing import resolve_force_model_dir
+
+            source = resolve_force_model_dir(obs, cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
+            shutil.copytree(source, tmp / "force_model")
+            info["sensing"]["force_model_dir"] = "force_model"
+        (tmp / "bundle.json").write_text(json.dumps(info, indent=2))
+        dump_config(cfg, tmp / "config.yaml")
+    return out
+
+
+@dataclass
+class Bundle:
+    """A loaded bundle: its directory, bundle.json, normalisation and the numpy actor."""
+
+    path: Path
+    info: dict
+    normalisation: dict | None
+    weights: dict[str, np.ndarray]
+    actor: NumpyActor
+
+
+def _read_json(path: Path, source: str) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"policy:{source}: {path.name} unreadable: {str(exc)[:120]}") from None
+
+
+def read_weights(path: Path, source: str) -> dict[str, np.ndarray]:
+    """weights.npz as arrays; anything needing pickle (object arrays) is refused unread."""
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            return {k: npz[k] for k in npz.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise ConfigError(f"policy:{source}: weights.npz refused (arrays only): {str(exc)[:120]}") from None
+
+
+def load_bundle(bundle_dir: str | Path) -> Bundle:
+    """Read a bundle (the newest complete copy, also after a kill mid-swap) with no pickle."""
+    source = str(bundle_dir)[:200]
+    path = newest_complete(Path(bundle_dir))
+    if path is None:
+        if (Path(bundle_dir) / "model.zip").is_file():
+            raise ConfigError(
+                f"policy:{source}: a bundle of format 1 (model.zip, which loads by unpickling); "
+                f"this version reads format {BUNDLE_FORMAT}: retrain or re-export it"
+            )
+        raise ConfigError(f"policy:{source}: not a complete policy bundle (no bundle.json and COMPLETE)")
+    info = _read_json(path / "bundle.json", source)
+    if not isinstance(info, dict) or info.get("format_version") != BUNDLE_FORMAT:
+        version = info.get("format_version") if isinstance(info, dict) else None
+        raise ConfigError(
+            f"policy:{source}: bundle format {str(version)[:20]}, this version reads {BUNDLE_FORMAT}"
+        )
+    weights = read_weights(path / "weights.npz", source)
+    arch, action = info["architecture"], info["architecture"]["constructor"]["action_space"]
+    actor = NumpyActor(arch["actor_ops"], weights, bool(arch["squash"]), action["low"], action["high"])
+    return Bundle(path, info, _read_json(path / "normalisation.json", source), weights, actor)
+
+
+def _space(spec: dict) -> Any:
+    from gymnasium.spaces import Box
+
+    dtype = np.dtype(spec["dtype"])
+    return Box(np.asarray(spec["low"], dtype), np.asarray(spec["high"], dtype), tuple(spec["shape"]), dtype)
+
+
+def load_sb3_policy(bundle_dir: str | Path) -> BasePolicy:
+    """The bundle's Stable-Baselines3 policy (torch), built from bundle.json's architecture
+    and loaded with weights.npz; in evaluation mode on the CPU. For plain SB3 users: its
+    `predict(obs, deterministic=True)` on normalised observations gives the bundle's actions."""
+    import importlib
+
+    import torch
+    from stable_baselines3.common.policies import ActorCriticPolicy
+    from stable_baselines3.sac.policies import SACPolicy
+    from stable_baselines3.td3.policies import TD3Policy
+
+    bundle = load_bundle(bundle_dir)
+    arch = bundle.info["architecture"]
+    classes = {"ActorCriticPolicy": ActorCriticPolicy, "SACPolicy": SACPolicy, "TD3Policy": TD3Policy}
+    if arch["policy_class"] not in classes:
+        raise ConfigError(f"policy:{bundle_dir}: policy class {str(arch['policy_class'])[:40]} unknown")
+    kwargs = dict(arch["constructor"])
+    for key in SPACES:
+        kwargs[key] = _space(kwargs[key])
+    for key, (module, names) in ALLOWED_CLASSES.items():
+        if key in kwargs:
+            if kwargs[key] not in names:
+                raise ConfigError(
+                    f"policy:{bundle_dir}: {key}={str(kwargs[key])[:40]} not in {sorted(names)}"
+                )
+            kwargs[key] = getattr(importlib.import_module(module), kwargs[key])
+    policy = classes[arch["policy_class"]](lr_schedule=lambda _: 0.0, **kwargs)
+    policy.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in bundle.weights.items()})
+    policy.set_training_mode(False)
+    return policy

@@ -1,0 +1,191 @@
+"""Training checkpoints with no pickle in them, so that `--resume` of a run directory runs no
+code from it.
+
+checkpoints/latest/ (written whole, agents/atomic_dir.py):
+    params.pt           every network's and optimiser's state dict and the algorithm's extra
+                        tensors (SAC's entropy coefficient), by `torch.save`; read back with
+                        `torch.load(weights_only=True)`, which accepts tensors and plain
+                        containers only
+    vecnormalize.json   VecNormalize's running statistics and settings
+    replay_buffer.npz   the off-policy replay buffer's arrays (SAC, TD3), read without pickle
+    state.json          step and update counters, best evaluation so far, torch and numpy RNG
+    COMPLETE            written last: the directory is whole
+The model itself is rebuilt from train.yaml (the same constructor as a fresh run), then these
+are loaded into it.
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+import time
+import zipfile
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from agents.atomic_dir import newest_complete, settle, write_dir
+from agents.config import ConfigError
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.base_class import BaseAlgorithm
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
+    from stable_baselines3.common.vec_env import VecNormalize
+
+REPLAY_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+def latest_dir(run_dir: Path) -> Path:
+    return Path(run_dir) / "checkpoints" / "latest"
+
+
+def find_checkpoint(run_dir: Path) -> Path | None:
+    """The newest complete checkpoint of a run (also after a kill mid-swap), or None."""
+    return newest_complete(latest_dir(run_dir))
+
+
+def vecnormalize_state(vecnorm: VecNormalize) -> dict:
+    def rms(r: RunningMeanStd) -> dict:
+        return {
+            "mean": np.asarray(r.mean).tolist(),
+            "var": np.asarray(r.var).tolist(),
+            "count": float(r.count),
+        }
+
+    return {
+        "obs_rms": rms(vecnorm.obs_rms),
+        "ret_rms": rms(vecnorm.ret_rms),
+        "returns": vecnorm.returns.tolist(),
+        "clip_obs": vecnorm.clip_obs,
+        "clip_reward": vecnorm.clip_reward,
+        "gamma": vecnorm.gamma,
+        "epsilon": vecnorm.epsilon,
+        "norm_obs": vecnorm.norm_obs,
+        "norm_reward": vecnorm.norm_reward,
+    }
+
+
+def restore_vecnormalize(vecnorm: VecNormalize, state: dict) -> None:
+    for key in ("obs_rms", "ret_rms"):
+        target = getattr(vecnorm, key)
+        mean = np.asarray(state[key]["mean"], dtype=np.float64)
+        if mean.shape != np.shape(target.mean):
+            raise ConfigError(
+                f"checkpoint: vecnormalize {key} has shape {mean.shape}, the env {np.shape(target.mean)}"
+            )
+        target.mean = mean
+        target.var = np.asarray(state[key]["var"], dtype=np.float64)
+        target.count = float(state[key]["count"])
+    returns = np.asarray(state["returns"], dtype=np.float64)
+    if returns.shape == vecnorm.returns.shape:
+        vecnorm.returns = returns
+    for key in ("clip_obs", "clip_reward", "gamma", "epsilon", "norm_obs", "norm_reward"):
+        setattr(vecnorm, key, state[key])
+
+
+def _rng_state() -> dict:
+    import torch
+
+    bitgen, keys, pos, has_gauss, cached = np.random.get_state()
+    return {
+        "torch": torch.get_rng_state().tolist(),
+        "numpy": [bitgen, keys.tolist(), int(pos), int(has_gauss), float(cached)],
+    }
+
+
+def _restore_rng(state: dict) -> None:
+    import torch
+
+    torch.set_rng_state(torch.tensor(state["torch"], dtype=torch.uint8))
+    bitgen, keys, pos, has_gauss, cached = state["numpy"]
+    np.random.set_state((bitgen, np.asarray(keys, dtype=np.uint32), pos, has_gauss, cached))
+
+
+def save_checkpoint(model: BaseAlgorithm, run_dir: Path, best_rmse: float) -> Path:
+    """Write checkpoints/latest/ whole (a kill at any point leaves a complete checkpoint)."""
+    import torch
+
+    names, variables = model._get_torch_save_params()
+    payload = {
+        "state_dicts": model.get_parameters(),
+        "variables": {name: _getattr_path(model, name).detach().clone() for name in variables},
+    }
+    with write_dir(latest_dir(run_dir), model.num_timesteps) as tmp:
+        torch.save(payload, tmp / "params.pt")
+        vecnorm = model.get_vec_normalize_env()
+        if vecnorm is not None:
+            (tmp / "vecnormalize.json").write_text(json.dumps(vecnormalize_state(vecnorm)))
+        buffer = getattr(model, "replay_buffer", None)
+        if buffer is not None:
+            arrays = {f: getattr(buffer, f) for f in REPLAY_FIELDS if getattr(buffer, f, None) is not None}
+            np.savez(tmp / "replay_buffer.npz", pos=buffer.pos, full=buffer.full, **arrays)
+        state = {
+            "num_timesteps": model.num_timesteps,
+            "n_updates": getattr(model, "_n_updates", 0),
+            "episode_num": getattr(model, "_episode_num", 0),
+            "best_rmse_10_55_deg": best_rmse,
+            "rng": _rng_state(),
+            "saved_at": time.time(),
+        }
+        (tmp / "state.json").write_text(json.dumps(state))
+    return latest_dir(run_dir)
+
+
+def _getattr_path(obj: object, dotted: str) -> Any:
+    for part in dotted.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def read_state(ckpt: Path) -> dict:
+    return json.loads((ckpt / "state.json").read_text())
+
+
+def load_checkpoint(model: BaseAlgorithm, ckpt: Path) -> dict:
+    """Load a checkpoint into a freshly built model of the same configuration; returns
+    state.json. Refuses (ConfigError) anything torch's weights-only reader does not accept."""
+    import torch
+
+    try:
+        payload = torch.load(ckpt / "params.pt", map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, zipfile.BadZipFile, OSError) as exc:
+        first = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
+        raise ConfigError(f"checkpoint {ckpt}/params.pt: refused (not plain tensors): {first}") from None
+    try:
+        model.set_parameters(payload["state_dicts"], exact_match=True)
+        for name, value in payload["variables"].items():
+            _getattr_path(model, name).data.copy_(value)
+    except (KeyError, ValueError, RuntimeError) as exc:
+        raise ConfigError(
+            f"checkpoint {ckpt}: does not fit this training configuration: {str(exc)[:200]}"
+        ) from None
+    vecnorm = model.get_vec_normalize_env()
+    if vecnorm is not None and (ckpt / "vecnormalize.json").is_file():
+        restore_vecnormalize(vecnorm, json.loads((ckpt / "vecnormalize.json").read_text()))
+    buffer = getattr(model, "replay_buffer", None)
+    if buffer is not None and (ckpt / "replay_buffer.npz").is_file():
+        with np.load(ckpt / "replay_buffer.npz", allow_pickle=False) as npz:
+            for field in REPLAY_FIELDS:
+                if field in npz.files:
+                    target = getattr(buffer, field)
+                    if target.shape != npz[field].shape:
+                        raise ConfigError(
+                            f"checkpoint {ckpt}: replay buffer {field} {npz[field].shape} against {target.shape}"
+                        )
+                    target[...] = npz[field]
+            buffer.pos, buffer.full = int(npz["pos"]), bool(npz["full"])
+    state = read_state(ckpt)
+    model.num_timesteps = int(state["num_timesteps"])
+    model._n_updates = int(state["n_updates"])
+    model._episode_num = int(state["episode_num"])
+    _restore_rng(state["rng"])
+    return state
+
+
+def prepare_resume(run_dir: Path) -> Path:
+    """The checkpoint to resume from, moved into checkpoints/latest/ after a kill mid-swap."""
+    latest = settle(latest_dir(run_dir))
+    if latest is None:
+        raise ConfigError(f"--resume {run_dir}: no complete checkpoint in {latest_dir(run_dir)}")
+    return latest

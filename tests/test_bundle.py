@@ -1,0 +1,227 @@
+"""Policy bundles without pickle: the numpy actor against SB3's own predict, the SB3 rebuild,
+malicious files that must not run, and directories swapped whole across kills."""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3 import PPO, SAC, TD3
+
+from agents.atomic_dir import MARKER, newest_complete, settle, siblings, swap_in, write_dir
+from agents.bundle import load_bundle, load_sb3_policy, save_bundle
+from agents.config import ConfigError, load_config
+from agents.policy import PolicyController, inference_microseconds
+from envs.ankle_env import SemiActiveAnkleEnv
+from tests.conftest import ROOT
+
+ALGORITHMS = {"ppo": PPO, "sac": SAC, "td3": TD3}
+MARKER_FILE = "pwned"
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config(ROOT / "configs" / "paper.yaml")
+
+
+def model_with_random_weights(algorithm: str, **policy_kwargs: object):
+    """A small untrained model whose weights are scrambled so that every layer and the
+    squashing matter (an untrained actor sits near zero)."""
+    torch.manual_seed(1)
+    kwargs = {"net_arch": [32, 16], **policy_kwargs}
+    model = ALGORITHMS[algorithm]("MlpPolicy", SemiActiveAnkleEnv(), device="cpu", seed=0, policy_kwargs=kwargs)
+    with torch.no_grad():
+        for p in model.policy.parameters():
+            p.copy_(torch.randn_like(p) * 0.8)
+    return model
+
+
+def observations(n: int = 400) -> np.ndarray:
+    return np.random.default_rng(0).normal(0.0, 2.0, (n, 6)).astype(np.float32)
+
+
+@pytest.mark.parametrize("algorithm", ["ppo", "sac", "td3"])
+def test_numpy_actor_of_a_bundle_equals_sb3_predict(tmp_path: Path, cfg, algorithm: str):
+    model = model_with_random_weights(algorithm)
+    bundle = load_bundle(save_bundle(model, None, cfg, algorithm, tmp_path / "b"))
+    obs = observations()
+    expected, _ = model.predict(obs, deterministic=True)
+    got = bundle.actor(obs)
+    assert np.abs(expected).max() > 0.5 and np.ptp(expected) > 0.5  # not a constant output
+    np.testing.assert_allclose(got, expected, atol=2e-6, rtol=0)
+    rebuilt = load_sb3_policy(tmp_path / "b")
+    np.testing.assert_array_equal(rebuilt.predict(obs, deterministic=True)[0], expected)
+
+
+def test_other_activations_and_layouts_match(tmp_path: Path, cfg):
+    for algorithm, kwargs in (
+        ("ppo", {"activation_fn": torch.nn.ReLU, "net_arch": {"pi": [8, 8, 8], "vf": [4]}}),
+        ("sac", {"activation_fn": torch.nn.ELU}),
+        ("td3", {"activation_fn": torch.nn.LeakyReLU, "net_arch": [5]}),
+    ):
+        model = model_with_random_weights(algorithm, **kwargs)
+        bundle = load_bundle(save_bundle(model, None, cfg, algorithm, tmp_path / algorithm))
+        obs = observations(100)
+        np.testing.assert_allclose(bundle.actor(obs), model.predict(obs, deterministic=True)[0], atol=2e-6)
+
+
+def test_a_bundle_records_its_architecture_as_plain_json(tmp_path: Path, cfg):
+    model = model_with_random_weights("ppo")
+    info = json.loads((save_bundle(model, None, cfg, "ppo", tmp_path / "b") / "bundle.json").read_text())
+    arch = info["architecture"]
+    assert arch["policy_class"] == "ActorCriticPolicy" and arch["constructor"]["net_arch"] == [32, 16]
+    assert arch["constructor"]["activation_fn"] == "Tanh"
+    assert arch["actor_ops"][0] == ["linear", "mlp_extractor.policy_net.0"] and arch["squash"] is False
+    assert info["observation"]["config"] == cfg.env.observation.model_dump(mode="json")
+    assert sorted(p.name for p in (tmp_path / "b").iterdir()) == [
+        MARKER,
+        "bundle.json",
+        "config.yaml",
+        "normalisation.json",
+        "weights.npz",
+    ]
+
+
+class Payload:
+    """Unpickling this writes a file: the proof that a loader ran code from a bundle."""
+
+    def __init__(self, target: Path) -> None:
+        self.target = target
+
+    def __reduce__(self):
+        return (Path.write_text, (self.target, "code ran"))
+
+
+def test_malicious_pickles_in_a_bundle_are_never_run(tmp_path: Path, cfg):
+    bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "b")
+    proof = tmp_path / MARKER_FILE
+    # a pickled object array planted in weights.npz
+    weights = dict(np.load(bundle / "weights.npz"))
+    evil = np.empty(1, dtype=object)
+    evil[0] = Payload(proof)
+    np.savez(bundle / "weights.npz", **weights, evil=evil)
+    with pytest.raises(ConfigError, match="weights.npz refused"):
+        PolicyController.load(bundle, cfg)
+    assert not proof.exists()
+    # a whole pickle in place of weights.npz, and an SB3 model.zip next to it
+    (bundle / "weights.npz").write_bytes(pickle.dumps(Payload(proof)))
+    (bundle / "model.zip").write_bytes(pickle.dumps(Payload(proof)))
+    with pytest.raises(ConfigError, match="weights.npz refused"):
+        PolicyController.load(bundle, cfg)
+    with pytest.raises(ConfigError, match="weights.npz refused"):
+        load_sb3_policy(bundle)
+    assert not proof.exists()
+
+
+def test_a_format_1_bundle_is_refused_without_opening_its_model_zip(tmp_path: Path, cfg):
+    old = tmp_path / "old"
+    old.mkdir()
+    proof = tmp_path / MARKER_FILE
+    (old / "model.zip").write_bytes(pickle.dumps(Payload(proof)))
+    (old / "bundle.json").write_text(json.dumps({"format_version": 1}))
+    with pytest.raises(ConfigError, match="format 1 .*unpickling"):
+        PolicyController.load(old, cfg)
+    assert not proof.exists()
+
+
+def test_an_actor_operation_outside_the_known_set_is_refused(tmp_path: Path, cfg):
+    bundle = save_bundle(model_with_random_weights("td3"), None, cfg, "td3", tmp_path / "b")
+    info = json.loads((bundle / "bundle.json").read_text())
+    info["architecture"]["actor_ops"][1] = ["__import__('os').system", "x" * 10_000]
+    (bundle / "bundle.json").write_text(json.dumps(info))
+    with pytest.raises(ConfigError, match="is not one of this version's") as err:
+        load_bundle(bundle)
+    assert len(str(err.value)) < 200
+
+
+def test_single_frame_inference_takes_microseconds(tmp_path: Path, cfg):
+    model = model_with_random_weights("ppo", net_arch=[64, 64])
+    controller = PolicyController.load(save_bundle(model, None, cfg, "ppo", tmp_path / "b"), cfg)
+    timing = inference_microseconds(controller)
+    assert 0 < timing["actor_us"] < timing["act_us"] < 5_000
+
+
+# --- directories swapped whole -------------------------------------------------------------
+
+
+def write_complete(path: Path, step: int, content: str) -> None:
+    path.mkdir(parents=True)
+    (path / "data.txt").write_text(content)
+    (path / MARKER).write_text(json.dumps({"step": step}))
+
+
+def test_a_kill_between_the_two_renames_leaves_the_newest_readable(tmp_path: Path):
+    final = tmp_path / "latest"
+    with write_dir(final, 1) as tmp:
+        (tmp / "data.txt").write_text("one")
+    _, tmp, old = siblings(final)
+    write_complete(tmp, 2, "two")
+
+    calls = []
+
+    def rename_then_die(src: Path, dst: Path) -> None:
+        if calls:  # the second rename never happens
+            raise KeyboardInterrupt
+        calls.append(src)
+        os.rename(src, dst)
+
+    with pytest.raises(KeyboardInterrupt):
+        swap_in(tmp, final, rename=rename_then_die, exchange=lambda a, b: False)
+    assert not final.exists() and old.is_dir() and tmp.is_dir()  # the state the issue found
+    assert newest_complete(final) == tmp
+    assert settle(final) == final and (final / "data.txt").read_text() == "two"
+    assert not tmp.exists() and not old.exists()
+
+
+@pytest.mark.parametrize(
+    ("present", "expected"),
+    [
+        ({"latest": 5, "latest.tmp": None}, "latest"),  # killed while writing the new one
+        ({"latest": 5, "latest.tmp": 3}, "latest"),  # killed after an exchange, before cleanup
+        ({"latest.old": 5, "latest.tmp": 6}, "latest.tmp"),  # killed between the renames
+        ({"latest.old": 5, "latest.tmp": None}, "latest.old"),
+        ({"latest.tmp": None}, None),
+    ],
+)
+def test_the_newest_complete_directory_is_chosen(tmp_path: Path, present: dict, expected: str | None):
+    for name, step in present.items():
+        if step is None:
+            (tmp_path / name).mkdir()
+            (tmp_path / name / "data.txt").write_text("partial")
+        else:
+            write_complete(tmp_path / name, step, name)
+    found = newest_complete(tmp_path / "latest")
+    assert (found.name if found else None) == expected
+
+
+def test_the_atomic_exchange_swaps_in_one_step(tmp_path: Path):
+    final = tmp_path / "latest"
+    write_complete(final, 1, "one")
+    _, tmp, old = siblings(final)
+    write_complete(tmp, 2, "two")
+    swap_in(tmp, final, rename=lambda a, b: pytest.fail("the exchange needs no rename"))
+    assert (final / "data.txt").read_text() == "two" and not tmp.exists() and not old.exists()
+
+
+def test_a_failure_while_writing_removes_the_tmp_and_keeps_the_old(tmp_path: Path, cfg):
+    final = tmp_path / "best"
+    with write_dir(final, 1) as tmp:
+        (tmp / "data.txt").write_text("one")
+    with pytest.raises(RuntimeError), write_dir(final, 2) as tmp:
+        (tmp / "data.txt").write_text("half")
+        raise RuntimeError("disk full")
+    assert not siblings(final)[1].exists() and (final / "data.txt").read_text() == "one"
+    model = model_with_random_weights("ppo")
+    cfg_bad = cfg.model_copy(deep=True)
+    cfg_bad.env.observation.force_sensing = "magnetometer"
+    cfg_bad.env.observation.force_model_dir = tmp_path / "missing"
+    bundle = save_bundle(model, None, cfg, "ppo", tmp_path / "bundle")
+    with pytest.raises(Exception):  # noqa: B017 - whatever the force-model lookup raises
+        save_bundle(model, None, cfg_bad, "ppo", tmp_path / "bundle")
+    assert not (tmp_path / "bundle.tmp").exists()
+    assert load_bundle(bundle).info["algorithm"] == "ppo"
