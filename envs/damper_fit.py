@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import curve_fit
 
+from envs.damper import damping_law_Ns_per_m
 from sensing.tables import read_numeric_csv
 
 COLUMNS = ["adjustment_deg", "displacement_m", "velocity_m_s", "force_N"]
@@ -23,6 +24,8 @@ COLUMNS = ["adjustment_deg", "displacement_m", "velocity_m_s", "force_N"]
 
 @dataclass(frozen=True)
 class DamperFit:
+    """The fitted spring, preload and damping law, with the per-angle damping it was fitted to."""
+
     spring_k_N_per_m: float
     preload_N: float
     angles_deg: np.ndarray
@@ -33,7 +36,9 @@ class DamperFit:
     r_squared: float
 
     def model(self, phi_deg: np.ndarray) -> np.ndarray:
-        return self.fit_A_Ns_per_m * np.exp(self.fit_k_per_deg * phi_deg) + self.fit_c_Ns_per_m
+        """The fitted law b(phi) (N s/m) at valve angles in degrees."""
+        phi = np.asarray(phi_deg, dtype=float)
+        return damping_law_Ns_per_m(phi, self.fit_A_Ns_per_m, self.fit_k_per_deg, self.fit_c_Ns_per_m)
 
     def config_snippet(self) -> str:
         return (
@@ -45,10 +50,6 @@ class DamperFit:
             f"  fit_k_per_deg: {self.fit_k_per_deg:.5f}\n"
             f"  fit_c_Ns_per_m: {self.fit_c_Ns_per_m:.2f}   # R^2 = {self.r_squared:.4f}\n"
         )
-
-
-def _exponential(phi: np.ndarray, a: float, k: float, c: float) -> np.ndarray:
-    return a * np.exp(k * phi) + c
 
 
 def fit_damper(
@@ -77,10 +78,11 @@ def fit_damper(
     ])
     span = max(angles.max() - angles.min(), 1e-9)
     k0 = np.log(max(b.max() - b.min(), 1.0)) / span
+    angles = angles.astype(float)
     (a, k, c), _ = curve_fit(
-        _exponential, angles, b, p0=(max(b.min() * 0.2, 1.0), k0, b.min()), maxfev=20000
+        damping_law_Ns_per_m, angles, b, p0=(max(b.min() * 0.2, 1.0), k0, b.min()), maxfev=20000
     )
-    residual = b - _exponential(angles, a, k, c)
+    residual = b - damping_law_Ns_per_m(angles, a, k, c)
     r2 = 1.0 - np.sum(residual**2) / np.sum((b - b.mean()) ** 2)
     return DamperFit(float(k_r), float(f0), angles, b, float(a), float(k), float(c), float(r2))
 
@@ -109,7 +111,7 @@ def synthetic_bench_data(
     x_qs = np.linspace(0.0, 0.02, 40)
     rows.append((np.zeros_like(x_qs), x_qs, np.full_like(x_qs, 1e-4), spring_k * x_qs + preload))
     for phi in angles:
-        b = fit_A * np.exp(fit_k * phi) + fit_c
+        b = damping_law_Ns_per_m(float(phi), fit_A, fit_k, fit_c)
         v = np.linspace(0.005, 0.05, 25)
         x = rng.uniform(0.0, 0.02, v.size)
         rows.append((np.full_like(v, phi), x, v, spring_k * x + preload + b * v))

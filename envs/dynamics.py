@@ -24,35 +24,51 @@ scalar code so that one environment and a batch of thousands share the same line
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from envs.config import AnkleConfig
 
-# Layout of the parameter vector handed to the compiled kernels.
-P_A, P_H, P_J, P_KR, P_F0, P_STOPS_ON, P_STOP_LO, P_STOP_HI, P_K_STOP, P_C_STOP, P_DT = range(11)
-N_PARAMS = 11
 # Floating-point licences for the integrator: reordering and fused multiply-add, but NaN and
 # infinity keep their meaning (the kernels test for them).
 FAST = {"contract", "arcp", "reassoc", "nsz"}
 
 
-def pack_ankle_params(ankle: AnkleConfig, step_s: float) -> np.ndarray:
-    """The ankle's parameters in SI units as the flat float vector the kernels read."""
-    p = np.zeros(N_PARAMS)
-    p[P_A] = ankle.link_a_m
-    p[P_H] = ankle.link_h_m
-    p[P_J] = ankle.inertia_kg_m2
-    p[P_KR] = ankle.spring_k_N_per_m
-    p[P_F0] = ankle.preload_N
-    p[P_STOPS_ON] = 1.0 if ankle.end_stops.enabled else 0.0
-    p[P_STOP_LO] = math.radians(ankle.end_stops.plantarflexion_deg)
-    p[P_STOP_HI] = math.radians(ankle.end_stops.dorsiflexion_deg)
-    p[P_K_STOP] = ankle.end_stops.stiffness_Nm_per_rad
-    p[P_C_STOP] = ankle.end_stops.damping_Nms_per_rad
-    p[P_DT] = step_s
-    return p
+class AnkleParams(NamedTuple):
+    """The ankle's parameters in SI units as the compiled kernels read them (by name: numba
+    passes a NamedTuple of floats by value, so no field order can be misread)."""
+
+    link_a_m: float
+    link_h_m: float
+    inertia_kg_m2: float
+    spring_k_N_per_m: float
+    preload_N: float
+    end_stops_on: bool
+    stop_lo_rad: float  # plantarflexion stop
+    stop_hi_rad: float  # dorsiflexion stop
+    stop_k_Nm_per_rad: float
+    stop_c_Nms_per_rad: float
+    step_s: float  # integrator sub-step
+
+
+def pack_ankle_params(ankle: AnkleConfig, step_s: float) -> AnkleParams:
+    """The ankle's configuration as the kernels' parameter record."""
+    stops = ankle.end_stops
+    return AnkleParams(
+        link_a_m=float(ankle.link_a_m),
+        link_h_m=float(ankle.link_h_m),
+        inertia_kg_m2=float(ankle.inertia_kg_m2),
+        spring_k_N_per_m=float(ankle.spring_k_N_per_m),
+        preload_N=float(ankle.preload_N),
+        end_stops_on=bool(stops.enabled),
+        stop_lo_rad=math.radians(stops.plantarflexion_deg),
+        stop_hi_rad=math.radians(stops.dorsiflexion_deg),
+        stop_k_Nm_per_rad=float(stops.stiffness_Nm_per_rad),
+        stop_c_Nms_per_rad=float(stops.damping_Nms_per_rad),
+        step_s=float(step_s),
+    )
 
 
 @njit(cache=True, fastmath=FAST)
@@ -65,21 +81,21 @@ def geometry(theta: float, a: float, h: float) -> tuple[float, float, float]:
 
 
 @njit(cache=True, fastmath=FAST)
-def spring_torque(theta: float, p: np.ndarray) -> float:
+def spring_torque(theta: float, p: AnkleParams) -> float:
     """Return-spring and preload torque tau_s (N m), eq. 5."""
-    _, x, g = geometry(theta, p[P_A], p[P_H])
-    return -g * (p[P_KR] * x + p[P_F0])
+    _, x, g = geometry(theta, p.link_a_m, p.link_h_m)
+    return -g * (p.spring_k_N_per_m * x + p.preload_N)
 
 
 @njit(cache=True, fastmath=FAST)
-def end_stop_torque(theta: float, p: np.ndarray) -> tuple[float, float]:
+def end_stop_torque(theta: float, p: AnkleParams) -> tuple[float, float]:
     """Spring torque (N m) and damping rate (N m s/rad) of the end stop in contact, else 0."""
-    if p[P_STOPS_ON] == 0.0:
+    if not p.end_stops_on:
         return 0.0, 0.0
-    if theta < p[P_STOP_LO]:
-        return p[P_K_STOP] * (p[P_STOP_LO] - theta), p[P_C_STOP]
-    if theta > p[P_STOP_HI]:
-        return -p[P_K_STOP] * (theta - p[P_STOP_HI]), p[P_C_STOP]
+    if theta < p.stop_lo_rad:
+        return p.stop_k_Nm_per_rad * (p.stop_lo_rad - theta), p.stop_c_Nms_per_rad
+    if theta > p.stop_hi_rad:
+        return -p.stop_k_Nm_per_rad * (theta - p.stop_hi_rad), p.stop_c_Nms_per_rad
     return 0.0, 0.0
 
 
@@ -103,13 +119,13 @@ def _relax(omega: float, accel: float, rate: float, dt: float) -> tuple[float, f
 
 @njit(cache=True, fastmath=FAST)
 def substep(
-    theta: float, omega: float, tau_ext: float, damping_Ns_per_m: float, p: np.ndarray
+    theta: float, omega: float, tau_ext: float, damping_Ns_per_m: float, p: AnkleParams
 ) -> tuple[float, float, float, bool]:
     """Advance one integrator step; returns theta, omega, damper energy dissipated (J), contact."""
-    dt = p[P_DT]
-    inv_j = 1.0 / p[P_J]
-    _, x, g = geometry(theta, p[P_A], p[P_H])
-    tau_spring = -g * (p[P_KR] * x + p[P_F0])
+    dt = p.step_s
+    inv_j = 1.0 / p.inertia_kg_m2
+    _, x, g = geometry(theta, p.link_a_m, p.link_h_m)
+    tau_spring = -g * (p.spring_k_N_per_m * x + p.preload_N)
     tau_stop, rate_stop = end_stop_torque(theta, p)
     accel = (tau_ext + tau_spring + tau_stop) * inv_j
     rate_stop *= inv_j
@@ -137,7 +153,7 @@ def integrate_interval(
     offset: int,
     n_sub: int,
     damping_Ns_per_m: float,
-    p: np.ndarray,
+    p: AnkleParams,
 ) -> tuple[float, float, float, bool]:
     """Run n_sub sub-steps with tau_ext_Nm[offset:offset + n_sub]; damping held constant.
 
