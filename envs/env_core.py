@@ -14,12 +14,14 @@ from __future__ import annotations
 
 import math
 from types import FunctionType
+from typing import NamedTuple
 
 import numpy as np
 from gymnasium.utils import seeding
 from numba import njit, prange
 
 from envs.config import DynamicsConfig, EnvConfig
+from envs.dynamics import AnkleParams
 from envs.force_sensing import ForceSensing
 from envs.metrics import EARLY_MID_STANCE_PCT
 from envs.observation import (
@@ -30,138 +32,124 @@ from envs.observation import (
     observation_names,
     observe_into,
 )
-from envs.simulator import S_HITS, S_OMEGA, S_THETA, AnkleBatch, SubjectParameters, advance_ankle
-
-# Entries of the environment parameter vector handed to the kernel.
-(E_DT, E_SERVO_MIN, E_HALF_TRAVEL, E_TRACK, E_EARLY, E_OTHER, E_EFFORT, E_STOP, E_LO, E_HI, E_THRESHOLD) = (
-    range(11)
+from envs.servo import servo_deg_from_action
+from envs.simulator import (
+    S_HITS,
+    S_OMEGA,
+    S_THETA,
+    AnkleArrays,
+    AnkleBatch,
+    DamperParams,
+    SubjectParameters,
+    advance_ankle,
 )
 
 
+class EnvParams(NamedTuple):
+    """The episode logic's constants as the kernel reads them: action mapping, reward weights,
+    the early-mid-stance window and the heel-strike threshold."""
+
+    servo_min_deg: float
+    half_travel_deg: float
+    tracking_weight_per_deg2: float
+    early_mid_stance_weight: float
+    other_stance_weight: float
+    effort_weight_per_deg: float
+    end_stop_penalty: float
+    early_mid_lo_pct: float
+    early_mid_hi_pct: float
+    heel_strike_threshold_N: float
+    control_dt_s: float
+
+
+class EnvArrays(NamedTuple):
+    """The environments' arrays the kernel reads and writes, by name (built only by
+    `AnkleEnvCore._bind`, again whenever the batch replaced a table)."""
+
+    obs: np.ndarray
+    rewards: np.ndarray
+    obs_state: np.ndarray  # (n, columns O_*) of the observation builder
+    clipped: np.ndarray  # out-of-range actions per environment this episode
+    last_command_deg: np.ndarray
+    gait_pct: np.ndarray
+    theta_ref_deg: np.ndarray
+    stance_pct: np.ndarray
+    sensed_rear_N: np.ndarray
+    sensed_fore_N: np.ndarray
+    flags: np.ndarray  # observation terms switched on
+    low: np.ndarray  # observation bounds
+    high: np.ndarray
+
+
+@njit(cache=True)
+def _step_one(
+    i: int, act: float, e: EnvArrays, a: AnkleArrays, p: EnvParams, ankle: AnkleParams,
+    damper: DamperParams,
+) -> bool:
+    """Environment i through one control step under a finite action; True if its stride
+    ended (its observation is then left to the caller). A function of its own: inside a
+    parallel loop, numba loses writes made through a NamedTuple's fields but keeps those of a
+    called function."""
+    state = a.state
+    if act < -1.0 or act > 1.0:
+        e.clipped[i] += 1
+        act = min(max(act, -1.0), 1.0)
+    k = a.step_index[i]
+    pct = e.gait_pct[i, k]
+    hits_before = state[i, S_HITS]
+    command = servo_deg_from_action(act, p.servo_min_deg, p.half_travel_deg)
+    e.last_command_deg[i] = command
+    advance_ankle(i, command, a, ankle, damper)
+    error_deg = math.degrees(state[i, S_THETA]) - e.theta_ref_deg[i, k + 1]
+    if p.early_mid_lo_pct <= pct <= p.early_mid_hi_pct:
+        weight = p.early_mid_stance_weight
+    elif pct <= e.stance_pct[i]:
+        weight = p.other_stance_weight
+    else:
+        weight = 0.0
+    effort_deg = abs(act - e.obs_state[i, O_LAST_ACTION]) * p.half_travel_deg
+    e.rewards[i] = (
+        -p.tracking_weight_per_deg2 * weight * error_deg * error_deg
+        - p.effort_weight_per_deg * effort_deg
+        - p.end_stop_penalty * (state[i, S_HITS] - hits_before)
+    )
+    e.obs_state[i, O_LAST_ACTION] = act
+    e.obs_state[i, O_TIME_SINCE_STRIKE] += p.control_dt_s
+    if k + 1 >= a.steps_in_stride[i]:
+        return True
+    observe_into(
+        e.obs[i], e.obs_state[i], e.sensed_rear_N[i, k + 1], e.sensed_fore_N[i, k + 1],
+        state[i, S_THETA], state[i, S_OMEGA], e.flags, e.low, e.high, p.heel_strike_threshold_N,
+    )
+    return False
+
+
 def _env_step(
-    actions: np.ndarray,
-    obs: np.ndarray,
-    rewards: np.ndarray,
-    obs_state: np.ndarray,
-    clipped: np.ndarray,
-    time_s: np.ndarray,
-    last_command_deg: np.ndarray,
-    steps_in_stride: np.ndarray,
-    gait_pct: np.ndarray,
-    theta_ref_deg: np.ndarray,
-    stance_pct: np.ndarray,
-    sensed_rear_N: np.ndarray,
-    sensed_fore_N: np.ndarray,
-    p_env: np.ndarray,
-    flags: np.ndarray,
-    low: np.ndarray,
-    high: np.ndarray,
-    state: np.ndarray,
-    delay_line: np.ndarray,
-    latency_steps: np.ndarray,
-    max_servo_step_deg: np.ndarray,
-    damping_scale: np.ndarray,
-    step_index: np.ndarray,
-    tau_ext_sub: np.ndarray,
-    n_sub: int,
-    p_ankle: np.ndarray,
-    p_damper: np.ndarray,
+    actions: np.ndarray, e: EnvArrays, a: AnkleArrays, p: EnvParams, ankle: AnkleParams,
+    damper: DamperParams,
 ) -> int:
     """Step every environment. Returns -(i + 1) if action i is not finite (nothing stepped),
-    else the number of environments whose stride ended (their observation is left to the
-    caller, who draws the next stride first)."""
-    n = state.shape[0]
+    else the number of environments whose stride ended."""
+    n = a.state.shape[0]
     for i in range(n):
         if not math.isfinite(actions[i]):
             return -(i + 1)
     n_done = 0
     for i in prange(n):
-        a = actions[i]
-        if a < -1.0 or a > 1.0:
-            clipped[i] += 1
-            a = min(max(a, -1.0), 1.0)
-        k = step_index[i]
-        pct = gait_pct[i, k]
-        hits_before = state[i, S_HITS]
-        command = p_env[E_SERVO_MIN] + (a + 1.0) * p_env[E_HALF_TRAVEL]
-        last_command_deg[i] = command
-        advance_ankle(
-            i,
-            command,
-            state,
-            delay_line,
-            latency_steps,
-            max_servo_step_deg,
-            damping_scale,
-            step_index,
-            tau_ext_sub,
-            n_sub,
-            p_ankle,
-            p_damper,
-        )
-        error_deg = math.degrees(state[i, S_THETA]) - theta_ref_deg[i, k + 1]
-        if p_env[E_LO] <= pct <= p_env[E_HI]:
-            weight = p_env[E_EARLY]
-        elif pct <= stance_pct[i]:
-            weight = p_env[E_OTHER]
-        else:
-            weight = 0.0
-        effort_deg = abs(a - obs_state[i, O_LAST_ACTION]) * p_env[E_HALF_TRAVEL]
-        rewards[i] = (
-            -p_env[E_TRACK] * weight * error_deg * error_deg
-            - p_env[E_EFFORT] * effort_deg
-            - p_env[E_STOP] * (state[i, S_HITS] - hits_before)
-        )
-        obs_state[i, O_LAST_ACTION] = a
-        obs_state[i, O_TIME_SINCE_STRIKE] += p_env[E_DT]
-        time_s[i] += p_env[E_DT]
-        if k + 1 >= steps_in_stride[i]:
+        if _step_one(i, actions[i], e, a, p, ankle, damper):
             n_done += 1
-        else:
-            observe_into(
-                obs[i],
-                obs_state[i],
-                sensed_rear_N[i, k + 1],
-                sensed_fore_N[i, k + 1],
-                state[i, S_THETA],
-                state[i, S_OMEGA],
-                flags,
-                low,
-                high,
-                p_env[E_THRESHOLD],
-            )
     return n_done
 
 
 @njit(cache=True)
-def _observe_rows(
-    ids: np.ndarray,
-    obs: np.ndarray,
-    obs_state: np.ndarray,
-    sensed_rear_N: np.ndarray,
-    sensed_fore_N: np.ndarray,
-    state: np.ndarray,
-    step_index: np.ndarray,
-    flags: np.ndarray,
-    low: np.ndarray,
-    high: np.ndarray,
-    threshold_N: float,
-) -> None:
+def _observe_rows(ids: np.ndarray, e: EnvArrays, a: AnkleArrays, threshold_N: float) -> None:
     """Observations of environments `ids` at their current step (after a reset or a new
     stride, where the step kernel leaves them to the caller)."""
     for i in ids:
-        k = step_index[i]
+        k = a.step_index[i]
         observe_into(
-            obs[i],
-            obs_state[i],
-            sensed_rear_N[i, k],
-            sensed_fore_N[i, k],
-            state[i, S_THETA],
-            state[i, S_OMEGA],
-            flags,
-            low,
-            high,
-            threshold_N,
+            e.obs[i], e.obs_state[i], e.sensed_rear_N[i, k], e.sensed_fore_N[i, k],
+            a.state[i, S_THETA], a.state[i, S_OMEGA], e.flags, e.low, e.high, threshold_N,
         )
 
 
@@ -201,19 +189,18 @@ class AnkleEnvCore:
         self.np_randoms = [np.random.default_rng() for _ in range(n_envs)]
         self._kernel = _env_step_parallel if n_envs >= PARALLEL_MIN_ENVS else _env_step_serial
         r, servo = env.reward, dynamics.servo
-        self.p_env = np.array(
-            [
-                self.batch.control_dt_s,
-                servo.min_deg,
-                0.5 * servo.travel_deg,
-                r.tracking_weight_per_deg2,
-                r.early_mid_stance_weight,
-                r.other_stance_weight,
-                r.effort_weight_per_deg,
-                r.end_stop_penalty,
-                *EARLY_MID_STANCE_PCT,
-                env.observation.heel_strike_threshold_N,
-            ]
+        self.p_env = EnvParams(
+            servo_min_deg=float(servo.min_deg),
+            half_travel_deg=0.5 * float(servo.travel_deg),
+            tracking_weight_per_deg2=float(r.tracking_weight_per_deg2),
+            early_mid_stance_weight=float(r.early_mid_stance_weight),
+            other_stance_weight=float(r.other_stance_weight),
+            effort_weight_per_deg=float(r.effort_weight_per_deg),
+            end_stop_penalty=float(r.end_stop_penalty),
+            early_mid_lo_pct=float(EARLY_MID_STANCE_PCT[0]),
+            early_mid_hi_pct=float(EARLY_MID_STANCE_PCT[1]),
+            heel_strike_threshold_N=float(env.observation.heel_strike_threshold_N),
+            control_dt_s=float(self.batch.control_dt_s),
         )
         self._bind()
 
@@ -222,42 +209,20 @@ class AnkleEnvCore:
         self.np_randoms[i], _ = seeding.np_random(seed)
 
     def _bind(self) -> None:
-        """Gather the kernel's arguments (again whenever a table or delay line was replaced)."""
+        """Gather the kernel's arrays (again whenever a table or delay line was replaced)."""
         b = self.batch
-        self._args = (
-            self.obs,
-            self.rewards,
-            self.obs_state,
-            self.clipped,
-            b.time_s,
-            b.last_command_deg,
-            b.steps_in_stride,
-            b.gait_pct,
-            b.theta_ref_deg,
-            b.current_stance_pct,
-            b.sensed_rear_N,
-            b.sensed_fore_N,
-            self.p_env,
-            self.flags,
-            self.low,
-            self.high,
-            *b.kernel_arrays(),
+        self._arrays = EnvArrays(
+            obs=self.obs, rewards=self.rewards, obs_state=self.obs_state, clipped=self.clipped,
+            last_command_deg=b.last_command_deg, gait_pct=b.gait_pct, theta_ref_deg=b.theta_ref_deg,
+            stance_pct=b.current_stance_pct, sensed_rear_N=b.sensed_rear_N,
+            sensed_fore_N=b.sensed_fore_N, flags=self.flags, low=self.low, high=self.high,
         )
+        self._ankle_arrays = b.kernel_arrays()
 
     def _observe(self, ids: np.ndarray) -> None:
-        b = self.batch
         _observe_rows(
-            np.asarray(ids, dtype=np.int64),
-            self.obs,
-            self.obs_state,
-            b.sensed_rear_N,
-            b.sensed_fore_N,
-            b.state,
-            b.step_index,
-            self.flags,
-            self.low,
-            self.high,
-            self.p_env[E_THRESHOLD],
+            np.asarray(ids, dtype=np.int64), self._arrays, self._ankle_arrays,
+            self.p_env.heel_strike_threshold_N,
         )
 
     def reset(self, ids: np.ndarray) -> None:
@@ -281,13 +246,13 @@ class AnkleEnvCore:
 
     def step(self, actions: np.ndarray) -> np.ndarray | None:
         """Advance every environment; returns the ids whose episode is over (or None)."""
-        result = self._kernel(actions, *self._args)
+        b = self.batch
+        result = self._kernel(actions, self._arrays, self._ankle_arrays, self.p_env, b.p_ankle, b.p_damper)
         if result < 0:
             i = -result - 1
             raise ValueError(f"action[{i}]={actions[i]}: must be a finite number in [-1, 1]")
         if result == 0:
             return None
-        b = self.batch
         done = np.flatnonzero(b.step_index >= b.steps_in_stride)
         b.next_strides(done)
         self._bind()

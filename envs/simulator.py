@@ -14,21 +14,21 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from envs.config import DynamicsConfig, RandomisationConfig
-from envs.damper import Damper
-from envs.dynamics import P_DT, integrate_interval, pack_ankle_params
+from envs.damper import Damper, damping_law_Ns_per_m
+from envs.dynamics import AnkleParams, integrate_interval, pack_ankle_params
 from envs.force_sensing import ForceSensing, GaussianForceSensing
 from envs.gait import PACKED_SLICES, GaitModel
-from envs.servo import servo_advance
+from envs.servo import servo_advance, valve_deg_from_servo
 
 # Columns of AnkleBatch.state.
 S_THETA, S_OMEGA, S_SERVO, S_DAMPER_DEG, S_DAMPING, S_CONTACT, S_ENERGY, S_HITS, S_TRAVEL = range(9)
 N_STATE = 9
-# Damper/servo constants handed to the kernel.
 # Everything AnkleBatch keeps per ankle (one row or entry each), besides generators and subjects.
 PER_ANKLE_ARRAYS = (
     "state", "delay_line", "step_index", "steps_in_stride", "stride_count", "current_stance_pct",
@@ -38,37 +38,54 @@ PER_ANKLE_ARRAYS = (
 PACKED_SIZE = max(stop for _, stop in PACKED_SLICES.values())  # one row of GaitModel.packed_curves
 # Second seed word of each ankle's sensor-noise generator (independent of its gait draws).
 SENSOR_STREAM = 1
-D_FIT_A, D_FIT_K, D_FIT_C, D_SERVO_MIN, D_SERVO_MAX, D_GEAR = range(6)
+
+
+class DamperParams(NamedTuple):
+    """The damper law's coefficients and the servo's travel and gear, as the kernel reads them."""
+
+    fit_A_Ns_per_m: float
+    fit_k_per_deg: float
+    fit_c_Ns_per_m: float
+    servo_min_deg: float
+    servo_max_deg: float
+    gear_ratio: float
+
+
+class AnkleArrays(NamedTuple):
+    """The batch's arrays the step kernel reads and writes, passed by name (built only by
+    `AnkleBatch.kernel_arrays`, again whenever a table or the delay line is replaced)."""
+
+    state: np.ndarray  # (n, N_STATE), columns S_*
+    delay_line: np.ndarray  # (n, longest latency + 1) servo commands, newest first
+    latency_steps: np.ndarray
+    max_servo_step_deg: np.ndarray
+    damping_scale: np.ndarray
+    step_index: np.ndarray  # control step within the current stride
+    steps_in_stride: np.ndarray
+    time_s: np.ndarray
+    tau_ext_sub_Nm: np.ndarray  # (n, steps * n_sub) external torque at the integrator's steps
+    n_sub: int  # integrator sub-steps per control step
+    control_dt_s: float
 
 
 @njit(cache=True)
 def advance_ankle(
-    i: int,
-    command_deg: float,
-    state: np.ndarray,
-    delay_line: np.ndarray,
-    latency_steps: np.ndarray,
-    max_servo_step_deg: np.ndarray,
-    damping_scale: np.ndarray,
-    step_index: np.ndarray,
-    tau_ext_sub: np.ndarray,
-    n_sub: int,
-    p_ankle: np.ndarray,
-    p_damper: np.ndarray,
+    i: int, command_deg: float, a: AnkleArrays, ankle: AnkleParams, damper: DamperParams
 ) -> None:
-    """Ankle i through one control period: servo (latency, slew), damping, dynamics."""
+    """Ankle i through one control period: servo (latency, slew), damping, dynamics, clock."""
+    state = a.state
     servo_old = state[i, S_SERVO]
     servo = servo_advance(
-        delay_line[i], latency_steps[i], command_deg, servo_old,
-        max_servo_step_deg[i], p_damper[D_SERVO_MIN], p_damper[D_SERVO_MAX],
+        a.delay_line[i], a.latency_steps[i], command_deg, servo_old,
+        a.max_servo_step_deg[i], damper.servo_min_deg, damper.servo_max_deg,
     )
-    damper_deg = (servo - p_damper[D_SERVO_MIN]) * p_damper[D_GEAR]
-    damping = damping_scale[i] * (
-        p_damper[D_FIT_A] * math.exp(p_damper[D_FIT_K] * damper_deg) + p_damper[D_FIT_C]
+    damper_deg = valve_deg_from_servo(servo, damper.servo_min_deg, damper.gear_ratio)
+    damping = a.damping_scale[i] * damping_law_Ns_per_m(
+        damper_deg, damper.fit_A_Ns_per_m, damper.fit_k_per_deg, damper.fit_c_Ns_per_m
     )
     theta, omega, dissipated, touched = integrate_interval(
-        state[i, S_THETA], state[i, S_OMEGA], tau_ext_sub[i], step_index[i] * n_sub,
-        n_sub, damping, p_ankle,
+        state[i, S_THETA], state[i, S_OMEGA], a.tau_ext_sub_Nm[i], a.step_index[i] * a.n_sub,
+        a.n_sub, damping, ankle,
     )
     if touched and state[i, S_CONTACT] == 0.0:
         state[i, S_HITS] += 1.0
@@ -80,35 +97,19 @@ def advance_ankle(
     state[i, S_CONTACT] = 1.0 if touched else 0.0
     state[i, S_ENERGY] += dissipated
     state[i, S_TRAVEL] += abs(servo - servo_old)
-    step_index[i] += 1
+    a.step_index[i] += 1
+    a.time_s[i] += a.control_dt_s
 
 
 @njit(cache=True)
 def _step_kernel(
-    command_deg: np.ndarray,
-    time_s: np.ndarray,
-    steps_in_stride: np.ndarray,
-    control_dt_s: float,
-    state: np.ndarray,
-    delay_line: np.ndarray,
-    latency_steps: np.ndarray,
-    max_servo_step_deg: np.ndarray,
-    damping_scale: np.ndarray,
-    step_index: np.ndarray,
-    tau_ext_sub: np.ndarray,
-    n_sub: int,
-    p_ankle: np.ndarray,
-    p_damper: np.ndarray,
+    command_deg: np.ndarray, a: AnkleArrays, ankle: AnkleParams, damper: DamperParams
 ) -> int:
     """Every ankle through one control period; returns how many finished their stride."""
     n_done = 0
-    for i in range(state.shape[0]):
-        advance_ankle(
-            i, command_deg[i], state, delay_line, latency_steps, max_servo_step_deg,
-            damping_scale, step_index, tau_ext_sub, n_sub, p_ankle, p_damper,
-        )
-        time_s[i] += control_dt_s
-        if step_index[i] >= steps_in_stride[i]:
+    for i in range(a.state.shape[0]):
+        advance_ankle(i, command_deg[i], a, ankle, damper)
+        if a.step_index[i] >= a.steps_in_stride[i]:
             n_done += 1
     return n_done
 
@@ -225,10 +226,14 @@ class AnkleBatch:
         self.control_dt_s = cfg.integrator.control_dt_s
         self.n_sub = cfg.integrator.substeps
         self.p_ankle = pack_ankle_params(cfg.ankle, self.control_dt_s / self.n_sub)
-        self.p_damper = np.array([
-            cfg.damper.fit_A_Ns_per_m, cfg.damper.fit_k_per_deg, cfg.damper.fit_c_Ns_per_m,
-            cfg.servo.min_deg, cfg.servo.max_deg, cfg.servo.gear_ratio,
-        ])
+        self.p_damper = DamperParams(
+            fit_A_Ns_per_m=float(cfg.damper.fit_A_Ns_per_m),
+            fit_k_per_deg=float(cfg.damper.fit_k_per_deg),
+            fit_c_Ns_per_m=float(cfg.damper.fit_c_Ns_per_m),
+            servo_min_deg=float(cfg.servo.min_deg),
+            servo_max_deg=float(cfg.servo.max_deg),
+            gear_ratio=float(cfg.servo.gear_ratio),
+        )
         self.state = np.zeros((n_envs, N_STATE))
         self.step_index = np.zeros(n_envs, dtype=np.int64)
         self.steps_in_stride = np.zeros(n_envs, dtype=np.int64)
@@ -251,7 +256,7 @@ class AnkleBatch:
 
     @property
     def integrator_dt_s(self) -> float:
-        return float(self.p_ankle[P_DT])
+        return self.p_ankle.step_s
 
     def _allocate_tables(self, capacity: int) -> None:
         """Per-ankle tables of the current stride; grown when a longer stride comes."""
@@ -378,20 +383,20 @@ class AnkleBatch:
         """
         command = np.ascontiguousarray(command_deg, dtype=np.float64)
         self.last_command_deg[:] = command
-        n_done = _step_kernel(
-            command, self.time_s, self.steps_in_stride, self.control_dt_s, *self.kernel_arrays()
-        )
+        n_done = _step_kernel(command, self.kernel_arrays(), self.p_ankle, self.p_damper)
         done = self.step_index >= self.steps_in_stride if n_done else self._none_done
         if n_done:
             self.next_strides(np.flatnonzero(done))
         return done
 
-    def kernel_arrays(self) -> tuple:
-        """The arguments `advance_ankle` takes after the command, in order."""
-        return (
-            self.state, self.delay_line, self.latency_steps, self.max_servo_step_deg,
-            self.subjects.damping_scale, self.step_index, self.tau_ext_sub_Nm, self.n_sub,
-            self.p_ankle, self.p_damper,
+    def kernel_arrays(self) -> AnkleArrays:
+        """The arrays `advance_ankle` works on, by name (call again after a table grew)."""
+        return AnkleArrays(
+            state=self.state, delay_line=self.delay_line, latency_steps=self.latency_steps,
+            max_servo_step_deg=self.max_servo_step_deg, damping_scale=self.subjects.damping_scale,
+            step_index=self.step_index, steps_in_stride=self.steps_in_stride, time_s=self.time_s,
+            tau_ext_sub_Nm=self.tau_ext_sub_Nm, n_sub=int(self.n_sub),
+            control_dt_s=float(self.control_dt_s),
         )
 
     def next_strides(self, ids: np.ndarray) -> None:
