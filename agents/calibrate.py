@@ -9,19 +9,20 @@ latency, by differential evolution (global, seeded) with a local polish.
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import differential_evolution
+from scipy.optimize import OptimizeResult, differential_evolution
 
 from agents.config import FeedforwardConfig, FeedforwardPoint, ProjectConfig
 from agents.controllers import FeedforwardController
 from agents.rollout import run_strides
 from envs.simulator import AnkleBatch
 
-# Search box: gait % of points 2..4 (point 1 sits at heel strike) and the four damper angles.
+# Search box: gait % of points 2..4 (point 1 sits at heel strike); the four damper angles span
+# the configured valve range.
 PCT_BOUNDS = [(1.0, 30.0), (10.0, 50.0), (40.0, 70.0)]
-DAMPER_BOUNDS = [(0.0, 270.0)] * 4
 
 
 def schedule_from_vector(x: np.ndarray) -> FeedforwardConfig:
+    """The search vector (three gait %, four damper angles) as a schedule."""
     pct = np.concatenate([[0.0], np.sort(x[:3])])
     pct = pct + 1e-3 * np.arange(4)  # keep the points strictly increasing
     return FeedforwardConfig(points=[
@@ -30,6 +31,7 @@ def schedule_from_vector(x: np.ndarray) -> FeedforwardConfig:
 
 
 def schedule_rmse(batch: AnkleBatch, cfg: ProjectConfig, schedule: FeedforwardConfig) -> float:
+    """10-55 % RMSE (deg) of one nominal stride under a schedule (the search's objective)."""
     batch.reset(seeds=[cfg.seed])
     run = run_strides(batch, FeedforwardController(batch.damper, schedule), 1)[0]
     return run.metrics[0]["rmse_10_55_deg"]
@@ -45,14 +47,15 @@ def calibrate_schedule(
     def objective(x: np.ndarray) -> float:
         return schedule_rmse(batch, cfg, schedule_from_vector(x))
 
-    def report(intermediate_result) -> None:  # noqa: ANN001 - scipy's OptimizeResult
+    def report(intermediate_result: OptimizeResult) -> None:
         generation[0] += 1
         if progress:
             print(f"  generation {generation[0]:3d}: best RMSE 10-55 % = "
                   f"{intermediate_result.fun:.3f} deg", flush=True)
 
+    damper_bounds = [(0.0, cfg.damper.adjustment_max_deg)] * 4
     result = differential_evolution(
-        objective, PCT_BOUNDS + DAMPER_BOUNDS, maxiter=max_iterations, popsize=12, seed=seed,
+        objective, PCT_BOUNDS + damper_bounds, maxiter=max_iterations, popsize=12, seed=seed,
         tol=1e-6, polish=True, callback=report,
     )
     return schedule_from_vector(result.x), float(result.fun)
