@@ -18,6 +18,7 @@ from agents.controllers import Controller, ControllerInput
 from agents.numpy_policy import NumpyActor, actor_of, microseconds_per_call
 from envs.config import ObservationConfig
 from envs.observation import ObservationBuilder, observation_names
+from envs.servo import action_from_servo_deg, servo_deg_from_action
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -95,7 +96,9 @@ class PolicyController(Controller):
         return np.clip(self.actor(self.normalise(obs)), -1.0, 1.0)
 
     def act(self, reading: ControllerInput) -> np.ndarray:
-        last_action = (reading.last_command_deg - self.servo_min_deg) / self.half_travel_deg - 1.0
+        last_action = action_from_servo_deg(
+            np.asarray(reading.last_command_deg, dtype=float), self.servo_min_deg, self.half_travel_deg
+        )
         obs = self.builder.build(
             reading.force_rear_N,
             reading.force_fore_N,
@@ -103,8 +106,8 @@ class PolicyController(Controller):
             np.radians(reading.theta_dot_deg_s),
             np.clip(last_action, -1.0, 1.0),
         )
-        action = self.act_on_observation(obs)[:, 0]
-        return self.servo_min_deg + (action + 1.0) * self.half_travel_deg
+        action = np.asarray(self.act_on_observation(obs)[:, 0], dtype=float)
+        return servo_deg_from_action(action, self.servo_min_deg, self.half_travel_deg)
 
 
 def check_observation(info: dict, provided: ObservationConfig, source: str) -> None:
