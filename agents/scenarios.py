@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 from pydantic import Field
 
 from agents.config import ConfigError, ProjectConfig, load_config
@@ -18,17 +19,21 @@ from agents.rollout import Trajectory, run_strides
 from configs import packaged, packaged_names
 from configs.schema import StrictModel
 from envs.config import RandomisationConfig
-from envs.env_core import AnkleEnvCore
+from envs.env_core import episode_generator, reset_episodes
 from envs.force_sensing import make_force_sensing
 from envs.simulator import AnkleBatch
 
 
 class SeedRange(StrictModel):
+    """Seeds start, start + 1, ..., start + count - 1."""
+
     start: int = Field(0, ge=0)
     count: int = Field(10, ge=1, le=100_000)
 
 
 class ScenarioSet(StrictModel):
+    """One scenario set's YAML: its seeds, strides per seed and subject ranges."""
+
     name: str = ""
     description: str = ""
     seeds: SeedRange = SeedRange()
@@ -71,11 +76,9 @@ def scenario_batch(cfg: ProjectConfig, scenario: ScenarioSet, seeds: list[int] |
     """The simulator reset to the scenario's subjects and strides (optionally a subset of its
     seeds), sensing forces as the configuration says."""
     seeds = scenario.seed_list if seeds is None else seeds
-    env_cfg = cfg.env.model_copy(update={"randomisation": scenario.randomisation})
     dynamics = cfg.dynamics()
-    sensing = make_force_sensing(env_cfg.observation, dynamics, cfg.sensing.foot, cfg.sensing.force_model)
-    core = AnkleEnvCore(dynamics, env_cfg, len(seeds), sensing)
-    for i, s in enumerate(seeds):
-        core.seed(i, s)
-    core.reset(list(range(len(seeds))))
-    return core.batch
+    sensing = make_force_sensing(cfg.env.observation, dynamics, cfg.sensing.foot, cfg.sensing.force_model)
+    batch = AnkleBatch(dynamics, len(seeds), force_sensing=sensing)
+    rngs = [episode_generator(s) for s in seeds]
+    reset_episodes(batch, scenario.randomisation, rngs, np.arange(len(seeds)))
+    return batch

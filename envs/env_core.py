@@ -20,7 +20,7 @@ import numpy as np
 from gymnasium.utils import seeding
 from numba import njit, prange
 
-from envs.config import DynamicsConfig, EnvConfig
+from envs.config import DynamicsConfig, EnvConfig, RandomisationConfig
 from envs.dynamics import AnkleParams
 from envs.force_sensing import ForceSensing
 from envs.metrics import EARLY_MID_STANCE_PCT
@@ -167,6 +167,27 @@ _env_step_parallel = njit(cache=True, parallel=True)(_renamed(_env_step, "_env_s
 PARALLEL_MIN_ENVS = 64
 
 
+def episode_generator(seed: int | None) -> np.random.Generator:
+    """The generator an environment seeded with `seed` draws its episodes from (Gymnasium's)."""
+    return seeding.np_random(seed)[0]
+
+
+def reset_episodes(
+    batch: AnkleBatch, randomisation: RandomisationConfig, rngs: list[np.random.Generator],
+    ids: np.ndarray,
+) -> None:
+    """Reset ankles `ids` of a batch to new episodes: each draws its subject from the
+    randomisation ranges, then its stride seed, from its own episode generator (what the
+    environments and the scenario sets share, so both meet the same subjects)."""
+    subjects, seeds = [], []
+    for rng in rngs:
+        subjects.append(
+            SubjectParameters.draw(batch.cfg, randomisation, rng, batch.gait.speed_range_m_s)
+        )
+        seeds.append(int(rng.integers(2**31)))
+    batch.reset(seeds, SubjectParameters.stack(subjects), ids)
+
+
 class AnkleEnvCore:
     """n environments: `reset(ids)`, `step(actions)`; results in `obs`, `rewards`, `truncated`."""
 
@@ -206,7 +227,7 @@ class AnkleEnvCore:
 
     def seed(self, i: int, seed: int | None) -> None:
         """Seed environment i's episode generator (subjects and stride seeds come from it)."""
-        self.np_randoms[i], _ = seeding.np_random(seed)
+        self.np_randoms[i] = episode_generator(seed)
 
     def _bind(self) -> None:
         """Gather the kernel's arrays (again whenever a table or delay line was replaced)."""
@@ -228,16 +249,7 @@ class AnkleEnvCore:
     def reset(self, ids: np.ndarray) -> None:
         """New episodes for environments `ids`: a subject drawn from the randomisation ranges
         and a stride seed, both from each environment's own episode generator."""
-        subjects, seeds = [], []
-        for i in ids:
-            rng = self.np_randoms[i]
-            subjects.append(
-                SubjectParameters.draw(
-                    self.dynamics_cfg, self.cfg.randomisation, rng, self.batch.gait.speed_range_m_s
-                )
-            )
-            seeds.append(int(rng.integers(2**31)))
-        self.batch.reset(seeds, SubjectParameters.stack(subjects), ids)
+        reset_episodes(self.batch, self.cfg.randomisation, [self.np_randoms[i] for i in ids], ids)
         self.obs_state[ids] = 0.0
         self.obs_state[ids, O_LAST_ACTION] = -1.0
         self.clipped[ids] = 0
