@@ -41,6 +41,7 @@ class Trajectory:
     metrics: list[dict[str, float]]
 
     def column(self, name: str) -> np.ndarray:
+        """One TRAJECTORY_COLUMNS column over the run."""
         return self.rows[:, TRAJECTORY_COLUMNS.index(name)]
 
 
@@ -116,4 +117,5 @@ def _trajectory(
 
 
 def mean_metrics(metrics: list[dict[str, float]]) -> dict[str, float]:
+    """Each metric's mean over strides (empty for no strides)."""
     return {k: float(np.mean([m[k] for m in metrics])) for k in metrics[0]} if metrics else {}

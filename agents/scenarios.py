@@ -42,10 +42,12 @@ class ScenarioSet(StrictModel):
 
     @property
     def seed_list(self) -> list[int]:
+        """The set's seeds in order."""
         return list(range(self.seeds.start, self.seeds.start + self.seeds.count))
 
 
 def scenario_names() -> list[str]:
+    """Names of the packaged scenario sets."""
     return packaged_names("scenarios")
 
 

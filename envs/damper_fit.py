@@ -41,6 +41,7 @@ class DamperFit:
         return damping_law_Ns_per_m(phi, self.fit_A_Ns_per_m, self.fit_k_per_deg, self.fit_c_Ns_per_m)
 
     def config_snippet(self) -> str:
+        """The fit as YAML to paste into a project configuration."""
         return (
             "ankle:\n"
             f"  spring_k_N_per_m: {self.spring_k_N_per_m:.1f}\n"
@@ -88,6 +89,7 @@ def fit_damper(
 
 
 def fit_damper_csv(path: Path, quasi_static_m_s: float = 1e-3) -> DamperFit:
+    """`fit_damper` on a bench-data CSV with the COLUMNS."""
     data = {k: np.asarray(v) for k, v in read_numeric_csv(Path(path), COLUMNS).items()}
     return fit_damper(
         data["adjustment_deg"], data["displacement_m"], data["velocity_m_s"], data["force_N"],

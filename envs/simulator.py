@@ -161,6 +161,7 @@ class SubjectParameters:
 
     @classmethod
     def nominal(cls, cfg: DynamicsConfig, n: int) -> SubjectParameters:
+        """n copies of the configured subject (no randomisation)."""
         speed = cfg.gait.walking_speed_m_s
         return cls(
             body_mass_kg=np.full(n, cfg.gait.body_mass_kg),
@@ -205,6 +206,7 @@ class SubjectParameters:
 
     @staticmethod
     def stack(subjects: list[SubjectParameters]) -> SubjectParameters:
+        """One batch's parameters from single subjects, in order."""
         return SubjectParameters(**{
             f: np.concatenate([getattr(s, f) for s in subjects])
             for f in SubjectParameters.__dataclass_fields__
@@ -256,6 +258,7 @@ class AnkleBatch:
 
     @property
     def integrator_dt_s(self) -> float:
+        """The integrator's sub-step (s)."""
         return self.p_ankle.step_s
 
     def _allocate_tables(self, capacity: int) -> None:
