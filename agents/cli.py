@@ -42,22 +42,38 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     from agents.train_config import load_train_config
-    from agents.training import train
+    from agents.training import check_new_run_dir, parse_seeds, train, train_seeds
 
+    seeds = parse_seeds(args.seeds) if args.seeds is not None else None
     if args.resume:
-        result = train(args.resume, resume=True, overrides=args.overrides)
+        if seeds is not None:
+            raise ConfigError("--seeds: not with --resume (the run directory records its seeds)")
         out = args.resume
+        if (out / "seeds.yaml").is_file():
+            results = train_seeds(out, resume=True, overrides=args.overrides)
+        else:
+            results = [train(out, resume=True, overrides=args.overrides)]
     else:
         tcfg = load_train_config(args.config, args.overrides)
         out = args.out or Path("runs/train") / f"{tcfg.algorithm}-{time.strftime('%Y%m%d-%H%M%S')}"
+        check_new_run_dir(out)  # refused before anything is printed
+        what = f"seed {tcfg.seed}"
+        if seeds:
+            what = f"{len(seeds)} seeds ({seeds[0]}..{seeds[-1]}) one after another"
         print(
             f"training {tcfg.algorithm.upper()} for {tcfg.total_timesteps:,} steps on "
-            f"{tcfg.n_envs} {tcfg.vectorization} environments; run directory {out}"
+            f"{tcfg.n_envs} {tcfg.vectorization} environments, {what}; run directory {out}"
         )
-        result = train(out, tcfg)
-    print(result["last_eval"])
+        results = train_seeds(out, tcfg, seeds) if seeds else [train(out, tcfg)]
+    for result in results:
+        stopped = " (stopped early)" if result.stopped_early else ""
+        print(
+            f"{result.run_dir}: {result.steps:,} steps{stopped}; best RMSE 10-55 % "
+            f"{result.best_rmse:.2f} deg against the baseline's {result.baseline_rmse:.2f}"
+        )
+    runs = f"{out}/seed-*/" if len(results) > 1 or (out / "seeds.yaml").is_file() else f"{out}/"
     print(
-        f"wrote {out}/best and {out}/final (policy bundles), tb/ (tensorboard --logdir {out}), "
+        f"wrote {runs}best and final (policy bundles), tb/ (tensorboard --logdir {out}), "
         "eval/evaluations.csv, checkpoints/latest"
     )
     return 0
@@ -70,12 +86,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
     cfg = _config(args)
     specs = [s.strip() for s in args.controllers.split(",") if s.strip()]
     scenarios = [load_scenario(s.strip()) for s in args.scenarios.split(",") if s.strip()]
-    rows, examples, spreads = compare(cfg, specs, scenarios, jobs=args.jobs)
+    comparison = compare(cfg, specs, scenarios, jobs=args.jobs)
     names = [s.name for s in scenarios]
-    summary = write_outputs(rows, examples, specs, names, args.out, args.tensorboard, spreads)
+    summary = write_outputs(comparison, specs, names, args.out, args.tensorboard)
     print(summary)
     print(
-        f"wrote {args.out}/results.csv ({len(rows)} rows), summary.md, rmse.png, "
+        f"wrote {args.out}/results.csv ({len(comparison.rows)} rows), summary.md, rmse.png, "
         f"trajectories_*.png" + (f"; TensorBoard logs in {args.tensorboard}" if args.tensorboard else "")
     )
     return 0
@@ -84,13 +100,13 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from agents.calibrate import calibrate_schedule
     from agents.config import dump_config
-    from agents.simulate import format_summary, simulate, write_outputs
+    from agents.simulate import format_summary, prepare_out_dir, simulate, write_outputs
 
     cfg = _config(args)
     print(f"calibrating the feedforward schedule of {args.config} (differential evolution)")
     schedule, rmse = calibrate_schedule(cfg, max_iterations=args.iterations, seed=args.seed)
     cfg.controllers.feedforward = schedule
-    args.out.mkdir(parents=True, exist_ok=True)
+    prepare_out_dir(args.out)
     dump_config(cfg, args.out / "calibrated.yaml")
     summary = write_outputs(cfg, "feedforward", simulate(cfg, "feedforward", 1), args.out)
     print(format_summary(summary))
@@ -98,6 +114,23 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     for p in schedule.points:
         print(f"  - {{gait_pct: {p.gait_pct:.2f}, damper_deg: {p.damper_deg:.1f}}}")
     print(f"best RMSE 10-55 % = {rmse:.3f} deg; wrote {args.out}/calibrated.yaml and the run")
+    return 0
+
+
+def cmd_gait_import(args: argparse.Namespace) -> int:
+    from envs.gait_dataset import load_dataset
+    from envs.gait_import import import_dataset
+
+    files = {"angle": args.angle, "moment": args.moment}
+    files |= {q: getattr(args, q) for q in ("grf", "cop") if getattr(args, q) is not None}
+    units = {"angle": args.angle_unit, "moment": args.moment_unit, "grf": args.grf_unit, "cop": args.cop_unit}
+    meta = import_dataset(files, units, args.meta, args.out, args.name, args.source, args.licence)
+    dataset = load_dataset(args.out)
+    n_derived = len(dataset.derived_forces)
+    derived = f"; forces derived from the moment for {n_derived}" if n_derived else ""
+    print(f"wrote {args.out}: {len(meta.conditions)} conditions ({', '.join(list(meta.conditions)[:6])}"
+          f"{', ...' if len(meta.conditions) > 6 else ''}){derived}")
+    print(f"use it with --set gait.dataset={args.out} --set gait.task={next(iter(meta.conditions))}")
     return 0
 
 
@@ -201,6 +234,13 @@ def build_parser(
     p.add_argument(
         "--resume", type=Path, default=None, metavar="RUN_DIR", help="continue a run from its last checkpoint"
     )
+    p.add_argument(
+        "--seeds",
+        default=None,
+        metavar="SPEC",
+        help="train one run per seed, e.g. 0-4 or 0,2,5, each in OUT/seed-N/ (one after another; "
+        "--resume OUT continues them)",
+    )
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("compare", help="run controllers on scenario sets; CSV, summary, plots")
@@ -209,7 +249,8 @@ def build_parser(
         "--controllers",
         default="feedforward,feedforward:sensed,rule-based,fixed:135,oracle",
         help="comma-separated: feedforward[:sensed], rule-based, fixed:DEG, oracle, "
-        "policy:BUNDLE_DIR (default: %(default)s)",
+        "policy:BUNDLE_DIR, policy:GLOB (several bundles as the training seeds of one "
+        "method, e.g. policy:runs/x/seed-*/best) (default: %(default)s)",
     )
     p.add_argument(
         "--scenarios",
@@ -227,6 +268,35 @@ def build_parser(
     p.add_argument("--seed", type=int, default=0, help="optimiser seed")
     p.add_argument("--out", type=Path, default=Path("runs/calibrate"), help="output directory")
     p.set_defaults(func=cmd_calibrate)
+
+    gait = sub.add_parser("gait", help="gait datasets (docs/gait-datasets.md)").add_subparsers(
+        dest="gait_command", required=True, metavar="TOOL"
+    )
+    p = gait.add_parser(
+        "import", help="curves published one CSV per quantity (101 rows, a column per subject) -> a dataset"
+    )
+    p.add_argument(
+        "--angle", type=Path, required=True, help="ankle angle CSV: gait_pct, one column per subject"
+    )
+    p.add_argument("--moment", type=Path, required=True, help="ankle moment CSV, same columns")
+    p.add_argument("--grf", type=Path, default=None, help="vertical force CSV (optional: derived if absent)")
+    p.add_argument("--cop", type=Path, default=None, help="CoP along the foot CSV (optional)")
+    p.add_argument("--meta", type=Path, required=True,
+                   help="CSV: condition, body_mass_kg, stride_time_s, stance_pct or stance_fraction "
+                   "[, walking_speed_m_s, stride_time_sd_s]")
+    p.add_argument(
+        "--angle-unit", default="deg", help="deg | rad (default %(default)s; a `unit` row overrides)"
+    )
+    p.add_argument("--moment-unit", default="Nm_per_kg", help="Nm_per_kg | Nm (default %(default)s)")
+    p.add_argument("--grf-unit", default="N", help="N | bw | pct_bw (default %(default)s)")
+    p.add_argument(
+        "--cop-unit", default="fraction", help="fraction | pct of foot length (default %(default)s)"
+    )
+    p.add_argument("--name", required=True, help="dataset name")
+    p.add_argument("--source", required=True, help="where the data come from (citation)")
+    p.add_argument("--licence", required=True, help="the data's licence")
+    p.add_argument("--out", type=Path, required=True, help="dataset folder to write (new or empty)")
+    p.set_defaults(func=cmd_gait_import)
 
     damper = sub.add_parser("damper", help="damper characterisation tools").add_subparsers(
         dest="damper_command", required=True, metavar="TOOL"
@@ -253,6 +323,10 @@ def build_parser(
     from agents import cli_sensing
 
     cli_sensing.add_parser(sub, add_config_args)
+
+    from agents import cli_sweep
+
+    cli_sweep.add_parser(sub)
 
     if register is not None:
         register(sub)

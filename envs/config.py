@@ -10,7 +10,7 @@ from typing import Literal
 
 from pydantic import Field, model_validator
 
-from configs.schema import Range, RelPath, StrictModel
+from configs.schema import Range, RelPath, StrictModel, short_repr
 
 
 class EndStopConfig(StrictModel):
@@ -43,13 +43,18 @@ class AnkleConfig(StrictModel):
     end_stops: EndStopConfig = EndStopConfig()
 
 
+# The prototype valve's adjustment range (paper): the default of `DamperConfig.adjustment_max_deg`
+# and the bound of every valve-degree setting in the configuration.
+VALVE_RANGE_DEG = 270.0
+
+
 class DamperConfig(StrictModel):
     """Damping fit b(phi) = A exp(k phi) + c over the valve adjustment angle phi (paper eq. 9)."""
 
     fit_A_Ns_per_m: float = Field(74.41, gt=0.0)
     fit_k_per_deg: float = Field(0.02556, gt=0.0)
     fit_c_Ns_per_m: float = Field(310.47, ge=0.0)
-    adjustment_max_deg: float = Field(270.0, gt=0.0, le=360.0)
+    adjustment_max_deg: float = Field(VALVE_RANGE_DEG, gt=0.0, le=360.0)
 
 
 class ServoConfig(StrictModel):
@@ -93,6 +98,9 @@ class CopConfig(StrictModel):
     cop_fraction: list[float] = [0.075, 0.30, 0.725, 0.90]
     rear_sensor_fraction: float = Field(0.15, ge=0.0, le=1.0)
     fore_sensor_fraction: float = Field(0.70, ge=0.0, le=1.0)
+    # For datasets without forces, the CoP follows the moment about the ankle (docs/gait-datasets.md):
+    foot_length_m: float = Field(0.26, gt=0.1, le=0.4)  # ~0.152 x body height (1.71 m)
+    ankle_fraction: float = Field(0.22, gt=0.0, lt=1.0)  # ankle joint above 22 % of the foot from the heel
 
     @model_validator(mode="after")
     def _consistent(self) -> CopConfig:
@@ -108,21 +116,32 @@ class CopConfig(StrictModel):
         return self
 
 
-GAIT_TASKS = ("Natural", "XS", "S", "M", "L", "Toe", "Heel", "Ascending", "Descending")
-
-
 class GaitConfig(StrictModel):
-    """Gait input: normative curves (Bovi et al. 2011) scaled to a subject, or a user's own CSVs."""
+    """Gait input: a gait dataset's curves (Bovi et al. 2011 by default) scaled to a subject,
+    optionally with a user's own torque or reference curve."""
 
+    dataset: RelPath | None = None  # a gait dataset folder (envs/gait_dataset.py); None: Bovi 2011
     body_mass_kg: float = Field(75.0, gt=20.0, le=250.0)
     subject_height_m: float = Field(1.71, gt=1.0, le=2.5)
-    task: Literal[GAIT_TASKS] = "Natural"  # type: ignore[valid-type]
+    task: str = "Natural"  # the dataset condition walked when no walking speed is given
     walking_speed_m_s: float | None = Field(None, gt=0.0, le=5.0)
     stride_variability: float = Field(0.0, ge=0.0, le=3.0)
     torque_csv: RelPath | None = None
     torque_unit: Literal["Nm", "Nm_per_kg"] = "Nm_per_kg"
     reference_csv: RelPath | None = None
     cop: CopConfig = CopConfig()
+
+    @model_validator(mode="after")
+    def _task_in_dataset(self) -> GaitConfig:
+        from envs.gait_dataset import BOVI_DIR, read_meta
+
+        meta = read_meta(self.dataset or BOVI_DIR)
+        if self.task not in meta.conditions:
+            raise ValueError(
+                f"gait.task={short_repr(self.task)}: not a condition of gait dataset {meta.name}; "
+                f"valid: {', '.join(meta.conditions)}"
+            )
+        return self
 
 
 class DynamicsConfig(StrictModel):

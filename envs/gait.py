@@ -1,20 +1,21 @@
 """Gait input: external ankle torque, reference angle and plantar forces for each stride.
 
-Source: normative adult curves of Bovi et al. 2011 (`envs/data/gait/`, see its README), at 1 %
-of the gait cycle and five walking speeds. A stride is drawn for a body mass and a walking speed
-(interpolated between the speed classes XS, S, M, L), with stride-to-stride variability drawn
-from the data's SD under the caller's random generator. Users may give their own digitised
-torque and reference-angle curves as CSVs instead.
+Source: a gait dataset (`gait.dataset`, the format of envs/gait_dataset.py); by default the
+normative adult curves of Bovi et al. 2011 shipped in that format (`envs/data/gait/bovi2011/`),
+at 1 % of the gait cycle, one condition per task and speed class. A stride is drawn for a body
+mass and a walking speed (interpolated between the dataset's speed conditions, XS, S, M, L for
+Bovi) or for one condition, with stride-to-stride variability drawn from the data's SD under
+the caller's random generator. Stride time, stance fraction, curves and forces all come from
+the dataset. `gait.torque_csv` and `gait.reference_csv` replace only those two curves.
 
-Sign conventions: dorsiflexion positive. Bovi's moment is the internal plantarflexor moment,
+Sign conventions: dorsiflexion positive. The moment is the internal plantarflexor moment,
 which equals the external dorsiflexing torque tau_A that the ground applies at the ankle, so
-tau_A = moment_per_kg * body mass. The reference angle is Bovi's angle minus its 0 % value, so
-foot strike is at 0 deg as in the paper's figure.
+tau_A = moment_per_kg * body mass. The reference angle is the dataset's angle minus its 0 %
+value, so foot strike is at 0 deg as in the paper's figure.
 """
 
 from __future__ import annotations
 
-import csv
 import functools
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,15 +23,17 @@ from pathlib import Path
 import numpy as np
 
 from envs.config import GaitConfig
+from envs.gait_dataset import (
+    BOVI_DIR,
+    GRAVITY_M_S2,
+    PCT_GRID,
+    TaskCurves,
+    check_gait_pct,
+    load_dataset,
+)
 from sensing.tables import CsvFormatError, read_numeric_csv
 
-DATA_DIR = Path(__file__).resolve().parent / "data" / "gait"
-CURVES_CSV = DATA_DIR / "bovi2011_adult_curves.csv"
-PARAMETERS_CSV = DATA_DIR / "bovi2011_adult_parameters.csv"
-SPEED_CLASSES = ("XS", "S", "M", "L")
-GRAVITY_M_S2 = 9.81
-PCT_GRID = np.arange(101, dtype=float)
-
+__all__ = ["GRAVITY_M_S2", "PCT_GRID", "GaitModel", "Stride", "TaskCurves"]
 
 # Fields of TaskCurves a stride needs, in the order `GaitModel._packed_curves` packs them.
 PACKED_FIELDS = (
@@ -41,84 +44,23 @@ _SIZES = [PCT_GRID.size] * 6 + [1, 1, 1, PCT_GRID.size]
 PACKED_SLICES = {
     f: (int(sum(_SIZES[:k])), int(sum(_SIZES[: k + 1]))) for k, f in enumerate(PACKED_FIELDS)
 }
-
-
-def _check_covers_cycle(path: Path, pct: np.ndarray) -> None:
-    if np.any(np.diff(pct) <= 0):
-        raise CsvFormatError(f"{path}: gait_pct must increase strictly")
-    if pct[0] > 0.0 or pct[-1] < 100.0:
-        raise CsvFormatError(
-            f"{path}: gait_pct covers {pct[0]:g}..{pct[-1]:g} %, it must cover 0..100 %"
-        )
+TORQUE_UNITS = ("Nm", "Nm_per_kg")
 
 
 def load_user_curve(path: Path, value_column: str) -> np.ndarray:
     """A user's digitised curve (columns gait_pct and `value_column`) resampled to 0..100 %."""
-    data = read_numeric_csv(path, ["gait_pct", value_column])
+    try:
+        data = read_numeric_csv(path, ["gait_pct", value_column])
+    except CsvFormatError as exc:
+        other = [f"torque_{u}" for u in TORQUE_UNITS if f"torque_{u}" != value_column]
+        if value_column.startswith("torque_") and "missing column" in str(exc) and other[0] in str(exc):
+            raise CsvFormatError(
+                f"{exc} (the file holds {other[0]}: give --set gait.torque_unit={other[0][7:]})"
+            ) from None
+        raise
     pct = np.asarray(data["gait_pct"])
-    _check_covers_cycle(Path(path), pct)
+    check_gait_pct(Path(path), pct)
     return np.interp(PCT_GRID, pct, np.asarray(data[value_column]))
-
-
-@dataclass(frozen=True)
-class TaskCurves:
-    """Mean and SD curves of one task over 0..100 % of the gait cycle, plus timing."""
-
-    angle_deg: np.ndarray
-    angle_sd_deg: np.ndarray
-    moment_Nm_per_kg: np.ndarray
-    moment_sd_Nm_per_kg: np.ndarray
-    grf_vertical_bw: np.ndarray
-    grf_vertical_sd_bw: np.ndarray
-    stride_time_s: float
-    stride_time_sd_s: float
-    stance_pct: float
-    speed_per_height_1_s: float
-
-    def blend(self, other: TaskCurves, weight: float) -> TaskCurves:
-        """Linear interpolation toward `other` (weight 0 gives self, 1 gives other)."""
-        mix = {}
-        for name in self.__dataclass_fields__:
-            a, b = getattr(self, name), getattr(other, name)
-            mix[name] = (1.0 - weight) * a + weight * b
-        return TaskCurves(**mix)
-
-
-def load_bovi(curves_csv: Path = CURVES_CSV, parameters_csv: Path = PARAMETERS_CSV) -> dict:
-    """All tasks of the bundled Bovi 2011 data as TaskCurves, keyed by task name."""
-    columns = [
-        "task", "pct_gait_cycle", "ankle_angle_deg_mean", "ankle_angle_deg_sd",
-        "ankle_moment_Nm_per_kg_mean", "ankle_moment_Nm_per_kg_sd",
-        "grf_vertical_bw_mean", "grf_vertical_bw_sd",
-    ]
-    curves = read_numeric_csv(curves_csv, columns, text=("task",))
-    params = read_numeric_csv(parameters_csv, ["mean", "sd"])
-    with Path(parameters_csv).open(newline="") as f:
-        names = [(r["parameter"], r["task"]) for r in csv.DictReader(f)]
-    table = {key: (m, s) for key, m, s in zip(names, params["mean"], params["sd"])}
-    tasks = np.asarray(curves["task"])
-    result = {}
-    for task in dict.fromkeys(curves["task"]):
-        rows = tasks == task
-        pct = np.asarray(curves["pct_gait_cycle"])[rows]
-        _check_covers_cycle(Path(curves_csv), pct)
-
-        def col(name: str, rows: np.ndarray = rows, pct: np.ndarray = pct) -> np.ndarray:
-            return np.interp(PCT_GRID, pct, np.asarray(curves[name])[rows])
-
-        result[task] = TaskCurves(
-            angle_deg=col("ankle_angle_deg_mean"),
-            angle_sd_deg=col("ankle_angle_deg_sd"),
-            moment_Nm_per_kg=col("ankle_moment_Nm_per_kg_mean"),
-            moment_sd_Nm_per_kg=col("ankle_moment_Nm_per_kg_sd"),
-            grf_vertical_bw=col("grf_vertical_bw_mean"),
-            grf_vertical_sd_bw=col("grf_vertical_bw_sd"),
-            stride_time_s=table[("Stride time [s]", task)][0],
-            stride_time_sd_s=table[("Stride time [s]", task)][1],
-            stance_pct=table[("Stance time [%GC]", task)][0],
-            speed_per_height_1_s=table[("Gait speed / BH [%BH / s]", task)][0] / 100.0,
-        )
-    return result
 
 
 @dataclass(frozen=True)
@@ -140,13 +82,18 @@ class Stride:
 
 
 class GaitModel:
-    """Draws strides for a subject: body mass, walking speed, variability (see module doc)."""
+    """Draws strides for a subject: body mass, walking speed or condition, variability (see
+    module doc)."""
 
     def __init__(self, cfg: GaitConfig) -> None:
         self.cfg = cfg
-        self.tasks = load_bovi()
+        self.dataset = load_dataset(cfg.dataset or BOVI_DIR, cfg.cop.foot_length_m, cfg.cop.ankle_fraction)
+        self.tasks = self.dataset.curves
+        meta = self.dataset.meta
+        # speeds measured at the dataset's height scale with the subject's (speed / height)
+        scale = cfg.subject_height_m / meta.height_m if meta.height_m else 1.0
         self.speed_classes_m_s = {
-            t: self.tasks[t].speed_per_height_1_s * cfg.subject_height_m for t in SPEED_CLASSES
+            c: self.tasks[c].walking_speed_m_s * scale for c in meta.speed_conditions
         }
         if cfg.walking_speed_m_s is not None:
             self.check_speed(cfg.walking_speed_m_s, "gait.walking_speed_m_s")
@@ -158,49 +105,74 @@ class GaitModel:
         )
 
     @property
+    def conditions(self) -> list[str]:
+        return self.dataset.conditions
+
+    @property
     def speed_range_m_s(self) -> tuple[float, float]:
+        """Slowest and fastest speed condition (NaN, NaN for a dataset without any)."""
         speeds = self.speed_classes_m_s.values()
-        return min(speeds), max(speeds)
+        return (min(speeds), max(speeds)) if speeds else (np.nan, np.nan)
 
     def check_speed(self, speed_m_s: float, field: str) -> None:
+        if not self.speed_classes_m_s:
+            raise ValueError(
+                f"{field}={speed_m_s}: gait dataset {self.dataset.meta.name} has no speed_conditions "
+                "to interpolate between; choose a condition with gait.task"
+            )
         lo, hi = self.speed_range_m_s
         if not lo <= speed_m_s <= hi:
+            names = "..".join([min(self.speed_classes_m_s, key=self.speed_classes_m_s.get),
+                               max(self.speed_classes_m_s, key=self.speed_classes_m_s.get)])
             raise ValueError(
-                f"{field}={speed_m_s}: must lie between the slowest and fastest class, "
-                f"{lo:.2f}..{hi:.2f} m/s (XS..L for a {self.cfg.subject_height_m} m subject)"
+                f"{field}={speed_m_s}: must lie between the slowest and fastest condition, "
+                f"{lo:.2f}..{hi:.2f} m/s ({names} for a {self.cfg.subject_height_m} m subject)"
             )
 
-    def curves_at(self, speed_m_s: float | None) -> TaskCurves:
-        """The configured task, or the speed classes interpolated at `speed_m_s`."""
+    def curves_at(self, speed_m_s: float | None, condition: str | None = None) -> TaskCurves:
+        """A condition's curves (the configured task by default), or the speed conditions
+        interpolated at `speed_m_s`."""
         if speed_m_s is None:
-            return self.tasks[self.cfg.task]
-        classes = sorted(SPEED_CLASSES, key=self.speed_classes_m_s.get)
+            return self.tasks[condition or self.cfg.task]
+        classes = sorted(self.speed_classes_m_s, key=self.speed_classes_m_s.get)
         speeds = [self.speed_classes_m_s[c] for c in classes]
+        if len(classes) == 1:
+            return self.tasks[classes[0]]
         k = int(np.clip(np.searchsorted(speeds, speed_m_s) - 1, 0, len(classes) - 2))
         weight = float(np.clip((speed_m_s - speeds[k]) / (speeds[k + 1] - speeds[k]), 0.0, 1.0))
         return self.tasks[classes[k]].blend(self.tasks[classes[k + 1]], weight)
 
     @functools.lru_cache(maxsize=4096)  # noqa: B019 - one model per batch, few speeds/episode
-    def _packed_curves(self, speed_m_s: float | None) -> np.ndarray:
-        """The curves at a speed plus the rearfoot share, packed in one row (PACKED_FIELDS)
-        so that a batch of strides stacks them in one call."""
-        c = self.curves_at(speed_m_s)
-        values = [getattr(c, f) for f in PACKED_FIELDS[:-1]] + [self.rear_share(c.stance_pct)]
+    def _packed_curves(self, speed_m_s: float | None, condition: str | None = None) -> np.ndarray:
+        """The curves at a speed (or of a condition) plus the rearfoot share, packed in one
+        row (PACKED_FIELDS) so that a batch of strides stacks them in one call."""
+        c = self.curves_at(speed_m_s, condition)
+        values = [getattr(c, f) for f in PACKED_FIELDS[:-1]] + [self.rear_share(c)]
         return np.concatenate([np.atleast_1d(v) for v in values])
 
-    def packed_curves(self, speed_m_s: np.ndarray) -> np.ndarray:
-        """Rows of `_packed_curves` for each speed (NaN: the configured speed or the task's)."""
+    def packed_curves(self, speed_m_s: np.ndarray, condition: np.ndarray | None = None) -> np.ndarray:
+        """Rows of `_packed_curves` for each speed (NaN: the configured speed or the task's)
+        or, where `condition` (an index into `conditions`) is >= 0, of that condition."""
         default_speed = self.cfg.walking_speed_m_s
-        unique, inverse = np.unique(speed_m_s, return_inverse=True)
-        rows = [self._packed_curves(default_speed if np.isnan(v) else float(v)) for v in unique]
+        index = np.full(len(speed_m_s), -1) if condition is None else np.asarray(condition)
+        keys = np.stack([np.asarray(speed_m_s, dtype=float), index.astype(float)], axis=1)
+        unique, inverse = np.unique(keys, axis=0, return_inverse=True)
+        rows = [
+            self._packed_curves(None, self.conditions[int(c)]) if c >= 0
+            else self._packed_curves(default_speed if np.isnan(v) else float(v))
+            for v, c in unique
+        ]
         return np.stack(rows)[inverse.reshape(-1)]
 
-    def rear_share(self, stance_pct: float) -> np.ndarray:
+    def rear_share(self, curves: TaskCurves) -> np.ndarray:
         """The rearfoot's share of the vertical force over the cycle, by the lever rule on the
-        CoP between the two sensing modules (0..1)."""
+        CoP between the two sensing modules (0..1). The CoP is the dataset's (or derived from
+        its moment) where it has one, else `gait.cop`'s progression over the stance."""
         cop = self.cfg.cop
-        stance_fraction = np.clip(PCT_GRID / stance_pct, 0.0, 1.0)
+        stance_fraction = np.clip(PCT_GRID / curves.stance_pct, 0.0, 1.0)
         x_cop = np.interp(stance_fraction, cop.stance_fraction, cop.cop_fraction)
+        if curves.cop_fraction is not None:
+            x_cop = np.where(np.isnan(curves.cop_fraction), x_cop, curves.cop_fraction)
         x_rear, x_fore = cop.rear_sensor_fraction, cop.fore_sensor_fraction
         return np.clip((x_fore - x_cop) / (x_fore - x_rear), 0.0, 1.0)
 

@@ -1,0 +1,217 @@
+"""`ankle gait import`: curves published one CSV per quantity into the gait dataset format.
+
+Public gait datasets commonly publish each quantity (ankle angle, ankle moment, vertical force,
+CoP) as its own CSV: a `gait_pct` column with 101 rows over the gait cycle (0..100 %) and one
+column per subject or trial. An optional second row starting with `unit` gives each column's
+unit (otherwise the command's `--*-unit` option holds for the file). A metadata CSV gives each
+subject's or trial's body mass, stride time and stance fraction (and optionally the walking
+speed). Every problem is one line naming the file, the line (row) and the column.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from envs.gait_dataset import META_FILE, DatasetMeta, read_meta
+from sensing.tables import CsvFormatError
+
+ROWS = 101
+# quantity: (column written, {unit: factor to the written unit})
+QUANTITIES = {
+    "angle": ("ankle_angle_deg", {"deg": 1.0, "rad": 180.0 / math.pi}),
+    "moment": (None, {"Nm_per_kg": 1.0, "Nm": 1.0}),
+    "grf": (None, {"N": 1.0, "bw": 1.0, "pct_bw": 0.01}),
+    "cop": ("cop_fraction", {"fraction": 1.0, "pct": 0.01}),
+}
+WRITTEN = {
+    ("moment", "Nm_per_kg"): "ankle_moment_Nm_per_kg",
+    ("moment", "Nm"): "ankle_moment_Nm",
+    ("grf", "N"): "grf_vertical_N",
+    ("grf", "bw"): "grf_vertical_bw",
+    ("grf", "pct_bw"): "grf_vertical_bw",
+}
+META_REQUIRED = ("condition", "body_mass_kg", "stride_time_s")
+
+
+def _unit_error(path: Path, line: int, column: str, unit: str, quantity: str) -> CsvFormatError:
+    known = ", ".join(QUANTITIES[quantity][1])
+    return CsvFormatError(
+        f"{path}:{line}: column {column}: unknown unit {unit!r} for {quantity}; known: {known}"
+    )
+
+
+def read_quantity_csv(
+    path: Path, quantity: str, unit: str
+) -> tuple[np.ndarray, dict[str, tuple[str, np.ndarray]]]:
+    """gait_pct and {column: (unit, values)} of one quantity file, checked row by row."""
+    path = Path(path)
+    if unit not in QUANTITIES[quantity][1]:
+        raise _unit_error(path, 1, "(all)", unit, quantity)
+    if not path.is_file():
+        raise CsvFormatError(f"{path}: file not found")
+    with path.open(newline="") as f:
+        rows = [r for r in csv.reader(f) if r and any(c.strip() for c in r)]
+    if not rows:
+        raise CsvFormatError(f"{path}:1: empty file, expected a header gait_pct,<subject>,...")
+    header = [h.strip() for h in rows[0]]
+    if "gait_pct" not in header:
+        raise CsvFormatError(f"{path}:1: missing column gait_pct; header has {', '.join(header)}")
+    columns = [h for h in header if h != "gait_pct"]
+    if not columns:
+        raise CsvFormatError(f"{path}:1: no subject or trial columns beside gait_pct")
+    units = dict.fromkeys(columns, unit)
+    first_data = 1
+    if len(rows) > 1 and rows[1] and rows[1][0].strip().lower() == "unit":
+        first_data = 2
+        for c, cell in zip(header, rows[1]):
+            if c != "gait_pct" and cell.strip():
+                units[c] = cell.strip()
+                if units[c] not in QUANTITIES[quantity][1]:
+                    raise _unit_error(path, 2, c, units[c], quantity)
+    body = rows[first_data:]
+    if len(body) != ROWS:
+        raise CsvFormatError(
+            f"{path}: {len(body)} data rows, expected {ROWS} (0..100 % of the gait cycle in 1 % steps)"
+        )
+    values = np.full((ROWS, len(header)), np.nan)
+    for k, row in enumerate(body):
+        line = first_data + k + 1
+        if len(row) < len(header):
+            raise CsvFormatError(f"{path}:{line}: {len(row)} cells, header has {len(header)}")
+        for j, (c, cell) in enumerate(zip(header, row)):
+            try:
+                values[k, j] = float(cell)
+            except ValueError:
+                raise CsvFormatError(
+                    f"{path}:{line}: column {c}: {cell.strip()[:40]!r} is not a number"
+                ) from None
+            if not math.isfinite(values[k, j]):
+                raise CsvFormatError(f"{path}:{line}: column {c}: NaN or infinite value {cell.strip()!r}")
+    pct = values[:, header.index("gait_pct")]
+    bad = np.flatnonzero(np.diff(pct) <= 0)
+    if bad.size:
+        k = int(bad[0]) + 1
+        raise CsvFormatError(
+            f"{path}:{first_data + k + 1}: column gait_pct: {pct[k]:g} after {pct[k - 1]:g}, must increase"
+        )
+    if pct[0] > 0.0 or pct[-1] < 100.0:
+        raise CsvFormatError(f"{path}: column gait_pct covers {pct[0]:g}..{pct[-1]:g}, it must cover 0..100")
+    return pct, {c: (units[c], values[:, header.index(c)]) for c in columns}
+
+
+def read_meta_csv(path: Path, conditions: list[str]) -> dict[str, dict[str, float]]:
+    """Per condition: body_mass_kg, stride_time_s, stance_pct (from stance_pct or
+    stance_fraction), optional walking_speed_m_s and stride_time_sd_s."""
+    path = Path(path)
+    if not path.is_file():
+        raise CsvFormatError(f"{path}: file not found")
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        header = [h.strip() for h in reader.fieldnames or []]
+        missing = [c for c in META_REQUIRED if c not in header]
+        if not {"stance_pct", "stance_fraction"} & set(header):
+            missing.append("stance_pct or stance_fraction")
+        if missing:
+            raise CsvFormatError(
+                f"{path}:1: missing column(s) {', '.join(missing)}; header has {', '.join(header)}"
+            )
+        table = {}
+        for line, raw in enumerate(reader, start=2):
+            row = {k.strip(): (v or "").strip() for k, v in raw.items() if k}
+            entry = {}
+            for c in (
+                "body_mass_kg",
+                "stride_time_s",
+                "stance_pct",
+                "stance_fraction",
+                "walking_speed_m_s",
+                "stride_time_sd_s",
+            ):
+                if row.get(c):
+                    try:
+                        entry[c] = float(row[c])
+                    except ValueError:
+                        raise CsvFormatError(
+                            f"{path}:{line}: column {c}: {row[c][:40]!r} is not a number"
+                        ) from None
+                    if not math.isfinite(entry[c]):
+                        raise CsvFormatError(f"{path}:{line}: column {c}: NaN or infinite value")
+            for c in ("body_mass_kg", "stride_time_s"):
+                if c not in entry:
+                    raise CsvFormatError(
+                        f"{path}:{line}: column {c}: empty for condition {row['condition']!r}"
+                    )
+            if "stance_pct" not in entry:
+                if "stance_fraction" not in entry:
+                    raise CsvFormatError(f"{path}:{line}: column stance_pct/stance_fraction: empty")
+                entry["stance_pct"] = 100.0 * entry.pop("stance_fraction")
+            entry.pop("stance_fraction", None)
+            table[row["condition"]] = entry
+    absent = [c for c in conditions if c not in table]
+    if absent:
+        raise CsvFormatError(
+            f"{path}: column condition: no row for {', '.join(absent)} (columns of the curve files)"
+        )
+    return table
+
+
+def import_dataset(
+    files: dict[str, Path],
+    units: dict[str, str],
+    meta_csv: Path,
+    out: Path,
+    name: str,
+    source: str,
+    licence: str,
+) -> DatasetMeta:
+    """Convert quantity CSVs (`files` keys: angle, moment and optionally grf, cop) into a
+    dataset folder `out`; returns its validated metadata."""
+    read = {q: read_quantity_csv(path, q, units[q]) for q, path in files.items()}
+    reference = files["angle"]
+    conditions = list(read["angle"][1])
+    for q, (_, cols) in read.items():
+        for c in conditions:
+            if c not in cols:
+                raise CsvFormatError(f"{files[q]}:1: missing column {c} (a column of {reference})")
+    meta_rows = read_meta_csv(meta_csv, conditions)
+    out = Path(out)
+    if out.exists() and any(out.iterdir()):
+        raise FileExistsError(f"--out {out}: exists and is not empty; choose a new folder")
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.mkdir(parents=True, exist_ok=True)
+    entries = {}
+    for c in conditions:
+        header, columns = ["gait_pct"], [read["angle"][0]]
+        for q, (_, cols) in read.items():
+            unit, values = cols[c]
+            header.append(QUANTITIES[q][0] or WRITTEN[(q, unit)])
+            columns.append(values * QUANTITIES[q][1][unit])
+        safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in c)
+        with (tmp / f"{safe}.csv").open("w", newline="") as f:
+            writer = csv.writer(f, lineterminator="\n")
+            writer.writerow(header)
+            writer.writerows([f"{v:.6g}" for v in row] for row in np.stack(columns, axis=1))
+        entries[c] = {"file": f"{safe}.csv", **meta_rows[c]}
+    masses = [e["body_mass_kg"] for e in entries.values()]
+    meta = {
+        "name": name,
+        "source": source,
+        "licence": licence,
+        "body_mass_kg": round(float(np.mean(masses)), 3),
+        "conditions": entries,
+    }
+    (tmp / META_FILE).write_text(
+        "# Written by `ankle gait import` (format: docs/gait-datasets.md).\n"
+        + yaml.safe_dump(meta, sort_keys=False)
+    )
+    validated = read_meta(tmp)
+    if out.exists():
+        out.rmdir()
+    os.replace(tmp, out)
+    return validated

@@ -1,0 +1,208 @@
+"""The gait dataset format, the shipped Bovi 2011 dataset, derived forces and the importer."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from agents.cli import main
+from agents.config import ConfigError, load_config
+from envs.config import DynamicsConfig, GaitConfig
+from envs.gait import GaitModel
+from envs.gait_dataset import BOVI_DIR, GRAVITY_M_S2, PCT_GRID, load_dataset
+from envs.simulator import AnkleBatch
+from sensing.tables import CsvFormatError
+
+
+def write_dataset(folder, with_grf=True, stance_pct=55.0, stride_time_s=0.9, mass_kg=80.0):
+    """One condition "A": a half-sine moment in N m over stance, a force in N if asked."""
+    folder.mkdir()
+    stance = stance_pct > PCT_GRID
+    moment = np.where(stance, 100.0 * np.sin(np.pi * PCT_GRID / stance_pct), 0.0)
+    angle = 10.0 * np.sin(2 * np.pi * PCT_GRID / 100.0) - 5.0
+    columns = {"gait_pct": PCT_GRID, "ankle_angle_deg": angle, "ankle_moment_Nm": moment}
+    if with_grf:
+        columns["grf_vertical_N"] = np.where(stance, 900.0 * np.sin(np.pi * PCT_GRID / stance_pct), 0.0)
+    lines = [",".join(columns)] + [",".join(f"{c[k]:.6f}" for c in columns.values()) for k in range(101)]
+    (folder / "A.csv").write_text("\n".join(lines) + "\n")
+    meta = {
+        "name": "test",
+        "source": "made up in the test",
+        "licence": "CC0",
+        "body_mass_kg": mass_kg,
+        "conditions": {"A": {"file": "A.csv", "stride_time_s": stride_time_s, "stance_pct": stance_pct}},
+    }
+    (folder / "dataset.yaml").write_text(yaml.safe_dump(meta))
+    return moment, angle
+
+
+def test_bovi_ships_in_the_format_each_speed_class_a_condition():
+    data = load_dataset(BOVI_DIR)
+    assert data.conditions == ["Natural", "XS", "S", "M", "L", "Toe", "Heel", "Ascending", "Descending"]
+    assert data.meta.speed_conditions == ["XS", "S", "M", "L"] and not data.derived_forces
+    natural = data.curves["Natural"]
+    assert natural.moment_Nm_per_kg.max() == pytest.approx(1.32, abs=0.02)  # data README: 1.32 at 46 %
+    assert int(np.argmax(natural.moment_Nm_per_kg)) in range(44, 49)
+    speeds = [data.curves[c].walking_speed_m_s for c in ("XS", "S", "M", "L")]
+    assert speeds == sorted(speeds) and speeds[0] == pytest.approx(0.84, abs=0.01)
+
+
+def test_every_input_of_a_stride_comes_from_the_dataset(tmp_path):
+    moment, angle = write_dataset(tmp_path / "ds")
+    cfg = GaitConfig(dataset=tmp_path / "ds", task="A", body_mass_kg=60.0)
+    stride = GaitModel(cfg).sample_stride(np.random.default_rng(0))
+    assert stride.duration_s == 0.9 and stride.stance_pct == 55.0
+    assert np.allclose(stride.tau_ext_Nm, moment / 80.0 * 60.0)  # N m per kg of the dataset's subject
+    assert np.allclose(stride.theta_ref_deg, angle - angle[0])
+    expected_fz = np.where(PCT_GRID < 55, 900.0 * np.sin(np.pi * PCT_GRID / 55.0), 0.0) / 80.0 * 60.0
+    assert np.allclose(stride.force_vertical_N, expected_fz, atol=1e-3)
+    assert np.allclose(stride.force_rear_N + stride.force_fore_N, stride.force_vertical_N)
+    # the simulator: stride time in steps, forces (so the heel strikes) on the dataset's timing
+    batch = AnkleBatch(DynamicsConfig(gait=cfg), n_envs=1)
+    batch.reset(seeds=[0])
+    assert batch.steps_in_stride[0] == 90 and batch.current_stance_pct[0] == 55.0
+    total = batch.force_rear_N[0, :91] + batch.force_fore_N[0, :91]
+    loaded = np.flatnonzero(total > 50.0)
+    assert loaded[0] <= 2 and 0.50 < loaded[-1] / 90 < 0.56
+
+
+def test_forces_are_derived_from_the_moment_and_stance_when_missing(tmp_path):
+    moment, _ = write_dataset(tmp_path / "ds", with_grf=False, stance_pct=58.0)
+    data = load_dataset(tmp_path / "ds")
+    assert data.derived_forces == ("A",)
+    curves = data.curves["A"]
+    assert np.all(curves.grf_vertical_bw[PCT_GRID >= 58] == 0.0)
+    assert curves.grf_vertical_bw[PCT_GRID < 58].max() == pytest.approx(1.15, abs=0.05)  # level walking
+    # moment balance about the ankle where the CoP is not clipped: M = Fz g (x_cop - x_ankle) L
+    cop = curves.cop_fraction
+    ok = ~np.isnan(cop) & (cop > 0.0) & (cop < 1.0)
+    assert ok.sum() > 30
+    rebuilt = curves.grf_vertical_bw * GRAVITY_M_S2 * (cop - 0.22) * 0.26
+    assert np.allclose(rebuilt[ok], (moment / 80.0)[ok])
+    # forefoot takes the load as the moment peaks (late stance), the heel at first contact
+    model = GaitModel(GaitConfig(dataset=tmp_path / "ds", task="A"))
+    stride = model.sample_stride(np.random.default_rng(0))
+    assert stride.force_rear_N[3] > stride.force_fore_N[3]
+    assert stride.force_fore_N[40] > stride.force_rear_N[40]
+
+
+def test_unknown_condition_and_bad_metadata_are_one_line(tmp_path):
+    write_dataset(tmp_path / "ds")
+    with pytest.raises(
+        ConfigError, match=r"gait.task='Natural': not a condition of gait dataset test; valid: A"
+    ):
+        load_config(None, [f"gait.dataset={tmp_path / 'ds'}"])
+    (tmp_path / "ds" / "dataset.yaml").write_text("name: x\nsource: y\nlicence: z\nbody_mass_kg: .inf\n")
+    with pytest.raises(ConfigError, match="body_mass_kg=inf"):
+        load_dataset(tmp_path / "ds")
+    with pytest.raises(ConfigError, match="no dataset.yaml"):
+        load_config(None, [f"gait.dataset={tmp_path}"])
+
+
+def test_torque_csv_in_the_other_unit_names_the_setting(tmp_path):
+    (tmp_path / "tau.csv").write_text("gait_pct,torque_Nm\n0,0\n100,0\n")
+    with pytest.raises(CsvFormatError, match="--set gait.torque_unit=Nm"):
+        GaitModel(GaitConfig(torque_csv=tmp_path / "tau.csv"))
+
+
+def quantity_csv(path, columns, rows=101, unit_row=None, fn=lambda j, p: math.sin(p / 20 + j)):
+    lines = ["gait_pct," + ",".join(columns)]
+    if unit_row:
+        lines.append("unit," + ",".join(unit_row))
+    lines += [f"{p}," + ",".join(f"{fn(j, p):.5f}" for j in range(len(columns))) for p in range(rows)]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def importer_inputs(tmp_path):
+    quantity_csv(
+        tmp_path / "angle.csv", ["S1", "S2"], unit_row=["rad", "rad"], fn=lambda j, p: 0.1 * j + p / 1000
+    )
+    quantity_csv(
+        tmp_path / "moment.csv", ["S1", "S2"], fn=lambda j, p: math.sin(math.pi * p / 60) if p < 60 else 0
+    )
+    (tmp_path / "meta.csv").write_text(
+        "condition,body_mass_kg,stride_time_s,stance_fraction,walking_speed_m_s\nS1,70,1.1,0.61,1.2\nS2,90,1.0,0.6,1.4\n"
+    )
+    base = [
+        "gait",
+        "import",
+        "--angle",
+        str(tmp_path / "angle.csv"),
+        "--moment",
+        str(tmp_path / "moment.csv"),
+        "--meta",
+        str(tmp_path / "meta.csv"),
+        "--name",
+        "two",
+        "--source",
+        "test",
+        "--licence",
+        "CC0",
+    ]
+    return base
+
+
+def test_importer_writes_a_dataset_the_simulator_walks(tmp_path, capsys):
+    base = importer_inputs(tmp_path)
+    assert main([*base, "--out", str(tmp_path / "two")]) == 0
+    data = load_dataset(tmp_path / "two")
+    assert data.conditions == ["S1", "S2"] and data.derived_forces == ("S1", "S2")
+    assert data.meta.conditions["S2"].stance_pct == pytest.approx(60.0)
+    s2 = data.curves["S2"]
+    assert s2.angle_deg[50] == pytest.approx(math.degrees(0.1 + 0.05), rel=1e-4)  # rad -> deg
+    cfg = load_config(None, [f"gait.dataset={tmp_path / 'two'}", "gait.task=S2"])
+    batch = AnkleBatch(cfg.dynamics(), n_envs=1)
+    batch.reset(seeds=[0])
+    assert batch.steps_in_stride[0] == 100
+    assert main([*base, "--out", str(tmp_path / "two")]) == 2  # exists: refused
+    assert "not empty" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "breakage, words",
+    [
+        (lambda d: quantity_csv(d / "moment.csv", ["S1"]), ["moment.csv:1", "missing column S2"]),
+        (
+            lambda d: quantity_csv(d / "moment.csv", ["S1", "S2"], rows=100),
+            ["moment.csv", "100 data rows", "101"],
+        ),
+        (
+            lambda d: quantity_csv(
+                d / "moment.csv", ["S1", "S2"], fn=lambda j, p: math.nan if (j, p) == (1, 30) else 0
+            ),
+            ["moment.csv:32", "column S2", "NaN"],
+        ),
+        (
+            lambda d: (d / "moment.csv").write_text(
+                (d / "moment.csv").read_text().replace("\n41,", "\n39.5,")
+            ),
+            ["moment.csv:43", "column gait_pct", "increase"],
+        ),
+        (
+            lambda d: quantity_csv(d / "angle.csv", ["S1", "S2"], unit_row=["deg", "grad"]),
+            ["angle.csv:2", "column S2", "unknown unit 'grad'", "deg, rad"],
+        ),
+        (
+            lambda d: (d / "meta.csv").write_text("condition,body_mass_kg,stride_time_s\nS1,70,1\n"),
+            ["meta.csv:1", "stance_pct or stance_fraction"],
+        ),
+        (
+            lambda d: (d / "meta.csv").write_text(
+                "condition,body_mass_kg,stride_time_s,stance_pct\nS1,70,1,60\n"
+            ),
+            ["meta.csv", "column condition", "S2"],
+        ),
+    ],
+)
+def test_importer_errors_name_file_column_and_row(tmp_path, capsys, breakage, words):
+    base = importer_inputs(tmp_path)
+    breakage(tmp_path)
+    assert main([*base, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    for w in words:
+        assert w in err, err
+    assert not (tmp_path / "out").exists()
