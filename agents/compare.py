@@ -2,18 +2,24 @@
 
 Work is split into units (one controller on a chunk of one scenario set's seeds) that run in
 parallel processes; each unit builds the scenario's simulator, runs the controller for the
-set's strides and returns one row per seed and stride. Outputs (see `write_outputs`):
-results.csv, summary.md (mean and 95 % interval per controller, gap to the oracle),
-trajectories.png and rmse.png, and optionally the same to TensorBoard.
+set's strides and returns one row per seed and stride. Several policy bundles of one training
+method (a glob such as `policy:runs/x/seed-*/best`, or bundles whose paths differ only in a
+`seed-N` folder) form a group: besides each bundle's own row, the summary gives the mean and
+the interquartile mean over training seeds with 95 % stratified-bootstrap intervals
+(`agents/seed_stats.py`). Outputs (see `write_outputs`): results.csv, summary.md, the
+trajectory plots and rmse.png, and optionally the same to TensorBoard. A controller that beats
+the oracle by more than its restart spread is reported loudly: the oracle is then no limit.
 """
 
 from __future__ import annotations
 
 import csv
-import math
+import glob
 import multiprocessing
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+import re
+import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -23,13 +29,18 @@ from tqdm import tqdm
 from agents.config import ProjectConfig
 from agents.registry import make_controller
 from agents.rollout import Trajectory
-from agents.scenarios import ScenarioSet, run_scenario
+from agents.scenarios import ScenarioSet, run_scenario, scenario_batch
+from agents.seed_stats import SeedSummary, summarise_seeds
 from envs.metrics import METRIC_NAMES
 
 RESULT_COLUMNS = ("controller", "scenario", "seed", "stride", *METRIC_NAMES)
 HEADLINE = "rmse_10_55_deg"
+TABLE_METRICS = (HEADLINE, "rmse_stance_deg", "end_stop_hits", "servo_travel_deg")
 # Oracle units are heavy (an optimisation per stride): they get one seed each.
 CHUNK_SEEDS = {"oracle": 1}
+SEED_FOLDER = re.compile(r"seed-\d+")
+# Below this, a controller "beating" the oracle is rounding, not a failure of the optimiser.
+ORACLE_TOLERANCE_DEG = 1e-6
 
 
 @dataclass
@@ -39,6 +50,48 @@ class UnitResult:
     rows: list[dict]
     example: Trajectory | None  # the first seed's run, for the trajectory plot
     restart_spread_deg: list[float]  # the oracle's: best minus worst restart, per ankle-stride
+
+
+@dataclass
+class Comparison:
+    """What `compare` found: result rows, per scenario each controller's first-seed run and
+    the oracle's restart spreads, the policy groups, and each scenario's first subject."""
+
+    rows: list[dict]
+    examples: dict[str, dict[str, Trajectory]]
+    spreads: dict[str, list[float]]
+    groups: dict[str, list[str]] = field(default_factory=dict)
+    subjects: dict[str, str] = field(default_factory=dict)
+
+
+def expand_specs(specs: list[str]) -> tuple[list[str], dict[str, list[str]]]:
+    """Controller names with policy globs expanded, and the policy groups (label -> member
+    specs, in seed order): a glob's matches, or bundles whose paths differ only in `seed-N`."""
+    expanded: list[str] = []
+    groups: dict[str, list[str]] = {}
+    for spec in specs:
+        name, _, arg = spec.partition(":")
+        if name == "policy" and glob.has_magic(arg):
+            matches = [m for m in glob.glob(arg) if (Path(m) / "bundle.json").is_file()]
+            if not matches:
+                raise ValueError(f"controller {spec!r}: no policy bundle matches {arg!r}")
+            members = [f"policy:{m}" for m in sorted(matches, key=_natural)]
+            groups[spec] = members
+            expanded += members
+        else:
+            expanded.append(spec)
+    by_label: dict[str, list[str]] = {}
+    for spec in expanded:
+        if spec.startswith("policy:") and SEED_FOLDER.search(spec) and not any(
+            spec in m for m in groups.values()
+        ):
+            by_label.setdefault(SEED_FOLDER.sub("seed-*", spec), []).append(spec)
+    groups.update({label: members for label, members in by_label.items() if len(members) > 1})
+    return list(dict.fromkeys(expanded)), groups
+
+
+def _natural(text: str) -> list:
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", text)]
 
 
 def run_unit(cfg: ProjectConfig, spec: str, scenario: ScenarioSet, seeds: list[int]) -> UnitResult:
@@ -51,7 +104,7 @@ def run_unit(cfg: ProjectConfig, spec: str, scenario: ScenarioSet, seeds: list[i
         for k, metrics in enumerate(run.metrics)
     ]
     first = scenario.seed_list[0]
-    report = getattr(controller, "report", None)
+    report = controller.report
     spread = [v for per_ankle in report.restart_spread_deg for v in per_ankle] if report else []
     return UnitResult(spec, scenario.name, rows, runs[0] if seeds[0] == first else None, spread)
 
@@ -66,50 +119,69 @@ def plan_units(specs: list[str], scenarios: list[ScenarioSet]) -> list[tuple[str
     return units
 
 
+def describe_subject(cfg: ProjectConfig, scenario: ScenarioSet, seed: int) -> str:
+    """The subject of one seed in words (two lines), for plot titles."""
+    s = scenario_batch(cfg, scenario, [seed]).subjects
+    speed = float(s.walking_speed_m_s[0])
+    pace = f"{speed:.2f} m/s" if np.isfinite(speed) else f"{cfg.gait.task} pace"
+    return (
+        f"seed {seed}:\n{s.body_mass_kg[0]:.0f} kg, {pace}, servo latency "
+        f"{1e3 * s.servo_latency_s[0]:.0f} ms, damping x{s.damping_scale[0]:.2f}"
+    )
+
+
 def compare(
     cfg: ProjectConfig,
     specs: list[str],
     scenarios: list[ScenarioSet],
     jobs: int = 2,
     progress: bool = True,
-) -> tuple[list[dict], dict[str, dict[str, Trajectory]], dict[str, list[float]]]:
-    """Rows of results.csv; per scenario, each controller's first-seed trajectory and the
-    oracle's restart spreads (how far its optimiser may be from the optimum)."""
+) -> Comparison:
+    """Run every controller (policy globs expanded) on every scenario set."""
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"--jobs {jobs}: must be a whole number of worker processes >= 1")
+    specs, groups = expand_specs(specs)
     for spec in specs:
         make_controller(spec, cfg)  # bad names fail now, before any work starts
     units = plan_units(specs, scenarios)
-    results: list[UnitResult] = []
     bar = tqdm(total=len(units), desc="compare", unit="unit", disable=not progress)
-    if jobs <= 1:
+    if jobs == 1:
+        results = []
         for unit in units:
             results.append(run_unit(cfg, *unit))
             bar.update()
     else:
-        # spawn, not fork: a forked child of a process that has run torch can deadlock
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = [pool.submit(run_unit, cfg, *unit) for unit in units]
-            for future in futures:
-                results.append(future.result())
+        # spawn, not fork: a forked child of a process that has run torch can deadlock. Not
+        # tqdm's process_map: it hands the workers tqdm's lock, made in the default (fork)
+        # context, which a spawn pool refuses with a RuntimeError.
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+            futures = {pool.submit(run_unit, cfg, *unit): k for k, unit in enumerate(units)}
+            done: dict[int, UnitResult] = {}
+            for future in as_completed(futures):  # the bar moves as units finish, in any order
+                done[futures[future]] = future.result()
                 bar.update()
+        results = [done[k] for k in range(len(units))]
     bar.close()
-    rows = [row for r in results for row in r.rows]
-    examples: dict[str, dict[str, Trajectory]] = {}
-    spreads: dict[str, list[float]] = {}
+    comparison = Comparison([row for r in results for row in r.rows], {}, {}, groups)
     for r in results:
         if r.example is not None:
-            examples.setdefault(r.scenario, {})[r.controller] = r.example
-        spreads.setdefault(r.scenario, []).extend(r.restart_spread_deg)
-    return rows, examples, spreads
+            comparison.examples.setdefault(r.scenario, {})[r.controller] = r.example
+        comparison.spreads.setdefault(r.scenario, []).extend(r.restart_spread_deg)
+    for scenario in scenarios:
+        comparison.subjects[scenario.name] = describe_subject(cfg, scenario, scenario.seed_list[0])
+    return comparison
 
 
 def interval95(values: np.ndarray) -> tuple[float, float]:
-    """Mean and half-width of its 95 % t-interval (0 for a single value)."""
+    """Mean and half-width of its 95 % t-interval (0 for a single value or no spread)."""
     values = np.asarray(values, dtype=float)
     mean = float(values.mean())
-    if values.size < 2:
+    sem = float(stats.sem(values)) if values.size > 1 else 0.0
+    if sem == 0.0:
         return mean, 0.0
-    half = float(stats.t.ppf(0.975, values.size - 1) * values.std(ddof=1) / math.sqrt(values.size))
-    return mean, half
+    lo, _ = stats.t.interval(0.95, values.size - 1, loc=mean, scale=sem)
+    return mean, mean - float(lo)
 
 
 def per_seed(rows: list[dict], controller: str, scenario: str, metric: str) -> dict[int, float]:
@@ -121,40 +193,139 @@ def per_seed(rows: list[dict], controller: str, scenario: str, metric: str) -> d
     return {s: float(np.mean(v)) for s, v in sorted(by_seed.items())}
 
 
+def baseline_of(specs: list[str]) -> str:
+    """The schedule gaps and travel are measured against: sensed phase if run, else the clock."""
+    return "feedforward:sensed" if "feedforward:sensed" in specs else "feedforward"
+
+
+def oracle_warnings(rows: list[dict], specs: list[str], scenario_names: list[str],
+                    spreads: dict[str, list[float]]) -> list[str]:
+    """One line per controller and scenario set whose mean RMSE beats the oracle's by more
+    than the oracle's largest restart spread there."""
+    if "oracle" not in specs:
+        return []
+    lines = []
+    for name in scenario_names:
+        oracle = per_seed(rows, "oracle", name, HEADLINE)
+        if not oracle:
+            continue
+        limit = float(np.mean(list(oracle.values())))
+        allowance = max(spreads.get(name) or [0.0]) + ORACLE_TOLERANCE_DEG
+        for spec in specs:
+            mine = per_seed(rows, spec, name, HEADLINE)
+            if spec == "oracle" or not mine:
+                continue
+            mean = float(np.mean(list(mine.values())))
+            if mean < limit - allowance:
+                lines.append(
+                    f"WARNING: {spec} beats the oracle on {name} ({mean:.3f} against {limit:.3f} deg, "
+                    f"more than its restart spread {allowance:.3f}): the oracle is no limit here; "
+                    "raise controllers.oracle.generations or restarts, or refine its knots"
+                )
+    return lines
+
+
+def group_scores(rows: list[dict], members: list[str], scenario: str, metric: str) -> np.ndarray:
+    """(training seeds, scenario seeds) matrix of a group's per-seed means."""
+    return np.array([list(per_seed(rows, m, scenario, metric).values()) for m in members])
+
+
+def group_section(
+    rows: list[dict], label: str, members: list[str], scenario: str, specs: list[str]
+) -> list[str]:
+    """summary.md's lines for one policy group on one scenario set."""
+    baseline = baseline_of(specs)
+    scores = group_scores(rows, members, scenario, HEADLINE)
+    if scores.size == 0:
+        return []
+    rmse = summarise_seeds(scores)
+    travel = summarise_seeds(group_scores(rows, members, scenario, "servo_travel_deg"))
+    seeds_label = ", ".join(m.removeprefix("policy:") for m in members)
+
+    def ci(s: SeedSummary, scale: float = 1.0, fmt: str = "{:.2f}") -> list[str]:
+        lo, hi = sorted((s.mean_ci[0] * scale, s.mean_ci[1] * scale))
+        ilo, ihi = sorted((s.iqm_ci[0] * scale, s.iqm_ci[1] * scale))
+        return [
+            " / ".join(fmt.format(v * scale) for v in s.per_seed),
+            f"{fmt.format(s.mean * scale)} [{fmt.format(lo)}, {fmt.format(hi)}]",
+            f"{fmt.format(s.iqm * scale)} [{fmt.format(ilo)}, {fmt.format(ihi)}]",
+        ]
+
+    lines = [
+        f"### {label}: {len(members)} training seeds",
+        "",
+        f"Seeds: {seeds_label}. Mean and interquartile mean (IQM) over all (training seed, "
+        "scenario seed) scores, 95 % stratified-bootstrap intervals (training seeds resampled "
+        "within each scenario seed).",
+        "",
+        "| measure | per training seed | mean [95 % CI] | IQM [95 % CI] |",
+        "|---|---|---|---|",
+        "| RMSE 10-55 % [deg] | " + " | ".join(ci(rmse)) + " |",
+        "| servo travel / stride [deg] | " + " | ".join(ci(travel, fmt="{:.0f}")) + " |",
+    ]
+    base = per_seed(rows, baseline, scenario, HEADLINE)
+    base_travel = per_seed(rows, baseline, scenario, "servo_travel_deg")
+    if base:
+        base_mean = float(np.mean(list(base.values())))
+        ratio_scale = 1.0 / float(np.mean(list(base_travel.values())))
+        lines.append(f"| travel / {baseline}'s | " + " | ".join(ci(travel, ratio_scale)) + " |")
+        better = sum(v < base_mean for v in rmse.per_seed)
+        lines.append(f"| seeds better than {baseline} ({base_mean:.2f}) | {better} of {len(members)} | | |")
+        oracle = per_seed(rows, "oracle", scenario, HEADLINE)
+        if oracle:
+            o_mean = float(np.mean(list(oracle.values())))
+            gap = base_mean - o_mean
+            if gap > 0:
+                # gap closed is linear in the mean RMSE, so its interval maps from the mean's
+                closed = summarise_seeds(100.0 * (1.0 - (scores - o_mean) / gap))
+                lines.append("| gap to oracle closed [%] | " + " | ".join(ci(closed, fmt="{:.0f}")) + " |")
+    lines.append("")
+    return lines
+
+
 def summary_markdown(
     rows: list[dict],
     specs: list[str],
     scenario_names: list[str],
     spreads: dict[str, list[float]] | None = None,
+    groups: dict[str, list[str]] | None = None,
+    warnings: list[str] | None = None,
 ) -> str:
+    baseline = baseline_of(specs)
     lines = [
         "# Controller comparison",
         "",
         "Mean over seeds (each seed averaged over its strides) with the 95 % t-interval. "
         "Gap to oracle: the paired difference in RMSE 10-55 % to the oracle on the same "
-        "seeds; gap closed: the share of the feedforward schedule's gap (sensed phase if "
-        "run, else the clock) that a controller closes.",
+        f"seeds; gap closed: the share of {baseline}'s gap that a controller closes; travel "
+        f"ratio: servo travel per stride over {baseline}'s.",
         "",
     ]
-    baseline = "feedforward:sensed" if "feedforward:sensed" in specs else "feedforward"
+    for warning in warnings or []:
+        lines += [f"> **{warning}**", ""]
     for name in scenario_names:
         oracle = per_seed(rows, "oracle", name, HEADLINE) if "oracle" in specs else {}
         lines += [
             f"## {name}",
             "",
             "| controller | seeds | RMSE 10-55 % [deg] | RMSE stance [deg] | end-stop hits "
-            "| servo travel [deg] | gap to oracle [deg] | gap closed |",
-            "|---|---|---|---|---|---|---|---|",
+            "| servo travel [deg] | travel ratio | gap to oracle [deg] | gap closed |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         base = per_seed(rows, baseline, name, HEADLINE)
+        base_travel = per_seed(rows, baseline, name, "servo_travel_deg")
         for spec in specs:
             head = per_seed(rows, spec, name, HEADLINE)
             if not head:
                 continue
             cells = []
-            for metric in (HEADLINE, "rmse_stance_deg", "end_stop_hits", "servo_travel_deg"):
+            for metric in TABLE_METRICS:
                 mean, half = interval95(np.array(list(per_seed(rows, spec, name, metric).values())))
                 cells.append(f"{mean:.2f} ± {half:.2f}")
+            ratio = "-"
+            if base_travel:
+                travel = np.mean(list(per_seed(rows, spec, name, "servo_travel_deg").values()))
+                ratio = f"{travel / np.mean(list(base_travel.values())):.2f}"
             gap, closed = "-", "-"
             if oracle and spec != "oracle":
                 mean, half = interval95(np.array([head[s] - oracle[s] for s in head]))
@@ -162,7 +333,9 @@ def summary_markdown(
                 if base and spec != baseline:
                     base_gap = np.mean([base[s] - oracle[s] for s in base])
                     closed = f"{100.0 * (1.0 - mean / base_gap):.0f} %" if base_gap > 0 else "-"
-            lines.append(f"| {spec} | {len(head)} | " + " | ".join(cells) + f" | {gap} | {closed} |")
+            lines.append(
+                f"| {spec} | {len(head)} | " + " | ".join(cells) + f" | {ratio} | {gap} | {closed} |"
+            )
         spread = (spreads or {}).get(name)
         if spread:
             lines += [
@@ -171,6 +344,8 @@ def summary_markdown(
                 f"differ by {np.mean(spread):.3f} deg on average, {np.max(spread):.3f} deg at most.",
             ]
         lines.append("")
+        for label, members in (groups or {}).items():
+            lines += group_section(rows, label, members, name, specs)
     return "\n".join(lines)
 
 
@@ -182,46 +357,90 @@ def write_results_csv(rows: list[dict], path: Path) -> None:
             writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
 
 
+def bar_stats(
+    rows: list[dict], specs: list[str], name: str, groups: dict[str, list[str]]
+) -> dict[str, tuple[float, float, float, list[float]]]:
+    """Per bar of rmse.png: mean, interval low and high, and the dots (a group's seeds)."""
+    grouped = {m for members in groups.values() for m in members}
+    bars: dict[str, tuple[float, float, float, list[float]]] = {}
+    for spec in specs:
+        values = list(per_seed(rows, spec, name, HEADLINE).values())
+        if spec not in grouped and values:
+            mean, half = interval95(np.array(values))
+            bars[spec] = (mean, mean - half, mean + half, [])
+    for label, members in groups.items():
+        scores = group_scores(rows, members, name, HEADLINE)
+        if scores.size:
+            s = summarise_seeds(scores)
+            bars[label] = (s.mean, *sorted(s.mean_ci), s.per_seed)
+    return bars
+
+
 def write_outputs(
-    rows: list[dict],
-    examples: dict[str, dict[str, Trajectory]],
+    comparison: Comparison,
     specs: list[str],
     scenario_names: list[str],  # ScenarioSet.name of each set, in order
     out: Path,
     tensorboard: Path | None = None,
-    spreads: dict[str, list[float]] | None = None,
 ) -> str:
-    """results.csv, summary.md, trajectories_SCENARIO.png, rmse.png (+ TensorBoard)."""
+    """results.csv, summary.md, trajectories_SCENARIO.png, rmse.png (+ TensorBoard); warnings
+    that a controller beats the oracle also go to stderr."""
     from agents.plots import rmse_figure, save, trajectory_figure
 
+    rows, groups = comparison.rows, comparison.groups
+    specs, _ = expand_specs(specs)
     out.mkdir(parents=True, exist_ok=True)
     write_results_csv(rows, out / "results.csv")
-    summary = summary_markdown(rows, specs, scenario_names, spreads)
+    warnings = oracle_warnings(rows, specs, scenario_names, comparison.spreads)
+    for warning in warnings:
+        print(warning, file=sys.stderr, flush=True)
+    summary = summary_markdown(rows, specs, scenario_names, comparison.spreads, groups, warnings)
     (out / "summary.md").write_text(summary)
+    later_seeds = {m for members in groups.values() for m in members[1:]}  # one run per group
     figures = {
-        f"trajectories_{name}": trajectory_figure(examples[name], title=f"{name}: first seed, first stride")
+        f"trajectories_{name}": trajectory_figure(
+            {k: v for k, v in comparison.examples[name].items() if k not in later_seeds},
+            title=f"{name}, first stride of {comparison.subjects.get(name, 'the first seed')}",
+        )
         for name in scenario_names
-        if name in examples
+        if name in comparison.examples
     }
-    stats_by = {
-        name: {
-            spec: interval95(np.array(list(per_seed(rows, spec, name, HEADLINE).values()))) for spec in specs
-        }
-        for name in scenario_names
-    }
-    figures["rmse"] = rmse_figure(stats_by)
+    bars = {name: bar_stats(rows, specs, name, groups) for name in scenario_names}
+    figures["rmse"] = rmse_figure(bars)
     if tensorboard is not None:
-        from torch.utils.tensorboard import SummaryWriter
-
-        writer = SummaryWriter(str(tensorboard))
-        for name, by_spec in stats_by.items():
-            for spec, (mean, half) in by_spec.items():
-                writer.add_scalar(f"compare/{name}/{spec}/{HEADLINE}", mean, 0)
-                writer.add_scalar(f"compare/{name}/{spec}/{HEADLINE}_ci95", half, 0)
-        for tag, fig in figures.items():
-            writer.add_figure(f"compare/{tag}", fig, 0, close=False)
-        writer.add_text("compare/summary", summary, 0)
-        writer.close()
+        write_tensorboard(tensorboard, rows, specs, scenario_names, groups, figures, summary)
     for tag, fig in figures.items():
         save(fig, out / f"{tag}.png")
     return summary
+
+
+def write_tensorboard(
+    path: Path, rows: list[dict], specs: list[str], scenario_names: list[str],
+    groups: dict[str, list[str]], figures: dict, summary: str,
+) -> None:
+    """Scalars per controller (mean and t-interval), per group (each training seed at its
+    index, mean, IQM and bootstrap bounds), the figures and the summary as text."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(str(path))
+    for name in scenario_names:
+        for spec in specs:
+            values = list(per_seed(rows, spec, name, HEADLINE).values())
+            if values:
+                mean, half = interval95(np.array(values))
+                writer.add_scalar(f"compare/{name}/{spec}/{HEADLINE}", mean, 0)
+                writer.add_scalar(f"compare/{name}/{spec}/{HEADLINE}_ci95", half, 0)
+        for label, members in groups.items():
+            scores = group_scores(rows, members, name, HEADLINE)
+            if not scores.size:
+                continue
+            s = summarise_seeds(scores)
+            for k, v in enumerate(s.per_seed):
+                writer.add_scalar(f"compare/{name}/{label}/{HEADLINE}_per_seed", v, k)
+            for key, v in (("mean", s.mean), ("mean_ci_low", s.mean_ci[0]), ("mean_ci_high", s.mean_ci[1]),
+                           ("iqm", s.iqm), ("iqm_ci_low", s.iqm_ci[0]), ("iqm_ci_high", s.iqm_ci[1])):
+                writer.add_scalar(f"compare/{name}/{label}/{HEADLINE}_{key}", v, 0)
+    for tag, fig in figures.items():
+        writer.add_figure(f"compare/{tag}", fig, 0, close=False)
+    writer.add_text("compare/summary", summary, 0)
+    writer.close()

@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from agents.rollout import Trajectory  # noqa: E402
+
+if TYPE_CHECKING:
+    from envs.damper_fit import DamperFit
 
 
 def trajectory_figure(runs: dict[str, Trajectory], stride: int = 0, title: str = "") -> Figure:
@@ -42,24 +48,44 @@ def trajectory_figure(runs: dict[str, Trajectory], stride: int = 0, title: str =
     return fig
 
 
-def rmse_figure(stats_by_scenario: dict[str, dict[str, tuple[float, float]]]) -> Figure:
-    """RMSE 10-55 % per controller (mean and 95 % interval), one group of bars per scenario."""
-    scenarios = list(stats_by_scenario)
-    controllers = list(next(iter(stats_by_scenario.values())))
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(controllers) * len(scenarios)), 4))
+RMSE_CAPTION = (
+    "Bars: mean RMSE 10-55 % over the scenario seeds; whiskers: 95 % t-interval over them. "
+    "Policy groups: mean over training seeds, whiskers the 95 % stratified-bootstrap interval, "
+    "dots each training seed."
+)
+
+
+def rmse_figure(bars_by_scenario: dict[str, dict[str, tuple[float, float, float, list[float]]]]) -> Figure:
+    """RMSE 10-55 % per controller, one group of bars per scenario: (mean, interval low, interval
+    high, dots) per bar; each value is written above its whisker, and a caption says what the
+    bars and whiskers are."""
+    scenarios = list(bars_by_scenario)
+    controllers = list(dict.fromkeys(c for bars in bars_by_scenario.values() for c in bars))
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(controllers) * len(scenarios)), 4.6))
     width = 0.8 / len(controllers)
+    top = 0.0
     for k, spec in enumerate(controllers):
-        x = [j + (k - (len(controllers) - 1) / 2) * width for j in range(len(scenarios))]
-        means = [stats_by_scenario[s][spec][0] for s in scenarios]
-        halves = [stats_by_scenario[s][spec][1] for s in scenarios]
-        ax.bar(x, means, width, yerr=halves, capsize=3, label=spec)
-        for xi, m in zip(x, means):
-            ax.text(xi, m, f"{m:.2f}", ha="center", va="bottom", fontsize=7)
+        present = [j for j, s in enumerate(scenarios) if spec in bars_by_scenario[s]]
+        x = np.array([j + (k - (len(controllers) - 1) / 2) * width for j in present])
+        stats = [bars_by_scenario[scenarios[j]][spec] for j in present]
+        means = np.array([m for m, *_ in stats])
+        lows, highs = np.array([lo for _, lo, _, _ in stats]), np.array([hi for _, _, hi, _ in stats])
+        bar = ax.bar(x, means, width, yerr=[means - lows, highs - means], capsize=3, label=spec)
+        for xi, (_, _, _, dots) in zip(x, stats):
+            if dots:
+                ax.plot([xi] * len(dots), dots, "k.", ms=4, zorder=3)
+        for xi, m, hi, (*_, dots) in zip(x, means, highs, stats):
+            label_y = max([hi, *dots])
+            ax.annotate(f"{m:.2f}", (xi, label_y), xytext=(0, 3), textcoords="offset points",
+                        ha="center", va="bottom", fontsize=7, color=bar.patches[0].get_facecolor())
+            top = max(top, label_y)
+    ax.set_ylim(0, top * 1.15 + 1e-9)
     ax.set_xticks(range(len(scenarios)), scenarios)
     ax.set_ylabel("RMSE 10-55 % stance [deg]")
-    ax.legend(fontsize=8, ncol=2)
+    ax.legend(fontsize=8, ncol=2, loc="upper left")
     ax.grid(alpha=0.3, axis="y")
-    fig.tight_layout()
+    fig.text(0.01, 0.01, RMSE_CAPTION, fontsize=7, wrap=True, ha="left", va="bottom")
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     return fig
 
 
@@ -85,15 +111,17 @@ def training_figure(evaluations: dict[str, list[float]], rewards: list[tuple[flo
 
 
 def save(fig: Figure, path: Path) -> Path:
-    fig.savefig(path, dpi=120)
+    """Write the figure as PNG atomically (a reader never sees half a file) and close it."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    fig.savefig(tmp, dpi=120, format="png")
     plt.close(fig)
+    os.replace(tmp, path)
     return path
 
 
-def damper_fit_figure(fit) -> Figure:  # noqa: ANN001 - envs.damper_fit.DamperFit
+def damper_fit_figure(fit: DamperFit) -> Figure:
     """Per-angle damping coefficients and the fitted exponential (the paper's Fig. of eq. 9)."""
-    import numpy as np
-
     fig, ax = plt.subplots(figsize=(6, 4))
     phi = np.linspace(0.0, max(270.0, fit.angles_deg.max()), 200)
     ax.plot(fit.angles_deg, fit.damping_Ns_per_m, "o", label="measured b per angle")
@@ -110,7 +138,9 @@ def damper_fit_figure(fit) -> Figure:  # noqa: ANN001 - envs.damper_fit.DamperFi
     return fig
 
 
-def force_estimate_figure(time_s, reference, estimate, figures: dict, unit: str) -> Figure:  # noqa: ANN001
+def force_estimate_figure(
+    time_s: np.ndarray, reference: np.ndarray, estimate: np.ndarray, figures: dict, unit: str
+) -> Figure:
     """Estimated against reference force over time (the paper's Fig. 5b)."""
     fig, ax = plt.subplots(figsize=(7, 3.8))
     ax.plot(time_s, reference, "k-", lw=1.2, label="reference")

@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import csv
+import itertools
+import json
 
+import numpy as np
+import pytest
 import yaml
 
 from agents.bench import bench_env
 from agents.cli import main
-from agents.compare import RESULT_COLUMNS
+from agents.compare import RESULT_COLUMNS, Comparison, expand_specs, summary_markdown, write_outputs
+from agents.seed_stats import iqm, mean_score, stratified_bootstrap_ci, summarise_seeds
 from envs.metrics import METRIC_NAMES
 from tests.conftest import PAPER_YAML
 
@@ -22,6 +27,7 @@ def tiny_scenario(tmp_path):
     return path
 
 
+@pytest.mark.slow
 def test_compare_writes_results_summary_plots_and_tensorboard(tmp_path, capsys):
     out, tb = tmp_path / "cmp", tmp_path / "tb"
     code = main([
@@ -70,5 +76,117 @@ def test_compare_reports_the_oracle_gap_and_its_restart_agreement(tmp_path, caps
     summary = (out / "summary.md").read_text()
     assert "Oracle optimiser: over 2 ankle-strides its restarts' best RMSE differ by" in summary
     fixed_row = next(line for line in summary.splitlines() if line.startswith("| fixed:135 |"))
-    gap = float(fixed_row.split("|")[7].split("±")[0])
+    gap = float(fixed_row.split("|")[8].split("±")[0])
     assert gap > 0  # a fixed valve is worse than the oracle
+
+
+@pytest.mark.parametrize("jobs", ["0", "-1"])
+def test_compare_refuses_a_worker_count_below_one(tmp_path, capsys, jobs):
+    assert main(["compare", "--controllers", "fixed:135", "--jobs", jobs, "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert f"--jobs {jobs}: must be a whole number of worker processes >= 1" in err
+    assert "Traceback" not in err and not (tmp_path / "results.csv").exists()
+
+
+def test_stratified_bootstrap_matches_the_exact_bootstrap_distribution():
+    """One task, five runs: all 5^5 resamples enumerated give the bootstrap distribution of the
+    mean exactly; the sampled percentile interval must agree with its percentiles."""
+    scores = np.array([[1.0], [2.0], [4.0], [7.0], [11.0]])
+    exact = np.array([np.mean(c) for c in itertools.product(scores[:, 0], repeat=5)])
+    lo, hi = stratified_bootstrap_ci(scores, mean_score, reps=20_000)
+    assert lo == pytest.approx(np.percentile(exact, 2.5), abs=0.15)
+    assert hi == pytest.approx(np.percentile(exact, 97.5), abs=0.15)
+
+
+def test_bootstrap_resamples_within_each_task_only():
+    """Runs that agree within each task leave nothing to resample: the interval collapses,
+    although the tasks differ widely (an unstratified bootstrap over all cells would not)."""
+    scores = np.array([[1.0, 10.0, 100.0]] * 4)
+    assert stratified_bootstrap_ci(scores, mean_score) == pytest.approx((37.0, 37.0))
+    s = summarise_seeds(scores)
+    assert s.per_seed == [37.0] * 4 and s.mean == pytest.approx(37.0)
+
+
+def test_iqm_is_the_mean_of_the_middle_half():
+    scores = np.array([[0.0, 1.0, 2.0, 3.0], [4.0, 5.0, 6.0, 100.0]])
+    assert iqm(scores) == pytest.approx(np.mean([2.0, 3.0, 4.0, 5.0]))
+
+
+def fake_bundles(tmp_path, n):
+    for k in range(n):
+        d = tmp_path / "run" / f"seed-{k}" / "best"
+        d.mkdir(parents=True)
+        (d / "bundle.json").write_text(json.dumps({}))
+    (tmp_path / "run" / "seed-99" / "best").mkdir(parents=True)  # no bundle: not a member
+    return str(tmp_path / "run" / "seed-*" / "best")
+
+
+def test_a_policy_glob_becomes_one_group_in_seed_order(tmp_path):
+    pattern = fake_bundles(tmp_path, 11)
+    specs, groups = expand_specs(["feedforward", f"policy:{pattern}"])
+    members = groups[f"policy:{pattern}"]
+    assert specs == ["feedforward", *members] and len(members) == 11
+    assert members[2].endswith("seed-2/best") and members[10].endswith("seed-10/best")
+    listed, by_list = expand_specs([f"policy:r/seed-{k}/best" for k in range(3)])
+    assert by_list == {"policy:r/seed-*/best": listed}
+    with pytest.raises(ValueError, match="no policy bundle matches"):
+        expand_specs([f"policy:{tmp_path}/none-*"])
+
+
+def synthetic_rows(values: dict[str, list[float]], travel: dict[str, float]) -> list[dict]:
+    """Rows of results.csv for one scenario, one stride per seed."""
+    return [
+        {"controller": spec, "scenario": "s", "seed": seed, "stride": 0, "rmse_10_55_deg": v,
+         "rmse_stance_deg": v, "end_stop_hits": 1.0, "servo_travel_deg": travel[spec]}
+        for spec, vs in values.items()
+        for seed, v in enumerate(vs)
+    ]
+
+
+def test_summary_gives_per_seed_mean_iqm_gap_closed_and_travel_ratio():
+    members = [f"policy:r/seed-{k}/best" for k in range(3)]
+    values = {"feedforward:sensed": [10.0, 12.0], "oracle": [6.0, 8.0],
+              members[0]: [7.0, 9.0], members[1]: [8.0, 10.0], members[2]: [9.0, 11.0]}
+    travel = {"feedforward:sensed": 200.0, "oracle": 210.0, members[0]: 220.0, members[1]: 200.0,
+              members[2]: 180.0}
+    specs = list(values)
+    text = summary_markdown(synthetic_rows(values, travel), specs, ["s"], {"s": [0.0]},
+                            {"policy:r/seed-*/best": members})
+    row = next(line for line in text.splitlines() if line.startswith(f"| {members[0]} |"))
+    assert row.split("|")[7].strip() == "1.10"  # travel ratio against feedforward:sensed
+    assert row.split("|")[9].strip() == "75 %"  # gap 1 of 4 deg left
+    section = text[text.index("### policy:r/seed-*/best: 3 training seeds"):]
+    rmse = next(line for line in section.splitlines() if line.startswith("| RMSE 10-55 %"))
+    assert "8.00 / 9.00 / 10.00" in rmse and "| 9.00 [" in rmse
+    closed = next(line for line in section.splitlines() if line.startswith("| gap to oracle closed"))
+    assert "75 / 50 / 25" in closed and "| 50 [" in closed
+    assert "| seeds better than feedforward:sensed (11.00) | 3 of 3 |" in section
+    ratio = next(line for line in section.splitlines() if line.startswith("| travel / "))
+    assert "1.10 / 1.00 / 0.90" in ratio
+
+
+def test_a_controller_beating_the_oracle_is_reported_loudly(tmp_path, capsys):
+    values = {"feedforward": [5.0, 5.0], "oracle": [6.0, 6.0], "fixed:135": [9.0, 9.0]}
+    travel = dict.fromkeys(values, 100.0)
+    comparison = Comparison(synthetic_rows(values, travel), {}, {"s": [0.2, 0.5]})
+    summary = write_outputs(comparison, list(values), ["s"], tmp_path / "cmp")
+    err = capsys.readouterr().err
+    assert "WARNING: feedforward beats the oracle on s (5.000 against 6.000 deg" in err
+    assert "fixed:135 beats" not in err
+    assert "> **WARNING: feedforward beats the oracle on s" in summary
+    assert (tmp_path / "cmp" / "summary.md").read_text() == summary
+    assert (tmp_path / "cmp" / "rmse.png").stat().st_size > 10_000
+
+
+def test_trajectory_titles_name_the_subject(tmp_path, paper_cfg):
+    from agents.compare import describe_subject
+    from agents.scenarios import load_scenario
+
+    nominal = load_scenario("nominal")
+    assert describe_subject(paper_cfg, nominal, 0) == (
+        f"seed 0:\n{paper_cfg.gait.body_mass_kg:.0f} kg, Natural pace, servo latency "
+        f"{1e3 * paper_cfg.servo.latency_s:.0f} ms, damping x1.00"
+    )
+    tiny = load_scenario(str(tiny_scenario(tmp_path)))
+    masses = {describe_subject(paper_cfg, tiny, s).split("\n")[1].split(" kg")[0] for s in tiny.seed_list}
+    assert len(masses) == 3  # each seed its own subject
