@@ -6,6 +6,7 @@ import csv
 import json
 
 import numpy as np
+import pytest
 
 from agents.cli import main
 from agents.config import load_config
@@ -13,7 +14,7 @@ from agents.rollout import TRAJECTORY_COLUMNS
 from tests.conftest import PAPER_YAML
 
 
-def test_simulate_writes_every_artefact(tmp_path):  # noqa: ANN001
+def test_simulate_writes_every_artefact(tmp_path):
     out = tmp_path / "run"
     assert main(["simulate", "--config", str(PAPER_YAML), "--controller", "feedforward",
                  "--strides", "2", "--out", str(out)]) == 0
@@ -36,7 +37,7 @@ def test_simulate_writes_every_artefact(tmp_path):  # noqa: ANN001
     assert (tmp_path / "again" / "trajectory.csv").read_text() == (out / "trajectory.csv").read_text()
 
 
-def test_paper_simulation_1_is_reproduced(tmp_path):  # noqa: ANN001
+def test_paper_simulation_1_is_reproduced(tmp_path):
     """Angle rises after early stance, follows the reference's dorsiflexion through mid-stance
     (RMSE <= 3 deg over 10-55 %), then returns toward 0 deg while the reference plantarflexes."""
     out = tmp_path / "sim1"
@@ -52,8 +53,42 @@ def test_paper_simulation_1_is_reproduced(tmp_path):  # noqa: ANN001
     assert ref[late].min() < -5.0  # ... while the reference is deep in plantarflexion
 
 
-def test_fixed_damping_and_bad_controller(capsys):  # noqa: ANN001
-    assert main(["simulate", "--controller", "fixed:300", "--out", "/tmp/never"]) == 2
+def test_fixed_damping_and_bad_controller(capsys, tmp_path):
+    never = str(tmp_path / "never")
+    assert main(["simulate", "--controller", "fixed:300", "--out", never]) == 2
     assert "0..270" in capsys.readouterr().err
-    assert main(["simulate", "--controller", "magic", "--out", "/tmp/never"]) == 2
+    assert main(["simulate", "--controller", "magic", "--out", never]) == 2
     assert "feedforward" in capsys.readouterr().err
+    assert not (tmp_path / "never").exists()
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--strides", "0"], ["--strides 0", "at least 1"]),
+        (["--strides", "-2"], ["--strides -2", "at least 1"]),
+        (["--out", "FILE"], ["is a file", "directory"]),
+    ],
+)
+def test_bad_strides_and_out_are_one_line(tmp_path, capsys, args, words):
+    (tmp_path / "FILE").write_text("mine")
+    args = [str(tmp_path / a) if a == "FILE" else a for a in args]
+    out = [] if "--out" in args else ["--out", str(tmp_path / "run")]
+    assert main(["simulate", *args, *out]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Errno" not in err and "Traceback" not in err
+    for w in words:
+        assert w in err
+    assert (tmp_path / "FILE").read_text() == "mine"
+
+
+def test_several_strides_are_all_plotted_and_labelled():
+    from agents.config import load_config as load
+    from agents.plots import trajectory_figure
+    from agents.simulate import per_stride, simulate
+
+    run = simulate(load(PAPER_YAML, ["gait.stride_variability=1.0"]), "feedforward", 3)
+    fig = trajectory_figure(per_stride("feedforward", run))
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert [f"feedforward, stride {k}" for k in (1, 2, 3)] == [x for x in labels if "stride" in x]
+    assert len(fig.axes[0].get_lines()) == 4  # the reference and the three strides
