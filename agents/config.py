@@ -11,12 +11,14 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
-from pydantic import BaseModel, Field, ValidationError, field_validator
+from pydantic import BaseModel, Field, field_validator
 
-from configs import find_config
-from configs.schema import ConfigError, StrictModel, safe_load_yaml, short_repr
-from envs.config import DynamicsConfig, EnvConfig
+# ConfigError and dump_config are re-exported: the commands import them with the project config.
+from configs.loader import dump_config as dump_config
+from configs.loader import load_model
+from configs.schema import ConfigError as ConfigError
+from configs.schema import StrictModel
+from envs.config import VALVE_RANGE_DEG, DynamicsConfig, EnvConfig
 from sensing.config import FootSensingConfig, ForceModelRecipe, StanceConfig
 from sensing.stance import Stance
 
@@ -27,7 +29,7 @@ class FeedforwardPoint(StrictModel):
     """From `gait_pct` on (until the next point), the schedule asks for `damper_deg`."""
 
     gait_pct: float = Field(ge=0.0, lt=100.0)
-    damper_deg: float = Field(ge=0.0, le=270.0)
+    damper_deg: float = Field(ge=0.0, le=VALVE_RANGE_DEG)
 
 
 class FeedforwardConfig(StrictModel):
@@ -76,9 +78,9 @@ class RuleBasedConfig(StrictModel):
         missing = [label for label in STANCE_LABELS if label not in mapping]
         if missing:
             raise ValueError(f"missing labels {missing}; every one of {list(STANCE_LABELS)} needs a setting")
-        bad = {k: v for k, v in mapping.items() if not 0.0 <= v <= 270.0}
+        bad = {k: v for k, v in mapping.items() if not 0.0 <= v <= VALVE_RANGE_DEG}
         if bad:
-            raise ValueError(f"settings {bad} outside the valve's 0..270 deg")
+            raise ValueError(f"settings {bad} outside the valve's 0..{VALVE_RANGE_DEG:g} deg")
         return mapping
 
 
@@ -141,102 +143,10 @@ class ProjectConfig(DynamicsConfig):
         return DynamicsConfig(**{k: getattr(self, k) for k in DynamicsConfig.model_fields})
 
 
-def _allowed_keys(model: type[BaseModel], loc: tuple) -> list[str]:
-    """The field names allowed at the level where an unknown key `loc[-1]` appeared."""
-    for part in loc[:-1]:
-        field = model.model_fields.get(str(part))
-        annotation = getattr(field, "annotation", None)
-        if not (isinstance(annotation, type) and issubclass(annotation, BaseModel)):
-            return []
-        model = annotation
-    return sorted(model.model_fields)
-
-
-def format_validation_error(err: ValidationError, model: type[BaseModel], source: str) -> str:
-    """One line: where, which key, which value (bounded), what is allowed."""
-    first = err.errors()[0]
-    loc = tuple(first["loc"])
-    key = ".".join(str(p) for p in loc) or "(root)"
-    if first["type"] == "extra_forbidden":
-        allowed = ", ".join(_allowed_keys(model, loc))
-        return f"{source}: unknown key '{key}'; allowed here: {allowed}"
-    value = first.get("input")
-    msg = first["msg"].removeprefix("Value error, ")
-    if not loc:  # a check across fields: its message names them
-        return f"{source}: {msg}"
-    if first["type"] == "value_error" and isinstance(value, dict):  # a section's own check
-        return f"{source}: {msg}" if msg.startswith(str(loc[0])) else f"{source}: {key}.{msg}"
-    more = f" (and {len(err.errors()) - 1} more)" if len(err.errors()) > 1 else ""
-    return f"{source}: {key}={short_repr(value)}: {msg}{more}"
-
-
-def _annotation_at(model: type[BaseModel], dotted: str) -> Any:
-    """The annotation of the field at a dotted key path (None if there is no such field)."""
-    annotation: Any = model
-    for part in dotted.split("."):
-        fields = getattr(annotation, "model_fields", None)
-        if not isinstance(annotation, type) or fields is None or part not in fields:
-            return None
-        annotation = fields[part].annotation
-    return annotation
-
-
-def _set_path(tree: dict, dotted: str, value: Any) -> None:
-    parts = dotted.split(".")
-    node = tree
-    for part in parts[:-1]:
-        child = node.setdefault(part, {})
-        if not isinstance(child, dict):
-            raise ConfigError(f"--set {dotted}: '{part}' is a value, not a section")
-        node = child
-    node[parts[-1]] = value
-
-
-def parse_override(text: str) -> tuple[str, Any]:
-    """`a.b.c=value` into ('a.b.c', parsed value)."""
-    key, sep, raw = text.partition("=")
-    if not sep or not key.strip():
-        raise ConfigError(f"--set {short_repr(text)}: expected key.path=value")
-    value = safe_load_yaml(raw, f"--set {key.strip()}") if raw.strip() else None
-    return key.strip(), value
-
-
-def load_tree(path: Path) -> dict:
-    """The mapping in a YAML file, read safely (see `configs.schema.safe_load_yaml`)."""
-    tree = safe_load_yaml(path.read_text(), str(path)) or {}
-    if not isinstance(tree, dict):
-        raise ConfigError(f"{path}: the top level must be a mapping of sections")
-    return tree
-
-
-def _is_path_field(model: type[BaseModel], dotted: str) -> bool:
-    return "Path" in str(_annotation_at(model, dotted))
-
-
 def load_config(
     path: Path | str | None, overrides: list[str] | None = None, model: type[BaseModel] = ProjectConfig,
     option: str = "--config",
 ) -> Any:
-    """Validated configuration from a YAML file (found as `configs.find_config` says, or the
-    defaults) plus `--set` overrides. Relative paths in the file resolve against its
-    directory; those given with `--set`, against the working directory."""
-    found = find_config(path, option=option) if path is not None else None
-    tree = load_tree(found) if found is not None else {}
-    for text in overrides or []:
-        key, value = parse_override(text)
-        if isinstance(value, str) and _is_path_field(model, key):
-            value = str(Path(value).expanduser().absolute())
-        _set_path(tree, key, value)
-    source = str(path) if path is not None else "defaults"
-    if overrides:
-        source += " with --set"
-    context = {"base_dir": found.resolve().parent if found is not None else None}
-    try:
-        return model.model_validate(tree, context=context)
-    except ValidationError as err:
-        raise ConfigError(format_validation_error(err, model, source)) from None
-
-
-def dump_config(cfg: BaseModel, path: Path) -> None:
-    """Write the fully resolved configuration; `--config` reads it back unchanged."""
-    path.write_text(yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False))
+    """The project configuration (or another `model`) from a YAML file and `--set` overrides,
+    as `configs.loader.load_model` reads every configuration."""
+    return load_model(path, overrides, model, option)
