@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench headline clean-venv
+.PHONY: demo test lint bench headline clean-venv firmware soak
 
 $(STAMP): pyproject.toml scripts/install.sh
 	PYTHON=$(PYTHON) VENV=$(VENV) bash scripts/install.sh
@@ -38,6 +38,16 @@ bench: $(STAMP)
 	$(BIN)/ankle bench sensing
 	$(BIN)/ankle bench train
 	$(BIN)/ankle bench deploy
+
+# The Uno firmware (servo receiver, sensor streamer; .elf/.hex) and the simavr harness that runs
+# it, in build/firmware/ (needs gcc-avr, avr-libc, arduino-core-avr, libsimavr-dev).
+firmware:
+	$(MAKE) -C hardware/firmware BUILD=$(CURDIR)/build/firmware
+
+# The decoders' seeded soak: 1 M segments of damaged streams through the Python and C++ framed
+# decoders and the AnySkin reader (a few minutes); the suite runs a small version.
+soak: $(STAMP)
+	$(BIN)/python -m hardware.soak --segments 1000000 --seed 2026
 
 clean-venv:
 	rm -rf $(VENV)

@@ -1,47 +1,92 @@
-// Servo receiver: takes the project's framed SERVO packets (protocol.h) over USB serial and
-// drives the damper's micro servo; acknowledges every command with the angle applied.
-// Safety on the board itself: commands are clamped to the travel, and when no valid command
-// has come for COMMAND_TIMEOUT_MS the servo goes to SAFE_ANGLE_DEG until commands resume.
-#include <Servo.h>
+// Servo receiver (Arduino Uno, ATmega328P): takes the project's framed SERVO packets
+// (protocol.h) over USB serial and drives the damper's micro servo on pin 9; acknowledges every
+// command it applies with the angle applied.
+// Safety on the board itself: commands are clamped to the travel and NaN means the safe angle;
+// a duplicated or older sequence number is refused (not applied, not acknowledged), so a
+// replayed or reordered command neither moves the servo nor counts as a sign of life; when no
+// fresh command has come for COMMAND_TIMEOUT_MS the servo goes to SAFE_ANGLE_DEG and the
+// decoder forgets the last seq (a restarted host counts from 1 again).
+// The pulse comes from Timer1 (0.5 us ticks, 50 Hz frame): its compare interrupt sets and
+// clears pin 9, so the width is exact to the tick; 1000..2000 us spans the travel, 1500 us is
+// the centre.
+#include <Arduino.h>
 #include "../protocol.h"
 
-const uint8_t SERVO_PIN = 9;
 const float TRAVEL_DEG = 120.0f;        // servo.travel_deg: -60..+60 deg about the centre
 const float SAFE_ANGLE_DEG = 0.0f;      // the servo angle of hardware.safety.safe_damper_deg
 const uint32_t COMMAND_TIMEOUT_MS = 100;
+const uint16_t CENTRE_US = 1500, SPAN_US = 1000, FRAME_US = 20000;
 
-Servo servo;
-ankle::Decoder decoder;
+ankle::Decoder<ankle::HEADER_BYTES + ankle::COMMAND_PAYLOAD_BYTES + ankle::CRC_BYTES> decoder;
 uint32_t last_command_ms = 0;
+bool commanded = false;  // a fresh command came within the timeout
 float applied_deg = SAFE_ANGLE_DEG;
+
+const uint16_t FRAME_TICKS = 2 * FRAME_US;
+volatile uint16_t pulse_ticks = 2 * CENTRE_US;  // the next pulse's width, set by apply()
+
+// Timer1 in CTC mode (TOP = OCR1A), prescaler 8: 0.5 us ticks. Each compare match ends one
+// phase of the frame and starts the next: the pulse (pin high) then the rest of the 20 ms.
+ISR(TIMER1_COMPA_vect) {
+  static uint16_t width = 2 * CENTRE_US;
+  if (PORTB & _BV(PB1)) {
+    PORTB &= ~_BV(PB1);
+    OCR1A = FRAME_TICKS - width - 1;
+  } else {
+    PORTB |= _BV(PB1);
+    width = pulse_ticks;
+    OCR1A = width - 1;
+  }
+}
+
+void servo_begin() {
+  DDRB |= _BV(PB1);  // pin 9
+  PORTB &= ~_BV(PB1);
+  TCCR1A = 0;
+  TCCR1B = _BV(WGM12) | _BV(CS11);
+  OCR1A = 2 * 1000;  // the first pulse starts 1 ms after boot
+  TIMSK1 = _BV(OCIE1A);
+}
 
 void apply(float angle_deg) {
   if (!(angle_deg == angle_deg)) angle_deg = SAFE_ANGLE_DEG;  // NaN
-  float half = 0.5f * TRAVEL_DEG;
+  const float half = 0.5f * TRAVEL_DEG;
   if (angle_deg < -half) angle_deg = -half;
   if (angle_deg > half) angle_deg = half;
   applied_deg = angle_deg;
-  // 1000..2000 us spans the travel, 1500 us is the centre
-  servo.writeMicroseconds((int)(1500.0f + 1000.0f * angle_deg / TRAVEL_DEG));
+  uint16_t ticks = (uint16_t)(2.0f * (CENTRE_US + SPAN_US * angle_deg / TRAVEL_DEG) + 0.5f);
+  noInterrupts();  // a 16-bit variable the interrupt reads: written whole, used from the next pulse
+  pulse_ticks = ticks;
+  interrupts();
+}
+
+void acknowledge(uint16_t seq) {
+  uint8_t payload[ankle::COMMAND_PAYLOAD_BYTES];
+  uint8_t packet[ankle::HEADER_BYTES + ankle::COMMAND_PAYLOAD_BYTES + ankle::CRC_BYTES];
+  uint16_t n = ankle::ack_payload(seq, applied_deg, payload);
+  Serial.write(packet, ankle::encode(ankle::TYPE_ACK, seq, payload, n, packet));
 }
 
 void setup() {
   Serial.begin(115200);
-  servo.attach(SERVO_PIN, 1000, 2000);
+  servo_begin();
   apply(SAFE_ANGLE_DEG);
 }
 
 void loop() {
   while (Serial.available() > 0) {
-    if (decoder.feed((uint8_t)Serial.read()) && decoder.type == ankle::TYPE_SERVO && decoder.length == 6) {
+    decoder.push((uint8_t)Serial.read());
+    while (decoder.poll()) {
+      if (decoder.type != ankle::TYPE_SERVO || !decoder.fresh) continue;
       apply(ankle::get_f32(decoder.payload()));
       last_command_ms = millis();
-      uint8_t payload[6], packet[6 + ankle::HEADER_BYTES + ankle::CRC_BYTES];
-      uint16_t n = ankle::ack_payload(decoder.seq, applied_deg, payload);
-      Serial.write(packet, ankle::encode(ankle::TYPE_ACK, decoder.seq, payload, n, packet));
+      commanded = true;
+      acknowledge(decoder.seq);
     }
   }
-  if (millis() - last_command_ms > COMMAND_TIMEOUT_MS && applied_deg != SAFE_ANGLE_DEG) {
+  if (commanded && millis() - last_command_ms > COMMAND_TIMEOUT_MS) {
     apply(SAFE_ANGLE_DEG);
+    commanded = false;
+    decoder.forget_sequence();
   }
 }

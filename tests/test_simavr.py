@@ -1,0 +1,228 @@
+"""Firmware in the loop: the servo receiver built for the Uno runs in simavr (the C harness
+hardware/firmware/simavr/ankle_simavr.c), its UART on a pseudo-terminal that the unchanged
+Python link and encoder open, its servo pulse measured on the simulated pin 9."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from hardware.config import LinkConfig
+from hardware.framed import FramedReader, PacketType, encode, servo_payload
+from hardware.link import SerialLink
+from hardware.vectors import streams
+from tests.conftest import ROOT
+
+FIRMWARE = ROOT / "hardware" / "firmware"
+NEEDS = {
+    "avr-gcc (gcc-avr)": shutil.which("avr-gcc"),
+    "simavr headers (libsimavr-dev)": Path("/usr/include/simavr/sim_avr.h").exists(),
+    "arduino-core-avr": Path("/usr/share/arduino/hardware/arduino/avr/cores/arduino").exists(),
+}
+MISSING = [name for name, ok in NEEDS.items() if not ok]
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(bool(MISSING), reason=f"missing {', '.join(MISSING)}"),
+]
+TRAVEL_DEG = 120.0
+
+
+@pytest.fixture(scope="module")
+def build(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("firmware")
+    subprocess.run(["make", "-s", "-C", str(FIRMWARE), f"BUILD={out}"], check=True, capture_output=True)
+    return out
+
+
+def expected_us(angle_deg: float) -> float:
+    """The receiver's map: NaN -> the safe 0 deg, clamped to +-travel/2, 1000..2000 us."""
+    a = 0.0 if math.isnan(angle_deg) else min(max(angle_deg, -TRAVEL_DEG / 2), TRAVEL_DEG / 2)
+    return 1500.0 + 1000.0 * a / TRAVEL_DEG
+
+
+class SimBoard:
+    """The harness process: its pty, and the pulses and UART input it reports (sim time)."""
+
+    def __init__(self, build: Path) -> None:
+        self.proc = subprocess.Popen(
+            [str(build / "ankle-simavr"), str(build / "servo_receiver.elf")],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        line = ""
+        while not line.startswith("{"):
+            line = self.proc.stdout.readline()
+            assert line, self.proc.stderr.read()
+        self.port = json.loads(line)["servo_port"]
+        self.pulses: list[tuple[float, float]] = []  # (rise s, width us)
+        self.inputs: list[tuple[float, int]] = []  # (s, bytes) handed to the UART
+        threading.Thread(target=self._read, daemon=True).start()
+        self.link = SerialLink(self.port, 115200, LinkConfig(), role="servo")
+        self.link.connect(5.0)
+        self.acks = FramedReader()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            kind, t, value = line.split()
+            (self.pulses if kind == "pulse" else self.inputs).append((float(t), float(value)))
+
+    def send(self, data: bytes) -> None:
+        assert self.link.write(data)
+
+    def received(self, wait_s: float = 0.03) -> list[tuple[int, float]]:
+        """(seq, applied deg) of the ACKs that came back within wait_s."""
+        end, out = time.monotonic() + wait_s, []
+        while time.monotonic() < end:
+            for p in self.acks.feed(self.link.read_available()):
+                assert p.type == PacketType.ACK
+                seq, angle = struct.unpack("<Hf", p.payload)
+                assert seq == p.seq
+                out.append((seq, angle))
+            time.sleep(0.002)
+        return out
+
+    def width_after(self, t_s: float, timeout_s: float = 1.0) -> float:
+        """The width of the first pulse that starts after sim time t_s."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            later = [w for t, w in list(self.pulses) if t > t_s]
+            if later:
+                return later[0]
+            time.sleep(0.005)
+        raise AssertionError(f"no pulse after {t_s:.3f} s")
+
+    def last_input_s(self) -> float:
+        time.sleep(0.01)
+        return self.inputs[-1][0]
+
+    def close(self) -> None:
+        self.link.close()
+        self.proc.terminate()
+        assert self.proc.wait(timeout=5) == 0
+
+
+@pytest.fixture()
+def board(build: Path):  # noqa: ANN201
+    b = SimBoard(build)
+    yield b
+    b.close()
+
+
+def command(seq: int, angle_deg: float) -> bytes:
+    return encode(PacketType.SERVO, seq, servo_payload(angle_deg, seq))
+
+
+def test_firmware_builds_for_the_uno(build):
+    for name in ("servo_receiver", "sensor_streamer"):
+        head = (build / f"{name}.elf").read_bytes()[:20]
+        assert head[:4] == b"\x7fELF" and int.from_bytes(head[18:20], "little") == 83  # EM_AVR
+        assert (build / f"{name}.hex").read_text().startswith(":")
+    size = subprocess.run(["avr-size", str(build / "servo_receiver.elf")], capture_output=True, text=True)
+    text, data, bss = (int(v) for v in size.stdout.splitlines()[1].split()[:3])
+    assert text + data <= 32256 - 512 and data + bss <= 2048 - 256  # Uno flash (minus boot) and RAM
+
+
+def test_commands_map_to_pulse_widths_within_one_percent_and_are_acknowledged(board):
+    for seq, angle in enumerate((-60.0, -30.0, 0.0, 17.5, 45.0, 60.0, 90.0, -200.0, float("nan"), 12.5), 1):
+        board.send(command(seq, angle))
+        acks = board.received()
+        applied = 0.0 if math.isnan(angle) else min(max(angle, -60.0), 60.0)
+        assert acks == [(seq, pytest.approx(applied))], (seq, angle)
+        width = board.width_after(board.last_input_s() + 0.002)
+        assert abs(width - expected_us(angle)) <= 0.01 * expected_us(angle), (angle, width)
+        assert abs(width - expected_us(angle)) <= 1.0  # in fact within a microsecond
+
+
+def test_corrupted_truncated_and_replayed_commands_are_refused(board):
+    board.send(command(1, 30.0))
+    assert board.received() == [(1, pytest.approx(30.0))]
+    flipped = bytearray(command(2, -30.0))
+    flipped[9] ^= 0x08
+    cases = [
+        ("corrupted", bytes(flipped)),
+        ("truncated", command(3, -30.0)[:10]),
+        ("replayed", command(1, -30.0)),  # an old seq with a good CRC
+        ("duplicated", command(1, 30.0)),
+    ]
+    for seq, (name, data) in enumerate(cases, 4):
+        board.send(data)
+        t = board.last_input_s()
+        assert board.received() == [], name
+        assert board.width_after(t + 0.002) == pytest.approx(expected_us(30.0), abs=1.0), name
+        board.send(command(seq, 30.0))  # a fresh command keeps the board out of its timeout
+        assert board.received() == [(seq, pytest.approx(30.0))], name  # nothing lost after the bad one
+
+
+def test_the_command_timeout_drives_the_safe_angle_and_a_restarted_host_is_heard(board):
+    board.send(command(500, 45.0))
+    assert board.received() == [(500, pytest.approx(45.0))]
+    t_command = board.last_input_s()
+    time.sleep(0.3)
+    pulses = [(t, w) for t, w in board.pulses if t > t_command + 0.002]  # 15 bytes: 1.3 ms
+    assert abs(pulses[0][1] - expected_us(45.0)) <= 1.0
+    t_safe = next(t for t, w in pulses if abs(w - 1500.0) <= 1.0)
+    assert all(abs(w - 1500.0) <= 1.0 for t, w in pulses if t >= t_safe)
+    # the safe angle is set 100 ms after the last command and the pulse after that carries it
+    assert 0.100 <= t_safe - t_command <= 0.100 + 0.020 + 0.005
+    board.send(command(1, -20.0))  # a new host counting from 1: heard after the timeout
+    assert board.received() == [(1, pytest.approx(-20.0))]
+
+
+def test_the_shared_damaged_streams_through_the_firmware(board):
+    """The servo receiver acknowledges exactly the fresh SERVO packets of every vector."""
+    for case in streams():
+        board.send(case.stream)
+        expected = [s for t, s, fresh in case.decoded if t == PacketType.SERVO and fresh]
+        got = [seq for seq, _ in board.received(0.05 + len(case.stream) / 11_000)]
+        assert got == expected, case.name
+        time.sleep(0.15)  # the command timeout: the next vector starts with fresh seqs
+
+
+def test_deploy_end_to_end_on_the_simulated_board(build, tmp_path):
+    """`ankle deploy` with the emulator's sensor stream and the simulated servo board."""
+    from hardware.emulator import spawn_emulator
+
+    quick = ["--set", "sensing.force_model.epochs=50"]  # ~10 s to train once, then cached
+    cli = [sys.executable, "-m", "hardware.cli"]
+    subprocess.run([*cli, "emulate", "--make-force-models", *quick], check=True, capture_output=True, cwd=ROOT)
+    sim = SimBoard(build)
+    sim.link.close()  # the deployer opens the port itself
+    emulator, ports = spawn_emulator(9.0, tmp_path, quick)
+    log = tmp_path / "log.csv"
+    try:
+        result = subprocess.run(
+            [
+                sys.executable, "-m", "hardware.cli", "deploy", "--controller", "feedforward:sensed",
+                "--sensor-port", ports["sensor_port"], "--servo-port", sim.port, "--duration", "4",
+                "--log", str(log), "--quiet", *quick,
+            ],
+            capture_output=True, text=True, timeout=120, cwd=ROOT,
+        )
+        assert result.returncode == 0, result.stderr
+        time.sleep(0.1)
+    finally:
+        emulator.terminate()
+        emulator.wait(timeout=10)
+    acks = int(result.stdout.split("servo acks ")[1].split()[0])
+    rows = list(csv.DictReader(log.open()))
+    sent = [r for r in rows if r["sent"] == "1"]
+    assert len(sent) > 300 and acks >= len(sent) - 3  # every command acknowledged
+    widths = [w for _, w in sim.pulses]
+    commands_us = {round(expected_us(float(r["command_servo_deg"]))) for r in sent}
+    assert all(1000.0 - 1 <= w <= 2000.0 + 1 for w in widths)
+    moving = [w for w in widths if abs(w - 1500.0) > 5]
+    assert len(moving) > 20  # the controller moved the servo
+    assert all(min(abs(w - c) for c in commands_us) <= 0.01 * w for w in moving)
+    assert abs(widths[-1] - 1500.0) <= 1.0  # the safe setting on exit
+    sim.close()
