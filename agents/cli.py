@@ -85,7 +85,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     cfg = _config(args)
     specs = [s.strip() for s in args.controllers.split(",") if s.strip()]
-    scenarios = [load_scenario(s.strip()) for s in args.scenarios.split(",") if s.strip()]
+    # a set over several gait conditions is reported per condition (NAME:CONDITION)
+    names = [s.strip() for s in args.scenarios.split(",") if s.strip()]
+    scenarios = [sub for name in names for sub in load_scenario(name).per_condition()]
     comparison = compare(cfg, specs, scenarios, jobs=args.jobs)
     names = [s.name for s in scenarios]
     summary = write_outputs(comparison, specs, names, args.out, args.tensorboard)

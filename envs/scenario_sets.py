@@ -1,0 +1,110 @@
+"""Scenario sets: named lists of seeds and subject ranges that controllers meet.
+
+A set lives in `configs/scenarios/NAME.yaml` (shipped) or any YAML file: a description, the
+seeds, strides per seed and the ranges subjects are drawn from (the environment's
+`randomisation` section), optionally over a gait dataset (`gait.dataset`) and some of its
+conditions (`gait.conditions`: each condition becomes its own set, `NAME:CONDITION`, with the
+same seeds). Seed s gives exactly the first episode of the environment reset with seed s under
+those ranges, so a policy evaluated in the environment and in `ankle compare` meets the same
+subjects. The training environment (`gym.make(..., scenario=NAME)`) and `ankle compare` read
+sets here.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field
+
+from configs import packaged, packaged_names
+from configs.loader import load_model
+from configs.schema import ConfigError, RelPath, StrictModel
+from envs.config import GaitConfig, RandomisationConfig
+
+
+class SeedRange(StrictModel):
+    """Seeds start, start + 1, ..., start + count - 1."""
+
+    start: int = Field(0, ge=0)
+    count: int = Field(10, ge=1, le=100_000)
+
+
+class ScenarioGait(StrictModel):
+    """The gait data a set walks: a dataset folder (None: the project configuration's) and
+    the conditions of it to report one by one (None: the configuration's task)."""
+
+    dataset: RelPath | None = None
+    conditions: list[str] | None = Field(None, min_length=1)
+
+
+class ScenarioSet(StrictModel):
+    """One scenario set's YAML: its seeds, strides per seed, subject ranges and gait data."""
+
+    name: str = ""
+    description: str = ""
+    seeds: SeedRange = SeedRange()
+    strides: int = Field(3, ge=1, le=1000)
+    randomisation: RandomisationConfig = RandomisationConfig()
+    gait: ScenarioGait = ScenarioGait()
+    condition: str | None = None  # set by `per_condition`: the one condition this set walks
+
+    @property
+    def seed_list(self) -> list[int]:
+        """The set's seeds in order."""
+        return list(range(self.seeds.start, self.seeds.start + self.seeds.count))
+
+    def gait_config(self, gait: GaitConfig) -> GaitConfig:
+        """The project's gait section under this set: its dataset and condition applied (a
+        condition is walked at its own speed, so the walking speed is left to it)."""
+        update: dict = {}
+        if self.gait.dataset is not None:
+            update["dataset"] = self.gait.dataset
+        if self.condition is not None:
+            update |= {"task": self.condition, "walking_speed_m_s": None}
+        if not update:
+            return gait
+        return GaitConfig.model_validate({**gait.model_dump(), **update})
+
+    def per_condition(self) -> list[ScenarioSet]:
+        """One set per listed condition (named NAME:CONDITION), or this set alone."""
+        if not self.gait.conditions:
+            return [self]
+        if self.randomisation.walking_speed_m_s is not None:
+            raise ConfigError(
+                f"scenario set {self.name}: gait.conditions walk at their own speeds; "
+                "remove randomisation.walking_speed_m_s"
+            )
+        return [
+            self.model_copy(update={"name": f"{self.name}:{c}", "condition": c}) for c in self.gait.conditions
+        ]
+
+
+def scenario_names() -> list[str]:
+    """Names of the shipped scenario sets."""
+    return packaged_names("scenarios")
+
+
+def load_scenario(name_or_path: str | Path) -> ScenarioSet:
+    """A scenario set by name (shipped configs/scenarios/NAME.yaml) or by YAML path; its
+    conditions are checked against its gait dataset."""
+    path = Path(name_or_path)
+    if path.suffix not in (".yaml", ".yml"):
+        if str(name_or_path) not in scenario_names():
+            raise ConfigError(
+                f"unknown scenario set {str(name_or_path)!r}; valid: {', '.join(scenario_names())} "
+                "(or a path to a YAML file)"
+            )
+        path = packaged(f"scenarios/{name_or_path}.yaml")
+    scenario = load_model(path, None, ScenarioSet, option="scenario set")
+    scenario.name = scenario.name or path.stem
+    if scenario.gait.conditions:
+        from envs.gait_dataset import BOVI_DIR, read_meta
+
+        meta = read_meta(scenario.gait.dataset or BOVI_DIR)
+        unknown = [c for c in scenario.gait.conditions if c not in meta.conditions]
+        if unknown:
+            raise ConfigError(
+                f"{path}: gait.conditions {unknown} are not conditions of gait dataset {meta.name}; "
+                f"valid: {', '.join(meta.conditions)}"
+            )
+    return scenario
