@@ -16,7 +16,8 @@ the damper's range, so an explicit step at a millisecond would blow up. Each sub
 the velocity equation exactly with the other torques frozen (an exponential integrator):
 omega' = alpha - lambda omega has the closed form used in `_relax`, which is stable for any
 lambda and reduces to the quasi-static velocity alpha / lambda when damping dominates. The
-one-way switch is resolved per sub-step (the damper acts only while the result compresses it).
+one-way switch is resolved per sub-step (the damper acts only while the result compresses it,
+and in a sub-step that turns from extension into compression only after the turn).
 Theta follows with the new velocity (symplectic Euler). All functions are numba-compiled
 scalar code so that one environment and a batch of thousands share the same lines.
 """
@@ -135,11 +136,16 @@ def substep(
     omega_new = omega_free
     dissipated = 0.0
     if g * omega > 0.0 or g * omega_free > 0.0:
-        omega_damped, mean_square = _relax(omega, accel, rate_stop + rate_damper, dt)
+        start, span = omega, dt
+        if g * omega <= 0.0:
+            # out of extension into compression within the step: the one-way damper engages only
+            # from the reversal on (free until then, the velocity taken as linear in time)
+            start, span = 0.0, dt * omega_free / (omega_free - omega)
+        omega_damped, mean_square = _relax(start, accel, rate_stop + rate_damper, span)
         if g * omega_damped > 0.0 or g * omega_free > 0.0:
             # damped compression; if it stops within the step the valve holds it at rest
             omega_new = max(omega_damped, 0.0) if g > 0.0 else min(omega_damped, 0.0)
-            dissipated = damping_Ns_per_m * g * g * mean_square * dt
+            dissipated = damping_Ns_per_m * g * g * mean_square * span
         # else: the ankle reverses into extension, where the one-way damper is free
     theta_new = theta + omega_new * dt
     return theta_new, omega_new, dissipated, tau_stop != 0.0

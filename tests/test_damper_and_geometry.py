@@ -37,12 +37,12 @@ def test_transmission_is_dx_dtheta():
             assert geometry(theta, a, h)[2] == pytest.approx(dx, rel=1e-6)
 
 
-def test_spring_torque_is_minus_gradient_of_spring_energy(paper_cfg):  # noqa: ANN001
+def test_spring_torque_is_minus_gradient_of_spring_energy(paper_cfg):
     p = pack_ankle_params(paper_cfg.ankle, 1e-3)
     k, f0 = paper_cfg.ankle.spring_k_N_per_m, paper_cfg.ankle.preload_N
 
     def energy(theta: float) -> float:
-        x = geometry(theta, p[0], p[1])[1]
+        x = geometry(theta, p.link_a_m, p.link_h_m)[1]
         return 0.5 * k * x * x + f0 * x
 
     for theta in np.radians([-10.0, 5.0, 20.0]):
@@ -52,7 +52,7 @@ def test_spring_torque_is_minus_gradient_of_spring_energy(paper_cfg):  # noqa: A
         )
 
 
-def test_damper_never_adds_energy(paper_cfg):  # noqa: ANN001
+def test_damper_never_adds_energy(paper_cfg):
     """Free motion (no external torque, no stops): mechanical energy only falls, and what it
     loses is what the damper reports as dissipated."""
     paper_cfg.ankle.end_stops.enabled = False
@@ -60,7 +60,7 @@ def test_damper_never_adds_energy(paper_cfg):  # noqa: ANN001
     k, f0, j = paper_cfg.ankle.spring_k_N_per_m, paper_cfg.ankle.preload_N, paper_cfg.ankle.inertia_kg_m2
 
     def energy(theta: float, omega: float) -> float:
-        x = geometry(theta, p[0], p[1])[1]
+        x = geometry(theta, p.link_a_m, p.link_h_m)[1]
         return 0.5 * j * omega**2 + 0.5 * k * x * x + f0 * x
 
     rng = np.random.default_rng(1)
@@ -75,11 +75,21 @@ def test_damper_never_adds_energy(paper_cfg):  # noqa: ANN001
         e1 = energy(theta, omega)
         assert e1 < e0
         assert e0 - e1 == pytest.approx(dissipated, rel=0.05, abs=1e-3)
-    # random states: the damping torque never has the sign of the velocity
-    for theta, omega in rng.uniform([-0.5, -10.0], [0.5, 10.0], size=(200, 2)):
-        g = geometry(theta, p[0], p[1])[2]
-        tau_d = -5000.0 * g * g * omega if g * omega > 0 else 0.0
-        assert tau_d * omega <= 0.0
+    # random states and torques, one sub-step of the project's integrator: against the same
+    # step with the damper removed, damping only ever slows the ankle (never pushes it), and only
+    # while it compresses the damper (extension is free: the damper is one-way)
+    seen = {"compression": 0, "extension": 0}
+    for theta, omega, tau in rng.uniform([-0.5, -10.0, -30.0], [0.5, 10.0, 30.0], size=(400, 3)):
+        free = substep(theta, omega, tau, 0.0, p)[1]
+        _, damped, e, _ = substep(theta, omega, tau, 5_000.0, p)
+        g = geometry(theta, p.link_a_m, p.link_h_m)[2]
+        if g * omega <= 0.0 and g * free <= 0.0:
+            seen["extension"] += 1
+            assert damped == free and e == 0.0
+        else:
+            seen["compression"] += 1
+            assert abs(damped) <= abs(free) + 1e-12 and damped * free >= 0.0 and e >= 0.0
+    assert min(seen.values()) > 50
 
 
 def test_fit_recovers_paper_coefficients_from_noisy_data():

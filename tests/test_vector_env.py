@@ -10,6 +10,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from agents.vec_env import SB3VecEnv
 from envs.ankle_env import SemiActiveAnkleEnv
 from envs.config import EnvConfig
+from envs.env_core import PARALLEL_MIN_ENVS, _env_step_parallel, _env_step_serial
 from envs.vector_env import AnkleVectorEnv
 
 RANDOMISED = EnvConfig(
@@ -70,25 +71,53 @@ def test_randomisation_draws_subjects_inside_the_configured_ranges():
         assert values.std() > 0, name
 
 
-def test_sb3_trains_on_the_adapter_with_vecnormalize():
+def test_parallel_kernel_walks_what_the_serial_kernel_walks():
+    """At PARALLEL_MIN_ENVS and above the step runs in numba's parallel loop: same results."""
+    n, steps = PARALLEL_MIN_ENVS, 300
+    actions = np.random.default_rng(2).uniform(-1.3, 1.3, (steps, n)).astype(np.float32)
+    runs = []
+    for kernel in (_env_step_parallel, _env_step_serial):
+        venv = AnkleVectorEnv(n, env=RANDOMISED)
+        venv.core._kernel = kernel
+        obs, _ = venv.reset(seed=5)
+        out = [obs]
+        for a in actions:
+            obs, reward, _, _, _ = venv.step(a)
+            out += [obs, reward[:, None].astype(np.float32), venv.core.batch.state.astype(np.float32)]
+        runs.append(np.concatenate(out, axis=1))
+    assert np.abs(runs[0]).max() > 0
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_sb3_adapter_passes_the_batched_env_through_with_episode_ends():
+    """SB3VecEnv gives exactly the batched env's observations, rewards and episode ends, the
+    last observation of an episode as SB3's terminal_observation."""
+    n, cfg = 3, EnvConfig(strides_per_episode=1)
+    raw = AnkleVectorEnv(n, env=cfg)
+    adapter = SB3VecEnv(AnkleVectorEnv(n, env=cfg))
+    raw_obs, _ = raw.reset(seed=7)
+    adapter.seed(7)
+    np.testing.assert_array_equal(adapter.reset(), raw_obs)
+    actions = np.random.default_rng(0).uniform(-1, 1, (250, n, 1)).astype(np.float32)
+    ends = 0
+    for a in actions:
+        obs, rewards, dones, infos = adapter.step(a)
+        raw_obs, raw_rewards, _, truncated, raw_info = raw.step(a)
+        np.testing.assert_array_equal(obs, raw_obs)
+        np.testing.assert_array_equal(rewards, raw_rewards.astype(rewards.dtype))
+        np.testing.assert_array_equal(dones, truncated)
+        for i in np.flatnonzero(dones):
+            ends += 1
+            assert infos[i]["TimeLimit.truncated"]
+            np.testing.assert_array_equal(infos[i]["terminal_observation"], raw_info["final_obs"][i])
+    assert ends >= n  # every environment finished its one-stride episode at least once
+
+
+def test_ppo_with_vecnormalize_trains_on_the_adapter():
     venv = VecNormalize(SB3VecEnv(AnkleVectorEnv(16)))
     venv.seed(3)
     model = PPO("MlpPolicy", venv, n_steps=32, batch_size=128, n_epochs=1, seed=0, device="cpu")
     model.learn(2 * 16 * 32)
-    assert model.num_timesteps == 2 * 16 * 32
-    obs = venv.reset()
-    _, _, dones, infos = venv.step(model.predict(obs)[0])
-    assert obs.shape == (16, 6) and dones.shape == (16,)
-
-
-def test_sb3_sees_episode_ends_with_the_terminal_observation():
-    venv = SB3VecEnv(AnkleVectorEnv(3, env=EnvConfig(strides_per_episode=1)))
-    venv.seed(0)
-    venv.reset()
-    for _ in range(200):
-        _, _, dones, infos = venv.step(np.zeros((3, 1), dtype=np.float32))
-        if dones.any():
-            i = int(np.flatnonzero(dones)[0])
-            assert infos[i]["TimeLimit.truncated"] and infos[i]["terminal_observation"].shape == (6,)
-            return
-    raise AssertionError("no episode ended within 200 steps")
+    low, high = venv.observation_space.low, venv.observation_space.high
+    mean = venv.obs_rms.mean  # statistics of what our env fed through the adapter
+    assert np.all((low <= mean) & (mean <= high)) and venv.obs_rms.var[:2].min() > 0
