@@ -40,6 +40,18 @@ def fsync_tree(root: Path) -> None:
         _fsync_path(Path(dirpath))
 
 
+def write_file(path: Path, text: str) -> None:
+    """Replace a small text file atomically: written beside it, fsynced, renamed over it."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    _fsync_path(path.parent)
+
+
 def siblings(final: Path) -> tuple[Path, Path, Path]:
     """NAME, NAME.tmp and NAME.old next to each other."""
     return final, final.with_name(final.name + ".tmp"), final.with_name(final.name + ".old")

@@ -171,7 +171,8 @@ def load_checkpoint(model: BaseAlgorithm, ckpt: Path) -> dict:
                     target = getattr(buffer, field)
                     if target.shape != npz[field].shape:
                         raise ConfigError(
-                            f"checkpoint {ckpt}: replay buffer {field} {npz[field].shape} against {target.shape}"
+                            f"checkpoint {ckpt}: replay buffer {field} {npz[field].shape}, "
+                            f"the model {target.shape}"
                         )
                     target[...] = npz[field]
             buffer.pos, buffer.full = int(npz["pos"]), bool(npz["full"])

@@ -67,6 +67,33 @@ def algorithm_class(name: str) -> type:
     return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[name]
 
 
+def hyperparameter(tcfg: TrainConfig, name: str) -> Any:
+    """A hyperparameter as the algorithm will use it: the configured value or SB3's default."""
+    if name in tcfg.hyperparameters:
+        return tcfg.hyperparameters[name]
+    return inspect.signature(algorithm_class(tcfg.algorithm).__init__).parameters[name].default
+
+
+def steps_per_rollout(tcfg: TrainConfig) -> tuple[int, str]:
+    """Environment steps SB3 collects between two checks of the step budget, and why: `learn`
+    always finishes a rollout, so a run ends on a multiple of this past its start."""
+    if tcfg.algorithm == "ppo":
+        n_steps = int(hyperparameter(tcfg, "n_steps"))
+        return n_steps * tcfg.n_envs, f"a PPO rollout is n_steps {n_steps} x {tcfg.n_envs} envs"
+    freq = hyperparameter(tcfg, "train_freq")
+    count, unit = (freq, "step") if isinstance(freq, int) else (int(freq[0]), str(freq[1]))
+    if unit != "step":  # episodes end at different steps: at least one step of every env
+        return tcfg.n_envs, f"one step of {tcfg.n_envs} envs"
+    return count * tcfg.n_envs, f"train_freq {count} x {tcfg.n_envs} envs"
+
+
+def planned_steps(tcfg: TrainConfig, start: int) -> int:
+    """The step count a run from `start` to `total_timesteps` will end at."""
+    per, _ = steps_per_rollout(tcfg)
+    remaining = max(tcfg.total_timesteps - start, 0)
+    return start + -(-remaining // per) * per
+
+
 def check_hyperparameters(algorithm: str, hyperparameters: dict[str, Any]) -> None:
     """Unknown names, wrong types and out-of-range values, each named with what is allowed."""
     params = inspect.signature(algorithm_class(algorithm).__init__).parameters

@@ -5,46 +5,58 @@ Run directory:
     train.yaml, config.yaml   the training and the resolved project configuration
     tb/                       TensorBoard events (SB3's scalars, evaluations, trajectory figure,
                               hparams, the configuration as text)
-    checkpoints/latest/       model.zip, vecnormalize.pkl, (replay_buffer.pkl), state.json:
-                              replaced atomically every `checkpoint_every_steps`
-    best/, final/             policy bundles (agents/policy.py); best by evaluation RMSE 10-55 %
+    checkpoints/latest/       a checkpoint with no pickle in it (agents/checkpoint.py), replaced
+                              whole every `checkpoint_every_steps`
+    best/, final/             policy bundles (agents/bundle.py); best by evaluation RMSE 10-55 %
     eval/evaluations.csv      one row per evaluation, flushed as written
-`--resume RUN_DIR` rebuilds the environment, loads the latest checkpoint and continues the step
-count and the TensorBoard curves; at most one checkpoint interval of training is lost.
+`--resume RUN_DIR` rebuilds the model from train.yaml, loads the newest complete checkpoint and
+continues the step count and the TensorBoard curves; at most one checkpoint interval of
+training is lost. `--seeds 0-4` trains one run per seed in RUN_DIR/seed-N/ (`train_seeds`).
+
+The entry point for other code is `train` (sweeps subscribe to evaluations through
+`on_evaluation` and stop a run by returning False).
 """
 
 from __future__ import annotations
 
 import csv
-import json
-import os
+import re
 import shutil
 import signal
-import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import yaml
-from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.logger import Figure, HParam
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
-from tqdm import tqdm
 
-from agents.config import ConfigError, ProjectConfig, dump_config, load_config
-from agents.controllers import Controller
+from agents.atomic_dir import write_file
 from agents.bundle import save_bundle
-from agents.policy import PolicyController
+from agents.callbacks import (
+    CheckpointCallback,
+    EvaluationCallback,
+    EvaluationListener,
+    ProgressCallback,
+    evaluate,
+)
+from agents.checkpoint import find_checkpoint, load_checkpoint, prepare_resume
+from agents.config import ConfigError, ProjectConfig, dump_config, load_config
 from agents.registry import make_controller
-from agents.rollout import Trajectory, mean_metrics
-from agents.scenarios import load_scenario, run_scenario
-from agents.train_config import TrainConfig, algorithm_class, load_train_config
+from agents.scenarios import load_scenario
+from agents.train_config import (
+    TrainConfig,
+    algorithm_class,
+    load_train_config,
+    planned_steps,
+    steps_per_rollout,
+)
 from agents.vec_env import SB3VecEnv
+from configs.schema import short_repr
 from envs.ankle_env import SemiActiveAnkleEnv
 from envs.vector_env import AnkleVectorEnv
-
-EVAL_METRICS = ("rmse_10_55_deg", "rmse_stance_deg", "end_stop_hits", "servo_travel_deg")
-NOT_TO_TEXT_LOGS = ("stdout", "log", "json", "csv")
 
 
 def project_config(tcfg: TrainConfig) -> ProjectConfig:
@@ -67,172 +79,8 @@ def make_training_env(cfg: ProjectConfig, tcfg: TrainConfig) -> VecEnv:
     return venv
 
 
-@dataclass
-class Evaluation:
-    """Mean metrics of one controller on the evaluation seeds, and its first-seed run."""
-
-    metrics: dict[str, float]
-    example: Trajectory
-
-
-def evaluate(cfg: ProjectConfig, tcfg: TrainConfig, controller: Controller) -> Evaluation:
-    scenario = load_scenario(tcfg.eval.scenario)
-    seeds = scenario.seed_list[: tcfg.eval.seeds]
-    runs = run_scenario(cfg, scenario, controller, seeds)
-    metrics = mean_metrics([m for run in runs for m in run.metrics])
-    return Evaluation(metrics, runs[0])
-
-
-def _replace_dir(tmp: Path, final: Path) -> None:
-    """Swap a fully written directory into place (a kill mid-way leaves the old one whole)."""
-    old = final.with_name(final.name + ".old")
-    shutil.rmtree(old, ignore_errors=True)
-    if final.exists():
-        final.rename(old)
-    tmp.rename(final)
-    shutil.rmtree(old, ignore_errors=True)
-
-
-class TrainingMonitor(BaseCallback):
-    """Progress bar, periodic checkpoints, evaluations against the baseline, best bundle."""
-
-    def __init__(
-        self,
-        run_dir: Path,
-        cfg: ProjectConfig,
-        tcfg: TrainConfig,
-        baseline: Evaluation,
-        best_rmse: float,
-        progress: bool,
-    ) -> None:
-        super().__init__()
-        self.run_dir, self.cfg, self.tcfg, self.baseline = run_dir, cfg, tcfg, baseline
-        self.best_rmse = best_rmse
-        self.progress = progress
-        self.last_eval = ""
-
-    def _on_training_start(self) -> None:
-        start = self.model.num_timesteps
-        self.next_checkpoint = start + self.tcfg.checkpoint_every_steps
-        self.next_eval = start + self.tcfg.eval.every_steps if start else 0
-        self.bar = tqdm(
-            total=self.tcfg.total_timesteps,
-            initial=start,
-            unit="step",
-            unit_scale=True,
-            desc=f"train {self.tcfg.algorithm}",
-            disable=not self.progress,
-            smoothing=0.05,
-        )
-        if start == 0:
-            self._log_run_description()
-
-    def _log_run_description(self) -> None:
-        hp = {
-            "algorithm": self.tcfg.algorithm,
-            "n_envs": self.tcfg.n_envs,
-            "seed": self.tcfg.seed,
-            "training_scenario": str(self.tcfg.training_scenario),
-        }
-        hp.update(
-            {
-                k: v if isinstance(v, int | float | str | bool) else str(v)
-                for k, v in self.tcfg.hyperparameters.items()
-            }
-        )
-        self.logger.record(
-            "hparams", HParam(hp, {"eval/policy_rmse_10_55_deg": 0.0}), exclude=NOT_TO_TEXT_LOGS
-        )
-        text = yaml.safe_dump(self.tcfg.model_dump(mode="json"), sort_keys=False)
-        self.logger.record("config/train", f"```\n{text}\n```", exclude=NOT_TO_TEXT_LOGS)
-
-    def _on_step(self) -> bool:
-        n = self.model.num_timesteps
-        self.bar.update(n - self.bar.n)
-        if n >= self.next_eval:
-            self.next_eval = n + self.tcfg.eval.every_steps
-            self.run_evaluation()
-        if n >= self.next_checkpoint:
-            self.next_checkpoint = n + self.tcfg.checkpoint_every_steps
-            self.save_checkpoint()
-        return True
-
-    def _on_training_end(self) -> None:
-        """A last evaluation and checkpoint at the final step, then the bar closes."""
-        if self.model.num_timesteps >= self.tcfg.total_timesteps:
-            self.run_evaluation()
-            self.save_checkpoint()
-        self.bar.close()
-
-    def run_evaluation(self) -> None:
-        vecnorm = self.model.get_vec_normalize_env()
-        policy = PolicyController.from_model(self.model, vecnorm, self.cfg, self.tcfg.algorithm)
-        result = evaluate(self.cfg, self.tcfg, policy)
-        n = self.model.num_timesteps
-        for key in EVAL_METRICS:
-            self.logger.record(f"eval/policy_{key}", result.metrics[key])
-            self.logger.record(f"eval/baseline_{key}", self.baseline.metrics[key])
-        from agents.plots import trajectory_figure
-
-        fig = trajectory_figure(
-            {"policy": result.example, self.tcfg.eval.baseline: self.baseline.example},
-            title=f"step {n:,}: policy against {self.tcfg.eval.baseline} (first evaluation seed)",
-        )
-        self.logger.record("eval/trajectory", Figure(fig, close=True), exclude=NOT_TO_TEXT_LOGS)
-        self.logger.dump(n)
-        rmse = result.metrics["rmse_10_55_deg"]
-        if rmse < self.best_rmse:
-            self.best_rmse = rmse
-            save_bundle(self.model, vecnorm, self.cfg, self.tcfg.algorithm, self.run_dir / "best")
-        append_evaluation(self.run_dir / "eval" / "evaluations.csv", n, result, self.baseline)
-        self.last_eval = (
-            f"step {n:,}: RMSE 10-55 % policy {rmse:.2f} deg, "
-            f"{self.tcfg.eval.baseline} {self.baseline.metrics['rmse_10_55_deg']:.2f}, "
-            f"best {self.best_rmse:.2f}"
-        )
-        self.bar.set_postfix_str(f"eval {rmse:.2f} (ff {self.baseline.metrics['rmse_10_55_deg']:.2f})")
-        if self.progress:
-            tqdm.write(self.last_eval)
-
-    def save_checkpoint(self) -> None:
-        ckpt = self.run_dir / "checkpoints"
-        tmp = ckpt / "latest.tmp"
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
-        self.model.save(tmp / "model.zip")
-        self.model.get_vec_normalize_env().save(str(tmp / "vecnormalize.pkl"))
-        if hasattr(self.model, "replay_buffer"):
-            self.model.save_replay_buffer(tmp / "replay_buffer.pkl")
-        state = {
-            "num_timesteps": self.model.num_timesteps,
-            "best_rmse_10_55_deg": self.best_rmse,
-            "saved_at": time.time(),
-        }
-        (tmp / "state.json").write_text(json.dumps(state))
-        _replace_dir(tmp, ckpt / "latest")
-
-
-def append_evaluation(path: Path, step: int, result: Evaluation, baseline: Evaluation) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    new = not path.exists()
-    with path.open("a", newline="") as f:
-        writer = csv.writer(f)
-        if new:
-            writer.writerow(
-                ["step", *(f"policy_{k}" for k in EVAL_METRICS), *(f"baseline_{k}" for k in EVAL_METRICS)]
-            )
-        writer.writerow(
-            [
-                step,
-                *(f"{result.metrics[k]:.6g}" for k in EVAL_METRICS),
-                *(f"{baseline.metrics[k]:.6g}" for k in EVAL_METRICS),
-            ]
-        )
-        f.flush()
-        os.fsync(f.fileno())
-
-
-def _build_model(tcfg: TrainConfig, venv: VecNormalize, run_dir: Path):  # noqa: ANN202
+def build_model(tcfg: TrainConfig, venv: VecNormalize, run_dir: Path) -> BaseAlgorithm:
+    """The algorithm as configured (a fresh run, and the frame a checkpoint is loaded into)."""
     algo = algorithm_class(tcfg.algorithm)
     try:
         return algo(
@@ -247,69 +95,123 @@ def _build_model(tcfg: TrainConfig, venv: VecNormalize, run_dir: Path):  # noqa:
         )
     except (AssertionError, ValueError, TypeError) as exc:
         raise ConfigError(
-            f"{tcfg.algorithm} rejected the hyperparameters {tcfg.hyperparameters} or policy_kwargs: {exc}"
+            f"{tcfg.algorithm} rejected the hyperparameters {short_repr(tcfg.hyperparameters)} or "
+            f"policy_kwargs {short_repr(tcfg.policy_kwargs)}: {str(exc)[:200]}"
         ) from None
 
 
+def check_new_run_dir(run_dir: Path) -> None:
+    """Refuse to start a fresh run in a directory that holds anything (before any output)."""
+    run_dir = Path(run_dir)
+    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+        raise ConfigError(
+            f"--out {run_dir}: exists and is not empty; --resume {run_dir} to continue the run "
+            "there, or choose another --out"
+        )
+
+
+def _write_train_yaml(tcfg: TrainConfig, path: Path) -> None:
+    write_file(path, yaml.safe_dump(tcfg.model_dump(mode="json"), sort_keys=False))
+
+
+def _drop_evaluations_after(path: Path, step: int) -> None:
+    """Evaluations logged after the checkpoint a run resumes from are redone: drop them."""
+    if not path.is_file():
+        return
+    lines = path.read_text().splitlines(keepends=True)
+    kept = lines[:1] + [row for row in lines[1:] if int(row.split(",", 1)[0]) <= step]
+    if len(kept) != len(lines):
+        write_file(path, "".join(kept))
+
+
+@dataclass
+class TrainResult:
+    """What a finished (or stopped) run reached."""
+
+    run_dir: Path
+    steps: int
+    best_rmse: float  # best evaluation RMSE 10-55 % (deg)
+    baseline_rmse: float
+    last_eval: str  # the last evaluation's line
+    stopped_early: bool  # an evaluation listener asked to stop
+
+
 def train(
-    run_dir: Path,
-    tcfg: TrainConfig | None = None,
+    out_dir: Path,
+    train_cfg: TrainConfig | None = None,
     resume: bool = False,
+    callbacks: Sequence[BaseCallback] = (),
+    on_evaluation: EvaluationListener | Sequence[EvaluationListener] = (),
     progress: bool = True,
-    overrides: list[str] | None = None,
-) -> dict:
-    """Train (or resume, with optional overrides such as a longer total) a run; returns the
-    step count, the last evaluation line, the best and the baseline RMSE."""
+    overrides: Sequence[str] = (),
+) -> TrainResult:
+    """Train a fresh run into `out_dir` (which must be empty or absent), or with `resume`
+    continue the run there from its newest complete checkpoint (`train_cfg` None: the run's
+    train.yaml with `overrides`, e.g. a longer total_timesteps). `callbacks` are further SB3
+    callbacks; every `on_evaluation` listener is told (step, metrics) after each evaluation
+    and stops training by returning False."""
     import torch
 
-    run_dir = Path(run_dir)
-    latest = run_dir / "checkpoints" / "latest"
+    run_dir = Path(out_dir)
     if resume:
-        if not (latest / "state.json").is_file():
-            raise ConfigError(f"--resume {run_dir}: no checkpoint in {latest}")
-        tcfg = load_train_config(run_dir / "train.yaml", overrides)
-        (run_dir / "train.yaml").write_text(yaml.safe_dump(tcfg.model_dump(mode="json"), sort_keys=False))
-    elif tcfg is None:
+        ckpt = prepare_resume(run_dir)
+        tcfg = train_cfg or load_train_config(run_dir / "train.yaml", list(overrides))
+        _write_train_yaml(tcfg, run_dir / "train.yaml")
+    elif train_cfg is None:
         raise ValueError("train: a TrainConfig is needed unless resuming")
-    elif (latest / "state.json").is_file():
-        raise ConfigError(f"--out {run_dir}: holds a run already; --resume {run_dir} or choose another --out")
+    else:
+        check_new_run_dir(run_dir)
+        tcfg = train_cfg
     torch.set_num_threads(tcfg.torch_threads)
     cfg = project_config(tcfg)
     run_dir.mkdir(parents=True, exist_ok=True)
     if not resume:
-        (run_dir / "train.yaml").write_text(yaml.safe_dump(tcfg.model_dump(mode="json"), sort_keys=False))
+        _write_train_yaml(tcfg, run_dir / "train.yaml")
         dump_config(cfg, run_dir / "config.yaml")
     venv = make_training_env(cfg, tcfg)
     gamma = tcfg.hyperparameters.get("gamma", 0.99)
+    venv = VecNormalize(
+        venv, norm_obs=tcfg.normalize_observations, norm_reward=tcfg.normalize_rewards, gamma=gamma
+    )
+    model = build_model(tcfg, venv, run_dir)
+    best = float("inf")
     if resume:
-        state = json.loads((latest / "state.json").read_text())
-        venv = VecNormalize.load(str(latest / "vecnormalize.pkl"), venv)
-        model = algorithm_class(tcfg.algorithm).load(
-            latest / "model.zip", env=venv, device="cpu", tensorboard_log=str(run_dir / "tb")
-        )
-        if (latest / "replay_buffer.pkl").is_file():
-            model.load_replay_buffer(latest / "replay_buffer.pkl")
+        state = load_checkpoint(model, ckpt)
+        venv.seed(tcfg.seed + model.num_timesteps)  # new episodes, reproducibly
         best = state["best_rmse_10_55_deg"]
+        _drop_evaluations_after(run_dir / "eval" / "evaluations.csv", model.num_timesteps)
         print(f"resuming {run_dir} at step {model.num_timesteps:,} (best RMSE so far {best:.2f} deg)")
-    else:
-        venv = VecNormalize(
-            venv, norm_obs=tcfg.normalize_observations, norm_reward=tcfg.normalize_rewards, gamma=gamma
-        )
-        model = _build_model(tcfg, venv, run_dir)
-        best = float("inf")
     baseline = evaluate(cfg, tcfg, make_controller(tcfg.eval.baseline, cfg))
-    monitor = TrainingMonitor(run_dir, cfg, tcfg, baseline, best, progress)
+    listeners = (on_evaluation,) if callable(on_evaluation) else tuple(on_evaluation)
+    evaluation = EvaluationCallback(run_dir, cfg, tcfg, baseline, best, listeners)
+    checkpoint = CheckpointCallback(
+        run_dir, tcfg.checkpoint_every_steps, tcfg.total_timesteps, lambda: evaluation.best_rmse
+    )
+    planned = planned_steps(tcfg, model.num_timesteps)
+    bar = ProgressCallback(tcfg, planned, progress)
+    evaluation.subscribe(bar.on_evaluation(evaluation))
     remaining = tcfg.total_timesteps - model.num_timesteps
     if remaining <= 0:
         print(f"{run_dir} has finished its {tcfg.total_timesteps:,} steps already")
     else:
+        if planned != tcfg.total_timesteps:
+            _, why = steps_per_rollout(tcfg)
+            print(
+                f"note: total_timesteps={tcfg.total_timesteps:,} rounds up to {planned:,} steps "
+                f"(SB3 finishes each rollout; {why})"
+            )
         try:
-            model.learn(remaining, callback=monitor, tb_log_name="run", reset_num_timesteps=not resume)
+            model.learn(
+                remaining,
+                callback=CallbackList([evaluation, checkpoint, bar, *callbacks]),
+                tb_log_name="run",
+                reset_num_timesteps=not resume,
+            )
         except KeyboardInterrupt:  # Ctrl-C: keep everything up to now, then stop
             previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the save
-            monitor.save_checkpoint()
+            checkpoint.save()
             signal.signal(signal.SIGINT, previous)
-            monitor.bar.close()
+            bar.close()
             print(
                 f"\ninterrupted at step {model.num_timesteps:,}; checkpoint saved; "
                 f"continue with: ankle train --resume {run_dir}"
@@ -318,12 +220,88 @@ def train(
     save_bundle(model, venv, cfg, tcfg.algorithm, run_dir / "final")
     venv.close()
     write_training_figure(run_dir, tcfg.eval.baseline)
-    return {
-        "steps": model.num_timesteps,
-        "last_eval": monitor.last_eval,
-        "best": monitor.best_rmse,
-        "baseline": baseline.metrics["rmse_10_55_deg"],
-    }
+    return TrainResult(
+        run_dir,
+        model.num_timesteps,
+        evaluation.best_rmse,
+        baseline.metrics["rmse_10_55_deg"],
+        evaluation.last_line,
+        evaluation.stop_requested,
+    )
+
+
+MAX_SEEDS = 1000
+SEED_SPEC = re.compile(r"^\d{1,9}(-\d{1,9})?(,\d{1,9}(-\d{1,9})?)*$")
+
+
+def parse_seeds(spec: str) -> list[int]:
+    """`0-4` -> [0, 1, 2, 3, 4]; `0,2,5` -> [0, 2, 5]; ranges and lists combine (`0-2,7`)."""
+    text = spec.replace(" ", "")
+    usage = "expected N, N-M or a comma list such as 0,2,5 (non-negative integers, no repeats)"
+    if not SEED_SPEC.match(text):
+        raise ConfigError(f"--seeds {short_repr(spec)}: {usage}")
+    seeds: list[int] = []
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        first, last = int(lo), int(hi or lo)
+        if last < first or len(seeds) + last - first + 1 > MAX_SEEDS:
+            raise ConfigError(
+                f"--seeds {short_repr(spec)}: {part} is empty or more than {MAX_SEEDS} seeds; {usage}"
+            )
+        seeds += range(first, last + 1)
+    if len(set(seeds)) != len(seeds):
+        raise ConfigError(f"--seeds {short_repr(spec)}: a seed appears twice; {usage}")
+    return seeds
+
+
+def seed_dir(out_dir: Path, seed: int) -> Path:
+    return Path(out_dir) / f"seed-{seed}"
+
+
+def train_seeds(
+    out_dir: Path,
+    train_cfg: TrainConfig | None = None,
+    seeds: Sequence[int] = (),
+    resume: bool = False,
+    progress: bool = True,
+    overrides: Sequence[str] = (),
+) -> list[TrainResult]:
+    """One run per seed in OUT/seed-N/, one after another. OUT/seeds.yaml records the seeds
+    and OUT/base.yaml the configuration, so `resume` continues every seed: a finished seed is left as
+    it is, an interrupted one resumes, one not yet started starts."""
+    out_dir = Path(out_dir)
+    plan = out_dir / "seeds.yaml"
+    if resume:
+        if not plan.is_file():
+            raise ConfigError(f"--resume {out_dir}: no seeds.yaml (not a --seeds run)")
+        recorded = yaml.safe_load(plan.read_text())
+        seeds = [int(s) for s in recorded["seeds"]]
+        base = load_train_config(plan.with_name("base.yaml"), list(overrides))
+    else:
+        if train_cfg is None:
+            raise ValueError("train_seeds: a TrainConfig is needed unless resuming")
+        check_new_run_dir(out_dir)
+        base = train_cfg
+        out_dir.mkdir(parents=True, exist_ok=True)
+        _write_train_yaml(base, out_dir / "base.yaml")
+        write_file(plan, yaml.safe_dump({"seeds": list(seeds)}))
+    results = []
+    for i, seed in enumerate(seeds):
+        run = seed_dir(out_dir, seed)
+        print(f"seed {seed} ({i + 1} of {len(seeds)}): {run}", flush=True)
+        if find_checkpoint(run) is not None:
+            result = train(run, resume=True, progress=progress, overrides=overrides)
+        else:
+            if run.exists():  # killed before its first checkpoint: nothing to keep
+                shutil.rmtree(run)
+            result = train(run, base.model_copy(update={"seed": seed}), progress=progress)
+        print(
+            f"seed {seed}: best RMSE 10-55 % {result.best_rmse:.2f} deg "
+            f"(baseline {result.baseline_rmse:.2f}) after {result.steps:,} steps",
+            flush=True,
+        )
+        results.append(result)
+    return results
 
 
 def write_training_figure(run_dir: Path, baseline: str) -> Path:

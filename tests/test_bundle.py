@@ -34,7 +34,9 @@ def model_with_random_weights(algorithm: str, **policy_kwargs: object):
     squashing matter (an untrained actor sits near zero)."""
     torch.manual_seed(1)
     kwargs = {"net_arch": [32, 16], **policy_kwargs}
-    model = ALGORITHMS[algorithm]("MlpPolicy", SemiActiveAnkleEnv(), device="cpu", seed=0, policy_kwargs=kwargs)
+    model = ALGORITHMS[algorithm](
+        "MlpPolicy", SemiActiveAnkleEnv(), device="cpu", seed=0, policy_kwargs=kwargs
+    )
     with torch.no_grad():
         for p in model.policy.parameters():
             p.copy_(torch.randn_like(p) * 0.8)

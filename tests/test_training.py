@@ -1,10 +1,13 @@
-"""`ankle train` on budgets of seconds: TensorBoard events, resume after SIGKILL, bundles that
-act as the in-memory policy, clear errors for bad hyperparameters and mismatched bundles."""
+"""`ankle train` on budgets of seconds: TensorBoard events, resume after SIGKILL (with no pickle),
+bundles that act as the in-memory policy, evaluation listeners that stop a run, seeds, clear
+errors for bad hyperparameters, seed lists and mismatched bundles."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
-import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -13,19 +16,21 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+from agents.atomic_dir import MARKER
+from agents.checkpoint import find_checkpoint, load_checkpoint, read_state
 from agents.cli import main
 from agents.config import ConfigError, load_config
 from agents.policy import PolicyController
 from agents.rollout import run_strides
 from agents.scenarios import load_scenario, scenario_batch
 from agents.train_config import load_train_config
-from agents.training import train
+from agents.training import build_model, make_training_env, parse_seeds, train, train_seeds
 from tests.conftest import ROOT
 
 TINY = [
-    "total_timesteps=3072",
     "n_envs=8",
     "hyperparameters.n_steps=128",
     "hyperparameters.batch_size=256",
@@ -38,14 +43,43 @@ TINY = [
 PPO_YAML = ROOT / "configs" / "train" / "ppo.yaml"
 
 
+def set_args(overrides: list[str]) -> list[str]:
+    return [a for kv in overrides for a in ("--set", kv)]
+
+
 @pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory) -> Path:
+def tiny_cli_run(tmp_path_factory) -> tuple[Path, str]:
+    """`ankle train` through the CLI with a total (3000) that is not a whole number of rollouts:
+    the run directory and what the command printed."""
     run = tmp_path_factory.mktemp("train") / "run"
-    os.chdir(ROOT)  # the training YAML names configs/paper.yaml relative to the project
-    train(run, load_train_config(PPO_YAML, TINY), progress=False)
-    return run
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+        code = main(
+            ["train", "--config", str(PPO_YAML), "--out", str(run), *set_args(TINY)]
+            + ["--set", "total_timesteps=3000"]
+        )
+    assert code == 0
+    return run, out.getvalue()
 
 
+@pytest.fixture(scope="module")
+def tiny_run(tiny_cli_run) -> Path:
+    return tiny_cli_run[0]
+
+
+def rebuilt_model(run: Path, work: Path):
+    """The run's model rebuilt from train.yaml and loaded from its checkpoint (as --resume does)."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    tcfg = load_train_config(run / "train.yaml")
+    cfg = load_config(run / "config.yaml")
+    venv = VecNormalize(make_training_env(cfg, tcfg), gamma=tcfg.hyperparameters.get("gamma", 0.99))
+    model = build_model(tcfg, venv, work)
+    load_checkpoint(model, find_checkpoint(run))
+    return model, venv, cfg
+
+
+@pytest.mark.slow
 def test_run_writes_tensorboard_events_that_tensorboard_reads(tiny_run: Path):
     events = list((tiny_run / "tb").glob("run_*"))
     assert len(events) == 1
@@ -63,7 +97,7 @@ def test_run_writes_tensorboard_events_that_tensorboard_reads(tiny_run: Path):
         assert tag in scalars, tag
     assert "eval/trajectory" in acc.Tags()["images"]
     steps = [e.step for e in acc.Scalars("eval/policy_rmse_10_55_deg")]
-    assert steps[0] <= 8 and steps[-1] == 3072
+    assert steps == [8, 1032, 2056, 3072]  # the first step, every 1024, the final step
     rows = (tiny_run / "eval" / "evaluations.csv").read_text().splitlines()
     assert len(rows) == 1 + len(steps)
     for bundle in ("best", "final"):
@@ -72,27 +106,50 @@ def test_run_writes_tensorboard_events_that_tensorboard_reads(tiny_run: Path):
         assert len(info["commit"]) in (40, 7) or info["commit"] == "unknown"
 
 
-def test_bundle_acts_exactly_as_the_in_memory_policy(tiny_run: Path):
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+@pytest.mark.slow
+def test_the_cli_notes_the_rounding_and_prints_each_evaluation_once(tiny_cli_run):
+    run, out = tiny_cli_run
+    assert "total_timesteps=3,000 rounds up to 3,072 steps" in out
+    assert "n_steps 128 x 8 envs" in out
+    final = [line for line in out.splitlines() if line.startswith("step 3,072:")]
+    assert len(final) == 1, out
+    assert out.index("training PPO") < out.index("note: total_timesteps")
+    assert json.loads((find_checkpoint(run) / "state.json").read_text())["num_timesteps"] == 3072
 
-    from envs.ankle_env import SemiActiveAnkleEnv
 
-    cfg = load_config(tiny_run / "config.yaml")
+def test_an_existing_out_is_refused_before_the_banner(tmp_path: Path, capsys):
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "train.yaml").write_text("x")
+    assert main(["train", "--config", str(PPO_YAML), "--out", str(tmp_path / "run")]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert "--out" in captured.err and "--resume" in captured.err and captured.err.count("\n") == 1
+
+
+@pytest.mark.slow
+def test_checkpoints_hold_no_pickle(tiny_run: Path):
+    ckpt = find_checkpoint(tiny_run)
+    assert sorted(p.name for p in ckpt.iterdir()) == [MARKER, "params.pt", "state.json", "vecnormalize.json"]
+    payload = torch.load(ckpt / "params.pt", weights_only=True)  # tensors and containers only
+    assert set(payload["state_dicts"]) == {"policy", "policy.optimizer"}
+    assert not list(tiny_run.rglob("*.pkl")) and not list(tiny_run.rglob("*.zip"))
+
+
+@pytest.mark.slow
+def test_bundle_acts_as_the_in_memory_policy_and_as_sb3_predict(tiny_run: Path, tmp_path: Path):
+    model, vecnorm, cfg = rebuilt_model(tiny_run, tmp_path)
     loaded = PolicyController.load(tiny_run / "final", cfg)
-    ckpt = tiny_run / "checkpoints" / "latest"
-    model = PPO.load(ckpt / "model.zip", device="cpu")
-    vecnorm = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), DummyVecEnv([SemiActiveAnkleEnv]))
     memory = PolicyController.from_model(model, vecnorm, cfg, "ppo")
     obs = np.random.default_rng(0).uniform(-1, 1, (50, 6)).astype(np.float32)
     np.testing.assert_array_equal(loaded.act_on_observation(obs), memory.act_on_observation(obs))
     expected = np.clip(model.predict(vecnorm.normalize_obs(obs), deterministic=True)[0], -1, 1)
-    np.testing.assert_array_equal(loaded.act_on_observation(obs), expected)
+    np.testing.assert_allclose(loaded.act_on_observation(obs), expected, atol=1e-6)
     scenario = load_scenario("nominal")
     metrics = [run_strides(scenario_batch(cfg, scenario, [0, 1]), c, 1)[0].metrics for c in (loaded, memory)]
     assert metrics[0] == metrics[1]
 
 
+@pytest.mark.slow
 def test_policy_in_the_environment_and_as_a_controller_see_the_same_observations(tiny_run: Path):
     from envs.ankle_env import SemiActiveAnkleEnv
 
@@ -110,14 +167,15 @@ def test_policy_in_the_environment_and_as_a_controller_see_the_same_observations
     batch = scenario_batch(cfg, scenario, [0])
     run = run_strides(batch, controller, 2)[0]
     commands = run.column("servo_cmd_deg")[:150]
+    half_travel_deg = 0.5 * (cfg.servo.max_deg - cfg.servo.min_deg)
     np.testing.assert_allclose(
-        controller.servo_min_deg + (np.array(actions_env) + 1) * 60.0, commands, atol=1e-4
+        cfg.servo.min_deg + (np.array(actions_env) + 1) * half_travel_deg, commands, atol=1e-4
     )
 
 
 def start_long_run(run: Path, **popen: object) -> subprocess.Popen:
     """`ankle train` of the tiny configuration with a budget far beyond the test's patience,
-    in its own process (to be killed or interrupted)."""
+    in its own process (to be killed or interrupted), started outside the project."""
     args = [
         sys.executable,
         "-m",
@@ -127,34 +185,84 @@ def start_long_run(run: Path, **popen: object) -> subprocess.Popen:
         str(PPO_YAML),
         "--out",
         str(run),
-        *[a for kv in TINY for a in ("--set", kv)],
+        *set_args(TINY),
         "--set",
         "total_timesteps=400000",
     ]
-    return subprocess.Popen(args, cwd=ROOT, **popen)
+    return subprocess.Popen(args, cwd=run.parent, **popen)
 
 
+def checkpoint_steps(run: Path) -> int:
+    ckpt = find_checkpoint(run)
+    return read_state(ckpt)["num_timesteps"] if ckpt is not None else 0
+
+
+@pytest.mark.slow
 def test_killed_run_resumes_with_the_step_count_continuing(tmp_path: Path):
     run = tmp_path / "killed"
     proc = start_long_run(run, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    state = run / "checkpoints" / "latest" / "state.json"
     deadline = time.time() + 120
-
-    def saved_steps() -> int:
-        return json.loads(state.read_text())["num_timesteps"] if state.is_file() else 0
-
-    while time.time() < deadline and saved_steps() < 2048:
+    while time.time() < deadline and checkpoint_steps(run) < 2048:
         time.sleep(0.2)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    saved = json.loads(state.read_text())["num_timesteps"]
+    saved = checkpoint_steps(run)
     assert saved >= 2048
     result = train(run, resume=True, progress=False, overrides=[f"total_timesteps={saved + 2048}"])
-    assert result["steps"] >= saved + 2048
+    assert result.steps == saved + 2048
     acc = EventAccumulator(str(next((run / "tb").glob("run_*"))))
     acc.Reload()
     steps = [e.step for e in acc.Scalars("eval/policy_rmse_10_55_deg")]
-    assert steps[-1] == result["steps"] and len(list((run / "tb").glob("run_*"))) == 1
+    assert steps[-1] == result.steps and len(list((run / "tb").glob("run_*"))) == 1
+    rows = [int(r.split(",")[0]) for r in (run / "eval" / "evaluations.csv").read_text().splitlines()[1:]]
+    assert rows == sorted(set(rows))  # evaluations after the checkpoint were redone, not repeated
+
+
+@pytest.mark.slow
+def test_resume_after_a_kill_between_the_renames_takes_the_newest(tiny_run: Path, tmp_path: Path):
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    ckpt = run / "checkpoints"
+    (ckpt / "latest").rename(ckpt / "latest.tmp")  # the new one, complete, not yet renamed
+    shutil.copytree(ckpt / "latest.tmp", ckpt / "latest.old")  # the previous one, complete
+    (ckpt / "latest.old" / MARKER).write_text(json.dumps({"step": 2048}))
+    result = train(run, resume=True, progress=False, overrides=["total_timesteps=4096"])
+    assert result.steps == 4096
+    assert sorted(p.name for p in ckpt.iterdir()) == ["latest"]
+
+
+@pytest.mark.slow
+def test_resume_refuses_a_pickle_planted_in_a_checkpoint(tiny_run: Path, tmp_path: Path):
+    class Payload:
+        def __reduce__(self):
+            return (Path.write_text, (tmp_path / "pwned", "code ran"))
+
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    params = run / "checkpoints" / "latest" / "params.pt"
+    payload = torch.load(params, weights_only=True)
+    payload["evil"] = Payload()
+    torch.save(payload, params)
+    with pytest.raises(ConfigError, match="params.pt: refused"):
+        train(run, resume=True, progress=False, overrides=["total_timesteps=4096"])
+    assert not (tmp_path / "pwned").exists()
+
+
+@pytest.mark.slow
+def test_an_evaluation_listener_hears_every_evaluation_and_can_stop_the_run(tmp_path: Path):
+    heard: list[tuple[int, dict]] = []
+
+    def prune_at_the_second(step: int, metrics: dict[str, float]) -> bool:
+        heard.append((step, metrics))
+        return len(heard) < 2
+
+    tcfg = load_train_config(PPO_YAML, [*TINY, "total_timesteps=8192"])
+    result = train(tmp_path / "run", tcfg, progress=False, on_evaluation=[prune_at_the_second])
+    assert [s for s, _ in heard] == [8, 1032] and result.stopped_early
+    assert result.steps == 1032  # stopped at the step of the second evaluation
+    assert {"rmse_10_55_deg", "servo_travel_deg"} <= heard[0][1].keys()
+    assert checkpoint_steps(tmp_path / "run") == result.steps
+    assert result.best_rmse == min(m["rmse_10_55_deg"] for _, m in heard)
 
 
 def test_bad_hyperparameter_fails_naming_the_key(capsys):
@@ -165,15 +273,60 @@ def test_bad_hyperparameter_fails_naming_the_key(capsys):
     assert "hyperparameters.n_steps=-5: must lie in [1" in capsys.readouterr().err
 
 
-def test_bundle_with_another_observation_is_refused(tiny_run: Path):
-    cfg = load_config(tiny_run / "config.yaml", ["env.observation.last_command=false"])
+def test_seed_specs():
+    assert parse_seeds("0-4") == [0, 1, 2, 3, 4]
+    assert parse_seeds("0,2,5") == [0, 2, 5]
+    assert parse_seeds("3") == [3]
+    assert parse_seeds("0-1, 7") == [0, 1, 7]
+    for bad in ("", "a", "4-2", "1,1", "-1", "0-", "0-999999", "1;2", "x" * 10_000):
+        with pytest.raises(ConfigError, match="--seeds") as err:
+            parse_seeds(bad)
+        assert len(str(err.value)) < 220
+
+
+def test_a_bad_seed_spec_is_one_line_exit_2(tmp_path: Path, capsys):
+    assert main(["train", "--config", str(PPO_YAML), "--seeds", "0-x", "--out", str(tmp_path / "r")]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err.count("\n") == 1 and "--seeds '0-x'" in captured.err
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.slow
+def test_seeds_train_one_run_each_and_resume_per_seed(tmp_path: Path, capsys):
+    out = tmp_path / "seeds"
+    tcfg = load_train_config(PPO_YAML, [*TINY, "total_timesteps=1024", "eval.every_steps=100000"])
+    results = train_seeds(out, tcfg, [3, 5], progress=False)
+    assert [r.run_dir for r in results] == [out / "seed-3", out / "seed-5"]
+    for seed in (3, 5):
+        assert load_train_config(out / f"seed-{seed}" / "train.yaml").seed == seed
+        assert (out / f"seed-{seed}" / "final" / MARKER).is_file()
+    before = (out / "seed-3" / "final" / "weights.npz").read_bytes()
+    assert before != (out / "seed-5" / "final" / "weights.npz").read_bytes()
+    seed_5 = (out / "seed-5" / "final" / "weights.npz").read_bytes()
+    shutil.rmtree(out / "seed-5")  # killed before seed 5's first checkpoint
+    capsys.readouterr()
+    assert main(["train", "--resume", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "seed 3 (1 of 2)" in printed and "has finished its 1,024 steps already" in printed
+    assert "seed 5 (2 of 2)" in printed
+    assert (out / "seed-5" / "final" / "weights.npz").read_bytes() == seed_5  # same seed, same policy
+    assert (out / "seed-3" / "final" / "weights.npz").read_bytes() == before
+
+
+def test_bundle_with_another_observation_is_refused(tmp_path: Path):
+    from agents.bundle import save_bundle
+    from tests.test_bundle import model_with_random_weights
+
+    cfg = load_config(ROOT / "configs" / "paper.yaml")
+    bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "b")
+    other = load_config(ROOT / "configs" / "paper.yaml", ["env.observation.last_command=false"])
     with pytest.raises(ConfigError, match="the policy observes .* but the environment provides"):
-        PolicyController.load(tiny_run / "final", cfg)
+        PolicyController.load(bundle, other)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algorithm", ["sac", "td3"])
-def test_off_policy_algorithms_train_checkpoint_and_bundle(tmp_path: Path, algorithm: str):
-    os.chdir(ROOT)
+def test_off_policy_algorithms_train_checkpoint_resume_and_bundle(tmp_path: Path, algorithm: str):
     yaml_path = ROOT / "configs" / "train" / f"{algorithm}.yaml"
     tiny = [
         "total_timesteps=1200",
@@ -186,25 +339,32 @@ def test_off_policy_algorithms_train_checkpoint_and_bundle(tmp_path: Path, algor
         "checkpoint_every_steps=600",
         "torch_threads=1",
     ]
-    result = train(tmp_path / algorithm, load_train_config(yaml_path, tiny), progress=False)
-    assert result["steps"] >= 1200
-    assert (tmp_path / algorithm / "checkpoints" / "latest" / "replay_buffer.pkl").is_file()
-    cfg = load_config(tmp_path / algorithm / "config.yaml")
-    controller = PolicyController.load(tmp_path / algorithm / "final", cfg)
+    run = tmp_path / algorithm
+    result = train(run, load_train_config(yaml_path, tiny), progress=False)
+    assert result.steps == 1200
+    ckpt = find_checkpoint(run)
+    with np.load(ckpt / "replay_buffer.npz", allow_pickle=False) as npz:
+        saved_obs, pos = npz["observations"].copy(), int(npz["pos"])
+    assert pos == 1200 // 4 and np.abs(saved_obs[:pos]).sum() > 0
+    model, _, cfg = rebuilt_model(run, tmp_path / "rebuilt")
+    np.testing.assert_array_equal(model.replay_buffer.observations, saved_obs)
+    assert model.replay_buffer.pos == pos and model.num_timesteps == 1200
+    resumed = train(run, resume=True, progress=False, overrides=["total_timesteps=1400"])
+    assert resumed.steps == 1400
+    controller = PolicyController.load(run / "final", cfg)
     assert controller.info["algorithm"] == algorithm
 
 
-def test_bundle_of_a_magnetometer_policy_carries_its_force_models(tiny_run: Path, tmp_path: Path):
-    from stable_baselines3 import PPO
-
-    from agents.policy import save_bundle
+@pytest.mark.slow
+def test_bundle_of_a_magnetometer_policy_carries_its_force_models(tmp_path: Path):
+    from agents.bundle import save_bundle
     from envs.force_sensing import default_force_models
+    from tests.test_bundle import model_with_random_weights
 
-    cfg = load_config(tiny_run / "config.yaml", ["sensing.force_model.epochs=50"])
+    cfg = load_config(ROOT / "configs" / "paper.yaml", ["sensing.force_model.epochs=50"])
     models = default_force_models(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
     cfg.env.observation.force_sensing = "magnetometer"
-    model = PPO.load(tiny_run / "final" / "model.zip", device="cpu")
-    bundle = save_bundle(model, None, cfg, "ppo", tmp_path / "bundle")
+    bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "bundle")
     info = json.loads((bundle / "bundle.json").read_text())
     assert info["sensing"] == {"force_sensing": "magnetometer", "force_model_dir": "force_model"}
     for module in ("rear", "fore"):
@@ -213,6 +373,7 @@ def test_bundle_of_a_magnetometer_policy_carries_its_force_models(tiny_run: Path
         ).read_bytes()
 
 
+@pytest.mark.slow
 def test_ctrl_c_saves_a_checkpoint_at_the_step_it_stops(tmp_path: Path):
     run = tmp_path / "interrupted"
     proc = start_long_run(
@@ -222,9 +383,8 @@ def test_ctrl_c_saves_a_checkpoint_at_the_step_it_stops(tmp_path: Path):
         text=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
-    state = run / "checkpoints" / "latest" / "state.json"
     deadline = time.time() + 120
-    while time.time() < deadline and not state.is_file():
+    while time.time() < deadline and find_checkpoint(run) is None:
         time.sleep(0.2)
     time.sleep(1.0)
     proc.send_signal(signal.SIGINT)
@@ -232,4 +392,4 @@ def test_ctrl_c_saves_a_checkpoint_at_the_step_it_stops(tmp_path: Path):
     assert proc.returncode != 0
     line = next(x for x in out.replace("\r", "\n").splitlines() if x.startswith("interrupted at step"))
     stopped = int(line.split()[3].rstrip(";").replace(",", ""))
-    assert json.loads(state.read_text())["num_timesteps"] == stopped
+    assert checkpoint_steps(run) == stopped

@@ -1,0 +1,251 @@
+"""The training run's SB3 callbacks, one concern each, composed with SB3's `CallbackList`:
+
+- `EvaluationCallback`: the policy against the baseline on the evaluation scenarios, to
+  TensorBoard and eval/evaluations.csv; keeps the best bundle; tells subscribers each result
+  and stops training when one asks (a sweep's pruner).
+- `CheckpointCallback`: a pickle-free checkpoint (agents/checkpoint.py) every n steps and at
+  the end.
+- `ProgressCallback`: the progress bar over the planned steps and the run's description in
+  TensorBoard (hyperparameters, the configuration as text).
+The periodic two build on SB3's `EveryNTimesteps`.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+from stable_baselines3.common.callbacks import BaseCallback, EveryNTimesteps
+from stable_baselines3.common.logger import Figure, HParam
+from tqdm import tqdm
+
+from agents.bundle import save_bundle
+from agents.checkpoint import save_checkpoint
+from agents.config import ProjectConfig
+from agents.controllers import Controller
+from agents.policy import PolicyController
+from agents.rollout import Trajectory, mean_metrics
+from agents.scenarios import load_scenario, run_scenario
+from agents.train_config import TrainConfig
+
+EVAL_METRICS = ("rmse_10_55_deg", "rmse_stance_deg", "end_stop_hits", "servo_travel_deg")
+NOT_TO_TEXT_LOGS = ("stdout", "log", "json", "csv")
+# Told (step, mean metrics) after every evaluation; returning False asks training to stop.
+EvaluationListener = Callable[[int, dict[str, float]], bool | None]
+
+
+@dataclass
+class Evaluation:
+    """Mean metrics of one controller on the evaluation seeds, and its first-seed run."""
+
+    metrics: dict[str, float]
+    example: Trajectory
+
+
+def evaluate(cfg: ProjectConfig, tcfg: TrainConfig, controller: Controller) -> Evaluation:
+    scenario = load_scenario(tcfg.eval.scenario)
+    seeds = scenario.seed_list[: tcfg.eval.seeds]
+    runs = run_scenario(cfg, scenario, controller, seeds)
+    metrics = mean_metrics([m for run in runs for m in run.metrics])
+    return Evaluation(metrics, runs[0])
+
+
+def append_evaluation(path: Path, step: int, result: Evaluation, baseline: Evaluation) -> None:
+    """One row of eval/evaluations.csv, flushed and fsynced as written."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    new = not path.exists()
+    with path.open("a", newline="") as f:
+        writer = csv.writer(f)
+        if new:
+            writer.writerow(
+                ["step", *(f"policy_{k}" for k in EVAL_METRICS), *(f"baseline_{k}" for k in EVAL_METRICS)]
+            )
+        writer.writerow(
+            [
+                step,
+                *(f"{result.metrics[k]:.6g}" for k in EVAL_METRICS),
+                *(f"{baseline.metrics[k]:.6g}" for k in EVAL_METRICS),
+            ]
+        )
+        f.flush()
+        os.fsync(f.fileno())
+
+
+class DuringTraining(EveryNTimesteps):
+    """SB3's EveryNTimesteps, silent in the last rollout (from `total_timesteps` on): the
+    policy is updated once more after it, so that rollout's event belongs to training end."""
+
+    def __init__(self, n_steps: int, total_timesteps: int) -> None:
+        super().__init__(n_steps, callback=None)
+        self.total_timesteps = total_timesteps
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self.total_timesteps:
+            return True
+        return super()._on_step()
+
+
+class EvaluationCallback(DuringTraining):
+    """Every `eval.every_steps`, at the first step of a fresh run and at the final step: the
+    policy (the numpy actor a bundle of it would run) on the evaluation scenarios.
+    Own code rather than SB3's EvalCallback, which runs Gym episodes: this runs the project's
+    scenario sets and judges against the baseline controller."""
+
+    def __init__(
+        self,
+        run_dir: Path,
+        cfg: ProjectConfig,
+        tcfg: TrainConfig,
+        baseline: Evaluation,
+        best_rmse: float,
+        listeners: tuple[EvaluationListener, ...] = (),
+    ) -> None:
+        super().__init__(tcfg.eval.every_steps, tcfg.total_timesteps)
+        self.run_dir, self.cfg, self.tcfg, self.baseline = run_dir, cfg, tcfg, baseline
+        self.best_rmse = best_rmse
+        self.listeners = list(listeners)
+        self.last_line = ""
+        self.stop_requested = False
+
+    def subscribe(self, listener: EvaluationListener) -> None:
+        self.listeners.append(listener)
+
+    def _on_training_start(self) -> None:
+        start = self.model.num_timesteps
+        self.last_time_trigger = start if start else -self.n_steps  # a fresh run: evaluate at once
+
+    def _on_event(self) -> bool:
+        self.run_evaluation()
+        return not self.stop_requested
+
+    def _on_training_end(self) -> None:
+        if self.model.num_timesteps >= self.tcfg.total_timesteps and not self.stop_requested:
+            self.run_evaluation()
+
+    def run_evaluation(self) -> None:
+        vecnorm = self.model.get_vec_normalize_env()
+        policy = PolicyController.from_model(self.model, vecnorm, self.cfg, self.tcfg.algorithm)
+        result = evaluate(self.cfg, self.tcfg, policy)
+        n = self.model.num_timesteps
+        for key in EVAL_METRICS:
+            self.logger.record(f"eval/policy_{key}", result.metrics[key])
+            self.logger.record(f"eval/baseline_{key}", self.baseline.metrics[key])
+        from agents.plots import trajectory_figure
+
+        fig = trajectory_figure(
+            {"policy": result.example, self.tcfg.eval.baseline: self.baseline.example},
+            title=f"step {n:,}: policy against {self.tcfg.eval.baseline} (first evaluation seed)",
+        )
+        self.logger.record("eval/trajectory", Figure(fig, close=True), exclude=NOT_TO_TEXT_LOGS)
+        self.logger.dump(n)
+        rmse = result.metrics["rmse_10_55_deg"]
+        if rmse < self.best_rmse:
+            self.best_rmse = rmse
+            save_bundle(self.model, vecnorm, self.cfg, self.tcfg.algorithm, self.run_dir / "best")
+        append_evaluation(self.run_dir / "eval" / "evaluations.csv", n, result, self.baseline)
+        self.last_line = (
+            f"step {n:,}: RMSE 10-55 % policy {rmse:.2f} deg, "
+            f"{self.tcfg.eval.baseline} {self.baseline.metrics['rmse_10_55_deg']:.2f}, "
+            f"best {self.best_rmse:.2f}"
+        )
+        for listener in self.listeners:
+            if listener(n, dict(result.metrics)) is False:
+                self.stop_requested = True
+
+
+class CheckpointCallback(DuringTraining):
+    """Every `checkpoint_every_steps` and at the end of training, a checkpoint that loads
+    without pickle. Own saving rather than SB3's CheckpointCallback, which pickles model.zip,
+    the replay buffer and VecNormalize and counts calls rather than steps."""
+
+    def __init__(
+        self, run_dir: Path, every_steps: int, total_timesteps: int, best_rmse: Callable[[], float]
+    ) -> None:
+        super().__init__(every_steps, total_timesteps)
+        self.run_dir = run_dir
+        self.best_rmse = best_rmse
+
+    def _on_training_start(self) -> None:
+        self.last_time_trigger = self.model.num_timesteps  # resumed: the next one is n steps on
+
+    def _on_event(self) -> bool:
+        self.save()
+        return True
+
+    def _on_training_end(self) -> None:
+        self.save()
+
+    def save(self) -> None:
+        save_checkpoint(self.model, self.run_dir, self.best_rmse())
+
+
+class ProgressCallback(BaseCallback):
+    """The progress bar over the steps the run will make, evaluation lines above it, and on
+    a fresh run the run's description in TensorBoard."""
+
+    def __init__(self, tcfg: TrainConfig, planned_steps: int, enabled: bool) -> None:
+        super().__init__()
+        self.tcfg, self.planned_steps, self.enabled = tcfg, planned_steps, enabled
+        self.bar: tqdm | None = None
+
+    def on_evaluation(self, evaluation: EvaluationCallback) -> EvaluationListener:
+        """A listener that shows `evaluation`'s line above the bar."""
+
+        def show(step: int, metrics: dict[str, float]) -> None:
+            if self.bar is not None:
+                baseline = evaluation.baseline.metrics["rmse_10_55_deg"]
+                self.bar.set_postfix_str(f"eval {metrics['rmse_10_55_deg']:.2f} (ff {baseline:.2f})")
+            if self.enabled:
+                tqdm.write(evaluation.last_line)
+
+        return show
+
+    def _on_training_start(self) -> None:
+        start = self.model.num_timesteps
+        self.bar = tqdm(
+            total=self.planned_steps,
+            initial=start,
+            unit="step",
+            unit_scale=True,
+            desc=f"train {self.tcfg.algorithm}",
+            disable=not self.enabled,
+            smoothing=0.05,
+        )
+        if start == 0:
+            self._log_run_description()
+
+    def _log_run_description(self) -> None:
+        hp = {
+            "algorithm": self.tcfg.algorithm,
+            "n_envs": self.tcfg.n_envs,
+            "seed": self.tcfg.seed,
+            "training_scenario": str(self.tcfg.training_scenario),
+        }
+        hp.update(
+            {
+                k: v if isinstance(v, int | float | str | bool) else str(v)
+                for k, v in self.tcfg.hyperparameters.items()
+            }
+        )
+        self.logger.record(
+            "hparams", HParam(hp, {"eval/policy_rmse_10_55_deg": 0.0}), exclude=NOT_TO_TEXT_LOGS
+        )
+        text = yaml.safe_dump(self.tcfg.model_dump(mode="json"), sort_keys=False)
+        self.logger.record("config/train", f"```\n{text}\n```", exclude=NOT_TO_TEXT_LOGS)
+
+    def _on_step(self) -> bool:
+        if self.bar is not None:
+            self.bar.update(self.model.num_timesteps - self.bar.n)
+        return True
+
+    def _on_training_end(self) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
