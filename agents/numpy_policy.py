@@ -74,21 +74,26 @@ def actor_ops(policy: BasePolicy, algorithm: str) -> tuple[list[list], bool]:
     raise ConfigError(f"policy: algorithm {algorithm!r} has no numpy actor (ppo, sac, td3)")
 
 
-def _apply(op: Sequence[Any], x: np.ndarray, weights: dict[str, np.ndarray]) -> np.ndarray:
+def _step(op: Sequence[Any], weights: dict[str, np.ndarray]) -> Callable[[np.ndarray], np.ndarray]:
+    """One operation as a function, its arrays bound once (a frame then costs microseconds)."""
     kind = op[0]
     if kind == "linear":
-        return x @ weights[f"{op[1]}.weight"].T + weights[f"{op[1]}.bias"]
+        w_t = np.ascontiguousarray(weights[f"{op[1]}.weight"].T, dtype=np.float32)
+        b = np.asarray(weights[f"{op[1]}.bias"], dtype=np.float32)
+        return lambda x: x @ w_t + b
     if kind == "tanh":
-        return np.tanh(x)
+        return np.tanh
     if kind == "relu":
-        return np.maximum(x, 0.0)
+        return lambda x: np.maximum(x, np.float32(0.0))
     if kind == "elu":
-        return np.where(x > 0, x, np.expm1(np.minimum(x, 0.0)))
+        return lambda x: np.where(x > 0, x, np.expm1(np.minimum(x, np.float32(0.0))))
     if kind == "leaky_relu":
-        return np.where(x > 0, x, x * np.float32(op[1]))
+        slope = np.float32(op[1])
+        return lambda x: np.where(x > 0, x, x * slope)
     if kind == "hardtanh":
-        return np.clip(x, op[1], op[2])
-    return x  # identity
+        low, high = np.float32(op[1]), np.float32(op[2])
+        return lambda x: np.clip(x, low, high)
+    return lambda x: x  # identity
 
 
 class NumpyActor:
@@ -108,17 +113,18 @@ class NumpyActor:
             if op[0] == "linear" and not {f"{op[1]}.weight", f"{op[1]}.bias"} <= weights.keys():
                 raise ConfigError(f"bundle: weights.npz has no {str(op[1])[:80]}.weight/.bias")
         self.ops = [list(op) for op in ops]
-        self.weights = {k: np.asarray(v, dtype=np.float32) for k, v in weights.items()}
+        self.steps = [_step(op, weights) for op in ops]
         self.squash = squash
         self.low = np.asarray(action_low, dtype=np.float32)
         self.high = np.asarray(action_high, dtype=np.float32)
+        self.half_range = np.float32(0.5) * (self.high - self.low)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         x = np.asarray(obs, dtype=np.float32)
-        for op in self.ops:
-            x = _apply(op, x, self.weights)
+        for step in self.steps:
+            x = step(x)
         if self.squash:  # SB3's unscale_action
-            return self.low + 0.5 * (x + 1.0) * (self.high - self.low)
+            return self.low + (x + np.float32(1.0)) * self.half_range
         return np.clip(x, self.low, self.high)
 
 
