@@ -61,6 +61,7 @@ def test_episode_is_n_strides_and_terms_are_switchable():
     assert SemiActiveAnkleEnv(env=cfg).observation_space.shape == (4,)
 
 
+@pytest.mark.slow  # trains a force model unless one is cached (~10-40 s)
 def test_magnetometer_variant_senses_forces_through_the_simulator_and_mlp():
     from agents.config import load_config
     from envs.force_sensing import MagnetometerForceSensing, default_force_models

@@ -13,7 +13,7 @@ from envs.gait import PCT_GRID
 from envs.simulator import S_DAMPING, S_THETA, AnkleBatch
 
 
-def reference_rhs(t, y, b, tau_of_t, cfg):  # noqa: ANN001
+def reference_rhs(t, y, b, tau_of_t, cfg):
     """Paper eqs. 1-8 plus the end stops, straight from the text."""
     a, h = cfg.ankle.link_a_m, cfg.ankle.link_h_m
     theta, omega = y
@@ -32,7 +32,7 @@ def reference_rhs(t, y, b, tau_of_t, cfg):  # noqa: ANN001
     return [omega, (tau_of_t(t) + tau_s + tau_d + tau_stop) / cfg.ankle.inertia_kg_m2]
 
 
-def run_both(cfg, commands_deg: np.ndarray):  # noqa: ANN001
+def run_both(cfg, commands_deg: np.ndarray):
     """Our integrator and Radau, interval by interval with the same damping per interval."""
     batch = AnkleBatch(cfg, n_envs=1)
     batch.reset(seeds=[0])
@@ -64,8 +64,12 @@ def rmse(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean((a - b) ** 2)))
 
 
-@pytest.mark.parametrize("damper_deg", [0.0, 135.0, 270.0])
-def test_fixed_damping_matches_radau(paper_cfg, damper_deg):  # noqa: ANN001
+# Each Radau run takes ~2 s: one case stays in the fast loop, the others are marked slow.
+@pytest.mark.parametrize(
+    "damper_deg",
+    [pytest.param(0.0, marks=pytest.mark.slow), 135.0, pytest.param(270.0, marks=pytest.mark.slow)],
+)
+def test_fixed_damping_matches_radau(paper_cfg, damper_deg):
     cfg = paper_cfg.dynamics()
     servo = damper_deg / cfg.servo.gear_ratio + cfg.servo.min_deg
     ours, ref, _ = run_both(cfg, np.full(70, servo))
@@ -73,7 +77,8 @@ def test_fixed_damping_matches_radau(paper_cfg, damper_deg):  # noqa: ANN001
     assert np.ptp(ref) > 1.0  # the ankle really moved
 
 
-def test_abrupt_switching_schedule_matches_radau(paper_cfg):  # noqa: ANN001
+@pytest.mark.slow
+def test_abrupt_switching_schedule_matches_radau(paper_cfg):
     paper_cfg.servo.slew_deg_per_s = 1e6  # jumps within one control step
     paper_cfg.servo.latency_s = 0.0
     cfg = paper_cfg.dynamics()
@@ -83,7 +88,8 @@ def test_abrupt_switching_schedule_matches_radau(paper_cfg):  # noqa: ANN001
     assert rmse(ours, ref) < 0.1, rmse(ours, ref)
 
 
-def test_end_stop_contact_matches_radau(paper_cfg):  # noqa: ANN001
+@pytest.mark.slow
+def test_end_stop_contact_matches_radau(paper_cfg):
     paper_cfg.ankle.end_stops.dorsiflexion_deg = 5.0  # minimum damping drives it into the stop
     cfg = paper_cfg.dynamics()
     ours, ref, _ = run_both(cfg, np.full(70, cfg.servo.min_deg))
