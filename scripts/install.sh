@@ -13,4 +13,4 @@ if ! "$VENV/bin/python" -c "import torch" 2>/dev/null; then
         || "$VENV/bin/python" -m pip install -q torch --index-url https://download.pytorch.org/whl/cpu \
         || echo "install.sh: no CPU build of torch found; the default torch wheel will be used"
 fi
-"$VENV/bin/python" -m pip install -q -e ".[dev]"
+"$VENV/bin/python" -m pip install -q -e ".[dev,sweep]"

@@ -1,0 +1,97 @@
+"""`ankle sweep ...`: a worker on a study (created from a sweep YAML if new) and its report."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from configs.schema import ConfigError
+
+NEEDS_EXTRA = "ankle sweep needs Optuna: pip install '.[sweep]' (psycopg too, for PostgreSQL)"
+
+
+def _needs(args: argparse.Namespace, *names: str) -> None:
+    for name in names:
+        if getattr(args, name) is None:
+            raise ConfigError(f"--{name} is needed (see ankle sweep --help)")
+
+
+def _optuna() -> None:
+    try:
+        import optuna
+    except ImportError:
+        raise ConfigError(NEEDS_EXTRA) from None
+    import warnings
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    # Heartbeats, retries and the matplotlib plots are marked experimental; the sweep relies on them.
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    _needs(args, "storage", "study")
+    _optuna()
+    from agents.sweep import Worker, open_study, progress_line
+    from agents.sweep_config import load_sweep_config
+
+    given = load_sweep_config(args.config) if args.config is not None else None
+    storage, study, sweep = open_study(args.storage, args.study, given, args.trials)
+    out = args.out or Path("runs/sweeps") / args.study
+    print(progress_line(study, sweep))
+    Worker(storage, study, sweep, out).run(args.max_trials)
+    print(progress_line(study, sweep))
+    print(
+        f"run directories in {out}; report: ankle sweep report --storage URL --study {args.study} --out DIR"
+    )
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    _needs(args, "storage", "study")
+    _optuna()
+    from agents.sweep_report import write_report
+    from agents.sweep_storage import load_study, open_storage
+
+    study = load_study(open_storage(args.storage), args.study, args.storage)
+    print(write_report(study, args.out, args.tensorboard))
+    return 0
+
+
+def _storage_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--storage",
+        default=None,
+        metavar="URL",
+        help="postgresql://USER@HOST:PORT/DB (many machines), sqlite:///PATH.db or journal:PATH",
+    )
+    p.add_argument("--study", default=None, metavar="NAME", help="the study's name")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "sweep",
+        help="Optuna sweep over training runs: one worker on a shared study (any number may join)",
+        description="Work on a study: create it from --config (its trials are queued) or join it; "
+        "take queued trials until none is left. `ankle sweep report` summarises a study.",
+    )
+    p.add_argument(
+        "--config",
+        default=None,
+        help="sweep YAML (configs/sweeps/NAME.yaml or a shipped name); needed to create",
+    )
+    _storage_args(p)
+    p.add_argument(
+        "--trials", type=int, default=None, help="the study's size when creating it (default: the YAML's)"
+    )
+    p.add_argument("--max-trials", type=int, default=None, help="this worker stops after this many trials")
+    p.add_argument("--out", type=Path, default=None, help="trial run directories (default runs/sweeps/STUDY)")
+    p.set_defaults(func=cmd_sweep)
+    report = p.add_subparsers(dest="sweep_command", metavar="report").add_parser(
+        "report", help="best trials, importances, plots, best bundle; optionally TensorBoard HParams"
+    )
+    _storage_args(report)
+    report.add_argument("--out", type=Path, default=Path("runs/sweep_report"), help="output directory")
+    report.add_argument(
+        "--tensorboard", type=Path, default=None, help="also write every trial to this TensorBoard dir"
+    )
+    report.set_defaults(func=cmd_report)

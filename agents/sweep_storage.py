@@ -1,0 +1,149 @@
+"""Where a sweep's study lives: a storage URL opened as an Optuna storage whose running trials
+send heartbeats, so that a trial whose worker died is failed and queued again.
+
+    postgresql://USER[:PASSWORD]@HOST[:PORT]/DB   many machines (Optuna's RDB storage)
+    sqlite:///PATH.db                              one machine
+    journal:PATH                                   one machine, a journal file (no server)
+
+Optuna's RDB storage has heartbeats; its journal storage has none, so `JournalHeartbeatStorage`
+adds them the same way (a timestamp attribute on the trial, judged against the grace period).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import optuna
+from optuna.storages import BaseStorage, JournalStorage, RDBStorage, RetryHeartbeatStaleTrialCallback
+from optuna.storages._heartbeat import BaseHeartbeat  # the interface fail_stale_trials uses
+from optuna.storages.journal import JournalFileBackend, JournalFileOpenLock
+from optuna.trial import FrozenTrial, TrialState
+
+from agents.sweep_config import HeartbeatConfig
+from configs.schema import ConfigError
+
+HEARTBEAT_ATTR = "sweep:heartbeat_unix_s"
+FORMS = "postgresql://USER@HOST:PORT/DB, sqlite:///PATH.db or journal:PATH"
+StaleCallback = Callable[[optuna.Study, FrozenTrial], None]
+
+
+class JournalHeartbeatStorage(JournalStorage, BaseHeartbeat):
+    """A journal-file storage with heartbeats: a running trial's worker writes the time to a
+    trial attribute; a running trial whose last beat (or start) is older than the grace period
+    is stale. All workers share one machine's clock, as they share its file."""
+
+    def __init__(self, path: Path) -> None:
+        super().__init__(JournalFileBackend(str(path), lock_obj=JournalFileOpenLock(str(path))))
+        self.heartbeat_interval: int | None = None
+        self.grace_period: int | None = None
+        self.heartbeat_stale_trial_callback: StaleCallback | None = None
+
+    def record_heartbeat(self, trial_id: int) -> None:
+        self.set_trial_system_attr(trial_id, HEARTBEAT_ATTR, time.time())
+
+    def _get_stale_trial_ids(self, study_id: int) -> list[int]:
+        assert self.heartbeat_interval is not None
+        grace = self.grace_period or 2 * self.heartbeat_interval
+        now = time.time()
+        stale = []
+        for trial in self.get_all_trials(study_id, deepcopy=False, states=(TrialState.RUNNING,)):
+            # A retry inherits its dead predecessor's attributes: a beat counts from the start.
+            started = trial.datetime_start.timestamp() if trial.datetime_start else now
+            if now - max(trial.system_attrs.get(HEARTBEAT_ATTR, started), started) > grace:
+                stale.append(trial._trial_id)
+        return stale
+
+    def get_heartbeat_interval(self) -> int | None:
+        return self.heartbeat_interval
+
+    def get_heartbeat_stale_trial_callback(self) -> StaleCallback | None:
+        return self.heartbeat_stale_trial_callback
+
+
+def _rdb_url(url: str) -> str:
+    """postgresql:// through psycopg (3) unless psycopg2 is what is installed."""
+    for prefix in ("postgresql://", "postgres://"):
+        if url.startswith(prefix):
+            try:
+                import psycopg  # noqa: F401
+
+                return "postgresql+psycopg://" + url[len(prefix) :]
+            except ImportError:
+                return "postgresql://" + url[len(prefix) :]
+    return url
+
+
+def redacted(url: str) -> str:
+    """The URL without its password, for messages."""
+    if "://" in url and "@" in url.split("://", 1)[1]:
+        scheme, rest = url.split("://", 1)
+        auth, host = rest.rsplit("@", 1)
+        return f"{scheme}://{auth.split(':', 1)[0]}:***@{host}" if ":" in auth else url
+    return url
+
+
+def journal_path(url: str) -> Path | None:
+    if not url.startswith("journal:"):
+        return None
+    rest = url[len("journal:") :]
+    return Path(rest[2:] if rest.startswith("//") else rest)
+
+
+def open_storage(url: str) -> BaseStorage:
+    """The storage behind a URL (heartbeats off until `enable_heartbeat`); a URL of no known
+    form, a server that does not answer or a path that cannot be written is one ConfigError."""
+    shown = redacted(url)
+    path = journal_path(url)
+    if path is not None:
+        if not str(path) or not path.parent.is_dir():
+            raise ConfigError(f"--storage {shown}: the journal's directory {path.parent} does not exist")
+        try:
+            return JournalHeartbeatStorage(path)
+        except OSError as exc:
+            raise ConfigError(f"--storage {shown}: cannot open the journal file: {exc}") from None
+    if url.startswith("sqlite:///"):
+        db = Path(url[len("sqlite:///") :])
+        if not db.parent.is_dir():
+            raise ConfigError(f"--storage {shown}: the database's directory {db.parent} does not exist")
+        kwargs: dict[str, Any] = {"connect_args": {"timeout": 60}}
+    elif url.startswith(("postgresql://", "postgres://", "postgresql+")):
+        kwargs = {"connect_args": {"connect_timeout": 10}, "pool_pre_ping": True}
+    else:
+        raise ConfigError(f"--storage {shown}: not a storage URL; use {FORMS}")
+    import sqlalchemy.exc
+
+    try:
+        return RDBStorage(_rdb_url(url), engine_kwargs=kwargs)
+    except (sqlalchemy.exc.SQLAlchemyError, ImportError, ValueError) as exc:
+        reason = str(getattr(exc, "orig", None) or exc).strip().splitlines()[0]
+        raise ConfigError(f"--storage {shown}: cannot open: {reason}") from None
+
+
+def enable_heartbeat(storage: BaseStorage, hb: HeartbeatConfig) -> None:
+    """Turn on the study's heartbeat: stale trials fail and are queued again (with their
+    reported evaluations) at most `max_retry` times."""
+    if not isinstance(storage, RDBStorage | JournalHeartbeatStorage):
+        raise TypeError(f"no heartbeat for {type(storage).__name__}")
+    storage.heartbeat_interval = hb.interval_s
+    storage.grace_period = hb.grace_s
+    storage.heartbeat_stale_trial_callback = RetryHeartbeatStaleTrialCallback(
+        max_retry=hb.max_retry, inherit_intermediate_values=True
+    )
+
+
+def study_names(storage: BaseStorage) -> list[str]:
+    return sorted(s.study_name for s in storage.get_all_studies())
+
+
+def load_study(storage: BaseStorage, name: str, url: str) -> optuna.Study:
+    """An existing study; an unknown name is one ConfigError naming the studies there."""
+    try:
+        return optuna.load_study(study_name=name, storage=storage)
+    except KeyError:
+        names = ", ".join(study_names(storage)) or "none"
+        raise ConfigError(
+            f"--study {name}: no such study in {redacted(url)} (studies there: {names})"
+        ) from None

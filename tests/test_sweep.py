@@ -1,0 +1,389 @@
+"""`ankle sweep`: the search space, the storages' heartbeats and retries, workers killed during
+a trial on PostgreSQL (a throwaway server), SQLite and a journal file, the report, and the
+one-line errors. Real Optuna, real training on tiny budgets, real processes; no mocks."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+optuna = pytest.importorskip("optuna", reason="the [sweep] extra (optuna) is not installed")
+
+from optuna.storages import fail_stale_trials  # noqa: E402
+from optuna.trial import TrialState  # noqa: E402
+
+from agents.cli import main  # noqa: E402
+from agents.sweep import (  # noqa: E402
+    ATTR_SWEEP,
+    ATTR_TRIALS,
+    _enqueue,
+    gap_closed,
+    pop_queued_trial,
+    retried_numbers,
+    root_number,
+    tally,
+)
+from agents.sweep_config import ParamSpec, SweepConfig, trial_train_config  # noqa: E402
+from agents.sweep_storage import enable_heartbeat, open_storage  # noqa: E402
+from agents.training import project_config  # noqa: E402
+from tests.pg_server import PostgresServer, postgres_bindir  # noqa: E402
+
+ANKLE = str(Path(sys.executable).with_name("ankle"))
+pytestmark = pytest.mark.filterwarnings("ignore::optuna.exceptions.ExperimentalWarning")
+
+TINY_TRAIN = {
+    "training_scenario": "randomised",
+    "algorithm": "ppo",
+    "total_timesteps": 4096,
+    "n_envs": 16,
+    "checkpoint_every_steps": 1024,
+    "eval": {"scenario": "randomised", "seeds": 2, "every_steps": 2048},
+    "torch_threads": 1,
+    "hyperparameters": {"learning_rate": 0.0003, "n_steps": 64, "batch_size": 256, "n_epochs": 2},
+    "policy_kwargs": {"net_arch": [16]},
+}
+
+
+def write_sweep(tmp_path: Path, trials: int = 4, **extra) -> Path:
+    train = tmp_path / "tiny-train.yaml"
+    train.write_text(yaml.safe_dump(TINY_TRAIN))
+    sweep = {
+        "description": "tiny",
+        "train": str(train),
+        "trials": trials,
+        "objective": {"seeds": 2},
+        "sampler": {"kind": "random"},
+        "pruner": {"kind": "median", "startup_trials": 1},
+        "heartbeat": {"interval_s": 1, "grace_s": 4, "max_retry": 2},
+        "space": {
+            "hyperparameters.learning_rate": {"range": [0.0001, 0.003], "log": True},
+            "env.reward.effort_weight_per_deg": {"range": [0.0, 0.005]},
+            "seed": {"grid": [0, 1]},
+        },
+    }
+    sweep.update(extra)
+    path = tmp_path / "sweep.yaml"
+    path.write_text(yaml.safe_dump(sweep))
+    return path
+
+
+# --- the search space ---------------------------------------------------------------------
+
+
+def test_param_spec_kinds_and_their_errors():
+    assert ParamSpec(range=(1e-4, 1e-2), log=True).values() == [1e-4, 1e-2]
+    assert ParamSpec(range=(1, 8), integer=True).values() == [1, 8]
+    nets = ParamSpec(choices=[[16], [32, 32]])
+    assert nets.labels() == ["[16]", "[32, 32]"]  # Optuna stores primitives only
+    assert nets.decode("[32, 32]") == [32, 32]
+    assert ParamSpec(grid=[0, 1, 2]).labels() == [0, 1, 2]
+    for bad, words in [
+        ({}, "exactly one"),
+        ({"range": (1.0, 2.0), "grid": [1]}, "exactly one"),
+        ({"range": (2.0, 1.0)}, "exceed"),
+        ({"range": (1.0, 1.0)}, "below high"),
+        ({"range": (0.0, 1.0), "log": True}, "positive"),
+        ({"range": (0.5, 2.0), "integer": True}, "integer bounds"),
+        ({"choices": [1, 1]}, "without repeats"),
+        ({"grid": [1, 2], "log": True}, "range only"),
+    ]:
+        with pytest.raises(ValueError, match=words):
+            ParamSpec(**bad)
+
+
+def test_trial_config_routes_training_and_project_keys(tmp_path):
+    path = write_sweep(tmp_path)
+    sweep = SweepConfig.model_validate(yaml.safe_load(path.read_text()))
+    params = {
+        "hyperparameters.learning_rate": 0.002,
+        "seed": 1,
+        "env.reward.effort_weight_per_deg": 0.004,
+        "policy_kwargs.net_arch": [8, 8],
+    }
+    tcfg = trial_train_config(tmp_path / "tiny-train.yaml", sweep, params)
+    assert tcfg.hyperparameters["learning_rate"] == 0.002 and tcfg.hyperparameters["n_epochs"] == 2
+    assert tcfg.seed == 1 and tcfg.policy_kwargs["net_arch"] == [8, 8]
+    assert tcfg.eval.seeds == 2  # the objective's evaluation set
+    assert tcfg.overrides == ["env.reward.effort_weight_per_deg=0.004"]
+    assert project_config(tcfg).env.reward.effort_weight_per_deg == 0.004
+
+
+def test_queued_trials_cycle_the_grid_and_none_is_created_beyond_them():
+    sweep = SweepConfig(trials=5, space={"seed": ParamSpec(grid=[0, 1, 2]), "x": ParamSpec(range=(0.0, 1.0))})
+    study = optuna.create_study()
+    _enqueue(study, sweep, sweep.n_trials(None))
+    seeds = []
+    while (trial := pop_queued_trial(study)) is not None:
+        seeds.append(sweep.space["seed"].suggest(trial, "seed"))
+        assert 0.0 <= sweep.space["x"].suggest(trial, "x") <= 1.0  # sampled, not fixed
+        study.tell(trial, 1.0)
+    assert seeds == [0, 1, 2, 0, 1]
+    assert len(study.trials) == 5
+
+
+def test_gap_closed_is_compares_share_of_the_baselines_gap_to_the_oracle():
+    # compare: closed = 1 - mean(policy - oracle) / mean(baseline - oracle) over paired seeds.
+    policy, baseline, oracle = [3.0, 2.6], [4.0, 3.8], [2.0, 2.2]
+    mean = lambda xs: sum(xs) / len(xs)  # noqa: E731
+    expected = 1.0 - mean([p - o for p, o in zip(policy, oracle)]) / mean(
+        [b - o for b, o in zip(baseline, oracle)]
+    )
+    assert gap_closed(mean(policy), mean(baseline), mean(oracle)) == pytest.approx(expected)
+    with pytest.raises(ValueError, match="not better than the baseline"):
+        gap_closed(2.0, 2.0, 2.5)
+
+
+# --- heartbeats: a silent trial fails once and is queued once ------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["sqlite", "journal"])
+def test_a_silent_trial_fails_by_heartbeat_and_is_queued_again_once(tmp_path, kind):
+    url = f"sqlite:///{tmp_path / 's.db'}" if kind == "sqlite" else f"journal:{tmp_path / 's.log'}"
+    storage = open_storage(url)
+    enable_heartbeat(
+        storage, SweepConfig(heartbeat={"interval_s": 1, "grace_s": 2, "max_retry": 1}).heartbeat
+    )
+    study = optuna.create_study(storage=storage, study_name="hb")
+    study.enqueue_trial({"x": 0.25})
+    trial = pop_queued_trial(study)
+    assert trial.suggest_float("x", 0.0, 1.0) == 0.25
+    trial.report(7.0, 100)
+    storage.record_heartbeat(trial._trial_id)  # then the worker dies: no more beats
+    time.sleep(3.2)  # past the grace period at SQLite's one-second resolution
+    other = open_storage(url)  # a second worker looks too
+    enable_heartbeat(other, SweepConfig(heartbeat={"interval_s": 1, "grace_s": 2, "max_retry": 1}).heartbeat)
+    fail_stale_trials(study)
+    fail_stale_trials(optuna.load_study(study_name="hb", storage=other))
+    trials = study.get_trials()
+    assert [t.state for t in trials] == [TrialState.FAIL, TrialState.WAITING]
+    retry = pop_queued_trial(study)
+    assert retry.suggest_float("x", 0.0, 1.0) == 0.25  # the same parameters
+    frozen = study._storage.get_trial(retry._trial_id)
+    assert root_number(frozen) == 0 and frozen.intermediate_values == {100: 7.0}
+    assert retried_numbers(study.get_trials()) == {0}
+
+
+# --- one line and exit 2 -------------------------------------------------------------------
+
+
+def _one_line_exit_2(capsys, argv: list[str], *words: str) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    for w in words:
+        assert w in err, err
+
+
+def test_bad_storage_urls_are_one_line_and_exit_2(tmp_path, capsys):
+    sweep = str(write_sweep(tmp_path))
+    _one_line_exit_2(
+        capsys, ["sweep", "--config", sweep, "--storage", "redis://x", "--study", "s"], "not a storage URL"
+    )
+    _one_line_exit_2(
+        capsys,
+        ["sweep", "--config", sweep, "--storage", "postgresql://u:secret@127.0.0.1:1/db", "--study", "s"],
+        "cannot open",
+        "u:***@",
+    )
+    _one_line_exit_2(
+        capsys,
+        ["sweep", "--config", sweep, "--storage", f"journal:{tmp_path}/no/such/dir/j.log", "--study", "s"],
+        "does not exist",
+    )
+    _one_line_exit_2(capsys, ["sweep", "--config", sweep, "--study", "s"], "--storage is needed")
+
+
+def test_an_unknown_study_is_one_line_and_exit_2(tmp_path, capsys):
+    url = f"sqlite:///{tmp_path / 's.db'}"
+    optuna.create_study(storage=url, study_name="other")
+    _one_line_exit_2(capsys, ["sweep", "--storage", url, "--study", "nope"], "no such study", "other")
+    _one_line_exit_2(
+        capsys,
+        ["sweep", "report", "--storage", url, "--study", "nope", "--out", str(tmp_path / "r")],
+        "no such study",
+    )
+
+
+@pytest.mark.parametrize(
+    "key, spec, words",
+    [
+        ("hyperparameters.learnin_rate", {"range": [0.1, 0.2]}, "not a PPO hyperparameter"),
+        ("env.rewardz.effort", {"choices": [1, 2]}, "unknown key 'env.rewardz'"),
+        ("nonsense", {"grid": [1, 2]}, "unknown key 'nonsense'"),
+        ("total_timesteps", {"choices": [0, 10]}, "total_timesteps"),
+    ],
+)
+def test_a_space_key_that_is_no_training_or_config_key_is_one_line_and_exit_2(
+    tmp_path, capsys, key, spec, words
+):
+    sweep = write_sweep(tmp_path, space={key: spec})
+    url = f"sqlite:///{tmp_path / 's.db'}"
+    _one_line_exit_2(
+        capsys, ["sweep", "--config", str(sweep), "--storage", url, "--study", "s"], f"space.{key}", words
+    )
+    assert open_storage(url).get_all_studies() == []  # checked before any study or trial exists
+
+
+# --- the report ----------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_report_table_plots_and_tensorboard_hparams(tmp_path, capsys):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    url = f"sqlite:///{tmp_path / 's.db'}"
+    sweep = SweepConfig(
+        trials=6,
+        space={"lr": ParamSpec(range=(1e-4, 1e-2), log=True), "net": ParamSpec(choices=[[8], [16, 16]])},
+    )
+    study = optuna.create_study(storage=url, study_name="r")
+    study.set_user_attr(ATTR_SWEEP, sweep.model_dump(mode="json"))
+    study.set_user_attr(ATTR_TRIALS, 6)
+    dists = {
+        "lr": optuna.distributions.FloatDistribution(1e-4, 1e-2, log=True),
+        "net": optuna.distributions.CategoricalDistribution(["[8]", "[16, 16]"]),
+    }
+    values = [5.0, 3.5, 4.2, 6.1]
+    for i, v in enumerate(values):
+        study.add_trial(
+            optuna.create_trial(
+                params={"lr": 1e-4 * 3**i, "net": ["[8]", "[16, 16]"][i % 2]},
+                distributions=dists,
+                value=v,
+                intermediate_values={0: v + 2, 100: v},
+                user_attrs={"run_dir": f"/runs/t{i}", "best_bundle": f"/runs/t{i}/best"},
+            )
+        )
+    study.add_trial(
+        optuna.create_trial(
+            state=TrialState.PRUNED,
+            params={"lr": 0.005, "net": "[8]"},
+            distributions=dists,
+            intermediate_values={0: 9.0},
+        )
+    )
+    out, tb = tmp_path / "report", tmp_path / "tb"
+    assert (
+        main(
+            ["sweep", "report", "--storage", url, "--study", "r", "--out", str(out), "--tensorboard", str(tb)]
+        )
+        == 0
+    )
+    text = (out / "report.md").read_text()
+    rows = [line for line in text.splitlines() if line.startswith("| ") and line[2].isdigit()]
+    assert [float(r.split("|")[5]) for r in rows[:4]] == sorted(values)  # best first
+    assert "/runs/t1/best" in text and "4 complete, 1 pruned" in text
+    for name in ("optimization_history", "parallel_coordinate", "param_importances"):
+        assert (out / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    runs = sorted(tb.iterdir())
+    assert len(runs) == 5
+    acc = EventAccumulator(str(runs[1]))
+    acc.Reload()
+    content = acc.PluginTagToContent("hparams")["_hparams_/session_start_info"]
+    start = plugin_data_pb2.HParamsPluginData.FromString(content).session_start_info
+    assert start.hparams["lr"].number_value == pytest.approx(3e-4)
+    assert (
+        start.hparams["net"].string_value == "[16, 16]" and start.hparams["state"].string_value == "complete"
+    )
+    assert [e.value for e in acc.Scalars("sweep/objective")] == [5.5, 3.5]
+
+
+# --- workers killed during a trial ---------------------------------------------------------
+
+
+@pytest.fixture(params=["postgresql", "sqlite", "journal"])
+def storage_url(request, tmp_path):
+    if request.param == "sqlite":
+        yield f"sqlite:///{tmp_path / 'study.db'}"
+    elif request.param == "journal":
+        yield f"journal:{tmp_path / 'study.log'}"
+    else:
+        if postgres_bindir() is None:
+            pytest.skip("PostgreSQL's initdb/pg_ctl are not installed (Debian package postgresql)")
+        with PostgresServer() as pg:
+            yield pg.url
+
+
+def _worker(tmp_path: Path, name: str, sweep: Path, url: str) -> tuple[subprocess.Popen, Path]:
+    log = tmp_path / f"{name}.log"
+    cmd = [
+        ANKLE,
+        "sweep",
+        "--config",
+        str(sweep),
+        "--storage",
+        url,
+        "--study",
+        "kill",
+        "--out",
+        str(tmp_path / "runs"),
+    ]
+    with log.open("w") as f:
+        proc = subprocess.Popen(
+            cmd, stdout=f, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"}
+        )
+    return proc, log
+
+
+@pytest.mark.slow
+def test_a_worker_killed_during_a_trial_loses_and_doubles_nothing(tmp_path, storage_url):
+    from agents.checkpoint import find_checkpoint
+
+    sweep = write_sweep(tmp_path, trials=3)
+    a, a_log = _worker(tmp_path, "a", sweep, storage_url)
+    time.sleep(1.0)  # A creates the study; B joins it
+    b, b_log = _worker(tmp_path, "b", sweep, storage_url)
+    killed = None
+    deadline = time.monotonic() + 240
+    try:
+        while killed is None and time.monotonic() < deadline and a.poll() is None:
+            time.sleep(0.2)
+            try:
+                study = optuna.load_study(study_name="kill", storage=open_storage(storage_url))
+            except Exception:  # not created yet
+                continue
+            for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+                mine = t.user_attrs.get("worker", "").endswith(f":{a.pid}")
+                if mine and find_checkpoint(Path(t.user_attrs["run_dir"])) is not None:
+                    a.send_signal(signal.SIGKILL)
+                    killed = t.number
+                    break
+        assert killed is not None, f"worker A never ran a trial to a checkpoint:\n{a_log.read_text()[-3000:]}"
+        a.wait(10)
+        assert b.wait(300) == 0, b_log.read_text()[-3000:]
+    finally:
+        for p in (a, b):
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    study = optuna.load_study(study_name="kill", storage=open_storage(storage_url))
+    trials = study.get_trials()
+    t = tally(study)
+    assert (t.running, t.waiting, t.failed) == (0, 0, 0), b_log.read_text()[-3000:]
+    assert t.complete + t.pruned == 3 and t.retried == 1
+    assert retried_numbers(trials) == {killed}
+    outcome: dict[int, list[TrialState]] = {}
+    for tr in trials:
+        outcome.setdefault(root_number(tr), []).append(tr.state)
+    assert sorted(outcome) == [0, 1, 2]  # every queued trial, none beyond them
+    for root, states in outcome.items():
+        good = [s for s in states if s in (TrialState.COMPLETE, TrialState.PRUNED)]
+        assert len(good) == 1, (root, states)  # finished once, never counted twice
+    retry = next(tr for tr in trials if root_number(tr) == killed and tr.number != killed)
+    assert retry.user_attrs["run_dir"] == trials[killed].user_attrs["run_dir"]
+    assert retry.params == trials[killed].params
+    assert "resuming" in b_log.read_text()  # the retry continued the killed run's checkpoint
+    for tr in trials:
+        if tr.state == TrialState.COMPLETE:
+            assert (Path(tr.user_attrs["best_bundle"]) / "bundle.json").is_file()
+    assert json.loads((tmp_path / "runs" / "study.json").read_text())["study"] == "kill"
