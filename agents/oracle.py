@@ -38,20 +38,23 @@ def knots_to_commands(knots_deg: np.ndarray, knot_pct: np.ndarray, gait_pct: np.
 
 def stride_costs(start: AnkleBatch, commands_deg: np.ndarray) -> np.ndarray:
     """RMSE over 10-55 % of the current stride for each candidate command sequence, each run on
-    its own copy of the single ankle in `start` (which is left untouched)."""
-    return run_stride(start.clone_ankle(0, len(commands_deg)), commands_deg)
+    its own copy of the single ankle in `start` (which is left untouched). The copies stop
+    at the window's end: nothing after it changes this stride's cost."""
+    return run_stride(start.clone_ankle(0, len(commands_deg)), commands_deg, whole=False)
 
 
-def run_stride(trial: AnkleBatch, commands_deg: np.ndarray) -> np.ndarray:
+def run_stride(trial: AnkleBatch, commands_deg: np.ndarray, whole: bool = True) -> np.ndarray:
     """Step the ankles of `trial` (copies of one ankle, so they share the stride's gait)
-    through the current stride, one command row each; their RMSE over 10-55 %."""
+    through the current stride (or only up to the end of the window), one command row each;
+    their RMSE over 10-55 %."""
     n, steps = commands_deg.shape
     lo, hi = EARLY_MID_STANCE_PCT
     pct = trial.gait_pct[0, :steps]
     ref = trial.theta_ref_deg[0, :steps]
     window = (pct >= lo) & (pct <= hi)
     sq = np.zeros(n)
-    for t in range(steps):
+    last = int(np.flatnonzero(window)[-1]) + 1 if window.any() else 0
+    for t in range(steps if whole else last):
         if window[t]:  # theta before step t, as `ankle simulate` records it
             sq += (np.degrees(trial.state[:, S_THETA]) - ref[t]) ** 2
         trial.step(commands_deg[:, t])
