@@ -211,8 +211,17 @@ def load_bundle(bundle_dir: str | Path) -> Bundle:
             f"policy:{source}: bundle format {str(version)[:20]}, this version reads {BUNDLE_FORMAT}"
         )
     weights = read_weights(path / "weights.npz", source)
-    arch, action = info["architecture"], info["architecture"]["constructor"]["action_space"]
-    actor = NumpyActor(arch["actor_ops"], weights, bool(arch["squash"]), action["low"], action["high"])
+    try:
+        arch = info["architecture"]
+        action = arch["constructor"]["action_space"]
+        actor = NumpyActor(arch["actor_ops"], weights, bool(arch["squash"]), action["low"], action["high"])
+        if not {"names", "config"} <= info["observation"].keys():
+            raise KeyError("observation.names/config")
+    except ConfigError:
+        raise
+    except (KeyError, TypeError, IndexError, ValueError, AttributeError) as exc:
+        what = f"{type(exc).__name__}: {str(exc)[:80]}"
+        raise ConfigError(f"policy:{source}: bundle.json is malformed ({what})") from None
     return Bundle(path, info, _read_json(path / "normalisation.json", source), weights, actor)
 
 

@@ -16,6 +16,7 @@ from agents.bundle import bundle_info, load_bundle, normalisation_of
 from agents.config import ConfigError, ProjectConfig
 from agents.controllers import Controller, ControllerInput
 from agents.numpy_policy import NumpyActor, actor_of, microseconds_per_call
+from configs.schema import short_repr
 from envs.config import ObservationConfig
 from envs.observation import ObservationBuilder, observation_names
 from envs.servo import action_from_servo_deg, servo_deg_from_action
@@ -116,7 +117,7 @@ def check_observation(info: dict, provided: ObservationConfig, source: str) -> N
     have = observation_names(provided)
     if wanted != have:
         raise ConfigError(
-            f"policy:{source}: the policy observes {wanted} but the environment provides {have}; "
+            f"policy:{source}: the policy observes {str(wanted)[:400]} but the environment provides {have}; "
             "set env.observation as in the bundle's config.yaml"
         )
     trained = info["observation"]["config"]
@@ -124,7 +125,7 @@ def check_observation(info: dict, provided: ObservationConfig, source: str) -> N
         if trained.get(key) != getattr(provided, key):
             raise ConfigError(
                 f"policy:{source}: env.observation.{key}={getattr(provided, key)!r} but the "
-                f"policy was trained with {trained.get(key)!r}"
+                f"policy was trained with {short_repr(trained.get(key))}"
             )
 
 

@@ -141,6 +141,15 @@ def test_an_actor_operation_outside_the_known_set_is_refused(tmp_path: Path, cfg
     assert len(str(err.value)) < 200
 
 
+def test_a_malformed_bundle_json_is_one_line(tmp_path: Path, cfg):
+    bundle = save_bundle(model_with_random_weights("sac"), None, cfg, "sac", tmp_path / "b")
+    info = json.loads((bundle / "bundle.json").read_text())
+    del info["architecture"]["constructor"]["action_space"]
+    (bundle / "bundle.json").write_text(json.dumps(info))
+    with pytest.raises(ConfigError, match="bundle.json is malformed"):
+        PolicyController.load(bundle, cfg)
+
+
 def test_single_frame_inference_takes_microseconds(tmp_path: Path, cfg):
     model = model_with_random_weights("ppo", net_arch=[64, 64])
     controller = PolicyController.load(save_bundle(model, None, cfg, "ppo", tmp_path / "b"), cfg)
