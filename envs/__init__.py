@@ -1,8 +1,11 @@
 """Ankle dynamics, damper, servo, gait input and the Gymnasium environments.
 
-Importing this package registers `SemiActiveAnkle-v0` (forces sensed with Gaussian error) and
-`SemiActiveAnkleMagnetometer-v0` (forces through the magnetometer simulator and force MLP),
-and their batched form for `gymnasium.make_vec(..., vectorization_mode="vector_entry_point")`.
+Importing this package registers `SemiActiveAnkle-v0` (the default configuration, forces
+sensed with Gaussian error), `SemiActiveAnkleMagnetometer-v0` (forces through the
+magnetometer simulator and force MLP) and `SemiActiveAnkleRandomised-v0` (the training
+distribution: configs/paper.yaml under the `randomised` scenario set), each with its batched
+form for `gymnasium.make_vec(..., vectorization_mode="vector_entry_point")`. All take
+`config=`, `overrides=`, `scenario=` and `render_mode="rgb_array"` (envs/ankle_env.py).
 """
 
 import gymnasium
@@ -17,4 +20,10 @@ gymnasium.register(
     entry_point="envs.ankle_env:SemiActiveAnkleEnv",
     vector_entry_point="envs.vector_env:AnkleVectorEnv",
     kwargs={"force_sensing": "magnetometer"},
+)
+gymnasium.register(
+    id="SemiActiveAnkleRandomised-v0",
+    entry_point="envs.ankle_env:SemiActiveAnkleEnv",
+    vector_entry_point="envs.vector_env:AnkleVectorEnv",
+    kwargs={"config": "paper", "scenario": "randomised"},
 )

@@ -10,7 +10,10 @@ Reward: see `envs/env_core.py`. Episode: `strides_per_episode` strides, then tru
 episode draws a subject from `EnvConfig.randomisation`.
 
 `SemiActiveAnkle-v0` senses forces with Gaussian error; `SemiActiveAnkleMagnetometer-v0` runs
-them through the magnetometer simulator and the force MLP, as on the prototype.
+them through the magnetometer simulator and the force MLP, as on the prototype;
+`SemiActiveAnkleRandomised-v0` is the training distribution (configs/paper.yaml under the
+`randomised` scenario set). Any of them takes `config=`, `overrides=` and `scenario=` (see
+`envs/env_options.py`) and `render_mode="rgb_array"` (see `envs/render.py`).
 """
 
 from __future__ import annotations
@@ -20,20 +23,31 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from configs.schema import ConfigError
 from envs.config import DynamicsConfig, EnvConfig
 from envs.env_core import configured_core
+from envs.env_options import env_configs
+from envs.simulator import S_DAMPER_DEG, S_THETA
 
 
 class SemiActiveAnkleEnv(gym.Env):
     """See the module docstring for spaces, reward and episode."""
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
 
     def __init__(
         self, dynamics: DynamicsConfig | None = None, env: EnvConfig | None = None,
-        force_sensing: str | None = None,
+        force_sensing: str | None = None, render_mode: str | None = None,
+        config: str | dict | None = None, overrides: list[str] | None = None, scenario: str | None = None,
     ) -> None:
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ConfigError(f"render_mode={render_mode!r}: supported: None, 'rgb_array'")
+        dynamics, env = env_configs(config, overrides, scenario, dynamics, env)
         self.core = configured_core(dynamics, env, force_sensing, 1)
+        self.render_mode = render_mode
+        rate_hz = self.core.dynamics_cfg.integrator.control_rate_hz
+        self.metadata = {**self.metadata, "render_fps": round(rate_hz)}  # one frame per control step
+        self._view = None
         self.dynamics_cfg, self.cfg = self.core.dynamics_cfg, self.core.cfg
         self.names = self.core.names
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
@@ -45,6 +59,8 @@ class SemiActiveAnkleEnv(gym.Env):
         super().reset(seed=seed)
         self.core.np_randoms[0] = self.np_random
         self.core.reset(self._ids)
+        if self.render_mode is not None:
+            self._record()
         return self.core.obs[0].copy(), {"clipped_actions": 0}
 
     def step(self, action: np.ndarray) -> tuple:
@@ -52,4 +68,30 @@ class SemiActiveAnkleEnv(gym.Env):
         over = self.core.step(self._action)
         b = self.core.batch
         info = {"clipped_actions": int(self.core.clipped[0]), "gait_pct": b.gait_pct[0, b.step_index[0]]}
+        if self.render_mode is not None:
+            self._record()
         return self.core.obs[0].copy(), float(self.core.rewards[0]), False, over is not None, info
+
+    def _record(self) -> None:
+        from envs.render import StrideView
+
+        if self._view is None:
+            self._view = StrideView(self.core.dynamics_cfg.damper.adjustment_max_deg)
+        b = self.core.batch
+        k = b.step_index[0]
+        self._view.add(
+            float(b.gait_pct[0, k]), float(np.degrees(b.state[0, S_THETA])), float(b.theta_ref_deg[0, k]),
+            float(b.state[0, S_DAMPER_DEG]),
+        )
+
+    def render(self) -> np.ndarray | None:
+        """An RGB frame of the current stride (render_mode "rgb_array"), else None."""
+        if self.render_mode is None or self._view is None:
+            return None
+        b = self.core.batch
+        return self._view.frame(f"stride {int(b.stride_count[0]) + 1}, t = {float(b.time_s[0]):.2f} s")
+
+    def close(self) -> None:
+        if self._view is not None:
+            self._view.close()
+            self._view = None

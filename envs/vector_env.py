@@ -19,6 +19,7 @@ from gymnasium.vector.utils import batch_space
 
 from envs.config import DynamicsConfig, EnvConfig
 from envs.env_core import configured_core
+from envs.env_options import env_configs
 
 
 class AnkleVectorEnv(VectorEnv):
@@ -28,8 +29,11 @@ class AnkleVectorEnv(VectorEnv):
 
     def __init__(
         self, num_envs: int = 256, dynamics: DynamicsConfig | None = None,
-        env: EnvConfig | None = None, force_sensing: str | None = None, **_unused: Any,
+        env: EnvConfig | None = None, force_sensing: str | None = None,
+        config: str | dict | None = None, overrides: list[str] | None = None, scenario: str | None = None,
+        **_unused: Any,
     ) -> None:
+        dynamics, env = env_configs(config, overrides, scenario, dynamics, env)  # as SemiActiveAnkleEnv
         self.num_envs = num_envs
         self.core = configured_core(dynamics, env, force_sensing, num_envs)
         self.dynamics_cfg, self.cfg = self.core.dynamics_cfg, self.core.cfg

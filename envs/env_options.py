@@ -1,0 +1,58 @@
+"""What `gym.make("SemiActiveAnkle-v0", config=..., overrides=[...], scenario=...)` means.
+
+`config`: a project YAML (a path, or the name of a shipped one such as "paper"), a dict of the
+same sections, or None for the defaults; `overrides`: `key.path=value` lines as `--set` takes
+them; `scenario`: a scenario set (shipped name such as "randomised", or a YAML path) whose
+ranges become `env.randomisation` and whose gait dataset, if it names one, is walked. The
+environment uses the sections the simulator needs (ankle, damper, servo, integrator, gait,
+env); `seed`, `controllers` and `sensing` belong to the `ankle` commands and are not read here.
+Bad values raise ConfigError with one line, as on the command line.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from configs.loader import load_model
+from configs.schema import ConfigError
+from envs.config import DynamicsConfig, EnvConfig
+
+
+class EnvFileConfig(DynamicsConfig):
+    """A project YAML as the environment reads it (the command-line sections pass unread)."""
+
+    env: EnvConfig = EnvConfig()
+    seed: int | None = None
+    controllers: dict[str, Any] = {}
+    sensing: dict[str, Any] = {}
+
+
+def env_configs(
+    config: str | Path | dict | None = None,
+    overrides: list[str] | None = None,
+    scenario: str | Path | None = None,
+    dynamics: DynamicsConfig | None = None,
+    env: EnvConfig | None = None,
+) -> tuple[DynamicsConfig | None, EnvConfig | None]:
+    """The simulator and environment configurations from either the typed objects
+    (`dynamics=`, `env=`: the library's own callers) or a config file, dict, overrides and
+    scenario (a researcher's `gym.make`)."""
+    if config is None and not overrides and scenario is None:
+        return dynamics, env
+    if dynamics is not None or env is not None:
+        raise ConfigError("SemiActiveAnkle: give config=/overrides=/scenario= or dynamics=/env=, not both")
+    if isinstance(overrides, str) or not all(isinstance(o, str) for o in overrides or []):
+        raise ConfigError("overrides: a list of 'key.path=value' strings, e.g. ['gait.body_mass_kg=80']")
+    if config is not None and not isinstance(config, str | Path | dict):
+        raise ConfigError(f"config: a YAML path, a shipped name or a dict, not {type(config).__name__}")
+    file = load_model(config, overrides, EnvFileConfig, option="config")
+    dynamics = DynamicsConfig(**{k: getattr(file, k) for k in DynamicsConfig.model_fields})
+    env = file.env
+    if scenario is not None:
+        from envs.scenario_sets import load_scenario
+
+        chosen = load_scenario(scenario)
+        env = env.model_copy(update={"randomisation": chosen.randomisation})
+        dynamics = dynamics.model_copy(update={"gait": chosen.gait_config(dynamics.gait)})
+    return dynamics, env
