@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 import os
 import pickle
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -148,6 +150,22 @@ def test_a_malformed_bundle_json_is_one_line(tmp_path: Path, cfg):
     (bundle / "bundle.json").write_text(json.dumps(info))
     with pytest.raises(ConfigError, match="bundle.json is malformed"):
         PolicyController.load(bundle, cfg)
+
+
+@pytest.mark.slow
+def test_running_a_bundle_imports_neither_torch_nor_sb3(tmp_path: Path, cfg):
+    bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "b")
+    code = (
+        "import sys; import numpy as np; from agents.config import load_config; "
+        "from agents.registry import make_controller; "
+        f"c = make_controller('policy:{bundle}', load_config({str(ROOT / 'configs' / 'paper.yaml')!r})); "
+        "c.act_on_observation(np.zeros((1, 6), np.float32)); "
+        "print(sorted(m for m in ('torch', 'stable_baselines3') if m in sys.modules))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, check=True
+    )
+    assert out.stdout.strip() == "[]"
 
 
 def test_single_frame_inference_takes_microseconds(tmp_path: Path, cfg):
