@@ -1,161 +1,172 @@
 """The `ankle` entry point: agents' command line plus the hardware subcommands (deploy,
-emulate, review, `ankle bench deploy`). Living here keeps the dependency one way: hardware/
-imports agents/, nothing imports hardware/.
+emulate, review, `ankle bench deploy`). Argument parsing only: the work lives in
+hardware/deploy.py, emulator.py, review.py and bench.py. Living here keeps the dependency one
+way: hardware/ imports agents/, nothing imports hardware/.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import math
 import sys
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
-from agents.config import ConfigError, ProjectConfig, load_config
-from hardware.config import HardwareConfig
+from agents.config import ProjectConfig, load_config
+from configs.schema import ConfigError
+from hardware.config import DEFAULT_HARDWARE_YAML, HardwareConfig, load_hardware
 
-DEFAULT_HARDWARE_YAML = Path("configs/hardware.yaml")
-
-
-def load_hardware(path: Path | None, overrides: list[str]) -> HardwareConfig:
-    chosen = path if path is not None and Path(path).is_file() else None
-    if path is not None and chosen is None and path != DEFAULT_HARDWARE_YAML:
-        raise ConfigError(f"--hardware-config {path}: file not found")
-    return load_config(chosen, overrides, model=HardwareConfig)
+DEFAULTS = argparse.ArgumentDefaultsHelpFormatter
 
 
-def force_model_dir(cfg: ProjectConfig, given: Path | None, bundle: Path | None = None) -> Path:
-    """The force models: given, else the policy bundle's own, else the configuration's, else
-    the simulated-foot models the magnetometer environment uses (right for the emulator; a
-    real foot needs its own, from `ankle sensing train`)."""
-    if given is not None:
-        return given
-    if bundle is not None and (bundle / "force_model" / "rear").is_dir():
-        return bundle / "force_model"
-    from envs.force_sensing import resolve_force_model_dir
-
-    return resolve_force_model_dir(
-        cfg.env.observation, cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model
-    )
+def _check(option: str, value: float | None, low: float, high: float = math.inf, above: bool = False) -> None:
+    """A numeric option finite and within [low, high] (`above`: strictly above low); None
+    (not given) passes. One line naming the option, the value and what is allowed if not."""
+    if value is None:
+        return
+    if not (math.isfinite(value) and (value > low if above else value >= low) and value <= high):
+        bound = f"> {low:g}" if above else f">= {low:g}"
+        allowed = f"{bound} and <= {high:g}" if math.isfinite(high) else bound
+        raise ConfigError(f"{option} {value:g}: must be a finite number {allowed}")
 
 
-def build_deployer(
-    cfg: ProjectConfig,
-    hw: HardwareConfig,
-    controller_spec: str,
-    sensor_url: str,
-    servo_url: str,
-    log: Path,
-    dry_run: bool,
-    live: bool,
-    models: Path | None = None,
-):  # noqa: ANN201
-    from agents.registry import make_controller
-    from hardware.deploy import Deployer
-    from hardware.link import SerialLink
-    from sensing.pipeline import SensingPipeline
-
-    controller = make_controller(controller_spec, cfg)
-    builder = getattr(controller, "builder", None)  # policies build observations
-    needs_angle = builder is not None and "theta_rad" in builder.names
-    if needs_angle and (hw.sensor.protocol == "anyskin" or not hw.ankle_angle_in_frames):
+def parse_windows(option: str, text: str | None) -> list[tuple[float, float]]:
+    """'2.0:0.3,5:1' -> [(2.0, 0.3), (5.0, 1.0)] (start s : length s)."""
+    if not text:
+        return []
+    try:
+        windows = [tuple(float(v) for v in part.split(":")) for part in text.split(",")]
+    except ValueError:
+        windows = []
+    if not windows or any(
+        len(w) != 2 or w[0] < 0 or w[1] <= 0 or not all(map(math.isfinite, w)) for w in windows
+    ):
         raise ConfigError(
-            f"controller {controller_spec}: the policy observes the ankle angle, but the sensor stream "
-            f"({hw.sensor.protocol}, ankle_angle_in_frames={hw.ankle_angle_in_frames}) carries none"
+            f"{option} {text!r}: expected START:LENGTH[,START:LENGTH] in s, START >= 0, LENGTH > 0"
         )
-    bundle = Path(controller_spec.partition(":")[2]) if controller_spec.startswith("policy:") else None
-    model_dir = force_model_dir(cfg, models, bundle)
-    pipeline = SensingPipeline.load(
-        model_dir / "rear", model_dir / "fore", cfg.sensing.stance, full_scale_uT=hw.sensor.max_field_uT
-    )
-    sensor = SerialLink(sensor_url, hw.sensor.baud, hw.link)
-    servo = SerialLink(servo_url, hw.sensor.baud, hw.link)
-    return Deployer(cfg, hw, controller, pipeline, sensor, servo, log, dry_run=dry_run, live=live)
+    return windows  # type: ignore[return-value]
+
+
+@contextlib.contextmanager
+def web_view(hw: HardwareConfig, wanted: str | None, port: int | None) -> Iterator[object | None]:
+    """The browser view if `--view web`, closed afterwards; prints where it is."""
+    if wanted != "web":
+        yield None
+        return
+    from hardware.web_view import WebView
+
+    cfg = hw.view if port is None else hw.view.model_copy(update={"port": port})
+    view = WebView(cfg)
+    print(f"live view on {view.url}", file=sys.stderr, flush=True)
+    try:
+        yield view
+    finally:
+        view.close()
 
 
 def cmd_deploy(args: argparse.Namespace) -> int:
+    from hardware.deploy import build_deployer
+
+    _check("--duration", args.duration, 0.0, above=True)
     cfg = load_config(args.config, args.overrides)
     hw = load_hardware(args.hardware_config, args.hw_overrides)
-    deployer = build_deployer(
-        cfg,
-        hw,
-        args.controller,
-        args.sensor_port,
-        args.servo_port,
-        args.log,
-        args.dry_run,
-        live=not args.quiet,
-        models=args.force_models,
-    )
-    print(
-        f"deploying {args.controller} at {hw.loop_rate_hz:g} Hz: sensors {args.sensor_port} "
-        f"({hw.sensor.protocol}), servo {args.servo_port}{' (dry run)' if args.dry_run else ''}; "
-        f"log {args.log}; Ctrl-C stops",
-        flush=True,
-    )
-    summary = deployer.run(args.duration)
+    with web_view(hw, args.view, args.view_port) as view:
+        deployer = build_deployer(
+            cfg,
+            hw,
+            args.controller,
+            args.sensor_port,
+            args.servo_port,
+            args.log,
+            args.dry_run,
+            live=not args.quiet,
+            models=args.force_models,
+            view=view,
+        )
+        print(
+            f"deploying {args.controller} at {hw.loop_rate_hz:g} Hz (a cycle per fresh frame, at least "
+            f"one per tick): sensors {args.sensor_port} ({hw.sensor.protocol}), servo {args.servo_port}"
+            f"{' (dry run)' if args.dry_run else ''}; log {args.log}; Ctrl-C stops",
+            flush=True,
+        )
+        summary = deployer.run(args.duration)
     print(summary.text())
     print(f"wrote {args.log}; review with: ankle review {args.log} --out DIR")
     return 0
 
 
-def parse_windows(text: str | None) -> list[tuple[float, float]]:
-    """'2.0:0.3,5:1' -> [(2.0, 0.3), (5.0, 1.0)] (start s : length s)."""
-    if not text:
-        return []
-    try:
-        return [tuple(float(v) for v in part.split(":")) for part in text.split(",")]  # type: ignore[misc]
-    except ValueError:
-        raise ConfigError(f"fault window {text!r}: expected START:LENGTH[,START:LENGTH]") from None
+def _write_truth(path: Path, truth: list, commands: list) -> Path:
+    """The emulator's record: true forces per frame, and each command as it came back."""
+    import numpy as np
+
+    np.savetxt(
+        path,
+        np.array(truth).reshape(-1, 5),
+        delimiter=",",
+        comments="",
+        header="seq,t_sent_s,force_rear_N,force_fore_N,ankle_deg",
+        fmt=["%d", "%.6f", "%.3f", "%.3f", "%.4f"],
+    )
+    cmds = Path(path).with_suffix(".commands.csv")
+    np.savetxt(
+        cmds,
+        np.array(commands).reshape(-1, 3),
+        delimiter=",",
+        comments="",
+        header="t_received_s,servo_deg,sensor_seq",
+        fmt=["%.6f", "%.4f", "%d"],
+    )
+    return cmds
 
 
 def cmd_emulate(args: argparse.Namespace) -> int:
     from hardware.emulator import Emulator, Faults
 
     cfg = load_config(args.config, args.overrides)
+    if args.make_force_models:
+        from hardware.force_models import make_simulated_force_models
+
+        print(f"simulated-foot force models in {make_simulated_force_models(cfg)}")
+        return 0
+    _check("--duration", args.duration, 0.0, above=True)
+    _check("--drop-fraction", args.drop_fraction, 0.0, 1.0)
+    _check("--garbage-per-s", args.garbage_per_s, 0.0)
+    _check("--frame-rate-hz", args.frame_rate_hz, 0.0, 5000.0, above=True)
     hw = load_hardware(args.hardware_config, args.hw_overrides)
     faults = Faults(
-        parse_windows(args.stall), args.garbage_per_s, args.drop_fraction, parse_windows(args.unplug)
+        parse_windows("--stall", args.stall),
+        args.garbage_per_s,
+        args.drop_fraction,
+        parse_windows("--unplug", args.unplug),
     )
-    link_dir = args.link_dir or tempfile.mkdtemp(prefix="ankle-emulator-")
-    emulator = Emulator(cfg, hw, faults, seed=args.seed, link_dir=link_dir, transport=args.transport)
-
-    def ready() -> None:
-        print(
-            json.dumps(
-                {
-                    "sensor_port": emulator.sensor_link,
-                    "servo_port": emulator.servo_link,
-                    "protocol": hw.sensor.protocol,
-                }
-            ),
-            flush=True,
+    link_dir = str(args.link_dir) if args.link_dir else tempfile.mkdtemp(prefix="ankle-emulator-")
+    with web_view(hw, args.view, args.view_port) as view:
+        emulator = Emulator(
+            cfg,
+            hw,
+            faults,
+            seed=args.seed,
+            link_dir=link_dir,
+            transport=args.transport,
+            frame_rate_hz=args.frame_rate_hz,
+            view=view,
         )
 
-    try:
-        emulator.run(args.duration, on_ready=ready)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        emulator.close()
+        def ready() -> None:
+            ports = {"sensor_port": emulator.sensor_link, "servo_port": emulator.servo_link}
+            print(json.dumps({**ports, "protocol": hw.sensor.protocol}), flush=True)
+
+        try:
+            emulator.run(args.duration, on_ready=ready)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            emulator.close()
     if args.truth:
-        import numpy as np
-
-        np.savetxt(
-            args.truth,
-            np.array(emulator.truth),
-            delimiter=",",
-            comments="",
-            header="seq,t_sent_s,force_rear_N,force_fore_N,ankle_deg",
-        )
-        cmds = Path(args.truth).with_suffix(".commands.csv")
-        np.savetxt(
-            cmds,
-            np.array(emulator.command_log).reshape(-1, 3),
-            delimiter=",",
-            comments="",
-            header="t_received_s,servo_deg,sensor_seq",
-        )
+        _write_truth(args.truth, emulator.truth, emulator.command_log)
     print(
         f"emulator stopped after {len(emulator.truth)} frames, {len(emulator.command_log)} commands",
         file=sys.stderr,
@@ -166,7 +177,8 @@ def cmd_emulate(args: argparse.Namespace) -> int:
 def cmd_review(args: argparse.Namespace) -> int:
     from hardware.review import review
 
-    print(review(args.log, args.out, args.tensorboard))
+    hw = load_hardware(args.hardware_config, [])
+    print(review(args.log, args.out, args.tensorboard, loop_rate_hz=hw.loop_rate_hz))
     return 0
 
 
@@ -175,61 +187,103 @@ def _hardware_args(p: argparse.ArgumentParser) -> None:
     from agents.cli import add_config_args
 
     add_config_args(p)
-    p.add_argument(
-        "--hardware-config",
-        type=Path,
-        default=DEFAULT_HARDWARE_YAML,
-        help="hardware YAML (default: %(default)s)",
-    )
+    p.add_argument("--hardware-config", default=DEFAULT_HARDWARE_YAML, help="hardware YAML")
     p.add_argument(
         "--hw-set",
         dest="hw_overrides",
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override a hardware value, e.g. --hw-set sensor.protocol=anyskin",
+        help="override a hardware value, e.g. --hw-set sensor.protocol=anyskin (repeatable)",
     )
+    p.add_argument(
+        "--view",
+        choices=["terminal", "web"],
+        default="terminal",
+        help="web: also serve a live page on 127.0.0.1 (view.port in the hardware YAML)",
+    )
+    p.add_argument("--view-port", type=int, default=None, help="port of the web view (0: any free one)")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("deploy", help="run a controller on the prototype (or the emulator)")
+    p = sub.add_parser(
+        "deploy", help="run a controller on the prototype (or the emulator)", formatter_class=DEFAULTS
+    )
     _hardware_args(p)
     p.add_argument(
         "--controller",
         default="feedforward:sensed",
-        help="policy:BUNDLE | feedforward:sensed | rule-based | fixed:ANGLE",
+        help="policy:BUNDLE | feedforward:sensed | rule-based | fixed:VALVE_DEG (oracle and the "
+        "clock feedforward need the simulator)",
     )
-    p.add_argument("--sensor-port", required=True, help="pyserial URL of the sensing board")
-    p.add_argument("--servo-port", required=True, help="pyserial URL of the servo board")
-    p.add_argument("--duration", type=float, default=None, help="seconds (default: until Ctrl-C)")
-    p.add_argument("--log", type=Path, default=Path("runs/deploy/log.csv"), help="cycle log CSV")
+    p.add_argument("--sensor-port", required=True, help="pyserial URL or device of the sensing board")
+    p.add_argument("--servo-port", required=True, help="pyserial URL or device of the servo board")
+    p.add_argument("--duration", type=float, default=None, help="seconds (None: until Ctrl-C)")
+    p.add_argument(
+        "--log",
+        type=Path,
+        default=Path("runs/deploy/log.csv"),
+        help="cycle log CSV (angles *_servo_deg in servo degrees -60..60; command_valve_deg 0..270)",
+    )
     p.add_argument("--dry-run", action="store_true", help="read sensors, compute, send nothing")
-    p.add_argument("--force-models", type=Path, default=None, help="dir with rear/ and fore/ models")
-    p.add_argument("--quiet", action="store_true", help="no live terminal view")
+    p.add_argument(
+        "--force-models",
+        type=Path,
+        default=None,
+        help="dir with rear/ and fore/ force models (ankle sensing train)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no live terminal line")
     p.set_defaults(func=cmd_deploy)
 
-    p = sub.add_parser("emulate", help="emulate the prototype on pseudo-terminals")
+    p = sub.add_parser("emulate", help="emulate the prototype on pseudo-terminals", formatter_class=DEFAULTS)
     _hardware_args(p)
-    p.add_argument("--duration", type=float, default=3600.0, help="seconds (default 3600)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--link-dir", default=None, help="where the stable link names go")
+    p.add_argument("--duration", type=float, default=3600.0, help="seconds")
+    p.add_argument("--seed", type=int, default=0, help="seed of the subject, the gait and the sensor noise")
+    p.add_argument(
+        "--link-dir",
+        type=Path,
+        default=None,
+        help="folder for stable link names (created; default: a temp dir)",
+    )
     p.add_argument(
         "--transport",
         choices=["pty", "socket"],
         default="pty",
-        help="pseudo-terminals (default) or TCP sockets (socket://127.0.0.1:PORT)",
+        help="pseudo-terminals or TCP sockets (socket://127.0.0.1:PORT)",
+    )
+    p.add_argument(
+        "--frame-rate-hz",
+        type=float,
+        default=None,
+        help="sensor frames per second (default: the control rate)",
     )
     p.add_argument("--stall", default=None, help="stall windows START:LENGTH[,...] in s")
     p.add_argument("--unplug", default=None, help="unplug windows START:LENGTH[,...] in s")
     p.add_argument("--garbage-per-s", type=float, default=0.0, help="garbage bursts per second")
-    p.add_argument("--drop-fraction", type=float, default=0.0, help="share of frames dropped")
-    p.add_argument("--truth", type=Path, default=None, help="write true forces and commands CSV")
+    p.add_argument("--drop-fraction", type=float, default=0.0, help="share of frames dropped (0..1)")
+    p.add_argument(
+        "--truth", type=Path, default=None, help="write true forces (CSV) and commands (.commands.csv)"
+    )
+    p.add_argument(
+        "--make-force-models",
+        action="store_true",
+        help="train the simulated foot's force models that `ankle deploy` uses on this stream, then exit",
+    )
     p.set_defaults(func=cmd_emulate)
 
-    p = sub.add_parser("review", help="plots and TensorBoard scalars from a deploy log")
-    p.add_argument("log", type=Path)
-    p.add_argument("--out", type=Path, default=Path("runs/review"))
-    p.add_argument("--tensorboard", type=Path, default=None)
+    p = sub.add_parser(
+        "review", help="plots and TensorBoard scalars from a deploy log", formatter_class=DEFAULTS
+    )
+    p.add_argument("log", type=Path, help="the cycle log CSV an `ankle deploy` wrote (--log)")
+    p.add_argument(
+        "--out", type=Path, default=Path("runs/review"), help="folder for deploy_review.png, loop_timing.png"
+    )
+    p.add_argument(
+        "--tensorboard", type=Path, default=None, help="also write TensorBoard scalars to this folder"
+    )
+    p.add_argument(
+        "--hardware-config", default=DEFAULT_HARDWARE_YAML, help="hardware YAML of the deploy (its tick)"
+    )
     p.set_defaults(func=cmd_review)
 
 

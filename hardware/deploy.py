@@ -1,10 +1,15 @@
 """`ankle deploy`: a controller on the prototype, through the same sensing stack as simulation.
 
-Each cycle of the fixed-rate loop: read the sensor link -> latest valid frame -> the sensing
-pipeline (force MLPs, stance classifier, channel health) -> the controller (a policy bundle
-builds its observation with the environment's own `ObservationBuilder`) -> the safety layer ->
-the servo link, then one log row. Anything that raises in a cycle sends the safe setting; on
-exit (duration, Ctrl-C, SIGTERM) the safe setting is sent and the log flushed and closed.
+A cycle runs when a fresh sensor frame arrives (or, with none, at the loop's tick and at the
+watchdog's expiry): the latest fresh frame -> the sensing pipeline (force MLPs, stance
+classifier, channel health) -> the controller (a policy builds its observation with the
+environment's own `ObservationBuilder`) -> the safety layer -> the servo link. Only after the
+command is out come the log row, the ACKs, the live line and the browser view, so none of them
+adds latency. Anything that raises in a cycle sends the safe setting; on exit (duration,
+Ctrl-C, SIGTERM) the safe setting is sent and the log flushed and closed.
+
+Servo degrees (-60..60, what the servo board is sent) and valve degrees (0..270, the damper's
+adjustment, what the configs and controllers speak) are both logged and shown.
 """
 
 from __future__ import annotations
@@ -21,40 +26,51 @@ import numpy as np
 
 from agents.config import ProjectConfig
 from agents.controllers import Controller, ControllerInput
+from configs.schema import ConfigError
 from envs.damper import Damper
 from hardware.config import HardwareConfig
+from hardware.force_models import force_model_dir
 from hardware.framed import FramedReader, PacketType, encode, servo_payload
 from hardware.link import SerialLink
-from hardware.loop import FixedRateLoop, LoopStats
+from hardware.loop import ControlLoop, LoopStats
 from hardware.safety import SafetyGuard
 from hardware.sensor_stream import SensorStream, channels_of
+from hardware.web_view import SnapshotSink, ViewSnapshot
 from sensing.magnetometer import CHANNEL_NAMES
 from sensing.pipeline import SensingPipeline
 
 RAW_COLUMNS = tuple(f"{module}_{c}" for module in ("rear", "fore") for c in CHANNEL_NAMES)
+SENSED_COLUMNS = ("force_rear_N", "force_fore_N", "stance", "ankle_deg", "ankle_vel_deg_s", "observation")
 LOG_COLUMNS = (
     "time_s",
     "cycle",
     "frame_time_ms",
     "frame_seq",
     *RAW_COLUMNS,
-    "force_rear_N",
-    "force_fore_N",
-    "stance",
-    "ankle_deg",
-    "ankle_vel_deg_s",
-    "observation",
-    "requested_deg",
-    "command_deg",
+    *SENSED_COLUMNS,
+    "requested_servo_deg",
+    "command_servo_deg",
+    "command_valve_deg",
     "sent",
     "in_safe",
     "events",
 )
 
+# Specs that cannot run on the prototype, and why.
+NOT_ON_HARDWARE = {
+    "oracle": "plans each stride on the simulator's future, which the prototype does not have",
+    "feedforward": "reads the simulator's true gait clock (the prototype has none); "
+    "deploy feedforward:sensed, which estimates the phase from the sensed forces",
+    "feedforward:clock": "reads the simulator's true gait clock (the prototype has none); "
+    "deploy feedforward:sensed, which estimates the phase from the sensed forces",
+}
+
 
 class CycleLog:
-    """Every cycle as a CSV row; flushed every `flush_every` rows so that a crash loses at
-    most those rows, and fsynced on close."""
+    """Every cycle as a CSV row (LOG_COLUMNS: *_servo_deg are servo degrees, -60..60,
+    command_valve_deg the valve adjustment they give, 0..270; `events` holds "kind: detail"
+    entries separated by ";"); flushed every `flush_every` rows so that a crash loses at most
+    those rows, and fsynced on close."""
 
     def __init__(self, path: Path, flush_every: int) -> None:
         self.path = Path(path)
@@ -79,27 +95,38 @@ class CycleLog:
 
 @dataclass
 class DeploySummary:
+    """What a deploy did, for the closing lines and the tests."""
+
     loop: dict[str, float]
     frames: int
     drops: dict[str, int]
+    backlog_frames: int
     safety: dict[str, int]
     acks: int
     stop_reason: str
 
     def text(self) -> str:
         loop = self.loop
+        drops = {k: v for k, v in self.drops.items() if v}
         return "\n".join(
             [
                 f"stopped: {self.stop_reason}",
-                f"cycles {loop['cycles']}, on time {100 * loop['on_time_fraction']:.2f} %, overruns "
-                f"{loop['overruns']}, work p50 {loop['work_p50_ms']:.2f} ms p99 {loop['work_p99_ms']:.2f} ms",
-                f"sensor frames {self.frames}, drops {self.drops}",
+                f"cycles {loop['cycles']} ({loop['frame_cycles']} on a frame, {loop['tick_cycles']} on the "
+                f"tick), missed ticks {loop['misses']}, work p50 {loop['work_p50_ms']:.2f} ms "
+                f"p99 {loop['work_p99_ms']:.2f} ms; frame to command written "
+                f"p50 {loop['response_p50_ms']:.3f} ms p99 {loop['response_p99_ms']:.3f} ms",
+                f"fresh sensor frames {self.frames}, drops during the run {drops or 0}, "
+                f"start-up backlog {self.backlog_frames} frames (stale, not acted on)",
                 f"safety {self.safety}, servo acks {self.acks}",
             ]
         )
 
 
 class Deployer:
+    """Runs one controller on the prototype's two links (see module docstring): `run()` drives
+    the control loop, `cycle()` is one pass from sensor frame to servo command. The safety
+    guard stands between the controller and the servo in every cycle."""
+
     def __init__(
         self,
         cfg: ProjectConfig,
@@ -111,6 +138,7 @@ class Deployer:
         log_path: Path,
         dry_run: bool = False,
         live: bool = False,
+        view: SnapshotSink | None = None,
     ) -> None:
         self.cfg, self.hw, self.controller, self.pipeline = cfg, hw, controller, pipeline
         self.sensors = SensorStream(sensor_link, hw.sensor)
@@ -118,25 +146,29 @@ class Deployer:
         self.acks = FramedReader()
         self.log = CycleLog(log_path, hw.log_flush_every)
         self.dry_run, self.live = dry_run, live
-        damper = Damper(cfg.damper, cfg.servo)
+        self.view = view
+        self.damper = Damper(cfg.damper, cfg.servo)
         self.period_s = 1.0 / hw.loop_rate_hz
         self.guard = SafetyGuard(
             hw.safety,
             cfg.servo.min_deg,
             cfg.servo.max_deg,
-            float(damper.servo_deg_for_damper(hw.safety.safe_damper_deg)),
+            float(self.damper.servo_deg_for_damper(hw.safety.safe_damper_deg)),
             self.period_s,
         )
         self._warm_up()
         self.command_seq = 0
         self.requested: float | None = None
         self.previous_ankle: tuple[float, float] | None = None  # (time s, deg)
-        self.loop = FixedRateLoop(hw.loop_rate_hz)
-        self.display = ""
+        self.loop = ControlLoop(hw.loop_rate_hz)
+        self.snapshot: ViewSnapshot | None = None
+        self.response_s: list[float] = []  # per frame: loop wake-up to command written
+        self._next_show_s = 0.0
+        self._show_every_s = 1.0 / hw.view.update_hz
 
     def _warm_up(self) -> None:
-        """One act() before the clock runs: a policy's first inference initialises torch
-        (hundreds of ms), which must not land in the first control cycle."""
+        """One act() before the clock runs, so that a policy's first inference (allocations,
+        caches) does not land in the first control cycle."""
         z = np.zeros(1)
         self.controller.reset(1)
         self.controller.act(ControllerInput(z, z * np.nan, z, z, z, z, z + self.guard.safe_servo_deg))
@@ -150,15 +182,20 @@ class Deployer:
             encode(PacketType.SERVO, self.command_seq, servo_payload(angle_deg, sensor_seq))
         )
 
-    def _controller_step(self, frame, now_s: float) -> tuple[list, float]:  # noqa: ANN001
+    def _ankle_velocity_deg_s(self, t_frame_s: float, ankle_deg: float) -> float:
+        """Backward difference of the encoder angle over the boards' own frame times."""
+        velocity = 0.0
+        if self.previous_ankle is not None and math.isfinite(ankle_deg):
+            dt = t_frame_s - self.previous_ankle[0]
+            velocity = (ankle_deg - self.previous_ankle[1]) / dt if dt > 0 else 0.0
+        self.previous_ankle = (t_frame_s, ankle_deg)
+        return velocity
+
+    def _controller_step(self, frame, now_s: float) -> tuple[list, float]:  # noqa: ANN001 - SensorFrame
         """Sensing and the controller on one frame; returns log fields and the request."""
         result = self.pipeline.process(channels_of(frame))
         t_frame = frame.time_ms * 1e-3 if frame.time_ms else now_s
-        velocity = 0.0
-        if self.previous_ankle is not None and math.isfinite(frame.ankle_deg):
-            dt = t_frame - self.previous_ankle[0]
-            velocity = (frame.ankle_deg - self.previous_ankle[1]) / dt if dt > 0 else 0.0
-        self.previous_ankle = (t_frame, frame.ankle_deg)
+        velocity = self._ankle_velocity_deg_s(t_frame, frame.ankle_deg)
         reading = ControllerInput(
             time_s=np.array([now_s]),
             gait_pct=np.array([np.nan]),
@@ -169,7 +206,7 @@ class Deployer:
             last_command_deg=np.array([self.guard.last_sent_deg]),
         )
         requested = float(self.controller.act(reading)[0])
-        observation = getattr(getattr(self.controller, "builder", None), "out", None)
+        observation = self.controller.last_observation
         obs_text = " ".join(f"{v:.5g}" for v in observation[0]) if observation is not None else ""
         for fault in result.faults:
             self.guard.counters.events.append(f"sensing: {fault}")
@@ -181,27 +218,33 @@ class Deployer:
             velocity,
             obs_text,
         ]
-        self.display = (
-            f"rear {result.force_rear_N:6.0f} N  fore {result.force_fore_N:6.0f} N  {result.stance.label:12s}"
-        )
         return fields, requested
 
-    def cycle(self, k: int, now_s: float) -> None:
-        frame, fields = None, ["", "", "", "", "", ""]
+    def cycle(self, k: int, now_s: float, due: bool = True) -> bool:
+        """One cycle at loop time now_s: read the sensor link, and if a fresh frame came (or
+        the deadline is `due`) compute and send a command. Returns whether a cycle ran."""
+        frame, fields = None, [""] * len(SENSED_COLUMNS)
+        was_safe = self.guard.in_safe
         try:
             frames = self.sensors.poll()
+            if not frames and not due:
+                return False
             if frames:
                 frame = frames[-1]
                 self.guard.frame_arrived(now_s)
                 fields, self.requested = self._controller_step(frame, now_s)
             command = self.guard.command(self.requested, now_s)
         except Exception as exc:  # noqa: BLE001 - any failure must reach the safe setting
-            self.guard.fault(f"{type(exc).__name__}: {exc}")
+            command = self.guard.fault(f"{type(exc).__name__}: {exc}")
             self.requested = None
-            command = self.guard.safe_servo_deg
-            self.guard.last_sent_deg = command
         sent = self._send(command, self.sensors.last_seq)
+        if frame is not None:
+            self.response_s.append(self.loop.now_s() - now_s)
+        # the command is out; the rest of the cycle adds no latency
+        if self.guard.in_safe and not was_safe:
+            self.sensors.forget_sequence()  # the board may restart and count from 0 again
         self.acks.feed(self.servo_link.read_available())
+        valve_deg = float(self.damper.damper_deg_from_servo(command))
         raw = channels_of(frame).tolist() if frame is not None else [""] * len(RAW_COLUMNS)
         self.log.write(
             [
@@ -213,27 +256,53 @@ class Deployer:
                 *fields,
                 "" if self.requested is None else f"{self.requested:.4f}",
                 f"{command:.4f}",
+                f"{valve_deg:.3f}",
                 int(sent),
                 int(self.guard.in_safe),
                 ";".join(self.guard.take_events()),
             ]
         )
-        if self.live and k % 10 == 0:
-            s = self.loop.stats
-            rate = s.cycles / max(now_s, 1e-9)
-            drops = sum(self.sensors.drops().values())
-            state = "SAFE" if self.guard.in_safe else "ctrl"
-            sys.stderr.write(
-                f"\r{self.display or 'waiting for sensor frames':40s} servo {command:6.1f} deg  "
-                f"{state}  loop {rate:5.1f} Hz  drops {drops}   "
-            )
+        if frame is not None or self.snapshot is None:
+            self._show(k, now_s, fields, command, valve_deg)
+        return True
+
+    def _show(self, k: int, now_s: float, fields: list, command: float, valve_deg: float) -> None:
+        """The live views, at most `view.update_hz` times a second; never waits."""
+        if now_s < self._next_show_s or not (self.live or self.view is not None):
+            return
+        self._next_show_s = now_s + self._show_every_s
+        stats = self.loop.stats
+        rear, fore, stance = (fields[0], fields[1], fields[2]) if fields[0] != "" else (np.nan, np.nan, "")
+        self.snapshot = ViewSnapshot(
+            source="deploy",
+            t_s=now_s,
+            force_rear_N=float(rear),
+            force_fore_N=float(fore),
+            stance=stance,
+            servo_deg=command,
+            valve_deg=valve_deg,
+            in_safe=self.guard.in_safe,
+            rate_hz=stats.cycles / max(now_s, 1e-9),
+            misses=stats.misses,
+            drops=sum(self.sensors.drops().values()),
+            backlog=self.sensors.backlog_frames,
+            watchdog_trips=self.guard.counters.watchdog_trips,
+        )
+        if self.view is not None:
+            self.view.publish(self.snapshot)
+        if self.live:
+            sys.stderr.write(self.snapshot.line())
             sys.stderr.flush()
+
+    def _wake_by(self) -> float:
+        """The watchdog's expiry while controlling: the loop wakes then even between ticks."""
+        return math.inf if self.guard.in_safe else self.guard.watchdog_expiry_s() + 1e-4
 
     def run(self, duration_s: float | None = None) -> DeploySummary:
         self.loop.duration_s = duration_s
         stats: LoopStats
         try:
-            stats = self.loop.run(self.cycle)
+            stats = self.loop.run(self.cycle, self.sensors.link.fileno, self._wake_by)
         except KeyboardInterrupt:
             self.loop.stop("SIGINT")
             stats = self.loop.stats
@@ -258,11 +327,75 @@ class Deployer:
                 "cycles_in_safe",
             )
         }
+        response_ms = 1e3 * np.array(self.response_s or [np.nan])
+        loop = stats.summary() | {
+            "response_p50_ms": float(np.percentile(response_ms, 50)),
+            "response_p99_ms": float(np.percentile(response_ms, 99)),
+        }
         return DeploySummary(
-            stats.summary(),
+            loop,
             self.sensors.frames,
             self.sensors.drops(),
+            self.sensors.backlog_frames,
             safety,
             self.acks.counters.packets,
             self.loop.stop_reason,
         )
+
+
+def check_deployable(controller_spec: str) -> None:
+    """Refuse, in one line, a controller that needs what only the simulator has."""
+    why = NOT_ON_HARDWARE.get(controller_spec)
+    if why is not None:
+        raise ConfigError(f"--controller {controller_spec}: cannot run on the prototype: it {why}")
+
+
+def build_deployer(
+    cfg: ProjectConfig,
+    hw: HardwareConfig,
+    controller_spec: str,
+    sensor_url: str,
+    servo_url: str,
+    log: Path,
+    dry_run: bool = False,
+    live: bool = False,
+    models: Path | None = None,
+    view: SnapshotSink | None = None,
+) -> Deployer:
+    """Everything a deploy needs, checked before any port is opened: the controller (and what
+    it observes against what the stream carries), the force models (looked up, never
+    trained), the safe setting, the URLs; then both links, each given `link.connect_timeout_s`."""
+    from agents.registry import make_controller
+    from hardware.link import check_url
+
+    check_deployable(controller_spec)
+    check_url(sensor_url, "--sensor-port")
+    check_url(servo_url, "--servo-port")
+    limit = cfg.damper.adjustment_max_deg
+    if hw.safety.safe_damper_deg > limit:
+        raise ConfigError(
+            f"safety.safe_damper_deg={hw.safety.safe_damper_deg:g}: valve degrees, at most "
+            f"damper.adjustment_max_deg={limit:g}"
+        )
+    controller = make_controller(controller_spec, cfg)
+    needs_angle = "theta_rad" in controller.observation_names
+    if needs_angle and (hw.sensor.protocol == "anyskin" or not hw.ankle_angle_in_frames):
+        raise ConfigError(
+            f"controller {controller_spec}: the policy observes the ankle angle, but the sensor stream "
+            f"({hw.sensor.protocol}, ankle_angle_in_frames={hw.ankle_angle_in_frames}) carries none"
+        )
+    bundle = Path(controller_spec.partition(":")[2]) if controller_spec.startswith("policy:") else None
+    model_dir = force_model_dir(cfg, models, bundle)
+    pipeline = SensingPipeline.load(
+        model_dir / "rear", model_dir / "fore", cfg.sensing.stance, full_scale_uT=hw.sensor.max_field_uT
+    )
+    sensor = SerialLink(sensor_url, hw.sensor.baud, hw.link, "--sensor-port")
+    servo = SerialLink(servo_url, hw.sensor.baud, hw.link, "--servo-port")
+    try:
+        sensor.connect()
+        servo.connect()
+    except BaseException:
+        sensor.close()
+        servo.close()
+        raise
+    return Deployer(cfg, hw, controller, pipeline, sensor, servo, log, dry_run=dry_run, live=live, view=view)

@@ -3,7 +3,9 @@
 Two pseudo-terminals (or two TCP sockets, `--transport socket`) stand in for the sensing
 board and the servo board. The emulator walks
 the ankle model under the gait input at the control rate, makes each stride's raw channels
-with the magnetometer simulator, sends one sensor frame per step in either protocol, reads
+with the magnetometer simulator, and sends sensor frames in either protocol at the sensor
+board's own rate (`--frame-rate-hz`, default the control rate; between control steps the
+channels, forces and ankle angle are interpolated linearly, as a faster board sees them), reads
 servo commands (framed protocol) and applies them through the servo's latency and slew, and
 acknowledges each one. Faults on request: stalls, garbage bytes, dropped frames, unplug and
 replug (the sensor pseudo-terminal closes and a new one opens under the same link name).
@@ -23,17 +25,23 @@ import subprocess
 import sys
 import time
 import tty
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from agents.config import ProjectConfig
+from envs.damper import Damper
 from envs.simulator import S_THETA, AnkleBatch
 from hardware.anyskin import encode_anyskin
 from hardware.config import HardwareConfig
 from hardware.framed import FramedReader, PacketType, ack_payload, encode, parse_servo, sensor_payload
+from hardware.web_view import SnapshotSink, ViewSnapshot
 from sensing.datasets import synthesize
+from sensing.stance import Stance, classify
+
+COMMAND_TIMEOUT_S = 0.1  # the servo firmware's: no command this long, the safe angle
 
 
 @dataclass
@@ -133,6 +141,9 @@ class SocketEndpoint:
 
 
 class Emulator:
+    """The prototype (both boards, the ankle, the foot's sensors) on two links; see the
+    module docstring. `run()` plays it in real time; `truth` and `command_log` record it."""
+
     def __init__(
         self,
         cfg: ProjectConfig,
@@ -141,8 +152,14 @@ class Emulator:
         seed: int = 0,
         link_dir: str | None = None,
         transport: str = "pty",
+        frame_rate_hz: float | None = None,
+        view: SnapshotSink | None = None,
     ) -> None:
         self.cfg, self.hw = cfg, hw
+        self.frame_rate_hz = frame_rate_hz or cfg.integrator.control_rate_hz
+        self.view = view
+        self.stance_cfg = cfg.sensing.stance
+        self.damper = Damper(cfg.damper, cfg.servo)
         self.faults = faults or Faults()
         self.rng = np.random.default_rng(seed)
         self.batch = AnkleBatch(cfg.dynamics(), 1)
@@ -159,13 +176,20 @@ class Emulator:
         self.seq = 0
         self.truth: list[tuple[int, float, float, float, float]] = []  # seq, t_sent, rear, fore, ankle
         self.command_log: list[tuple[float, float, int]] = []  # t_received, angle, sensor seq
+        self.last_command_s = -np.inf
+        self.timed_out = True
+        self.command_timeouts = 0
+        self.dropped_frames = 0
+        self.late_frames = 0
         self._stride_channels = self._channels_for_stride()
+        self._previous_ankle_deg = float(np.degrees(self.batch.state[0, S_THETA]))
         self.unplugged = False
 
     def _link(self, kind: str, name: str) -> str:
         """A stable path for a link (a symlink in link_dir), so replug keeps the URL."""
         if self.link_dir is None or self.transport == "socket":
             return name
+        os.makedirs(self.link_dir, exist_ok=True)
         path = os.path.join(self.link_dir, kind)
         if os.path.lexists(path):
             os.remove(path)
@@ -179,17 +203,21 @@ class Emulator:
         forces = np.column_stack([b.force_rear_N[0, :n], b.force_fore_N[0, :n]])
         return synthesize(forces, self.cfg.sensing.foot, self.hw.loop_rate_hz, int(self.rng.integers(2**31)))
 
-    def _frame(self, t_s: float) -> bytes:
+    def _frame(self, t_s: float, fraction: float) -> bytes:
+        """The sensor frame at `fraction` (0..1) of the way from this control step to the next."""
         b = self.batch
         k = int(b.step_index[0])
-        channels = self._stride_channels[k].reshape(-1, 3)
+        channels = (1 - fraction) * self._stride_channels[k] + fraction * self._stride_channels[k + 1]
+        channels = channels.reshape(-1, 3)
         temperature = np.full((channels.shape[0], 1), 25.0)
         values = np.hstack([temperature, channels])
-        ankle_deg = float(np.degrees(b.state[0, S_THETA]))
-        self.seq += 1
-        self.truth.append(
-            (self.seq, t_s, float(b.force_rear_N[0, k]), float(b.force_fore_N[0, k]), ankle_deg)
+        ankle_now = float(np.degrees(b.state[0, S_THETA]))
+        ankle_deg = (1 - fraction) * self._previous_ankle_deg + fraction * ankle_now
+        rear, fore = (
+            (1 - fraction) * f[0, k] + fraction * f[0, k + 1] for f in (b.force_rear_N, b.force_fore_N)
         )
+        self.seq += 1
+        self.truth.append((self.seq, t_s, float(rear), float(fore), ankle_deg))
         if self.hw.sensor.protocol == "anyskin":
             return encode_anyskin(values)
         angle = ankle_deg if self.hw.ankle_angle_in_frames else float("nan")
@@ -204,6 +232,7 @@ class Emulator:
                 continue
             angle, sensor_seq = parsed
             self.command_log.append((now_s, angle, sensor_seq))
+            self.last_command_s = now_s
             if np.isfinite(angle):
                 self.command_deg = float(np.clip(angle, self.cfg.servo.min_deg, self.cfg.servo.max_deg))
             self.servo.write(encode(PacketType.ACK, packet.seq, ack_payload(packet.seq, self.command_deg)))
@@ -225,36 +254,77 @@ class Emulator:
                 self.sensor.close()
             self.unplugged = True
 
-    def run(self, duration_s: float, on_ready=None) -> None:  # noqa: ANN001 - Callable[[], None]
-        """Run in real time for duration_s (until SIGINT if None is not allowed: pass a large
-        number); `on_ready` is called once the links exist."""
-        period = 1.0 / self.hw.loop_rate_hz
+    def run(self, duration_s: float, on_ready: Callable[[], None] | None = None) -> None:
+        """Run in real time for duration_s; `on_ready` is called once the links exist."""
+        step_period = 1.0 / self.cfg.integrator.control_rate_hz
+        frame_period = 1.0 / self.frame_rate_hz
         if on_ready is not None:
             on_ready()
         t0 = time.perf_counter()
-        next_frame = t0
+        next_step = next_frame = last_step = next_show = t0
         while True:
             now = time.perf_counter()
             t = now - t0
             if t >= duration_s:
                 break
-            if now >= next_frame:
-                next_frame += period
-                self._unplug(t)
+            if now >= next_step:
+                self._previous_ankle_deg = float(np.degrees(self.batch.state[0, S_THETA]))
+                self._check_command_timeout(t)
                 self.batch.step(np.array([self.command_deg]))
                 if self.batch.step_index[0] == 0:  # a new stride began
                     self._stride_channels = self._channels_for_stride()
-                frame = self._frame(t)
-                if self.faults.garbage_per_s and self.rng.random() < self.faults.garbage_per_s * period:
+                last_step = next_step
+                next_step += step_period
+            if now >= next_frame:
+                self.late_frames += now - next_frame > 0.5 * frame_period
+                next_frame += frame_period
+                self._unplug(t)
+                frame = self._frame(t, min(max((now - last_step) / step_period, 0.0), 1.0))
+                if self.faults.garbage_per_s and self.rng.random() < self.faults.garbage_per_s * frame_period:
                     frame = self.rng.bytes(int(self.rng.integers(1, 64))) + frame
                 stalled = Faults.within(self.faults.stalls, t)
                 dropped = self.rng.random() < self.faults.drop_fraction
+                self.dropped_frames += dropped
                 if not (stalled or dropped or self.unplugged):
                     self.sensor.write(frame)
-            wait = max(0.0, next_frame - time.perf_counter())
+            if self.view is not None and now >= next_show:
+                next_show = now + 1.0 / self.hw.view.update_hz
+                self._show(t)
+            wait = max(0.0, min(next_step, next_frame) - time.perf_counter())
             ready, _, _ = select.select([self.servo.fileno()], [], [], wait)
             if ready:
                 self._read_commands(time.perf_counter() - t0)
+
+    def _check_command_timeout(self, t_s: float) -> None:
+        """The servo board's own watchdog: no command for COMMAND_TIMEOUT_S, the safe angle."""
+        silent = t_s - self.last_command_s > COMMAND_TIMEOUT_S
+        if silent and not self.timed_out:
+            self.command_timeouts += 1
+        self.timed_out = silent
+
+    def _show(self, t_s: float) -> None:
+        """The emulator's side on the live view: true forces, the command it applies."""
+        rear, fore = (self.truth[-1][2], self.truth[-1][3]) if self.truth else (np.nan, np.nan)
+        stance = (
+            Stance(int(classify(rear_N=rear, fore_N=fore, cfg=self.stance_cfg))).label if self.truth else ""
+        )
+        self.view.publish(
+            ViewSnapshot(
+                source="emulate",
+                t_s=t_s,
+                force_rear_N=float(rear),
+                force_fore_N=float(fore),
+                stance=stance,
+                servo_deg=self.command_deg,
+                valve_deg=float(self.damper.damper_deg_from_servo(self.command_deg)),
+                in_safe=self.timed_out,
+                rate_hz=self.seq / max(t_s, 1e-9),
+                misses=self.late_frames,
+                drops=self.dropped_frames,
+                backlog=0,
+                watchdog_trips=self.command_timeouts,
+            )
+        )
 
     def close(self) -> None:
         self.sensor.close()

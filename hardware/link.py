@@ -1,91 +1,219 @@
 """A serial link by pyserial URL (a device path, `loop://`, `socket://host:port`, a pseudo-
 terminal) with timeouts everywhere and reconnection after the device goes away.
 
-Reads never block longer than the read timeout; when the port fails (unplugged), the link
-closes it, counts the disconnect and tries to reopen it every `reconnect_interval_s`.
+The control loop must never wait on a port: reads take only what has arrived, and closing a
+lost port or opening it again happens on a helper thread (pyserial's socket `close()` alone
+sleeps 300 ms). While a port is away the link reads nothing and refuses writes (counted).
 """
 
 from __future__ import annotations
 
 import contextlib
+import importlib.util
+import queue
+import threading
 import time
+from collections.abc import Callable
+from urllib.parse import urlsplit
 
 import serial
 
 from hardware.config import LinkConfig
 
+_PORT_ERRORS = (serial.SerialException, OSError, ValueError, TypeError)
+
+
+class LinkError(OSError):
+    """A port that could not be opened within the connect timeout (named, with the error)."""
+
+
+def check_url(url: str, role: str = "port") -> None:
+    """Refuse a malformed pyserial URL at once (a ValueError naming it), so that a typo is a
+    usage error rather than a port that never comes. A plain path is a device (checked when
+    opened: a board may be plugged in later)."""
+    if "://" not in url:
+        if not url:
+            raise ValueError(f"{role}: empty; give a device path or a URL such as socket://HOST:PORT")
+        return
+    parts = urlsplit(url)
+    scheme = parts.scheme
+    if not scheme or importlib.util.find_spec(f"serial.urlhandler.protocol_{scheme}") is None:
+        raise ValueError(
+            f"{role} {url!r}: unknown URL scheme {scheme!r}; use a device path, socket://HOST:PORT, "
+            "rfc2217://HOST:PORT or loop://"
+        )
+    if scheme in ("socket", "rfc2217"):
+        try:
+            port = parts.port
+        except ValueError:
+            port = None
+        if not parts.hostname or port is None or not 0 < port < 65536:
+            raise ValueError(f"{role} {url!r}: expected {scheme}://HOST:PORT with PORT in 1..65535")
+
+
+class _Worker:
+    """One daemon thread that runs the link's slow jobs (closing, reopening) in order."""
+
+    def __init__(self, name: str) -> None:
+        self.jobs: queue.SimpleQueue[Callable[[], None] | None] = queue.SimpleQueue()
+        self.thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while (job := self.jobs.get()) is not None:
+            with contextlib.suppress(Exception):  # a failing close or open must not end the worker
+                job()
+
+    def submit(self, job: Callable[[], None]) -> None:
+        self.jobs.put(job)
+
+    def finish(self, timeout_s: float) -> None:
+        self.jobs.put(None)
+        self.thread.join(timeout_s)
+
+
+def _close_quietly(port: serial.SerialBase) -> None:
+    with contextlib.suppress(*_PORT_ERRORS):
+        port.close()
+
 
 class SerialLink:
-    def __init__(self, url: str, baud: int, cfg: LinkConfig) -> None:
-        self.url, self.baud, self.cfg = url, baud, cfg
+    """One board's port: non-blocking reads and writes for the control loop, with the port's
+    loss, closing and reopening handled off the loop thread and counted (`disconnects`,
+    `write_failures`, `opens`). `connect()` waits for the first open (bounded)."""
+
+    def __init__(self, url: str, baud: int, cfg: LinkConfig, role: str = "port") -> None:
+        check_url(url, role)
+        self.url, self.baud, self.cfg, self.role = url, baud, cfg, role
+        self.is_socket = url.startswith("socket://")
         self.port: serial.SerialBase | None = None
         self.disconnects = 0
         self.write_failures = 0
+        self.opens = 0  # successful opens; a reader compares it to notice a fresh connection
+        self.last_error = ""
+        self._reopening = False
         self._next_attempt = 0.0
-        self.open()
+        self._lock = threading.Lock()
+        self._worker = _Worker(f"link-{role}")
 
-    def open(self) -> bool:
-        """Try to open the port; False (and a later retry) if it is not there."""
+    # ---- opening -------------------------------------------------------------------------
+
+    def _open_port(self) -> serial.SerialBase:
+        return serial.serial_for_url(
+            self.url,
+            baudrate=self.baud,
+            timeout=0.0 if self.is_socket else self.cfg.read_timeout_s,
+            write_timeout=self.cfg.write_timeout_s,
+        )
+
+    def try_open(self) -> bool:
+        """One attempt, on the caller's thread; False (error kept in `last_error`) if it fails."""
         try:
-            self.port = serial.serial_for_url(
-                self.url,
-                baudrate=self.baud,
-                timeout=0.0 if self.url.startswith("socket://") else self.cfg.read_timeout_s,
-                write_timeout=self.cfg.write_timeout_s,
-            )
-            return True
-        except (serial.SerialException, OSError, ValueError):
-            self.port = None
-            self._next_attempt = time.monotonic() + self.cfg.reconnect_interval_s
+            port = self._open_port()
+        except _PORT_ERRORS as exc:
+            self.last_error = str(exc) or type(exc).__name__
             return False
+        with self._lock:
+            self.port = port
+            self.opens += 1
+        return True
+
+    def connect(self, timeout_s: float | None = None) -> None:
+        """Open the port, retrying every `reconnect_interval_s` for up to `timeout_s`
+        (`link.connect_timeout_s`); a LinkError names the port and the last error."""
+        timeout_s = self.cfg.connect_timeout_s if timeout_s is None else timeout_s
+        give_up = time.monotonic() + timeout_s
+        while not self.try_open():
+            if time.monotonic() + self.cfg.reconnect_interval_s > give_up:
+                raise LinkError(
+                    f"{self.role} {self.url}: cannot open ({self.last_error}); gave up after {timeout_s:g} s"
+                )
+            time.sleep(self.cfg.reconnect_interval_s)
+
+    def _reopen_in_background(self) -> None:
+        def attempt() -> None:
+            try:
+                if self.port is None:
+                    self.try_open()
+            finally:
+                self._next_attempt = time.monotonic() + self.cfg.reconnect_interval_s
+                self._reopening = False
+
+        self._reopening = True
+        self._worker.submit(attempt)
+
+    def _ensure(self) -> bool:
+        if self.port is None and not self._reopening and time.monotonic() >= self._next_attempt:
+            self._reopen_in_background()
+        return self.port is not None
+
+    def _lost(self, port: serial.SerialBase) -> None:
+        with self._lock:
+            if self.port is not port:  # already handled
+                return
+            self.port = None
+        self.disconnects += 1
+        self._next_attempt = time.monotonic() + self.cfg.reconnect_interval_s
+        self._worker.submit(lambda: _close_quietly(port))
+
+    # ---- the loop's side -----------------------------------------------------------------
 
     @property
     def connected(self) -> bool:
         return self.port is not None
 
-    def _lost(self) -> None:
-        self.disconnects += 1
-        self.close()
-        self._next_attempt = time.monotonic() + self.cfg.reconnect_interval_s
-
-    def _ensure(self) -> bool:
-        if self.port is None and time.monotonic() >= self._next_attempt:
-            self.open()
-        return self.port is not None
+    def fileno(self) -> int | None:
+        """The descriptor that turns readable when bytes arrive (None: the port is away or has
+        none, as `loop://`), for the control loop's wait."""
+        port = self.port
+        if port is None:
+            return None
+        sock = getattr(port, "_socket", None)
+        if sock is not None:
+            return sock.fileno()
+        fd = getattr(port, "fd", None)
+        return fd if isinstance(fd, int) and fd >= 0 else None
 
     def read_available(self, limit: int = 65536) -> bytes:
-        """Whatever has arrived (possibly nothing); never raises."""
+        """Whatever has arrived (possibly nothing); never waits, never raises."""
         if not self._ensure():
             return b""
+        port = self.port
+        if port is None:
+            return b""
         try:
-            waiting = self.port.in_waiting
+            waiting = port.in_waiting
             if not waiting:
                 return b""
             # socket:// reports only that something is there (1): take all that has come (its
             # read timeout is 0, so this never waits); other ports report the exact count
-            return self.port.read(limit if self.url.startswith("socket://") else min(waiting, limit))
-        except (serial.SerialException, OSError, TypeError):
-            self._lost()
+            return port.read(limit if self.is_socket else min(waiting, limit))
+        except _PORT_ERRORS:
+            self._lost(port)
             return b""
 
     def write(self, data: bytes) -> bool:
-        """Send; False if the port is gone or the write timed out (counted)."""
-        if not self._ensure():
+        """Send; False if the port is away or the write timed out (both counted)."""
+        port = self.port if self._ensure() else None
+        if port is None:
             self.write_failures += 1
             return False
         try:
-            self.port.write(data)
+            port.write(data)
             return True
         except serial.SerialTimeoutException:
             self.write_failures += 1
             return False
-        except (serial.SerialException, OSError):
+        except _PORT_ERRORS:
             self.write_failures += 1
-            self._lost()
+            self._lost(port)
             return False
 
-    def close(self) -> None:
-        if self.port is not None:
-            with contextlib.suppress(serial.SerialException, OSError):
-                self.port.close()
-            self.port = None
+    def close(self, timeout_s: float = 2.0) -> None:
+        """Close for good (at the end of a run, not inside the loop): waits for the helper
+        thread's pending jobs, then closes the port."""
+        self._worker.finish(timeout_s)
+        with self._lock:
+            port, self.port = self.port, None
+        if port is not None:
+            _close_quietly(port)

@@ -1,40 +1,69 @@
-"""A soft real-time loop at a fixed rate: measures every cycle, counts overruns, and stops
-cleanly on SIGINT or SIGTERM (the handlers are restored afterwards)."""
+"""The control loop: a cycle runs as soon as a sensor frame arrives, and at the latest one
+period after the previous cycle (the tick), so a stalled stream still gets cycles that let
+the watchdog act. Every cycle is timed; SIGINT and SIGTERM stop it cleanly (the handlers are
+restored afterwards).
+
+Waiting is one `select` on the sensor link's descriptor with the deadline as its timeout, so
+a frame is handled within the wake-up latency of the OS, not at the next tick.
+"""
 
 from __future__ import annotations
 
+import math
+import select
 import signal
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+# A tick is missed when its cycle starts this share of a period after the deadline.
+MISS_FRACTION = 0.5
+# After a cycle woken by a frame, the tick waits this share of a period longer, so that a frame
+# coming at the tick's own rate but a little late does not lose its cycle to the tick.
+FRAME_GRACE = 0.5
+
 
 @dataclass
 class LoopStats:
+    """Per-cycle timing of a run: work time, lateness of ticks, and what woke each cycle."""
+
     period_s: float
     cycles: int = 0
-    overruns: int = 0  # cycles whose work ran past the next deadline
+    frame_cycles: int = 0  # cycles woken by a sensor frame
+    tick_cycles: int = 0  # cycles run at the deadline (no frame came within a period)
+    misses: int = 0  # ticks that started more than MISS_FRACTION of a period late
     work_s: list[float] = field(default_factory=list)
-    start_jitter_s: list[float] = field(default_factory=list)
+    tick_lateness_s: list[float] = field(default_factory=list)
 
     def summary(self) -> dict[str, float]:
         work = np.array(self.work_s) if self.work_s else np.zeros(1)
-        jitter = np.abs(np.array(self.start_jitter_s)) if self.start_jitter_s else np.zeros(1)
-        on_time = 1.0 - self.overruns / max(self.cycles, 1)
+        late = np.array(self.tick_lateness_s) if self.tick_lateness_s else np.zeros(1)
         return {
             "cycles": self.cycles,
-            "overruns": self.overruns,
-            "on_time_fraction": on_time,
+            "frame_cycles": self.frame_cycles,
+            "tick_cycles": self.tick_cycles,
+            "misses": self.misses,
+            "on_time_fraction": 1.0 - self.misses / max(self.cycles, 1),
             "work_p50_ms": 1e3 * float(np.percentile(work, 50)),
             "work_p99_ms": 1e3 * float(np.percentile(work, 99)),
             "work_max_ms": 1e3 * float(work.max()),
-            "start_jitter_p99_ms": 1e3 * float(np.percentile(jitter, 99)),
+            "tick_lateness_p99_ms": 1e3 * float(np.percentile(late, 99)),
         }
 
 
-class FixedRateLoop:
-    """`run(step)` calls step(cycle_index, now_s) every period until `stop()` or a signal."""
+Step = Callable[[int, float, bool], bool]
+
+
+class ControlLoop:
+    """`run(step, fileno, wake_by)` waits for the sensor descriptor `fileno()` (None: no
+    descriptor, wait out the deadline) or the deadline, then calls `step(cycle, now_s, due)`;
+    `due` says the deadline has come. `step` returns whether it ran a cycle: a wake-up on a
+    partial frame may run none, and then the deadline stands. The deadline is one period after
+    the last cycle (1 + FRAME_GRACE periods after one woken by a frame), or earlier if
+    `wake_by()` (loop seconds) says so: the watchdog's expiry.
+    """
 
     def __init__(self, rate_hz: float, duration_s: float | None = None) -> None:
         self.period_s = 1.0 / rate_hz
@@ -42,6 +71,7 @@ class FixedRateLoop:
         self.stats = LoopStats(self.period_s)
         self.stopping = False
         self.stop_reason = ""
+        self.t0 = time.perf_counter()
 
     def stop(self, reason: str = "stopped") -> None:
         self.stopping = True
@@ -50,30 +80,56 @@ class FixedRateLoop:
     def _on_signal(self, signum: int, _frame: object) -> None:
         self.stop(signal.Signals(signum).name)
 
-    def run(self, step) -> LoopStats:  # noqa: ANN001 - Callable[[int, float], None]
-        previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    def now_s(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def _wait(self, fd: int | None, timeout_s: float) -> None:
+        if timeout_s <= 0:
+            return
+        if fd is None:
+            time.sleep(timeout_s)
+            return
         try:
-            t0 = time.perf_counter()
-            deadline = t0
+            select.select([fd], [], [], timeout_s)
+        except (OSError, ValueError):  # the descriptor went away under us: wait the deadline out
+            time.sleep(min(timeout_s, self.period_s))
+
+    def run(
+        self,
+        step: Step,
+        fileno: Callable[[], int | None] = lambda: None,
+        wake_by: Callable[[], float] = lambda: math.inf,
+    ) -> LoopStats:
+        previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        s = self.stats
+        try:
+            self.t0 = time.perf_counter()
+            next_tick_s = 0.0  # the first cycle is due at once
             k = 0
             while not self.stopping:
-                now = time.perf_counter()
-                if self.duration_s is not None and now - t0 >= self.duration_s:
+                deadline_s = min(next_tick_s, wake_by())
+                if self.duration_s is not None:
+                    deadline_s = min(deadline_s, self.duration_s)
+                self._wait(fileno(), deadline_s - self.now_s())
+                start_s = self.now_s()
+                if self.duration_s is not None and start_s >= self.duration_s:
                     self.stop("duration reached")
                     break
-                self.stats.start_jitter_s.append(now - deadline)
-                step(k, now - t0)
-                done = time.perf_counter()
-                self.stats.work_s.append(done - now)
-                self.stats.cycles += 1
-                k += 1
-                deadline += self.period_s
-                if done > deadline:
-                    self.stats.overruns += 1
-                    deadline = done  # no burst of catch-up cycles after a stall
+                due = start_s >= deadline_s
+                if not step(k, start_s, due):
+                    continue
+                s.work_s.append(self.now_s() - start_s)
+                s.cycles += 1
+                if due:
+                    s.tick_cycles += 1
+                    lateness_s = start_s - deadline_s
+                    s.tick_lateness_s.append(lateness_s)
+                    s.misses += lateness_s > MISS_FRACTION * self.period_s
                 else:
-                    time.sleep(max(0.0, deadline - time.perf_counter()))
+                    s.frame_cycles += 1
+                next_tick_s = start_s + self.period_s * (1.0 if due else 1.0 + FRAME_GRACE)
+                k += 1
         finally:
-            for s, handler in previous.items():
-                signal.signal(s, handler)
-        return self.stats
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+        return s

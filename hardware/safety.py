@@ -1,7 +1,10 @@
 """The safety layer between any controller and the servo, whatever the controller says:
 a NaN guard, a clamp to the servo's travel, a rate limit, and a watchdog that drives the
-damper to the safe setting when no valid sensor frame has arrived for `watchdog_s` or
-anything raised, holding it until `healthy_frames_to_recover` valid frames came in a row."""
+damper to the safe setting when no fresh sensor frame has arrived for `watchdog_s` or
+anything raised, holding it until `healthy_frames_to_recover` fresh frames came in a row.
+
+Angles here are servo degrees (-60..60 on the prototype), not valve degrees (0..270).
+"""
 
 from __future__ import annotations
 
@@ -13,16 +16,30 @@ from hardware.config import SafetyConfig
 
 @dataclass
 class SafetyCounters:
+    """What the guard did, counted over the run; `events` holds this cycle's, for the log."""
+
     nan_commands: int = 0
     clamped: int = 0
     rate_limited: int = 0
     watchdog_trips: int = 0
     exceptions: int = 0
     cycles_in_safe: int = 0
-    events: list[str] = field(default_factory=list)  # this cycle's events, for the log
+    events: list[str] = field(default_factory=list)
+
+
+# Event names as they appear in the deploy log's `events` column (`ankle review` counts them).
+EVENT_KINDS = ("nan guard", "clamped", "rate limited", "watchdog", "fault", "recovered", "sensing")
 
 
 class SafetyGuard:
+    """Turns a controller's request (or none) into the servo angle that may be sent now.
+
+    Every command passes the NaN guard, the clamp to [servo_min_deg, servo_max_deg] and a rate
+    limit of `max_rate_deg_per_s` over the time since the last command (at most one loop period
+    of travel, as the loop may run faster than its period when frames come faster). Going to
+    the safe setting is never rate limited: the servo's own slew moves it.
+    """
+
     def __init__(
         self,
         cfg: SafetyConfig,
@@ -34,22 +51,32 @@ class SafetyGuard:
         self.cfg = cfg
         self.lo, self.hi = servo_min_deg, servo_max_deg
         self.safe_servo_deg = min(max(safe_servo_deg, self.lo), self.hi)
-        self.max_step_deg = cfg.max_rate_deg_per_s * loop_period_s
+        self.period_s = loop_period_s
         self.last_sent_deg = self.safe_servo_deg
-        self.last_valid_frame_s = -math.inf
+        self.last_command_s = -math.inf
+        self.last_fresh_frame_s = -math.inf
         self.healthy_run = 0
         self.in_safe = True  # start safe until the stream proves healthy
         self.counters = SafetyCounters()
 
     def frame_arrived(self, now_s: float) -> None:
-        self.last_valid_frame_s = now_s
+        """A fresh sensor frame (valid and with a new sequence number) came in at now_s."""
+        self.last_fresh_frame_s = now_s
         self.healthy_run += 1
 
-    def fault(self, reason: str) -> None:
-        """Anything raised: safe setting now, recovery needs a healthy run again."""
+    def watchdog_expiry_s(self) -> float:
+        """When the watchdog trips if no fresh frame comes first (the loop wakes by then)."""
+        return self.last_fresh_frame_s + self.cfg.watchdog_s
+
+    def fault(self, reason: str) -> float:
+        """Anything raised: the safe setting now (returned, and recorded as sent), and recovery
+        needs a healthy run again."""
         self.counters.exceptions += 1
         self.counters.events.append(f"fault: {reason}")
         self._enter_safe()
+        self.counters.cycles_in_safe += 1
+        self.last_sent_deg = self.safe_servo_deg
+        return self.safe_servo_deg
 
     def _enter_safe(self) -> None:
         if not self.in_safe:
@@ -59,7 +86,7 @@ class SafetyGuard:
 
     def sensing_ok(self, now_s: float) -> bool:
         """The watchdog: True while frames keep coming and the recovery run is complete."""
-        if now_s - self.last_valid_frame_s > self.cfg.watchdog_s:
+        if now_s - self.last_fresh_frame_s > self.cfg.watchdog_s:
             if not self.in_safe:
                 self.counters.events.append("watchdog: sensor stream stalled")
             self._enter_safe()
@@ -73,7 +100,7 @@ class SafetyGuard:
         """The servo angle to send this cycle (requested None: no controller output, which
         means the safe setting)."""
         target = requested_deg
-        going_safe = True  # the safe setting is sent at once; the servo's own slew moves it
+        going_safe = True
         if not self.sensing_ok(now_s) or target is None:
             target = self.safe_servo_deg
         elif not math.isfinite(target):
@@ -84,15 +111,19 @@ class SafetyGuard:
             going_safe = False
         if target < self.lo or target > self.hi:
             self.counters.clamped += 1
-            self.counters.events.append(f"clamped {target:.1f}")
+            self.counters.events.append(f"clamped: {target:.1f}")
             target = min(max(target, self.lo), self.hi)
+        max_step_deg = self.cfg.max_rate_deg_per_s * min(max(now_s - self.last_command_s, 0.0), self.period_s)
         step = target - self.last_sent_deg
-        if not going_safe and abs(step) > self.max_step_deg:
+        if not going_safe and abs(step) > max_step_deg:
             self.counters.rate_limited += 1
-            target = self.last_sent_deg + math.copysign(self.max_step_deg, step)
+            limited = self.last_sent_deg + math.copysign(max_step_deg, step)
+            self.counters.events.append(f"rate limited: {target:.1f} -> {limited:.1f}")
+            target = limited
         if self.in_safe:
             self.counters.cycles_in_safe += 1
         self.last_sent_deg = target
+        self.last_command_s = now_s
         return target
 
     def take_events(self) -> list[str]:

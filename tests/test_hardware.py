@@ -1,5 +1,6 @@
-"""Hardware side: safety layer, fixed-rate loop, serial link, and deployment end to end
-against the emulator (stall, unplug and garbage injected)."""
+"""Hardware side: safety layer, event-driven loop, serial links, the deployer's cycle, the
+command line's refusals, and deployment end to end against the emulator (stall, unplug and
+garbage injected; ptys and TCP sockets; sensor frames at 100 Hz and 1 kHz)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import csv
 import math
 import os
 import signal
+import socket
 import threading
 import time
 
@@ -14,19 +16,44 @@ import numpy as np
 import pytest
 
 from agents.config import load_config
-from hardware.bench import deploy_on_emulator
-from hardware.cli import build_deployer
-from hardware.config import HardwareConfig, LinkConfig, SafetyConfig
-from hardware.link import SerialLink
-from hardware.loop import FixedRateLoop
+from configs.schema import ConfigError
+from hardware.bench import deploy_on_emulator, latencies_ms
+from hardware.cli import main
+from hardware.config import HardwareConfig, LinkConfig, SafetyConfig, load_hardware
+from hardware.deploy import Deployer, build_deployer
+from hardware.emulator import PseudoTerminal
+from hardware.framed import FramedReader, PacketType, encode, parse_servo, sensor_payload
+from hardware.link import LinkError, SerialLink, check_url
+from hardware.loop import ControlLoop
+from hardware.review import event_counts, review
 from hardware.safety import SafetyGuard
-from tests.conftest import PAPER_YAML, ROOT
+from tests.conftest import PAPER_YAML
 
 QUICK_FORCE_MODEL = ["sensing.force_model.epochs=50"]  # ~10 s to train once, then cached
+WATCHDOG_S, PERIOD_S = 0.05, 0.01
+# Scheduling allowance for timing bounds measured on this shared 2-core machine: a process that
+# the kernel wakes may wait for a CPU behind the other jobs for a few scheduler ticks (4 ms
+# each). The logical bound (no cycle after the watchdog's expiry sends anything but the safe
+# setting) is checked without it.
+SCHEDULING_ALLOWANCE_S = 0.02
 
 
 def guard() -> SafetyGuard:
-    return SafetyGuard(SafetyConfig(), -60.0, 60.0, safe_servo_deg=0.0, loop_period_s=0.01)
+    return SafetyGuard(SafetyConfig(), -60.0, 60.0, safe_servo_deg=0.0, loop_period_s=PERIOD_S)
+
+
+@pytest.fixture(scope="module")
+def quick_cfg():
+    """The paper's configuration with the quick force-model recipe, its simulated-foot models
+    made (once; cached) before any clock runs: a deploy only looks them up."""
+    from hardware.force_models import make_simulated_force_models
+
+    cfg = load_config(PAPER_YAML, QUICK_FORCE_MODEL)
+    make_simulated_force_models(cfg)
+    return cfg
+
+
+# ---- safety ------------------------------------------------------------------------------
 
 
 def test_safety_guards_nan_clamps_rate_limits_and_trips_the_watchdog():
@@ -36,6 +63,7 @@ def test_safety_guards_nan_clamps_rate_limits_and_trips_the_watchdog():
         g.command(0.0, 0.01 * k)
     assert not g.in_safe
     assert g.command(40.0, 0.06) == pytest.approx(4.0)  # 400 deg/s x 10 ms
+    assert g.take_events()[-1].startswith("rate limited")
     g.frame_arrived(0.07)
     assert g.command(500.0, 0.07) == pytest.approx(8.0) and g.counters.clamped == 1
     g.frame_arrived(0.08)
@@ -51,46 +79,363 @@ def test_safety_guards_nan_clamps_rate_limits_and_trips_the_watchdog():
     assert g.command(10.0, 0.25) == pytest.approx(4.0) and not g.in_safe
 
 
-def test_fixed_rate_loop_stops_cleanly_on_sigterm_and_restores_handlers():
-    loop = FixedRateLoop(200.0)
+def test_rate_limit_follows_the_time_between_commands_when_frames_come_faster():
+    g = guard()
+    for k in range(6):
+        g.frame_arrived(0.001 * k)
+        g.command(0.0, 0.001 * k)
+    sent = [g.command(60.0, 0.006 + 0.001 * k) for k in range(5)]  # 1 kHz cycles
+    assert np.diff([0.0, *sent]) == pytest.approx([0.4] * 5)  # 400 deg/s x 1 ms each
+    assert g.counters.rate_limited == 5
+    assert g.command(60.0, 10.0) == 0.0  # a long silence: the watchdog, not a 10 s step
+
+
+def test_infinite_watchdog_or_rate_limit_is_refused():
+    for override in ("safety.watchdog_s=.inf", "safety.max_rate_deg_per_s=.inf", "sensor.max_field_uT=.inf"):
+        with pytest.raises(ConfigError, match="finite"):
+            load_hardware(overrides=[override])
+    with pytest.raises(ConfigError, match="range"):
+        load_hardware(overrides=["sensor.temperature_range_degC=[200,-200]"])
+
+
+# ---- the loop -------------------------------------------------------------------------------
+
+
+def test_loop_stops_cleanly_on_sigterm_and_restores_handlers():
+    loop = ControlLoop(200.0)
     before = signal.getsignal(signal.SIGTERM)
     threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGTERM)).start()
-    stats = loop.run(lambda k, t: None)
+    stats = loop.run(lambda k, t, due: due)  # no descriptor: a cycle per tick
     assert loop.stop_reason == "SIGTERM" and 40 <= stats.cycles <= 70
+    assert stats.tick_cycles == stats.cycles and stats.frame_cycles == 0
     assert signal.getsignal(signal.SIGTERM) is before
-    assert stats.summary()["on_time_fraction"] > 0.95
+
+
+def test_loop_runs_a_cycle_when_bytes_arrive_not_at_the_tick():
+    """A 10 ms tick, bytes written every 3.7 ms from another thread: each write gets its own
+    cycle within a fraction of the tick, and the watchdog deadline wakes the loop early."""
+    read_fd, write_fd = os.pipe()
+    os.set_blocking(read_fd, False)
+    written: list[float] = []
+    woke: list[float] = []
+    loop = ControlLoop(100.0, duration_s=0.6)
+
+    def writer() -> None:
+        time.sleep(0.05)
+        for _ in range(100):
+            written.append(loop.now_s())
+            os.write(write_fd, b"x")
+            time.sleep(0.0037)
+
+    def step(k: int, now_s: float, due: bool) -> bool:
+        try:
+            got = os.read(read_fd, 100)
+        except BlockingIOError:
+            got = b""
+        if got:
+            woke.append(now_s)
+        return bool(got) or due
+
+    threading.Thread(target=writer, daemon=True).start()
+    stats = loop.run(step, fileno=lambda: read_fd)
+    os.close(read_fd)
+    os.close(write_fd)
+    assert stats.frame_cycles >= 80  # woken by the bytes, not by the 100 Hz tick
+    delays = [min(w - t for w in woke if w >= t) for t in written[:80]]
+    assert np.median(delays) < 0.002  # a tick-driven loop would average 5 ms
+
+    early = ControlLoop(10.0, duration_s=0.35)  # a 100 ms tick, a deadline every 30 ms
+    starts: list[float] = []
+    early.run(lambda k, t, due: starts.append(t) or due, wake_by=lambda: (len(starts) + 1) * 0.03)
+    assert len(starts) >= 10
+
+
+# ---- links ----------------------------------------------------------------------------------
 
 
 def test_link_over_loop_url_and_a_missing_device_never_raise():
     link = SerialLink("loop://", 115200, LinkConfig())
+    link.connect()
     assert link.write(b"abc") and link.read_available() == b"abc"
     missing = SerialLink("/dev/does-not-exist", 115200, LinkConfig(reconnect_interval_s=0.01))
     assert not missing.connected and missing.read_available() == b"" and not missing.write(b"x")
+    with pytest.raises(LinkError, match="/dev/does-not-exist: cannot open.*No such file"):
+        missing.connect(0.05)
+    for bad in ("bogus://x", "socket://127.0.0.1", "socket://127.0.0.1:notaport", "socket://:80", ""):
+        with pytest.raises(ValueError, match="port"):
+            check_url(bad, "--sensor-port")
+    check_url("/dev/ttyACM0")
+    check_url("socket://127.0.0.1:9")
+
+
+def test_a_lost_socket_is_closed_and_reopened_off_the_loop_thread():
+    """pyserial's socket close() sleeps 300 ms: the read that notices the loss must not."""
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+    port = server.getsockname()[1]
+    link = SerialLink(f"socket://127.0.0.1:{port}", 115200, LinkConfig(reconnect_interval_s=0.05))
+    link.connect(2.0)
+    client, _ = server.accept()
+    client.sendall(b"hello")
+    deadline = time.monotonic() + 1.0
+    got = b""
+    while got != b"hello" and time.monotonic() < deadline:
+        got += link.read_available()
+    assert got == b"hello"
+    client.close()  # unplugged
+    worst = 0.0
+    deadline = time.monotonic() + 1.0
+    while link.disconnects == 0 and time.monotonic() < deadline:
+        t = time.perf_counter()
+        link.read_available()
+        worst = max(worst, time.perf_counter() - t)
+    assert link.disconnects == 1 and worst < 0.05
+    server.setblocking(False)
+    again = None
+    deadline = time.monotonic() + 2.0
+    while (again is None or not link.connected) and time.monotonic() < deadline:
+        link.read_available()  # asks the helper thread to reopen, every reconnect_interval_s
+        try:
+            again, _ = server.accept()
+        except BlockingIOError:
+            time.sleep(0.005)
+    assert again is not None and link.connected and link.opens == 2
+    t = time.perf_counter()
+    link.close()
+    assert time.perf_counter() - t < 2.5
+    again.close()
+    server.close()
+
+
+# ---- the deployer's cycle -------------------------------------------------------------------
+
+
+class Exploding:
+    """A controller that raises: the deployer's exception branch must take over."""
+
+    observation_names: list[str] = []
+    last_observation = None
+
+    def __init__(self) -> None:
+        self.armed = False
+
+    def reset(self, n_envs: int) -> None:
+        pass
+
+    def act(self, reading):  # noqa: ANN001, ANN201
+        if self.armed:
+            raise RuntimeError("controller exploded")
+        return np.full(reading.time_s.shape, 30.0)
+
+
+def wait_until(condition, timeout_s: float = 2.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.0005)
+
+
+def _frame(seq: int) -> bytes:
+    values = np.hstack([np.full((10, 1), 25.0), np.random.default_rng(seq).normal(0.0, 50.0, (10, 3))])
+    return encode(PacketType.SENSOR, seq, sensor_payload(values, 1.0, seq))
+
+
+def test_an_exception_in_a_cycle_sends_the_safe_setting(quick_cfg, tmp_path):
+    from hardware.force_models import force_model_dir
+    from sensing.pipeline import SensingPipeline
+
+    sensor, servo = PseudoTerminal(), PseudoTerminal()
+    hw = HardwareConfig()
+    model_dir = force_model_dir(quick_cfg)
+    pipeline = SensingPipeline.load(model_dir / "rear", model_dir / "fore", quick_cfg.sensing.stance)
+    links = [SerialLink(p.name, 115200, hw.link) for p in (sensor, servo)]
+    for link in links:
+        link.connect()
+    controller = Exploding()
+    d = Deployer(quick_cfg, hw, controller, pipeline, *links, tmp_path / "log.csv")
+    commands = FramedReader()
+
+    def cycle(k: int, t: float) -> float:
+        sensor.write(_frame(k + 1))
+        wait_until(lambda: d.sensors.link.port.in_waiting > 0)
+        assert d.cycle(k, t, due=True)
+        packets: list = []
+        wait_until(
+            lambda: (
+                packets.extend(p for p in commands.feed(servo.read()) if p.type == PacketType.SERVO)
+                or packets
+            )
+        )
+        return parse_servo(packets[-1].payload)[0]
+
+    d.cycle(0, 0.0)  # the backlog read after opening
+    for k in range(1, 8):  # healthy frames: control resumes, the request moves the servo
+        last = cycle(k, 0.01 * k)
+    assert not d.guard.in_safe and last != d.guard.safe_servo_deg
+    controller.armed = True
+    command = cycle(8, 0.08)
+    assert command == d.guard.safe_servo_deg and d.guard.in_safe
+    assert d.guard.counters.exceptions == 1
+    d.log.close()
+    with (tmp_path / "log.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert "fault: RuntimeError: controller exploded" in rows[-1]["events"]
+    assert float(rows[-1]["command_servo_deg"]) == d.guard.safe_servo_deg
+    for link in links:
+        link.close()
+    sensor.close()
+    servo.close()
+
+
+# ---- the command line -----------------------------------------------------------------------
+
+
+def _one_line_error(capsys, argv: list[str]) -> str:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "Traceback" not in err, err
+    return err
+
+
+def test_deploy_refuses_what_cannot_run_on_the_prototype(capsys):
+    ports = ["--sensor-port", "loop://", "--servo-port", "loop://"]
+    assert "oracle" in _one_line_error(capsys, ["deploy", "--controller", "oracle", *ports])
+    assert "feedforward:sensed" in _one_line_error(capsys, ["deploy", "--controller", "feedforward", *ports])
+    assert "--duration -1" in _one_line_error(capsys, ["deploy", "--duration", "-1", *ports])
+    assert "bogus" in _one_line_error(
+        capsys, ["deploy", "--sensor-port", "bogus://x", "--servo-port", "loop://"]
+    )
+    inf = _one_line_error(capsys, ["deploy", "--hw-set", "safety.watchdog_s=.inf", *ports])
+    assert "safety.watchdog_s" in inf and "finite" in inf
+    assert "--drop-fraction 2" in _one_line_error(capsys, ["emulate", "--drop-fraction", "2"])
+
+
+def test_deploy_names_a_port_that_cannot_be_opened(capsys, quick_cfg, tmp_path):
+    quick = [a for kv in QUICK_FORCE_MODEL for a in ("--set", kv)]
+    for url, error in (("socket://127.0.0.1:1", "refused"), (str(tmp_path / "ttyACM0"), "No such file")):
+        t = time.monotonic()
+        err = _one_line_error(
+            capsys,
+            [
+                "deploy",
+                *quick,
+                "--hw-set",
+                "link.connect_timeout_s=0.2",
+                "--sensor-port",
+                url,
+                "--servo-port",
+                url,
+            ],
+        )
+        assert url in err and error in err and "gave up after 0.2 s" in err
+        assert time.monotonic() - t < 5
+
+
+def test_deploy_without_force_models_names_how_to_make_them(capsys, tmp_path):
+    err = _one_line_error(
+        capsys,
+        [
+            "deploy",
+            "--force-models",
+            str(tmp_path / "none"),
+            "--sensor-port",
+            "loop://",
+            "--servo-port",
+            "loop://",
+        ],
+    )
+    assert "ankle emulate --make-force-models" in err and "ankle sensing train" in err
+
+
+def test_review_refuses_a_log_with_missing_columns(capsys, tmp_path):
+    log = tmp_path / "log.csv"
+    log.write_text("time_s,force_rear_N\n0.0,1.0\n0.01,2.0\n")
+    err = _one_line_error(capsys, ["review", str(log), "--out", str(tmp_path / "r")])
+    assert "missing columns" in err and "command_servo_deg" in err
+
+
+def test_help_texts_show_defaults(capsys):
+    for argv, needles in (
+        (["review", "--help"], ["the cycle log CSV", "(default: runs/review)", "TensorBoard"]),
+        (["emulate", "--help"], ["seed of the subject", "(default: 0)", "(created"]),
+        (["deploy", "--help"], ["servo degrees -60..60", "(default: feedforward:sensed)"]),
+    ):
+        with pytest.raises(SystemExit):
+            main(argv)
+        out = " ".join(capsys.readouterr().out.split())
+        for needle in needles:
+            assert needle in out, (argv, needle)
+
+
+@pytest.mark.slow
+def test_emulate_creates_its_link_dir_and_writes_plain_truth_csvs(tmp_path, capsys):
+    link_dir = tmp_path / "new" / "links"
+    truth = tmp_path / "truth.csv"
+    assert main(["emulate", "--duration", "0.3", "--link-dir", str(link_dir), "--truth", str(truth)]) == 0
+    assert (link_dir / "sensor").is_symlink() and (link_dir / "servo").is_symlink()
+    text = truth.read_text()
+    assert "e+" not in text and "e-" not in text
+    first = text.splitlines()[1].split(",")
+    assert first[0] == "1" and len(first) == 5
+
+
+# ---- end to end against the emulator -------------------------------------------------------
+
+
+def read_rows(path) -> list[dict]:
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def check_watchdog_entries(rows: list[dict], safe_deg: float) -> int:
+    """Every entry into the safe setting comes within the watchdog time, one cycle and the
+    scheduling allowance of the last fresh frame; and no cycle that starts after the
+    watchdog's expiry sends anything but the safe setting (load cannot break that one)."""
+    t = np.array([float(r["time_s"]) for r in rows])
+    commands = np.array([float(r["command_servo_deg"]) for r in rows])
+    safe = np.array([int(r["in_safe"]) for r in rows])
+    has_frame = np.array([bool(r["frame_seq"]) for r in rows])
+    frame_times = t[has_frame]
+    last_fresh = np.array(
+        [frame_times[frame_times <= tk].max() if (frame_times <= tk).any() else -np.inf for tk in t]
+    )
+    expired = t - last_fresh > WATCHDOG_S
+    assert np.allclose(commands[expired], safe_deg) and safe[expired].all()
+    entries = np.flatnonzero((safe[1:] == 1) & (safe[:-1] == 0)) + 1
+    for k in entries:
+        assert t[k] - last_fresh[k] <= WATCHDOG_S + PERIOD_S + SCHEDULING_ALLOWANCE_S, t[k] - last_fresh[k]
+        assert math.isclose(commands[k], safe_deg)
+    return len(entries)
+
+
+def check_commands_in_travel_and_rate(rows: list[dict], safe_deg: float) -> None:
+    t = np.array([float(r["time_s"]) for r in rows])
+    commands = np.array([float(r["command_servo_deg"]) for r in rows])
+    assert commands.min() >= -60.0 and commands.max() <= 60.0
+    steps = np.abs(np.diff(commands))
+    allowed = 400.0 * np.minimum(np.diff(t), PERIOD_S) + 1e-6
+    to_safe = np.isclose(commands[1:], safe_deg)
+    assert (steps[~to_safe] <= allowed[~to_safe]).all()
 
 
 @pytest.fixture(scope="module")
-def emulated_run(tmp_path_factory):
+def emulated_run(quick_cfg, tmp_path_factory):
     """Deploy for 6 s against the emulator with a stall at 1.5 s, an unplug at 3.5 s and
-    garbage bursts; returns the log rows, the emulator's truth and the deploy summary."""
-    os.chdir(ROOT)
+    garbage bursts; returns the log rows, the emulator's truth, the summary and the deployer."""
     work = tmp_path_factory.mktemp("emulated")
-    cfg = load_config(PAPER_YAML, QUICK_FORCE_MODEL)
-    from envs.force_sensing import default_force_models
-
-    default_force_models(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)  # before the clock runs
     truth = work / "truth.csv"
     faults = ["--stall", "1.5:0.3", "--unplug", "3.5:0.6", "--garbage-per-s", "3"]
     args = ["--truth", str(truth), *faults, *[a for kv in QUICK_FORCE_MODEL for a in ("--set", kv)]]
-    summary, deployer, _ = deploy_on_emulator(cfg, "feedforward:sensed", 6.0, work, args)
-    with (work / "log.csv").open() as f:
-        rows = list(csv.DictReader(f))
-    return rows, np.loadtxt(truth, delimiter=",", skiprows=1), summary, deployer
+    summary, deployer, _ = deploy_on_emulator(quick_cfg, "feedforward:sensed", 6.0, work, args)
+    return read_rows(work / "log.csv"), np.loadtxt(truth, delimiter=",", skiprows=1), summary, deployer
 
 
+@pytest.mark.slow
 def test_deploy_keeps_time_and_estimated_forces_track_the_truth(emulated_run):
     rows, truth, summary, _ = emulated_run
     assert summary.loop["on_time_fraction"] >= 0.99
-    assert len(rows) == summary.loop["cycles"]
+    assert len(rows) == summary.loop["cycles"] and summary.loop["frame_cycles"] > 0.8 * summary.frames
     true_by_seq = {int(r[0]): r[2:4] for r in truth}
     est, ref = [], []
     for r in rows:
@@ -103,32 +448,23 @@ def test_deploy_keeps_time_and_estimated_forces_track_the_truth(emulated_run):
     assert (rmse < 0.06 * ref.max(axis=0)).all(), rmse  # within 6 % of each module's peak
 
 
+@pytest.mark.slow
 def test_commands_stay_in_travel_and_rate_and_stall_and_unplug_reach_the_safe_setting(emulated_run):
     rows, _, summary, deployer = emulated_run
-    commands = np.array([float(r["command_deg"]) for r in rows])
-    safe = np.array([int(r["in_safe"]) for r in rows])
-    assert commands.min() >= -60.0 and commands.max() <= 60.0
-    steps = np.abs(np.diff(commands))
-    to_safe = np.isclose(commands[1:], deployer.guard.safe_servo_deg)
-    assert (steps[~to_safe] <= 400.0 * 0.01 + 1e-9).all()
-    t = np.array([float(r["time_s"]) for r in rows])
-    frame_times = t[[bool(r["frame_seq"]) for r in rows]]
-    # every entry into the safe setting comes within the watchdog time (+ one cycle) of the last frame
-    entries = np.flatnonzero((safe[1:] == 1) & (safe[:-1] == 0)) + 1
-    assert len(entries) >= 2  # the stall and the unplug
-    for k in entries:
-        last_frame = frame_times[frame_times < t[k]].max()
-        assert t[k] - last_frame <= 0.05 + 0.011
-        assert math.isclose(commands[k], deployer.guard.safe_servo_deg)
-    assert safe[-50:].sum() == 0  # recovered and controlling at the end
+    safe_deg = deployer.guard.safe_servo_deg
+    check_commands_in_travel_and_rate(rows, safe_deg)
+    assert check_watchdog_entries(rows, safe_deg) >= 2  # the stall and the unplug
+    assert sum(int(r["in_safe"]) for r in rows[-50:]) == 0  # recovered and controlling at the end
     assert summary.safety["watchdog_trips"] >= 2 and deployer.sensors.link.disconnects >= 1
     assert summary.drops["skipped_bytes"] > 0 and summary.acks > 400
+    events = event_counts(rows)  # the log's events column counts what the summary counts
+    assert events["rate limited"] == summary.safety["rate_limited"] > 0
+    assert events["watchdog"] == summary.safety["watchdog_trips"]
 
 
+@pytest.mark.slow
 def test_review_turns_the_log_into_plots(emulated_run, tmp_path):
-    from hardware.review import review
-
-    rows, *_ = emulated_run
+    rows, _, summary, _ = emulated_run
     log = tmp_path / "log.csv"
     with log.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
@@ -136,22 +472,51 @@ def test_review_turns_the_log_into_plots(emulated_run, tmp_path):
         writer.writerows(rows)
     text = review(log, tmp_path / "review", tmp_path / "tb")
     assert "cycles over" in text and (tmp_path / "review" / "deploy_review.png").stat().st_size > 10_000
+    assert f"rate limited {summary.safety['rate_limited']}" in text
     assert list((tmp_path / "tb").glob("events.out.tfevents.*"))
 
 
-def test_exceptions_in_a_cycle_send_the_safe_setting(emulated_run):
-    *_, deployer = emulated_run
-    g = deployer.guard
-    g.fault("RuntimeError: test")
-    assert g.in_safe and g.counters.exceptions >= 1
-    time.sleep(0)
+@pytest.mark.slow
+def test_deploy_over_tcp_sockets_with_an_unplug_never_stalls_the_loop(quick_cfg, tmp_path):
+    quick = [a for kv in QUICK_FORCE_MODEL for a in ("--set", kv)]
+    summary, deployer, ports = deploy_on_emulator(
+        quick_cfg, "rule-based", 4.0, tmp_path, ["--transport", "socket", "--unplug", "1.5:0.6", *quick]
+    )
+    assert ports["sensor_port"].startswith("socket://127.0.0.1:")
+    rows = read_rows(tmp_path / "log.csv")
+    t = np.array([float(r["time_s"]) for r in rows])
+    # closing the lost socket (300 ms in pyserial) and reconnecting happen off the loop thread
+    assert np.diff(t).max() < PERIOD_S * 1.5 + SCHEDULING_ALLOWANCE_S
+    assert check_watchdog_entries(rows, deployer.guard.safe_servo_deg) == 1
+    assert deployer.sensors.link.disconnects == 1 and deployer.sensors.link.opens == 2
+    assert summary.safety["watchdog_trips"] == 1 and sum(int(r["in_safe"]) for r in rows[-50:]) == 0
+    assert summary.frames > 250 and summary.acks > 250
 
 
-def test_a_trained_policy_bundle_deploys_against_the_emulator(tmp_path):
+@pytest.mark.slow
+def test_sensor_frames_at_1_khz_each_get_their_own_cycle(quick_cfg, tmp_path):
+    quick = [a for kv in QUICK_FORCE_MODEL for a in ("--set", kv)]
+    truth = tmp_path / "truth.csv"
+    summary, deployer, _ = deploy_on_emulator(
+        quick_cfg,
+        "feedforward:sensed",
+        2.0,
+        tmp_path,
+        ["--frame-rate-hz", "1000", "--truth", str(truth), *quick],
+    )
+    assert summary.frames > 1500 and summary.loop["frame_cycles"] > 0.9 * summary.frames
+    latency_ms = latencies_ms(truth)
+    assert len(latency_ms) > 0.9 * summary.frames
+    assert np.median(latency_ms) < 2.0  # a tick-driven 100 Hz loop would give ~5 ms
+    check_commands_in_travel_and_rate(read_rows(tmp_path / "log.csv"), deployer.guard.safe_servo_deg)
+
+
+@pytest.mark.slow
+def test_a_trained_policy_bundle_deploys_against_the_emulator(quick_cfg, tmp_path):
     from agents.train_config import load_train_config
     from agents.training import train
+    from tests.conftest import ROOT
 
-    os.chdir(ROOT)
     run = tmp_path / "run"
     tiny = [
         "total_timesteps=2048",
@@ -168,32 +533,9 @@ def test_a_trained_policy_bundle_deploys_against_the_emulator(tmp_path):
     cfg = load_config(run / "config.yaml")
     summary, _, _ = deploy_on_emulator(cfg, f"policy:{run / 'final'}", 3.0, tmp_path)
     assert summary.loop["on_time_fraction"] >= 0.99 and summary.frames > 250
-    with (tmp_path / "log.csv").open() as f:
-        rows = [r for r in csv.DictReader(f) if r["observation"]]
+    rows = [r for r in read_rows(tmp_path / "log.csv") if r["observation"]]
     assert len(rows) > 250 and len(rows[-1]["observation"].split()) == 6
     assert summary.safety["exceptions"] == 0
-    from agents.config import ConfigError
-
     anyskin = HardwareConfig(sensor={"protocol": "anyskin"})  # no ankle encoder in that stream
     with pytest.raises(ConfigError, match="observes the ankle angle"):
-        build_deployer(
-            cfg,
-            anyskin,
-            f"policy:{run / 'final'}",
-            "loop://",
-            "loop://",
-            tmp_path / "l.csv",
-            dry_run=True,
-            live=False,
-        )
-
-
-def test_deploy_over_tcp_sockets_with_a_stall(tmp_path):
-    os.chdir(ROOT)
-    cfg = load_config(PAPER_YAML, QUICK_FORCE_MODEL)
-    summary, _, ports = deploy_on_emulator(
-        cfg, "rule-based", 3.0, tmp_path, ["--transport", "socket", "--stall", "1.5:0.3"]
-    )
-    assert ports["sensor_port"].startswith("socket://127.0.0.1:")
-    assert summary.loop["on_time_fraction"] >= 0.99 and summary.frames > 250 and summary.acks > 250
-    assert summary.safety["watchdog_trips"] == 1
+        build_deployer(cfg, anyskin, f"policy:{run / 'final'}", "loop://", "loop://", tmp_path / "l.csv")

@@ -1,0 +1,161 @@
+"""`--view web`: a live page on 127.0.0.1 for `ankle deploy` and `ankle emulate`.
+
+The page (web_view.html) draws each module's plantar force on a picture of the foot and over
+time, the stance label, the valve angle with the servo angle beside it, and loop health (rate,
+missed ticks, drops, watchdog). It is fed by server-sent events from a stdlib HTTP server on
+its own threads.
+
+The control loop never waits on the view: `publish()` only replaces the latest snapshot (one
+reference assignment, no lock, no queue to fill). The event stream sends the newest snapshot
+at `view.update_hz`; snapshots replaced before any client saw them are counted as `skipped`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import threading
+import time
+from dataclasses import asdict, dataclass
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from importlib.resources import files
+from typing import Protocol
+
+from hardware.config import ViewConfig
+
+PAGE = "web_view.html"
+
+
+@dataclass(frozen=True)
+class ViewSnapshot:
+    """What the live views show at one moment (the terminal line and the page).
+
+    Angles: `servo_deg` is what the servo board is sent (-60..60), `valve_deg` the damper
+    valve's adjustment it gives (0..270). Forces NaN: no frame yet.
+    """
+
+    source: str  # "deploy" (estimated forces) or "emulate" (the emulator's true forces)
+    t_s: float
+    force_rear_N: float
+    force_fore_N: float
+    stance: str
+    servo_deg: float
+    valve_deg: float
+    in_safe: bool  # deploy: the safety guard holds the safe setting; emulate: command timeout
+    rate_hz: float
+    misses: int
+    drops: int
+    backlog: int
+    watchdog_trips: int
+
+    def line(self) -> str:
+        """The terminal's live line."""
+        state = "SAFE" if self.in_safe else "ctrl"
+        forces = (
+            f"rear {self.force_rear_N:6.0f} N  fore {self.force_fore_N:6.0f} N  {self.stance:12s}"
+            if math.isfinite(self.force_rear_N)
+            else f"{'waiting for sensor frames':40s}"
+        )
+        return (
+            f"\r{forces} valve {self.valve_deg:5.1f} deg (servo {self.servo_deg:+5.1f} deg)  {state}  "
+            f"loop {self.rate_hz:6.1f} Hz  missed {self.misses}  drops {self.drops} "
+            f"(+{self.backlog} backlog at start)   "
+        )
+
+    def to_json(self, **extra: int) -> str:
+        """JSON for the page (NaN becomes null), with `extra` fields added."""
+        values = {
+            k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in asdict(self).items()
+        }
+        return json.dumps(values | extra)
+
+
+class SnapshotSink(Protocol):
+    """A live view: takes a snapshot and returns at once (the loop never waits on it)."""
+
+    def publish(self, snapshot: ViewSnapshot) -> None: ...
+
+
+class WebView:
+    """The server and the latest-value handoff (see module docstring)."""
+
+    def __init__(self, cfg: ViewConfig) -> None:
+        self.cfg = cfg
+        self._latest: tuple[int, ViewSnapshot] | None = None
+        self.published = 0
+        self.sent = 0  # snapshots sent to at least one client
+        self._last_sent_seq = 0
+        self.stopping = threading.Event()
+        page = files("hardware").joinpath(PAGE).read_text(encoding="utf-8")
+        self.page = page.replace("__HISTORY_S__", repr(cfg.history_s)).encode()
+        view = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def do_GET(self) -> None:  # noqa: N802 - the stdlib's name
+                path = self.path.split("?")[0]
+                if path == "/":
+                    self._reply(200, "text/html; charset=utf-8", view.page)
+                elif path == "/state":
+                    latest = view._latest
+                    body = latest[1].to_json().encode() if latest else b"null"
+                    self._reply(200, "application/json", body)
+                elif path == "/events":
+                    view._stream(self)
+                else:
+                    self._reply(404, "text/plain", b"not found")
+
+            def _reply(self, code: int, kind: str, body: bytes) -> None:
+                self.send_response(code)
+                self.send_header("Content-Type", kind)
+                self.send_header("Content-Length", str(len(body)))
+                self.send_header("Cache-Control", "no-store")
+                self.end_headers()
+                self.wfile.write(body)
+
+            def log_message(self, format: str, *args: object) -> None:  # noqa: A002 - the stdlib's name
+                pass  # the terminal belongs to the live line
+
+        self.server = ThreadingHTTPServer((cfg.host, cfg.port), Handler)
+        self.server.daemon_threads = True
+        self.thread = threading.Thread(target=self.server.serve_forever, name="web-view", daemon=True)
+        self.thread.start()
+
+    @property
+    def url(self) -> str:
+        host, port = self.server.server_address[:2]
+        return f"http://{host}:{port}/"
+
+    @property
+    def skipped(self) -> int:
+        """Snapshots replaced before any client was sent them (the view's drops)."""
+        return max(self._last_sent_seq - self.sent, 0)
+
+    def publish(self, snapshot: ViewSnapshot) -> None:
+        """Hand over the newest snapshot; returns at once."""
+        self.published += 1
+        self._latest = (self.published, snapshot)
+
+    def _stream(self, handler: BaseHTTPRequestHandler) -> None:
+        handler.send_response(200)
+        handler.send_header("Content-Type", "text/event-stream")
+        handler.send_header("Cache-Control", "no-store")
+        handler.end_headers()
+        seen = 0
+        period_s = 1.0 / self.cfg.update_hz
+        with contextlib.suppress(OSError):  # the page went away
+            while not self.stopping.is_set():
+                latest = self._latest
+                if latest is not None and latest[0] != seen:
+                    seen, snapshot = latest
+                    if seen > self._last_sent_seq:
+                        self._last_sent_seq = seen
+                        self.sent += 1
+                    handler.wfile.write(f"data: {snapshot.to_json(view_skipped=self.skipped)}\n\n".encode())
+                    handler.wfile.flush()
+                time.sleep(period_s)
+
+    def close(self) -> None:
+        self.stopping.set()
+        self.server.shutdown()
+        self.server.server_close()
