@@ -59,7 +59,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         check_new_run_dir(out)  # refused before anything is printed
         what = f"seed {tcfg.seed}"
         if seeds:
-            what = f"{len(seeds)} seeds ({seeds[0]}..{seeds[-1]}) one after another"
+            listed = ",".join(map(str, seeds))
+            listed = listed if len(listed) <= 40 else listed[:37] + "..."
+            what = f"{len(seeds)} seeds ({listed}) one after another"
         print(
             f"training {tcfg.algorithm.upper()} for {tcfg.total_timesteps:,} steps on "
             f"{tcfg.n_envs} {tcfg.vectorization} environments, {what}; run directory {out}"
