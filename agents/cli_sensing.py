@@ -1,71 +1,85 @@
-"""`ankle sensing ...`: synthesise, train, evaluate and classify plantar-force data."""
+"""`ankle sensing ...`: synthesise, train, evaluate, validate across sessions, walk with drift,
+and classify plantar-force data."""
 
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from agents.config import ProjectConfig
+from agents.sensing_protocols import PROTOCOLS
+from sensing.config import ForceModelRecipe
 from sensing.datasets import Dataset
 
-PROTOCOLS = ("instron", "cyclic", "gait")
+DEFAULTS = argparse.ArgumentDefaultsHelpFormatter
 
 
-def synth_dataset(cfg: ProjectConfig, protocol: str, module: str, strides: int, seed: int) -> Dataset:
-    """A labelled dataset from the magnetometer simulator under one loading protocol."""
-    from sensing.datasets import cyclic_force_profile, instron_force_profile, synthesize
-
-    rate = cfg.sensing.sample_rate_hz
-    if protocol == "instron":
-        forces = instron_force_profile(rate_hz=rate)[:, None]
-    elif protocol == "cyclic":
-        forces = cyclic_force_profile(rate_hz=rate)[:, None]
-    else:
-        forces = gait_forces(cfg, strides, seed, rate)
-    channels = synthesize(forces, cfg.sensing.foot, rate, seed)
-    k = 0 if module == "rear" or forces.shape[1] == 1 else 1
-    n = channels.shape[1] // forces.shape[1]
-    t = np.arange(forces.shape[0]) / rate
-    return Dataset(t, forces[:, k], channels[:, k * n : (k + 1) * n])
+def positive_int(text: str) -> int:
+    """An integer >= 1 (argparse names the option when this refuses)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} must be at least 1")
+    return value
 
 
-def gait_forces(cfg: ProjectConfig, strides: int, seed: int, rate_hz: float) -> np.ndarray:
-    """(T, 2) rearfoot and forefoot forces of consecutive strides from the gait model."""
-    from envs.gait import PCT_GRID, GaitModel
+def hidden_widths(text: str) -> list[int]:
+    """'64,32' -> [64, 32]: comma-separated layer widths, each >= 1."""
+    try:
+        widths = [int(v) for v in text.split(",")]
+    except ValueError:
+        widths = []
+    if not widths or min(widths) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated widths >= 1, e.g. 64,32")
+    return widths
 
-    gait = GaitModel(cfg.gait)
-    rng = np.random.default_rng(seed)
-    parts = []
-    for _ in range(strides):
-        s = gait.sample_stride(rng)
-        pct = 100.0 * np.arange(int(s.duration_s * rate_hz)) / (s.duration_s * rate_hz)
-        parts.append(np.column_stack([np.interp(pct, PCT_GRID, s.force_rear_N),
-                                      np.interp(pct, PCT_GRID, s.force_fore_N)]))
-    return np.concatenate(parts)
+
+def non_negative(text: str) -> float:
+    """A finite number >= 0 (forces in N, drift, temperature swing, creep)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value) or value < 0.0:
+        raise argparse.ArgumentTypeError(f"{text}: must be a finite number >= 0")
+    return value
 
 
 def cmd_synth(args: argparse.Namespace, cfg: ProjectConfig) -> int:
+    from agents.sensing_protocols import synth_dataset
     from sensing.datasets import write_csv
 
     ds = synth_dataset(cfg, args.protocol, args.module, args.strides, args.seed)
     write_csv(ds, args.out)
-    print(f"wrote {args.out}: {len(ds)} samples ({args.protocol}, {args.module}foot module), "
-          f"force 0..{ds.force_N.max():.0f} N, 15 channels")
+    print(
+        f"wrote {args.out}: {len(ds)} samples ({args.protocol}, {args.module}foot module), "
+        f"force 0..{ds.force_N.max():.0f} N, 15 channels"
+    )
     return 0
 
 
-def _recipe(args: argparse.Namespace, cfg: ProjectConfig):  # noqa: ANN202
+def _recipe(args: argparse.Namespace, cfg: ProjectConfig) -> ForceModelRecipe:
     recipe = cfg.sensing.force_model.model_copy()
     if args.hidden:
-        recipe.hidden = [int(v) for v in args.hidden.split(",")]
-    if args.epochs:
+        recipe.hidden = args.hidden
+    if args.epochs is not None:
         recipe.epochs = args.epochs
-    if args.baseline_subtraction:
-        recipe.baseline_subtraction = True
+    if args.tare:
+        recipe.tare = True
     return recipe
+
+
+def _describe(recipe: ForceModelRecipe) -> str:
+    return (
+        f"MLP 15 -> {' -> '.join(map(str, recipe.hidden))} -> 1, {recipe.epochs} epochs, "
+        f"Adam {recipe.learning_rate:g}, tare {'on' if recipe.tare else 'off'}"
+    )
 
 
 def cmd_train(args: argparse.Namespace, cfg: ProjectConfig) -> int:
@@ -74,15 +88,15 @@ def cmd_train(args: argparse.Namespace, cfg: ProjectConfig) -> int:
 
     ds = Dataset.concatenate([load(p) for p in args.data])
     recipe = _recipe(args, cfg)
-    print(f"training MLP 15 -> {' -> '.join(map(str, recipe.hidden))} -> 1 on {len(ds)} samples "
-          f"({recipe.epochs} epochs, Adam {recipe.learning_rate:g}, baseline subtraction "
-          f"{'on' if recipe.baseline_subtraction else 'off'})")
+    print(f"training {_describe(recipe)} on {len(ds)} samples")
     model, report, _ = train_force_model(ds, recipe, progress=True)
     model.metadata["data"] = [str(p) for p in args.data]
     save_model(model, args.out)
     unit = ds.force_unit
-    print(f"validation MSE {report.validation_mse:.2f} {unit}^2 (RMSE {report.validation_rmse:.2f} {unit}), "
-          f"test MAE {report.test_mae:.2f} {unit}; {report.seconds:.1f} s; saved {args.out}")
+    print(
+        f"validation MSE {report.validation_mse:.2f} {unit}^2 (RMSE {report.validation_rmse:.2f} {unit}), "
+        f"test MAE {report.test_mae:.2f} {unit}; {report.seconds:.1f} s; saved {args.out}"
+    )
     return 0
 
 
@@ -93,58 +107,177 @@ def cmd_eval(args: argparse.Namespace, cfg: ProjectConfig) -> int:
 
     model = NumpyMLP.load(args.model)
     ds = load(args.data)
+    if model.force_unit != ds.force_unit:
+        raise ValueError(
+            f"--data {args.data}: force in {ds.force_unit!r}, but --model {args.model} was trained in "
+            f"{model.force_unit!r}; evaluate on data in the model's unit"
+        )
     estimate = predict(model, ds)
     full_scale = args.full_scale or float(np.max(np.abs(ds.force_N)))
     fig = error_figures(estimate, ds.force_N, full_scale)
-    out = args.out or Path(args.model) / "eval.png"
+    out = args.out or Path(args.model) / f"eval_{Path(args.data).stem}.png"
     out.parent.mkdir(parents=True, exist_ok=True)
     save(force_estimate_figure(ds.time_s, ds.force_N, estimate, fig, ds.force_unit), out)
-    print(f"RMSE {fig['rmse']:.2f} {ds.force_unit}, MAE {fig['mae']:.2f} {ds.force_unit}, "
-          f"{fig['rmse_pct_full_scale']:.2f} % of full scale ({full_scale:.0f}); plot {out}")
+    print(
+        f"RMSE {fig['rmse']:.2f} {ds.force_unit}, MAE {fig['mae']:.2f} {ds.force_unit}, "
+        f"{fig['rmse_pct_full_scale']:.2f} % of full scale ({full_scale:.0f}); plot {out}"
+    )
+    return 0
+
+
+def cmd_loso(args: argparse.Namespace, cfg: ProjectConfig) -> int:
+    from agents.sensing_protocols import leave_one_session_out
+    from sensing.datasets import eflesh_recordings, load
+
+    paths = args.data or eflesh_recordings()
+    sessions = {Path(p).name: load(p) for p in paths}
+    units = {ds.force_unit for ds in sessions.values()}
+    if len(units) > 1:
+        raise ValueError(f"--data: sessions in different force units {sorted(units)}")
+    recipe = _recipe(args, cfg)
+    print(f"leave-one-session-out over {len(sessions)} sessions: {_describe(recipe)}")
+    rows = leave_one_session_out(sessions, recipe)
+    unit = units.pop()
+    for r in rows:
+        print(
+            f"  held out {r.name}: RMSE {r.rmse:.1f} {unit}, MAE {r.mae:.1f} {unit}, "
+            f"{r.rmse_pct_full_scale:.2f} % FS"
+        )
+    pct = np.array([r.rmse_pct_full_scale for r in rows])
+    print(f"mean {pct.mean():.2f} % FS, SD {pct.std(ddof=1):.2f}, range {pct.min():.2f}..{pct.max():.2f}")
+    return 0
+
+
+def cmd_walk(args: argparse.Namespace, cfg: ProjectConfig) -> int:
+    from agents.plots import save, walk_figure
+    from agents.sensing_protocols import walk, walk_foot
+    from envs.force_sensing import default_force_models
+
+    model_dir = args.models or default_force_models(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
+    foot = walk_foot(cfg.sensing.foot, args.drift_uT_per_s, args.temperature_swing_degC, args.creep_fraction)
+    result = walk(cfg, Path(model_dir), foot, args.strides, args.seed)
+    n = min(20, args.strides // 2) or 1
+    for name, rmse, agree in (
+        ("re-zeroing in swing", result.rmse_rezero_N, result.stance_agreement_rezero),
+        ("tare only", result.rmse_fixed_N, result.stance_agreement_fixed),
+    ):
+        first, last = np.sqrt(np.mean(rmse[:n] ** 2)), np.sqrt(np.mean(rmse[-n:] ** 2))
+        print(
+            f"{name:>20}: force RMSE first {n} strides {first:.2f} N, last {n} {last:.2f} N "
+            f"(x{last / first:.2f}); stance labels agree on {100 * agree:.2f} % of steps"
+        )
+    print(f"pipeline {result.us_per_frame:.1f} us per frame (with re-zeroing, this run)")
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        save(walk_figure(result.rmse_rezero_N, result.rmse_fixed_N, foot), args.out)
+        print(f"plot {args.out}")
     return 0
 
 
 def cmd_classify(args: argparse.Namespace, cfg: ProjectConfig) -> int:
     from sensing.stance import Stance, classify
 
-    print(Stance(int(classify(args.fore, args.rear, cfg.sensing.stance))).label)
+    print(Stance(int(classify(args.rear, args.fore, cfg.sensing.stance))).label)
     return 0
 
 
+def _recipe_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--hidden", type=hidden_widths, help="hidden widths, e.g. 64,32 (default: the recipe's)")
+    p.add_argument("--epochs", type=positive_int, help="epochs, >= 1 (default: the recipe's)")
+    p.add_argument(
+        "--tare",
+        action="store_true",
+        help="inputs relative to each session's unloaded field (samples labelled 0)",
+    )
+
+
 def add_parser(sub: argparse._SubParsersAction, add_config: Callable) -> None:
-    sensing = sub.add_parser("sensing", help="plantar-force sensing: synth, train, eval, classify")
+    sensing = sub.add_parser(
+        "sensing", help="plantar-force sensing: synth, train, eval, loso, walk, classify"
+    )
     tools = sensing.add_subparsers(dest="sensing_command", required=True, metavar="TOOL")
 
-    p = tools.add_parser("synth", help="simulate a labelled magnetometer dataset")
+    p = tools.add_parser("synth", help="simulate a labelled magnetometer dataset", formatter_class=DEFAULTS)
     add_config(p)
-    p.add_argument("--protocol", choices=PROTOCOLS, required=True)
+    p.add_argument("--protocol", choices=PROTOCOLS, required=True, help="loading protocol")
     p.add_argument("--module", choices=("rear", "fore"), default="rear", help="gait protocol only")
-    p.add_argument("--strides", type=int, default=20, help="gait protocol: strides to walk")
+    p.add_argument("--strides", type=positive_int, default=20, help="gait protocol: strides to walk")
     p.add_argument("--seed", type=int, default=0, help="session seed (offsets, noise, drift)")
     p.add_argument("--out", type=Path, required=True, help="CSV to write")
     p.set_defaults(func=cmd_synth)
 
-    p = tools.add_parser("train", help="train the force MLP (paper recipe by default)")
+    p = tools.add_parser(
+        "train", help="train the force MLP (paper recipe by default)", formatter_class=DEFAULTS
+    )
     add_config(p)
-    p.add_argument("--data", type=Path, nargs="+", required=True,
-                   help="dataset CSVs or eFlesh recording folders (each one session)")
+    p.add_argument(
+        "--data",
+        type=Path,
+        nargs="+",
+        required=True,
+        help="dataset CSVs or eFlesh recording folders (each one session)",
+    )
     p.add_argument("--out", type=Path, required=True, help="model directory to write")
-    p.add_argument("--hidden", help="hidden widths, e.g. 64,32 (default: the recipe's)")
-    p.add_argument("--epochs", type=int, help="epochs (default: the recipe's)")
-    p.add_argument("--baseline-subtraction", action="store_true",
-                   help="subtract each session's unloaded field (an option, not the paper's)")
+    _recipe_args(p)
     p.set_defaults(func=cmd_train)
 
-    p = tools.add_parser("eval", help="RMSE, MAE, %% of full scale and a plot on a dataset")
+    p = tools.add_parser(
+        "eval", help="RMSE, MAE, %% of full scale and a plot on a dataset", formatter_class=DEFAULTS
+    )
     add_config(p)
-    p.add_argument("--model", type=Path, required=True)
-    p.add_argument("--data", type=Path, required=True)
+    p.add_argument(
+        "--model",
+        type=Path,
+        required=True,
+        help="model directory (weights.npz, metadata.json) from `ankle sensing train`",
+    )
+    p.add_argument("--data", type=Path, required=True, help="dataset CSV or eFlesh recording folder")
     p.add_argument("--full-scale", type=float, help="full scale for %% FS (default: data's peak)")
-    p.add_argument("--out", type=Path, help="PNG to write (default MODEL/eval.png)")
+    p.add_argument("--out", type=Path, help="PNG to write (default MODEL/eval_<data name>.png)")
     p.set_defaults(func=cmd_eval)
 
-    p = tools.add_parser("classify", help="stance label of a forefoot/rearfoot force pair")
+    p = tools.add_parser(
+        "loso", help="leave-one-session-out validation of a recipe, per session", formatter_class=DEFAULTS
+    )
     add_config(p)
-    p.add_argument("--fore", type=float, required=True, help="forefoot force, N")
-    p.add_argument("--rear", type=float, required=True, help="rearfoot force, N")
+    p.add_argument(
+        "--data",
+        type=Path,
+        nargs="+",
+        default=None,
+        help="sessions (CSVs or eFlesh folders; default: the shipped eFlesh recordings)",
+    )
+    _recipe_args(p)
+    p.set_defaults(func=cmd_loso)
+
+    p = tools.add_parser(
+        "walk",
+        help="gait-protocol walk with drift: re-zeroing in swing against a tare only",
+        formatter_class=DEFAULTS,
+    )
+    add_config(p)
+    p.add_argument("--strides", type=positive_int, default=200, help="strides in the one session")
+    p.add_argument("--seed", type=int, default=0, help="seed of the gait and of the sensor session")
+    p.add_argument("--drift-uT-per-s", type=non_negative, default=0.5, help="steady drift SD over channels")
+    p.add_argument(
+        "--temperature-swing-degC", type=non_negative, default=5.0, help="temperature swing amplitude"
+    )
+    p.add_argument(
+        "--creep-fraction", type=non_negative, default=0.02, help="lattice creep under sustained load"
+    )
+    p.add_argument(
+        "--models",
+        type=Path,
+        default=None,
+        help="dir with rear/ and fore/ (default: the simulated foot's, trained once if missing)",
+    )
+    p.add_argument("--out", type=Path, default=None, help="PNG of the per-stride force RMSE")
+    p.set_defaults(func=cmd_walk)
+
+    p = tools.add_parser(
+        "classify", help="stance label of a rearfoot/forefoot force pair", formatter_class=DEFAULTS
+    )
+    add_config(p)
+    p.add_argument("--rear", type=non_negative, required=True, help="rearfoot force, N (finite, >= 0)")
+    p.add_argument("--fore", type=non_negative, required=True, help="forefoot force, N (finite, >= 0)")
     p.set_defaults(func=cmd_classify)

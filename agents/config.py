@@ -18,47 +18,17 @@ from configs.loader import dump_config as dump_config
 from configs.loader import load_model
 from configs.schema import ConfigError as ConfigError
 from configs.schema import StrictModel
-from envs.config import VALVE_RANGE_DEG, DynamicsConfig, EnvConfig
-from sensing.config import FootSensingConfig, ForceModelRecipe, StanceConfig
+from envs.config import (  # the schedule and phase settings live with the env, which uses them
+    VALVE_RANGE_DEG,
+    DynamicsConfig,
+    EnvConfig,
+    FeedforwardConfig,
+    PhaseEstimateConfig,
+)
+from sensing.config import FootSensingConfig, ForceModelRecipe, StanceConfig, TareConfig
 from sensing.stance import Stance
 
 STANCE_LABELS = tuple(s.label for s in Stance)
-
-
-class FeedforwardPoint(StrictModel):
-    """From `gait_pct` on (until the next point), the schedule asks for `damper_deg`."""
-
-    gait_pct: float = Field(ge=0.0, lt=100.0)
-    damper_deg: float = Field(ge=0.0, le=VALVE_RANGE_DEG)
-
-
-class FeedforwardConfig(StrictModel):
-    """The paper's feedforward damping schedule: adjustment points over the gait cycle."""
-
-    points: list[FeedforwardPoint] = [
-        FeedforwardPoint(gait_pct=0.0, damper_deg=0.0),
-        FeedforwardPoint(gait_pct=8.0, damper_deg=200.0),
-        FeedforwardPoint(gait_pct=25.0, damper_deg=230.0),
-        FeedforwardPoint(gait_pct=55.0, damper_deg=0.0),
-    ]
-
-    @field_validator("points")
-    @classmethod
-    def _increasing(cls, points: list[FeedforwardPoint]) -> list[FeedforwardPoint]:
-        pct = [p.gait_pct for p in points]
-        if not points or any(b <= a for a, b in zip(pct, pct[1:])):
-            raise ValueError(f"gait_pct values {pct} must be non-empty and increase")
-        return points
-
-
-class PhaseEstimateConfig(StrictModel):
-    """Gait phase from the sensed forces, as the prototype must: a heel strike is the total
-    force rising past `heel_strike_N`; the stride time is the mean of the last strides."""
-
-    heel_strike_N: float = Field(50.0, gt=0.0)
-    initial_stride_time_s: float = Field(1.1, gt=0.2, le=5.0)  # before two strikes are seen
-    strides_averaged: int = Field(3, ge=1)
-    min_stride_time_s: float = Field(0.4, gt=0.0)  # shorter intervals are bounces, ignored
 
 
 class RuleBasedConfig(StrictModel):
@@ -123,11 +93,13 @@ class ControllersConfig(StrictModel):
 
 
 class SensingSection(StrictModel):
-    """The plantar-force sensing stack: simulated hardware, force-model recipe, classifier."""
+    """The plantar-force sensing stack: simulated hardware, force-model recipe, classifier
+    (whose `contact_N` is the one "foot loaded" setting), tare and re-zeroing."""
 
     foot: FootSensingConfig = FootSensingConfig()
     force_model: ForceModelRecipe = ForceModelRecipe()
     stance: StanceConfig = StanceConfig()
+    tare: TareConfig = TareConfig()
     sample_rate_hz: float = Field(100.0, gt=0.0)
 
 

@@ -148,7 +148,7 @@ class RuleBasedController(Controller):
 
     def act(self, reading: ControllerInput) -> np.ndarray:
         codes = [
-            t.update(float(f), float(r))
-            for t, f, r in zip(self.trackers, reading.force_fore_N, reading.force_rear_N)
+            t.update(float(r), float(f))
+            for t, r, f in zip(self.trackers, reading.force_rear_N, reading.force_fore_N)
         ]
         return self.servo_by_code[np.asarray(codes, dtype=int)]

@@ -17,6 +17,7 @@ from agents.rollout import Trajectory  # noqa: E402
 
 if TYPE_CHECKING:
     from envs.damper_fit import DamperFit
+    from sensing.config import FootSensingConfig
 
 
 def trajectory_figure(runs: dict[str, Trajectory], stride: int = 0, title: str = "") -> Figure:
@@ -118,6 +119,24 @@ def save(fig: Figure, path: Path) -> Path:
     plt.close(fig)
     os.replace(tmp, path)
     return path
+
+
+def walk_figure(rmse_rezero_N: np.ndarray, rmse_fixed_N: np.ndarray, foot: FootSensingConfig) -> Figure:
+    """Per-stride force RMSE over a long walk, re-zeroing in swing against the tare alone."""
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    strides = np.arange(1, len(rmse_rezero_N) + 1)
+    ax.plot(strides, rmse_fixed_N, "-", color="tab:red", lw=1.0, label="tare only")
+    ax.plot(strides, rmse_rezero_N, "-", color="tab:blue", lw=1.2, label="tare + re-zeroing in swing")
+    m, lat = foot.magnetometer, foot.lattice
+    ax.set_title(f"drift {m.drift_uT_per_s:g} uT/s, temperature +/-{m.temperature_swing_degC:g} degC "
+                 f"over {m.temperature_period_s:g} s, creep {lat.creep_fraction:g}", fontsize=9)
+    ax.set_xlabel("stride")
+    ax.set_ylabel("force RMSE per stride [N] (rear and fore)")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
 
 
 def damper_fit_figure(fit: DamperFit) -> Figure:

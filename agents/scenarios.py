@@ -29,7 +29,10 @@ def scenario_batch(cfg: ProjectConfig, scenario: ScenarioSet, seeds: list[int] |
     seeds), sensing forces as the configuration says."""
     seeds = scenario.seed_list if seeds is None else seeds
     dynamics = cfg.dynamics().model_copy(update={"gait": scenario.gait_config(cfg.gait)})
-    sensing = make_force_sensing(cfg.env.observation, dynamics, cfg.sensing.foot, cfg.sensing.force_model)
+    sensing = make_force_sensing(
+        cfg.env.observation, dynamics, cfg.sensing.foot, cfg.sensing.force_model,
+        cfg.sensing.stance, cfg.sensing.tare,
+    )
     batch = AnkleBatch(dynamics, len(seeds), force_sensing=sensing)
     rngs = [episode_generator(s) for s in seeds]
     reset_episodes(batch, scenario.randomisation, rngs, np.arange(len(seeds)))

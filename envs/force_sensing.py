@@ -6,23 +6,26 @@ once when the stride is drawn, in numpy, and the environment only reads a table 
 
 - `GaussianForceSensing`: true force + the subject's offset + drift x time + white noise;
 - `MagnetometerForceSensing`: the full stack of the prototype: the magnetometer simulator
-  turns the two modules' forces into 30 raw channels, and the force MLPs turn them back into
-  forces. Each stride is one sensor session (its own offset, temperature path and drift).
+  turns the two modules' forces into 30 raw channels, and the sensing pipeline (force MLPs,
+  tare, re-zeroing in swing) turns them back into forces. Each episode is one sensor session
+  (its own offset, temperature path, drift and creep), read stride after stride.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import sys
 from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
 from envs.config import DynamicsConfig, ObservationConfig
-from sensing.config import FootSensingConfig, ForceModelRecipe, StanceConfig
+from sensing.config import FootSensingConfig, ForceModelRecipe, StanceConfig, TareConfig
 from sensing.datasets import Dataset, instron_force_profile, synthesize
 from sensing.force_model import save_model, train_force_model
+from sensing.magnetometer import FootSensor, SensorSession
 from sensing.pipeline import SensingPipeline
 
 DEFAULT_CACHE_DIR = Path.home() / ".cache" / "semi-active-ankle" / "force-models"
@@ -65,16 +68,46 @@ class GaussianForceSensing:
 
 
 class MagnetometerForceSensing:
-    """Forces through the magnetometer simulator and the force MLPs (see module doc).
+    """Forces through the magnetometer simulator and the sensing pipeline (see module doc).
 
-    The subject's Gaussian terms are not added: the sensor's own imperfections (noise, drift,
-    offsets, hysteresis, cross-talk, quantisation) are in the simulator's configuration.
+    Each episode is one sensor session: it starts with the start-up tare (`TareConfig.tare_s`
+    of simulated rest, as `ankle deploy --tare-s` does), then its strides are read in order
+    through the same `SensingPipeline.process` as the deployer, so the reference re-zeroes in
+    swing. An episode is known by its sensor generator (the simulator draws a new one per
+    episode); a cloned ankle's copy starts a session of its own. The subject's Gaussian terms
+    are not added: the sensor's imperfections are in the simulator's configuration.
     """
 
-    def __init__(self, foot: FootSensingConfig, pipeline: SensingPipeline, rate_hz: float) -> None:
+    def __init__(
+        self,
+        foot: FootSensingConfig,
+        pipeline: SensingPipeline,
+        rate_hz: float,
+        tare: TareConfig | None = None,
+    ) -> None:
         self.foot = foot
         self.pipeline = pipeline
         self.rate_hz = rate_hz
+        self.tare = tare or TareConfig()
+        self.sensor = FootSensor(foot)
+        self._sessions: dict[int, tuple[np.random.Generator, SensorSession, SensingPipeline]] = {}
+
+    def _session(self, rng: np.random.Generator) -> tuple[SensorSession, SensingPipeline]:
+        entry = self._sessions.get(id(rng))
+        if entry is None or entry[0] is not rng:
+            # sessions whose generator only this table still holds belong to finished episodes
+            for key in [k for k, (g, _, _) in self._sessions.items() if sys.getrefcount(g) <= 3]:
+                del self._sessions[key]
+            session = SensorSession(
+                self.sensor, self.rate_hz, np.random.default_rng(int(rng.integers(2**63)))
+            )
+            pipeline = self.pipeline.fresh()
+            rest = int(round(self.tare.tare_s * self.rate_hz))
+            if rest >= 2:
+                pipeline.tare(session.read(np.zeros((rest, 2))))
+            entry = (rng, session, pipeline)
+            self._sessions[id(rng)] = entry
+        return entry[1], entry[2]
 
     def sense(
         self,
@@ -86,8 +119,9 @@ class MagnetometerForceSensing:
         offset_N: float,
         drift_N_per_s: float,
     ) -> np.ndarray:
-        channels = synthesize(true_N, self.foot, self.rate_hz, int(rng.integers(2**31)))
-        return self.pipeline.forces(channels)
+        session, pipeline = self._session(rng)
+        forces, _ = pipeline.stream(session.read(true_N))
+        return forces
 
 
 def default_force_model_dir(
@@ -170,11 +204,22 @@ def make_force_sensing(
     dynamics: DynamicsConfig,
     foot: FootSensingConfig | None = None,
     recipe: ForceModelRecipe | None = None,
+    stance: StanceConfig | None = None,
+    tare: TareConfig | None = None,
 ) -> ForceSensing:
-    """The configured sensing of plantar forces."""
+    """The configured sensing of plantar forces (simulation and training only: the default
+    magnetometer models are trained here when missing, which a deploy never does)."""
     if obs.force_sensing == "gaussian":
         return GaussianForceSensing()
     foot = foot or FootSensingConfig()
+    rate_hz = dynamics.integrator.control_rate_hz
     model_dir = resolve_force_model_dir(obs, dynamics, foot, recipe)
-    pipeline = SensingPipeline.load(model_dir / "rear", model_dir / "fore", StanceConfig())
-    return MagnetometerForceSensing(foot, pipeline, dynamics.integrator.control_rate_hz)
+    pipeline = SensingPipeline.load(
+        model_dir / "rear",
+        model_dir / "fore",
+        stance or StanceConfig(),
+        tare,
+        rate_hz,
+        foot.magnetometer.full_scale_uT,
+    )
+    return MagnetometerForceSensing(foot, pipeline, rate_hz, tare)

@@ -19,9 +19,11 @@ class MagnetometerConfig(StrictModel):
     noise_xy_uT: float = Field(3.0, ge=0.0)  # eFlesh rest noise 3-13 uT per channel
     noise_z_uT: float = Field(6.0, ge=0.0)
     drift_uT_per_sqrt_s: float = Field(0.5, ge=0.0)  # slow random-walk baseline drift
+    drift_uT_per_s: float = Field(0.0, ge=0.0)  # steady drift (magnets settling), SD over channels
     session_offset_uT: float = Field(20.0, ge=0.0)  # baseline shift between sessions (SD)
     temperature_coeff_per_degC: float = Field(-0.0012, le=0.0, ge=-0.01)  # NdFeB Br
-    temperature_swing_degC: float = Field(2.0, ge=0.0)
+    temperature_swing_degC: float = Field(2.0, ge=0.0)  # amplitude of a sine around 25 degC
+    temperature_period_s: float = Field(300.0, gt=0.0)  # a slow swing over a walk
 
 
 class LatticeConfig(StrictModel):
@@ -38,6 +40,8 @@ class LatticeConfig(StrictModel):
     magnet_moment_A_m2: float = Field(0.009, gt=0.0)
     sensor_pitch_mm: float = Field(9.0, gt=0.0)
     shear_compliance_mm_per_N: float = Field(0.002, ge=0.0)
+    creep_fraction: float = Field(0.0, ge=0.0, le=0.5)  # extra compression under sustained load
+    creep_tau_s: float = Field(2.0, gt=0.0)  # time constant of creep and of its recovery
 
 
 class FootSensingConfig(StrictModel):
@@ -57,13 +61,31 @@ class ForceModelRecipe(StrictModel):
     learning_rate: float = Field(1e-3, gt=0.0)
     batch_size: int = Field(64, ge=1)  # not in the paper: a common Adam default
     split: tuple[float, float, float] = (0.70, 0.15, 0.15)
-    baseline_subtraction: bool = False  # option: subtract each session's unloaded field
-    baseline_samples: int = Field(50, ge=1)
+    tare: bool = False  # option: inputs relative to each session's unloaded reference field
+    unloaded_max: float = Field(0.0, ge=0.0)  # tare: labels <= this (data's unit) are unloaded
     seed: int = 0
 
 
+class TareConfig(StrictModel):
+    """The unloaded reference field the force models read relative to (sensing/tare.py): a tare
+    over a rest at start-up, then re-zeroing whenever the stance classifier has said no-contact
+    for `settle_s`: the reference follows the field through a first-order low-pass of time
+    constant `tau_s`, which cancels offset drift and temperature stride by stride."""
+
+    tare_s: float = Field(2.0, ge=0.0)  # start-up rest the tare averages (0: no tare)
+    rezero: bool = True
+    settle_s: float = Field(0.15, ge=0.0)  # skip the lattice's recovery right after unloading
+    tau_s: float = Field(0.5, gt=0.0)
+    max_rest_sd_uT: float = Field(40.0, gt=0.0)  # tare: a channel moving more is not at rest
+    # tare: a rest reading more than this (either module, against the training rest field) is a
+    # loaded foot; session offsets alone read up to ~40 N in simulation, a standing user >300 N
+    max_rest_force_N: float = Field(150.0, gt=0.0)
+
+
 class StanceConfig(StrictModel):
-    """Rule-based stance classifier on the forefoot share of the total plantar force."""
+    """Rule-based stance classifier on the forefoot share of the total plantar force.
+    `contact_N` is the project's one "foot loaded" setting: the total force at or above which
+    the foot is loaded, for the classifier, the sensed gait phase and the observation."""
 
     contact_N: float = Field(50.0, ge=0.0)
     heel_strike_max_fore_share: float = Field(0.15, ge=0.0, le=1.0)
@@ -73,8 +95,11 @@ class StanceConfig(StrictModel):
 
     @model_validator(mode="after")
     def _ordered(self) -> StanceConfig:
-        edges = [self.heel_strike_max_fore_share, self.foot_flat_max_fore_share,
-                 self.dorsiflexion_max_fore_share]
+        edges = [
+            self.heel_strike_max_fore_share,
+            self.foot_flat_max_fore_share,
+            self.dorsiflexion_max_fore_share,
+        ]
         if any(b <= a for a, b in zip(edges, edges[1:])):
             raise ValueError(f"sensing.stance: fore-share thresholds {edges} must increase")
         return self

@@ -2,17 +2,20 @@
 
 Default recipe (paper II-C): inputs standardised with the training set's mean and SD,
 15 -> 64 -> 32 -> 1 with ReLU, Adam at 1e-3, MSE loss, 200 epochs, random 70/15/15 split,
-seeded. Options (never silent): other widths, per-session baseline subtraction (each session's
-mean unloaded field is subtracted, which removes the offset that moves between sessions).
+seeded. Options (never silent): other widths, and a tare (`recipe.tare`): inputs relative to
+each session's unloaded reference field (sensing/tare.py), which removes the offset that moves
+between sessions and lets the pipeline re-zero in swing.
 
-A saved model directory holds `weights.npz` (layers, standardisation, baseline policy) and
-`metadata.json` (format version, channel layout, recipe, metrics). `NumpyMLP` evaluates it
-without torch for the real-time path; torch is needed only to train.
+A saved model directory holds `weights.npz` (layers, standardisation) and `metadata.json`
+(format version, channel layout, recipe, metrics, and `rest_field_uT`: the training sessions'
+mean unloaded field, against which the pipeline checks a tare and maps a live reference).
+`NumpyMLP` evaluates it without torch for the real-time path; torch is needed only to train.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,31 +25,32 @@ import numpy as np
 from sensing.config import ForceModelRecipe
 from sensing.datasets import Dataset
 from sensing.magnetometer import CHANNEL_NAMES
+from sensing.tare import TareError, session_references
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)  # version 1 has no unloaded_uT: no re-zeroing for those models
 
 
 class ModelFormatError(ValueError):
     """A model directory is missing, from another format version or another channel layout."""
 
 
-def session_baselines(ds: Dataset, n_samples: int) -> dict[int, np.ndarray]:
-    """Per session, the mean field of its first `n_samples` samples in time: a session starts
-    unloaded, as on the bench, so no label is needed to find the rest state."""
-    out = {}
-    for s in np.unique(ds.session):
-        sel = np.flatnonzero(ds.session == s)
-        first = sel[np.argsort(ds.time_s[sel], kind="stable")[:n_samples]]
-        out[int(s)] = ds.channels_uT[first].mean(axis=0)
-    return out
-
-
-def model_inputs(ds: Dataset, recipe: ForceModelRecipe) -> np.ndarray:
-    """Channels as the network sees them before standardisation (baseline removed if asked)."""
-    if not recipe.baseline_subtraction:
+def model_inputs(ds: Dataset, tare: bool, unloaded_max: float) -> np.ndarray:
+    """Channels as the network sees them before standardisation (relative to each session's
+    unloaded reference when tared)."""
+    if not tare:
         return ds.channels_uT
-    base = session_baselines(ds, recipe.baseline_samples)
-    return ds.channels_uT - np.stack([base[int(s)] for s in ds.session])
+    return ds.channels_uT - session_references(ds.channels_uT, ds.force_N, ds.session, unloaded_max)
+
+
+def rest_field(ds: Dataset, unloaded_max: float) -> np.ndarray | None:
+    """The training data's unloaded field: the mean over sessions of each session's reference
+    (None when a session has no unloaded sample). The pipeline checks a tare against it."""
+    try:
+        refs = session_references(ds.channels_uT, ds.force_N, ds.session, unloaded_max)
+    except TareError:
+        return None
+    return np.mean([refs[ds.session == s][0] for s in np.unique(ds.session)], axis=0)
 
 
 @dataclass
@@ -66,10 +70,10 @@ class NumpyMLP:
         if not meta_path.is_file() or not weights_path.is_file():
             raise ModelFormatError(f"{model_dir}: not a force model (needs metadata.json and weights.npz)")
         meta = json.loads(meta_path.read_text())
-        if meta.get("format_version") != FORMAT_VERSION:
+        if meta.get("format_version") not in READABLE_VERSIONS:
             raise ModelFormatError(
                 f"{model_dir}: format_version {meta.get('format_version')!r}, "
-                f"this version reads {FORMAT_VERSION}"
+                f"this version reads {' and '.join(map(str, READABLE_VERSIONS))}"
             )
         if meta.get("channels") != CHANNEL_NAMES:
             raise ModelFormatError(
@@ -85,8 +89,29 @@ class NumpyMLP:
             meta,
         )
 
+    @property
+    def tared(self) -> bool:
+        """True if the model reads inputs relative to an unloaded reference."""
+        return bool(self.metadata["recipe"].get("tare", False))
+
+    @property
+    def rest_field_uT(self) -> np.ndarray | None:
+        """The training data's unloaded field (None for a version-1 model or data without one)."""
+        value = self.metadata.get("rest_field_uT")
+        return None if value is None else np.asarray(value, dtype=float)
+
+    @property
+    def unloaded_uT(self) -> np.ndarray | None:
+        """The unloaded field in the model's input space: zero if tared, else the rest field."""
+        rest = self.rest_field_uT
+        return None if rest is None else (np.zeros_like(rest) if self.tared else rest)
+
+    @property
+    def force_unit(self) -> str:
+        return str(self.metadata.get("force_unit", "N"))
+
     def __call__(self, channels_uT: np.ndarray) -> np.ndarray:
-        """Force for (15,) or (T, 15) inputs (already baseline-corrected if the recipe says so)."""
+        """Force for (15,) or (T, 15) inputs (relative to the reference if the model is tared)."""
         h = (np.asarray(channels_uT, dtype=np.float64) - self.mean) / self.scale
         last = len(self.weights) - 1
         for k, (w, b) in enumerate(zip(self.weights, self.biases)):
@@ -116,7 +141,7 @@ def train_force_model(
     torch.manual_seed(recipe.seed)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # a 15-64-32-1 net trains faster on one thread than on many
-    x_all = model_inputs(ds, recipe)
+    x_all = model_inputs(ds, recipe.tare, recipe.unloaded_max)
     y_all = ds.force_N
     order = rng.permutation(len(ds))
     n_train = int(round(recipe.split[0] * len(ds)))
@@ -168,6 +193,7 @@ def train_force_model(
     )
     val_err = model(x_all[va]) - y_all[va]
     test_err = model(x_all[te]) - y_all[te]
+    rest = rest_field(ds, recipe.unloaded_max)
     report = TrainingReport(
         validation_mse=float(np.mean(val_err**2)),
         validation_rmse=float(np.sqrt(np.mean(val_err**2))),
@@ -181,26 +207,36 @@ def train_force_model(
         "recipe": recipe.model_dump(mode="json"),
         "force_unit": ds.force_unit,
         "full_scale": float(np.max(np.abs(y_all))),
+        "rest_field_uT": None if rest is None else rest.tolist(),
         "training": report.__dict__,
     }
     return model, report, net
 
 
 def save_model(model: NumpyMLP, model_dir: Path) -> None:
+    """Write weights.npz and metadata.json, each replaced atomically (a killed save leaves the
+    old file or the new one, never half of one)."""
     model_dir = Path(model_dir)
     model_dir.mkdir(parents=True, exist_ok=True)
     arrays = {f"w{k}": w for k, w in enumerate(model.weights)}
     arrays.update({f"b{k}": b for k, b in enumerate(model.biases)})
-    np.savez(
-        model_dir / "weights.npz", n_layers=len(model.weights), mean=model.mean, scale=model.scale, **arrays
-    )
-    (model_dir / "metadata.json").write_text(json.dumps(model.metadata, indent=2))
+    tmp = model_dir / "weights.npz.tmp"
+    with tmp.open("wb") as f:
+        np.savez(f, n_layers=len(model.weights), mean=model.mean, scale=model.scale, **arrays)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, model_dir / "weights.npz")
+    tmp = model_dir / "metadata.json.tmp"
+    with tmp.open("w") as f:
+        f.write(json.dumps(model.metadata, indent=2))
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, model_dir / "metadata.json")
 
 
 def predict(model: NumpyMLP, ds: Dataset) -> np.ndarray:
-    """Estimates for a dataset, with the model's own baseline policy applied to its sessions."""
-    recipe = ForceModelRecipe(**model.metadata["recipe"])
-    return model(model_inputs(ds, recipe))
+    """Estimates for a dataset, tared from its own unloaded samples if the model is tared."""
+    return model(model_inputs(ds, model.tared, float(model.metadata["recipe"].get("unloaded_max", 0.0))))
 
 
 def error_figures(estimate: np.ndarray, reference: np.ndarray, full_scale: float) -> dict[str, float]:

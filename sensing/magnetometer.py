@@ -8,12 +8,17 @@ nearer the load move more (a smooth load-distribution factor per magnet), and a 
 load shears them sideways. Each magnetometer measures the summed point-dipole field
 B = mu0 / (4 pi) (3 (m.r) r / |r|^5 - m / |r|^3) of all magnets (and, with cross-talk, of the
 other module's), then the read-out adds the chip's effects: temperature scaling of the magnets'
-remanence, a per-session offset, slow random-walk drift, white noise, quantisation to the LSB
-and saturation at full scale. Loading/unloading hysteresis comes from a rate-independent state
-z in [-1, 1] (Bouc-Wen-like) that makes the lattice lag on unloading.
+remanence along a temperature sine (amplitude and period settable), a per-session offset, a
+steady drift and a random-walk drift per channel, white noise, quantisation to the LSB and
+saturation at full scale. Loading/unloading hysteresis comes from a rate-independent state
+z in [-1, 1] (Bouc-Wen-like) that makes the lattice lag on unloading; creep adds a compression
+c that follows `creep_fraction` of the elastic one with time constant `creep_tau_s`, under load
+and back (so the lattice is still recovering early in swing).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -63,18 +68,44 @@ class Lattice:
         """Elastic compression for a normal force (no hysteresis); compressive force >= 0."""
         return np.interp(np.maximum(force_N, 0.0), self._f_N, self._d_mm)
 
-    def compression_with_hysteresis_mm(self, force_N: np.ndarray) -> np.ndarray:
-        """Compression along a force history: on unloading the lattice lags (larger d)."""
+    def compression_with_hysteresis_mm(
+        self, force_N: np.ndarray, dt_s: float | None = None, state: LatticeState | None = None
+    ) -> np.ndarray:
+        """Compression along a force history: on unloading the lattice lags (larger d); with
+        the sample interval `dt_s`, creep follows (see module doc). `state` carries the
+        hysteresis and creep states from one call to the next (a session read in parts)."""
         f = np.maximum(np.asarray(force_N, dtype=float), 0.0)
+        state = state or LatticeState()
         z = np.empty_like(f)
-        state = 1.0
-        df = np.diff(f, prepend=f[0])
+        previous = f[0] if state.last_force_N is None else state.last_force_N
+        df = np.diff(f, prepend=previous)
+        zk = state.z
         for k, step in enumerate(df):  # dz/dF = (1 - z sign(dF)) / F_h: saturates at +/-1
-            state += step / self.cfg.hysteresis_force_N * (1.0 - state * np.sign(step))
-            state = min(max(state, -1.0), 1.0)
-            z[k] = state
+            zk += step / self.cfg.hysteresis_force_N * (1.0 - zk * np.sign(step))
+            zk = min(max(zk, -1.0), 1.0)
+            z[k] = zk
+        state.z, state.last_force_N = zk, float(f[-1]) if f.size else state.last_force_N
         lag = 1.0 + self.cfg.hysteresis_fraction * 0.5 * (1.0 - z)
-        return self.compression_mm(f) * lag
+        d = self.compression_mm(f) * lag
+        if dt_s is None or self.cfg.creep_fraction == 0.0:
+            return d
+        a = dt_s / (self.cfg.creep_tau_s + dt_s)
+        creep = np.empty_like(d)
+        c = state.creep_mm
+        for k, target in enumerate(self.cfg.creep_fraction * d):
+            c += a * (target - c)
+            creep[k] = c
+        state.creep_mm = c
+        return d + creep
+
+
+@dataclass
+class LatticeState:
+    """What a lattice remembers between samples: hysteresis state, creep, the last force."""
+
+    z: float = 1.0
+    creep_mm: float = 0.0
+    last_force_N: float | None = None
 
 
 class SensingModule:
@@ -113,16 +144,22 @@ class FootSensor:
         ]
 
     def true_field_uT(
-        self, forces_N: np.ndarray, shear_N: np.ndarray | None = None, hysteresis: bool = True
+        self,
+        forces_N: np.ndarray,
+        shear_N: np.ndarray | None = None,
+        hysteresis: bool = True,
+        dt_s: float | None = None,
+        states: list[LatticeState] | None = None,
     ) -> np.ndarray:
-        """Noise-free field (T, n_modules * 15) for normal forces (T, n_modules)."""
+        """Noise-free field (T, n_modules * 15) for normal forces (T, n_modules); `dt_s` (the
+        sample interval) turns creep on, `states` (one per module) carry the lattices' memory."""
         forces = np.atleast_2d(np.asarray(forces_N, dtype=float))
         n_mod = forces.shape[1]
         magnets = []
         for k in range(n_mod):
             lat = self.modules[k].lattice
             d = (
-                lat.compression_with_hysteresis_mm(forces[:, k])
+                lat.compression_with_hysteresis_mm(forces[:, k], dt_s, None if states is None else states[k])
                 if hysteresis
                 else lat.compression_mm(forces[:, k])
             )
@@ -143,19 +180,63 @@ class FootSensor:
         shear_N: np.ndarray | None = None,
         temperature_degC: np.ndarray | None = None,
     ) -> np.ndarray:
-        """What the chips report for a force history: (T, n_modules * 15) uT, quantised."""
-        m: MagnetometerConfig = self.cfg.magnetometer
-        field = self.true_field_uT(forces_N, shear_N)
+        """What the chips report for a force history, one whole session: (T, n_modules * 15)
+        uT, quantised."""
+        forces = np.asarray(forces_N, dtype=float)
+        forces = forces[:, None] if forces.ndim == 1 else forces
+        session = SensorSession(self, sample_rate_hz, rng, forces.shape[1])
+        return session.read(forces, shear_N, temperature_degC)
+
+
+class SensorSession:
+    """One sensor session read in parts (stride by stride in the environment): the offsets,
+    the temperature path, the drift and the lattices' hysteresis and creep carry on from one
+    read to the next, so a walk is one session whatever the pieces."""
+
+    def __init__(
+        self, sensor: FootSensor, sample_rate_hz: float, rng: np.random.Generator, n_modules: int = 2
+    ) -> None:
+        m: MagnetometerConfig = sensor.cfg.magnetometer
+        self.sensor, self.rate_hz, self.rng = sensor, sample_rate_hz, rng
+        n_ch = n_modules * CHANNELS_PER_MODULE
+        self.temperature_phase = rng.uniform(0, 2 * np.pi)
+        self.offset_uT = rng.normal(0.0, m.session_offset_uT, n_ch)
+        self.drift_rate_uT_per_s = (
+            rng.normal(0.0, m.drift_uT_per_s, n_ch) if m.drift_uT_per_s else np.zeros(n_ch)
+        )
+        self.drift_uT = np.zeros(n_ch)  # the random walk's present value
+        self.samples = 0
+        self.states = [LatticeState() for _ in range(n_modules)]
+        self.lsb_uT = np.tile([m.lsb_xy_uT, m.lsb_xy_uT, m.lsb_z_uT], n_modules * N_SENSORS)
+        self.noise_sd_uT = np.tile([m.noise_xy_uT, m.noise_xy_uT, m.noise_z_uT], n_modules * N_SENSORS)
+
+    def temperature_degC(self, n: int) -> np.ndarray:
+        """The session's temperature over its next n samples (a sine around 25 degC)."""
+        m = self.sensor.cfg.magnetometer
+        t_s = (self.samples + np.arange(n)) / self.rate_hz
+        return 25.0 + m.temperature_swing_degC * np.sin(
+            2 * np.pi * t_s / m.temperature_period_s + self.temperature_phase
+        )
+
+    def read(
+        self,
+        forces_N: np.ndarray,
+        shear_N: np.ndarray | None = None,
+        temperature_degC: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """The next samples of the session for forces (T, n_modules): (T, n_modules * 15) uT."""
+        m: MagnetometerConfig = self.sensor.cfg.magnetometer
+        rng = self.rng
+        field = self.sensor.true_field_uT(forces_N, shear_N, dt_s=1.0 / self.rate_hz, states=self.states)
         t, n_ch = field.shape
         if temperature_degC is None:
-            phase = rng.uniform(0, 2 * np.pi)
-            temperature_degC = 25.0 + m.temperature_swing_degC * np.sin(
-                2 * np.pi * np.arange(t) / max(t, 1) + phase
-            )
-        field = field * (1.0 + m.temperature_coeff_per_degC * (np.asarray(temperature_degC)[:, None] - 25.0))
-        offset = rng.normal(0.0, m.session_offset_uT, n_ch)
-        drift = np.cumsum(rng.normal(0.0, m.drift_uT_per_sqrt_s / np.sqrt(sample_rate_hz), (t, n_ch)), axis=0)
-        lsb = np.tile([m.lsb_xy_uT, m.lsb_xy_uT, m.lsb_z_uT], n_ch // 3)
-        noise_sd = np.tile([m.noise_xy_uT, m.noise_xy_uT, m.noise_z_uT], n_ch // 3)
-        raw = field + offset + drift + rng.normal(0.0, 1.0, (t, n_ch)) * noise_sd
-        return np.clip(np.round(raw / lsb) * lsb, -m.full_scale_uT, m.full_scale_uT)
+            temperature_degC = self.temperature_degC(t)
+        field *= 1.0 + m.temperature_coeff_per_degC * (np.asarray(temperature_degC)[:, None] - 25.0)
+        steps = rng.normal(0.0, m.drift_uT_per_sqrt_s / np.sqrt(self.rate_hz), (t, n_ch))
+        drift = self.drift_uT + np.cumsum(steps, axis=0)
+        self.drift_uT = drift[-1].copy() if t else self.drift_uT
+        if m.drift_uT_per_s:
+            drift += np.outer((self.samples + np.arange(t)) / self.rate_hz, self.drift_rate_uT_per_s)
+        self.samples += t
+        raw = field + self.offset_uT + drift + rng.normal(0.0, 1.0, (t, n_ch)) * self.noise_sd_uT
+        return np.clip(np.round(raw / self.lsb_uT) * self.lsb_uT, -m.full_scale_uT, m.full_scale_uT)

@@ -1,7 +1,12 @@
 """One sensing pipeline for simulation and prototype alike: 30 raw channels -> rearfoot and
-forefoot force -> stance label, with a health check of the channels.
+forefoot force -> stance label, with the unloaded reference (tare, re-zeroing in swing) and a
+health check of the channels.
 
 Channels 0..14 belong to the rearfoot module, 15..29 to the forefoot module (m1_x .. m5_z each).
+The models read x - reference + unloaded, where `unloaded` is the unloaded field in the model's
+input space (zero for a tared model, the training rest field for an untared one), so a live
+reference re-zeroes both kinds. Before any tare, an untared model's reference is its training
+rest field (it reads the raw field); a tared model needs a tare first.
 """
 
 from __future__ import annotations
@@ -10,21 +15,40 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
-from sensing.config import ForceModelRecipe, StanceConfig
+from sensing.config import StanceConfig, TareConfig
 from sensing.force_model import NumpyMLP
 from sensing.magnetometer import CHANNELS_PER_MODULE
 from sensing.stance import Stance, StanceTracker
+from sensing.tare import ReferenceField, TareError, TareReport
 
 N_CHANNELS = 2 * CHANNELS_PER_MODULE
 
 
 @dataclass
 class SensingResult:
+    """One frame's output: forces (N) in the project's (rear, fore) order, label, faults."""
+
     force_rear_N: float
     force_fore_N: float
     stance: Stance
     faults: list[str]
+    rezeroed: bool = False
+
+
+@njit(cache=True)
+def _count_faults(
+    frame: np.ndarray, last: np.ndarray, repeats: np.ndarray, full_scale_uT: float, stuck_samples: int
+) -> int:
+    """Update the repeat counters in place; the number of saturated or stuck channels."""
+    bad = 0
+    for k in range(frame.size):
+        repeats[k] = repeats[k] + 1 if frame[k] == last[k] else 0
+        last[k] = frame[k]
+        if abs(frame[k]) >= full_scale_uT or repeats[k] >= stuck_samples:
+            bad += 1
+    return bad
 
 
 class ChannelHealth:
@@ -35,62 +59,163 @@ class ChannelHealth:
         self.full_scale_uT = full_scale_uT
         self.stuck_samples = stuck_samples
         self._last = np.full(N_CHANNELS, np.nan)
-        self._repeats = np.zeros(N_CHANNELS, dtype=int)
+        self._repeats = np.zeros(N_CHANNELS, dtype=np.int64)
 
     def check(self, channels_uT: np.ndarray) -> list[str]:
+        if not _count_faults(channels_uT, self._last, self._repeats, self.full_scale_uT, self.stuck_samples):
+            return []
         faults = []
         saturated = np.flatnonzero(np.abs(channels_uT) >= self.full_scale_uT)
         if saturated.size:
             faults.append(f"saturated channels {saturated.tolist()}")
-        same = channels_uT == self._last
-        self._repeats = np.where(same, self._repeats + 1, 0)
-        self._last = channels_uT.copy()
         stuck = np.flatnonzero(self._repeats >= self.stuck_samples)
         if stuck.size:
             faults.append(f"stuck channels {stuck.tolist()}")
         return faults
 
 
+class FusedModels:
+    """The two modules' networks as one block-diagonal network with the standardisation folded
+    into the first layer: one chain of numpy calls per frame instead of two (the real-time
+    path's cost is call overhead, not arithmetic). Equal to the two models to rounding; both
+    need the same number of layers."""
+
+    def __init__(self, rear: NumpyMLP, fore: NumpyMLP) -> None:
+        self.mean = np.concatenate([rear.mean, fore.mean])
+        scale = np.concatenate([rear.scale, fore.scale])
+        self.weights, self.biases = [], []
+        for k, (wr, wf) in enumerate(zip(rear.weights, fore.weights)):
+            w = np.zeros((wr.shape[0] + wf.shape[0], wr.shape[1] + wf.shape[1]))
+            w[: wr.shape[0], : wr.shape[1]] = wr
+            w[wr.shape[0] :, wr.shape[1] :] = wf
+            if k == 0:
+                w /= scale[:, None]
+            self.weights.append(w)
+            self.biases.append(np.concatenate([rear.biases[k], fore.biases[k]]))
+
+    def __call__(self, inputs: np.ndarray) -> np.ndarray:
+        """(..., 30) model inputs (before standardisation) to (..., 2) forces [rear, fore]."""
+        h = inputs - self.mean
+        last = len(self.weights) - 1
+        for k, (w, b) in enumerate(zip(self.weights, self.biases)):
+            h = h @ w
+            h += b
+            if k < last:
+                np.maximum(h, 0.0, out=h)
+        return h
+
+
 class SensingPipeline:
-    """Per-module force models plus the stance classifier (see module docstring)."""
+    """Per-module force models, the unloaded reference and the stance classifier (module doc)."""
 
     def __init__(
         self,
         rear_model: NumpyMLP,
         fore_model: NumpyMLP,
         stance: StanceConfig,
+        tare: TareConfig | None = None,
+        rate_hz: float = 100.0,
         full_scale_uT: float = 50_000.0,
-        baseline_uT: np.ndarray | None = None,
+        reference_uT: np.ndarray | None = None,
     ) -> None:
         self.models = (rear_model, fore_model)
-        for m in self.models:
-            if ForceModelRecipe(**m.metadata["recipe"]).baseline_subtraction and baseline_uT is None:
-                raise ValueError(
-                    "sensing pipeline: the force model subtracts a session baseline; "
-                    "record the unloaded field first (baseline_uT)"
-                )
-        self.baseline_uT = np.zeros(N_CHANNELS) if baseline_uT is None else np.asarray(baseline_uT)
+        self.stance_cfg, self.tare_cfg, self.rate_hz = stance, tare, rate_hz
+        self.tared = any(m.tared for m in self.models)
+        rests = [m.rest_field_uT for m in self.models]
+        self.rest_field_uT = None if any(r is None for r in rests) else np.concatenate(rests)
+        self.unloaded_uT = (
+            None if self.rest_field_uT is None else np.concatenate([m.unloaded_uT for m in self.models])  # type: ignore[misc]
+        )
+        tare = tare or TareConfig()
+        if self.unloaded_uT is None:  # format-1 models: raw field, no tare and no re-zeroing
+            if self.tared:
+                raise ValueError("sensing pipeline: a tared force model without a rest field (format 1)")
+            self.unloaded_uT = np.zeros(N_CHANNELS)
+            reference_uT, tare = self.unloaded_uT, tare.model_copy(update={"rezero": False})
+        elif reference_uT is None and not self.tared:
+            reference_uT = self.unloaded_uT  # untared: the raw field until a tare or a re-zero
+        self.reference = ReferenceField(tare, 1.0 / rate_hz, reference_uT)
         self.tracker = StanceTracker(stance)
         self.health = ChannelHealth(full_scale_uT)
+        same_depth = len(rear_model.weights) == len(fore_model.weights)
+        self._fused = FusedModels(rear_model, fore_model) if same_depth else None
 
     @classmethod
-    def load(cls, rear_dir: Path, fore_dir: Path, stance: StanceConfig, **kwargs) -> SensingPipeline:  # noqa: ANN003
-        return cls(NumpyMLP.load(rear_dir), NumpyMLP.load(fore_dir), stance, **kwargs)
+    def load(
+        cls,
+        rear_dir: Path,
+        fore_dir: Path,
+        stance: StanceConfig,
+        tare: TareConfig | None = None,
+        rate_hz: float = 100.0,
+        full_scale_uT: float = 50_000.0,
+    ) -> SensingPipeline:
+        return cls(NumpyMLP.load(rear_dir), NumpyMLP.load(fore_dir), stance, tare, rate_hz, full_scale_uT)
+
+    def fresh(self) -> SensingPipeline:
+        """A pipeline with the same models and settings and no state (a new session)."""
+        rear, fore = self.models
+        return SensingPipeline(
+            rear, fore, self.stance_cfg, self.tare_cfg, self.rate_hz, self.health.full_scale_uT
+        )
+
+    @property
+    def needs_tare(self) -> bool:
+        """True while a tared model has no reference yet."""
+        return self.reference.reference_uT is None
+
+    def tare(self, frames_uT: np.ndarray) -> TareReport:
+        """Take the reference from frames (T, 30) of the foot at rest. Refused (TareError) when
+        a channel moves, or when the rest reads as loaded against the training rest field."""
+        frames = np.asarray(frames_uT, dtype=float)
+        if frames.ndim != 2 or frames.shape[1] != N_CHANNELS:
+            raise TareError(f"tare: frames of shape {frames.shape}, expected (T, {N_CHANNELS})")
+        if self.rest_field_uT is None:
+            raise TareError("tare: the force models have no rest field (format 1); retrain them to tare")
+        rear, fore = self._models(frames.mean(axis=0) - self.rest_field_uT + self.unloaded_uT)
+        limit = self.reference.cfg.max_rest_force_N
+        if max(rear, fore) > limit:
+            raise TareError(
+                f"tare: the foot is not unloaded (the rest reads rear {rear:.0f} N, fore {fore:.0f} N "
+                f"against the training rest field, allowed {limit:g} N); lift the foot during the tare"
+            )
+        self.tracker.reset()
+        return self.reference.tare(frames)
+
+    def _models(self, inputs: np.ndarray) -> np.ndarray:
+        """(..., 30) model inputs to (..., 2) forces [rear, fore]."""
+        if self._fused is not None:
+            return self._fused(inputs)
+        n = CHANNELS_PER_MODULE
+        return np.stack([self.models[0](inputs[..., :n]), self.models[1](inputs[..., n:])], axis=-1)
 
     def forces(self, channels_uT: np.ndarray) -> np.ndarray:
-        """(..., 30) raw channels to (..., 2) forces [rear, fore], batch-friendly."""
+        """(..., 30) raw channels to (..., 2) forces [rear, fore] against the present reference,
+        batch-friendly (the reference does not move here; `process` re-zeroes)."""
         x = np.asarray(channels_uT, dtype=float)
         if x.shape[-1] != N_CHANNELS:
             raise ValueError(f"sensing pipeline: {x.shape[-1]} channels, expected {N_CHANNELS}")
-        x = x - self.baseline_uT
-        rear = self.models[0](x[..., :CHANNELS_PER_MODULE])
-        fore = self.models[1](x[..., CHANNELS_PER_MODULE:])
-        return np.stack([rear, fore], axis=-1)
+        ref = self.reference.reference_uT
+        if ref is None:
+            raise TareError("sensing pipeline: the force models are tared; take a tare first")
+        return self._models(x - (ref - self.unloaded_uT))
 
     def process(self, channels_uT: np.ndarray) -> SensingResult:
-        """One frame: forces, debounced stance, and any channel faults."""
+        """One frame: forces, debounced stance, re-zeroing in swing, and any channel faults."""
         frame = np.asarray(channels_uT, dtype=float)
         faults = self.health.check(frame)
         rear, fore = self.forces(frame)
-        stance = self.tracker.update(float(fore), float(rear))
-        return SensingResult(float(rear), float(fore), stance, faults)
+        stance = self.tracker.update(float(rear), float(fore))
+        rezeroed = self.reference.update(frame, stance == Stance.NO_CONTACT)
+        return SensingResult(float(rear), float(fore), stance, faults, rezeroed)
+
+    def stream(self, frames_uT: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`process` over frames (T, 30) in order: forces (T, 2) [rear, fore] and stance codes."""
+        frames = np.asarray(frames_uT, dtype=float)
+        forces = np.empty((frames.shape[0], 2))
+        codes = np.empty(frames.shape[0], dtype=np.int64)
+        for k, frame in enumerate(frames):
+            r = self.process(frame)
+            forces[k] = r.force_rear_N, r.force_fore_N
+            codes[k] = r.stance
+        return forces, codes

@@ -1,9 +1,12 @@
-"""The paper's rule-based stance classifier on (forefoot, rearfoot) force (II-E, III-B).
+"""The paper's rule-based stance classifier on (rearfoot, forefoot) force (II-E, III-B), and
+the project's one "foot loaded" detector.
 
-Below `contact_N` of total force: no-contact. Otherwise the forefoot share of the total decides:
-heel-strike (rearfoot only), foot-flat (bilateral, rearfoot-dominant), dorsiflexion (bilateral,
-forefoot-dominant), toe-off (forefoot only). `StanceTracker` adds optional debouncing for
-streams: a new label must persist for `debounce_samples` samples before it is reported.
+Every force pair in the project is ordered (rear, fore). The foot is loaded when the total
+force reaches `StanceConfig.contact_N` (`foot_loaded`, also called by the sensed gait phase and
+the observation's heel-strike clock). Unloaded: no-contact. Otherwise the forefoot share of the
+total decides: heel-strike (rearfoot only), foot-flat (bilateral, rearfoot-dominant),
+dorsiflexion (bilateral, forefoot-dominant), toe-off (forefoot only). `StanceTracker` adds
+optional debouncing for streams: a new label must persist for `debounce_samples` samples.
 """
 
 from __future__ import annotations
@@ -11,11 +14,14 @@ from __future__ import annotations
 from enum import IntEnum
 
 import numpy as np
+from numba import njit
 
 from sensing.config import StanceConfig
 
 
 class Stance(IntEnum):
+    """The classifier's labels, in gait order; the value is the code the controllers index."""
+
     NO_CONTACT = 0
     HEEL_STRIKE = 1
     FOOT_FLAT = 2
@@ -27,15 +33,64 @@ class Stance(IntEnum):
         return self.name.lower().replace("_", "-")
 
 
-def classify(fore_N: np.ndarray | float, rear_N: np.ndarray | float, cfg: StanceConfig) -> np.ndarray:
-    """Stance codes (Stance values) for forces in N; arrays broadcast."""
-    fore = np.maximum(np.asarray(fore_N, dtype=float), 0.0)
-    rear = np.maximum(np.asarray(rear_N, dtype=float), 0.0)
-    total = fore + rear
-    share = np.divide(fore, total, out=np.zeros_like(total), where=total > 0)
-    edges = [cfg.heel_strike_max_fore_share, cfg.foot_flat_max_fore_share, cfg.dorsiflexion_max_fore_share]
-    code = 1 + np.searchsorted(edges, share, side="right")
-    return np.where(total < cfg.contact_N, Stance.NO_CONTACT, code).astype(np.int64)
+@njit(cache=True)
+def foot_loaded(rear_N: float, fore_N: float, contact_N: float) -> bool:
+    """The one "foot loaded" test: total plantar force at or above `contact_N`, negative
+    estimates (noise around zero) counted as zero. Numba-callable, so the environment's kernels
+    use the same test as the classifier; scalars and arrays alike."""
+    return np.maximum(rear_N, 0.0) + np.maximum(fore_N, 0.0) >= contact_N
+
+
+@njit(cache=True)
+def stance_code(
+    rear_N: float,
+    fore_N: float,
+    contact_N: float,
+    heel_strike_max: float,
+    foot_flat_max: float,
+    dorsiflexion_max: float,
+) -> int:
+    """The classifier's rule for one force pair (numba-callable): a Stance value."""
+    if not foot_loaded(rear_N, fore_N, contact_N):
+        return 0
+    rear, fore = max(rear_N, 0.0), max(fore_N, 0.0)
+    share = fore / (rear + fore)
+    if share < heel_strike_max:  # each threshold belongs to the label above it
+        return 1
+    if share < foot_flat_max:
+        return 2
+    if share < dorsiflexion_max:
+        return 3
+    return 4
+
+
+@njit(cache=True)
+def _classify_flat(rear_N: np.ndarray, fore_N: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    out = np.empty(rear_N.size, dtype=np.int64)
+    for k in range(rear_N.size):
+        out[k] = stance_code(rear_N[k], fore_N[k], edges[0], edges[1], edges[2], edges[3])
+    return out
+
+
+def _edges(cfg: StanceConfig) -> np.ndarray:
+    return np.array(
+        [
+            cfg.contact_N,
+            cfg.heel_strike_max_fore_share,
+            cfg.foot_flat_max_fore_share,
+            cfg.dorsiflexion_max_fore_share,
+        ]
+    )
+
+
+def classify(rear_N: np.ndarray | float, fore_N: np.ndarray | float, cfg: StanceConfig) -> np.ndarray:
+    """Stance codes (Stance values) for forces in N; arrays broadcast. Negative estimates
+    (noise around zero) count as zero."""
+    rear, fore = np.broadcast_arrays(np.asarray(rear_N, dtype=float), np.asarray(fore_N, dtype=float))
+    codes = _classify_flat(
+        np.ascontiguousarray(rear).ravel(), np.ascontiguousarray(fore).ravel(), _edges(cfg)
+    )
+    return codes.reshape(rear.shape)
 
 
 class StanceTracker:
@@ -43,6 +98,7 @@ class StanceTracker:
 
     def __init__(self, cfg: StanceConfig) -> None:
         self.cfg = cfg
+        self._edges = tuple(float(v) for v in _edges(cfg))
         self.reset()
 
     def reset(self) -> None:
@@ -50,8 +106,8 @@ class StanceTracker:
         self._candidate = Stance.NO_CONTACT
         self._count = 0
 
-    def update(self, fore_N: float, rear_N: float) -> Stance:
-        raw = Stance(int(classify(fore_N, rear_N, self.cfg)))
+    def update(self, rear_N: float, fore_N: float) -> Stance:
+        raw = Stance(stance_code(rear_N, fore_N, *self._edges))
         if raw == self.state:
             self._count = 0
             return self.state

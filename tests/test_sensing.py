@@ -126,7 +126,7 @@ def test_eflesh_reader_matches_nearest_label_and_drops_missing():
 
 def test_default_recipe_is_the_papers():
     r = ForceModelRecipe()
-    assert (r.hidden, r.epochs, r.learning_rate, r.split, r.baseline_subtraction) == (
+    assert (r.hidden, r.epochs, r.learning_rate, r.split, r.tare) == (
         [64, 32],
         200,
         1e-3,
@@ -182,27 +182,50 @@ def test_cross_session_on_real_eflesh_data():
 
 # ---- stance classifier and pipeline -----------------------------------------------------
 
-TABLE_I = [  # posture, forefoot N, rearfoot N (paper Table I)
-    ("heel-strike", 0.00, 597.88),
-    ("foot-flat", 259.06, 346.09),
-    ("dorsiflexion", 319.88, 288.90),
-    ("toe-off", 626.78, 0.00),
+TABLE_I = [  # posture, rearfoot N, forefoot N (paper Table I, in the project's force order)
+    ("heel-strike", 597.88, 0.00),
+    ("foot-flat", 346.09, 259.06),
+    ("dorsiflexion", 288.90, 319.88),
+    ("toe-off", 0.00, 626.78),
 ]
 
 
-@pytest.mark.parametrize("posture, fore, rear", TABLE_I)
-def test_table_one_classifies_as_the_paper(posture, fore, rear):  # noqa: ANN001
-    assert Stance(int(classify(fore, rear, StanceConfig()))).label == posture
+@pytest.mark.parametrize("posture, rear, fore", TABLE_I)
+def test_table_one_classifies_as_the_paper(posture, rear, fore):
+    assert Stance(int(classify(rear, fore, StanceConfig()))).label == posture
+    assert StanceTracker(StanceConfig()).update(rear, fore).label == posture
+
+
+def test_classifier_equals_the_share_rule_on_random_forces():
+    """Against an independent statement of the rule: fore share of the clamped total, the
+    thresholds belonging to the label above, unloaded below contact_N."""
+    cfg = StanceConfig()
+    rng = np.random.default_rng(3)
+    rear, fore = rng.uniform(-30, 700, 20_000), rng.uniform(-30, 700, 20_000)
+    fore[:50] = rear[:50] * 0.15 / 0.85  # exactly on the heel-strike edge
+    r, f = np.maximum(rear, 0), np.maximum(fore, 0)
+    share = np.divide(f, r + f, out=np.zeros_like(r), where=r + f > 0)
+    expected = np.select([r + f < 50, share < 0.15, share < 0.5, share < 0.85], [0, 1, 2, 3], 4)
+    assert np.array_equal(classify(rear, fore, cfg), expected)
+    assert classify(rear.reshape(100, 200), fore.reshape(100, 200), cfg).shape == (100, 200)
+
+
+def test_one_foot_loaded_detector():
+    from sensing.stance import foot_loaded
+
+    assert foot_loaded(25.0, 25.0, 50.0) and not foot_loaded(25.0, 24.9, 50.0)
+    assert not foot_loaded(-100.0, 49.0, 50.0)  # a negative estimate does not cancel a load
+    assert np.array_equal(foot_loaded(np.array([10.0, 60.0]), np.array([39.0, -5.0]), 50.0), [False, True])
 
 
 def test_no_contact_and_debouncing():
     cfg = StanceConfig(debounce_samples=3)
-    assert classify(5.0, 10.0, cfg) == Stance.NO_CONTACT
+    assert classify(10.0, 5.0, cfg) == Stance.NO_CONTACT
     tracker = StanceTracker(cfg)
-    labels = [tracker.update(0.0, 600.0) for _ in range(3)]
+    labels = [tracker.update(600.0, 0.0) for _ in range(3)]
     assert labels[-1] == Stance.HEEL_STRIKE
-    assert tracker.update(626.0, 0.0) == Stance.HEEL_STRIKE  # one noisy sample does not flip it
-    assert tracker.update(0.0, 600.0) == Stance.HEEL_STRIKE
+    assert tracker.update(0.0, 626.0) == Stance.HEEL_STRIKE  # one noisy sample does not flip it
+    assert tracker.update(600.0, 0.0) == Stance.HEEL_STRIKE
 
 
 def test_pipeline_forces_stance_and_faults():

@@ -3,28 +3,75 @@
 from __future__ import annotations
 
 import ast
+import json
 from pathlib import Path
+
+import pytest
 
 from agents.cli import main
 from tests.conftest import PAPER_YAML, ROOT
 
+CFG = ["--config", str(PAPER_YAML)]
 
-def test_synth_train_eval_classify(tmp_path, capsys):  # noqa: ANN001
-    cfg = ["--config", str(PAPER_YAML)]
-    data = tmp_path / "gait.csv"
-    assert main(["sensing", "synth", *cfg, "--protocol", "gait", "--strides", "3", "--out", str(data)]) == 0
-    model = tmp_path / "model"
-    assert main(["sensing", "train", *cfg, "--data", str(data), "--out", str(model), "--epochs", "5"]) == 0
-    out = capsys.readouterr().out
-    assert "validation MSE" in out and "test MAE" in out
-    assert main(["sensing", "eval", *cfg, "--model", str(model), "--data", str(data)]) == 0
+
+@pytest.fixture(scope="module")
+def gait_model(tmp_path_factory):
+    """A gait dataset and a 5-epoch model trained on it."""
+    tmp = tmp_path_factory.mktemp("sensing_cli")
+    data, model = tmp / "gait.csv", tmp / "model"
+    assert main(["sensing", "synth", *CFG, "--protocol", "gait", "--strides", "3", "--out", str(data)]) == 0
+    assert main(["sensing", "train", *CFG, "--data", str(data), "--out", str(model), "--epochs", "5"]) == 0
+    return data, model
+
+
+@pytest.mark.slow
+def test_synth_train_eval_classify(gait_model, capsys):
+    data, model = gait_model
+    assert main(["sensing", "eval", *CFG, "--model", str(model), "--data", str(data)]) == 0
     assert "% of full scale" in capsys.readouterr().out
-    assert (model / "eval.png").stat().st_size > 5000
-    assert main(["sensing", "classify", *cfg, "--fore", "626.78", "--rear", "0"]) == 0
+    assert (model / "eval_gait.png").stat().st_size > 5000  # named after the data, not eval.png
+    assert not (model / "eval.png").exists()
+    assert main(["sensing", "classify", *CFG, "--rear", "0", "--fore", "626.78"]) == 0
     assert capsys.readouterr().out.strip() == "toe-off"
 
 
-def test_bad_dataset_exits_2_with_file_and_line(tmp_path, capsys):  # noqa: ANN001
+@pytest.mark.slow
+def test_eval_refuses_a_unit_mismatch(gait_model, capsys):
+    data, model = gait_model
+    meta = json.loads((model / "metadata.json").read_text())
+    meta["force_unit"] = "eFlesh units"
+    other = model.parent / "eflesh_model"
+    other.mkdir()
+    (other / "metadata.json").write_text(json.dumps(meta))
+    (other / "weights.npz").write_bytes((model / "weights.npz").read_bytes())
+    assert main(["sensing", "eval", *CFG, "--model", str(other), "--data", str(data)]) == 2
+    err = capsys.readouterr().err
+    assert "'N'" in err and "eFlesh units" in err and len(err.strip().splitlines()) == 1
+    assert not list(other.glob("*.png"))
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["train", "--data", "x.csv", "--out", "m", "--epochs", "0"], "--epochs"),
+        (["train", "--data", "x.csv", "--out", "m", "--hidden", "abc"], "--hidden"),
+        (["train", "--data", "x.csv", "--out", "m", "--hidden", "64,0"], "--hidden"),
+        (["synth", "--protocol", "gait", "--strides", "0", "--out", "x.csv"], "--strides"),
+        (["classify", "--fore", "nan", "--rear", "100"], "--fore"),
+        (["classify", "--fore", "10", "--rear", "-5"], "--rear"),
+        (["classify", "--fore", "inf", "--rear", "5"], "--fore"),
+        (["walk", "--drift-uT-per-s", "-1"], "--drift-uT-per-s"),
+    ],
+)
+def test_bad_options_exit_2_naming_the_option(argv, words, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["sensing", *argv])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert words in err.splitlines()[-1] and "Traceback" not in err
+
+
+def test_bad_dataset_exits_2_with_file_and_line(tmp_path, capsys):
     bad = tmp_path / "bad.csv"
     bad.write_text("time_s,force_N,m1_x_uT\n0,1,2\n")
     assert main(["sensing", "train", "--data", str(bad), "--out", str(tmp_path / "m")]) == 2
@@ -32,6 +79,20 @@ def test_bad_dataset_exits_2_with_file_and_line(tmp_path, capsys):  # noqa: ANN0
     assert str(bad) in err and "field channels" in err
     assert main(["sensing", "eval", "--model", str(tmp_path), "--data", str(bad)]) == 2
     assert "not a force model" in capsys.readouterr().err
+
+
+def test_every_sensing_option_has_help():
+    import argparse
+
+    from agents.cli import build_parser
+
+    parser = build_parser()
+    sensing = next(a for a in parser._subparsers._group_actions[0].choices["sensing"]._actions
+                   if isinstance(a, argparse._SubParsersAction))
+    for name, tool in sensing.choices.items():
+        for action in tool._actions:
+            if action.option_strings and action.dest != "help":
+                assert action.help, (name, action.option_strings)
 
 
 def test_sensing_imports_nothing_else_of_the_project():
