@@ -186,6 +186,11 @@ def load_checkpoint(model: BaseAlgorithm, ckpt: Path) -> dict:
 
 def prepare_resume(run_dir: Path) -> Path:
     """The checkpoint to resume from, moved into checkpoints/latest/ after a kill mid-swap."""
+    if newest_complete(latest_dir(run_dir)) is None and (latest_dir(run_dir) / "model.zip").is_file():
+        raise ConfigError(
+            f"--resume {run_dir}: a checkpoint of an earlier version (pickled model.zip), which "
+            "this version does not unpickle; start a new run"
+        )
     latest = settle(latest_dir(run_dir))
     if latest is None:
         raise ConfigError(f"--resume {run_dir}: no complete checkpoint in {latest_dir(run_dir)}")

@@ -265,6 +265,18 @@ def test_an_evaluation_listener_hears_every_evaluation_and_can_stop_the_run(tmp_
     assert result.best_rmse == min(m["rmse_10_55_deg"] for _, m in heard)
 
 
+def test_resume_without_a_complete_checkpoint_is_one_line(tmp_path: Path, capsys):
+    latest = tmp_path / "run" / "checkpoints" / "latest"
+    latest.mkdir(parents=True)
+    (latest / "state.json").write_text("{}")  # a checkpoint cut short: no COMPLETE
+    assert main(["train", "--resume", str(tmp_path / "run")]) == 2
+    assert "no complete checkpoint" in capsys.readouterr().err
+    (latest / "model.zip").write_bytes(b"PK")  # an earlier version's pickled checkpoint
+    assert main(["train", "--resume", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert "does not unpickle" in err and err.count("\n") == 1
+
+
 def test_bad_hyperparameter_fails_naming_the_key(capsys):
     assert main(["train", "--config", str(PPO_YAML), "--set", "hyperparameters.learnin_rate=0.1"]) == 2
     err = capsys.readouterr().err
