@@ -30,6 +30,9 @@ def _optuna() -> None:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     _needs(args, "storage", "study")
+    for name in ("trials", "max_trials"):
+        if getattr(args, name) is not None and getattr(args, name) < 1:
+            raise ConfigError(f"--{name.replace('_', '-')} {getattr(args, name)}: must be at least 1")
     _optuna()
     from agents.sweep import Worker, open_study, progress_line
     from agents.sweep_config import load_sweep_config

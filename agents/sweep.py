@@ -20,6 +20,7 @@ import socket
 import sys
 import threading
 import time
+import traceback
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,7 +41,8 @@ ATTR_BASE = "sweep:train_base"  # the base training configuration every worker m
 ATTR_ID = "sweep:id"  # set at creation; a run directory names the study it belongs to
 ATTR_TRIALS = "sweep:trials"  # set last, once every trial is queued: the study is ready
 REFERENCE_PREFIX = "sweep:reference_rmse:"  # + hash of the controller and the configuration
-READY_TIMEOUT_S = 120.0
+SWEEP_TIMEOUT_S = 5.0
+READY_TIMEOUT_S = 300.0
 
 
 @dataclass
@@ -192,10 +194,13 @@ def open_study(
 
 
 def _wait_ready(study: optuna.Study) -> None:
-    """A study another worker is still creating: wait until its trials are queued."""
-    deadline = time.monotonic() + READY_TIMEOUT_S
+    """A study another worker is still creating: wait until its trials are queued. (Its
+    creator writes the sweep within moments of creating it; a study without one after
+    SWEEP_TIMEOUT_S is not a sweep's.)"""
+    start = time.monotonic()
     while ATTR_TRIALS not in study.user_attrs:
-        if ATTR_SWEEP not in study.user_attrs and time.monotonic() > deadline:
+        waited = time.monotonic() - start
+        if ATTR_SWEEP not in study.user_attrs and waited > SWEEP_TIMEOUT_S or waited > READY_TIMEOUT_S:
             raise ConfigError(
                 f"--study {study.study_name}: not an `ankle sweep` study (or its creator died while "
                 "queueing trials); choose another name"
@@ -413,8 +418,13 @@ class Worker:
                 line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
                 trial.set_user_attr("error", f"{type(exc).__name__}: {line}")
                 self.study.tell(trial, state=TrialState.FAIL)
+                run_dir.mkdir(parents=True, exist_ok=True)
+                (run_dir / f"error-trial-{trial.number}.txt").write_text(traceback.format_exc())
                 print(
-                    f"trial {trial.number} failed: {type(exc).__name__}: {line}", file=sys.stderr, flush=True
+                    f"trial {trial.number} failed: {type(exc).__name__}: {line} "
+                    f"(traceback in {run_dir}/error-trial-{trial.number}.txt)",
+                    file=sys.stderr,
+                    flush=True,
                 )
 
 

@@ -17,6 +17,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from agents.sweep import ATTR_SWEEP, retried_numbers, root_number, tally
 from agents.sweep_config import SweepConfig
+from configs.schema import ConfigError
 
 TOP = 10
 
@@ -151,6 +152,8 @@ def write_tensorboard(study: optuna.Study, logdir: Path) -> int:
 
 
 def write_report(study: optuna.Study, out: Path, tensorboard: Path | None) -> str:
+    if ATTR_SWEEP not in study.user_attrs:
+        raise ConfigError(f"--study {study.study_name}: not an `ankle sweep` study (it holds no sweep)")
     sweep = SweepConfig.model_validate(study.user_attrs[ATTR_SWEEP])
     out.mkdir(parents=True, exist_ok=True)
     text = report_table(study, sweep)

@@ -211,6 +211,11 @@ def test_an_unknown_study_is_one_line_and_exit_2(tmp_path, capsys):
         ["sweep", "report", "--storage", url, "--study", "nope", "--out", str(tmp_path / "r")],
         "no such study",
     )
+    _one_line_exit_2(
+        capsys,
+        ["sweep", "report", "--storage", url, "--study", "other", "--out", str(tmp_path / "r")],
+        "not an `ankle sweep` study",
+    )
 
 
 @pytest.mark.parametrize(
