@@ -90,7 +90,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     # a set over several gait conditions is reported per condition (NAME:CONDITION)
     names = [s.strip() for s in args.scenarios.split(",") if s.strip()]
     scenarios = [sub for name in names for sub in load_scenario(name).per_condition()]
-    comparison = compare(cfg, specs, scenarios, jobs=args.jobs)
+    comparison = compare(cfg, specs, scenarios, jobs=args.jobs, cache_dir=args.cache)
     names = [s.name for s in scenarios]
     summary = write_outputs(comparison, specs, names, args.out, args.tensorboard)
     print(summary)
@@ -264,6 +264,11 @@ def build_parser(
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--out", type=Path, default=Path("runs/compare"), help="output directory")
     p.add_argument("--tensorboard", type=Path, default=None, help="also log to this TensorBoard dir")
+    p.add_argument(
+        "--cache", type=Path, default=None, metavar="DIR",
+        help="keep each unit's result here and reuse it while its configuration, controller, "
+        "seeds and code are unchanged (default: no cache)",
+    )
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("calibrate", help="fit the feedforward schedule to the reference (scipy)")

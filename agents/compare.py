@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import csv
 import glob
+import json
 import multiprocessing
+import os
 import re
 import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -27,6 +29,7 @@ from scipy import stats
 from tqdm import tqdm
 
 from agents.config import ProjectConfig
+from agents.digest import SIMULATION_SOURCES, json_digest, tree_digest
 from agents.registry import make_controller
 from agents.rollout import Trajectory
 from agents.scenarios import ScenarioSet, run_scenario, scenario_batch
@@ -109,6 +112,49 @@ def run_unit(cfg: ProjectConfig, spec: str, scenario: ScenarioSet, seeds: list[i
     return UnitResult(spec, scenario.name, rows, runs[0] if seeds[0] == first else None, spread)
 
 
+UNIT_FORMAT = 1
+
+
+def unit_key(cfg: ProjectConfig, spec: str, scenario: ScenarioSet, seeds: list[int], source: str) -> str:
+    """What a unit's result depends on: configuration, controller (a bundle by its files),
+    scenario, seeds and the simulation code."""
+    content = {
+        "format": UNIT_FORMAT, "config": cfg.model_dump(mode="json"), "spec": spec,
+        "scenario": scenario.model_dump(mode="json"), "seeds": seeds, "source": source,
+    }
+    name, _, arg = spec.partition(":")
+    if name == "policy":
+        content["bundle"] = tree_digest((".",), root=Path(arg))
+    return json_digest(content)
+
+
+def save_unit(result: UnitResult, path: Path) -> None:
+    """A unit's result as npz (no pickle), written atomically."""
+    arrays = {
+        "meta": np.array(json.dumps({
+            "controller": result.controller, "scenario": result.scenario, "rows": result.rows,
+            "metrics": result.example.metrics if result.example else None,
+        })),
+        "spread": np.asarray(result.restart_spread_deg, dtype=float),
+    }
+    if result.example is not None:
+        arrays["example_rows"], arrays["example_stride"] = result.example.rows, result.example.stride
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+def load_unit(path: Path) -> UnitResult:
+    with np.load(path, allow_pickle=False) as data:
+        meta = json.loads(str(data["meta"]))
+        example = None
+        if meta["metrics"] is not None:
+            example = Trajectory(data["example_rows"], data["example_stride"], meta["metrics"])
+        spread = data["spread"].tolist()
+        return UnitResult(meta["controller"], meta["scenario"], meta["rows"], example, spread)
+
+
 def plan_units(specs: list[str], scenarios: list[ScenarioSet]) -> list[tuple[str, ScenarioSet, list[int]]]:
     units = []
     for scenario in scenarios:
@@ -136,33 +182,46 @@ def compare(
     scenarios: list[ScenarioSet],
     jobs: int = 2,
     progress: bool = True,
+    cache_dir: Path | None = None,
 ) -> Comparison:
-    """Run every controller (policy globs expanded) on every scenario set."""
+    """Run every controller (policy globs expanded) on every scenario set; with `cache_dir`,
+    each unit's result is stored there and reused while everything it depends on is
+    unchanged (`unit_key`), so an interrupted or repeated comparison redoes only what is new."""
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ValueError(f"--jobs {jobs}: must be a whole number of worker processes >= 1")
     specs, groups = expand_specs(specs)
     for spec in specs:
         make_controller(spec, cfg)  # bad names fail now, before any work starts
     units = plan_units(specs, scenarios)
-    bar = tqdm(total=len(units), desc="compare", unit="unit", disable=not progress)
+    source = tree_digest(SIMULATION_SOURCES) if cache_dir is not None else ""
+    paths = [
+        Path(cache_dir) / f"unit-{unit_key(cfg, *unit, source)}.npz" if cache_dir is not None else None
+        for unit in units
+    ]
+    done = {k: load_unit(p) for k, p in enumerate(paths) if p is not None and p.is_file()}
+    todo = [k for k in range(len(units)) if k not in done]
+    bar = tqdm(total=len(units), initial=len(done), desc="compare", unit="unit", disable=not progress)
+
+    def finished(k: int, result: UnitResult) -> None:
+        done[k] = result
+        if paths[k] is not None:
+            save_unit(result, paths[k])
+        bar.update()
+
     if jobs == 1:
-        results = []
-        for unit in units:
-            results.append(run_unit(cfg, *unit))
-            bar.update()
+        for k in todo:
+            finished(k, run_unit(cfg, *units[k]))
     else:
         # spawn, not fork: a forked child of a process that has run torch can deadlock. Not
         # tqdm's process_map: it hands the workers tqdm's lock, made in the default (fork)
         # context, which a spawn pool refuses with a RuntimeError.
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-            futures = {pool.submit(run_unit, cfg, *unit): k for k, unit in enumerate(units)}
-            done: dict[int, UnitResult] = {}
+            futures = {pool.submit(run_unit, cfg, *units[k]): k for k in todo}
             for future in as_completed(futures):  # the bar moves as units finish, in any order
-                done[futures[future]] = future.result()
-                bar.update()
-        results = [done[k] for k in range(len(units))]
+                finished(futures[future], future.result())
     bar.close()
+    results = [done[k] for k in range(len(units))]
     comparison = Comparison([row for r in results for row in r.rows], {}, {}, groups)
     for r in results:
         if r.example is not None:

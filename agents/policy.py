@@ -82,6 +82,15 @@ class PolicyController(Controller):
             cfg.integrator.control_dt_s,
         )
 
+    @property
+    def observation_names(self) -> list[str]:
+        return list(self.builder.names)
+
+    @property
+    def last_observation(self) -> np.ndarray | None:
+        """The raw (unnormalised) observations behind the last `act`."""
+        return self.builder.out
+
     def reset(self, n_envs: int) -> None:
         self.builder.reset(n_envs)
 

@@ -9,7 +9,7 @@ from typing import Any, Literal
 
 from pydantic import Field, model_validator
 
-from agents.config import ConfigError, load_config
+from agents.config import ConfigError, OracleConfig, load_config
 from configs import packaged
 from configs.schema import ConfigReference, RelPath, StrictModel, short_repr
 
@@ -35,6 +35,23 @@ class EvalConfig(StrictModel):
     baseline: str = "feedforward:sensed"  # the prototype's phase source
 
 
+class PretrainConfig(StrictModel):
+    """Behaviour cloning of the oracle before RL (agents/pretrain.py): the dataset's subjects
+    (the training distribution, on seeds of no scenario set), the oracle's budget for them,
+    where its plans are cached, and the fit."""
+
+    subjects: int = Field(64, ge=1, le=100_000)
+    strides: int = Field(2, ge=1, le=100)
+    seeds_start: int = Field(500_000, ge=0)
+    oracle: OracleConfig = OracleConfig(generations=40, population_per_knot=4, restarts=1, polish=False)
+    jobs: int = Field(2, ge=1, le=256)  # processes planning the oracle's strides
+    cache_dir: RelPath = Path("runs/pretrain-cache")
+    epochs: int = Field(100, ge=1, le=100_000)
+    learning_rate: float = Field(1e-3, gt=0.0, le=1.0)
+    batch_size: int = Field(512, ge=1)
+    validation_fraction: float = Field(0.1, ge=0.0, lt=1.0)
+
+
 class TrainConfig(StrictModel):
     """One training run: which project configuration, which algorithm, how long, how often."""
 
@@ -54,6 +71,7 @@ class TrainConfig(StrictModel):
     torch_threads: int = Field(1, ge=1)
     hyperparameters: dict[str, Any] = {}
     policy_kwargs: dict[str, Any] = {}
+    pretrain: PretrainConfig | None = None  # behaviour cloning of the oracle first (fresh runs)
 
     @model_validator(mode="after")
     def _hyperparameters_fit_the_algorithm(self) -> TrainConfig:

@@ -175,6 +175,10 @@ def train(
     )
     model = build_model(tcfg, venv, run_dir)
     best = float("inf")
+    if not resume and tcfg.pretrain is not None:  # a resumed run has its weights already
+        from agents.pretrain import pretrain
+
+        pretrain(model, venv, cfg, tcfg.pretrain, tcfg.algorithm, tcfg.seed, run_dir)
     if resume:
         state = load_checkpoint(model, ckpt)
         venv.seed(tcfg.seed + model.num_timesteps)  # new episodes, reproducibly

@@ -190,3 +190,30 @@ def test_trajectory_titles_name_the_subject(tmp_path, paper_cfg):
     tiny = load_scenario(str(tiny_scenario(tmp_path)))
     masses = {describe_subject(paper_cfg, tiny, s).split("\n")[1].split(" kg")[0] for s in tiny.seed_list}
     assert len(masses) == 3  # each seed its own subject
+
+
+def test_cached_units_are_reused_until_something_they_depend_on_changes(tmp_path, paper_cfg, monkeypatch):
+    import agents.compare as cmp
+    from agents.scenarios import load_scenario
+
+    path = tmp_path / "one.yaml"
+    path.write_text(yaml.safe_dump({"seeds": {"start": 0, "count": 2}, "strides": 1}))
+    scenario = load_scenario(str(path))
+    cache = tmp_path / "cache"
+    first = cmp.compare(paper_cfg, ["fixed:135", "feedforward"], [scenario], jobs=1, progress=False,
+                        cache_dir=cache)
+    assert len(list(cache.glob("unit-*.npz"))) == 2
+
+    def refuse(*args):
+        raise AssertionError("a cached unit ran again")
+
+    monkeypatch.setattr(cmp, "run_unit", refuse)
+    again = cmp.compare(paper_cfg, ["fixed:135", "feedforward"], [scenario], jobs=1, progress=False,
+                        cache_dir=cache)
+    assert again.rows == first.rows
+    np.testing.assert_array_equal(again.examples["one"]["feedforward"].rows,
+                                  first.examples["one"]["feedforward"].rows)
+    changed = paper_cfg.model_copy(deep=True)
+    changed.servo.latency_s = 0.03
+    with pytest.raises(AssertionError, match="a cached unit ran again"):
+        cmp.compare(changed, ["fixed:135"], [scenario], jobs=1, progress=False, cache_dir=cache)

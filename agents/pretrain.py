@@ -1,0 +1,266 @@
+"""Behaviour cloning of the oracle: a warm start for RL (`pretrain:` in the training YAML).
+
+1. Subjects are drawn from the training distribution (the run's env.randomisation) with seeds
+   that no scenario set uses (checked), so the held-out set stays unseen.
+2. The oracle plans their strides (the expensive part; processes in parallel). Its plans are
+   cached on disk, `CACHE_DIR/oracle-HASH.npz`, keyed by a hash of everything they depend on:
+   the configuration that shapes the ankle, its gait and its sensed forces (observation terms,
+   action and reward excluded), the subjects, the oracle's budget and the source code of the
+   simulator and controllers. Every training seed, and every variant of the observation, the
+   action or the reward, reuses them.
+3. The plans are replayed while the policy's own observation builder watches (an untrained
+   `PolicyController` of the model: its `last_observation`), and each command becomes the
+   action that asks for it: absolute, the servo angle over its travel; residual,
+   (oracle - feedforward:sensed) / residual_range_deg. Targets outside [-1, 1] are clipped and
+   counted.
+4. The actor's deterministic output is fitted to the targets by MSE (Adam, minibatches), on
+   observations normalised with the dataset's statistics, which also seed VecNormalize.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from agents.config import ConfigError, ProjectConfig
+from agents.controllers import Controller, ControllerInput
+from agents.digest import SIMULATION_SOURCES, json_digest, tree_digest
+from agents.oracle import OracleController
+from agents.registry import make_controller
+from agents.rollout import run_strides
+from agents.scenarios import ScenarioSet, load_scenario, scenario_batch, scenario_names
+from agents.train_config import PretrainConfig
+from envs.scenario_sets import SeedRange
+from envs.servo import action_from_servo_deg
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.base_class import BaseAlgorithm
+    from stable_baselines3.common.vec_env import VecNormalize
+
+PLANS_FORMAT = 1
+
+
+def pretrain_scenario(cfg: ProjectConfig, pcfg: PretrainConfig) -> ScenarioSet:
+    """The dataset's subjects: the training distribution, on seeds of no scenario set."""
+    scenario = ScenarioSet(
+        name="pretrain", seeds=SeedRange(start=pcfg.seeds_start, count=pcfg.subjects),
+        strides=pcfg.strides, randomisation=cfg.env.randomisation,
+    )
+    mine = set(scenario.seed_list)
+    for name in scenario_names():
+        shared = mine & set(load_scenario(name).seed_list)
+        if shared:
+            raise ConfigError(
+                f"pretrain.seeds_start={pcfg.seeds_start}: seeds {min(shared)}.. of the dataset belong "
+                f"to the scenario set {name!r}; choose a start whose {pcfg.subjects} seeds no set uses"
+            )
+    return scenario
+
+
+def plans_key(cfg: ProjectConfig, scenario: ScenarioSet, pcfg: PretrainConfig) -> str:
+    """The cache key: what the oracle's plans depend on, and nothing else."""
+    dump = cfg.model_dump(mode="json")
+    env = dump["env"]
+    env.pop("reward", None)
+    env.pop("action", None)
+    observed = env.pop("observation")
+    sensed = ("force_sensing", "force_model_dir", "heel_strike_threshold_N")
+    env["sensing"] = {k: observed.get(k) for k in sensed}
+    content = {
+        "format": PLANS_FORMAT,
+        "config": dump,
+        "scenario": scenario.model_dump(mode="json"),
+        "oracle": pcfg.oracle.model_dump(mode="json"),
+        "source": tree_digest(SIMULATION_SOURCES),
+    }
+    return json_digest(content)
+
+
+def _plan_subject(cfg: ProjectConfig, scenario: ScenarioSet, seed: int) -> np.ndarray:
+    """The oracle's commands (deg) for one subject's strides (runs in a worker process)."""
+    oracle = make_controller("oracle", cfg)
+    assert isinstance(oracle, OracleController)
+    oracle.plan(scenario_batch(cfg, scenario, [seed]), scenario.strides)
+    return oracle.plans[0]
+
+
+def oracle_plans(
+    cfg: ProjectConfig, pcfg: PretrainConfig, scenario: ScenarioSet, cache_dir: Path
+) -> list[np.ndarray]:
+    """One plan per subject, from the cache when it holds them, else planned and cached."""
+    planner = cfg.model_copy(deep=True)
+    planner.controllers.oracle = pcfg.oracle
+    path = Path(cache_dir) / f"oracle-{plans_key(planner, scenario, pcfg)}.npz"
+    if path.is_file():
+        with np.load(path, allow_pickle=False) as data:
+            print(f"pretrain: oracle plans of {pcfg.subjects} subjects from {path}", flush=True)
+            return [data[f"seed_{s}"] for s in scenario.seed_list]
+    print(f"pretrain: the oracle plans {pcfg.subjects} subjects x {pcfg.strides} strides "
+          f"({pcfg.jobs} processes); cached in {path}", flush=True)
+    start = time.perf_counter()
+    seeds = scenario.seed_list
+    if pcfg.jobs == 1:
+        plans = [_plan_subject(planner, scenario, s) for s in seeds]
+    else:  # spawn: a forked child of a process that has run torch can deadlock
+        with ProcessPoolExecutor(pcfg.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            plans = list(pool.map(_plan_subject, [planner] * len(seeds), [scenario] * len(seeds), seeds))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, **{f"seed_{s}": p for s, p in zip(seeds, plans)})
+    os.replace(tmp, path)
+    print(f"pretrain: planned in {time.perf_counter() - start:.0f} s", flush=True)
+    return plans
+
+
+class PlanRecorder(Controller):
+    """Replays fixed plans and records, each step, what the policy would observe and the
+    feedforward:sensed command beside the plan's command."""
+
+    name = "oracle-replay"
+
+    def __init__(self, plans: list[np.ndarray], observer: Controller, feedforward: Controller) -> None:
+        self.plans, self.observer, self.feedforward = plans, observer, feedforward
+        self.observations: list[np.ndarray] = []
+        self.commands: list[np.ndarray] = []
+        self.feedforward_commands: list[np.ndarray] = []
+
+    def reset(self, n_envs: int) -> None:
+        self.observer.reset(n_envs)
+        self.feedforward.reset(n_envs)
+        self.step = 0
+
+    def act(self, reading: ControllerInput) -> np.ndarray:
+        self.observer.act(reading)
+        observation = self.observer.last_observation
+        if observation is None:
+            raise ConfigError("pretrain: the policy controller builds no observation to learn from")
+        command = np.array([p[min(self.step, len(p) - 1)] for p in self.plans])
+        self.step += 1
+        self.observations.append(observation.copy())
+        self.feedforward_commands.append(np.asarray(self.feedforward.act(reading), dtype=float))
+        self.commands.append(command)
+        return command
+
+
+@dataclass
+class Dataset:
+    """Observations (steps, d) and target actions (steps, 1); how many targets were clipped."""
+
+    observations: np.ndarray
+    actions: np.ndarray
+    clipped: int
+
+
+def target_actions(
+    cfg: ProjectConfig, command_deg: np.ndarray, feedforward_deg: np.ndarray
+) -> tuple[np.ndarray, int]:
+    """The actions that ask for the commands under env.action, clipped into [-1, 1] (count)."""
+    servo, action = cfg.servo, cfg.env.action
+    if action.mode == "residual":
+        raw = (command_deg - feedforward_deg) / action.residual_range_deg
+    else:
+        raw = action_from_servo_deg(command_deg, servo.min_deg, 0.5 * (servo.max_deg - servo.min_deg))
+    clipped = np.clip(raw, -1.0, 1.0)
+    return clipped, int(np.count_nonzero(np.abs(raw) > 1.0 + 1e-9))
+
+
+def build_dataset(cfg: ProjectConfig, pcfg: PretrainConfig, observer: Controller, cache_dir: Path) -> Dataset:
+    """Observations the policy sees under the oracle's commands, and the actions that ask for
+    them, on the training distribution (see module docstring)."""
+    scenario = pretrain_scenario(cfg, pcfg)
+    plans = oracle_plans(cfg, pcfg, scenario, cache_dir)
+    recorder = PlanRecorder(plans, observer, make_controller("feedforward:sensed", cfg))
+    run_strides(scenario_batch(cfg, scenario), recorder, scenario.strides)
+    observations = np.concatenate(recorder.observations).astype(np.float32)
+    commands = np.concatenate(recorder.commands)
+    feedforward = np.concatenate(recorder.feedforward_commands)
+    actions, clipped = target_actions(cfg, commands, feedforward)
+    return Dataset(observations, actions[:, None].astype(np.float32), clipped)
+
+
+@dataclass
+class CloneReport:
+    """How well the actor fits the oracle: mean squared action error on the training and the
+    validation part, that of always answering 0 (the untrained residual policy), the samples
+    and how many targets were clipped, and the time taken."""
+
+    samples: int
+    clipped_targets: int
+    train_mse: float
+    validation_mse: float
+    zero_action_validation_mse: float
+    epochs: int
+    seconds: float
+
+
+def behaviour_clone(
+    model: BaseAlgorithm, venv: VecNormalize, data: Dataset, pcfg: PretrainConfig, seed: int
+) -> CloneReport:
+    """Fit the actor's deterministic action to the dataset's (see module docstring)."""
+    import torch
+
+    start = time.perf_counter()
+    obs = data.observations
+    if venv.norm_obs:  # the dataset's statistics seed VecNormalize, so the fit sees what RL sees
+        venv.obs_rms.mean = obs.mean(axis=0).astype(np.float64)
+        venv.obs_rms.var = obs.var(axis=0).astype(np.float64)
+        venv.obs_rms.count = float(len(obs))
+        obs = venv.normalize_obs(obs)
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(len(obs))
+    n_val = int(round(pcfg.validation_fraction * len(obs)))
+    val, train = order[:n_val], order[n_val:]
+    x = torch.as_tensor(obs, dtype=torch.float32)
+    y = torch.as_tensor(data.actions, dtype=torch.float32)
+    policy = model.policy
+    policy.set_training_mode(True)
+    optimiser = torch.optim.Adam(policy.parameters(), lr=pcfg.learning_rate)
+    torch.manual_seed(seed)
+
+    def mse(idx: np.ndarray) -> float:
+        with torch.no_grad():
+            return float(torch.mean((policy._predict(x[idx], deterministic=True) - y[idx]) ** 2))
+
+    for _ in range(pcfg.epochs):
+        for batch in np.array_split(rng.permutation(train), max(1, len(train) // pcfg.batch_size)):
+            # _predict: SB3's deterministic action in torch (the mean for PPO, tanh of it for
+            # SAC and TD3), differentiable, before any clipping
+            loss = torch.mean((policy._predict(x[batch], deterministic=True) - y[batch]) ** 2)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+    policy.set_training_mode(False)
+    check = val if n_val else train
+    return CloneReport(
+        samples=len(obs), clipped_targets=data.clipped, train_mse=mse(train), validation_mse=mse(check),
+        zero_action_validation_mse=float(torch.mean(y[check] ** 2)), epochs=pcfg.epochs,
+        seconds=time.perf_counter() - start,
+    )
+
+
+def pretrain(
+    model: BaseAlgorithm, venv: VecNormalize, cfg: ProjectConfig, pcfg: PretrainConfig, algorithm: str,
+    seed: int, run_dir: Path,
+) -> CloneReport:
+    """Behaviour cloning before RL; the report goes to RUN_DIR/pretrain.json and stdout."""
+    from agents.policy import PolicyController
+
+    observer = PolicyController.from_model(model, None, cfg, algorithm)
+    data = build_dataset(cfg, pcfg, observer, pcfg.cache_dir)
+    report = behaviour_clone(model, venv, data, pcfg, seed)
+    (Path(run_dir) / "pretrain.json").write_text(json.dumps(asdict(report), indent=2))
+    print(
+        f"pretrain: behaviour cloning on {report.samples:,} steps ({report.clipped_targets} targets "
+        f"clipped), {report.epochs} epochs in {report.seconds:.0f} s: validation MSE "
+        f"{report.validation_mse:.4f} (always 0: {report.zero_action_validation_mse:.4f})",
+        flush=True,
+    )
+    return report
