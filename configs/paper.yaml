@@ -31,17 +31,18 @@ servo:
   latency_s: 0.02         # estimate: one 50 Hz servo refresh plus a serial hop
 
 integrator:
-  control_rate_hz: 100.0  # estimate: the host loop rate of the prototype (DESIGN.md 8)
+  control_rate_hz: 100.0  # estimate: the prototype host's loop rate (hardware.yaml loop_rate_hz)
   step_s: 0.001           # integrator sub-step; accuracy held against Radau in the tests
 
 gait:
+  dataset: null           # a gait dataset folder (docs/gait-datasets.md); null: Bovi 2011, shipped
   body_mass_kg: 75.0      # paper: "a 75 kg adult" (prototype mass discussion)
   subject_height_m: 1.71  # data: mean height of the Bovi adult group
-  task: Natural           # data: self-selected speed
+  task: Natural           # the dataset's condition; Bovi's Natural is the self-selected speed
   walking_speed_m_s: null # null: the task's own speed; a number interpolates XS..L
   stride_variability: 0.0 # 0: mean curves; 1: strides drawn with the data's SD
   torque_csv: null        # the paper used a digitised prosthetic torque: give yours here
-  torque_unit: Nm_per_kg  # unit of torque_csv's column: torque_Nm or torque_Nm_per_kg
+  torque_unit: Nm_per_kg  # Nm or Nm_per_kg: torque_csv's column is then torque_Nm or torque_Nm_per_kg
   reference_csv: null     # a digitised reference angle (columns gait_pct, angle_deg)
 
 controllers:
