@@ -119,7 +119,8 @@ def _drop_evaluations_after(path: Path, step: int) -> None:
     if not path.is_file():
         return
     lines = path.read_text().splitlines(keepends=True)
-    kept = lines[:1] + [row for row in lines[1:] if int(row.split(",", 1)[0]) <= step]
+    first = [row.split(",", 1)[0] for row in lines[1:]]
+    kept = lines[:1] + [row for row, n in zip(lines[1:], first) if n.isdigit() and int(n) <= step]
     if len(kept) != len(lines):
         write_file(path, "".join(kept))
 
