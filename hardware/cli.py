@@ -71,6 +71,7 @@ def cmd_deploy(args: argparse.Namespace) -> int:
     from hardware.deploy import build_deployer
 
     _check("--duration", args.duration, 0.0, above=True)
+    _check("--tare-s", args.tare_s, 0.0)
     cfg = load_config(args.config, args.overrides)
     hw = load_hardware(args.hardware_config, args.hw_overrides)
     with web_view(hw, args.view, args.view_port) as view:
@@ -85,6 +86,7 @@ def cmd_deploy(args: argparse.Namespace) -> int:
             live=not args.quiet,
             models=args.force_models,
             view=view,
+            tare_s=args.tare_s,
         )
         print(
             f"deploying {args.controller} at {hw.loop_rate_hz:g} Hz (a cycle per fresh frame, at least "
@@ -141,6 +143,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         args.garbage_per_s,
         args.drop_fraction,
         parse_windows("--unplug", args.unplug),
+        from_first_command=args.clock_from_first_command,
     )
     link_dir = str(args.link_dir) if args.link_dir else tempfile.mkdtemp(prefix="ankle-emulator-")
     with web_view(hw, args.view, args.view_port) as view:
@@ -233,6 +236,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="dir with rear/ and fore/ force models (ankle sensing train)",
     )
     p.add_argument("--quiet", action="store_true", help="no live terminal line")
+    p.add_argument(
+        "--tare-s",
+        type=float,
+        default=0.0,
+        help="seconds of rest at start-up for the tare (foot unloaded and still; 2 on a real "
+        "foot); 0: none, the models read the raw field until re-zeroing in swing takes over",
+    )
     p.set_defaults(func=cmd_deploy)
 
     p = sub.add_parser("emulate", help="emulate the prototype on pseudo-terminals", formatter_class=DEFAULTS)
@@ -261,6 +271,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--unplug", default=None, help="unplug windows START:LENGTH[,...] in s")
     p.add_argument("--garbage-per-s", type=float, default=0.0, help="garbage bursts per second")
     p.add_argument("--drop-fraction", type=float, default=0.0, help="share of frames dropped (0..1)")
+    p.add_argument(
+        "--clock-from-first-command",
+        action="store_true",
+        help="count the fault windows and --duration from the first servo command (tests: the "
+        "deployer's start-up does not shift them)",
+    )
     p.add_argument(
         "--truth", type=Path, default=None, help="write true forces (CSV) and commands (.commands.csv)"
     )

@@ -14,7 +14,10 @@ adjustment, what the configs and controllers speak) are both logged and shown.
 
 from __future__ import annotations
 
+import contextlib
+import copy
 import csv
+import json
 import math
 import os
 import sys
@@ -40,7 +43,10 @@ from sensing.magnetometer import CHANNEL_NAMES
 from sensing.pipeline import SensingPipeline
 
 RAW_COLUMNS = tuple(f"{module}_{c}" for module in ("rear", "fore") for c in CHANNEL_NAMES)
-SENSED_COLUMNS = ("force_rear_N", "force_fore_N", "stance", "ankle_deg", "ankle_vel_deg_s", "observation")
+SENSED_COLUMNS = (
+    "force_rear_N", "force_fore_N", "stance", "ankle_deg", "ankle_vel_deg_s", "observation",
+    "rezero", "reference_shift_uT",  # re-zeroing in swing on this frame; max |reference - tare's|
+)
 LOG_COLUMNS = (
     "time_s",
     "cycle",
@@ -139,6 +145,7 @@ class Deployer:
         dry_run: bool = False,
         live: bool = False,
         view: SnapshotSink | None = None,
+        tare_s: float = 0.0,
     ) -> None:
         self.cfg, self.hw, self.controller, self.pipeline = cfg, hw, controller, pipeline
         self.sensors = SensorStream(sensor_link, hw.sensor)
@@ -147,6 +154,8 @@ class Deployer:
         self.log = CycleLog(log_path, hw.log_flush_every)
         self.dry_run, self.live = dry_run, live
         self.view = view
+        self.tare_s = tare_s  # start-up rest for the tare (sensing/tare.py); 0: none
+        self.tare_reference_uT: np.ndarray | None = None
         self.damper = Damper(cfg.damper, cfg.servo)
         self.period_s = 1.0 / hw.loop_rate_hz
         self.guard = SafetyGuard(
@@ -167,8 +176,12 @@ class Deployer:
         self._show_every_s = 1.0 / hw.view.update_hz
 
     def _warm_up(self) -> None:
-        """One act() before the clock runs, so that a policy's first inference (allocations,
-        caches) does not land in the first control cycle."""
+        """The whole cycle's code once before the clock runs (on a copy of the pipeline, whose
+        state must start fresh), so that compiling or loading compiled code (numba) and a
+        policy's first inference do not land in the first control cycles."""
+        with contextlib.suppress(ValueError):  # a tared model refuses frames before its tare
+            copy.deepcopy(self.pipeline).process(np.zeros(len(RAW_COLUMNS)))
+        self.damper.damper_deg_from_servo(self.guard.safe_servo_deg)
         z = np.zeros(1)
         self.controller.reset(1)
         self.controller.act(ControllerInput(z, z * np.nan, z, z, z, z, z + self.guard.safe_servo_deg))
@@ -183,7 +196,8 @@ class Deployer:
         )
 
     def _ankle_velocity_deg_s(self, t_frame_s: float, ankle_deg: float) -> float:
-        """Backward difference of the encoder angle over the boards' own frame times."""
+        """Backward difference of the encoder angle over the board's own frame times (not
+        envs.encoder's fixed-period estimator: cycles here follow frames, at any rate)."""
         velocity = 0.0
         if self.previous_ankle is not None and math.isfinite(ankle_deg):
             dt = t_frame_s - self.previous_ankle[0]
@@ -217,8 +231,46 @@ class Deployer:
             frame.ankle_deg,
             velocity,
             obs_text,
+            int(result.rezeroed),
+            self._reference_shift_uT(),
         ]
         return fields, requested
+
+    def _reference_shift_uT(self) -> str:
+        """How far re-zeroing has moved the reference from the tare's, for the log."""
+        ref = self.pipeline.reference.reference_uT
+        if self.tare_reference_uT is None or ref is None:
+            return ""
+        return f"{float(np.max(np.abs(ref - self.tare_reference_uT))):.2f}"
+
+    def tare(self) -> None:
+        """The start-up tare: frames over `tare_s` with the damper held at the safe setting,
+        then `SensingPipeline.tare` (a TareError, one line, when the foot moves or is loaded).
+        The reference goes to stdout, the first cycle's events and `<log>.tare.json`."""
+        from sensing.tare import TareError
+
+        frames: list[np.ndarray] = []
+        end_s = time.monotonic() + self.tare_s
+        while time.monotonic() < end_s:
+            self._send(self.guard.safe_servo_deg, self.sensors.last_seq)
+            frames.extend(channels_of(f) for f in self.sensors.poll())
+            time.sleep(self.period_s)
+        if len(frames) < 2:
+            raise TareError(
+                f"--tare-s {self.tare_s:g}: {len(frames)} sensor frame(s) in the tare; check --sensor-port"
+            )
+        report = self.pipeline.tare(np.array(frames))
+        self.tare_reference_uT = report.reference_uT
+        text = (f"tare: {report.frames} frames over {self.tare_s:g} s, max channel SD "
+                f"{report.max_sd_uT:.1f} uT, reference saved in {self.log.path.name}.tare.json")
+        print(text, flush=True)
+        self.guard.counters.events.append(text)
+        record = {"frames": report.frames, "seconds": self.tare_s, "max_sd_uT": report.max_sd_uT,
+                  "reference_uT": dict(zip(RAW_COLUMNS, report.reference_uT.tolist()))}
+        path = self.log.path.with_name(self.log.path.name + ".tare.json")
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(record, indent=1))
+        os.replace(tmp, path)
 
     def cycle(self, k: int, now_s: float, due: bool = True) -> bool:
         """One cycle at loop time now_s: read the sensor link, and if a fresh frame came (or
@@ -248,7 +300,7 @@ class Deployer:
         raw = channels_of(frame).tolist() if frame is not None else [""] * len(RAW_COLUMNS)
         self.log.write(
             [
-                f"{now_s:.5f}",
+                f"{now_s:.6f}",
                 k,
                 frame.time_ms if frame else "",
                 self.sensors.last_seq if frame else "",
@@ -302,6 +354,8 @@ class Deployer:
         self.loop.duration_s = duration_s
         stats: LoopStats
         try:
+            if self.tare_s > 0:
+                self.tare()
             stats = self.loop.run(self.cycle, self.sensors.link.fileno, self._wake_by)
         except KeyboardInterrupt:
             self.loop.stop("SIGINT")
@@ -361,6 +415,7 @@ def build_deployer(
     live: bool = False,
     models: Path | None = None,
     view: SnapshotSink | None = None,
+    tare_s: float = 0.0,
 ) -> Deployer:
     """Everything a deploy needs, checked before any port is opened: the controller (and what
     it observes against what the stream carries), the force models (looked up, never
@@ -387,8 +442,13 @@ def build_deployer(
     bundle = Path(controller_spec.partition(":")[2]) if controller_spec.startswith("policy:") else None
     model_dir = force_model_dir(cfg, models, bundle)
     pipeline = SensingPipeline.load(
-        model_dir / "rear", model_dir / "fore", cfg.sensing.stance, full_scale_uT=hw.sensor.max_field_uT
+        model_dir / "rear", model_dir / "fore", cfg.sensing.stance, cfg.sensing.tare, hw.loop_rate_hz,
+        hw.sensor.max_field_uT,
     )
+    if pipeline.needs_tare and tare_s <= 0:
+        raise ConfigError(
+            f"--tare-s {tare_s:g}: the force models in {model_dir} are tared; they need a tare > 0 s"
+        )
     sensor = SerialLink(sensor_url, hw.sensor.baud, hw.link, "--sensor-port")
     servo = SerialLink(servo_url, hw.sensor.baud, hw.link, "--servo-port")
     try:
@@ -398,4 +458,7 @@ def build_deployer(
         sensor.close()
         servo.close()
         raise
-    return Deployer(cfg, hw, controller, pipeline, sensor, servo, log, dry_run=dry_run, live=live, view=view)
+    return Deployer(
+        cfg, hw, controller, pipeline, sensor, servo, log,
+        dry_run=dry_run, live=live, view=view, tare_s=tare_s,
+    )
