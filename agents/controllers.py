@@ -23,6 +23,7 @@ import numpy as np
 from agents.config import FeedforwardConfig, PhaseEstimateConfig, RuleBasedConfig
 from agents.phase import PhaseEstimator
 from envs.damper import Damper
+from envs.schedule import schedule_servo_rows
 from sensing.config import StanceConfig
 from sensing.stance import Stance, StanceTracker
 
@@ -108,7 +109,7 @@ class FeedforwardController(Controller):
         self, damper: Damper, schedule: FeedforwardConfig, phase_source: str = "clock",
         phase: PhaseEstimateConfig | None = None,
     ) -> None:
-        self.pct = np.array([p.gait_pct for p in schedule.points])
+        self.pct = np.array([p.gait_pct for p in schedule.points], dtype=float)
         self.servo_deg = damper.servo_deg_for_damper([p.damper_deg for p in schedule.points])
         self.phase_source = phase_source
         self.name = "feedforward" if phase_source == "clock" else "feedforward:sensed"
@@ -117,8 +118,8 @@ class FeedforwardController(Controller):
     def servo_for_phase(self, gait_pct: np.ndarray) -> np.ndarray:
         """Servo angle the schedule asks for at each gait % (before the first point, the last
         point's setting still holds: the schedule wraps around the cycle; so does NaN)."""
-        k = np.searchsorted(self.pct, np.nan_to_num(gait_pct, nan=100.0), side="right") - 1
-        return self.servo_deg[k]  # k = -1 picks the last point
+        phase = np.ascontiguousarray(gait_pct, dtype=float).reshape(-1)
+        return schedule_servo_rows(self.pct, self.servo_deg, phase)  # the env's residual base too
 
     def reset(self, n_envs: int) -> None:
         if self.estimator is not None:

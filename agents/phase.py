@@ -1,16 +1,34 @@
-"""Gait phase from the sensed plantar forces: what the prototype knows of its gait cycle.
+"""Gait phase of n ankles from their sensed forces, for the `feedforward:sensed` controller.
 
-A heel strike is the total sensed force rising past a threshold (intervals shorter than a
-minimum stride time are bounces and ignored); the stride time is the mean of the last few
-strike-to-strike intervals. The phase is the time since the last strike over that estimate,
-in % of the gait cycle, held below 100 % until the next strike.
+The estimator itself is `envs.phase` (compiled, shared with the environment's observation and
+residual action); this class keeps n ankles' state rows and steps them together.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from agents.config import PhaseEstimateConfig
+from envs.config import PhaseEstimateConfig
+from envs.phase import (
+    PH_INTERVALS,
+    PH_LAST_STRIKE_S,
+    PH_STRIKES,
+    PhaseParams,
+    phase_params,
+    phase_reset,
+    phase_state_width,
+    phase_update,
+)
+
+
+@njit(cache=True)
+def _update_rows(
+    state: np.ndarray, time_s: np.ndarray, rear_N: np.ndarray, fore_N: np.ndarray, p: PhaseParams,
+    phase_pct: np.ndarray, stride_s: np.ndarray,
+) -> None:
+    for i in range(state.shape[0]):
+        phase_pct[i], stride_s[i] = phase_update(state[i], time_s[i], rear_N[i], fore_N[i], p)
 
 
 class PhaseEstimator:
@@ -18,34 +36,38 @@ class PhaseEstimator:
 
     def __init__(self, cfg: PhaseEstimateConfig) -> None:
         self.cfg = cfg
+        self.params = phase_params(cfg)
         self.reset(1)
 
     def reset(self, n_envs: int) -> None:
-        self.last_strike_s = np.full(n_envs, np.nan)
-        self.loaded = np.zeros(n_envs, dtype=bool)
-        self.intervals_s = np.full((n_envs, self.cfg.strides_averaged), np.nan)
-        self.strikes = np.zeros(n_envs, dtype=np.int64)
+        """Forget every ankle's strikes (before each run)."""
+        self.state = np.zeros((n_envs, phase_state_width(self.cfg)))
+        for row in self.state:
+            phase_reset(row)
+        self.phase_pct = np.full(n_envs, np.nan)
+        self.stride_s = np.full(n_envs, self.cfg.initial_stride_time_s)
 
     @property
     def stride_time_s(self) -> np.ndarray:
         """The running stride-time estimate (the configured initial value until one interval)."""
-        seen = np.isfinite(self.intervals_s)
-        total = np.where(seen, self.intervals_s, 0.0).sum(axis=1)
-        count = seen.sum(axis=1)
-        return np.where(count > 0, total / np.maximum(count, 1), self.cfg.initial_stride_time_s)
+        return self.stride_s.copy()
+
+    @property
+    def last_strike_s(self) -> np.ndarray:
+        return self.state[:, PH_LAST_STRIKE_S].copy()
+
+    @property
+    def strikes(self) -> np.ndarray:
+        return self.state[:, PH_STRIKES].astype(np.int64)
+
+    @property
+    def intervals_s(self) -> np.ndarray:
+        return self.state[:, PH_INTERVALS:].copy()
 
     def update(self, time_s: np.ndarray, rear_N: np.ndarray, fore_N: np.ndarray) -> np.ndarray:
         """Feed one step's sensed forces; returns the phase in % (NaN before the first strike)."""
-        loaded = rear_N + fore_N >= self.cfg.heel_strike_N
-        rising = loaded & ~self.loaded
-        self.loaded = loaded
-        since = time_s - self.last_strike_s
-        strike = rising & ~(since < self.cfg.min_stride_time_s)  # NaN (no strike yet) passes
-        for i in np.flatnonzero(strike):
-            if np.isfinite(self.last_strike_s[i]):
-                self.intervals_s[i] = np.roll(self.intervals_s[i], 1)
-                self.intervals_s[i, 0] = since[i]
-            self.last_strike_s[i] = time_s[i]
-            self.strikes[i] += 1
-        phase = 100.0 * (time_s - self.last_strike_s) / self.stride_time_s
-        return np.minimum(phase, 99.99)
+        _update_rows(
+            self.state, np.ascontiguousarray(time_s, dtype=float), np.ascontiguousarray(rear_N, dtype=float),
+            np.ascontiguousarray(fore_N, dtype=float), self.params, self.phase_pct, self.stride_s,
+        )
+        return self.phase_pct.copy()

@@ -17,9 +17,9 @@ from agents.config import ConfigError, ProjectConfig
 from agents.controllers import Controller, ControllerInput
 from agents.numpy_policy import NumpyActor, actor_of, microseconds_per_call
 from configs.schema import short_repr
-from envs.config import ObservationConfig
+from envs.config import ActionConfig, ObservationConfig
 from envs.observation import ObservationBuilder, observation_names
-from envs.servo import action_from_servo_deg, servo_deg_from_action
+from envs.schedule import action_params, commands_from_actions
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -34,22 +34,26 @@ class PolicyController(Controller):
         actor: NumpyActor,
         info: dict,
         normalisation: dict | None,
-        servo_min_deg: float,
-        servo_max_deg: float,
-        control_dt_s: float,
+        cfg: ProjectConfig,
         name: str = "policy",
     ) -> None:
         self.actor = actor
         self.info = info
         self.name = name
         self.obs_cfg = ObservationConfig(**info["observation"]["config"])
-        self.builder = ObservationBuilder(self.obs_cfg, control_dt_s)
+        phase = cfg.controllers.phase_estimate
+        self.builder = ObservationBuilder(self.obs_cfg, cfg.dynamics(), phase)
+        # the action as trained (bundles before residual actions: absolute), on the project's
+        # schedule and servo: `command_from_action`, as in the environment's kernel
+        self.action_cfg = ActionConfig(**info["action"].get("config", {}))
+        control_dt_s = cfg.integrator.control_dt_s
+        self.action = action_params(self.action_cfg, cfg.servo, cfg.controllers.feedforward, control_dt_s)
         self.norm = normalisation
         if normalisation is not None:
             self.norm_mean = np.asarray(normalisation["mean"])
             self.norm_scale = np.sqrt(np.asarray(normalisation["var"]) + normalisation["epsilon"])
-        self.servo_min_deg = servo_min_deg
-        self.half_travel_deg = 0.5 * (servo_max_deg - servo_min_deg)
+        self.servo_min_deg = cfg.servo.min_deg
+        self.last_action = np.full(1, -1.0)
 
     @classmethod
     def load(cls, bundle_dir: str | Path, cfg: ProjectConfig, name: str | None = None) -> PolicyController:
@@ -61,9 +65,7 @@ class PolicyController(Controller):
             bundle.actor,
             bundle.info,
             bundle.normalisation,
-            cfg.servo.min_deg,
-            cfg.servo.max_deg,
-            cfg.integrator.control_dt_s,
+            cfg,
             name or f"policy:{bundle_dir}",
         )
 
@@ -77,9 +79,7 @@ class PolicyController(Controller):
             actor_of(model.policy, algorithm),
             bundle_info(cfg, algorithm, model.policy),
             normalisation_of(vecnormalize),
-            cfg.servo.min_deg,
-            cfg.servo.max_deg,
-            cfg.integrator.control_dt_s,
+            cfg,
         )
 
     @property
@@ -92,7 +92,9 @@ class PolicyController(Controller):
         return self.builder.out
 
     def reset(self, n_envs: int) -> None:
+        """New episodes: observation builder (phase, velocity, history) and last action."""
         self.builder.reset(n_envs)
+        self.last_action = np.full(n_envs, -1.0)  # the environment starts at minimum damping
 
     def normalise(self, obs: np.ndarray) -> np.ndarray:
         """VecNormalize's observation transform with the saved statistics."""
@@ -106,18 +108,20 @@ class PolicyController(Controller):
         return np.clip(self.actor(self.normalise(obs)), -1.0, 1.0)
 
     def act(self, reading: ControllerInput) -> np.ndarray:
-        last_action = action_from_servo_deg(
-            np.asarray(reading.last_command_deg, dtype=float), self.servo_min_deg, self.half_travel_deg
-        )
+        """Observe as the environment does, act, and command the servo as the environment does."""
         obs = self.builder.build(
+            reading.time_s,
             reading.force_rear_N,
             reading.force_fore_N,
             np.radians(reading.theta_deg),
             np.radians(reading.theta_dot_deg_s),
-            np.clip(last_action, -1.0, 1.0),
+            self.last_action,
         )
         action = np.asarray(self.act_on_observation(obs)[:, 0], dtype=float)
-        return servo_deg_from_action(action, self.servo_min_deg, self.half_travel_deg)
+        self.last_action = action
+        return commands_from_actions(
+            action, self.builder.phase_pct, np.asarray(reading.last_command_deg, dtype=float), self.action
+        )
 
 
 def check_observation(info: dict, provided: ObservationConfig, source: str) -> None:

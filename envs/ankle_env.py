@@ -24,7 +24,7 @@ import gymnasium as gym
 import numpy as np
 
 from configs.schema import ConfigError
-from envs.config import DynamicsConfig, EnvConfig
+from envs.config import DynamicsConfig, EnvConfig, FeedforwardConfig, PhaseEstimateConfig
 from envs.env_core import configured_core
 from envs.env_options import env_configs
 from envs.simulator import S_DAMPER_DEG, S_THETA
@@ -39,11 +39,12 @@ class SemiActiveAnkleEnv(gym.Env):
         self, dynamics: DynamicsConfig | None = None, env: EnvConfig | None = None,
         force_sensing: str | None = None, render_mode: str | None = None,
         config: str | dict | None = None, overrides: list[str] | None = None, scenario: str | None = None,
+        feedforward: FeedforwardConfig | None = None, phase: PhaseEstimateConfig | None = None,
     ) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ConfigError(f"render_mode={render_mode!r}: supported: None, 'rgb_array'")
         dynamics, env = env_configs(config, overrides, scenario, dynamics, env)
-        self.core = configured_core(dynamics, env, force_sensing, 1)
+        self.core = configured_core(dynamics, env, force_sensing, 1, feedforward, phase)
         self.render_mode = render_mode
         rate_hz = self.core.dynamics_cfg.integrator.control_rate_hz
         self.metadata = {**self.metadata, "render_fps": round(rate_hz)}  # one frame per control step

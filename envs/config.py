@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from configs.schema import Range, RelPath, StrictModel, short_repr
 
@@ -154,16 +154,68 @@ class DynamicsConfig(StrictModel):
     gait: GaitConfig = GaitConfig()
 
 
+class FeedforwardPoint(StrictModel):
+    """From `gait_pct` on (until the next point), the schedule asks for `damper_deg`."""
+
+    gait_pct: float = Field(ge=0.0, lt=100.0)
+    damper_deg: float = Field(ge=0.0, le=VALVE_RANGE_DEG)
+
+
+class FeedforwardConfig(StrictModel):
+    """The paper's feedforward damping schedule: adjustment points over the gait cycle (the
+    `feedforward` controllers, and the base command of the residual action)."""
+
+    points: list[FeedforwardPoint] = [
+        FeedforwardPoint(gait_pct=0.0, damper_deg=0.0),
+        FeedforwardPoint(gait_pct=8.0, damper_deg=200.0),
+        FeedforwardPoint(gait_pct=25.0, damper_deg=230.0),
+        FeedforwardPoint(gait_pct=55.0, damper_deg=0.0),
+    ]
+
+    @field_validator("points")
+    @classmethod
+    def _increasing(cls, points: list[FeedforwardPoint]) -> list[FeedforwardPoint]:
+        pct = [p.gait_pct for p in points]
+        if not points or any(b <= a for a, b in zip(pct, pct[1:])):
+            raise ValueError(f"gait_pct values {pct} must be non-empty and increase")
+        return points
+
+
+class PhaseEstimateConfig(StrictModel):
+    """Gait phase from the sensed forces, as the prototype must: a heel strike is the total
+    force rising past `heel_strike_N`; the stride time is the mean of the last strides."""
+
+    heel_strike_N: float = Field(50.0, gt=0.0)
+    initial_stride_time_s: float = Field(1.1, gt=0.2, le=5.0)  # before two strikes are seen
+    strides_averaged: int = Field(3, ge=1, le=32)
+    min_stride_time_s: float = Field(0.4, gt=0.0)  # shorter intervals are bounces, ignored
+
+
+class EncoderConfig(StrictModel):
+    """How the ankle angle and velocity reach the observation: the encoder's resolution (0:
+    the exact angle) and the velocity, exact or estimated from the measured angle as the
+    prototype must (first-order low-pass of the finite difference, `envs/encoder.py`)."""
+
+    resolution_deg: float = Field(0.0, ge=0.0, le=10.0)
+    velocity: Literal["exact", "estimated"] = "exact"
+    velocity_time_constant_s: float = Field(0.02, ge=0.0, le=1.0)  # 0: the bare finite difference
+
+
 class ObservationConfig(StrictModel):
     """Which terms the policy sees (each is something the prototype can measure) and how the
     plantar forces are sensed: `gaussian` adds the subject's noise, offset and drift to the
-    true force; `magnetometer` runs the magnetometer simulator and the force MLP."""
+    true force; `magnetometer` runs the magnetometer simulator and the force MLP. The terms
+    after `time_since_heel_strike` are off by default (bundles trained before stay valid)."""
 
     forces: bool = True  # sensed rearfoot and forefoot force
     ankle_angle: bool = True
     ankle_velocity: bool = True
     last_command: bool = True
     time_since_heel_strike: bool = True
+    gait_phase: bool = False  # sensed gait phase (0..1) and stride period (controllers.phase_estimate)
+    reference: bool = False  # reference angle at the sensed phase and the tracking error against it
+    history_length: int = Field(1, ge=1, le=32)  # K: the last K observations, newest first
+    encoder: EncoderConfig = EncoderConfig()
     heel_strike_threshold_N: float = Field(50.0, ge=0.0)
     force_sensing: Literal["gaussian", "magnetometer"] = "gaussian"
     force_model_dir: RelPath | None = None  # magnetometer: rear/ and fore/ model dirs; None trains one
@@ -193,6 +245,19 @@ class RewardConfig(StrictModel):
     other_stance_weight: float = Field(0.1, ge=0.0)
     effort_weight_per_deg: float = Field(0.001, ge=0.0)
     end_stop_penalty: float = Field(1.0, ge=0.0)
+    servo_travel_weight_per_deg: float = Field(0.0, ge=0.0)  # per deg the servo actually moved
+
+
+class ActionConfig(StrictModel):
+    """What the action in [-1, 1] means. `absolute`: the servo angle over its travel.
+    `residual`: a correction of up to +-`residual_range_deg` (servo deg) added to the
+    feedforward:sensed command (controllers.feedforward on the sensed phase), so action 0 is
+    that baseline. An optional first-order low-pass (`filter_time_constant_s`, 0: off) smooths
+    the servo command in either mode."""
+
+    mode: Literal["absolute", "residual"] = "absolute"
+    residual_range_deg: float = Field(30.0, gt=0.0, le=180.0)
+    filter_time_constant_s: float = Field(0.0, ge=0.0, le=1.0)
 
 
 class EnvConfig(StrictModel):
@@ -200,5 +265,6 @@ class EnvConfig(StrictModel):
 
     strides_per_episode: int = Field(3, ge=1)
     observation: ObservationConfig = ObservationConfig()
+    action: ActionConfig = ActionConfig()
     reward: RewardConfig = RewardConfig()
     randomisation: RandomisationConfig = RandomisationConfig()

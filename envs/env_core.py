@@ -6,8 +6,11 @@ the batched one (n in the thousands) run the same code; environment i of a batch
 s + i walks exactly the trajectory of a single environment seeded with s + i.
 
 Reward per control step (weights in `RewardConfig`): minus the squared tracking error (deg^2)
-weighted over stance (10-55 % weighs most), minus servo effort |delta command| (deg), minus a
-penalty per new end-stop contact.
+weighted over stance (10-55 % weighs most), minus action effort |delta action| in degrees of
+command (the servo's half travel per unit in absolute mode, `residual_range_deg` in residual
+mode), minus the servo's actual travel (deg, off by default), minus a penalty per new end-stop
+contact. The action's meaning (absolute or residual over the feedforward:sensed schedule,
+optional command filter) is `envs.schedule.command_from_action`.
 """
 
 from __future__ import annotations
@@ -20,22 +23,27 @@ import numpy as np
 from gymnasium.utils import seeding
 from numba import njit, prange
 
-from envs.config import DynamicsConfig, EnvConfig, RandomisationConfig
+from envs.config import DynamicsConfig, EnvConfig, FeedforwardConfig, PhaseEstimateConfig, RandomisationConfig
 from envs.dynamics import AnkleParams
 from envs.force_sensing import ForceSensing
 from envs.metrics import EARLY_MID_STANCE_PCT
 from envs.observation import (
     O_LAST_ACTION,
+    O_PHASE_PCT,
     O_TIME_SINCE_STRIKE,
-    observation_bounds,
-    observation_flags,
+    ObservationParams,
     observation_names,
+    observation_params,
+    observation_state_width,
     observe_into,
+    reset_observation_state,
 )
-from envs.servo import servo_deg_from_action
+from envs.phase import PhaseParams, phase_params
+from envs.schedule import ActionParams, action_params, command_from_action
 from envs.simulator import (
     S_HITS,
     S_OMEGA,
+    S_SERVO,
     S_THETA,
     AnkleArrays,
     AnkleBatch,
@@ -46,19 +54,18 @@ from envs.simulator import (
 
 
 class EnvParams(NamedTuple):
-    """The episode logic's constants as the kernel reads them: action mapping, reward weights,
-    the early-mid-stance window and the heel-strike threshold."""
+    """The episode logic's constants as the kernel reads them: reward weights and the
+    early-mid-stance window."""
 
-    servo_min_deg: float
-    half_travel_deg: float
     tracking_weight_per_deg2: float
     early_mid_stance_weight: float
     other_stance_weight: float
     effort_weight_per_deg: float
+    action_scale_deg: float  # degrees of command per unit of action (for the effort term)
+    servo_travel_weight_per_deg: float
     end_stop_penalty: float
     early_mid_lo_pct: float
     early_mid_hi_pct: float
-    heel_strike_threshold_N: float
     control_dt_s: float
 
 
@@ -68,7 +75,7 @@ class EnvArrays(NamedTuple):
 
     obs: np.ndarray
     rewards: np.ndarray
-    obs_state: np.ndarray  # (n, columns O_*) of the observation builder
+    obs_state: np.ndarray  # (n, columns O_* and the phase estimator's) of the observation builder
     clipped: np.ndarray  # out-of-range actions per environment this episode
     last_command_deg: np.ndarray
     gait_pct: np.ndarray
@@ -76,15 +83,12 @@ class EnvArrays(NamedTuple):
     stance_pct: np.ndarray
     sensed_rear_N: np.ndarray
     sensed_fore_N: np.ndarray
-    flags: np.ndarray  # observation terms switched on
-    low: np.ndarray  # observation bounds
-    high: np.ndarray
 
 
 @njit(cache=True)
 def _step_one(
     i: int, act: float, e: EnvArrays, a: AnkleArrays, p: EnvParams, ankle: AnkleParams,
-    damper: DamperParams,
+    damper: DamperParams, obs_p: ObservationParams, phase_p: PhaseParams, act_p: ActionParams,
 ) -> bool:
     """Environment i through one control step under a finite action; True if its stride
     ended (its observation is then left to the caller). A function of its own: inside a
@@ -97,7 +101,8 @@ def _step_one(
     k = a.step_index[i]
     pct = e.gait_pct[i, k]
     hits_before = state[i, S_HITS]
-    command = servo_deg_from_action(act, p.servo_min_deg, p.half_travel_deg)
+    servo_before = state[i, S_SERVO]
+    command = command_from_action(act, e.obs_state[i, O_PHASE_PCT], e.last_command_deg[i], act_p)
     e.last_command_deg[i] = command
     advance_ankle(i, command, a, ankle, damper)
     error_deg = math.degrees(state[i, S_THETA]) - e.theta_ref_deg[i, k + 1]
@@ -107,26 +112,28 @@ def _step_one(
         weight = p.other_stance_weight
     else:
         weight = 0.0
-    effort_deg = abs(act - e.obs_state[i, O_LAST_ACTION]) * p.half_travel_deg
+    effort_deg = abs(act - e.obs_state[i, O_LAST_ACTION]) * p.action_scale_deg
     e.rewards[i] = (
         -p.tracking_weight_per_deg2 * weight * error_deg * error_deg
         - p.effort_weight_per_deg * effort_deg
         - p.end_stop_penalty * (state[i, S_HITS] - hits_before)
     )
+    if p.servo_travel_weight_per_deg > 0.0:
+        e.rewards[i] -= p.servo_travel_weight_per_deg * abs(state[i, S_SERVO] - servo_before)
     e.obs_state[i, O_LAST_ACTION] = act
     e.obs_state[i, O_TIME_SINCE_STRIKE] += p.control_dt_s
     if k + 1 >= a.steps_in_stride[i]:
         return True
     observe_into(
-        e.obs[i], e.obs_state[i], e.sensed_rear_N[i, k + 1], e.sensed_fore_N[i, k + 1],
-        state[i, S_THETA], state[i, S_OMEGA], e.flags, e.low, e.high, p.heel_strike_threshold_N,
+        e.obs[i], e.obs_state[i], a.time_s[i], e.sensed_rear_N[i, k + 1], e.sensed_fore_N[i, k + 1],
+        state[i, S_THETA], state[i, S_OMEGA], obs_p, phase_p,
     )
     return False
 
 
 def _env_step(
     actions: np.ndarray, e: EnvArrays, a: AnkleArrays, p: EnvParams, ankle: AnkleParams,
-    damper: DamperParams,
+    damper: DamperParams, obs_p: ObservationParams, phase_p: PhaseParams, act_p: ActionParams,
 ) -> int:
     """Step every environment. Returns -(i + 1) if action i is not finite (nothing stepped),
     else the number of environments whose stride ended."""
@@ -136,21 +143,30 @@ def _env_step(
             return -(i + 1)
     n_done = 0
     for i in prange(n):
-        if _step_one(i, actions[i], e, a, p, ankle, damper):
+        if _step_one(i, actions[i], e, a, p, ankle, damper, obs_p, phase_p, act_p):
             n_done += 1
     return n_done
 
 
 @njit(cache=True)
-def _observe_rows(ids: np.ndarray, e: EnvArrays, a: AnkleArrays, threshold_N: float) -> None:
+def _observe_rows(
+    ids: np.ndarray, e: EnvArrays, a: AnkleArrays, obs_p: ObservationParams, phase_p: PhaseParams
+) -> None:
     """Observations of environments `ids` at their current step (after a reset or a new
     stride, where the step kernel leaves them to the caller)."""
     for i in ids:
         k = a.step_index[i]
         observe_into(
-            e.obs[i], e.obs_state[i], e.sensed_rear_N[i, k], e.sensed_fore_N[i, k],
-            a.state[i, S_THETA], a.state[i, S_OMEGA], e.flags, e.low, e.high, threshold_N,
+            e.obs[i], e.obs_state[i], a.time_s[i], e.sensed_rear_N[i, k], e.sensed_fore_N[i, k],
+            a.state[i, S_THETA], a.state[i, S_OMEGA], obs_p, phase_p,
         )
+
+
+@njit(cache=True)
+def _reset_rows(ids: np.ndarray, obs_state: np.ndarray, clipped: np.ndarray) -> None:
+    for i in ids:
+        reset_observation_state(obs_state[i], 0.0)
+        clipped[i] = 0
 
 
 def _renamed(fn: FunctionType, name: str) -> FunctionType:
@@ -189,7 +205,9 @@ def reset_episodes(
 
 
 class AnkleEnvCore:
-    """n environments: `reset(ids)`, `step(actions)`; results in `obs`, `rewards`, `truncated`."""
+    """n environments: `reset(ids)`, `step(actions)`; results in `obs`, `rewards`, `truncated`.
+    `feedforward` and `phase` are the project's controllers.feedforward and
+    controllers.phase_estimate: the residual action's base command and the sensed phase."""
 
     def __init__(
         self,
@@ -197,31 +215,50 @@ class AnkleEnvCore:
         env: EnvConfig,
         n_envs: int,
         force_sensing: ForceSensing | None = None,
+        feedforward: FeedforwardConfig | None = None,
+        phase: PhaseEstimateConfig | None = None,
     ) -> None:
+        if env.action.mode == "residual" and feedforward is None:
+            raise ValueError(
+                "env.action.mode=residual: the environment needs the feedforward schedule "
+                "(pass feedforward=cfg.controllers.feedforward)"
+            )
         self.dynamics_cfg, self.cfg, self.n_envs = dynamics, env, n_envs
+        self.feedforward = feedforward or FeedforwardConfig()
+        self.phase_cfg = phase or PhaseEstimateConfig()
         self.batch = AnkleBatch(dynamics, n_envs, force_sensing=force_sensing)
-        self.names = observation_names(env.observation)
-        self.flags = observation_flags(env.observation)
-        self.low, self.high = observation_bounds(self.names)
+        control_dt_s = self.batch.control_dt_s
+        obs = env.observation
+        self.names = observation_names(obs)
+        reference = None
+        if obs.reference:
+            stride = self.batch.gait.sample_stride(np.random.default_rng(0), variability=0.0)
+            reference = np.asarray(stride.theta_ref_deg, dtype=float)
+        self.obs_params = observation_params(obs, control_dt_s, reference)
+        self.phase_params = phase_params(self.phase_cfg)
+        self.action_params = action_params(env.action, dynamics.servo, self.feedforward, control_dt_s)
+        self.low, self.high = self.obs_params.low, self.obs_params.high
         self.obs = np.zeros((n_envs, len(self.names)), dtype=np.float32)
         self.rewards = np.zeros(n_envs)
-        self.obs_state = np.zeros((n_envs, 3))
+        self.obs_state = np.zeros((n_envs, observation_state_width(self.phase_cfg)))
         self.clipped = np.zeros(n_envs, dtype=np.int64)
         self.np_randoms = [np.random.default_rng() for _ in range(n_envs)]
         self._kernel = _env_step_parallel if n_envs >= PARALLEL_MIN_ENVS else _env_step_serial
-        r, servo = env.reward, dynamics.servo
+        r = env.reward
+        residual = env.action.mode == "residual"
         self.p_env = EnvParams(
-            servo_min_deg=float(servo.min_deg),
-            half_travel_deg=0.5 * float(servo.travel_deg),
             tracking_weight_per_deg2=float(r.tracking_weight_per_deg2),
             early_mid_stance_weight=float(r.early_mid_stance_weight),
             other_stance_weight=float(r.other_stance_weight),
             effort_weight_per_deg=float(r.effort_weight_per_deg),
+            action_scale_deg=(
+                self.action_params.residual_range_deg if residual else self.action_params.half_travel_deg
+            ),
+            servo_travel_weight_per_deg=float(r.servo_travel_weight_per_deg),
             end_stop_penalty=float(r.end_stop_penalty),
             early_mid_lo_pct=float(EARLY_MID_STANCE_PCT[0]),
             early_mid_hi_pct=float(EARLY_MID_STANCE_PCT[1]),
-            heel_strike_threshold_N=float(env.observation.heel_strike_threshold_N),
-            control_dt_s=float(self.batch.control_dt_s),
+            control_dt_s=float(control_dt_s),
         )
         self._bind()
 
@@ -236,30 +273,33 @@ class AnkleEnvCore:
             obs=self.obs, rewards=self.rewards, obs_state=self.obs_state, clipped=self.clipped,
             last_command_deg=b.last_command_deg, gait_pct=b.gait_pct, theta_ref_deg=b.theta_ref_deg,
             stance_pct=b.current_stance_pct, sensed_rear_N=b.sensed_rear_N,
-            sensed_fore_N=b.sensed_fore_N, flags=self.flags, low=self.low, high=self.high,
+            sensed_fore_N=b.sensed_fore_N,
         )
         self._ankle_arrays = b.kernel_arrays()
 
     def _observe(self, ids: np.ndarray) -> None:
         _observe_rows(
-            np.asarray(ids, dtype=np.int64), self._arrays, self._ankle_arrays,
-            self.p_env.heel_strike_threshold_N,
+            np.asarray(ids, dtype=np.int64), self._arrays, self._ankle_arrays, self.obs_params,
+            self.phase_params,
         )
 
     def reset(self, ids: np.ndarray) -> None:
         """New episodes for environments `ids`: a subject drawn from the randomisation ranges
-        and a stride seed, both from each environment's own episode generator."""
+        and a stride seed, both from each environment's own episode generator; the
+        observation builder's state (heel-strike clock, phase, velocity, history) starts anew."""
+        ids = np.asarray(ids, dtype=np.int64)
         reset_episodes(self.batch, self.cfg.randomisation, [self.np_randoms[i] for i in ids], ids)
-        self.obs_state[ids] = 0.0
-        self.obs_state[ids, O_LAST_ACTION] = -1.0
-        self.clipped[ids] = 0
+        _reset_rows(ids, self.obs_state, self.clipped)
         self._bind()
         self._observe(ids)
 
     def step(self, actions: np.ndarray) -> np.ndarray | None:
         """Advance every environment; returns the ids whose episode is over (or None)."""
         b = self.batch
-        result = self._kernel(actions, self._arrays, self._ankle_arrays, self.p_env, b.p_ankle, b.p_damper)
+        result = self._kernel(
+            actions, self._arrays, self._ankle_arrays, self.p_env, b.p_ankle, b.p_damper,
+            self.obs_params, self.phase_params, self.action_params,
+        )
         if result < 0:
             i = -result - 1
             raise ValueError(f"action[{i}]={actions[i]}: must be a finite number in [-1, 1]")
@@ -274,7 +314,8 @@ class AnkleEnvCore:
 
 
 def configured_core(
-    dynamics: DynamicsConfig | None, env: EnvConfig | None, force_sensing: str | None, n_envs: int
+    dynamics: DynamicsConfig | None, env: EnvConfig | None, force_sensing: str | None, n_envs: int,
+    feedforward: FeedforwardConfig | None = None, phase: PhaseEstimateConfig | None = None,
 ) -> AnkleEnvCore:
     """The core behind both Gymnasium classes: defaults filled in, the registered variant's
     force sensing applied to a copy of the environment configuration."""
@@ -284,4 +325,5 @@ def configured_core(
     env = (env or EnvConfig()).model_copy(deep=True)
     if force_sensing is not None:
         env.observation.force_sensing = force_sensing
-    return AnkleEnvCore(dynamics, env, n_envs, make_force_sensing(env.observation, dynamics))
+    sensing = make_force_sensing(env.observation, dynamics)
+    return AnkleEnvCore(dynamics, env, n_envs, sensing, feedforward, phase)

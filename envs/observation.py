@@ -1,23 +1,38 @@
 """The observation vector: what a policy sees, built by one compiled function for the
-environments, the policy controller and the hardware deployer alike.
+environments, the policy controller (`ankle compare`, bundles) and the hardware deployer alike.
 
 Entries (float32; each term switchable in `ObservationConfig`, in this order):
     force_rear_kN, force_fore_kN   sensed plantar forces
-    theta_rad                      ankle angle, dorsiflexion positive
-    theta_dot_rad_s                ankle angular velocity
+    theta_rad                      ankle angle, dorsiflexion positive (the encoder's, quantised
+                                   to `encoder.resolution_deg` when set)
+    theta_dot_rad_s                ankle angular velocity (`theta_dot_est_rad_s` when estimated
+                                   from the encoder angle, `envs/encoder.py`)
     last_command                   last action applied, in [-1, 1]
     time_since_heel_strike_s       since the sensed total force last rose past the threshold
-Values are clipped into OBSERVATION_BOUNDS.
+    gait_phase, stride_period_s    the sensed gait phase (0..1, 0 before the first heel strike)
+                                   and stride-time estimate (`envs/phase.py`)
+    theta_ref_rad, tracking_error_rad   the configured gait's reference angle at the sensed
+                                   phase, and the measured angle minus it
+With `history_length` K > 1 the last K observations are stacked, newest first: the names of
+the older ones carry "@t-1" .. "@t-(K-1)". Values are clipped into OBSERVATION_BOUNDS.
+
+The builder's state for one ankle is a row of `obs_state` (columns O_*, then the phase
+estimator's row); `reset_observation_state` starts an episode. The history lives in the
+observation row itself: each build shifts it by one observation.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from envs.config import ObservationConfig
+from envs.config import DynamicsConfig, ObservationConfig, PhaseEstimateConfig
+from envs.encoder import quantise_angle, velocity_alpha, velocity_update
+from envs.phase import PhaseParams, phase_params, phase_reset, phase_state_width, phase_update
+from envs.simulator import interp_pct
 
 OBSERVATION_TERMS = (
     ("forces", ("force_rear_kN", "force_fore_kN")),
@@ -25,17 +40,44 @@ OBSERVATION_TERMS = (
     ("ankle_velocity", ("theta_dot_rad_s",)),
     ("last_command", ("last_command",)),
     ("time_since_heel_strike", ("time_since_heel_strike_s",)),
+    ("gait_phase", ("gait_phase", "stride_period_s")),
+    ("reference", ("theta_ref_rad", "tracking_error_rad")),
 )
+ESTIMATED_VELOCITY_NAME = "theta_dot_est_rad_s"
 OBSERVATION_BOUNDS = {
     "force_rear_kN": (-1.0, 5.0),
     "force_fore_kN": (-1.0, 5.0),
     "theta_rad": (-math.pi / 2, math.pi / 2),
     "theta_dot_rad_s": (-100.0, 100.0),
+    ESTIMATED_VELOCITY_NAME: (-100.0, 100.0),
     "last_command": (-1.0, 1.0),
     "time_since_heel_strike_s": (0.0, 10.0),
+    "gait_phase": (0.0, 1.0),
+    "stride_period_s": (0.0, 5.0),
+    "theta_ref_rad": (-math.pi / 2, math.pi / 2),
+    "tracking_error_rad": (-math.pi, math.pi),
 }
-# Columns of the per-ankle observation state (`ObservationState.values`).
-O_LAST_ACTION, O_TIME_SINCE_STRIKE, O_LOADED = range(3)
+# Columns of one ankle's observation state (`obs_state`); the phase estimator's row follows.
+(
+    O_LAST_ACTION, O_TIME_SINCE_STRIKE, O_LOADED, O_FRESH, O_THETA_PREV, O_VELOCITY,
+    O_PHASE_PCT, O_STRIDE_S, O_PHASE,
+) = range(9)
+
+
+class ObservationParams(NamedTuple):
+    """The builder's configuration as the compiled code reads it (`observation_params`)."""
+
+    flags: np.ndarray  # one per OBSERVATION_TERMS entry: switched on
+    low: np.ndarray  # bounds of every entry, history included
+    high: np.ndarray
+    n_terms: int  # entries of one observation
+    history_length: int
+    heel_strike_threshold_N: float  # the time-since-heel-strike clock
+    control_dt_s: float
+    reference_deg: np.ndarray  # the reference angle over 0..100 % (PCT_GRID)
+    encoder_resolution_rad: float
+    velocity_estimated: bool
+    velocity_alpha: float
 
 
 def observation_names(cfg: ObservationConfig) -> list[str]:
@@ -43,78 +85,176 @@ def observation_names(cfg: ObservationConfig) -> list[str]:
     names = [n for key, names in OBSERVATION_TERMS if getattr(cfg, key) for n in names]
     if not names:
         raise ValueError("env.observation: every term is switched off; enable at least one")
-    return names
+    if cfg.encoder.velocity == "estimated":
+        names = [ESTIMATED_VELOCITY_NAME if n == "theta_dot_rad_s" else n for n in names]
+    return names + [f"{n}@t-{j}" for j in range(1, cfg.history_length) for n in names]
 
 
-def observation_flags(cfg: ObservationConfig) -> np.ndarray:
-    return np.array([getattr(cfg, key) for key, _ in OBSERVATION_TERMS], dtype=np.bool_)
+def observation_params(
+    cfg: ObservationConfig, control_dt_s: float, reference_deg: np.ndarray | None = None
+) -> ObservationParams:
+    """The builder's record; `reference_deg` (over PCT_GRID) is needed when `reference` is on."""
+    names = observation_names(cfg)
+    low, high = np.array([OBSERVATION_BOUNDS[n.split("@")[0]] for n in names], dtype=np.float32).T
+    if cfg.reference and reference_deg is None:
+        raise ValueError("env.observation.reference: the builder needs the gait's reference curve")
+    enc = cfg.encoder
+    return ObservationParams(
+        flags=np.array([getattr(cfg, key) for key, _ in OBSERVATION_TERMS], dtype=np.bool_),
+        low=low.copy(),
+        high=high.copy(),
+        n_terms=len(names) // cfg.history_length,
+        history_length=int(cfg.history_length),
+        heel_strike_threshold_N=float(cfg.heel_strike_threshold_N),
+        control_dt_s=float(control_dt_s),
+        reference_deg=np.zeros(101) if reference_deg is None else np.asarray(reference_deg, dtype=float),
+        encoder_resolution_rad=math.radians(enc.resolution_deg),
+        velocity_estimated=enc.velocity == "estimated",
+        velocity_alpha=velocity_alpha(control_dt_s, enc.velocity_time_constant_s),
+    )
 
 
-def observation_bounds(names: list[str]) -> tuple[np.ndarray, np.ndarray]:
-    low, high = np.array([OBSERVATION_BOUNDS[n] for n in names], dtype=np.float32).T
-    return low.copy(), high.copy()
+def nominal_reference_deg(dynamics: DynamicsConfig) -> np.ndarray:
+    """The configured gait's mean reference angle over PCT_GRID (what the prototype knows)."""
+    from envs.gait import GaitModel
+
+    stride = GaitModel(dynamics.gait).sample_stride(np.random.default_rng(0), variability=0.0)
+    return np.asarray(stride.theta_ref_deg, dtype=float)
+
+
+def observation_state_width(phase: PhaseEstimateConfig) -> int:
+    """Length of one ankle's observation state row."""
+    return O_PHASE + phase_state_width(phase)
+
+
+@njit(cache=True)
+def reset_observation_state(row: np.ndarray, time_since_strike_s: float) -> None:
+    """A new episode for one ankle: minimum damping last commanded, no heel strike seen, the
+    history and the velocity estimate to be started by the next build."""
+    row[:O_PHASE] = 0.0
+    row[O_LAST_ACTION] = -1.0  # the environment starts at minimum damping
+    row[O_TIME_SINCE_STRIKE] = time_since_strike_s
+    row[O_FRESH] = 1.0
+    row[O_PHASE_PCT] = np.nan
+    phase_reset(row[O_PHASE:])
 
 
 @njit(cache=True)
 def observe_into(
-    out: np.ndarray, obs_state: np.ndarray, rear_N: float, fore_N: float, theta_rad: float,
-    omega_rad_s: float, flags: np.ndarray, low: np.ndarray, high: np.ndarray, threshold_N: float,
+    out: np.ndarray, row: np.ndarray, time_s: float, rear_N: float, fore_N: float, theta_rad: float,
+    omega_rad_s: float, p: ObservationParams, ph: PhaseParams,
 ) -> None:
-    """Update the heel-strike detector of one ankle and write its observation row."""
-    loaded = rear_N + fore_N >= threshold_N
-    if loaded and obs_state[O_LOADED] == 0.0:
-        obs_state[O_TIME_SINCE_STRIKE] = 0.0
-    obs_state[O_LOADED] = 1.0 if loaded else 0.0
+    """Update one ankle's detectors (heel-strike clock, phase, encoder velocity) and write its
+    observation row (shifting the history)."""
+    loaded = rear_N + fore_N >= p.heel_strike_threshold_N
+    if loaded and row[O_LOADED] == 0.0:
+        row[O_TIME_SINCE_STRIKE] = 0.0
+    row[O_LOADED] = 1.0 if loaded else 0.0
+    phase_pct, stride_s = phase_update(row[O_PHASE:], time_s, rear_N, fore_N, ph)
+    row[O_PHASE_PCT] = phase_pct
+    row[O_STRIDE_S] = stride_s
+    fresh = row[O_FRESH] != 0.0
+    theta = quantise_angle(theta_rad, p.encoder_resolution_rad)
+    omega = omega_rad_s
+    if p.velocity_estimated:
+        omega = 0.0 if fresh else velocity_update(
+            row[O_THETA_PREV], row[O_VELOCITY], theta, p.control_dt_s, p.velocity_alpha
+        )
+        row[O_VELOCITY] = omega
+    row[O_THETA_PREV] = theta
+    d = p.n_terms
+    if not fresh:
+        for j in range(d * p.history_length - 1, d - 1, -1):
+            out[j] = out[j - d]
+    flags = p.flags
     k = 0
     if flags[0]:
         out[0] = rear_N * 1e-3
         out[1] = fore_N * 1e-3
         k = 2
     if flags[1]:
-        out[k] = theta_rad
+        out[k] = theta
         k += 1
     if flags[2]:
-        out[k] = omega_rad_s
+        out[k] = omega
         k += 1
     if flags[3]:
-        out[k] = obs_state[O_LAST_ACTION]
+        out[k] = row[O_LAST_ACTION]
         k += 1
     if flags[4]:
-        out[k] = obs_state[O_TIME_SINCE_STRIKE]
+        out[k] = row[O_TIME_SINCE_STRIKE]
         k += 1
+    known = math.isfinite(phase_pct)
+    if flags[5]:
+        out[k] = phase_pct * 0.01 if known else 0.0
+        out[k + 1] = stride_s
+        k += 2
+    if flags[6]:
+        theta_ref = math.radians(interp_pct(p.reference_deg, phase_pct if known else 0.0))
+        out[k] = theta_ref
+        out[k + 1] = theta - theta_ref
+        k += 2
     for j in range(k):
-        out[j] = min(max(out[j], low[j]), high[j])
+        out[j] = min(max(out[j], p.low[j]), p.high[j])
+    if fresh:
+        for j in range(k, d * p.history_length):
+            out[j] = out[j % d]
+        row[O_FRESH] = 0.0
+
+
+@njit(cache=True)
+def _build_rows(
+    out: np.ndarray, state: np.ndarray, time_s: np.ndarray, rear_N: np.ndarray, fore_N: np.ndarray,
+    theta_rad: np.ndarray, omega_rad_s: np.ndarray, last_action: np.ndarray, p: ObservationParams,
+    ph: PhaseParams,
+) -> None:
+    for i in range(state.shape[0]):
+        state[i, O_TIME_SINCE_STRIKE] += p.control_dt_s
+        state[i, O_LAST_ACTION] = last_action[i]
+        observe_into(out[i], state[i], time_s[i], rear_N[i], fore_N[i], theta_rad[i], omega_rad_s[i], p, ph)
 
 
 class ObservationBuilder:
     """Observations of n ankles from measured quantities, step by step, exactly as the
-    environment builds them (for policy controllers in simulation and on the prototype)."""
+    environment builds them (for policy controllers in simulation and on the prototype).
+    `reset(n)` starts every ankle's episode: heel-strike clock, phase, velocity, history."""
 
-    def __init__(self, cfg: ObservationConfig, control_dt_s: float) -> None:
+    def __init__(
+        self, cfg: ObservationConfig, dynamics: DynamicsConfig, phase: PhaseEstimateConfig | None = None
+    ) -> None:
         self.cfg = cfg
         self.names = observation_names(cfg)
-        self.flags = observation_flags(cfg)
-        self.low, self.high = observation_bounds(self.names)
-        self.control_dt_s = control_dt_s
+        self.phase_cfg = phase or PhaseEstimateConfig()
+        self.control_dt_s = dynamics.integrator.control_dt_s
+        reference = nominal_reference_deg(dynamics) if cfg.reference else None
+        self.params = observation_params(cfg, self.control_dt_s, reference)
+        self.phase = phase_params(self.phase_cfg)
         self.reset(1)
 
     def reset(self, n_envs: int) -> None:
-        self.state = np.zeros((n_envs, 3))
-        self.state[:, O_LAST_ACTION] = -1.0  # the environment starts at minimum damping
-        self.state[:, O_TIME_SINCE_STRIKE] = -self.control_dt_s  # 0 at the first build
+        """New episodes for n ankles."""
+        self.state = np.zeros((n_envs, observation_state_width(self.phase_cfg)))
+        for row in self.state:
+            reset_observation_state(row, -self.control_dt_s)  # 0 at the first build
         self.out = np.zeros((n_envs, len(self.names)), dtype=np.float32)
 
+    @property
+    def phase_pct(self) -> np.ndarray:
+        """The sensed gait phase (%) of each ankle at the last build (NaN before a strike)."""
+        return self.state[:, O_PHASE_PCT].copy()
+
     def build(
-        self, rear_N: np.ndarray, fore_N: np.ndarray, theta_rad: np.ndarray,
+        self, time_s: np.ndarray, rear_N: np.ndarray, fore_N: np.ndarray, theta_rad: np.ndarray,
         omega_rad_s: np.ndarray, last_action: np.ndarray,
     ) -> np.ndarray:
-        """One control step's observations (n, d); `last_action` in [-1, 1]."""
-        self.state[:, O_TIME_SINCE_STRIKE] += self.control_dt_s
-        self.state[:, O_LAST_ACTION] = last_action
-        for i in range(self.state.shape[0]):
-            observe_into(
-                self.out[i], self.state[i], float(rear_N[i]), float(fore_N[i]), float(theta_rad[i]),
-                float(omega_rad_s[i]), self.flags, self.low, self.high,
-                self.cfg.heel_strike_threshold_N,
-            )
+        """One control step's observations (n, d); `last_action` in [-1, 1]; `omega_rad_s` is
+        ignored when the velocity is estimated from the angle."""
+
+        def f64(x: np.ndarray) -> np.ndarray:
+            return np.ascontiguousarray(x, dtype=np.float64).reshape(-1)
+
+        _build_rows(
+            self.out, self.state, f64(time_s), f64(rear_N), f64(fore_N), f64(theta_rad),
+            f64(omega_rad_s), f64(last_action), self.params, self.phase,
+        )
         return self.out.copy()

@@ -115,7 +115,7 @@ def _step_kernel(
 
 
 @njit(cache=True)
-def _interp_pct(curve: np.ndarray, pct: float) -> float:
+def interp_pct(curve: np.ndarray, pct: float) -> float:
     """Linear interpolation of a curve given at 0, 1, ..., 100 % (PCT_GRID)."""
     k = min(int(pct), 99)
     return curve[k] + (pct - k) * (curve[k + 1] - curve[k])
@@ -136,13 +136,13 @@ def _tabulate_kernel(
         for k in range(n_steps[r] + 1):
             pct = min(100.0 * k * control_dt_s / d, 100.0)
             gait_pct[i, k] = pct
-            theta_ref_deg[i, k] = _interp_pct(c[0], pct)
-            force_rear_N[i, k] = _interp_pct(c[1], pct)
-            force_fore_N[i, k] = _interp_pct(c[2], pct)
-            tau_ext_Nm[i, k] = _interp_pct(c[3], pct)
+            theta_ref_deg[i, k] = interp_pct(c[0], pct)
+            force_rear_N[i, k] = interp_pct(c[1], pct)
+            force_fore_N[i, k] = interp_pct(c[2], pct)
+            tau_ext_Nm[i, k] = interp_pct(c[3], pct)
         for j in range(n_steps[r] * n_sub):
             pct = min(100.0 * (j + 0.5) * sub_dt_s / d, 100.0)
-            tau_ext_sub_Nm[i, j] = _interp_pct(c[3], pct)
+            tau_ext_sub_Nm[i, j] = interp_pct(c[3], pct)
 
 
 @dataclass

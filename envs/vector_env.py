@@ -17,7 +17,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from envs.config import DynamicsConfig, EnvConfig
+from envs.config import DynamicsConfig, EnvConfig, FeedforwardConfig, PhaseEstimateConfig
 from envs.env_core import configured_core
 from envs.env_options import env_configs
 
@@ -31,11 +31,12 @@ class AnkleVectorEnv(VectorEnv):
         self, num_envs: int = 256, dynamics: DynamicsConfig | None = None,
         env: EnvConfig | None = None, force_sensing: str | None = None,
         config: str | dict | None = None, overrides: list[str] | None = None, scenario: str | None = None,
+        feedforward: FeedforwardConfig | None = None, phase: PhaseEstimateConfig | None = None,
         **_unused: Any,
     ) -> None:
         dynamics, env = env_configs(config, overrides, scenario, dynamics, env)  # as SemiActiveAnkleEnv
         self.num_envs = num_envs
-        self.core = configured_core(dynamics, env, force_sensing, num_envs)
+        self.core = configured_core(dynamics, env, force_sensing, num_envs, feedforward, phase)
         self.dynamics_cfg, self.cfg = self.core.dynamics_cfg, self.core.cfg
         self.names = self.core.names
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
@@ -63,6 +64,7 @@ class AnkleVectorEnv(VectorEnv):
         return self.core.obs.copy(), {}
 
     def step(self, actions: np.ndarray) -> tuple:
+        """Step every environment; finished episodes restart at once (module docstring)."""
         self._actions[:] = np.reshape(actions, self.num_envs)
         over = self.core.step(self._actions)
         infos: dict[str, Any] = {}

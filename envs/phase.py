@@ -1,0 +1,92 @@
+"""Gait phase from the sensed plantar forces: what the prototype knows of its gait cycle.
+
+A heel strike is the total sensed force rising past a threshold (intervals shorter than a
+minimum stride time are bounces and ignored); the stride time is the mean of the last few
+strike-to-strike intervals (the configured initial value until one is seen). The phase is the
+time since the last strike over that estimate, in % of the gait cycle, held below 100 % until
+the next strike, and NaN before the first strike.
+
+One compiled home for the estimator: the observation builder (env, compare, deploy) and the
+`feedforward:sensed` controller (`agents.phase.PhaseEstimator`) call `phase_update` on one
+ankle's state row, laid out as PH_* (then `strides_averaged` intervals, newest first).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from envs.config import PhaseEstimateConfig
+
+# Layout of one ankle's estimator state row; the intervals (s, NaN: not yet seen) follow.
+PH_LAST_STRIKE_S, PH_LOADED, PH_STRIKES, PH_INTERVALS = range(4)
+MAX_PHASE_PCT = 99.99
+
+
+class PhaseParams(NamedTuple):
+    """The estimator's settings as the compiled code reads them."""
+
+    heel_strike_N: float
+    min_stride_time_s: float
+    initial_stride_time_s: float
+    strides_averaged: int
+
+
+def phase_params(cfg: PhaseEstimateConfig) -> PhaseParams:
+    """The configuration as the estimator's parameter record."""
+    return PhaseParams(
+        heel_strike_N=float(cfg.heel_strike_N),
+        min_stride_time_s=float(cfg.min_stride_time_s),
+        initial_stride_time_s=float(cfg.initial_stride_time_s),
+        strides_averaged=int(cfg.strides_averaged),
+    )
+
+
+def phase_state_width(cfg: PhaseEstimateConfig) -> int:
+    """Length of one ankle's estimator state row."""
+    return PH_INTERVALS + cfg.strides_averaged
+
+
+@njit(cache=True)
+def phase_reset(row: np.ndarray) -> None:
+    """Forget every strike: no strike seen, foot unloaded."""
+    row[:] = np.nan
+    row[PH_LOADED] = 0.0
+    row[PH_STRIKES] = 0.0
+
+
+@njit(cache=True)
+def stride_time_estimate_s(row: np.ndarray, p: PhaseParams) -> float:
+    """Mean of the intervals seen so far (the configured initial value before any)."""
+    total, count = 0.0, 0
+    for j in range(PH_INTERVALS, PH_INTERVALS + p.strides_averaged):
+        if math.isfinite(row[j]):
+            total += row[j]
+            count += 1
+    return total / count if count > 0 else p.initial_stride_time_s
+
+
+@njit(cache=True)
+def phase_update(
+    row: np.ndarray, time_s: float, rear_N: float, fore_N: float, p: PhaseParams
+) -> tuple[float, float]:
+    """Feed one control step's sensed forces; returns the phase in % (NaN before the first
+    strike) and the stride-time estimate in s."""
+    loaded = rear_N + fore_N >= p.heel_strike_N
+    rising = loaded and row[PH_LOADED] == 0.0
+    row[PH_LOADED] = 1.0 if loaded else 0.0
+    last = row[PH_LAST_STRIKE_S]
+    since = time_s - last
+    if rising and not since < p.min_stride_time_s:  # NaN (no strike yet) passes
+        if math.isfinite(last):
+            for j in range(PH_INTERVALS + p.strides_averaged - 1, PH_INTERVALS, -1):
+                row[j] = row[j - 1]
+            row[PH_INTERVALS] = since
+        row[PH_LAST_STRIKE_S] = time_s
+        row[PH_STRIKES] += 1.0
+    stride_s = stride_time_estimate_s(row, p)
+    phase = 100.0 * (time_s - row[PH_LAST_STRIKE_S]) / stride_s
+    return (min(phase, MAX_PHASE_PCT) if math.isfinite(phase) else np.nan), stride_s

@@ -1,0 +1,112 @@
+"""The feedforward schedule and what an action commands.
+
+`schedule_servo_deg`: each point of the schedule sets the servo from its gait % until the next
+point; before the first point the last point's setting still holds (the schedule wraps around
+the cycle), and so it does for an unknown phase (NaN, before the first sensed heel strike).
+
+`command_from_action`: the one mapping from a policy's action to the servo command, used by
+the environment kernel and by the policy controller (compare, bundles, deploy):
+    absolute  servo = servo_min + (a + 1) * travel / 2
+    residual  servo = schedule(sensed phase) + a * residual_range_deg   (action 0: the baseline)
+then clamped to the servo's travel and, if configured, low-passed:
+    command = last + alpha * (servo - last),  alpha = dt / (filter_time_constant_s + dt).
+All compiled with numba.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from envs.config import ActionConfig, FeedforwardConfig, ServoConfig
+from envs.servo import servo_deg_for_valve, servo_deg_from_action
+
+
+class ActionParams(NamedTuple):
+    """What an action means, as the compiled code reads it (built by `action_params`)."""
+
+    residual: bool
+    residual_range_deg: float
+    servo_min_deg: float
+    servo_max_deg: float
+    half_travel_deg: float
+    filter_alpha: float  # 1: no filter
+    schedule_pct: np.ndarray  # the feedforward schedule's points (gait %, increasing)
+    schedule_servo_deg: np.ndarray  # and the servo angle each asks for
+
+
+def schedule_servo_points(schedule: FeedforwardConfig, servo: ServoConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The schedule's gait % and the servo angle of each point's valve setting."""
+    pct = np.array([p.gait_pct for p in schedule.points], dtype=float)
+    valve = np.array([p.damper_deg for p in schedule.points], dtype=float)
+    return pct, servo_deg_for_valve(valve, servo.min_deg, servo.max_deg, servo.gear_ratio)
+
+
+def action_params(
+    action: ActionConfig, servo: ServoConfig, schedule: FeedforwardConfig, control_dt_s: float
+) -> ActionParams:
+    """The action configuration, the servo and the schedule as the kernel's record."""
+    pct, servo_deg = schedule_servo_points(schedule, servo)
+    tau = action.filter_time_constant_s
+    return ActionParams(
+        residual=action.mode == "residual",
+        residual_range_deg=float(action.residual_range_deg),
+        servo_min_deg=float(servo.min_deg),
+        servo_max_deg=float(servo.max_deg),
+        half_travel_deg=0.5 * float(servo.travel_deg),
+        filter_alpha=1.0 if tau == 0.0 else control_dt_s / (tau + control_dt_s),
+        schedule_pct=pct,
+        schedule_servo_deg=servo_deg,
+    )
+
+
+@njit(cache=True)
+def schedule_servo_deg(pct_points: np.ndarray, servo_points: np.ndarray, phase_pct: float) -> float:
+    """The servo angle the schedule asks for at a gait % (see module docstring)."""
+    if not math.isfinite(phase_pct):
+        return servo_points[-1]
+    k = -1
+    for j in range(pct_points.shape[0]):
+        if pct_points[j] <= phase_pct:
+            k = j
+        else:
+            break
+    return servo_points[k]  # k = -1 picks the last point
+
+
+@njit(cache=True)
+def command_from_action(action: float, phase_pct: float, last_command_deg: float, p: ActionParams) -> float:
+    """The servo command (deg) for an action in [-1, 1] (see module docstring)."""
+    if p.residual:
+        base = schedule_servo_deg(p.schedule_pct, p.schedule_servo_deg, phase_pct)
+        command = min(max(base + action * p.residual_range_deg, p.servo_min_deg), p.servo_max_deg)
+    else:
+        command = servo_deg_from_action(action, p.servo_min_deg, p.half_travel_deg)
+    if p.filter_alpha < 1.0:
+        command = last_command_deg + p.filter_alpha * (command - last_command_deg)
+    return command
+
+
+@njit(cache=True)
+def schedule_servo_rows(
+    pct_points: np.ndarray, servo_points: np.ndarray, phase_pct: np.ndarray
+) -> np.ndarray:
+    """`schedule_servo_deg` for each of n phases."""
+    out = np.empty(phase_pct.shape[0])
+    for i in range(phase_pct.shape[0]):
+        out[i] = schedule_servo_deg(pct_points, servo_points, phase_pct[i])
+    return out
+
+
+@njit(cache=True)
+def commands_from_actions(
+    actions: np.ndarray, phase_pct: np.ndarray, last_command_deg: np.ndarray, p: ActionParams
+) -> np.ndarray:
+    """`command_from_action` for each of n ankles (the policy controller's batch)."""
+    out = np.empty(actions.shape[0])
+    for i in range(actions.shape[0]):
+        out[i] = command_from_action(actions[i], phase_pct[i], last_command_deg[i], p)
+    return out
