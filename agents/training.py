@@ -63,17 +63,21 @@ def project_config(tcfg: TrainConfig) -> ProjectConfig:
     """The project configuration the policy trains under (training scenario applied)."""
     cfg = load_config(tcfg.project_config, tcfg.overrides)
     if tcfg.training_scenario:
-        cfg.env.randomisation = load_scenario(tcfg.training_scenario).randomisation
+        scenario = load_scenario(tcfg.training_scenario)
+        cfg.env.randomisation = scenario.randomisation
+        cfg.gait = scenario.gait_config(cfg.gait)  # its gait dataset, if it names one
     return cfg
 
 
 def make_training_env(cfg: ProjectConfig, tcfg: TrainConfig) -> VecEnv:
     """The batched environment through the SB3 adapter, or SB3's DummyVecEnv over single
     environments (for comparison); episode statistics by VecMonitor; seeded."""
+    # the residual action's schedule and the sensed phase: the project's, as compare uses
+    schedule = {"feedforward": cfg.controllers.feedforward, "phase": cfg.controllers.phase_estimate}
     if tcfg.vectorization == "batched":
-        venv: VecEnv = SB3VecEnv(AnkleVectorEnv(tcfg.n_envs, cfg.dynamics(), cfg.env))
+        venv: VecEnv = SB3VecEnv(AnkleVectorEnv(tcfg.n_envs, cfg.dynamics(), cfg.env, **schedule))
     else:
-        venv = DummyVecEnv([lambda: SemiActiveAnkleEnv(cfg.dynamics(), cfg.env)] * tcfg.n_envs)
+        venv = DummyVecEnv([lambda: SemiActiveAnkleEnv(cfg.dynamics(), cfg.env, **schedule)] * tcfg.n_envs)
     venv = VecMonitor(venv)
     venv.seed(tcfg.seed)
     return venv
