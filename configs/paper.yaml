@@ -46,8 +46,8 @@ gait:
   reference_csv: null     # a digitised reference angle (columns gait_pct, angle_deg)
 
 controllers:
-  feedforward:            # the paper's four adjustment points, from `ankle calibrate`
-    points:                 # (10-55 % RMSE 2.48 deg; see README)
+  feedforward:            # the paper's four adjustment points, from the first `ankle calibrate`
+    points:                 # (10-55 % RMSE 2.47 deg today; README, "Calibrate")
       - {gait_pct: 0.00, damper_deg: 67.9}    # low at heel contact
       - {gait_pct: 9.33, damper_deg: 195.1}   # increased for dorsiflexion control
       - {gait_pct: 24.78, damper_deg: 270.0}  # high for mid-stance stabilisation
