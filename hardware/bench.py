@@ -31,9 +31,12 @@ def deploy_on_emulator(
     emulator_args: list[str] | None = None,
     hw: HardwareConfig | None = None,
 ) -> tuple[DeploySummary, Deployer, dict]:
-    """Deploy `controller` for `seconds` against an emulator process (which runs 3 s longer,
-    writing into `work`); returns the summary, the deployer and the emulator's link names."""
-    emulator, ports = spawn_emulator(seconds + 3, work, emulator_args)
+    """Deploy `controller` for `seconds` against an emulator process (writing into `work`),
+    whose fault windows and run (1 s longer) count from the deployer's first command; returns
+    the summary, the deployer and the emulator's link names."""
+    emulator, ports = spawn_emulator(
+        seconds + 1, work, ["--clock-from-first-command", *(emulator_args or [])]
+    )
     try:
         deployer = build_deployer(
             cfg,
@@ -45,7 +48,7 @@ def deploy_on_emulator(
         )
         summary = deployer.run(seconds)
     finally:
-        emulator.wait(timeout=seconds + 30)
+        emulator.wait(timeout=seconds + 90)
     return summary, deployer, ports
 
 

@@ -42,17 +42,22 @@ from sensing.datasets import synthesize
 from sensing.stance import Stance, classify
 
 COMMAND_TIMEOUT_S = 0.1  # the servo firmware's: no command this long, the safe angle
+FIRST_COMMAND_WAIT_S = 60.0  # Faults.from_first_command: how long to wait for a deployer
 
 
 @dataclass
 class Faults:
     """Fault injection: stall windows (start s, length s), garbage bursts per second, the
-    share of frames dropped, unplug windows (start s, length s)."""
+    share of frames dropped, unplug windows (start s, length s), and whether their clock starts
+    at the first servo command."""
 
     stalls: list[tuple[float, float]] = field(default_factory=list)
     garbage_per_s: float = 0.0
     drop_fraction: float = 0.0
     unplugs: list[tuple[float, float]] = field(default_factory=list)
+    # count the windows (and the run's duration) from the first servo command, so that the
+    # deployer's start-up time does not shift them
+    from_first_command: bool = False
 
     @staticmethod
     def within(windows: list[tuple[float, float]], t: float) -> bool:
@@ -254,8 +259,16 @@ class Emulator:
                 self.sensor.close()
             self.unplugged = True
 
+    def _fault_clock_s(self, t_s: float) -> float:
+        """Time on the faults' clock: the run's, or since the first command (-inf before it)."""
+        if not self.faults.from_first_command:
+            return t_s
+        return t_s - self.command_log[0][0] if self.command_log else -np.inf
+
     def run(self, duration_s: float, on_ready: Callable[[], None] | None = None) -> None:
-        """Run in real time for duration_s; `on_ready` is called once the links exist."""
+        """Run in real time for duration_s (counted from the first command if the faults say
+        so, or from the start if none comes within FIRST_COMMAND_WAIT_S); `on_ready` is called
+        once the links exist."""
         step_period = 1.0 / self.cfg.integrator.control_rate_hz
         frame_period = 1.0 / self.frame_rate_hz
         if on_ready is not None:
@@ -265,7 +278,8 @@ class Emulator:
         while True:
             now = time.perf_counter()
             t = now - t0
-            if t >= duration_s:
+            tf = self._fault_clock_s(t)
+            if tf >= duration_s or (tf == -np.inf and t >= duration_s + FIRST_COMMAND_WAIT_S):
                 break
             if now >= next_step:
                 self._previous_ankle_deg = float(np.degrees(self.batch.state[0, S_THETA]))
@@ -278,11 +292,11 @@ class Emulator:
             if now >= next_frame:
                 self.late_frames += now - next_frame > 0.5 * frame_period
                 next_frame += frame_period
-                self._unplug(t)
+                self._unplug(tf)
                 frame = self._frame(t, min(max((now - last_step) / step_period, 0.0), 1.0))
                 if self.faults.garbage_per_s and self.rng.random() < self.faults.garbage_per_s * frame_period:
                     frame = self.rng.bytes(int(self.rng.integers(1, 64))) + frame
-                stalled = Faults.within(self.faults.stalls, t)
+                stalled = Faults.within(self.faults.stalls, tf)
                 dropped = self.rng.random() < self.faults.drop_fraction
                 self.dropped_frames += dropped
                 if not (stalled or dropped or self.unplugged):
