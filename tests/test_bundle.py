@@ -31,13 +31,14 @@ def cfg():
     return load_config(ROOT / "configs" / "paper.yaml")
 
 
-def model_with_random_weights(algorithm: str, **policy_kwargs: object):
+def model_with_random_weights(algorithm: str, use_sde: bool = False, **policy_kwargs: object):
     """A small untrained model whose weights are scrambled so that every layer and the
     squashing matter (an untrained actor sits near zero)."""
     torch.manual_seed(1)
     kwargs = {"net_arch": [32, 16], **policy_kwargs}
+    extra = {"use_sde": True} if use_sde else {}
     model = ALGORITHMS[algorithm](
-        "MlpPolicy", SemiActiveAnkleEnv(), device="cpu", seed=0, policy_kwargs=kwargs
+        "MlpPolicy", SemiActiveAnkleEnv(), device="cpu", seed=0, policy_kwargs=kwargs, **extra
     )
     with torch.no_grad():
         for p in model.policy.parameters():
@@ -62,14 +63,18 @@ def test_numpy_actor_of_a_bundle_equals_sb3_predict(tmp_path: Path, cfg, algorit
     np.testing.assert_array_equal(rebuilt.predict(obs, deterministic=True)[0], expected)
 
 
-def test_other_activations_and_layouts_match(tmp_path: Path, cfg):
-    for algorithm, kwargs in (
-        ("ppo", {"activation_fn": torch.nn.ReLU, "net_arch": {"pi": [8, 8, 8], "vf": [4]}}),
-        ("sac", {"activation_fn": torch.nn.ELU}),
-        ("td3", {"activation_fn": torch.nn.LeakyReLU, "net_arch": [5]}),
+def test_other_activations_layouts_and_gsde_match(tmp_path: Path, cfg):
+    for i, (algorithm, kwargs) in enumerate(
+        (
+            ("ppo", {"activation_fn": torch.nn.ReLU, "net_arch": {"pi": [8, 8, 8], "vf": [4]}}),
+            ("sac", {"activation_fn": torch.nn.ELU}),
+            ("td3", {"activation_fn": torch.nn.LeakyReLU, "net_arch": [5]}),
+            ("ppo", {"use_sde": True}),
+            ("sac", {"use_sde": True}),  # the mean passes SAC's Hardtanh clip, then tanh
+        )
     ):
         model = model_with_random_weights(algorithm, **kwargs)
-        bundle = load_bundle(save_bundle(model, None, cfg, algorithm, tmp_path / algorithm))
+        bundle = load_bundle(save_bundle(model, None, cfg, algorithm, tmp_path / f"{algorithm}{i}"))
         obs = observations(100)
         np.testing.assert_allclose(bundle.actor(obs), model.predict(obs, deterministic=True)[0], atol=2e-6)
 
