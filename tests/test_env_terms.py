@@ -1,0 +1,250 @@
+"""The env side of controller quality: the sensed phase, reference and history terms, encoder
+velocity, residual actions, the command filter and the servo-travel reward, and that the one
+observation builder and action mapping give the policy controller exactly what the env gives."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.signal import lfilter
+
+from agents.policy import PolicyController
+from agents.registry import make_controller
+from agents.rollout import run_strides
+from agents.scenarios import load_scenario, run_scenario, scenario_batch
+from envs.config import EnvConfig, PhaseEstimateConfig
+from envs.encoder import VelocityEstimator
+from envs.metrics import stride_metrics
+from envs.observation import observation_names
+from envs.phase import phase_params, phase_reset, phase_state_width, phase_update
+from envs.simulator import S_THETA, S_TRAVEL
+from envs.vector_env import AnkleVectorEnv
+
+ALL_TERMS = {
+    "gait_phase": True, "reference": True, "history_length": 3,
+    "encoder": {"resolution_deg": 0.1, "velocity": "estimated", "velocity_time_constant_s": 0.03},
+}
+
+
+def reference_phase(cfg: PhaseEstimateConfig, time_s, rear, fore):
+    """The sensed-phase estimator written out from its description (numpy, one ankle)."""
+    last, loaded_before, intervals, out = math.nan, False, [], []
+    for t, r, f in zip(time_s, rear, fore):
+        loaded = r + f >= cfg.heel_strike_N
+        rising = loaded and not loaded_before
+        loaded_before = loaded
+        if rising and (math.isnan(last) or t - last >= cfg.min_stride_time_s):
+            if not math.isnan(last):
+                intervals = ([t - last] + intervals)[: cfg.strides_averaged]
+            last = t
+        stride = sum(intervals) / len(intervals) if intervals else cfg.initial_stride_time_s
+        out.append(min(100.0 * (t - last) / stride, 99.99) if not math.isnan(last) else math.nan)
+    return np.array(out)
+
+
+def test_phase_estimator_follows_its_description_with_bounces_and_speed_changes():
+    cfg = PhaseEstimateConfig(strides_averaged=2)
+    rng = np.random.default_rng(0)
+    dt = 0.01
+    t, rear, fore = list(np.arange(20) * dt), [0.0] * 20, [0.0] * 20  # swing before the first strike
+    now = 20 * dt
+    for stride_s in rng.uniform(0.8, 1.4, 12):
+        for k in range(int(stride_s / dt)):
+            pct = k * dt / stride_s
+            load = 700.0 if pct < 0.6 else 0.0
+            if 0.62 < pct < 0.64:  # a bounce shortly after toe-off: not a heel strike
+                load = 80.0
+            t.append(now)
+            rear.append(load * (1 - pct) + rng.normal(0, 5))
+            fore.append(load * pct + rng.normal(0, 5))
+            now += dt
+    row = np.zeros(phase_state_width(cfg))
+    phase_reset(row)
+    p = phase_params(cfg)
+    ours = np.array([phase_update(row, a, b, c, p)[0] for a, b, c in zip(t, rear, fore)])
+    np.testing.assert_array_equal(ours, reference_phase(cfg, t, rear, fore))
+    assert np.isnan(ours[0]) and np.nanmax(ours) == pytest.approx(99.99)
+
+
+def run_env_rows(venv: AnkleVectorEnv, action_of) -> list[list[tuple]]:
+    """Each env's first episode (stepped on the env core, which leaves finished episodes to
+    the caller): (stride, gait %, theta deg, reference deg, stance %, command) per step, the
+    action a function of the observation."""
+    core, b = venv.core, venv.core.batch
+    rows: list[list[tuple]] = [[] for _ in range(venv.num_envs)]
+    live = np.ones(venv.num_envs, dtype=bool)
+    while live.any():
+        before = (
+            b.stride_count.copy(), b.current(b.gait_pct), np.degrees(b.state[:, S_THETA]),
+            b.current(b.theta_ref_deg), b.current_stance_pct.copy(),
+        )
+        over = core.step(np.asarray(action_of(core.obs.copy()), dtype=np.float64).reshape(-1))
+        for i in np.flatnonzero(live):
+            rows[i].append((*(x[i] for x in before), b.last_command_deg[i]))
+        if over is not None:
+            live[over] = False
+    return rows
+
+
+def test_zero_residual_action_reproduces_feedforward_sensed(paper_cfg):
+    scenario = load_scenario("randomised")
+    seeds = scenario.seed_list[:4]
+    baseline = run_scenario(paper_cfg, scenario, make_controller("feedforward:sensed", paper_cfg), seeds)
+    env_cfg = paper_cfg.env.model_copy(update={
+        "randomisation": scenario.randomisation, "strides_per_episode": scenario.strides,
+        "action": {"mode": "residual", "residual_range_deg": 25.0},
+    })
+    c = paper_cfg.controllers
+    venv = AnkleVectorEnv(
+        len(seeds), paper_cfg.dynamics(), EnvConfig.model_validate(env_cfg.model_dump()),
+        feedforward=c.feedforward, phase=c.phase_estimate,
+    )
+    venv.reset(seed=list(seeds))
+    rows = run_env_rows(venv, lambda obs: np.zeros((len(seeds), 1), dtype=np.float32))
+    for trajectory, env_rows in zip(baseline, rows):
+        table = np.array(env_rows)
+        np.testing.assert_array_equal(table[:, 5], trajectory.column("servo_cmd_deg"))
+        np.testing.assert_array_equal(table[:, 2], trajectory.column("theta_deg"))
+        for k, expected in enumerate(trajectory.metrics):
+            sel = table[:, 0] == k
+            got = stride_metrics(table[sel, 1], table[sel, 2], table[sel, 3], table[sel][0, 4], 0, 0, 0)
+            assert got["rmse_10_55_deg"] == expected["rmse_10_55_deg"]
+
+
+class LinearActor:
+    """A fixed linear policy with tanh (deterministic, uses every observation entry)."""
+
+    def __init__(self, d: int) -> None:
+        self.w = np.random.default_rng(3).normal(0.0, 0.8, (d, 1)).astype(np.float32)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return np.tanh(obs @ self.w)
+
+
+def test_policy_controller_sees_and_commands_exactly_what_the_env_does(paper_cfg):
+    """All new terms on, residual actions with the command filter: the controller (compare,
+    deploy) and the environment build the same observations and send the same commands."""
+    paper_cfg.env.observation = paper_cfg.env.observation.model_validate(
+        {**paper_cfg.env.observation.model_dump(), **ALL_TERMS}
+    )
+    paper_cfg.env.action = paper_cfg.env.action.model_validate(
+        {"mode": "residual", "residual_range_deg": 20.0, "filter_time_constant_s": 0.02}
+    )
+    scenario = load_scenario("randomised")
+    seeds = scenario.seed_list[:3]
+    names = observation_names(paper_cfg.env.observation)
+    assert len(names) == 3 * 10 and names[10] == "force_rear_kN@t-1"
+    assert "theta_dot_est_rad_s" in names and "tracking_error_rad" in names
+    actor = LinearActor(len(names))
+    info = {
+        "observation": {"names": names, "config": paper_cfg.env.observation.model_dump(mode="json")},
+        "action": {"config": paper_cfg.env.action.model_dump(mode="json")},
+    }
+    controller = PolicyController(actor, info, None, paper_cfg)
+    seen = []
+    original = controller.act_on_observation
+    controller.act_on_observation = lambda obs: (seen.append(obs.copy()), original(obs))[1]
+    runs = run_strides(scenario_batch(paper_cfg, scenario, seeds), controller, scenario.strides)
+
+    env_cfg = paper_cfg.env.model_copy(update={
+        "randomisation": scenario.randomisation, "strides_per_episode": scenario.strides,
+    })
+    c = paper_cfg.controllers
+    venv = AnkleVectorEnv(len(seeds), paper_cfg.dynamics(), env_cfg, feedforward=c.feedforward,
+                          phase=c.phase_estimate)
+    venv.reset(seed=list(seeds))
+    env_obs = []
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        env_obs.append(obs.copy())
+        return actor(obs)
+
+    rows = run_env_rows(venv, act)
+    for i, (trajectory, env_rows) in enumerate(zip(runs, rows)):
+        steps = len(env_rows)
+        np.testing.assert_array_equal(np.array(env_rows)[:, 5], trajectory.column("servo_cmd_deg"))
+        env_seen = np.array([o[i] for o in env_obs[:steps]])
+        np.testing.assert_array_equal(env_seen, np.array([o[i] for o in seen[:steps]]))
+    history = np.array([o[0] for o in env_obs])
+    np.testing.assert_array_equal(history[1:, 10:20], history[:-1, :10])  # t-1 is the last step
+    np.testing.assert_array_equal(history[0, 20:], history[0, :10])  # a new episode fills it
+    phase = history[:, names.index("gait_phase")]
+    assert phase.max() > 0.9 and (np.diff(phase) < -0.5).sum() >= scenario.strides - 1
+
+
+def test_encoder_velocity_is_a_first_order_low_pass_of_the_quantised_difference():
+    dt, tau, res_deg = 0.01, 0.03, 0.1
+    t = np.arange(300) * dt
+    theta = 0.2 * np.sin(2 * np.pi * t / 1.1)
+    estimator = VelocityEstimator(dt, res_deg, tau)
+    q, v = zip(*(estimator.update(np.array([x])) for x in theta))
+    q, v = np.concatenate(q), np.concatenate(v)
+    res = math.radians(res_deg)
+    np.testing.assert_allclose(q, np.round(theta / res) * res, rtol=0, atol=1e-15)
+    alpha = dt / (tau + dt)
+    expected = np.concatenate([[0.0], lfilter([alpha], [1.0, alpha - 1.0], np.diff(q) / dt)])
+    np.testing.assert_allclose(v, expected, rtol=1e-12, atol=1e-12)
+    true_v = np.gradient(theta, dt)[20:]  # after the start-up transient, it follows the velocity
+    assert np.sqrt(np.mean((v[20:] - true_v) ** 2)) < 0.3 * np.sqrt(np.mean(true_v**2))
+
+
+def test_residual_action_is_bounded_around_the_schedule_and_needs_it(paper_cfg):
+    env_cfg = EnvConfig(action={"mode": "residual", "residual_range_deg": 10.0})
+    with pytest.raises(ValueError, match="feedforward"):
+        AnkleVectorEnv(2, paper_cfg.dynamics(), env_cfg)
+    c = paper_cfg.controllers
+    ff = make_controller("feedforward:sensed", paper_cfg)
+    for action in (1.0, -1.0):
+        venv = AnkleVectorEnv(
+            2, paper_cfg.dynamics(), env_cfg, feedforward=c.feedforward, phase=c.phase_estimate
+        )
+        venv.reset(seed=0)
+        ff.reset(2)
+        servo = paper_cfg.servo
+        for _ in range(150):
+            b = venv.core.batch
+            base = ff.act(make_reading(b))
+            venv.step(np.full((2, 1), action, dtype=np.float32))
+            expected = np.clip(base + action * 10.0, servo.min_deg, servo.max_deg)
+            np.testing.assert_array_equal(b.last_command_deg, expected)
+
+
+def make_reading(batch):
+    from agents.rollout import reading_of
+
+    return reading_of(batch)
+
+
+def test_command_filter_and_servo_travel_reward(paper_cfg):
+    actions = np.random.default_rng(4).uniform(-1, 1, (200, 1)).astype(np.float32)
+    dt = paper_cfg.integrator.control_dt_s
+    tau = 0.05
+
+    def run(action: dict, reward: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        env_cfg = EnvConfig(strides_per_episode=5, action=action, reward=reward)
+        venv = AnkleVectorEnv(1, paper_cfg.dynamics(), env_cfg)
+        venv.reset(seed=1)
+        b = venv.core.batch
+        commands, rewards, travel = [], [], []
+        for a in actions:
+            before = b.state[0, S_TRAVEL]
+            _, r, _, _, _ = venv.step(a[None])
+            commands.append(b.last_command_deg[0])
+            rewards.append(r[0])
+            travel.append(b.state[0, S_TRAVEL] - before)
+        return np.array(commands), np.array(rewards), np.array(travel)
+
+    raw, r0, travel0 = run({}, {})
+    filtered, _, travel_f = run({"filter_time_constant_s": tau}, {})
+    alpha = dt / (tau + dt)
+    s0 = paper_cfg.servo.min_deg  # the command before the first step
+    expected = lfilter([alpha], [1.0, alpha - 1.0], raw, zi=[(1 - alpha) * s0])[0]
+    np.testing.assert_allclose(filtered, expected, rtol=0, atol=1e-9)
+    assert np.abs(np.diff(filtered)).sum() < 0.5 * np.abs(np.diff(raw)).sum()
+    assert travel_f.sum() < 0.9 * travel0.sum()  # the servo's slew limit bounds both
+    _, r1, travel1 = run({}, {"servo_travel_weight_per_deg": 0.01})
+    np.testing.assert_array_equal(travel1, travel0)  # same actions, same motion
+    np.testing.assert_allclose(r0 - r1, 0.01 * travel0, rtol=0, atol=1e-12)
+    assert travel0.sum() > 100.0
