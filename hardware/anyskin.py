@@ -1,34 +1,50 @@
-"""Reader of the AnySkin / ReSkin binary stream (DESIGN.md 8).
+"""Reader of the AnySkin / ReSkin binary stream.
 
 Per chip a 16-byte struct of four little-endian float32 {temperature degC, x, y, z uT}, then
-"\r\n" after all chips; no header, counter or checksum. The reader keeps frame alignment by
-requiring the terminator exactly one frame length after the previous one; when it is not
-there, it skips to the next terminator that has a whole frame before it (resynchronising),
-and counts the bytes it skipped. A frame whose values are not finite or outside the sensor's
-range is rejected and counted. It never raises on any input.
+"\\r\\n" after all chips; no header, counter or checksum. Alignment is all the reader has, so
+it checks it three ways: the terminator exactly one frame length after the previous one, the
+frame's length, and the plausibility of every value of every chip (finite, within the chip's
+full scale and operating temperature, and not a denormal or tiny magnitude: a window shifted
+by a byte or two puts mantissa bytes in an exponent, and `\\r\\n` bytes read as a float are
+about 1e-32). When the expected place fails, it searches the following terminators for the
+first window that is a plausible frame, so a `\\r\\n` that happens to lie inside a float
+cannot split the stream wrongly while the real frame is dropped. Everything refused is
+counted. It never raises on any input.
 """
 
 from __future__ import annotations
 
-import struct
 from dataclasses import dataclass
 
 import numpy as np
 
 TERMINATOR = b"\r\n"
 CHIP_BYTES = 16
+SEARCH_BYTES = 1 << 16  # of the buffer screened per step of an alignment search
+MIN_MAGNITUDE = 1e-6  # below this a non-zero value is no reading (MLX90393: >= 0.15 uT/LSB)
+
+
+def plausible_mask(
+    values: np.ndarray, max_field_uT: float, temperature_range_degC: tuple[float, float]
+) -> np.ndarray:
+    """For frames (..., chips, 4: t, x, y, z): True where a working MLX90393 can report the
+    frame: finite, every field within full scale, every temperature within the chip's operating
+    range, and no value a denormal or a tiny non-zero magnitude (what misaligned bytes decode
+    to)."""
+    lo, hi = temperature_range_degC
+    magnitude = np.abs(values)
+    t = values[..., 0]
+    return (
+        np.isfinite(values).all(axis=(-2, -1))
+        & (magnitude[..., 1:] <= max_field_uT).all(axis=(-2, -1))
+        & ((t >= lo) & (t <= hi)).all(axis=-1)
+        & ((magnitude >= MIN_MAGNITUDE) | (values == 0.0)).all(axis=(-2, -1))
+    )
 
 
 def plausible(values: np.ndarray, max_field_uT: float, temperature_range_degC: tuple[float, float]) -> bool:
-    """A frame (chips, 4: t, x, y, z) a working MLX90393 can report: finite, every field
-    within full scale, every temperature within the chip's operating range."""
-    lo, hi = temperature_range_degC
-    return bool(
-        np.isfinite(values).all()
-        and (np.abs(values[:, 1:]) <= max_field_uT).all()
-        and (values[:, 0] >= lo).all()
-        and (values[:, 0] <= hi).all()
-    )
+    """One frame (chips, 4): see `plausible_mask`."""
+    return bool(plausible_mask(np.asarray(values), max_field_uT, temperature_range_degC))
 
 
 @dataclass
@@ -36,13 +52,14 @@ class StreamCounters:
     """Everything a reader dropped, by cause."""
 
     frames: int = 0
-    rejected_values: int = 0
+    rejected_values: int = 0  # a frame in place (terminator where expected) but implausible
+    misaligned: int = 0  # windows ending in a terminator refused while searching alignment
     skipped_bytes: int = 0
-    resyncs: int = 0
+    resyncs: int = 0  # alignment searches begun
 
 
 class AnySkinReader:
-    """`feed(bytes)` returns the complete, valid frames as arrays (chips, 4): t, x, y, z."""
+    """`feed(bytes)` returns the complete, plausible frames as arrays (chips, 4): t, x, y, z."""
 
     def __init__(
         self,
@@ -51,7 +68,8 @@ class AnySkinReader:
         temperature_range_degC: tuple[float, float] = (-40.0, 125.0),
     ) -> None:
         self.chips = chips
-        self.frame_bytes = CHIP_BYTES * chips + len(TERMINATOR)
+        self.payload_bytes = CHIP_BYTES * chips
+        self.frame_bytes = self.payload_bytes + len(TERMINATOR)
         self.max_field_uT = max_field_uT
         self.temperature_range_degC = temperature_range_degC
         self.buffer = bytearray()
@@ -61,43 +79,60 @@ class AnySkinReader:
 
     def feed(self, data: bytes) -> list[np.ndarray]:
         self.buffer += data
-        frames = []
-        n = self.frame_bytes
+        frames: list[np.ndarray] = []
+        p, n = self.payload_bytes, self.frame_bytes
         while len(self.buffer) >= n:
-            if self.synced and self.buffer[n - 2 : n] == TERMINATOR:
-                frame = self._decode(bytes(self.buffer[: n - 2]))
-                del self.buffer[:n]
-                if frame is not None:
-                    frames.append(frame)
-                continue
-            if not self._resync():
+            if self.synced:
+                if self.buffer[p:n] == TERMINATOR:
+                    values = self._values(0)
+                    if values is not None:
+                        frames.append(values)
+                        del self.buffer[:n]
+                        continue
+                    self.counters.rejected_values += 1
+                self.synced = False
+                self.counters.resyncs += 1
+            if not self._search(frames):
                 break
         return frames
 
-    def _resync(self) -> bool:
-        """Align on the first terminator with a whole frame before it; False: need more data."""
-        n = self.frame_bytes
-        start = n - 2 if not self.synced else n - 1  # a synced miss must move on
-        pos = self.buffer.find(TERMINATOR, start)
-        if pos < 0:
-            keep = n - 1  # a terminator may still arrive right after what we hold
-            drop = max(0, len(self.buffer) - keep)
-            self.counters.skipped_bytes += drop
-            del self.buffer[:drop]
-            self.synced = False
-            return False
-        drop = pos + 2 - n
-        if self.synced or drop:
-            self.counters.resyncs += 1
-        self.counters.skipped_bytes += drop
-        del self.buffer[:drop]
-        self.synced = True
-        return True
+    def _search(self, frames: list[np.ndarray]) -> bool:
+        """Align on the first terminator whose window before it is a plausible frame (appended
+        to frames); False: need more data. Windows are screened on their first chip at once
+        (numpy), 64 KiB of the buffer at a time."""
+        p, n = self.payload_bytes, self.frame_bytes
+        while len(self.buffer) >= n:
+            region = np.frombuffer(bytes(self.buffer[: max(SEARCH_BYTES, n)]), dtype=np.uint8)
+            ends = np.flatnonzero((region[p:-1] == 13) & (region[p + 1 :] == 10)) + p
+            first_chip = region[(ends - p)[:, None] + np.arange(CHIP_BYTES)].view("<f4")
+            limits = (self.max_field_uT, self.temperature_range_degC)
+            screened = plausible_mask(first_chip[:, None, :], *limits)
+            for end in ends[screened]:
+                values = self._values(int(end) - p)
+                if values is not None:
+                    self.counters.misaligned += int(np.count_nonzero(ends < end))
+                    self._skip(int(end) - p)
+                    del self.buffer[:n]
+                    frames.append(values)
+                    self.synced = True
+                    return True
+            self.counters.misaligned += len(ends)
+            # a plausible window may still end in a terminator not yet seen: keep its start
+            self._skip(len(region) - (n - 1))
+            if len(region) < max(SEARCH_BYTES, n):
+                return False
+        return False
 
-    def _decode(self, payload: bytes) -> np.ndarray | None:
-        values = np.array(struct.unpack(self._format, payload)).reshape(self.chips, 4)
+    def _skip(self, n: int) -> None:
+        if n > 0:
+            self.counters.skipped_bytes += n
+            del self.buffer[:n]
+
+    def _values(self, start: int) -> np.ndarray | None:
+        """The frame whose payload starts at `start` if it is plausible (counted), else None."""
+        values = np.frombuffer(bytes(self.buffer[start : start + self.payload_bytes]), dtype="<f4")
+        values = values.astype(float).reshape(self.chips, 4)
         if not plausible(values, self.max_field_uT, self.temperature_range_degC):
-            self.counters.rejected_values += 1
             return None
         self.counters.frames += 1
         return values

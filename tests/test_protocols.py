@@ -1,10 +1,11 @@
 """Property tests of the two serial parsers over random, truncated, bit-flipped and interleaved
-byte streams: they never raise, never accept a corrupted framed packet, and resynchronise
-within one frame after garbage."""
+byte streams: they never raise, never accept a corrupted framed packet, lose no intact one,
+mark repeated sequence numbers, and the AnySkin reader never accepts a mis-split frame."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
@@ -14,7 +15,8 @@ from hardware.framed import FramedReader, PacketType, encode, parse_sensor, sens
 CHIPS = 5
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
-field_uT = st.floats(-40_000, 40_000, width=32)
+# what an MLX90393 reports: zero or at least a fraction of its 0.15 uT step, never a denormal
+field_uT = st.floats(-40_000, 40_000, width=32).filter(lambda v: v == 0.0 or abs(v) >= 1e-3)
 chip = st.tuples(st.floats(10, 40, width=32), field_uT, field_uT, field_uT)
 frame_values = st.lists(chip, min_size=CHIPS, max_size=CHIPS).map(np.array)
 garbage = st.binary(min_size=1, max_size=300)
@@ -44,8 +46,7 @@ def test_parsers_never_raise_on_any_bytes(data, cuts):
 @given(st.lists(frame_values, min_size=3, max_size=6), garbage, st.lists(st.integers(0, 3000), max_size=10))
 def test_anyskin_resynchronises_within_one_frame_after_garbage(frames, junk, cuts):
     assume(TERMINATOR not in junk)
-    encoded = [encode_anyskin(f) for f in frames]
-    assume(all(TERMINATOR not in e[:-2] for e in encoded))  # a value's bytes can spell \r\n
+    encoded = [encode_anyskin(f) for f in frames]  # a value's bytes may spell \r\n: no matter
     reader = AnySkinReader(CHIPS)
     got = feed_all(reader, chunks(junk + b"".join(encoded), cuts))
     expected = [f.astype(np.float32).astype(float) for f in frames]
@@ -61,7 +62,9 @@ def test_anyskin_rejects_out_of_range_and_non_finite_frames_and_counts_them():
     bad_big[0, 3] = 60_000.0
     reader = AnySkinReader(CHIPS)
     got = reader.feed(b"".join(encode_anyskin(v) for v in (good, bad_nan, bad_big, good)))
-    assert len(got) == 2 and reader.counters.rejected_values == 2
+    c = reader.counters
+    assert len(got) == 2 and c.skipped_bytes == 2 * reader.frame_bytes  # both bad frames, counted
+    assert c.rejected_values == 1 and c.misaligned == 2  # the second one met while realigning
 
 
 def packet(seq: int, values: np.ndarray) -> bytes:
@@ -106,3 +109,85 @@ def test_framed_resynchronises_after_garbage_and_counts_lost_packets(frames, jun
     frame = parse_sensor(got[-1].payload, CHIPS)
     np.testing.assert_array_equal(frame.values, frames[-1].astype(np.float32).astype(float))
     assert frame.ankle_deg == 5.0 and frame.time_ms == 7
+
+
+def test_anyskin_a_terminator_inside_a_float_after_a_dropped_byte_is_no_frame():
+    """The issue's case: a byte lost, and the next frame holds \r\n inside a float; the old
+    reader split there and returned a frame never sent while dropping the real one."""
+    rng = np.random.default_rng(5)
+    frames = []
+    for _ in range(6):
+        v = np.column_stack([rng.uniform(20, 30, CHIPS), rng.uniform(-3000, 3000, (CHIPS, 3))])
+        frames.append(v.astype(np.float32))
+    # a float whose low bytes are \r\n, in the last chip of frame 2
+    frames[2][4, 3] = np.frombuffer(b"\r\n\x80\x44", "<f4")[0]
+    encoded = [encode_anyskin(f) for f in frames]
+    assert TERMINATOR in encoded[2][:-2]
+    for drop in range(len(encoded[1]) - 2):
+        damaged = encoded[1][:drop] + encoded[1][drop + 1 :]
+        reader = AnySkinReader(CHIPS)
+        got = reader.feed(encoded[0] + damaged + b"".join(encoded[2:]))
+        sent = {f.astype(float).tobytes() for f in frames}
+        assert all(g.tobytes() in sent for g in got), drop  # nothing that was never sent
+        assert len(got) == 5, drop  # only the damaged frame is lost
+        assert reader.counters.skipped_bytes == len(damaged)
+
+
+def test_anyskin_rejects_denormals_and_counts_them():
+    good = np.tile([25.0, 100.0, -50.0, 300.0], (CHIPS, 1))
+    denormal = good.copy()
+    denormal[3, 2] = 1e-40
+    reader = AnySkinReader(CHIPS)
+    got = reader.feed(b"".join(encode_anyskin(v) for v in (good, denormal, good)))
+    assert len(got) == 2 and reader.counters.rejected_values == 1
+
+
+def test_anyskin_terminators_alone_are_no_frames():
+    reader = AnySkinReader(10)
+    assert reader.feed(b"\r\n" * 200_000) == [] and reader.counters.frames == 0
+    assert reader.counters.misaligned > 0 and len(reader.buffer) < reader.frame_bytes
+
+
+@pytest.mark.slow
+def test_anyskin_two_million_terminators_are_no_frames():
+    assert AnySkinReader(10).feed(b"\r\n" * 2_000_000) == []
+
+
+@SETTINGS
+@given(st.lists(st.integers(0, 40), min_size=1, max_size=60))
+def test_framed_only_new_sequence_numbers_are_fresh(seqs):
+    """Duplicated, reordered and replayed packets come back marked not fresh."""
+    reader = FramedReader()
+    got = reader.feed(b"".join(encode(PacketType.SERVO, s, bytes(6)) for s in seqs))
+    assert [p.seq for p in got] == seqs  # none lost
+    highest, fresh = -1, []
+    for s in seqs:
+        fresh.append(s > highest)
+        highest = max(highest, s)
+    assert [p.fresh for p in got] == fresh
+    c = reader.counters
+    assert c.fresh == sum(fresh) and c.duplicates + c.stale == len(seqs) - sum(fresh)
+
+
+@SETTINGS
+@given(st.data())
+def test_framed_loses_no_intact_packet(data):
+    """Whatever damage lies between and inside packets, every intact one comes out."""
+    stream, intact, truncated = bytearray(), [], []
+    for seq in range(data.draw(st.integers(1, 12), label="packets")):
+        p = bytearray(encode(PacketType.SERVO, seq, data.draw(st.binary(min_size=6, max_size=6))))
+        damage = data.draw(st.sampled_from(["none", "truncate", "flip", "garbage"]))
+        if damage == "truncate":
+            truncated.append((len(stream), bytes(p)))
+            p = p[: data.draw(st.integers(1, len(p) - 1))]
+        elif damage == "flip":
+            p[data.draw(st.integers(0, len(p) - 1))] ^= 1 << data.draw(st.integers(0, 7))
+        else:
+            intact.append(seq)
+        if damage == "garbage":
+            p = bytearray(data.draw(st.sampled_from([b"\xa5", b"\xa5\x5a", b"\xa5\x5a\x02\x00"]))) + p
+        stream += p
+    # not damage at all: the next bytes complete the cut packet (it is intact, the next is not)
+    assume(all(stream[at : at + len(whole)] != whole for at, whole in truncated))
+    got = FramedReader().feed(bytes(stream))
+    assert [p.seq for p in got] == intact

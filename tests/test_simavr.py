@@ -195,7 +195,9 @@ def test_deploy_end_to_end_on_the_simulated_board(build, tmp_path):
 
     quick = ["--set", "sensing.force_model.epochs=50"]  # ~10 s to train once, then cached
     cli = [sys.executable, "-m", "hardware.cli"]
-    subprocess.run([*cli, "emulate", "--make-force-models", *quick], check=True, capture_output=True, cwd=ROOT)
+    subprocess.run(
+        [*cli, "emulate", "--make-force-models", *quick], check=True, capture_output=True, cwd=ROOT
+    )
     sim = SimBoard(build)
     sim.link.close()  # the deployer opens the port itself
     emulator, ports = spawn_emulator(9.0, tmp_path, quick)
@@ -203,11 +205,27 @@ def test_deploy_end_to_end_on_the_simulated_board(build, tmp_path):
     try:
         result = subprocess.run(
             [
-                sys.executable, "-m", "hardware.cli", "deploy", "--controller", "feedforward:sensed",
-                "--sensor-port", ports["sensor_port"], "--servo-port", sim.port, "--duration", "4",
-                "--log", str(log), "--quiet", *quick,
+                sys.executable,
+                "-m",
+                "hardware.cli",
+                "deploy",
+                "--controller",
+                "feedforward:sensed",
+                "--sensor-port",
+                ports["sensor_port"],
+                "--servo-port",
+                sim.port,
+                "--duration",
+                "4",
+                "--log",
+                str(log),
+                "--quiet",
+                *quick,
             ],
-            capture_output=True, text=True, timeout=120, cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=120,
+            cwd=ROOT,
         )
         assert result.returncode == 0, result.stderr
         time.sleep(0.1)
