@@ -235,6 +235,15 @@ class RandomisationConfig(StrictModel):
     servo_slew_deg_per_s: Range | None = None  # None: the servo section's value
     servo_latency_s: Range | None = None
     damping_scale: Range = (1.0, 1.0)  # true b(phi) / fitted b(phi): the damper fit's error
+    # gait dataset conditions, one drawn per episode and walked at its own speed (a scenario
+    # set's gait.conditions land here); None: the gait section's task or walking speed
+    conditions: list[str] | None = Field(None, min_length=1)
+
+    @model_validator(mode="after")
+    def _conditions_or_speed(self) -> RandomisationConfig:
+        if self.conditions and self.walking_speed_m_s is not None:
+            raise ValueError("conditions walk at their own speeds; remove walking_speed_m_s")
+        return self
 
 
 class RewardConfig(StrictModel):

@@ -198,7 +198,9 @@ def reset_episodes(
     subjects, seeds = [], []
     for rng in rngs:
         subjects.append(
-            SubjectParameters.draw(batch.cfg, randomisation, rng, batch.gait.speed_range_m_s)
+            SubjectParameters.draw(
+                batch.cfg, randomisation, rng, batch.gait.speed_range_m_s, batch.gait.conditions
+            )
         )
         seeds.append(int(rng.integers(2**31)))
     batch.reset(seeds, SubjectParameters.stack(subjects), ids)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, ValidationError, model_validator
 
 from configs import packaged, packaged_names
 from configs.loader import load_model
@@ -48,6 +48,13 @@ class ScenarioSet(StrictModel):
     gait: ScenarioGait = ScenarioGait()
     condition: str | None = None  # set by `per_condition`: the one condition this set walks
 
+    @model_validator(mode="after")
+    def _conditions_are_drawn(self) -> ScenarioSet:
+        """Walked as one set (training, evaluation), the conditions are drawn per episode."""
+        if self.gait.conditions and self.condition is None and not self.randomisation.conditions:
+            self.randomisation = self.randomisation.model_copy(update={"conditions": self.gait.conditions})
+        return self
+
     @property
     def seed_list(self) -> list[int]:
         """The set's seeds in order."""
@@ -59,23 +66,25 @@ class ScenarioSet(StrictModel):
         update: dict = {}
         if self.gait.dataset is not None:
             update["dataset"] = self.gait.dataset
-        if self.condition is not None:
-            update |= {"task": self.condition, "walking_speed_m_s": None}
+        condition = self.condition or (self.gait.conditions or [None])[0]  # drawn ones: the first
+        if condition is not None:
+            update |= {"task": condition, "walking_speed_m_s": None}
         if not update:
             return gait
-        return GaitConfig.model_validate({**gait.model_dump(), **update})
+        try:
+            return GaitConfig.model_validate({**gait.model_dump(), **update})
+        except ValidationError as err:
+            msg = err.errors()[0]["msg"].removeprefix("Value error, ")
+            raise ConfigError(f"scenario set {self.name}: {msg} (list them in gait.conditions)") from None
 
     def per_condition(self) -> list[ScenarioSet]:
         """One set per listed condition (named NAME:CONDITION), or this set alone."""
         if not self.gait.conditions:
             return [self]
-        if self.randomisation.walking_speed_m_s is not None:
-            raise ConfigError(
-                f"scenario set {self.name}: gait.conditions walk at their own speeds; "
-                "remove randomisation.walking_speed_m_s"
-            )
+        fixed = self.randomisation.model_copy(update={"conditions": None})
         return [
-            self.model_copy(update={"name": f"{self.name}:{c}", "condition": c}) for c in self.gait.conditions
+            self.model_copy(update={"name": f"{self.name}:{c}", "condition": c, "randomisation": fixed})
+            for c in self.gait.conditions
         ]
 
 

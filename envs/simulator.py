@@ -145,6 +145,17 @@ def _tabulate_kernel(
             tau_ext_sub_Nm[i, j] = interp_pct(c[3], pct)
 
 
+def draw_condition(chosen: list[str] | None, names: list[str], rng: np.random.Generator) -> np.ndarray:
+    """The index (into `names`) of one of the `chosen` gait conditions, uniformly; -1 if none."""
+    if not chosen:
+        return np.array([-1], dtype=np.int64)
+    pick = chosen[int(rng.integers(len(chosen)))]
+    if pick not in names:
+        valid = ", ".join(names)
+        raise ValueError(f"randomisation.conditions: {pick!r} is not a gait condition; valid: {valid}")
+    return np.array([names.index(pick)], dtype=np.int64)
+
+
 @dataclass
 class SubjectParameters:
     """Per-ankle conditions (one value per ankle), the target of domain randomisation."""
@@ -158,6 +169,7 @@ class SubjectParameters:
     force_noise_N: np.ndarray  # sensed-force error (Gaussian sensing)
     force_offset_N: np.ndarray
     force_drift_N_per_s: np.ndarray
+    condition: np.ndarray  # index into the gait dataset's conditions; -1: the configured task/speed
 
     @classmethod
     def nominal(cls, cfg: DynamicsConfig, n: int) -> SubjectParameters:
@@ -173,15 +185,18 @@ class SubjectParameters:
             force_noise_N=np.full(n, RandomisationConfig().force_noise_N[0]),
             force_offset_N=np.zeros(n),
             force_drift_N_per_s=np.zeros(n),
+            condition=np.full(n, -1, dtype=np.int64),
         )
 
     @classmethod
     def draw(
         cls, cfg: DynamicsConfig, randomisation: RandomisationConfig, rng: np.random.Generator,
-        speed_range_m_s: tuple[float, float],
+        speed_range_m_s: tuple[float, float], conditions: list[str] | None = None,
     ) -> SubjectParameters:
         """One subject drawn from the randomisation ranges (fields in declaration order, so a
-        seed gives the same subject whatever the batch)."""
+        seed gives the same subject whatever the batch). `conditions`: the gait dataset's
+        condition names, which `randomisation.conditions` draws from (last, so sets without
+        conditions draw exactly as before)."""
         r = randomisation
         speeds = speed_range_m_s if r.walking_speed_m_s == "all" else r.walking_speed_m_s
 
@@ -202,6 +217,7 @@ class SubjectParameters:
             force_noise_N=draw(r.force_noise_N, 0.0),
             force_offset_N=draw(r.force_offset_N, 0.0),
             force_drift_N_per_s=draw(r.force_drift_N_per_s, 0.0),
+            condition=draw_condition(r.conditions, conditions or [], rng),
         )
 
     @staticmethod
@@ -284,7 +300,7 @@ class AnkleBatch:
         step. The delay line is as long as the longest latency needs and only ever grows (an
         ankle reads only its own latency's entry)."""
         s = self.subjects
-        self._packed_curves[ids] = self.gait.packed_curves(s.walking_speed_m_s[ids])
+        self._packed_curves[ids] = self.gait.packed_curves(s.walking_speed_m_s[ids], s.condition[ids])
         self.latency_steps[ids] = np.rint(s.servo_latency_s[ids] / self.control_dt_s).astype(np.int64)
         self.max_servo_step_deg[ids] = s.servo_slew_deg_per_s[ids] * self.control_dt_s
         width = int(self.latency_steps.max()) + 1

@@ -206,3 +206,64 @@ def test_importer_errors_name_file_column_and_row(tmp_path, capsys, breakage, wo
     for w in words:
         assert w in err, err
     assert not (tmp_path / "out").exists()
+
+
+def two_condition_scenario(tmp_path):
+    """A dataset of conditions A (0.9 s strides) and B (1.3 s), and a scenario set over both,
+    the dataset path written relative to the set's YAML."""
+    write_dataset(tmp_path / "ds")
+    meta = yaml.safe_load((tmp_path / "ds" / "dataset.yaml").read_text())
+    meta["conditions"]["B"] = {"file": "A.csv", "stride_time_s": 1.3, "stance_pct": 62.0}
+    (tmp_path / "ds" / "dataset.yaml").write_text(yaml.safe_dump(meta))
+    sets = tmp_path / "sets"
+    sets.mkdir()
+    (sets / "mine.yaml").write_text(
+        "description: both conditions\nseeds: {start: 0, count: 6}\nstrides: 1\n"
+        "gait: {dataset: ../ds, conditions: [A, B]}\nrandomisation: {body_mass_kg: [60, 90]}\n"
+    )
+    return sets / "mine.yaml"
+
+
+def test_compare_reports_each_condition_of_a_scenario_set(tmp_path):
+    import csv
+
+    scenario = two_condition_scenario(tmp_path)
+    out = tmp_path / "cmp"
+    assert (
+        main(
+            [
+                "compare",
+                "--controllers",
+                "feedforward",
+                "--scenarios",
+                str(scenario),
+                "--jobs",
+                "1",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    with (out / "results.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert sorted({r["scenario"] for r in rows}) == ["mine:A", "mine:B"]
+    assert sum(r["scenario"] == "mine:A" for r in rows) == 6
+    assert "mine:A" in (out / "summary.md").read_text() and "mine:B" in (out / "summary.md").read_text()
+
+
+def test_the_environment_draws_the_conditions_per_episode(tmp_path):
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+
+    env = gym.make("SemiActiveAnkle-v0", scenario=str(two_condition_scenario(tmp_path))).unwrapped
+    steps = set()
+    for seed in range(12):
+        env.reset(seed=seed)
+        steps.add(int(env.core.batch.steps_in_stride[0]))
+    assert steps == {90, 130}  # A's 0.9 s and B's 1.3 s strides at 100 Hz
+    bad = tmp_path / "sets" / "bad.yaml"
+    bad.write_text("gait: {dataset: ../ds, conditions: [A, Z]}\n")
+    with pytest.raises(ConfigError, match=r"gait.conditions \['Z'\] are not conditions of gait dataset test"):
+        gym.make("SemiActiveAnkle-v0", scenario=str(bad))

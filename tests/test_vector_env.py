@@ -65,7 +65,7 @@ def test_randomisation_draws_subjects_inside_the_configured_ranges():
     venv = AnkleVectorEnv(64, env=RANDOMISED)
     venv.reset(seed=0)
     s = venv.core.batch.subjects
-    for name, (lo, hi) in RANDOMISED.randomisation.model_dump().items():
+    for name, (lo, hi) in RANDOMISED.randomisation.model_dump(exclude={"conditions"}).items():
         values = getattr(s, name)
         assert lo <= values.min() and values.max() <= hi, name
         assert values.std() > 0, name
