@@ -14,7 +14,7 @@ from agents.policy import PolicyController
 from agents.registry import make_controller
 from agents.rollout import run_strides
 from agents.scenarios import load_scenario, run_scenario, scenario_batch
-from envs.config import EnvConfig, PhaseEstimateConfig
+from envs.config import ActionConfig, EnvConfig, PhaseEstimateConfig
 from envs.encoder import VelocityEstimator
 from envs.metrics import stride_metrics
 from envs.observation import observation_names
@@ -94,11 +94,11 @@ def test_zero_residual_action_reproduces_feedforward_sensed(paper_cfg):
     baseline = run_scenario(paper_cfg, scenario, make_controller("feedforward:sensed", paper_cfg), seeds)
     env_cfg = paper_cfg.env.model_copy(update={
         "randomisation": scenario.randomisation, "strides_per_episode": scenario.strides,
-        "action": {"mode": "residual", "residual_range_deg": 25.0},
+        "action": ActionConfig(mode="residual", residual_range_deg=25.0),
     })
     c = paper_cfg.controllers
     venv = AnkleVectorEnv(
-        len(seeds), paper_cfg.dynamics(), EnvConfig.model_validate(env_cfg.model_dump()),
+        len(seeds), paper_cfg.dynamics(), env_cfg,
         feedforward=c.feedforward, phase=c.phase_estimate,
     )
     venv.reset(seed=list(seeds))
