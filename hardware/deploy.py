@@ -38,7 +38,7 @@ from hardware.link import SerialLink
 from hardware.loop import ControlLoop, LoopStats
 from hardware.safety import SafetyGuard
 from hardware.sensor_stream import SensorStream, channels_of
-from hardware.web_view import SnapshotSink, ViewSnapshot
+from hardware.web_view import RateMeter, SnapshotSink, ViewSnapshot
 from sensing.magnetometer import CHANNEL_NAMES
 from sensing.pipeline import SensingPipeline
 
@@ -174,6 +174,7 @@ class Deployer:
         self.response_s: list[float] = []  # per frame: loop wake-up to command written
         self._next_show_s = 0.0
         self._show_every_s = 1.0 / hw.view.update_hz
+        self.rate = RateMeter()
 
     def _warm_up(self) -> None:
         """The whole cycle's code once before the clock runs (on a copy of the pipeline, whose
@@ -334,7 +335,7 @@ class Deployer:
             servo_deg=command,
             valve_deg=valve_deg,
             in_safe=self.guard.in_safe,
-            rate_hz=stats.cycles / max(now_s, 1e-9),
+            rate_hz=self.rate.update(stats.cycles, now_s),
             misses=stats.misses,
             drops=sum(self.sensors.drops().values()),
             backlog=self.sensors.backlog_frames,

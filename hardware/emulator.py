@@ -37,7 +37,7 @@ from envs.simulator import S_THETA, AnkleBatch
 from hardware.anyskin import encode_anyskin
 from hardware.config import HardwareConfig
 from hardware.framed import FramedReader, PacketType, ack_payload, encode, parse_servo, sensor_payload
-from hardware.web_view import SnapshotSink, ViewSnapshot
+from hardware.web_view import RateMeter, SnapshotSink, ViewSnapshot
 from sensing.datasets import synthesize
 from sensing.stance import Stance, classify
 
@@ -186,6 +186,7 @@ class Emulator:
         self.command_timeouts = 0
         self.dropped_frames = 0
         self.late_frames = 0
+        self.rate = RateMeter()
         self._stride_channels = self._channels_for_stride()
         self._previous_ankle_deg = float(np.degrees(self.batch.state[0, S_THETA]))
         self.unplugged = False
@@ -332,7 +333,7 @@ class Emulator:
                 servo_deg=self.command_deg,
                 valve_deg=float(self.damper.damper_deg_from_servo(self.command_deg)),
                 in_safe=self.timed_out,
-                rate_hz=self.seq / max(t_s, 1e-9),
+                rate_hz=self.rate.update(self.seq, t_s),
                 misses=self.late_frames,
                 drops=self.dropped_frames,
                 backlog=0,

@@ -71,6 +71,21 @@ class ViewSnapshot:
         return json.dumps(values | extra)
 
 
+class RateMeter:
+    """Events per second over the last `window_s` (for the views' rate: smooth enough to read,
+    recent enough to show a stall)."""
+
+    def __init__(self, window_s: float = 1.0) -> None:
+        self.window_s = window_s
+        self.since_s, self.count, self.rate_hz = 0.0, 0, 0.0
+
+    def update(self, count: int, now_s: float) -> float:
+        if now_s - self.since_s >= self.window_s:
+            self.rate_hz = (count - self.count) / (now_s - self.since_s)
+            self.since_s, self.count = now_s, count
+        return self.rate_hz
+
+
 class SnapshotSink(Protocol):
     """A live view: takes a snapshot and returns at once (the loop never waits on it)."""
 

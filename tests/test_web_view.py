@@ -1,0 +1,219 @@
+"""The live browser view (`--view web`): the handoff never blocks the loop, the server streams
+server-sent events, and in a real headless Chromium the page shows values that move, for
+`ankle deploy` and `ankle emulate`; the deploy's page is saved to docs/figures/."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from hardware.config import ViewConfig
+from hardware.web_view import ViewSnapshot, WebView
+from tests.conftest import ROOT
+
+CHROMIUM, CHROMEDRIVER = shutil.which("chromium"), shutil.which("chromedriver")
+FIGURE = ROOT / "docs" / "figures" / "deploy_web_view.png"
+QUICK = ["--set", "sensing.force_model.epochs=50"]
+
+
+def snapshot(k: int) -> ViewSnapshot:
+    return ViewSnapshot(
+        "deploy", 0.01 * k, 100.0 + k, 50.0, "foot-flat", 10.0, 157.5, False, 100.0, 0, 0, 0, 0
+    )
+
+
+def test_publishing_never_waits_and_the_stream_carries_the_newest_snapshot():
+    view = WebView(ViewConfig(port=0, update_hz=50.0))
+    try:
+        t = time.perf_counter()
+        for k in range(20_000):
+            view.publish(snapshot(k))
+        per_publish_us = 1e6 * (time.perf_counter() - t) / 20_000
+        assert per_publish_us < 20  # a reference swap, no lock, no queue
+        state = json.loads(urllib.request.urlopen(view.url + "state", timeout=5).read())
+        assert state["force_rear_N"] == 100.0 + 19_999 and state["valve_deg"] == 157.5
+        with urllib.request.urlopen(view.url + "events", timeout=5) as stream:
+            assert stream.headers["Content-Type"] == "text/event-stream"
+            line = stream.readline().decode()
+            assert line.startswith("data: ")
+            first = json.loads(line[6:])
+            assert first["force_rear_N"] == 100.0 + 19_999 and first["view_skipped"] == 19_999
+            view.publish(snapshot(30_000))
+            stream.readline()  # the blank line ending the event
+            second = json.loads(stream.readline().decode()[6:])
+            assert second["force_rear_N"] == 30_100.0
+        page = urllib.request.urlopen(view.url, timeout=5).read().decode()
+        assert 'new EventSource("/events")' in page and "__HISTORY_S__" not in page
+        assert urllib.request.urlopen(view.url + "state", timeout=5).status == 200
+    finally:
+        view.close()
+
+
+def _browser():
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    options = webdriver.ChromeOptions()
+    options.binary_location = CHROMIUM
+    for flag in (
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--no-first-run",
+        "--window-size=1000,860",
+    ):
+        options.add_argument(flag)
+    return options, Service(executable_path=CHROMEDRIVER)
+
+
+def _view_url(proc: subprocess.Popen, timeout_s: float = 120.0) -> str:
+    """The page's address, from the command's stderr line `live view on URL`."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        if not line:
+            raise AssertionError(f"the command ended before serving the view (exit {proc.wait()})")
+        found = re.search(r"live view on (http://127\.0\.0\.1:\d+/)", line)
+        if found:
+            return found.group(1)
+    raise AssertionError("no live view line")
+
+
+def _watch(url: str, tmp_path: Path, screenshot: Path | None = None) -> dict[str, list[str]]:
+    """Load the page in headless Chromium, read the shown values twice, 1.5 s apart."""
+    from selenium import webdriver
+
+    options, service = _browser()
+    options.add_argument(f"--user-data-dir={tmp_path / 'chromium-profile'}")
+    driver = webdriver.Chrome(options=options, service=service)
+    ids = ("force-rear", "force-fore", "stance", "valve", "servo", "rate", "state", "updates", "drops")
+    try:
+        driver.get(url)
+        seen: dict[str, list[str]] = {i: [] for i in ids}
+        for _ in range(2):
+            deadline = time.monotonic() + 20
+            while driver.find_element("id", "updates").text in ("0", "") and time.monotonic() < deadline:
+                time.sleep(0.1)
+            time.sleep(1.5)
+            for i in ids:
+                seen[i].append(driver.find_element("id", i).text)
+        if screenshot is not None:
+            tmp = screenshot.with_suffix(".tmp.png")
+            driver.save_screenshot(str(tmp))
+            os.replace(tmp, screenshot)
+        return seen
+    finally:
+        driver.quit()
+
+
+needs_chromium = pytest.mark.skipif(
+    not (CHROMIUM and CHROMEDRIVER),
+    reason="needs Debian's chromium and chromium-driver (scripts/system-packages.sh)",
+)
+
+
+@pytest.mark.slow
+@needs_chromium
+def test_deploy_view_in_headless_chromium(tmp_path):
+    from hardware.emulator import spawn_emulator
+
+    subprocess.run(
+        [sys.executable, "-m", "hardware.cli", "emulate", "--make-force-models", *QUICK],
+        check=True,
+        capture_output=True,
+        cwd=ROOT,
+    )
+    emulator, ports = spawn_emulator(30.0, tmp_path, ["--clock-from-first-command", *QUICK])
+    deploy = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "hardware.cli",
+            "deploy",
+            "--view",
+            "web",
+            "--view-port",
+            "0",
+            "--quiet",
+            "--sensor-port",
+            ports["sensor_port"],
+            "--servo-port",
+            ports["servo_port"],
+            "--duration",
+            "20",
+            "--log",
+            str(tmp_path / "log.csv"),
+            *QUICK,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    try:
+        url = _view_url(deploy)
+        seen = _watch(url, tmp_path, FIGURE)
+    finally:
+        deploy.terminate()
+        deploy.wait(timeout=30)
+        emulator.terminate()
+        emulator.wait(timeout=30)
+    assert int(seen["updates"][1]) > int(seen["updates"][0]) > 0  # events keep coming
+    assert seen["force-rear"] != ["-", "-"] and len(set(seen["force-rear"] + seen["force-fore"])) > 1
+    assert all(
+        s in ("no-contact", "heel-strike", "foot-flat", "dorsiflexion", "toe-off") for s in seen["stance"]
+    )
+    assert all(0.0 <= float(v) <= 270.0 for v in seen["valve"]) and all(
+        -60 <= float(v) <= 60 for v in seen["servo"]
+    )
+    assert float(seen["rate"][1]) > 50  # the loop's cycles per second
+    assert FIGURE.stat().st_size > 20_000
+
+
+@pytest.mark.slow
+@needs_chromium
+def test_emulator_view_in_headless_chromium(tmp_path):
+    emulate = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "hardware.cli",
+            "emulate",
+            "--view",
+            "web",
+            "--view-port",
+            "0",
+            "--duration",
+            "15",
+            "--link-dir",
+            str(tmp_path / "links"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    try:
+        seen = _watch(_view_url(emulate), tmp_path)
+    finally:
+        emulate.terminate()
+        emulate.wait(timeout=30)
+    assert int(seen["updates"][1]) > int(seen["updates"][0]) > 0
+    assert (
+        float(seen["force-rear"][0]) != float(seen["force-rear"][1])
+        or seen["force-fore"][0] != seen["force-fore"][1]
+    )
+    assert seen["state"][1] == "SAFE setting"  # no deployer: the servo board's command timeout
+    assert 90 < float(seen["rate"][1]) < 110  # frames per second
