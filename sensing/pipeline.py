@@ -74,11 +74,31 @@ class ChannelHealth:
         return faults
 
 
+@njit(cache=True)
+def _dense_frame(
+    x: np.ndarray, shift: np.ndarray, weights: tuple[np.ndarray, ...], biases: tuple[np.ndarray, ...]
+) -> np.ndarray:
+    """One frame through dense ReLU layers (linear last), inputs x - shift: compiled, since a
+    single frame's cost in numpy is call overhead, not arithmetic."""
+    h = x - shift
+    last = len(weights) - 1
+    for k in range(len(weights)):
+        w, out = weights[k], biases[k].copy()
+        for i in range(w.shape[0]):
+            hi = h[i]
+            if hi != 0.0:
+                for j in range(w.shape[1]):
+                    out[j] += hi * w[i, j]
+        if k < last:
+            np.maximum(out, 0.0, out)
+        h = out
+    return h
+
+
 class FusedModels:
     """The two modules' networks as one block-diagonal network with the standardisation folded
-    into the first layer: one chain of numpy calls per frame instead of two (the real-time
-    path's cost is call overhead, not arithmetic). Equal to the two models to rounding; both
-    need the same number of layers."""
+    into the first layer: one pass per frame instead of two (compiled for single frames, numpy
+    for batches). Equal to the two models to rounding; both need the same number of layers."""
 
     def __init__(self, rear: NumpyMLP, fore: NumpyMLP) -> None:
         self.mean = np.concatenate([rear.mean, fore.mean])
@@ -92,6 +112,11 @@ class FusedModels:
                 w /= scale[:, None]
             self.weights.append(w)
             self.biases.append(np.concatenate([rear.biases[k], fore.biases[k]]))
+        self.weights_t, self.biases_t = tuple(self.weights), tuple(self.biases)
+
+    def frame(self, x: np.ndarray, shift: np.ndarray) -> np.ndarray:
+        """One frame (30,): forces (2,) for model inputs x - shift + mean (shift includes mean)."""
+        return _dense_frame(x, shift, self.weights_t, self.biases_t)
 
     def __call__(self, inputs: np.ndarray) -> np.ndarray:
         """(..., 30) model inputs (before standardisation) to (..., 2) forces [rear, fore]."""
@@ -139,6 +164,7 @@ class SensingPipeline:
         self.health = ChannelHealth(full_scale_uT)
         same_depth = len(rear_model.weights) == len(fore_model.weights)
         self._fused = FusedModels(rear_model, fore_model) if same_depth else None
+        self._shift: np.ndarray | None = None
 
     @classmethod
     def load(
@@ -180,6 +206,7 @@ class SensingPipeline:
                 f"against the training rest field, allowed {limit:g} N); lift the foot during the tare"
             )
         self.tracker.reset()
+        self._shift = None
         return self.reference.tare(frames)
 
     def _models(self, inputs: np.ndarray) -> np.ndarray:
@@ -200,14 +227,28 @@ class SensingPipeline:
             raise TareError("sensing pipeline: the force models are tared; take a tare first")
         return self._models(x - (ref - self.unloaded_uT))
 
+    def _frame_forces(self, frame: np.ndarray) -> tuple[float, float]:
+        if self._fused is None or frame.shape != (N_CHANNELS,):
+            rear, fore = self.forces(frame)
+            return float(rear), float(fore)
+        ref = self.reference.reference_uT
+        if ref is None:
+            raise TareError("sensing pipeline: the force models are tared; take a tare first")
+        if self._shift is None:  # ref - unloaded + mean, kept until the reference moves
+            self._shift = ref - self.unloaded_uT + self._fused.mean
+        out = self._fused.frame(frame, self._shift)
+        return float(out[0]), float(out[1])
+
     def process(self, channels_uT: np.ndarray) -> SensingResult:
         """One frame: forces, debounced stance, re-zeroing in swing, and any channel faults."""
         frame = np.asarray(channels_uT, dtype=float)
         faults = self.health.check(frame)
-        rear, fore = self.forces(frame)
-        stance = self.tracker.update(float(rear), float(fore))
+        rear, fore = self._frame_forces(frame)
+        stance = self.tracker.update(rear, fore)
         rezeroed = self.reference.update(frame, stance == Stance.NO_CONTACT)
-        return SensingResult(float(rear), float(fore), stance, faults, rezeroed)
+        if rezeroed:
+            self._shift = None
+        return SensingResult(rear, fore, stance, faults, rezeroed)
 
     def stream(self, frames_uT: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """`process` over frames (T, 30) in order: forces (T, 2) [rear, fore] and stance codes."""

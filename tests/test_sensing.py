@@ -135,6 +135,7 @@ def test_default_recipe_is_the_papers():
     )
 
 
+@pytest.mark.slow
 def test_numpy_evaluator_equals_torch_and_round_trips(tmp_path):  # noqa: ANN001
     import torch
 
@@ -161,6 +162,7 @@ def test_numpy_evaluator_equals_torch_and_round_trips(tmp_path):  # noqa: ANN001
         NumpyMLP.load(tmp_path / "m")
 
 
+@pytest.mark.slow
 def test_paper_protocol_on_simulated_data():
     """Instron sequence for training, an independent cyclic test (new session) for evaluation."""
     cfg = FootSensingConfig()
@@ -173,11 +175,18 @@ def test_paper_protocol_on_simulated_data():
     assert cyclic["rmse_pct_full_scale"] < 4.59 * 1.5  # the paper: 4.59 % FS
 
 
+@pytest.mark.slow
 def test_cross_session_on_real_eflesh_data():
-    first, second = (read_eflesh(p) for p in eflesh_recordings())
-    model, _, _ = train_force_model(first, ForceModelRecipe())
-    figures = error_figures(predict(model, second), second.force_N, second.force_N.max())
-    assert figures["rmse_pct_full_scale"] < 3.0  # measured 2.15 % (README)
+    """Both directions; the tared recipe is never worse than the paper's (README's table)."""
+    sessions = [read_eflesh(p) for p in eflesh_recordings()]
+    for train, test in (sessions, sessions[::-1]):
+        pct = {}
+        for tare in (False, True):
+            model, _, _ = train_force_model(train, ForceModelRecipe(tare=tare))
+            figures = error_figures(predict(model, test), test.force_N, test.force_N.max())
+            pct[tare] = figures["rmse_pct_full_scale"]
+        assert pct[False] < 3.0  # measured 2.15 and 2.62 % (README)
+        assert pct[True] <= pct[False]
 
 
 # ---- stance classifier and pipeline -----------------------------------------------------
@@ -228,6 +237,7 @@ def test_no_contact_and_debouncing():
     assert tracker.update(600.0, 0.0) == Stance.HEEL_STRIKE
 
 
+@pytest.mark.slow
 def test_pipeline_forces_stance_and_faults():
     cfg = FootSensingConfig()
     forces = np.column_stack([instron_force_profile(step_N=50, samples_per_level=80)] * 2)
@@ -251,3 +261,143 @@ def test_pipeline_forces_stance_and_faults():
 def test_stance_thresholds_must_increase():
     with pytest.raises(ValueError, match="must increase"):
         StanceConfig(heel_strike_max_fore_share=0.6)
+
+
+# ---- tare, re-zeroing, sessions ----------------------------------------------------------
+
+
+def _linear_model(gain_N_per_uT: float, rest_uT: np.ndarray, tare: bool) -> NumpyMLP:
+    """A one-layer 'network': force = gain x (z of magnetometer 1 - its rest value)."""
+    w = np.zeros((15, 1))
+    w[2, 0] = gain_N_per_uT
+    meta = {"recipe": {"tare": tare}, "rest_field_uT": rest_uT.tolist()}
+    mean = np.zeros(15) if tare else rest_uT.copy()
+    return NumpyMLP([w], [np.zeros(1)], mean, np.ones(15), meta)
+
+
+def test_session_references_are_the_median_of_unloaded_samples():
+    from sensing.tare import TareError, session_references
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(0, 1, (100, 15))
+    labels = np.ones(100)
+    labels[:20] = labels[50:55] = labels[90:] = 0.0  # unloaded samples spread over session 1
+    session = np.r_[np.zeros(50), np.ones(50)].astype(int)
+    ref = session_references(x, labels, session, 0.0)
+    assert np.allclose(ref[0], np.median(x[:20], axis=0))
+    assert np.allclose(ref[60], np.median(x[np.r_[50:55, 90:100]], axis=0)) and np.allclose(ref[60], ref[99])
+    labels[:] = 1
+    labels[:10] = 0  # session 1 has none left
+    with pytest.raises(TareError, match="session 1: no sample labelled unloaded"):
+        session_references(x, labels, session, 0.0)
+
+
+def test_rezero_filter_is_the_documented_low_pass():
+    """After settle_s of no-contact, ref_n = x + (ref_0 - x) (1 - a)^n, a = dt / (tau + dt)."""
+    from sensing.config import TareConfig
+    from sensing.tare import ReferenceField
+
+    cfg = TareConfig(settle_s=0.05, tau_s=0.5)
+    ref = ReferenceField(cfg, 0.01, np.zeros(3))
+    x = np.array([10.0, -20.0, 5.0])
+    assert not ref.update(x, unloaded=False)
+    moved = [ref.update(x, unloaded=True) for _ in range(25)]
+    assert moved.count(False) == 5  # the settle time: 5 frames of 10 ms
+    a = 0.01 / 0.51
+    assert np.allclose(ref.reference_uT, x * (1 - (1 - a) ** 20))
+    before = ref.reference_uT.copy()
+    ref.update(x + 100.0, unloaded=False)  # stance holds the reference
+    assert np.array_equal(ref.reference_uT, before) and ref.unloaded_frames == 0
+
+
+def test_pipeline_fused_frames_equal_the_two_models_and_the_batch_path():
+    rng = np.random.default_rng(1)
+
+    def net(seed: int) -> NumpyMLP:
+        r = np.random.default_rng(seed)
+        sizes = [15, 16, 8, 1]
+        return NumpyMLP(
+            [r.normal(0, 0.3, (a, b)) for a, b in zip(sizes, sizes[1:])],
+            [r.normal(0, 0.3, b) for b in sizes[1:]],
+            r.normal(5000, 100, 15), r.uniform(50, 150, 15),
+            {"recipe": {"tare": False}, "rest_field_uT": r.normal(5000, 100, 15).tolist()},
+        )
+
+    rear, fore = net(2), net(3)
+    pipe = SensingPipeline(rear, fore, StanceConfig())
+    frames = rng.normal(5000, 300, (50, 30))
+    streamed, _ = pipe.fresh().stream(frames)
+    expected = np.column_stack([rear(frames[:, :15]), fore(frames[:, 15:])])  # reference = rest
+    assert np.allclose(streamed[:1], expected[:1], atol=1e-9)
+    assert np.allclose(pipe.forces(frames), expected, atol=1e-9)
+
+
+def test_tare_removes_a_session_offset_and_refuses_a_loaded_or_moving_foot():
+    from sensing.config import TareConfig
+    from sensing.tare import TareError
+
+    rest = np.full(15, 9000.0)
+    rear, fore = _linear_model(0.5, rest, tare=True), _linear_model(0.5, rest, tare=True)
+    pipe = SensingPipeline(rear, fore, StanceConfig(), TareConfig(max_rest_force_N=150.0))
+    assert pipe.needs_tare
+    with pytest.raises(TareError, match="take a tare first"):
+        pipe.process(np.tile(rest, 2))
+    rng = np.random.default_rng(0)
+    offset = np.tile(rest, 2) + 40.0  # this session's rest: 40 uT above the training rest
+    pipe.tare(offset + rng.normal(0, 3, (200, 30)))
+    assert abs(pipe.process(offset).force_rear_N) < 1.0
+    loaded = offset.copy()
+    loaded[2] += 400.0  # 200 N on the rearfoot
+    assert pipe.forces(loaded)[0] == pytest.approx(200.0, abs=1.0)
+    with pytest.raises(TareError, match="not unloaded .*rear 220 N, fore 20 N"):
+        pipe.fresh().tare(loaded + rng.normal(0, 3, (200, 30)))
+    moving = offset + np.linspace(0, 300, 200)[:, None]
+    with pytest.raises(TareError, match="not at rest"):
+        pipe.fresh().tare(moving)
+
+
+def test_a_session_read_in_parts_is_the_session_read_at_once():
+    """Hysteresis, creep, drift and temperature carry over from one read to the next."""
+    from sensing.magnetometer import SensorSession
+
+    cfg = FootSensingConfig()
+    m = cfg.magnetometer
+    m.noise_xy_uT = m.noise_z_uT = m.drift_uT_per_sqrt_s = 0.0
+    m.drift_uT_per_s, m.temperature_swing_degC, m.temperature_period_s = 1.0, 3.0, 20.0
+    cfg.lattice.creep_fraction = 0.05
+    forces = np.column_stack([np.abs(np.sin(np.arange(600) / 40.0)) * 600.0, np.zeros(600)])
+    whole = SensorSession(FootSensor(cfg), 100.0, np.random.default_rng(9)).read(forces)
+    parts = SensorSession(FootSensor(cfg), 100.0, np.random.default_rng(9))
+    pieces = np.concatenate([parts.read(forces[:250]), parts.read(forces[250:251]), parts.read(forces[251:])])
+    assert np.array_equal(whole, pieces)
+
+
+def test_creep_follows_a_sustained_load_with_its_time_constant():
+    cfg = LatticeConfig(creep_fraction=0.1, creep_tau_s=1.0, hysteresis_fraction=0.0)
+    lat = Lattice(cfg)
+    force = np.full(301, 400.0)
+    d = lat.compression_with_hysteresis_mm(force, dt_s=0.01)
+    elastic = lat.compression_mm(400.0)
+    assert d[0] == pytest.approx(elastic * (1 + 0.1 * 0.01 / 1.01))
+    assert (d[100] - elastic) / (0.1 * elastic) == pytest.approx(1 - np.exp(-1), abs=0.01)  # one tau
+    assert d[-1] < elastic * 1.1
+
+
+@pytest.mark.slow
+def test_gait_protocol_walk_rezeroing_bounds_the_error_that_drift_grows():
+    """200 strides, one session, steady drift + a 5 degC temperature swing + creep: with
+    re-zeroing in swing the last 20 strides' force RMSE stays within 1.2x of the first 20's
+    and the stance labels agree with the true forces' on >= 98 % of steps; with the tare alone
+    the error grows many times over."""
+    from agents.config import load_config
+    from agents.sensing_protocols import walk, walk_foot
+    from envs.force_sensing import default_force_models
+    from tests.conftest import PAPER_YAML
+
+    cfg = load_config(PAPER_YAML)  # the paper recipe's models (`ankle sensing walk`'s, cached once)
+    models = default_force_models(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
+    result = walk(cfg, models, walk_foot(cfg.sensing.foot, 0.5, 5.0, 0.02), 200, 0)
+    assert result.ratio(result.rmse_rezero_N) <= 1.2
+    assert result.ratio(result.rmse_fixed_N) > 5.0
+    assert result.stance_agreement_rezero >= 0.98
+    assert result.stance_agreement_fixed < result.stance_agreement_rezero
