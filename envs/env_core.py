@@ -236,7 +236,7 @@ class AnkleEnvCore:
         if obs.reference:
             stride = self.batch.gait.sample_stride(np.random.default_rng(0), variability=0.0)
             reference = np.asarray(stride.theta_ref_deg, dtype=float)
-        self.obs_params = observation_params(obs, control_dt_s, reference)
+        self.obs_params = observation_params(obs, control_dt_s, reference, env.action.mode == "residual")
         self.phase_params = phase_params(self.phase_cfg)
         self.action_params = action_params(env.action, dynamics.servo, self.feedforward, control_dt_s)
         self.low, self.high = self.obs_params.low, self.obs_params.high

@@ -78,6 +78,7 @@ class ObservationParams(NamedTuple):
     encoder_resolution_rad: float
     velocity_estimated: bool
     velocity_alpha: float
+    track_phase: bool  # run the phase estimator (phase or reference terms, residual actions)
 
 
 def observation_names(cfg: ObservationConfig) -> list[str]:
@@ -91,9 +92,11 @@ def observation_names(cfg: ObservationConfig) -> list[str]:
 
 
 def observation_params(
-    cfg: ObservationConfig, control_dt_s: float, reference_deg: np.ndarray | None = None
+    cfg: ObservationConfig, control_dt_s: float, reference_deg: np.ndarray | None = None,
+    residual_action: bool = False,
 ) -> ObservationParams:
-    """The builder's record; `reference_deg` (over PCT_GRID) is needed when `reference` is on."""
+    """The builder's record; `reference_deg` (over PCT_GRID) is needed when `reference` is on;
+    the sensed phase is tracked when a term or a residual action needs it."""
     names = observation_names(cfg)
     low, high = np.array([OBSERVATION_BOUNDS[n.split("@")[0]] for n in names], dtype=np.float32).T
     if cfg.reference and reference_deg is None:
@@ -111,6 +114,7 @@ def observation_params(
         encoder_resolution_rad=math.radians(enc.resolution_deg),
         velocity_estimated=enc.velocity == "estimated",
         velocity_alpha=velocity_alpha(control_dt_s, enc.velocity_time_constant_s),
+        track_phase=bool(cfg.gait_phase or cfg.reference or residual_action),
     )
 
 
@@ -150,9 +154,11 @@ def observe_into(
     if loaded and row[O_LOADED] == 0.0:
         row[O_TIME_SINCE_STRIKE] = 0.0
     row[O_LOADED] = 1.0 if loaded else 0.0
-    phase_pct, stride_s = phase_update(row[O_PHASE:], time_s, rear_N, fore_N, ph)
-    row[O_PHASE_PCT] = phase_pct
-    row[O_STRIDE_S] = stride_s
+    phase_pct, stride_s = np.nan, ph.initial_stride_time_s
+    if p.track_phase:
+        phase_pct, stride_s = phase_update(row[O_PHASE:], time_s, rear_N, fore_N, ph)
+        row[O_PHASE_PCT] = phase_pct
+        row[O_STRIDE_S] = stride_s
     fresh = row[O_FRESH] != 0.0
     theta = quantise_angle(theta_rad, p.encoder_resolution_rad)
     omega = omega_rad_s
@@ -220,14 +226,15 @@ class ObservationBuilder:
     `reset(n)` starts every ankle's episode: heel-strike clock, phase, velocity, history."""
 
     def __init__(
-        self, cfg: ObservationConfig, dynamics: DynamicsConfig, phase: PhaseEstimateConfig | None = None
+        self, cfg: ObservationConfig, dynamics: DynamicsConfig, phase: PhaseEstimateConfig | None = None,
+        residual_action: bool = False,
     ) -> None:
         self.cfg = cfg
         self.names = observation_names(cfg)
         self.phase_cfg = phase or PhaseEstimateConfig()
         self.control_dt_s = dynamics.integrator.control_dt_s
         reference = nominal_reference_deg(dynamics) if cfg.reference else None
-        self.params = observation_params(cfg, self.control_dt_s, reference)
+        self.params = observation_params(cfg, self.control_dt_s, reference, residual_action)
         self.phase = phase_params(self.phase_cfg)
         self.reset(1)
 
