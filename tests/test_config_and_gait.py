@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 
 from agents.cli import main
-from agents.config import ConfigError, load_config
+from agents.config import ConfigError, ProjectConfig, load_config
 from agents.train_config import TrainConfig
 from configs.schema import MAX_REPR_CHARS
 from envs.config import GaitConfig
 from envs.gait import GaitModel
+from envs.scenario_sets import ScenarioSet
 from hardware.config import HardwareConfig
 from sensing.tables import CsvFormatError
 from tests.conftest import PAPER_YAML
@@ -93,6 +94,10 @@ def test_alias_bomb_is_small_and_refused_in_overrides_too():
         (HardwareConfig, "sensor: {temperature_range_degC: [200, -200]}",
          ["sensor.temperature_range_degC=[200.0, -200.0]", "low must not exceed high"]),
         (TrainConfig, "hyperparameters: {learning_rate: .inf}", ["hyperparameters.learning_rate", "finite"]),
+        (ProjectConfig, "sensing: {foot: {magnetometer: {noise_xy_uT: .inf}}}",
+         ["sensing.foot.magnetometer.noise_xy_uT=inf", "finite"]),
+        (ScenarioSet, "randomisation: {force_noise_N: [10, 2]}",
+         ["randomisation.force_noise_N=[10.0, 2.0]", "low must not exceed high"]),
         (TrainConfig, "policy_kwargs: {net_arch: [64, .nan]}", ["policy_kwargs.net_arch.1", "finite"]),
     ],
 )
