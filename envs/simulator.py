@@ -198,6 +198,11 @@ class SubjectParameters:
         condition names, which `randomisation.conditions` draws from (last, so sets without
         conditions draw exactly as before)."""
         r = randomisation
+        if r.walking_speed_m_s == "all" and np.isnan(speed_range_m_s[0]):
+            raise ValueError(
+                "randomisation.walking_speed_m_s=all: the gait dataset has no speed_conditions; "
+                "draw its conditions instead (randomisation.conditions)"
+            )
         speeds = speed_range_m_s if r.walking_speed_m_s == "all" else r.walking_speed_m_s
 
         def draw(span: tuple[float, float] | None, default: float) -> np.ndarray:

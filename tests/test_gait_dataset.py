@@ -267,3 +267,21 @@ def test_the_environment_draws_the_conditions_per_episode(tmp_path):
     bad.write_text("gait: {dataset: ../ds, conditions: [A, Z]}\n")
     with pytest.raises(ConfigError, match=r"gait.conditions \['Z'\] are not conditions of gait dataset test"):
         gym.make("SemiActiveAnkle-v0", scenario=str(bad))
+
+
+def test_all_speeds_need_speed_conditions(tmp_path):
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+
+    write_dataset(tmp_path / "ds")
+    config = {
+        "gait": {"dataset": str(tmp_path / "ds"), "task": "A"},
+        "env": {"randomisation": {"walking_speed_m_s": "all"}},
+    }
+    with pytest.raises(ValueError, match="walking_speed_m_s=all: the gait dataset has no speed_conditions"):
+        gym.make("SemiActiveAnkle-v0", config=config).reset(seed=0)
+    with pytest.raises(
+        ValueError, match="gait.walking_speed_m_s=1.2: gait dataset test has no speed_conditions"
+    ):
+        GaitModel(GaitConfig(dataset=tmp_path / "ds", task="A", walking_speed_m_s=1.2))
