@@ -60,14 +60,28 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
-def _storage_args(p: argparse.ArgumentParser) -> None:
+def cmd_bench(args: argparse.Namespace) -> int:
+    _needs(args, "storage")
+    _optuna()
+    from agents.sweep_bench import bench_workers, format_rows
+
+    counts = [int(c) for c in args.workers.split(",") if c.strip()]
+    if not counts or min(counts) < 1:
+        raise ConfigError(f"--workers {args.workers}: give worker counts >= 1, e.g. 1,2")
+    rows = bench_workers(args.storage, args.config, counts, args.trials, args.out)
+    print(format_rows(rows, args.storage))
+    return 0
+
+
+def _storage_args(p: argparse.ArgumentParser, study: bool = True) -> None:
     p.add_argument(
         "--storage",
         default=None,
         metavar="URL",
         help="postgresql://USER@HOST:PORT/DB (many machines), sqlite:///PATH.db or journal:PATH",
     )
-    p.add_argument("--study", default=None, metavar="NAME", help="the study's name")
+    if study:
+        p.add_argument("--study", default=None, metavar="NAME", help="the study's name")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -89,7 +103,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-trials", type=int, default=None, help="this worker stops after this many trials")
     p.add_argument("--out", type=Path, default=None, help="trial run directories (default runs/sweeps/STUDY)")
     p.set_defaults(func=cmd_sweep)
-    report = p.add_subparsers(dest="sweep_command", metavar="report").add_parser(
+    tools = p.add_subparsers(dest="sweep_command", metavar="report|bench")
+    report = tools.add_parser(
         "report", help="best trials, importances, plots, best bundle; optionally TensorBoard HParams"
     )
     _storage_args(report)
@@ -98,3 +113,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--tensorboard", type=Path, default=None, help="also write every trial to this TensorBoard dir"
     )
     report.set_defaults(func=cmd_report)
+    bench = tools.add_parser(
+        "bench", help="trials per hour with 1, 2, ... workers on one study (fresh studies)"
+    )
+    _storage_args(bench, study=False)
+    bench.add_argument("--config", default="bench", help="sweep YAML (default: %(default)s)")
+    bench.add_argument(
+        "--workers", default="1,2", help="worker counts, measured in turn (default: %(default)s)"
+    )
+    bench.add_argument("--trials", type=int, default=6, help="trials per measurement (default: %(default)s)")
+    bench.add_argument("--out", type=Path, default=Path("runs/sweep_bench"), help="worker logs and run dirs")
+    bench.set_defaults(func=cmd_bench)

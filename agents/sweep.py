@@ -142,55 +142,57 @@ def open_study(
     url: str, name: str, given: tuple[Path, SweepConfig] | None, trials: int | None
 ) -> tuple[BaseStorage, optuna.Study, SweepConfig]:
     """Create the study (queueing its trials) or join it. Joining needs no sweep file (the
-    study holds it); one given must match the study's, or it is one ConfigError line."""
+    study holds it); one given must match the study's, and so must this machine's training
+    configuration, or it is one ConfigError line."""
     storage = open_storage(url)
     if given is None:
         study = load_study(storage, name, url)
         _wait_ready(study)
         sweep = SweepConfig.model_validate(study.user_attrs[ATTR_SWEEP])
-        if trials is not None and trials != study.user_attrs[ATTR_TRIALS]:
-            raise ConfigError(
-                f"--trials {trials}: study {name} holds {study.user_attrs[ATTR_TRIALS]} trials "
-                "(a study's size is set when it is created)"
-            )
+        _check_joining(study, sweep, None, trials)
     else:
         source, sweep = given
         check_space(source, sweep)
-        base = load_train_config(train_base_path(sweep))
         try:
             study = optuna.create_study(storage=storage, study_name=name, direction=sweep.objective.direction)
-            created = True
         except optuna.exceptions.DuplicatedStudyError:
-            study, created = load_study(storage, name, url), False
-        if created:
+            study = load_study(storage, name, url)
+            _wait_ready(study)
+            _check_joining(study, sweep, source, trials)
+        else:
             study.set_user_attr(ATTR_SWEEP, sweep.model_dump(mode="json"))
-            study.set_user_attr(ATTR_BASE, _fingerprint(base))
+            study.set_user_attr(ATTR_BASE, _fingerprint(load_train_config(train_base_path(sweep))))
             study.set_user_attr(ATTR_ID, uuid.uuid4().hex)
             n = sweep.n_trials(trials)
             _enqueue(study, sweep, n)
-            study.set_user_attr(ATTR_TRIALS, n)
+            study.set_user_attr(ATTR_TRIALS, n)  # last: the study is ready
             print(f"created study {name}: {n} trials queued ({len(sweep.grid_cells())} grid cells)")
-        else:
-            _wait_ready(study)
-            theirs = SweepConfig.model_validate(study.user_attrs[ATTR_SWEEP])
-            if _sweep_dump(theirs) != _sweep_dump(sweep):
-                key = _first_difference(_sweep_dump(theirs), _sweep_dump(sweep))
-                raise ConfigError(f"--config {source}: differs from study {name}'s sweep at '{key}'")
-            if _fingerprint(base) != study.user_attrs[ATTR_BASE]:
-                key = _first_difference(study.user_attrs[ATTR_BASE], _fingerprint(base))
-                raise ConfigError(
-                    f"{train_base_path(sweep)}: differs from study {name}'s training configuration at '{key}'"
-                )
-            if trials is not None and trials != study.user_attrs[ATTR_TRIALS]:
-                raise ConfigError(
-                    f"--trials {trials}: study {name} holds {study.user_attrs[ATTR_TRIALS]} trials "
-                    "(a study's size is set when it is created)"
-                )
     enable_heartbeat(storage, sweep.heartbeat)
     study = optuna.load_study(
         study_name=name, storage=storage, sampler=make_sampler(sweep), pruner=make_pruner(sweep)
     )
     return storage, study, sweep
+
+
+def _check_joining(study: optuna.Study, sweep: SweepConfig, source: Path | None, trials: int | None) -> None:
+    """A joining worker's sweep file (if given), training configuration and --trials must be
+    the study's."""
+    name = study.study_name
+    theirs = SweepConfig.model_validate(study.user_attrs[ATTR_SWEEP])
+    if source is not None and _sweep_dump(theirs) != _sweep_dump(sweep):
+        key = _first_difference(_sweep_dump(theirs), _sweep_dump(sweep))
+        raise ConfigError(f"--config {source}: differs from study {name}'s sweep at '{key}'")
+    base = _fingerprint(load_train_config(train_base_path(sweep)))
+    if base != study.user_attrs[ATTR_BASE]:
+        key = _first_difference(study.user_attrs[ATTR_BASE], base)
+        raise ConfigError(
+            f"{train_base_path(sweep)}: differs from study {name}'s training configuration at '{key}'"
+        )
+    if trials is not None and trials != study.user_attrs[ATTR_TRIALS]:
+        raise ConfigError(
+            f"--trials {trials}: study {name} holds {study.user_attrs[ATTR_TRIALS]} trials "
+            "(a study's size is set when it is created)"
+        )
 
 
 def _wait_ready(study: optuna.Study) -> None:

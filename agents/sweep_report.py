@@ -66,14 +66,14 @@ def report_table(study: optuna.Study, sweep: SweepConfig) -> str:
         "",
         f"## Best trials (top {min(TOP, len(best))})",
         "",
-        "| rank | trial | " + " | ".join(f"`{k}`" for k in keys) + f" | {metric} | run directory |",
-        "|" + "---|" * (len(keys) + 4),
+        "| rank | trial | " + " | ".join(f"`{k}`" for k in keys) + f" | {metric} | worker | run directory |",
+        "|" + "---|" * (len(keys) + 5),
     ]
     for rank, trial in enumerate(best[:TOP], 1):
         cells = [_cell(trial.params.get(k, "-")) for k in keys]
         lines.append(
             f"| {rank} | {trial.number} | " + " | ".join(cells) + f" | {trial.value:.4g} | "
-            f"{trial.user_attrs.get('run_dir', '-')} |"
+            f"{trial.user_attrs.get('worker', '-')} | {trial.user_attrs.get('run_dir', '-')} |"
         )
     imp = importances(study)
     lines += ["", "## Parameter importances (PED-ANOVA over the complete trials)", ""]

@@ -392,3 +392,21 @@ def test_a_worker_killed_during_a_trial_loses_and_doubles_nothing(tmp_path, stor
         if tr.state == TrialState.COMPLETE:
             assert (Path(tr.user_attrs["best_bundle"]) / "bundle.json").is_file()
     assert json.loads((tmp_path / "runs" / "study.json").read_text())["study"] == "kill"
+
+
+def test_joining_with_another_sweep_or_size_is_one_line_and_exit_2(tmp_path, capsys):
+    from agents.sweep import open_study
+    from agents.sweep_config import load_sweep_config
+
+    url = f"sqlite:///{tmp_path / 's.db'}"
+    first = write_sweep(tmp_path, trials=4)
+    _, study, _ = open_study(url, "s", load_sweep_config(first), None)
+    assert len(study.get_trials(states=(TrialState.WAITING,))) == 4
+    other = tmp_path / "other"
+    other.mkdir()
+    changed = write_sweep(other, trials=4, pruner={"kind": "none"})
+    _one_line_exit_2(
+        capsys, ["sweep", "--config", str(changed), "--storage", url, "--study", "s"], "at 'pruner.kind'"
+    )
+    _one_line_exit_2(capsys, ["sweep", "--storage", url, "--study", "s", "--trials", "9"], "holds 4 trials")
+    assert len(study.get_trials()) == 4  # nothing queued twice
