@@ -7,15 +7,21 @@ sensor:
   max_field_uT: 50000.0     # MLX90393 full scale: larger values are corrupt
   temperature_range_degC: [-40.0, 125.0]
   baud: 115200              # nominal: native USB ignores it; a real UART caps 82-byte frames near 140 Hz
-safety:
-  safe_damper_deg: 135.0    # mid damping: the ankle neither collapses nor locks
-  watchdog_s: 0.05          # no valid frame this long: safe setting (issue default)
+safety:                     # angles: valve degrees 0..270 here; the servo is sent -60..60 (the gear maps them)
+  safe_damper_deg: 135.0    # mid damping: the ankle neither collapses nor locks (servo 0 deg)
+  watchdog_s: 0.05          # no fresh frame this long: safe setting (the loop wakes at the expiry); finite
   healthy_frames_to_recover: 5
-  max_rate_deg_per_s: 400.0 # the servo's own speed: faster commands only strain the gear
+  max_rate_deg_per_s: 400.0 # servo deg/s, the servo's own speed: faster commands only strain the gear; finite
 link:
   read_timeout_s: 0.001
   write_timeout_s: 0.01
-  reconnect_interval_s: 0.5
-loop_rate_hz: 100.0
+  reconnect_interval_s: 0.5 # reopening a lost port runs on a helper thread, never in the loop
+  connect_timeout_s: 10.0   # a port not there by then at start-up: the deploy stops, naming it
+view:                       # --view web
+  host: 127.0.0.1           # local only
+  port: 8765                # 0: any free port (the address is printed)
+  update_hz: 20.0           # pushes to the page per second
+  history_s: 10.0           # seconds of force history in the plot
+loop_rate_hz: 100.0         # the tick: a cycle runs per fresh frame, and at least this often without
 log_flush_every: 10         # cycles between log flushes: a crash loses at most 0.1 s of log
 ankle_angle_in_frames: true # the project's board carries the ankle encoder in each frame

@@ -103,7 +103,10 @@ def review(log: Path, out: Path, tensorboard: Path | None = None, loop_rate_hz: 
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.hist(dt_ms, bins=60)
     ax.axvline(
-        target_ms, color="r", ls="--", label=f"tick period {target_ms:g} ms (the longest a cycle waits)"
+        target_ms,
+        color="r",
+        ls="--",
+        label=f"target period {target_ms:g} ms (the tick: no frame this long, a cycle anyway)",
     )
     ax.set_xlabel("time between cycles [ms]")
     ax.set_ylabel("cycles")
