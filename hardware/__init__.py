@@ -1,4 +1,4 @@
-"""The prototype's side of the testbed: serial protocols, links, the fixed-rate deployment loop
+"""The prototype's side of the testbed: serial protocols, links, the event-driven deployment loop
 with its safety layer, the emulator of the whole prototype, and reference firmware.
 
 `hardware/` may import `sensing/`, `envs/` and `agents/`; nothing imports `hardware/`. The

@@ -107,6 +107,8 @@ class WebView:
         view = self
 
         class Handler(BaseHTTPRequestHandler):
+            """/ the page, /state the newest snapshot (JSON), /events the live stream."""
+
             def do_GET(self) -> None:  # noqa: N802 - the stdlib's name
                 path = self.path.split("?")[0]
                 if path == "/":

@@ -78,6 +78,12 @@ def _browser():
     return options, Service(executable_path=CHROMEDRIVER)
 
 
+def _ankle(*args: str) -> subprocess.Popen:
+    """`ankle ARGS` in its own process, stdout and stderr piped."""
+    cmd = [sys.executable, "-m", "hardware.cli", *args]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+
+
 def _view_url(proc: subprocess.Popen, timeout_s: float = 120.0) -> str:
     """The page's address, from the command's stderr line `live view on URL`."""
     deadline = time.monotonic() + timeout_s
@@ -136,31 +142,22 @@ def test_deploy_view_in_headless_chromium(tmp_path):
         cwd=ROOT,
     )
     emulator, ports = spawn_emulator(30.0, tmp_path, ["--clock-from-first-command", *QUICK])
-    deploy = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "hardware.cli",
-            "deploy",
-            "--view",
-            "web",
-            "--view-port",
-            "0",
-            "--quiet",
-            "--sensor-port",
-            ports["sensor_port"],
-            "--servo-port",
-            ports["servo_port"],
-            "--duration",
-            "20",
-            "--log",
-            str(tmp_path / "log.csv"),
-            *QUICK,
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
+    deploy = _ankle(
+        "deploy",
+        "--view",
+        "web",
+        "--view-port",
+        "0",
+        "--quiet",
+        "--sensor-port",
+        ports["sensor_port"],
+        "--servo-port",
+        ports["servo_port"],
+        "--duration",
+        "20",
+        "--log",
+        str(tmp_path / "log.csv"),
+        *QUICK,
     )
     try:
         url = _view_url(deploy)
@@ -185,25 +182,16 @@ def test_deploy_view_in_headless_chromium(tmp_path):
 @pytest.mark.slow
 @needs_chromium
 def test_emulator_view_in_headless_chromium(tmp_path):
-    emulate = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "hardware.cli",
-            "emulate",
-            "--view",
-            "web",
-            "--view-port",
-            "0",
-            "--duration",
-            "15",
-            "--link-dir",
-            str(tmp_path / "links"),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
+    emulate = _ankle(
+        "emulate",
+        "--view",
+        "web",
+        "--view-port",
+        "0",
+        "--duration",
+        "15",
+        "--link-dir",
+        str(tmp_path / "links"),
     )
     try:
         seen = _watch(_view_url(emulate), tmp_path)
