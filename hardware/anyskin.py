@@ -7,9 +7,12 @@ frame's length, and the plausibility of every value of every chip (finite, withi
 full scale and operating temperature, and not a denormal or tiny magnitude: a window shifted
 by a byte or two puts mantissa bytes in an exponent, and `\\r\\n` bytes read as a float are
 about 1e-32). When the expected place fails, it searches the following terminators for the
-first window that is a plausible frame, so a `\\r\\n` that happens to lie inside a float
-cannot split the stream wrongly while the real frame is dropped. Everything refused is
-counted. It never raises on any input.
+first window that is a plausible frame AND starts right after a terminator (anchored at both
+ends), so a `\\r\\n` inside a float cannot split the stream wrongly while the real frame is
+dropped, and a frame with a byte lost or added near its start (whose window still reads as
+plausible, one mantissa byte off) is refused. The price: the first frame after garbage, or
+after a cut frame, only anchors the next one. Everything refused is counted.
+It never raises on any input.
 """
 
 from __future__ import annotations
@@ -74,6 +77,9 @@ class AnySkinReader:
         self.temperature_range_degC = temperature_range_degC
         self.buffer = bytearray()
         self.synced = False
+        # the two bytes before the buffer, which anchor a window; the stream's start counts as a
+        # frame boundary (a window there must also end in a terminator one frame later)
+        self._before = bytearray(TERMINATOR)
         self.counters = StreamCounters()
         self._format = "<" + "f" * (4 * chips)
 
@@ -88,6 +94,7 @@ class AnySkinReader:
                     if values is not None:
                         frames.append(values)
                         del self.buffer[:n]
+                        self._before = TERMINATOR
                         continue
                     self.counters.rejected_values += 1
                 self.synced = False
@@ -108,11 +115,12 @@ class AnySkinReader:
             limits = (self.max_field_uT, self.temperature_range_degC)
             screened = plausible_mask(first_chip[:, None, :], *limits)
             for end in ends[screened]:
-                values = self._values(int(end) - p)
+                values = self._values(int(end) - p) if self._anchored(int(end) - p) else None
                 if values is not None:
                     self.counters.misaligned += int(np.count_nonzero(ends < end))
                     self._skip(int(end) - p)
                     del self.buffer[:n]
+                    self._before = TERMINATOR
                     frames.append(values)
                     self.synced = True
                     return True
@@ -123,9 +131,15 @@ class AnySkinReader:
                 return False
         return False
 
+    def _anchored(self, start: int) -> bool:
+        """Whether a terminator ends right before `start` (the previous frame's end)."""
+        before = self.buffer[start - 2 : start] if start >= 2 else self._before + self.buffer[:start]
+        return before[-2:] == TERMINATOR
+
     def _skip(self, n: int) -> None:
         if n > 0:
             self.counters.skipped_bytes += n
+            self._before = (self._before + self.buffer[max(0, n - 2) : n])[-2:]
             del self.buffer[:n]
 
     def _values(self, start: int) -> np.ndarray | None:

@@ -1,0 +1,242 @@
+"""`make soak` (python -m hardware.soak): a seeded soak of the serial decoders.
+
+Framed protocol: a stream of intact SENSOR and SERVO packets with damage mixed in (cut,
+bit-flipped, false headers, garbage with sync bytes, duplicated and replayed packets) goes
+through `FramedReader` in random chunks and through the firmware's decoder (protocol.h, via
+the g++ host test); every intact packet must come out, duplicates and replays marked not
+fresh, nothing else accepted, and both decoders must agree packet for packet.
+AnySkin: frames with bytes dropped, inserted, flipped, cut and garbage between them go through
+`AnySkinReader`; no accepted frame may be one that was never sent (a mis-split).
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hardware.anyskin import AnySkinReader, encode_anyskin
+from hardware.framed import FramedReader, PacketType, encode, sensor_payload, servo_payload
+
+HOST_TEST = Path(__file__).resolve().parent / "firmware" / "host_test.cpp"
+SENSOR_CHIPS = 10
+FRAMED_KINDS = ("servo", "sensor", "duplicate", "replay", "cut", "flip", "false_header", "garbage")
+FRAMED_P = (0.35, 0.25, 0.05, 0.03, 0.10, 0.10, 0.05, 0.07)
+ANYSKIN_KINDS = ("intact", "drop", "insert", "flip", "cut", "garbage")
+ANYSKIN_P = (0.75, 0.08, 0.05, 0.04, 0.04, 0.04)
+
+
+@dataclass
+class FramedStream:
+    """The bytes, and the packets (bytes, fresh) a lossless decoder returns, in order."""
+
+    data: bytes
+    expected: list[tuple[bytes, bool]]
+    kinds: dict[str, int] = field(default_factory=dict)
+    recut: int = 0  # cuts whose missing bytes the next segment happened to supply, cut further
+
+
+def _values(rng: np.random.Generator, chips: int) -> np.ndarray:
+    temperature = 25.0 if rng.random() < 0.5 else rng.uniform(15, 40)  # the emulator sends 25.0
+    return np.column_stack(
+        [np.full(chips, temperature), np.clip(rng.normal(0, 1500, (chips, 3)), -40_000, 40_000)]
+    ).astype(np.float32)
+
+
+def framed_stream(segments: int, rng: np.random.Generator) -> FramedStream:
+    seqs = {PacketType.SERVO: 0, PacketType.SENSOR: 0}
+    sent: list[bytes] = []  # intact packets so far, for duplicates and replays
+    parts: list[bytes] = []
+    expected: list[tuple[int, bytes, bool]] = []  # (part index, packet, fresh)
+    cuts: list[tuple[int, bytes]] = []  # (part index, the whole packet)
+    kinds = dict.fromkeys(FRAMED_KINDS, 0)
+    for kind in rng.choice(len(FRAMED_KINDS), size=segments, p=FRAMED_P):
+        name = FRAMED_KINDS[kind]
+        kinds[name] += 1
+        if name in ("duplicate", "replay") and len(sent) >= 3:
+            copy = sent[-1] if name == "duplicate" else sent[-int(rng.integers(2, min(len(sent), 50)))]
+            expected.append((len(parts), copy, False))
+            parts.append(copy)
+            continue
+        if name == "false_header":
+            length = 6 if rng.random() < 0.5 else 8 + 16 * SENSOR_CHIPS
+            kind_byte = 2 if length == 6 else 1
+            parts.append(b"\xa5\x5a" + bytes([kind_byte]) + rng.bytes(2) + length.to_bytes(2, "little"))
+            continue
+        if name == "garbage":
+            junk = bytearray(rng.bytes(int(rng.integers(1, 64))))
+            for at in rng.integers(0, len(junk), size=int(rng.integers(0, 3))):
+                junk[at : at + 2] = b"\xa5\x5a"
+            parts.append(bytes(junk))
+            continue
+        ptype = (
+            PacketType.SENSOR
+            if name == "sensor" or (name in ("cut", "flip") and rng.random() < 0.4)
+            else PacketType.SERVO
+        )
+        seqs[ptype] = (seqs[ptype] + 1) & 0xFFFF
+        if ptype == PacketType.SENSOR:
+            payload = sensor_payload(
+                _values(rng, SENSOR_CHIPS), float(rng.uniform(-20, 20)), int(rng.integers(2**32))
+            )
+        else:
+            payload = servo_payload(float(rng.uniform(-60, 60)), int(rng.integers(65536)))
+        packet = encode(ptype, seqs[ptype], payload)
+        if name == "cut":
+            cuts.append((len(parts), packet))
+            parts.append(packet[: int(rng.integers(1, len(packet)))])
+        elif name == "flip":
+            p = bytearray(packet)
+            for bit in rng.choice(8 * len(p), size=int(rng.integers(1, 4)), replace=False):
+                p[bit // 8] ^= 1 << (bit % 8)
+            parts.append(bytes(p))
+        else:
+            sent.append(packet)
+            expected.append((len(parts), packet, True))
+            parts.append(packet)
+    recut = 0
+    for index, whole in cuts:  # a cut is damage only if what follows does not complete it
+        following = b"".join(parts[index + 1 : index + 3])
+        while len(parts[index]) > 1 and (parts[index] + following).startswith(whole):
+            parts[index] = parts[index][:-1]
+            recut += 1
+    return FramedStream(b"".join(parts), [(p, f) for _, p, f in expected], kinds, recut)
+
+
+def chunks(data: bytes, rng: np.random.Generator, largest: int = 4096) -> list[bytes]:
+    """The stream as a serial port may deliver it: in pieces of random size."""
+    cuts = np.cumsum(rng.integers(1, largest, size=len(data) // (largest // 2) + 2))
+    cuts = cuts[cuts < len(data)]
+    return [data[a:b] for a, b in zip([0, *cuts], [*cuts, len(data)])]
+
+
+def match(decoded: list[tuple[bytes, bool]], expected: list[tuple[bytes, bool]]) -> dict[str, int]:
+    """Lost (expected, not decoded), extra (decoded, never sent whole) and fresh-flag errors."""
+    out = {"lost": 0, "extra": 0, "fresh_wrong": 0}
+    i = 0
+    for packet, fresh in decoded:
+        j = i
+        while j < len(expected) and expected[j][0] != packet:
+            j += 1
+        if j == len(expected):
+            out["extra"] += 1
+            continue
+        out["lost"] += j - i
+        out["fresh_wrong"] += int(expected[j][1] != fresh)
+        i = j + 1
+    out["lost"] += len(expected) - i
+    return out
+
+
+def firmware_decode(data: bytes, work: Path) -> list[tuple[int, int, bool]] | None:
+    """protocol.h's decoder on the stream (None if g++ is missing)."""
+    if shutil.which("g++") is None:
+        return None
+    binary = work / "host_test"
+    subprocess.run(["g++", "-std=c++17", "-O2", "-o", str(binary), str(HOST_TEST)], check=True)
+    out = subprocess.run([str(binary), "--soak"], input=data, capture_output=True, check=True).stdout
+    return [(int(t), int(s), f == b"1") for t, s, f in (line.split(b":") for line in out.splitlines())]
+
+
+def soak_framed(segments: int, seed: int) -> dict[str, int | str]:
+    rng = np.random.default_rng(seed)
+    stream = framed_stream(segments, rng)
+    reader = FramedReader()
+    packets = [p for part in chunks(stream.data, rng) for p in reader.feed(part)]
+    decoded = [(encode(p.type, p.seq, p.payload), p.fresh) for p in packets]
+    result: dict[str, int | str] = {
+        "segments": segments,
+        "bytes": len(stream.data),
+        "intact": sum(f for _, f in stream.expected),
+        "repeats": sum(not f for _, f in stream.expected),
+        "recut": stream.recut,
+        **match(decoded, stream.expected),
+    }
+    with tempfile.TemporaryDirectory() as work:
+        firmware = firmware_decode(stream.data, Path(work))
+    python = [(int(p.type), p.seq, p.fresh) for p in packets]
+    result["firmware_agrees"] = "not run (no g++)" if firmware is None else str(firmware == python)
+    return result
+
+
+def anyskin_stream(
+    segments: int, rng: np.random.Generator, chips: int
+) -> tuple[bytes, list[bytes], set[bytes]]:
+    """The bytes, the intact frames' payloads in order, and every payload sent whole at its
+    place (intact or bit-flipped: the reader cannot tell a flipped bit, but it is no mis-split)."""
+    parts, intact, whole = [], [], set()
+    for kind in rng.choice(len(ANYSKIN_KINDS), size=segments, p=ANYSKIN_P):
+        name = ANYSKIN_KINDS[kind]
+        frame = bytearray(encode_anyskin(_values(rng, chips)))
+        if name == "garbage":
+            parts.append(rng.bytes(int(rng.integers(1, 40))))
+            continue
+        if name == "intact":
+            intact.append(bytes(frame[:-2]))
+        elif name == "drop":
+            for _ in range(int(rng.integers(1, 4))):
+                del frame[int(rng.integers(len(frame)))]
+        elif name == "insert":
+            for _ in range(int(rng.integers(1, 4))):
+                at = int(rng.integers(len(frame)))
+                frame[at:at] = rng.bytes(1)
+        elif name == "flip":
+            frame[int(rng.integers(len(frame) - 2))] ^= 1 << int(rng.integers(8))
+        else:
+            frame = frame[: int(rng.integers(1, len(frame)))]
+        if len(frame) == 16 * chips + 2 and frame.endswith(b"\r\n"):
+            whole.add(bytes(frame[:-2]))
+        parts.append(bytes(frame))
+    whole.update(intact)
+    return b"".join(parts), intact, whole
+
+
+def soak_anyskin(segments: int, seed: int, chips: int = 10) -> dict[str, int]:
+    rng = np.random.default_rng(seed + 1)
+    data, intact, whole = anyskin_stream(segments, rng, chips)
+    reader = AnySkinReader(chips)
+    got = [f.astype("<f4").tobytes() for part in chunks(data, rng) for f in reader.feed(part)]
+    mis_split = sum(g not in whole for g in got)
+    lost = match([(g, True) for g in got if g in whole], [(p, True) for p in intact])["lost"]
+    c = reader.counters
+    return {
+        "segments": segments,
+        "intact": len(intact),
+        "accepted": len(got),
+        "mis_split_accepted": mis_split,
+        "intact_lost": lost,
+        "rejected_values": c.rejected_values,
+        "misaligned": c.misaligned,
+        "skipped_bytes": c.skipped_bytes,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m hardware.soak", description=__doc__.splitlines()[0])
+    parser.add_argument("--segments", type=int, default=1_000_000, help="segments per protocol")
+    parser.add_argument("--seed", type=int, default=2026)
+    args = parser.parse_args(argv)
+    if args.segments < 1:
+        print(f"--segments={args.segments}: must be at least 1", file=sys.stderr)
+        return 2
+    framed = soak_framed(args.segments, args.seed)
+    print("framed:  " + ", ".join(f"{k} {v}" for k, v in framed.items()), flush=True)
+    anyskin = soak_anyskin(args.segments, args.seed)
+    print("anyskin: " + ", ".join(f"{k} {v}" for k, v in anyskin.items()), flush=True)
+    ok = (
+        framed["lost"] == framed["extra"] == framed["fresh_wrong"] == 0
+        and framed["firmware_agrees"] != "False"
+        and anyskin["mis_split_accepted"] == 0
+    )
+    print("soak passed" if ok else "soak FAILED")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
