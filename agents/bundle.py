@@ -122,19 +122,24 @@ def bundle_info(cfg: ProjectConfig, algorithm: str, policy: BasePolicy) -> dict:
     """bundle.json's content: what the policy observes and commands, how it is built, and
     where it came from."""
     obs = cfg.env.observation
-    action: dict[str, Any] = {
+    names = observation_names(obs)
+    if tuple(policy.observation_space.shape) != (len(names),):
+        raise ConfigError(
+            f"bundle: the policy takes observations of shape {tuple(policy.observation_space.shape)} "
+            f"but env.observation gives {len(names)} entries"
+        )
+    action = {
         "low": -1.0,
         "high": 1.0,
         "servo_min_deg": cfg.servo.min_deg,
         "servo_max_deg": cfg.servo.max_deg,
+        "config": cfg.env.action.model_dump(mode="json"),  # absolute or residual, filter
     }
-    if "action" in type(cfg.env).model_fields:  # the action mode (absolute or residual)
-        action["config"] = cfg.env.action.model_dump(mode="json")
     return {
         "format_version": BUNDLE_FORMAT,
         "algorithm": algorithm,
         "architecture": architecture_of(policy, algorithm),
-        "observation": {"names": observation_names(obs), "config": obs.model_dump(mode="json")},
+        "observation": {"names": names, "config": obs.model_dump(mode="json")},
         "action": action,
         "sensing": {"force_sensing": obs.force_sensing},
         "control_rate_hz": cfg.integrator.control_rate_hz,

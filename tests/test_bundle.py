@@ -87,6 +87,7 @@ def test_a_bundle_records_its_architecture_as_plain_json(tmp_path: Path, cfg):
     assert arch["constructor"]["activation_fn"] == "Tanh"
     assert arch["actor_ops"][0] == ["linear", "mlp_extractor.policy_net.0"] and arch["squash"] is False
     assert info["observation"]["config"] == cfg.env.observation.model_dump(mode="json")
+    assert info["action"]["config"] == cfg.env.action.model_dump(mode="json")
     assert sorted(p.name for p in (tmp_path / "b").iterdir()) == [
         MARKER,
         "bundle.json",
@@ -104,6 +105,37 @@ class Payload:
 
     def __reduce__(self):
         return (Path.write_text, (self.target, "code ran"))
+
+
+def test_a_bundle_records_the_observation_terms_history_and_residual_action(tmp_path: Path, cfg):
+    other = load_config(
+        ROOT / "configs" / "paper.yaml",
+        ["env.observation.history_length=3", "env.action.mode=residual", "env.action.residual_range_deg=20"],
+    )
+    model = model_with_random_weights("ppo")  # observes the default 6 entries
+    with pytest.raises(ConfigError, match=r"shape \(6,\) but env.observation gives 18 entries"):
+        save_bundle(model, None, other, "ppo", tmp_path / "wrong")
+    assert not (tmp_path / "wrong").exists() and not (tmp_path / "wrong.tmp").exists()
+    from envs.ankle_env import SemiActiveAnkleEnv as Env
+
+    env = Env(
+        other.dynamics(),
+        other.env,
+        feedforward=other.controllers.feedforward,
+        phase=other.controllers.phase_estimate,
+    )
+    model = PPO("MlpPolicy", env, device="cpu", policy_kwargs={"net_arch": [8]})
+    info = load_bundle(save_bundle(model, None, other, "ppo", tmp_path / "b")).info
+    assert info["observation"]["config"]["history_length"] == 3 and len(info["observation"]["names"]) == 18
+    assert info["action"]["config"] == {
+        "mode": "residual",
+        "residual_range_deg": 20.0,
+        "filter_time_constant_s": 0.0,
+    }
+    controller = PolicyController.load(tmp_path / "b", other)
+    assert controller.action_cfg.mode == "residual"
+    with pytest.raises(ConfigError):
+        PolicyController.load(tmp_path / "b", cfg)  # observes 6 entries, not 18
 
 
 def test_malicious_pickles_in_a_bundle_are_never_run(tmp_path: Path, cfg):
