@@ -62,13 +62,16 @@ class SemiActiveAnkleEnv(gym.Env):
         self.core.reset(self._ids)
         if self.render_mode is not None:
             self._record()
-        return self.core.obs[0].copy(), {"clipped_actions": 0}
+        return self.core.obs[0].copy(), {"clipped_actions": 0, "saturated_commands": 0}
 
     def step(self, action: np.ndarray) -> tuple:
         self._action[0] = np.reshape(action, -1)[0]
         over = self.core.step(self._action)
         b = self.core.batch
-        info = {"clipped_actions": int(self.core.clipped[0]), "gait_pct": b.gait_pct[0, b.step_index[0]]}
+        info = {
+            "clipped_actions": int(self.core.clipped[0]), "saturated_commands": int(self.core.saturated[0]),
+            "gait_pct": b.gait_pct[0, b.step_index[0]],
+        }
         if self.render_mode is not None:
             self._record()
         return self.core.obs[0].copy(), float(self.core.rewards[0]), False, over is not None, info

@@ -77,6 +77,7 @@ class EnvArrays(NamedTuple):
     rewards: np.ndarray
     obs_state: np.ndarray  # (n, columns O_* and the phase estimator's) of the observation builder
     clipped: np.ndarray  # out-of-range actions per environment this episode
+    saturated: np.ndarray  # residual commands clamped to the servo's travel this episode
     last_command_deg: np.ndarray
     gait_pct: np.ndarray
     theta_ref_deg: np.ndarray
@@ -102,7 +103,9 @@ def _step_one(
     pct = e.gait_pct[i, k]
     hits_before = state[i, S_HITS]
     servo_before = state[i, S_SERVO]
-    command = command_from_action(act, e.obs_state[i, O_PHASE_PCT], e.last_command_deg[i], act_p)
+    command, saturated = command_from_action(act, e.obs_state[i, O_PHASE_PCT], e.last_command_deg[i], act_p)
+    if saturated:
+        e.saturated[i] += 1
     e.last_command_deg[i] = command
     advance_ankle(i, command, a, ankle, damper)
     error_deg = math.degrees(state[i, S_THETA]) - e.theta_ref_deg[i, k + 1]
@@ -163,10 +166,11 @@ def _observe_rows(
 
 
 @njit(cache=True)
-def _reset_rows(ids: np.ndarray, obs_state: np.ndarray, clipped: np.ndarray) -> None:
+def _reset_rows(ids: np.ndarray, obs_state: np.ndarray, clipped: np.ndarray, saturated: np.ndarray) -> None:
     for i in ids:
         reset_observation_state(obs_state[i], 0.0)
         clipped[i] = 0
+        saturated[i] = 0
 
 
 def _renamed(fn: FunctionType, name: str) -> FunctionType:
@@ -244,6 +248,7 @@ class AnkleEnvCore:
         self.rewards = np.zeros(n_envs)
         self.obs_state = np.zeros((n_envs, observation_state_width(self.phase_cfg)))
         self.clipped = np.zeros(n_envs, dtype=np.int64)
+        self.saturated = np.zeros(n_envs, dtype=np.int64)
         self.np_randoms = [np.random.default_rng() for _ in range(n_envs)]
         self._kernel = _env_step_parallel if n_envs >= PARALLEL_MIN_ENVS else _env_step_serial
         r = env.reward
@@ -273,6 +278,7 @@ class AnkleEnvCore:
         b = self.batch
         self._arrays = EnvArrays(
             obs=self.obs, rewards=self.rewards, obs_state=self.obs_state, clipped=self.clipped,
+            saturated=self.saturated,
             last_command_deg=b.last_command_deg, gait_pct=b.gait_pct, theta_ref_deg=b.theta_ref_deg,
             stance_pct=b.current_stance_pct, sensed_rear_N=b.sensed_rear_N,
             sensed_fore_N=b.sensed_fore_N,
@@ -291,7 +297,7 @@ class AnkleEnvCore:
         observation builder's state (heel-strike clock, phase, velocity, history) starts anew."""
         ids = np.asarray(ids, dtype=np.int64)
         reset_episodes(self.batch, self.cfg.randomisation, [self.np_randoms[i] for i in ids], ids)
-        _reset_rows(ids, self.obs_state, self.clipped)
+        _reset_rows(ids, self.obs_state, self.clipped, self.saturated)
         self._bind()
         self._observe(ids)
 

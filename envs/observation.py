@@ -245,6 +245,11 @@ class ObservationBuilder:
             reset_observation_state(row, -self.control_dt_s)  # 0 at the first build
         self.out = np.zeros((n_envs, len(self.names)), dtype=np.float32)
 
+    def reset_ankles(self, ids: np.ndarray) -> None:
+        """New episodes for some ankles only (the others keep their phase and history)."""
+        for i in np.atleast_1d(ids):
+            reset_observation_state(self.state[i], -self.control_dt_s)
+
     @property
     def phase_pct(self) -> np.ndarray:
         """The sensed gait phase (%) of each ankle at the last build (NaN before a strike)."""

@@ -78,16 +78,22 @@ def schedule_servo_deg(pct_points: np.ndarray, servo_points: np.ndarray, phase_p
 
 
 @njit(cache=True)
-def command_from_action(action: float, phase_pct: float, last_command_deg: float, p: ActionParams) -> float:
-    """The servo command (deg) for an action in [-1, 1] (see module docstring)."""
+def command_from_action(
+    action: float, phase_pct: float, last_command_deg: float, p: ActionParams
+) -> tuple[float, bool]:
+    """The servo command (deg) for an action in [-1, 1] (see module docstring), and whether a
+    residual command had to be clamped to the servo's travel (the caller counts it)."""
+    saturated = False
     if p.residual:
         base = schedule_servo_deg(p.schedule_pct, p.schedule_servo_deg, phase_pct)
-        command = min(max(base + action * p.residual_range_deg, p.servo_min_deg), p.servo_max_deg)
+        wanted = base + action * p.residual_range_deg
+        command = min(max(wanted, p.servo_min_deg), p.servo_max_deg)
+        saturated = command != wanted
     else:
         command = servo_deg_from_action(action, p.servo_min_deg, p.half_travel_deg)
     if p.filter_alpha < 1.0:
         command = last_command_deg + p.filter_alpha * (command - last_command_deg)
-    return command
+    return command, saturated
 
 
 @njit(cache=True)
@@ -105,8 +111,9 @@ def schedule_servo_rows(
 def commands_from_actions(
     actions: np.ndarray, phase_pct: np.ndarray, last_command_deg: np.ndarray, p: ActionParams
 ) -> np.ndarray:
-    """`command_from_action` for each of n ankles (the policy controller's batch)."""
+    """`command_from_action` for each of n ankles (the policy controller's batch; a clamped
+    residual command needs no count here: the deployer's safety layer clamps and counts)."""
     out = np.empty(actions.shape[0])
     for i in range(actions.shape[0]):
-        out[i] = command_from_action(actions[i], phase_pct[i], last_command_deg[i], p)
+        out[i] = command_from_action(actions[i], phase_pct[i], last_command_deg[i], p)[0]
     return out

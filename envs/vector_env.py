@@ -76,7 +76,8 @@ class AnkleVectorEnv(VectorEnv):
                 final_obs[i] = self.core.obs[i].copy()
             infos["final_obs"], infos["_final_obs"] = final_obs, truncations.copy()
             infos["final_info"] = {
-                "clipped_actions": self.core.clipped.copy(), "_clipped_actions": truncations.copy()
+                "clipped_actions": self.core.clipped.copy(), "_clipped_actions": truncations.copy(),
+                "saturated_commands": self.core.saturated.copy(), "_saturated_commands": truncations.copy(),
             }
             infos["_final_info"] = truncations.copy()
             self.core.reset(over)

@@ -17,7 +17,7 @@ from agents.scenarios import load_scenario, run_scenario, scenario_batch
 from envs.config import ActionConfig, EnvConfig, PhaseEstimateConfig
 from envs.encoder import VelocityEstimator
 from envs.metrics import stride_metrics
-from envs.observation import observation_names
+from envs.observation import ObservationBuilder, observation_names
 from envs.phase import phase_params, phase_reset, phase_state_width, phase_update
 from envs.simulator import S_THETA, S_TRAVEL
 from envs.vector_env import AnkleVectorEnv
@@ -203,12 +203,16 @@ def test_residual_action_is_bounded_around_the_schedule_and_needs_it(paper_cfg):
         venv.reset(seed=0)
         ff.reset(2)
         servo = paper_cfg.servo
+        outside = np.zeros(2, dtype=int)
         for _ in range(150):
             b = venv.core.batch
             base = ff.act(make_reading(b))
             venv.step(np.full((2, 1), action, dtype=np.float32))
-            expected = np.clip(base + action * 10.0, servo.min_deg, servo.max_deg)
-            np.testing.assert_array_equal(b.last_command_deg, expected)
+            wanted = base + action * 10.0
+            np.testing.assert_array_equal(b.last_command_deg, np.clip(wanted, servo.min_deg, servo.max_deg))
+            outside += (wanted < servo.min_deg) | (wanted > servo.max_deg)
+        np.testing.assert_array_equal(venv.core.saturated, outside)  # clamped commands are counted
+        assert action < 0 or outside.min() > 0  # the schedule reaches the top of the travel
 
 
 def make_reading(batch):
@@ -248,3 +252,23 @@ def test_command_filter_and_servo_travel_reward(paper_cfg):
     np.testing.assert_array_equal(travel1, travel0)  # same actions, same motion
     np.testing.assert_allclose(r0 - r1, 0.01 * travel0, rtol=0, atol=1e-12)
     assert travel0.sum() > 100.0
+
+
+def test_builder_resets_one_ankle_and_keeps_the_others(paper_cfg):
+    base = paper_cfg.env.observation
+    obs_cfg = base.model_validate({**base.model_dump(), **ALL_TERMS})
+    builder = ObservationBuilder(obs_cfg, paper_cfg.dynamics(), paper_cfg.controllers.phase_estimate)
+    builder.reset(2)
+    rng = np.random.default_rng(0)
+    for k in range(120):  # a strike at step 10, then loaded
+        load = 600.0 if k >= 10 else 0.0
+        out = builder.build(np.full(2, k * 0.01), np.full(2, load), np.full(2, 0.5 * load),
+                            rng.normal(0.1, 0.01, 2), np.zeros(2), np.zeros(2))
+    builder.reset_ankles([1])
+    kept = builder.state[0].copy()
+    fresh = ObservationBuilder(obs_cfg, paper_cfg.dynamics(), paper_cfg.controllers.phase_estimate)
+    fresh.reset(1)
+    np.testing.assert_array_equal(builder.state[1], fresh.state[0])
+    assert builder.phase_pct[0] > 0 and np.isnan(builder.phase_pct[1])
+    np.testing.assert_array_equal(builder.state[0], kept)
+    assert out.shape == (2, 30)
