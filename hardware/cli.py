@@ -7,17 +7,15 @@ way: hardware/ imports agents/, nothing imports hardware/.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import sys
 import tempfile
-from collections.abc import Iterator
 from pathlib import Path
 
 from agents.config import ProjectConfig, load_config
 from configs.schema import ConfigError
-from hardware.config import DEFAULT_HARDWARE_YAML, HardwareConfig, load_hardware
+from hardware.config import DEFAULT_HARDWARE_YAML, load_hardware
 
 DEFAULTS = argparse.ArgumentDefaultsHelpFormatter
 
@@ -50,31 +48,15 @@ def parse_windows(option: str, text: str | None) -> list[tuple[float, float]]:
     return windows  # type: ignore[return-value]
 
 
-@contextlib.contextmanager
-def web_view(hw: HardwareConfig, wanted: str | None, port: int | None) -> Iterator[object | None]:
-    """The browser view if `--view web`, closed afterwards; prints where it is."""
-    if wanted != "web":
-        yield None
-        return
-    from hardware.web_view import WebView
-
-    cfg = hw.view if port is None else hw.view.model_copy(update={"port": port})
-    view = WebView(cfg)
-    print(f"live view on {view.url}", file=sys.stderr, flush=True)
-    try:
-        yield view
-    finally:
-        view.close()
-
-
 def cmd_deploy(args: argparse.Namespace) -> int:
     from hardware.deploy import build_deployer
+    from hardware.web_view import web_view
 
     _check("--duration", args.duration, 0.0, above=True)
     _check("--tare-s", args.tare_s, 0.0)
     cfg = load_config(args.config, args.overrides)
     hw = load_hardware(args.hardware_config, args.hw_overrides)
-    with web_view(hw, args.view, args.view_port) as view:
+    with web_view(hw.view, args.view, args.view_port) as view:
         deployer = build_deployer(
             cfg,
             hw,
@@ -100,32 +82,9 @@ def cmd_deploy(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_truth(path: Path, truth: list, commands: list) -> Path:
-    """The emulator's record: true forces per frame, and each command as it came back."""
-    import numpy as np
-
-    np.savetxt(
-        path,
-        np.array(truth).reshape(-1, 5),
-        delimiter=",",
-        comments="",
-        header="seq,t_sent_s,force_rear_N,force_fore_N,ankle_deg",
-        fmt=["%d", "%.6f", "%.3f", "%.3f", "%.4f"],
-    )
-    cmds = Path(path).with_suffix(".commands.csv")
-    np.savetxt(
-        cmds,
-        np.array(commands).reshape(-1, 3),
-        delimiter=",",
-        comments="",
-        header="t_received_s,servo_deg,sensor_seq",
-        fmt=["%.6f", "%.4f", "%d"],
-    )
-    return cmds
-
-
 def cmd_emulate(args: argparse.Namespace) -> int:
     from hardware.emulator import Emulator, Faults
+    from hardware.web_view import web_view
 
     cfg = load_config(args.config, args.overrides)
     if args.make_force_models:
@@ -146,7 +105,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         from_first_command=args.clock_from_first_command,
     )
     link_dir = str(args.link_dir) if args.link_dir else tempfile.mkdtemp(prefix="ankle-emulator-")
-    with web_view(hw, args.view, args.view_port) as view:
+    with web_view(hw.view, args.view, args.view_port) as view:
         emulator = Emulator(
             cfg,
             hw,
@@ -169,7 +128,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         finally:
             emulator.close()
     if args.truth:
-        _write_truth(args.truth, emulator.truth, emulator.command_log)
+        emulator.write_truth(args.truth)
     print(
         f"emulator stopped after {len(emulator.truth)} frames, {len(emulator.command_log)} commands",
         file=sys.stderr,

@@ -345,6 +345,28 @@ class Emulator:
         self.sensor.close()
         self.servo.close()
 
+    def write_truth(self, path: Path) -> Path:
+        """The record as CSVs: the true forces per frame (`path`) and each command as it came
+        back (`path` with suffix .commands.csv, returned)."""
+        np.savetxt(
+            path,
+            np.array(self.truth).reshape(-1, 5),
+            delimiter=",",
+            comments="",
+            header="seq,t_sent_s,force_rear_N,force_fore_N,ankle_deg",
+            fmt=["%d", "%.6f", "%.3f", "%.3f", "%.4f"],
+        )
+        commands = Path(path).with_suffix(".commands.csv")
+        np.savetxt(
+            commands,
+            np.array(self.command_log).reshape(-1, 3),
+            delimiter=",",
+            comments="",
+            header="t_received_s,servo_deg,sensor_seq",
+            fmt=["%.6f", "%.4f", "%d"],
+        )
+        return commands
+
 
 def spawn_emulator(
     duration_s: float, link_dir: Path, extra_args: list[str] | None = None, cwd: Path | None = None

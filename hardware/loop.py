@@ -49,6 +49,7 @@ class LoopStats:
             "work_p50_ms": 1e3 * float(np.percentile(work, 50)),
             "work_p99_ms": 1e3 * float(np.percentile(work, 99)),
             "work_max_ms": 1e3 * float(work.max()),
+            "tick_lateness_p50_ms": 1e3 * float(np.percentile(late, 50)),
             "tick_lateness_p99_ms": 1e3 * float(np.percentile(late, 99)),
         }
 

@@ -15,8 +15,10 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import sys
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib.resources import files
@@ -176,3 +178,17 @@ class WebView:
         self.stopping.set()
         self.server.shutdown()
         self.server.server_close()
+
+
+@contextlib.contextmanager
+def web_view(cfg: ViewConfig, wanted: str | None, port: int | None = None) -> Iterator[WebView | None]:
+    """The browser view if `--view web` (on `port` if given), closed afterwards; prints where."""
+    if wanted != "web":
+        yield None
+        return
+    view = WebView(cfg if port is None else cfg.model_copy(update={"port": port}))
+    print(f"live view on {view.url}", file=sys.stderr, flush=True)
+    try:
+        yield view
+    finally:
+        view.close()
