@@ -2,7 +2,7 @@
 # Creates the virtual environment and installs the project with its test tools (and the
 # sweep and zoo extras, whose tests run in CI).
 # Torch: where a small CPU build of torch is on offer (this workplace keeps torch==2.13.0 on
-# local disk), take it first so that the project's unpinned `torch>=2.1` is already satisfied
+# local disk), take it first so that the project's `torch>=2.3,<3` is already satisfied
 # and pip does not pull a multi-GB CUDA build. Elsewhere the normal resolver decides.
 set -euo pipefail
 PYTHON=${PYTHON:-python3}
