@@ -86,6 +86,18 @@ def bench_sensing(repeats: int = 2000) -> str:
 
     single_np = min(per_call_us(model, frame, repeats) for _ in range(3))
     single_torch = min(per_call_us(torch_eval, frame[None], repeats) for _ in range(3))
+    from sensing.config import StanceConfig
+    from sensing.pipeline import SensingPipeline
+
+    pipeline = SensingPipeline(model, model, StanceConfig())  # both modules: 30 channels a frame
+    frames = np.hstack([x, x[::-1]])
+    pipeline.process(frames[0])
+
+    def whole_stream(fr: np.ndarray) -> None:
+        for frame in fr:
+            pipeline.process(frame)
+
+    per_frame = min(per_call_us(whole_stream, frames, 1) for _ in range(3)) / len(frames)
     big = np.repeat(x, 50, axis=0)  # 100k frames
     batch_np = min(per_call_us(model, big, 3) for _ in range(3))
     batch_torch = min(per_call_us(torch_eval, big, 3) for _ in range(3))
@@ -96,6 +108,8 @@ def bench_sensing(repeats: int = 2000) -> str:
             f"batch of {len(big):,}: numpy {len(big) / batch_np * 1e6:12,.0f} frames/s   "
             f"torch {len(big) / batch_torch * 1e6:12,.0f} frames/s",
             f"agreement: max |numpy - torch| = {np.max(np.abs(model(x) - torch_eval(x)[:, 0])):.2e}",
+            f"sensing pipeline per frame (30 channels: health, both force models, stance, re-zeroing): "
+            f"{per_frame:.1f} us",
         ]
     )
 

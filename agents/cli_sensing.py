@@ -155,7 +155,7 @@ def cmd_walk(args: argparse.Namespace, cfg: ProjectConfig) -> int:
 
     model_dir = args.models or default_force_models(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
     foot = walk_foot(cfg.sensing.foot, args.drift_uT_per_s, args.temperature_swing_degC, args.creep_fraction)
-    result = walk(cfg, Path(model_dir), foot, args.strides, args.seed)
+    result = walk(cfg, Path(model_dir), foot, args.strides, args.seed, not args.no_temperature)
     n = min(20, args.strides // 2) or 1
     for name, rmse, agree in (
         ("re-zeroing in swing", result.rmse_rezero_N, result.stance_agreement_rezero),
@@ -264,6 +264,9 @@ def add_parser(sub: argparse._SubParsersAction, add_config: Callable) -> None:
     )
     p.add_argument(
         "--creep-fraction", type=non_negative, default=0.02, help="lattice creep under sustained load"
+    )
+    p.add_argument(
+        "--no-temperature", action="store_true", help="frames without the chips' temperature (no correction)"
     )
     p.add_argument(
         "--models",

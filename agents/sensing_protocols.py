@@ -118,9 +118,17 @@ def walk_foot(
     return out
 
 
-def walk(cfg: ProjectConfig, model_dir: Path, foot: FootSensingConfig, strides: int, seed: int) -> WalkResult:
+def walk(
+    cfg: ProjectConfig,
+    model_dir: Path,
+    foot: FootSensingConfig,
+    strides: int,
+    seed: int,
+    temperature_known: bool = True,
+) -> WalkResult:
     """One session: the start-up tare over `sensing.tare.tare_s` of rest, then `strides` strides
-    through the pipeline, once re-zeroing in swing and once holding the tare's reference."""
+    through the pipeline, once re-zeroing in swing and once holding the tare's reference; the
+    frames carry the temperature (corrected for) if `temperature_known`."""
     import time
 
     from sensing.magnetometer import FootSensor, SensorSession
@@ -131,7 +139,8 @@ def walk(cfg: ProjectConfig, model_dir: Path, foot: FootSensingConfig, strides: 
     forces, bounds = gait_forces(cfg, strides, seed, rate)
     session = SensorSession(FootSensor(foot), rate, np.random.default_rng(seed + 1))
     rest = session.read(np.zeros((max(2, int(round(cfg.sensing.tare.tare_s * rate))), 2)))
-    frames = session.read(forces)
+    temperature = session.temperature_degC(len(forces))
+    frames = session.read(forces, temperature_degC=temperature)
     truth = classify(forces[:, 0], forces[:, 1], cfg.sensing.stance)
     results = []
     for rezero in (True, False):
@@ -146,7 +155,7 @@ def walk(cfg: ProjectConfig, model_dir: Path, foot: FootSensingConfig, strides: 
         )
         pipeline.tare(rest)
         t0 = time.perf_counter()
-        estimate, codes = pipeline.stream(frames)
+        estimate, codes = pipeline.stream(frames, temperature if temperature_known else None)
         us = (time.perf_counter() - t0) / len(frames) * 1e6
         sq = ((estimate - forces) ** 2).sum(axis=1) / 2.0
         rmse = np.sqrt(np.add.reduceat(sq, bounds[:-1]) / np.diff(bounds))

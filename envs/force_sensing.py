@@ -120,7 +120,8 @@ class MagnetometerForceSensing:
         drift_N_per_s: float,
     ) -> np.ndarray:
         session, pipeline = self._session(rng)
-        forces, _ = pipeline.stream(session.read(true_N))
+        temperature = session.temperature_degC(true_N.shape[0])  # the frames carry it, as on the prototype
+        forces, _ = pipeline.stream(session.read(true_N, temperature_degC=temperature), temperature)
         return forces
 
 

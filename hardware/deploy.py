@@ -208,7 +208,7 @@ class Deployer:
 
     def _controller_step(self, frame, now_s: float) -> tuple[list, float]:  # noqa: ANN001 - SensorFrame
         """Sensing and the controller on one frame; returns log fields and the request."""
-        result = self.pipeline.process(channels_of(frame))
+        result = self.pipeline.process(channels_of(frame), frame.values[:, 0])  # chips' temperature
         t_frame = frame.time_ms * 1e-3 if frame.time_ms else now_s
         velocity = self._ankle_velocity_deg_s(t_frame, frame.ankle_deg)
         reading = ControllerInput(

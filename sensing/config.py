@@ -80,6 +80,10 @@ class TareConfig(StrictModel):
     # tare: a rest reading more than this (either module, against the training rest field) is a
     # loaded foot; session offsets alone read up to ~40 N in simulation, a standing user >300 N
     max_rest_force_N: float = Field(150.0, gt=0.0)
+    # temperature correction, when frames carry the chips' temperature: the field's change from
+    # the reference is divided by 1 + coeff (T - ref) (the magnets' remanence; 0 turns it off)
+    temperature_coeff_per_degC: float = Field(-0.0012, le=0.0, ge=-0.01)
+    temperature_ref_degC: float = Field(25.0, ge=-40.0, le=125.0)
 
 
 class StanceConfig(StrictModel):

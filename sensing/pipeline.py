@@ -239,24 +239,42 @@ class SensingPipeline:
         out = self._fused.frame(frame, self._shift)
         return float(out[0]), float(out[1])
 
-    def process(self, channels_uT: np.ndarray) -> SensingResult:
-        """One frame: forces, debounced stance, re-zeroing in swing, and any channel faults."""
+    def temperature_corrected(self, frame: np.ndarray, temperature_degC: np.ndarray | float) -> np.ndarray:
+        """The frame with its change from the reference divided by the remanence's temperature
+        factor 1 + coeff (T - T_ref); T per chip (10 values, 3 channels each) or one value."""
+        cfg, ref = self.reference.cfg, self.reference.reference_uT
+        if ref is None or cfg.temperature_coeff_per_degC == 0.0:
+            return frame
+        t = np.asarray(temperature_degC, dtype=float)
+        if t.size == N_CHANNELS // 3:
+            t = np.repeat(t, 3)
+        return ref + (frame - ref) / (1.0 + cfg.temperature_coeff_per_degC * (t - cfg.temperature_ref_degC))
+
+    def process(
+        self, channels_uT: np.ndarray, temperature_degC: np.ndarray | float | None = None
+    ) -> SensingResult:
+        """One frame: forces, debounced stance, re-zeroing in swing, and any channel faults;
+        with the chips' temperature, the field change is temperature-corrected first."""
         frame = np.asarray(channels_uT, dtype=float)
         faults = self.health.check(frame)
-        rear, fore = self._frame_forces(frame)
+        inputs = frame if temperature_degC is None else self.temperature_corrected(frame, temperature_degC)
+        rear, fore = self._frame_forces(inputs)
         stance = self.tracker.update(rear, fore)
         rezeroed = self.reference.update(frame, stance == Stance.NO_CONTACT)
         if rezeroed:
             self._shift = None
         return SensingResult(rear, fore, stance, faults, rezeroed)
 
-    def stream(self, frames_uT: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """`process` over frames (T, 30) in order: forces (T, 2) [rear, fore] and stance codes."""
+    def stream(
+        self, frames_uT: np.ndarray, temperature_degC: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """`process` over frames (T, 30) in order (temperatures (T,) or (T, 10) if known):
+        forces (T, 2) [rear, fore] and stance codes."""
         frames = np.asarray(frames_uT, dtype=float)
         forces = np.empty((frames.shape[0], 2))
         codes = np.empty(frames.shape[0], dtype=np.int64)
         for k, frame in enumerate(frames):
-            r = self.process(frame)
+            r = self.process(frame, None if temperature_degC is None else temperature_degC[k])
             forces[k] = r.force_rear_N, r.force_fore_N
             codes[k] = r.stance
         return forces, codes
