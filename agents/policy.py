@@ -141,6 +141,13 @@ def check_observation(info: dict, provided: ObservationConfig, source: str) -> N
                 f"policy:{source}: env.observation.{key}={getattr(provided, key)!r} but the "
                 f"policy was trained with {short_repr(trained.get(key))}"
             )
+    # the encoder model is not in the names (bundles from before it: the exact default)
+    encoder = ObservationConfig(**trained).encoder
+    if encoder != provided.encoder:
+        raise ConfigError(
+            f"policy:{source}: env.observation.encoder={short_repr(provided.encoder.model_dump())} but the "
+            f"policy was trained with {short_repr(encoder.model_dump())}"
+        )
 
 
 def inference_microseconds(controller: PolicyController) -> dict[str, float]:
