@@ -272,3 +272,16 @@ def test_builder_resets_one_ankle_and_keeps_the_others(paper_cfg):
     assert builder.phase_pct[0] > 0 and np.isnan(builder.phase_pct[1])
     np.testing.assert_array_equal(builder.state[0], kept)
     assert out.shape == (2, 30)
+
+
+def test_a_bundle_trained_on_another_encoder_model_is_refused():
+    from agents.policy import check_observation
+    from configs.schema import ConfigError
+    from envs.config import ObservationConfig
+
+    trained = ObservationConfig(encoder={"resolution_deg": 0.1, "velocity": "estimated"})
+    info = {"observation": {"names": observation_names(trained), "config": trained.model_dump(mode="json")}}
+    check_observation(info, trained, "b")
+    other = ObservationConfig(encoder={"resolution_deg": 0.2, "velocity": "estimated"})
+    with pytest.raises(ConfigError, match="env.observation.encoder"):
+        check_observation(info, other, "b")
