@@ -338,6 +338,12 @@ def test_deploy_refuses_what_cannot_run_on_the_prototype(capsys):
     assert "--drop-fraction 2" in _one_line_error(capsys, ["emulate", "--drop-fraction", "2"])
 
 
+def test_a_safe_setting_outside_the_valve_range_is_refused(paper_cfg, tmp_path):
+    hw = HardwareConfig(safety={"safe_damper_deg": 300.0})
+    with pytest.raises(ConfigError, match="safe_damper_deg=300.*adjustment_max_deg=270"):
+        build_deployer(paper_cfg, hw, "rule-based", "loop://", "loop://", tmp_path / "log.csv")
+
+
 def test_deploy_names_a_port_that_cannot_be_opened(capsys, quick_cfg, tmp_path):
     quick = [a for kv in QUICK_FORCE_MODEL for a in ("--set", kv)]
     for url, error in (("socket://127.0.0.1:1", "refused"), (str(tmp_path / "ttyACM0"), "No such file")):
