@@ -22,9 +22,9 @@ import threading
 import time
 import traceback
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import optuna
 from optuna.storages import BaseStorage, fail_stale_trials
@@ -33,6 +33,9 @@ from optuna.trial import FrozenTrial, TrialState
 from agents.sweep_config import SweepConfig, check_space, train_base_path, trial_train_config
 from agents.sweep_storage import enable_heartbeat, load_study, open_storage
 from agents.train_config import TrainConfig, load_train_config
+
+if TYPE_CHECKING:
+    from agents.training import TrainResult
 from configs.loader import dump_config
 from configs.schema import ConfigError
 
@@ -334,7 +337,7 @@ class Worker:
     study: optuna.Study
     sweep: SweepConfig
     out: Path
-    name: str = f"{socket.gethostname()}:{os.getpid()}"
+    name: str = field(default_factory=lambda: f"{socket.gethostname()}:{os.getpid()}")
 
     def prepare_out(self) -> None:
         """OUT belongs to one study: a directory holding another study's trials is refused."""
@@ -403,7 +406,10 @@ class Worker:
                         reference_rmse(self.study, tcfg, "oracle"),
                     )
                 reporter = TrialReporter(trial, self.sweep, references)
-                train_trial(run_dir, tcfg, reporter)
+                result = train_trial(run_dir, tcfg, reporter)
+                trial.set_user_attr("steps", result.steps)
+                trial.set_user_attr("baseline_rmse_10_55_deg", result.baseline_rmse)
+                trial.set_user_attr("baseline", tcfg.eval.baseline)
                 if reporter.pruned:
                     self.study.tell(trial, state=TrialState.PRUNED)
                     return
@@ -430,7 +436,7 @@ class Worker:
                 )
 
 
-def train_trial(run_dir: Path, tcfg: TrainConfig, reporter: TrialReporter) -> None:
+def train_trial(run_dir: Path, tcfg: TrainConfig, reporter: TrialReporter) -> TrainResult:
     """Train the trial's run directory, resuming its checkpoint if a lost attempt left one; an
     attempt that died before its first checkpoint left nothing worth keeping."""
     from agents.checkpoint import find_checkpoint
@@ -439,4 +445,4 @@ def train_trial(run_dir: Path, tcfg: TrainConfig, reporter: TrialReporter) -> No
     resume = find_checkpoint(run_dir) is not None
     if not resume and run_dir.exists():
         shutil.rmtree(run_dir)
-    train(run_dir, tcfg, resume=resume, on_evaluation=reporter, progress=False)
+    return train(run_dir, tcfg, resume=resume, on_evaluation=reporter, progress=False)

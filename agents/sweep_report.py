@@ -49,6 +49,17 @@ def importances(study: optuna.Study) -> dict[str, float]:
         return optuna.importance.get_param_importances(study, params=varying)
 
 
+def baseline_line(study: optuna.Study) -> str:
+    """What the runs' evaluation baseline scored on the evaluation set (from the runs)."""
+    scored = {
+        (t.user_attrs["baseline"], round(t.user_attrs["baseline_rmse_10_55_deg"], 3))
+        for t in study.get_trials(deepcopy=False)
+        if "baseline_rmse_10_55_deg" in t.user_attrs
+    }
+    parts = [f"`{name}` {value:.3f} deg" for name, value in sorted(scored)]
+    return f"The runs' baseline on this set, RMSE 10-55 %: {', '.join(parts)}." if parts else ""
+
+
 def report_table(study: optuna.Study, sweep: SweepConfig) -> str:
     metric = sweep.objective.metric
     best = ranked(study)
@@ -63,6 +74,7 @@ def report_table(study: optuna.Study, sweep: SweepConfig) -> str:
         f"{sweep.objective.reduce} over each run's evaluations, {study.direction.name.lower()}d.",
         f"Trials: {t.complete} complete, {t.pruned} pruned, {t.failed} failed, {t.running} running, "
         f"{t.waiting} queued; {t.retried} retried after a lost worker.",
+        baseline_line(study),
         "",
         f"## Best trials (top {min(TOP, len(best))})",
         "",

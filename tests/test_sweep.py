@@ -266,7 +266,12 @@ def test_report_table_plots_and_tensorboard_hparams(tmp_path, capsys):
                 distributions=dists,
                 value=v,
                 intermediate_values={0: v + 2, 100: v},
-                user_attrs={"run_dir": f"/runs/t{i}", "best_bundle": f"/runs/t{i}/best"},
+                user_attrs={
+                    "run_dir": f"/runs/t{i}",
+                    "best_bundle": f"/runs/t{i}/best",
+                    "baseline": "feedforward:sensed",
+                    "baseline_rmse_10_55_deg": 7.9,
+                },
             )
         )
     study.add_trial(
@@ -288,6 +293,7 @@ def test_report_table_plots_and_tensorboard_hparams(tmp_path, capsys):
     rows = [line for line in text.splitlines() if line.startswith("| ") and line[2].isdigit()]
     assert [float(r.split("|")[5]) for r in rows[:4]] == sorted(values)  # best first
     assert "/runs/t1/best" in text and "4 complete, 1 pruned" in text
+    assert "`feedforward:sensed` 7.900 deg" in text
     for name in ("optimization_history", "parallel_coordinate", "param_importances"):
         assert (out / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     runs = sorted(tb.iterdir())
@@ -341,6 +347,7 @@ def _worker(tmp_path: Path, name: str, sweep: Path, url: str) -> tuple[subproces
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)
 def test_a_worker_killed_during_a_trial_loses_and_doubles_nothing(tmp_path, storage_url):
     from agents.checkpoint import find_checkpoint
 
