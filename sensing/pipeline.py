@@ -95,6 +95,19 @@ def _dense_frame(
     return h
 
 
+@njit(cache=True)
+def _temperature_corrected(
+    frame: np.ndarray, ref: np.ndarray, t_degC: np.ndarray, coeff: float, t_ref_degC: float
+) -> np.ndarray:
+    """ref + (frame - ref) / (1 + coeff (T - T_ref)), T per chip of 3 channels or one for all."""
+    out = np.empty_like(frame)
+    per_chip = t_degC.size > 1
+    for k in range(frame.size):
+        t = t_degC[k // 3] if per_chip else t_degC[0]
+        out[k] = ref[k] + (frame[k] - ref[k]) / (1.0 + coeff * (t - t_ref_degC))
+    return out
+
+
 class FusedModels:
     """The two modules' networks as one block-diagonal network with the standardisation folded
     into the first layer: one pass per frame instead of two (compiled for single frames, numpy
@@ -245,10 +258,10 @@ class SensingPipeline:
         cfg, ref = self.reference.cfg, self.reference.reference_uT
         if ref is None or cfg.temperature_coeff_per_degC == 0.0:
             return frame
-        t = np.asarray(temperature_degC, dtype=float)
-        if t.size == N_CHANNELS // 3:
-            t = np.repeat(t, 3)
-        return ref + (frame - ref) / (1.0 + cfg.temperature_coeff_per_degC * (t - cfg.temperature_ref_degC))
+        t = np.atleast_1d(np.asarray(temperature_degC, dtype=float))
+        if t.size not in (1, N_CHANNELS // 3):
+            raise ValueError(f"sensing pipeline: {t.size} temperatures, expected 1 or {N_CHANNELS // 3}")
+        return _temperature_corrected(frame, ref, t, cfg.temperature_coeff_per_degC, cfg.temperature_ref_degC)
 
     def process(
         self, channels_uT: np.ndarray, temperature_degC: np.ndarray | float | None = None

@@ -22,8 +22,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from sensing.config import TareConfig
+
+
+@njit(cache=True)
+def _follow(reference_uT: np.ndarray, frame_uT: np.ndarray, alpha: float) -> None:
+    """One step of the re-zero low-pass, in place: ref += alpha (x - ref)."""
+    for k in range(reference_uT.size):
+        reference_uT[k] += alpha * (frame_uT[k] - reference_uT[k])
 
 
 class TareError(ValueError):
@@ -91,6 +99,6 @@ class ReferenceField:
         self.unloaded_frames = self.unloaded_frames + 1 if unloaded else 0
         if not self.cfg.rezero or self.reference_uT is None or self.unloaded_frames <= self.settle_frames:
             return False
-        self.reference_uT += self.alpha * (frame_uT - self.reference_uT)
+        _follow(self.reference_uT, frame_uT, self.alpha)
         self.rezero_frames += 1
         return True
