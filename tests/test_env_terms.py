@@ -285,3 +285,23 @@ def test_a_bundle_trained_on_another_encoder_model_is_refused():
     other = ObservationConfig(encoder={"resolution_deg": 0.2, "velocity": "estimated"})
     with pytest.raises(ConfigError, match="env.observation.encoder"):
         check_observation(info, other, "b")
+
+
+def test_checkers_pass_with_every_new_option_on():
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    from envs.ankle_env import SemiActiveAnkleEnv
+    from envs.config import FeedforwardConfig
+
+    cfg = EnvConfig(
+        observation=ALL_TERMS, reward={"servo_travel_weight_per_deg": 0.005},
+        action={"mode": "residual", "residual_range_deg": 20.0, "filter_time_constant_s": 0.02},
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        warnings.filterwarnings("ignore", message=".*alternative render modes.*")  # no spec outside make
+        check_env(SemiActiveAnkleEnv(env=cfg, feedforward=FeedforwardConfig()))
+        sb3_check_env(SemiActiveAnkleEnv(env=cfg, feedforward=FeedforwardConfig()), warn=True)
