@@ -74,8 +74,38 @@ class _SafeLoader(yaml.SafeLoader):
 _SafeLoader.add_constructor("tag:yaml.org,2002:int", _SafeLoader.construct_yaml_int)
 
 
+def _too_deep_line(text: str) -> int | None:
+    """The line where [ and { nest deeper than MAX_YAML_DEPTH, outside quotes and comments
+    (PyYAML's scanner is quadratic in that depth, so this is checked before parsing)."""
+    depth, quote, line, previous = 0, "", 1, " "
+    chars = iter(text)
+    for ch in chars:
+        if ch == "\n":
+            line += 1
+        if quote:
+            quote = "" if ch == quote else quote
+        elif ch in "'\"":
+            quote = ch
+        elif ch == "#" and previous in " \t\n":
+            for skipped in chars:  # the comment, to its line end
+                if skipped == "\n":
+                    line += 1
+                    break
+        elif ch in "[{":
+            depth += 1
+            if depth > MAX_YAML_DEPTH:
+                return line
+        elif ch in "]}":
+            depth = max(0, depth - 1)
+        previous = ch
+    return None
+
+
 def safe_load_yaml(text: str, source: str) -> Any:
     """Parse YAML text; any problem is a one-line ConfigError starting with `source`."""
+    deep = _too_deep_line(text)
+    if deep is not None:
+        raise ConfigError(f"{source}: line {deep}: nested deeper than {MAX_YAML_DEPTH} levels")
     try:
         return yaml.load(text, Loader=_SafeLoader)  # noqa: S506 - _SafeLoader is a SafeLoader
     except ConfigError as exc:

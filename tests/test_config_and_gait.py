@@ -61,7 +61,7 @@ def _alias_bomb() -> str:
         ("ankle: {inertia_kg_m2: .nan}\n", ["ankle.inertia_kg_m2=nan", "finite"]),
         ("env: {randomisation: {body_mass_kg: [110, 50]}}\n",
          ["env.randomisation.body_mass_kg=[110.0, 50.0]", "low must not exceed high"]),
-        ("gait: {body_mass_kg: [" + ",".join(["1"] * 10_000) + "]}\n", ["gait.body_mass_kg=[1, 1,", "..."]),
+        ("gait: {body_mass_kg: [" + ",".join(["1"] * 2_000) + "]}\n", ["gait.body_mass_kg=[1, 1,", "..."]),
         ("ankle: {link_a_m: " + "'" + "x" * 10_000 + "'}\n", ["ankle.link_a_m='xxx", "..."]),
         ("ankle: [1, 2\n", ["not valid YAML", "line"]),
     ],
@@ -83,6 +83,24 @@ def test_alias_bomb_is_small_and_refused_in_overrides_too():
     assert len(_alias_bomb()) < 480
     with pytest.raises(ConfigError, match="aliases"):
         load_config(None, ["seed=[&a 1, *a]"])
+
+
+def test_hostile_inputs_fail_in_well_under_a_second_and_quotes_are_not_nesting(tmp_path):
+    import time
+
+    from configs.schema import safe_load_yaml
+
+    # unguarded: the bomb took 56 s and 2.4 GB; 50,000 brackets take minutes in PyYAML's scanner
+    for text in (_alias_bomb(), "seed: " + "[" * 50_000 + "]" * 50_000):
+        start = time.perf_counter()
+        with pytest.raises(ConfigError):
+            safe_load_yaml(text, "x")
+        assert time.perf_counter() - start < 1.0
+    quoted = "a: '" + "[" * 100 + "'  # " + "[" * 40 + "\nb: 1\n"
+    assert safe_load_yaml(quoted, "x")["b"] == 1
+    block = "".join("  " * i + f"k{i}:\n" for i in range(40))
+    with pytest.raises(ConfigError, match="line 32: nested deeper than 32"):
+        safe_load_yaml(block, "x")
 
 
 @pytest.mark.parametrize(

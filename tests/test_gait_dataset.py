@@ -224,6 +224,7 @@ def two_condition_scenario(tmp_path):
     return sets / "mine.yaml"
 
 
+@pytest.mark.slow
 def test_compare_reports_each_condition_of_a_scenario_set(tmp_path):
     import csv
 

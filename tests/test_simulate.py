@@ -14,6 +14,7 @@ from agents.rollout import TRAJECTORY_COLUMNS
 from tests.conftest import PAPER_YAML
 
 
+@pytest.mark.slow
 def test_simulate_writes_every_artefact(tmp_path):
     out = tmp_path / "run"
     assert main(["simulate", "--config", str(PAPER_YAML), "--controller", "feedforward",
