@@ -417,3 +417,25 @@ def test_joining_with_another_sweep_or_size_is_one_line_and_exit_2(tmp_path, cap
     )
     _one_line_exit_2(capsys, ["sweep", "--storage", url, "--study", "s", "--trials", "9"], "holds 4 trials")
     assert len(study.get_trials()) == 4  # nothing queued twice
+
+
+@pytest.mark.slow
+def test_reference_scores_are_evaluated_once_and_kept_in_the_study(tmp_path):
+    from agents.callbacks import evaluate
+    from agents.registry import make_controller
+    from agents.sweep import reference_rmse
+
+    sweep = SweepConfig.model_validate(yaml.safe_load(write_sweep(tmp_path).read_text()))
+    tcfg = trial_train_config(tmp_path / "tiny-train.yaml", sweep, {})
+    cfg = project_config(tcfg)
+    direct = evaluate(cfg, tcfg, make_controller("feedforward:sensed", cfg)).metrics["rmse_10_55_deg"]
+    study = optuna.create_study()
+    assert reference_rmse(study, tcfg, "feedforward:sensed") == pytest.approx(direct)
+    (key,) = study.user_attrs
+    study.set_user_attr(key, 123.0)  # the kept value is what every later call (any worker) reads
+    assert reference_rmse(study, tcfg, "feedforward:sensed") == 123.0
+    other = trial_train_config(
+        tmp_path / "tiny-train.yaml", sweep, {"env.reward.effort_weight_per_deg": 0.002}
+    )
+    reference_rmse(study, other, "feedforward:sensed")
+    assert len(study.user_attrs) == 2  # another project configuration, another entry
