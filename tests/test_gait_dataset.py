@@ -15,6 +15,7 @@ from envs.gait import GaitModel
 from envs.gait_dataset import BOVI_DIR, GRAVITY_M_S2, PCT_GRID, load_dataset
 from envs.simulator import AnkleBatch
 from sensing.tables import CsvFormatError
+from tests.conftest import ROOT
 
 
 def write_dataset(folder, with_grf=True, stance_pct=55.0, stride_time_s=0.9, mass_kg=80.0):
@@ -286,3 +287,23 @@ def test_all_speeds_need_speed_conditions(tmp_path):
         ValueError, match="gait.walking_speed_m_s=1.2: gait dataset test has no speed_conditions"
     ):
         GaitModel(GaitConfig(dataset=tmp_path / "ds", task="A", walking_speed_m_s=1.2))
+
+
+def test_a_training_yaml_trains_on_a_scenario_sets_dataset_with_paths_relative_to_it(tmp_path):
+    from agents.train_config import load_train_config
+    from agents.training import project_config
+
+    scenario = two_condition_scenario(tmp_path)
+    (tmp_path / "paper-copy.yaml").write_text((ROOT / "configs" / "paper.yaml").read_text())
+    train_dir = tmp_path / "train"
+    train_dir.mkdir()
+    (train_dir / "t.yaml").write_text(
+        "project_config: ../paper-copy.yaml\ntraining_scenario: ../sets/mine.yaml\n"
+        "eval: {scenario: ../sets/mine.yaml}\ntotal_timesteps: 1000\n"
+    )
+    tcfg = load_train_config(train_dir / "t.yaml")
+    assert tcfg.project_config == train_dir.resolve() / "../paper-copy.yaml"
+    assert tcfg.eval.scenario == str(train_dir.resolve() / "../sets/mine.yaml")
+    cfg = project_config(tcfg)
+    assert cfg.gait.dataset.resolve() == (scenario.parent / "../ds").resolve() == (tmp_path / "ds").resolve()
+    assert cfg.env.randomisation.conditions == ["A", "B"] and cfg.gait.task == "A"
