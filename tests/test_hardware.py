@@ -552,6 +552,52 @@ def test_sensor_frames_at_1_khz_drive_the_cycles(quick_cfg, tmp_path):
 
 
 @pytest.mark.slow
+def test_ctrl_c_stops_a_deploy_cleanly_at_the_safe_setting(quick_cfg, tmp_path):
+    import subprocess
+    import sys
+
+    from hardware.emulator import spawn_emulator
+    from tests.conftest import ROOT
+
+    quick = [a for kv in QUICK_FORCE_MODEL for a in ("--set", kv)]
+    truth = tmp_path / "truth.csv"
+    emulator, ports = spawn_emulator(
+        8.0, tmp_path, ["--clock-from-first-command", "--truth", str(truth), *quick]
+    )
+    deploy = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "hardware.cli",
+            "deploy",
+            "--quiet",
+            "--sensor-port",
+            ports["sensor_port"],
+            "--servo-port",
+            ports["servo_port"],
+            "--log",
+            str(tmp_path / "log.csv"),
+            *quick,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    log = tmp_path / "log.csv"
+    wait_until(lambda: log.is_file() and log.read_text().count("\n") > 300, timeout_s=60.0)  # ~3 s of control
+    deploy.send_signal(signal.SIGINT)
+    out, err = deploy.communicate(timeout=30)
+    emulator.wait(timeout=60)
+    assert deploy.returncode == 0 and "stopped: SIGINT" in out and "Traceback" not in err, err
+    rows = read_rows(tmp_path / "log.csv")  # closed and complete: every row has every column
+    assert len(rows) > 100 and all(r["events"] is not None for r in rows)
+    commands = np.loadtxt(truth.with_suffix(".commands.csv"), delimiter=",", skiprows=1, ndmin=2)
+    assert np.allclose(commands[-3:, 1], 0.0)  # the safe setting (servo 0 deg), sent on the way out
+    assert not np.allclose(commands[:-3, 1], 0.0)  # it was controlling before
+
+
+@pytest.mark.slow
 def test_a_trained_policy_bundle_deploys_against_the_emulator(quick_cfg, tmp_path):
     from agents.train_config import load_train_config
     from agents.training import train
