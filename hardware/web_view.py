@@ -186,7 +186,14 @@ def web_view(cfg: ViewConfig, wanted: str | None, port: int | None = None) -> It
     if wanted != "web":
         yield None
         return
-    view = WebView(cfg if port is None else cfg.model_copy(update={"port": port}))
+    cfg = cfg if port is None else cfg.model_copy(update={"port": port})
+    try:
+        view = WebView(cfg)
+    except OSError as exc:
+        raise OSError(
+            f"--view web: cannot listen on {cfg.host}:{cfg.port} ({exc.strerror or exc}); "
+            "--view-port 0 picks a free port"
+        ) from None
     print(f"live view on {view.url}", file=sys.stderr, flush=True)
     try:
         yield view

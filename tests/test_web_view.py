@@ -58,6 +58,19 @@ def test_publishing_never_waits_and_the_stream_carries_the_newest_snapshot():
         view.close()
 
 
+def test_a_busy_port_is_named_in_one_line():
+    from hardware.web_view import web_view
+
+    first = WebView(ViewConfig(port=0))
+    try:
+        taken = first.server.server_address[1]
+        busy = pytest.raises(OSError, match=f"cannot listen on 127.0.0.1:{taken}.*--view-port 0")
+        with busy, web_view(ViewConfig(), "web", taken):
+            pass
+    finally:
+        first.close()
+
+
 def _browser():
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
