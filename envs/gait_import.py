@@ -52,7 +52,8 @@ def read_quantity_csv(
     """gait_pct and {column: (unit, values)} of one quantity file, checked row by row."""
     path = Path(path)
     if unit not in QUANTITIES[quantity][1]:
-        raise _unit_error(path, 1, "(all)", unit, quantity)
+        known = ", ".join(QUANTITIES[quantity][1])
+        raise CsvFormatError(f"--{quantity}-unit {unit!r} (for {path}): unknown unit; known: {known}")
     if not path.is_file():
         raise CsvFormatError(f"{path}: file not found")
     with path.open(newline="") as f:

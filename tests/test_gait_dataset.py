@@ -162,6 +162,13 @@ def test_importer_writes_a_dataset_the_simulator_walks(tmp_path, capsys):
     assert "not empty" in capsys.readouterr().err
 
 
+def test_an_unknown_unit_option_is_named(tmp_path, capsys):
+    base = importer_inputs(tmp_path)
+    assert main([*base, "--moment-unit", "lbf_ft", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "--moment-unit 'lbf_ft'" in err and "moment.csv" in err and "Nm_per_kg, Nm" in err
+
+
 @pytest.mark.parametrize(
     "breakage, words",
     [
