@@ -531,6 +531,26 @@ def test_deploy_over_tcp_sockets_with_an_unplug_never_stalls_the_loop(quick_cfg,
 
 
 @pytest.mark.slow
+def test_deploy_on_the_anyskin_stream_with_a_stall(quick_cfg, tmp_path):
+    """AnySkin frames carry no sequence number: every valid one is fresh, and a stall still
+    reaches the safe setting in time."""
+    quick = [a for kv in QUICK_FORCE_MODEL for a in ("--set", kv)]
+    anyskin = ["--hw-set", "sensor.protocol=anyskin"]
+    summary, deployer, _ = deploy_on_emulator(
+        quick_cfg,
+        "rule-based",
+        3.0,
+        tmp_path,
+        ["--stall", "1.5:0.3", *anyskin, *quick],
+        hw=HardwareConfig(sensor={"protocol": "anyskin"}),
+    )
+    rows = read_rows(tmp_path / "log.csv")
+    assert summary.frames > 200 and summary.loop["frame_cycles"] > 0.8 * summary.frames
+    assert check_watchdog_entries(rows, deployer.guard.safe_servo_deg) == 1
+    check_commands_in_travel_and_rate(rows, deployer.guard.safe_servo_deg)
+
+
+@pytest.mark.slow
 def test_sensor_frames_at_1_khz_drive_the_cycles(quick_cfg, tmp_path):
     """Frames, not the 100 Hz tick, wake the loop; a cycle acts on the newest frame (on a busy
     machine several may wait, and the older ones are stale)."""
