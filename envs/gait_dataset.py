@@ -204,14 +204,20 @@ def _condition_curves(
 
 
 def read_meta(folder: Path) -> DatasetMeta:
-    """A dataset's `dataset.yaml`, validated (one-line ConfigError otherwise)."""
+    """A dataset's `dataset.yaml`, validated (one-line ConfigError otherwise); read once per
+    modification (every GaitConfig checks its task against it)."""
+    path = Path(folder).resolve() / META_FILE
+    if not path.is_file():
+        raise ConfigError(f"gait dataset {folder}: no {META_FILE} in it (see docs/gait-datasets.md)")
+    return _read_meta(path, path.stat().st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=64)
+def _read_meta(path: Path, stamp_ns: int) -> DatasetMeta:
     from pydantic import ValidationError
 
     from configs.schema import safe_load_yaml, short_repr
 
-    path = Path(folder) / META_FILE
-    if not path.is_file():
-        raise ConfigError(f"gait dataset {folder}: no {META_FILE} in it (see docs/gait-datasets.md)")
     tree = safe_load_yaml(path.read_text(), str(path))
     try:
         meta = DatasetMeta.model_validate(tree)
@@ -230,7 +236,7 @@ def read_meta(folder: Path) -> DatasetMeta:
 
 
 @functools.lru_cache(maxsize=16)
-def _load(folder: Path, stamp: float, foot_length_m: float, ankle_fraction: float) -> GaitDataset:
+def _load(folder: Path, stamp_ns: int, foot_length_m: float, ankle_fraction: float) -> GaitDataset:
     meta = read_meta(folder)
     curves, derived = {}, []
     for name, cond in meta.conditions.items():
@@ -249,8 +255,8 @@ def _load(folder: Path, stamp: float, foot_length_m: float, ankle_fraction: floa
 
 
 def load_dataset(folder: Path, foot_length_m: float = 0.26, ankle_fraction: float = 0.22) -> GaitDataset:
-    """A dataset folder, read once per modification of its metadata (cached)."""
+    """A dataset folder, read once per modification of its files (cached)."""
     folder = Path(folder).resolve()
-    meta_path = folder / META_FILE
-    stamp = meta_path.stat().st_mtime if meta_path.is_file() else 0.0
-    return _load(folder, stamp, foot_length_m, ankle_fraction)
+    files = [p for p in folder.iterdir() if p.is_file()] if folder.is_dir() else []
+    stamp_ns = max((p.stat().st_mtime_ns for p in files), default=0)  # any file changed: reread
+    return _load(folder, stamp_ns, foot_length_m, ankle_fraction)
