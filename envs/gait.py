@@ -48,15 +48,17 @@ TORQUE_UNITS = ("Nm", "Nm_per_kg")
 
 
 def load_user_curve(path: Path, value_column: str) -> np.ndarray:
-    """A user's digitised curve (columns gait_pct and `value_column`) resampled to 0..100 %."""
+    """A user's digitised curve (columns gait_pct and `value_column`) resampled to 0..100 %.
+    A torque file in the other unit names the setting that reads it."""
     try:
         data = read_numeric_csv(path, ["gait_pct", value_column])
     except CsvFormatError as exc:
-        other = [f"torque_{u}" for u in TORQUE_UNITS if f"torque_{u}" != value_column]
-        if value_column.startswith("torque_") and "missing column" in str(exc) and other[0] in str(exc):
-            raise CsvFormatError(
-                f"{exc} (the file holds {other[0]}: give --set gait.torque_unit={other[0][7:]})"
-            ) from None
+        header = Path(path).read_text().partition("\n")[0] if Path(path).is_file() else ""
+        names = {h.strip() for h in header.split(",")}
+        held = [c for c in (f"torque_{u}" for u in TORQUE_UNITS) if c in names and c != value_column]
+        if value_column.startswith("torque_") and value_column not in names and held:
+            unit = held[0].removeprefix("torque_")
+            raise CsvFormatError(f"{exc} (the file holds {held[0]}: --set gait.torque_unit={unit})") from None
         raise
     pct = np.asarray(data["gait_pct"])
     check_gait_pct(Path(path), pct)

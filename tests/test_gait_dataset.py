@@ -105,8 +105,15 @@ def test_unknown_condition_and_bad_metadata_are_one_line(tmp_path):
 
 def test_torque_csv_in_the_other_unit_names_the_setting(tmp_path):
     (tmp_path / "tau.csv").write_text("gait_pct,torque_Nm\n0,0\n100,0\n")
-    with pytest.raises(CsvFormatError, match="--set gait.torque_unit=Nm"):
+    with pytest.raises(CsvFormatError, match="--set gait.torque_unit=Nm\\)"):
         GaitModel(GaitConfig(torque_csv=tmp_path / "tau.csv"))
+    (tmp_path / "tau.csv").write_text("gait_pct,torque_Nm_per_kg\n0,0\n100,0\n")
+    with pytest.raises(CsvFormatError, match="--set gait.torque_unit=Nm_per_kg"):
+        GaitModel(GaitConfig(torque_csv=tmp_path / "tau.csv", torque_unit="Nm"))
+    (tmp_path / "tau.csv").write_text("gait_pct,torque\n0,0\n100,0\n")
+    with pytest.raises(CsvFormatError) as err:
+        GaitModel(GaitConfig(torque_csv=tmp_path / "tau.csv"))
+    assert "torque_unit" not in str(err.value)  # no hint when neither unit's column is there
 
 
 def quantity_csv(path, columns, rows=101, unit_row=None, fn=lambda j, p: math.sin(p / 20 + j)):
