@@ -150,15 +150,18 @@ def check_observation(info: dict, provided: ObservationConfig, source: str) -> N
         )
 
 
-def inference_microseconds(controller: PolicyController) -> dict[str, float]:
+def inference_microseconds(
+    controller: PolicyController, repeat: int = 7, number: int = 2000
+) -> dict[str, float]:
     """Single-frame cost of a policy on this host (for `ankle bench deploy`): the numpy actor
-    alone, and a whole `act` (observation, normalisation, actor, servo mapping)."""
+    alone, and a whole `act` (observation, normalisation, actor, servo mapping); best of
+    `repeat` means over `number` calls."""
     d = len(controller.info["observation"]["names"])
     obs = np.zeros((1, d), dtype=np.float32)
     one = np.zeros(1)
     reading = ControllerInput(one, one * np.nan, one, one, one, one, one + controller.servo_min_deg)
     controller.reset(1)
     return {
-        "actor_us": microseconds_per_call(lambda: controller.actor(obs)),
-        "act_us": microseconds_per_call(lambda: controller.act(reading)),
+        "actor_us": microseconds_per_call(lambda: controller.actor(obs), repeat, number),
+        "act_us": microseconds_per_call(lambda: controller.act(reading), repeat, number),
     }

@@ -208,7 +208,7 @@ def test_running_a_bundle_imports_neither_torch_nor_sb3(tmp_path: Path, cfg):
 def test_single_frame_inference_takes_microseconds(tmp_path: Path, cfg):
     model = model_with_random_weights("ppo", net_arch=[64, 64])
     controller = PolicyController.load(save_bundle(model, None, cfg, "ppo", tmp_path / "b"), cfg)
-    timing = inference_microseconds(controller)
+    timing = inference_microseconds(controller, repeat=3, number=200)
     assert 0 < timing["actor_us"] < timing["act_us"] < 5_000
 
 
