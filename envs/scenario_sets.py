@@ -51,6 +51,10 @@ class ScenarioSet(StrictModel):
     @model_validator(mode="after")
     def _conditions_are_drawn(self) -> ScenarioSet:
         """Walked as one set (training, evaluation), the conditions are drawn per episode."""
+        if self.gait.conditions and self.randomisation.walking_speed_m_s is not None:
+            raise ValueError(
+                "gait.conditions walk at their own speeds; remove randomisation.walking_speed_m_s"
+            )
         if self.gait.conditions and self.condition is None and not self.randomisation.conditions:
             self.randomisation = self.randomisation.model_copy(update={"conditions": self.gait.conditions})
         return self
