@@ -33,6 +33,7 @@ from envs.config import DynamicsConfig, ObservationConfig, PhaseEstimateConfig
 from envs.encoder import quantise_angle, velocity_alpha, velocity_update
 from envs.phase import PhaseParams, phase_params, phase_reset, phase_state_width, phase_update
 from envs.simulator import interp_pct
+from sensing.stance import foot_loaded
 
 OBSERVATION_TERMS = (
     ("forces", ("force_rear_kN", "force_fore_kN")),
@@ -150,7 +151,7 @@ def observe_into(
 ) -> None:
     """Update one ankle's detectors (heel-strike clock, phase, encoder velocity) and write its
     observation row (shifting the history)."""
-    loaded = rear_N + fore_N >= p.heel_strike_threshold_N
+    loaded = foot_loaded(rear_N, fore_N, p.heel_strike_threshold_N)  # the one detector
     if loaded and row[O_LOADED] == 0.0:
         row[O_TIME_SINCE_STRIKE] = 0.0
     row[O_LOADED] = 1.0 if loaded else 0.0

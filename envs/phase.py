@@ -20,6 +20,7 @@ import numpy as np
 from numba import njit
 
 from envs.config import PhaseEstimateConfig
+from sensing.stance import foot_loaded
 
 # Layout of one ankle's estimator state row; the intervals (s, NaN: not yet seen) follow.
 PH_LAST_STRIKE_S, PH_LOADED, PH_STRIKES, PH_INTERVALS = range(4)
@@ -75,7 +76,7 @@ def phase_update(
 ) -> tuple[float, float]:
     """Feed one control step's sensed forces; returns the phase in % (NaN before the first
     strike) and the stride-time estimate in s."""
-    loaded = rear_N + fore_N >= p.heel_strike_N
+    loaded = foot_loaded(rear_N, fore_N, p.heel_strike_N)  # the one detector (sensing.stance)
     rising = loaded and row[PH_LOADED] == 0.0
     row[PH_LOADED] = 1.0 if loaded else 0.0
     last = row[PH_LAST_STRIKE_S]

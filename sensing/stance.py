@@ -35,10 +35,10 @@ class Stance(IntEnum):
 
 @njit(cache=True)
 def foot_loaded(rear_N: float, fore_N: float, contact_N: float) -> bool:
-    """The one "foot loaded" test: total plantar force at or above `contact_N`, negative
-    estimates (noise around zero) counted as zero. Numba-callable, so the environment's kernels
-    use the same test as the classifier; scalars and arrays alike."""
-    return np.maximum(rear_N, 0.0) + np.maximum(fore_N, 0.0) >= contact_N
+    """The one "foot loaded" test: total plantar force (as estimated, so noise may make one
+    module negative) at or above `contact_N`. Numba-callable, so the environment's heel-strike
+    clock and sensed phase use the same test as the classifier; scalars and arrays alike."""
+    return rear_N + fore_N >= contact_N
 
 
 @njit(cache=True)
@@ -85,7 +85,7 @@ def _edges(cfg: StanceConfig) -> np.ndarray:
 
 def classify(rear_N: np.ndarray | float, fore_N: np.ndarray | float, cfg: StanceConfig) -> np.ndarray:
     """Stance codes (Stance values) for forces in N; arrays broadcast. Negative estimates
-    (noise around zero) count as zero."""
+    (noise around zero) count as zero in the forefoot share."""
     rear, fore = np.broadcast_arrays(np.asarray(rear_N, dtype=float), np.asarray(fore_N, dtype=float))
     codes = _classify_flat(
         np.ascontiguousarray(rear).ravel(), np.ascontiguousarray(fore).ravel(), _edges(cfg)

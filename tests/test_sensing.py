@@ -207,14 +207,14 @@ def test_table_one_classifies_as_the_paper(posture, rear, fore):
 
 def test_classifier_equals_the_share_rule_on_random_forces():
     """Against an independent statement of the rule: fore share of the clamped total, the
-    thresholds belonging to the label above, unloaded below contact_N."""
+    thresholds belonging to the label above, unloaded while the total is below contact_N."""
     cfg = StanceConfig()
     rng = np.random.default_rng(3)
     rear, fore = rng.uniform(-30, 700, 20_000), rng.uniform(-30, 700, 20_000)
     fore[:50] = rear[:50] * 0.15 / 0.85  # exactly on the heel-strike edge
     r, f = np.maximum(rear, 0), np.maximum(fore, 0)
     share = np.divide(f, r + f, out=np.zeros_like(r), where=r + f > 0)
-    expected = np.select([r + f < 50, share < 0.15, share < 0.5, share < 0.85], [0, 1, 2, 3], 4)
+    expected = np.select([rear + fore < 50, share < 0.15, share < 0.5, share < 0.85], [0, 1, 2, 3], 4)
     assert np.array_equal(classify(rear, fore, cfg), expected)
     assert classify(rear.reshape(100, 200), fore.reshape(100, 200), cfg).shape == (100, 200)
 
@@ -223,8 +223,9 @@ def test_one_foot_loaded_detector():
     from sensing.stance import foot_loaded
 
     assert foot_loaded(25.0, 25.0, 50.0) and not foot_loaded(25.0, 24.9, 50.0)
-    assert not foot_loaded(-100.0, 49.0, 50.0)  # a negative estimate does not cancel a load
+    assert not foot_loaded(-10.0, 55.0, 50.0)  # the total as estimated, as the env has always used
     assert np.array_equal(foot_loaded(np.array([10.0, 60.0]), np.array([39.0, -5.0]), 50.0), [False, True])
+    assert classify(-10.0, 55.0, StanceConfig()) == Stance.NO_CONTACT
 
 
 def test_no_contact_and_debouncing():
