@@ -21,6 +21,7 @@ from hardware.emulator import spawn_emulator
 from hardware.force_models import make_simulated_force_models
 
 FRAME_RATES_HZ = (100.0, 1000.0)
+REALTIME_PRIORITIES = (0, 10)  # hardware.yaml realtime_priority: off, then on
 
 
 def deploy_on_emulator(
@@ -71,20 +72,34 @@ def bench_deploy(cfg: ProjectConfig, seconds: float = 6.0, controller: str = "fe
     lines = [
         f"frame-in to command-out latency through two pseudo-terminals ({controller}, {seconds:g} s each):"
     ]
-    for rate_hz in FRAME_RATES_HZ:
+    for priority, rate_hz in ((p, r) for p in REALTIME_PRIORITIES for r in FRAME_RATES_HZ):
+        if rate_hz == FRAME_RATES_HZ[0]:
+            lines.append(
+                "  normal scheduler:"
+                if priority == 0
+                else f"  SCHED_FIFO priority {priority}, both processes:"
+            )
         work = Path(tempfile.mkdtemp(prefix="ankle-bench-deploy-"))
         truth = work / "truth.csv"
-        args = ["--truth", str(truth), "--frame-rate-hz", str(rate_hz)]
-        summary, _, _ = deploy_on_emulator(cfg, controller, seconds, work, args)
+        args = [
+            "--truth",
+            str(truth),
+            "--frame-rate-hz",
+            str(rate_hz),
+            "--hw-set",
+            f"realtime_priority={priority}",
+        ]
+        hw = HardwareConfig(realtime_priority=priority)
+        summary, _, _ = deploy_on_emulator(cfg, controller, seconds, work, args, hw)
         lat = latencies_ms(truth)
         p50, p99 = np.percentile(lat, [50, 99])
         loop = summary.loop
         lines += [
-            f"  sensor frames at {rate_hz:g} Hz: p50 {p50:.3f} ms   p99 {p99:.3f} ms   max {lat.max():.2f} ms"
-            f" over {len(lat)} frames",
-            f"    loop: {loop['cycles']} cycles ({loop['frame_cycles']} on a frame), missed ticks "
+            f"    sensor frames at {rate_hz:g} Hz: p50 {p50:.3f} ms   p99 {p99:.3f} ms"
+            f"   max {lat.max():.2f} ms over {len(lat)} frames",
+            f"      loop: {loop['cycles']} cycles ({loop['frame_cycles']} on a frame), missed ticks "
             f"{loop['misses']}, cycle work p50 {loop['work_p50_ms']:.3f} ms p99 {loop['work_p99_ms']:.3f} ms",
-            f"    in the deployer, frame read to command written: p50 {loop['response_p50_ms']:.3f} ms "
+            f"      in the deployer, frame read to command written: p50 {loop['response_p50_ms']:.3f} ms "
             f"p99 {loop['response_p99_ms']:.3f} ms",
         ]
     return "\n".join(lines)

@@ -84,6 +84,7 @@ def cmd_deploy(args: argparse.Namespace) -> int:
 
 def cmd_emulate(args: argparse.Namespace) -> int:
     from hardware.emulator import Emulator, Faults
+    from hardware.loop import realtime
     from hardware.web_view import web_view
 
     cfg = load_config(args.config, args.overrides)
@@ -122,7 +123,10 @@ def cmd_emulate(args: argparse.Namespace) -> int:
             print(json.dumps({**ports, "protocol": hw.sensor.protocol}), flush=True)
 
         try:
-            emulator.run(args.duration, on_ready=ready)
+            with realtime(hw.realtime_priority) as note:
+                if note:
+                    print(note, file=sys.stderr, flush=True)
+                emulator.run(args.duration, on_ready=ready)
         except KeyboardInterrupt:
             pass
         finally:

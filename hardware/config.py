@@ -76,6 +76,9 @@ class HardwareConfig(StrictModel):
     link: LinkConfig = LinkConfig()
     view: ViewConfig = ViewConfig()
     loop_rate_hz: float = Field(100.0, gt=0.0, le=2000.0)
+    # SCHED_FIFO priority of the deploy and emulate processes (0: the normal scheduler); on a
+    # busy host it keeps other jobs from delaying a cycle; needs the right to raise priority
+    realtime_priority: int = Field(0, ge=0, le=99)
     log_flush_every: int = Field(10, ge=1)  # cycles between log flushes
     ankle_angle_in_frames: bool = True  # the framed sensor frame carries the ankle encoder
 

@@ -35,7 +35,7 @@ from hardware.config import HardwareConfig
 from hardware.force_models import force_model_dir
 from hardware.framed import FramedReader, PacketType, encode, servo_payload
 from hardware.link import SerialLink
-from hardware.loop import ControlLoop, LoopStats
+from hardware.loop import ControlLoop, LoopStats, realtime
 from hardware.safety import SafetyGuard
 from hardware.sensor_stream import SensorStream, channels_of
 from hardware.web_view import RateMeter, SnapshotSink, ViewSnapshot
@@ -44,8 +44,14 @@ from sensing.pipeline import SensingPipeline
 
 RAW_COLUMNS = tuple(f"{module}_{c}" for module in ("rear", "fore") for c in CHANNEL_NAMES)
 SENSED_COLUMNS = (
-    "force_rear_N", "force_fore_N", "stance", "ankle_deg", "ankle_vel_deg_s", "observation",
-    "rezero", "reference_shift_uT",  # re-zeroing in swing on this frame; max |reference - tare's|
+    "force_rear_N",
+    "force_fore_N",
+    "stance",
+    "ankle_deg",
+    "ankle_vel_deg_s",
+    "observation",
+    "rezero",
+    "reference_shift_uT",  # re-zeroing in swing on this frame; max |reference - tare's|
 )
 LOG_COLUMNS = (
     "time_s",
@@ -262,12 +268,18 @@ class Deployer:
             )
         report = self.pipeline.tare(np.array(frames))
         self.tare_reference_uT = report.reference_uT
-        text = (f"tare: {report.frames} frames over {self.tare_s:g} s, max channel SD "
-                f"{report.max_sd_uT:.1f} uT, reference saved in {self.log.path.name}.tare.json")
+        text = (
+            f"tare: {report.frames} frames over {self.tare_s:g} s, max channel SD "
+            f"{report.max_sd_uT:.1f} uT, reference saved in {self.log.path.name}.tare.json"
+        )
         print(text, flush=True)
         self.guard.counters.events.append(text)
-        record = {"frames": report.frames, "seconds": self.tare_s, "max_sd_uT": report.max_sd_uT,
-                  "reference_uT": dict(zip(RAW_COLUMNS, report.reference_uT.tolist()))}
+        record = {
+            "frames": report.frames,
+            "seconds": self.tare_s,
+            "max_sd_uT": report.max_sd_uT,
+            "reference_uT": dict(zip(RAW_COLUMNS, report.reference_uT.tolist())),
+        }
         path = self.log.path.with_name(self.log.path.name + ".tare.json")
         tmp = path.with_name(path.name + ".tmp")
         tmp.write_text(json.dumps(record, indent=1))
@@ -357,7 +369,10 @@ class Deployer:
         try:
             if self.tare_s > 0:
                 self.tare()
-            stats = self.loop.run(self.cycle, self.sensors.link.fileno, self._wake_by)
+            with realtime(self.hw.realtime_priority) as note:
+                if note:
+                    print(note, file=sys.stderr, flush=True)
+                stats = self.loop.run(self.cycle, self.sensors.link.fileno, self._wake_by)
         except KeyboardInterrupt:
             self.loop.stop("SIGINT")
             stats = self.loop.stats
@@ -443,7 +458,11 @@ def build_deployer(
     bundle = Path(controller_spec.partition(":")[2]) if controller_spec.startswith("policy:") else None
     model_dir = force_model_dir(cfg, models, bundle)
     pipeline = SensingPipeline.load(
-        model_dir / "rear", model_dir / "fore", cfg.sensing.stance, cfg.sensing.tare, hw.loop_rate_hz,
+        model_dir / "rear",
+        model_dir / "fore",
+        cfg.sensing.stance,
+        cfg.sensing.tare,
+        hw.loop_rate_hz,
         hw.sensor.max_field_uT,
     )
     if pipeline.needs_tare and tare_s <= 0:
@@ -460,6 +479,15 @@ def build_deployer(
         servo.close()
         raise
     return Deployer(
-        cfg, hw, controller, pipeline, sensor, servo, log,
-        dry_run=dry_run, live=live, view=view, tare_s=tare_s,
+        cfg,
+        hw,
+        controller,
+        pipeline,
+        sensor,
+        servo,
+        log,
+        dry_run=dry_run,
+        live=live,
+        view=view,
+        tare_s=tare_s,
     )

@@ -9,11 +9,13 @@ a frame is handled within the wake-up latency of the OS, not at the next tick.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 import select
 import signal
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -134,3 +136,22 @@ class ControlLoop:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
         return s
+
+
+@contextlib.contextmanager
+def realtime(priority: int) -> Iterator[str]:
+    """Run the block under SCHED_FIFO at `priority` (0: unchanged), restoring the policy after;
+    yields a one-line note of what was done (a refusal is a note, not an error)."""
+    if priority <= 0:
+        yield ""
+        return
+    try:
+        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:  # not permitted, or no such call on this OS
+        yield f"realtime_priority={priority}: not applied ({exc}); running at normal priority"
+        return
+    try:
+        yield f"running under SCHED_FIFO priority {priority}"
+    finally:
+        os.sched_setscheduler(0, policy, param)

@@ -150,6 +150,18 @@ def test_loop_runs_a_cycle_when_bytes_arrive_not_at_the_tick():
     assert len(starts) >= 10
 
 
+def test_realtime_priority_is_applied_and_restored_or_refused_in_a_line():
+    from hardware.loop import realtime
+
+    before = os.sched_getscheduler(0)
+    with realtime(0) as note:
+        assert note == "" and os.sched_getscheduler(0) == before
+    with realtime(5) as note:
+        if "not applied" not in note:  # permitted (root or CAP_SYS_NICE)
+            assert os.sched_getscheduler(0) == os.SCHED_FIFO and os.sched_getparam(0).sched_priority == 5
+    assert os.sched_getscheduler(0) == before
+
+
 # ---- links ----------------------------------------------------------------------------------
 
 
