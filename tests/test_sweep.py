@@ -349,28 +349,13 @@ def _worker(tmp_path: Path, name: str, sweep: Path, url: str) -> tuple[subproces
 @pytest.mark.slow
 @pytest.mark.timeout(900)
 def test_a_worker_killed_during_a_trial_loses_and_doubles_nothing(tmp_path, storage_url):
-    from agents.checkpoint import find_checkpoint
-
     sweep = write_sweep(tmp_path, trials=3)
     a, a_log = _worker(tmp_path, "a", sweep, storage_url)
     time.sleep(1.0)  # A creates the study; B joins it
     b, b_log = _worker(tmp_path, "b", sweep, storage_url)
-    killed = None
-    deadline = time.monotonic() + 240
     try:
-        while killed is None and time.monotonic() < deadline and a.poll() is None:
-            time.sleep(0.2)
-            try:
-                study = optuna.load_study(study_name="kill", storage=open_storage(storage_url))
-            except Exception:  # not created yet
-                continue
-            for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-                mine = t.user_attrs.get("worker", "").endswith(f":{a.pid}")
-                if mine and find_checkpoint(Path(t.user_attrs["run_dir"])) is not None:
-                    a.send_signal(signal.SIGKILL)
-                    killed = t.number
-                    break
-        assert killed is not None, f"worker A never ran a trial to a checkpoint:\n{a_log.read_text()[-3000:]}"
+        killed = _wait_for_checkpointed_trial(storage_url, a, a_log)
+        a.send_signal(signal.SIGKILL)
         a.wait(10)
         assert b.wait(300) == 0, b_log.read_text()[-3000:]
     finally:
@@ -439,3 +424,46 @@ def test_reference_scores_are_evaluated_once_and_kept_in_the_study(tmp_path):
     )
     reference_rmse(study, other, "feedforward:sensed")
     assert len(study.user_attrs) == 2  # another project configuration, another entry
+
+
+def _wait_for_checkpointed_trial(url: str, proc: subprocess.Popen, log: Path) -> int:
+    """The number of a trial `proc` runs once its run directory holds a checkpoint."""
+    from agents.checkpoint import find_checkpoint
+
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+        try:
+            study = optuna.load_study(study_name="kill", storage=open_storage(url))
+        except Exception:  # not created yet
+            continue
+        for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+            mine = t.user_attrs.get("worker", "").endswith(f":{proc.pid}")
+            if mine and find_checkpoint(Path(t.user_attrs["run_dir"])) is not None:
+                return t.number
+    raise AssertionError(f"the worker never ran a trial to a checkpoint:\n{log.read_text()[-3000:]}")
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_ctrl_c_saves_the_run_and_queues_its_trial_again(tmp_path):
+    url = f"journal:{tmp_path / 'study.log'}"
+    sweep = write_sweep(tmp_path, trials=1)
+    a, a_log = _worker(tmp_path, "a", sweep, url)
+    try:
+        number = _wait_for_checkpointed_trial(url, a, a_log)
+        a.send_signal(signal.SIGINT)
+        assert a.wait(120) == 130, a_log.read_text()[-3000:]
+    finally:
+        if a.poll() is None:
+            a.kill()
+            a.wait()
+    assert "ankle: interrupted" in a_log.read_text()
+    study = optuna.load_study(study_name="kill", storage=open_storage(url))
+    states = [t.state for t in study.get_trials()]
+    assert states == [TrialState.FAIL, TrialState.WAITING]  # stopped at once, not left running
+    b, b_log = _worker(tmp_path, "b", sweep, url)
+    assert b.wait(300) == 0, b_log.read_text()[-3000:]
+    assert "resuming" in b_log.read_text()
+    retry = study.get_trials()[1]
+    assert root_number(retry) == number and retry.state in (TrialState.COMPLETE, TrialState.PRUNED)
