@@ -43,8 +43,10 @@ class SemiActiveAnkleEnv(gym.Env):
     ) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ConfigError(f"render_mode={render_mode!r}: supported: None, 'rgb_array'")
-        dynamics, env = env_configs(config, overrides, scenario, dynamics, env)
-        self.core = configured_core(dynamics, env, force_sensing, 1, feedforward, phase)
+        setup = env_configs(config, overrides, scenario, dynamics, env, feedforward, phase)
+        self.core = configured_core(
+            setup.dynamics, setup.env, force_sensing, 1, setup.feedforward, setup.phase
+        )
         self.render_mode = render_mode
         rate_hz = self.core.dynamics_cfg.integrator.control_rate_hz
         self.metadata = {**self.metadata, "render_fps": round(rate_hz)}  # one frame per control step

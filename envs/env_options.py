@@ -5,18 +5,29 @@ same sections, or None for the defaults; `overrides`: `key.path=value` lines as 
 them; `scenario`: a scenario set (shipped name such as "randomised", or a YAML path) whose
 ranges become `env.randomisation` and whose gait dataset, if it names one, is walked. The
 environment uses the sections the simulator needs (ankle, damper, servo, integrator, gait,
-env); `seed`, `controllers` and `sensing` belong to the `ankle` commands and are not read here.
-Bad values raise ConfigError with one line, as on the command line.
+env) and `controllers.feedforward` / `controllers.phase_estimate` (the residual action's base
+schedule and the sensed phase); `seed`, the other controllers and `sensing` belong to the
+`ankle` commands and are not read here. Bad values raise ConfigError with one line, as on the
+command line.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from configs.loader import load_model
-from configs.schema import ConfigError
-from envs.config import DynamicsConfig, EnvConfig
+from configs.schema import ConfigError, StrictModel
+from envs.config import DynamicsConfig, EnvConfig, FeedforwardConfig, PhaseEstimateConfig
+
+
+class EnvControllers(StrictModel):
+    """The controllers section as the environment reads it (the others pass unread)."""
+
+    feedforward: FeedforwardConfig = FeedforwardConfig()
+    phase_estimate: PhaseEstimateConfig = PhaseEstimateConfig()
+    rule_based: dict[str, Any] = {}
+    oracle: dict[str, Any] = {}
 
 
 class EnvFileConfig(DynamicsConfig):
@@ -24,8 +35,17 @@ class EnvFileConfig(DynamicsConfig):
 
     env: EnvConfig = EnvConfig()
     seed: int | None = None
-    controllers: dict[str, Any] = {}
+    controllers: EnvControllers = EnvControllers()
     sensing: dict[str, Any] = {}
+
+
+class EnvSetup(NamedTuple):
+    """What an environment is built from (None: the defaults)."""
+
+    dynamics: DynamicsConfig | None
+    env: EnvConfig | None
+    feedforward: FeedforwardConfig | None
+    phase: PhaseEstimateConfig | None
 
 
 def env_configs(
@@ -34,14 +54,16 @@ def env_configs(
     scenario: str | Path | None = None,
     dynamics: DynamicsConfig | None = None,
     env: EnvConfig | None = None,
-) -> tuple[DynamicsConfig | None, EnvConfig | None]:
-    """The simulator and environment configurations from either the typed objects
-    (`dynamics=`, `env=`: the library's own callers) or a config file, dict, overrides and
-    scenario (a researcher's `gym.make`)."""
+    feedforward: FeedforwardConfig | None = None,
+    phase: PhaseEstimateConfig | None = None,
+) -> EnvSetup:
+    """The simulator, environment, schedule and phase configurations from either the typed
+    objects (`dynamics=`, `env=`, ...: the library's own callers) or a config file, dict,
+    overrides and scenario (a researcher's `gym.make`)."""
     if config is None and not overrides and scenario is None:
-        return dynamics, env
-    if dynamics is not None or env is not None:
-        raise ConfigError("SemiActiveAnkle: give config=/overrides=/scenario= or dynamics=/env=, not both")
+        return EnvSetup(dynamics, env, feedforward, phase)
+    if any(v is not None for v in (dynamics, env, feedforward, phase)):
+        raise ConfigError("SemiActiveAnkle: give config=/overrides=/scenario= or the typed configs, not both")
     if isinstance(overrides, str) or not all(isinstance(o, str) for o in overrides or []):
         raise ConfigError("overrides: a list of 'key.path=value' strings, e.g. ['gait.body_mass_kg=80']")
     if config is not None and not isinstance(config, str | Path | dict):
@@ -55,4 +77,4 @@ def env_configs(
         chosen = load_scenario(scenario)
         env = env.model_copy(update={"randomisation": chosen.randomisation})
         dynamics = dynamics.model_copy(update={"gait": chosen.gait_config(dynamics.gait)})
-    return dynamics, env
+    return EnvSetup(dynamics, env, file.controllers.feedforward, file.controllers.phase_estimate)

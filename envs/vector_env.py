@@ -34,9 +34,11 @@ class AnkleVectorEnv(VectorEnv):
         feedforward: FeedforwardConfig | None = None, phase: PhaseEstimateConfig | None = None,
         **_unused: Any,
     ) -> None:
-        dynamics, env = env_configs(config, overrides, scenario, dynamics, env)  # as SemiActiveAnkleEnv
+        setup = env_configs(config, overrides, scenario, dynamics, env, feedforward, phase)
         self.num_envs = num_envs
-        self.core = configured_core(dynamics, env, force_sensing, num_envs, feedforward, phase)
+        self.core = configured_core(
+            setup.dynamics, setup.env, force_sensing, num_envs, setup.feedforward, setup.phase
+        )
         self.dynamics_cfg, self.cfg = self.core.dynamics_cfg, self.core.cfg
         self.names = self.core.names
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)

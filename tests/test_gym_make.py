@@ -21,6 +21,13 @@ def test_config_path_dict_and_overrides(tmp_path):
     env = gym.make("SemiActiveAnkle-v0", config=str(PAPER_YAML), overrides=["gait.body_mass_kg=90"]).unwrapped
     assert env.dynamics_cfg.gait.body_mass_kg == 90.0
     assert env.dynamics_cfg == load_config(PAPER_YAML, ["gait.body_mass_kg=90"]).dynamics()
+    # the residual action's base schedule comes from the same file's controllers section
+    paper = load_config(PAPER_YAML)
+    assert env.core.feedforward == paper.controllers.feedforward != type(paper.controllers.feedforward)()
+    residual = gym.make(
+        "SemiActiveAnkle-v0", config="paper", overrides=["env.action.mode=residual"]
+    ).unwrapped
+    assert residual.core.feedforward == paper.controllers.feedforward
     env = gym.make("SemiActiveAnkle-v0", config={"env": {"strides_per_episode": 1}}).unwrapped
     assert env.cfg.strides_per_episode == 1
     obs, _ = env.reset(seed=0)
