@@ -50,6 +50,26 @@ def test_eval_refuses_a_unit_mismatch(gait_model, capsys):
     assert not list(other.glob("*.png"))
 
 
+@pytest.mark.slow
+def test_loso_and_walk_report_per_session_and_per_stride(gait_model, tmp_path, capsys):
+    import shutil
+
+    data, model = gait_model
+    other = tmp_path / "gait2.csv"
+    assert main(["sensing", "synth", *CFG, "--protocol", "gait", "--strides", "3", "--seed", "1",
+                 "--out", str(other)]) == 0
+    assert main(["sensing", "loso", *CFG, "--data", str(data), str(other), "--epochs", "2", "--tare"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("held out") == 2 and "tare on" in out and "SD" in out
+    models = tmp_path / "models"
+    for module in ("rear", "fore"):
+        shutil.copytree(model, models / module)
+    png = tmp_path / "walk.png"
+    assert main(["sensing", "walk", *CFG, "--strides", "4", "--models", str(models), "--out", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert "re-zeroing in swing" in out and "tare only" in out and png.stat().st_size > 5000
+
+
 @pytest.mark.parametrize(
     "argv, words",
     [
