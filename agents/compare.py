@@ -29,7 +29,7 @@ from scipy import stats
 from tqdm import tqdm
 
 from agents.config import ProjectConfig
-from agents.digest import SIMULATION_SOURCES, json_digest, tree_digest
+from agents.digest import ORACLE_SOURCES, POLICY_SOURCES, behaviour_digest, json_digest, tree_digest
 from agents.registry import make_controller
 from agents.rollout import Trajectory
 from agents.scenarios import ScenarioSet, run_scenario, scenario_batch
@@ -115,16 +115,20 @@ def run_unit(cfg: ProjectConfig, spec: str, scenario: ScenarioSet, seeds: list[i
 UNIT_FORMAT = 1
 
 
-def unit_key(cfg: ProjectConfig, spec: str, scenario: ScenarioSet, seeds: list[int], source: str) -> str:
-    """What a unit's result depends on: configuration, controller (a bundle by its files),
-    scenario, seeds and the simulation code."""
+def unit_key(cfg: ProjectConfig, spec: str, scenario: ScenarioSet, seeds: list[int], simulation: str) -> str:
+    """What a unit's result depends on: configuration, controller (the oracle by its code, a
+    bundle by its files and the policy code), scenario, seeds and what the simulation does
+    (`agents/digest.py`)."""
     content = {
         "format": UNIT_FORMAT, "config": cfg.model_dump(mode="json"), "spec": spec,
-        "scenario": scenario.model_dump(mode="json"), "seeds": seeds, "source": source,
+        "scenario": scenario.model_dump(mode="json"), "seeds": seeds, "simulation": simulation,
     }
     name, _, arg = spec.partition(":")
+    if name == "oracle":
+        content["oracle_source"] = tree_digest(ORACLE_SOURCES)
     if name == "policy":
         content["bundle"] = tree_digest((".",), root=Path(arg))
+        content["policy_source"] = tree_digest(POLICY_SOURCES)
     return json_digest(content)
 
 
@@ -193,9 +197,10 @@ def compare(
     for spec in specs:
         make_controller(spec, cfg)  # bad names fail now, before any work starts
     units = plan_units(specs, scenarios)
-    source = tree_digest(SIMULATION_SOURCES) if cache_dir is not None else ""
+    simulation = {s.name: behaviour_digest(cfg, s) for s in scenarios} if cache_dir is not None else {}
     paths = [
-        Path(cache_dir) / f"unit-{unit_key(cfg, *unit, source)}.npz" if cache_dir is not None else None
+        Path(cache_dir) / f"unit-{unit_key(cfg, *unit, simulation[unit[1].name])}.npz"
+        if cache_dir is not None else None
         for unit in units
     ]
     done = {k: load_unit(p) for k, p in enumerate(paths) if p is not None and p.is_file()}

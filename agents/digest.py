@@ -1,17 +1,28 @@
 """Content hashes for on-disk caches (the oracle's pretraining plans, compare's units): a
-cache entry is valid exactly when everything it was computed from is unchanged."""
+cache entry is valid exactly when everything it was computed from is unchanged.
+
+The simulation enters a key by what it does, not by its source text: `behaviour_digest` runs
+the sensed-phase schedule and the rule-based map over a scenario set's first subjects and
+hashes their trajectories bit for bit. A refactor that keeps the behaviour keeps the cache; any
+change to the dynamics, the gait, the sensing or those controllers makes a new key. Code a
+controller alone runs (the oracle's optimiser, a policy's forward pass) enters by its source.
+"""
 
 from __future__ import annotations
 
 import hashlib
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from agents.config import ProjectConfig
+    from envs.scenario_sets import ScenarioSet
 
 ROOT = Path(__file__).resolve().parent.parent
-# The code that simulator runs and controller commands come from.
-SIMULATION_SOURCES = ("envs", "sensing", "agents/oracle.py", "agents/controllers.py", "agents/phase.py",
-                      "agents/rollout.py", "agents/scenarios.py", "agents/registry.py", "agents/policy.py",
-                      "agents/numpy_policy.py", "agents/bundle.py")
+ORACLE_SOURCES = ("agents/oracle.py",)
+POLICY_SOURCES = ("agents/policy.py", "agents/numpy_policy.py", "agents/bundle.py")
+PROBES = ("feedforward:sensed", "rule-based")
 
 
 def tree_digest(entries: tuple[str, ...], root: Path = ROOT) -> str:
@@ -32,3 +43,16 @@ def tree_digest(entries: tuple[str, ...], root: Path = ROOT) -> str:
 def json_digest(content: object) -> str:
     """Hash of a JSON-able value (keys sorted), 20 hex digits."""
     return hashlib.sha256(json.dumps(content, sort_keys=True, default=str).encode()).hexdigest()[:20]
+
+
+def behaviour_digest(cfg: ProjectConfig, scenario: ScenarioSet, subjects: int = 2) -> str:
+    """Hash of the trajectories of the PROBES controllers on the scenario's first subjects
+    over all its strides (see the module docstring)."""
+    from agents.registry import make_controller
+    from agents.scenarios import run_scenario
+
+    h = hashlib.sha256()
+    for spec in PROBES:
+        for run in run_scenario(cfg, scenario, make_controller(spec, cfg), scenario.seed_list[:subjects]):
+            h.update(run.rows.tobytes())
+    return h.hexdigest()

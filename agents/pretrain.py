@@ -5,14 +5,13 @@
 2. The oracle plans their strides (the expensive part; processes in parallel). Its plans are
    cached on disk, `CACHE_DIR/oracle-HASH.npz`, keyed by a hash of everything they depend on:
    the configuration that shapes the ankle, its gait and its sensed forces (observation terms,
-   action and reward excluded), the subjects, the oracle's budget and the source code of the
-   simulator and controllers. Every training seed, and every variant of the observation, the
+   action and reward excluded), the subjects, the oracle's budget and code, and what the
+   simulation does (`agents/digest.py`). Every training seed, and every variant of the observation, the
    action or the reward, reuses them.
-3. The plans are replayed while the policy's own observation builder watches (an untrained
-   `PolicyController` of the model: its `last_observation`), and each command becomes the
-   action that asks for it: absolute, the servo angle over its travel; residual,
-   (oracle - feedforward:sensed) / residual_range_deg. Targets outside [-1, 1] are clipped and
-   counted.
+3. The plans are replayed through the policy's own controller (`PlanRecorder`): each
+   command becomes the action that asks for it (absolute: the servo angle over its travel;
+   residual: (oracle - feedforward:sensed) / residual_range_deg; outside [-1, 1] clipped and
+   counted), and the controller, acting on that action, observes as the policy would.
 4. The actor's deterministic output is fitted to the targets by MSE (Adam, minibatches), on
    observations normalised with the dataset's statistics, which also seed VecNormalize.
 """
@@ -32,7 +31,7 @@ import numpy as np
 
 from agents.config import ConfigError, ProjectConfig
 from agents.controllers import Controller, ControllerInput
-from agents.digest import SIMULATION_SOURCES, json_digest, tree_digest
+from agents.digest import ORACLE_SOURCES, behaviour_digest, json_digest, tree_digest
 from agents.oracle import OracleController
 from agents.registry import make_controller
 from agents.rollout import run_strides
@@ -79,7 +78,8 @@ def plans_key(cfg: ProjectConfig, scenario: ScenarioSet, pcfg: PretrainConfig) -
         "config": dump,
         "scenario": scenario.model_dump(mode="json"),
         "oracle": pcfg.oracle.model_dump(mode="json"),
-        "source": tree_digest(SIMULATION_SOURCES),
+        "simulation": behaviour_digest(cfg, scenario),
+        "oracle_source": tree_digest(ORACLE_SOURCES),
     }
     return json_digest(content)
 
@@ -121,16 +121,26 @@ def oracle_plans(
 
 
 class PlanRecorder(Controller):
-    """Replays fixed plans and records, each step, what the policy would observe and the
-    feedforward:sensed command beside the plan's command."""
+    """Replays fixed plans through a policy controller whose actor answers, each step, the
+    action that asks for the plan's command: the controller then observes exactly as a policy
+    that had cloned the oracle perfectly would (its last-action entry included) and commands
+    the servo as the environment would. Records those observations and actions."""
 
     name = "oracle-replay"
 
-    def __init__(self, plans: list[np.ndarray], observer: Controller, feedforward: Controller) -> None:
-        self.plans, self.observer, self.feedforward = plans, observer, feedforward
+    def __init__(self, cfg: ProjectConfig, plans: list[np.ndarray], info: dict) -> None:
+        from agents.policy import PolicyController
+
+        self.cfg, self.plans = cfg, plans
+        self.observer = PolicyController(self.expert_action, info, None, cfg, name=self.name)
+        self.feedforward = make_controller("feedforward:sensed", cfg)
         self.observations: list[np.ndarray] = []
-        self.commands: list[np.ndarray] = []
-        self.feedforward_commands: list[np.ndarray] = []
+        self.actions: list[np.ndarray] = []
+        self.pending = np.zeros(0)  # this step's expert action, per ankle
+        self.clipped = 0
+
+    def expert_action(self, obs: np.ndarray) -> np.ndarray:
+        return self.pending[:, None]
 
     def reset(self, n_envs: int) -> None:
         self.observer.reset(n_envs)
@@ -138,15 +148,14 @@ class PlanRecorder(Controller):
         self.step = 0
 
     def act(self, reading: ControllerInput) -> np.ndarray:
-        self.observer.act(reading)
-        observation = self.observer.last_observation
-        if observation is None:
-            raise ConfigError("pretrain: the policy controller builds no observation to learn from")
-        command = np.array([p[min(self.step, len(p) - 1)] for p in self.plans])
+        planned = np.array([p[min(self.step, len(p) - 1)] for p in self.plans])
         self.step += 1
-        self.observations.append(observation.copy())
-        self.feedforward_commands.append(np.asarray(self.feedforward.act(reading), dtype=float))
-        self.commands.append(command)
+        baseline = np.asarray(self.feedforward.act(reading), dtype=float)
+        self.pending, clipped = target_actions(self.cfg, planned, baseline)
+        self.clipped += clipped
+        command = self.observer.act(reading)
+        self.observations.append(np.array(self.observer.last_observation, dtype=np.float32))
+        self.actions.append(self.pending.astype(np.float32))
         return command
 
 
@@ -172,18 +181,17 @@ def target_actions(
     return clipped, int(np.count_nonzero(np.abs(raw) > 1.0 + 1e-9))
 
 
-def build_dataset(cfg: ProjectConfig, pcfg: PretrainConfig, observer: Controller, cache_dir: Path) -> Dataset:
+def build_dataset(cfg: ProjectConfig, pcfg: PretrainConfig, info: dict, cache_dir: Path) -> Dataset:
     """Observations the policy sees under the oracle's commands, and the actions that ask for
-    them, on the training distribution (see module docstring)."""
+    them, on the training distribution (see module docstring); `info` describes the policy
+    as its bundle would (observation and action)."""
     scenario = pretrain_scenario(cfg, pcfg)
     plans = oracle_plans(cfg, pcfg, scenario, cache_dir)
-    recorder = PlanRecorder(plans, observer, make_controller("feedforward:sensed", cfg))
+    recorder = PlanRecorder(cfg, plans, info)
     run_strides(scenario_batch(cfg, scenario), recorder, scenario.strides)
-    observations = np.concatenate(recorder.observations).astype(np.float32)
-    commands = np.concatenate(recorder.commands)
-    feedforward = np.concatenate(recorder.feedforward_commands)
-    actions, clipped = target_actions(cfg, commands, feedforward)
-    return Dataset(observations, actions[:, None].astype(np.float32), clipped)
+    observations = np.concatenate(recorder.observations)
+    actions = np.concatenate(recorder.actions)[:, None]
+    return Dataset(observations, actions, recorder.clipped)
 
 
 @dataclass
@@ -251,10 +259,9 @@ def pretrain(
     seed: int, run_dir: Path,
 ) -> CloneReport:
     """Behaviour cloning before RL; the report goes to RUN_DIR/pretrain.json and stdout."""
-    from agents.policy import PolicyController
+    from agents.bundle import bundle_info
 
-    observer = PolicyController.from_model(model, None, cfg, algorithm)
-    data = build_dataset(cfg, pcfg, observer, pcfg.cache_dir)
+    data = build_dataset(cfg, pcfg, bundle_info(cfg, algorithm, model.policy), pcfg.cache_dir)
     report = behaviour_clone(model, venv, data, pcfg, seed)
     (Path(run_dir) / "pretrain.json").write_text(json.dumps(asdict(report), indent=2))
     print(

@@ -1,0 +1,55 @@
+"""Behaviour cloning of the oracle: targets in the policy's action space, subjects apart from
+every scenario set, plans cached by content, and a fit that learns the oracle's corrections."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.config import ConfigError
+from agents.pretrain import oracle_plans, pretrain_scenario, target_actions
+from agents.train_config import PretrainConfig
+
+
+def test_targets_are_the_actions_that_ask_for_the_oracles_commands(paper_cfg):
+    oracle = np.array([-60.0, 0.0, 30.0, 60.0])
+    ff = np.array([-60.0, 20.0, -30.0, 0.0])
+    actions, clipped = target_actions(paper_cfg, oracle, ff)  # absolute: servo over its travel
+    np.testing.assert_allclose(actions, [-1.0, 0.0, 0.5, 1.0])
+    assert clipped == 0
+    cfg = paper_cfg.model_copy(deep=True)
+    cfg.env.action.mode, cfg.env.action.residual_range_deg = "residual", 40.0
+    actions, clipped = target_actions(cfg, oracle, ff)  # residual: (oracle - ff) / range
+    np.testing.assert_allclose(actions, [0.0, -0.5, 1.0, 1.0])
+    assert clipped == 2  # 60 and 60 deg corrections exceed the 40 deg range
+
+
+def test_the_dataset_meets_no_subject_of_any_scenario_set(paper_cfg):
+    scenario = pretrain_scenario(paper_cfg, PretrainConfig(subjects=8))
+    assert scenario.randomisation == paper_cfg.env.randomisation
+    with pytest.raises(ConfigError, match="belong to the scenario set 'held-out'"):
+        pretrain_scenario(paper_cfg, PretrainConfig(seeds_start=899_990, subjects=20))
+
+
+def test_oracle_plans_are_cached_and_reused(paper_cfg, tmp_path, monkeypatch):
+    import agents.pretrain as pre
+
+    pcfg = PretrainConfig(subjects=2, strides=1, jobs=1)
+    pcfg.oracle.generations, pcfg.oracle.population_per_knot, pcfg.oracle.knot_spacing_pct = 3, 2, 10.0
+    scenario = pretrain_scenario(paper_cfg, pcfg)
+    plans = oracle_plans(paper_cfg, pcfg, scenario, tmp_path)
+    assert len(plans) == 2 and len(list(tmp_path.glob("oracle-*.npz"))) == 1
+
+    def refuse(*args):
+        raise AssertionError("planned again")
+
+    monkeypatch.setattr(pre, "_plan_subject", refuse)
+    observed = paper_cfg.model_copy(deep=True)
+    observed.env.observation.ankle_velocity = False  # what the policy sees: not in the key
+    observed.env.reward.effort_weight_per_deg = 0.5
+    for a, b in zip(oracle_plans(observed, pcfg, scenario, tmp_path), plans):
+        np.testing.assert_array_equal(a, b)
+    heavier = paper_cfg.model_copy(deep=True)
+    heavier.ankle.inertia_kg_m2 = 0.02  # the dynamics: a new key
+    with pytest.raises(AssertionError, match="planned again"):
+        oracle_plans(heavier, pcfg, scenario, tmp_path)
