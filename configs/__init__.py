@@ -28,9 +28,15 @@ def packaged_names(subdir: str = "") -> list[str]:
     return sorted(p.stem for p in (CONFIG_DIR / subdir).glob("*.yaml"))
 
 
+def shipped_files() -> list[str]:
+    """Every shipped YAML file, relative to configs/ and without suffix (train/ppo, ...)."""
+    return sorted(str(p.relative_to(CONFIG_DIR).with_suffix("")) for p in CONFIG_DIR.rglob("*.yaml"))
+
+
 def find_config(given: str | Path, subdir: str = "", option: str = "--config") -> Path:
     """The file a user means by `given`: the path itself if it exists, else the shipped file
-    of that name in `subdir` (a leading "configs/" and the suffix may be omitted)."""
+    of that name (a leading "configs/" and the suffix may be omitted; a bare name is looked
+    up in `subdir` and then anywhere under configs/ if it is unique there)."""
     path = Path(given).expanduser()
     if path.is_file():
         return path
@@ -41,5 +47,9 @@ def find_config(given: str | Path, subdir: str = "", option: str = "--config") -
     for candidate in candidates:
         if candidate.is_file():
             return candidate
-    shipped = ", ".join(packaged_names(subdir))
-    raise ConfigError(f"{option} {given}: file not found (shipped in configs/{subdir}: {shipped})")
+    if len(name.parts) == 1:  # a bare name: anywhere under configs/, if only one file has it
+        bare = name.name[: -len(name.suffix)] if name.suffix in SUFFIXES else name.name
+        matches = [f for f in shipped_files() if Path(f).name == bare]
+        if len(matches) == 1:
+            return CONFIG_DIR / f"{matches[0]}.yaml"
+    raise ConfigError(f"{option} {given}: file not found (shipped: {', '.join(shipped_files())})")

@@ -14,7 +14,7 @@ from envs.gait import GaitModel
 from envs.scenario_sets import ScenarioSet
 from hardware.config import HardwareConfig
 from sensing.tables import CsvFormatError
-from tests.conftest import PAPER_YAML
+from tests.conftest import PAPER_YAML, ROOT
 
 
 def test_override_sets_a_nested_value():
@@ -152,10 +152,15 @@ def test_paths_in_a_yaml_resolve_against_its_directory(tmp_path):
 
 
 def test_shipped_configs_are_found_by_name_or_path(tmp_path):
+    from configs import CONFIG_DIR, find_config
+
     by_path, by_name = load_config("configs/paper.yaml"), load_config("paper")
     assert by_path == by_name == load_config(PAPER_YAML)
-    with pytest.raises(ConfigError, match="file not found.*paper"):
+    assert find_config("ppo") == CONFIG_DIR / "train" / "ppo.yaml" == (ROOT / "configs/train/ppo.yaml")
+    with pytest.raises(ConfigError, match="file not found.*paper.*train/demo"):
         load_config(tmp_path / "nope.yaml")
+    with pytest.raises(ConfigError, match="--config demo: file not found"):  # sweeps/demo and train/demo
+        find_config("demo")
 
 
 def test_speed_interpolates_between_classes_and_rejects_out_of_range():
