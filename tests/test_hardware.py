@@ -557,7 +557,8 @@ def test_deploy_on_the_anyskin_stream_with_a_stall(quick_cfg, tmp_path):
         hw=HardwareConfig(sensor={"protocol": "anyskin"}),
     )
     rows = read_rows(tmp_path / "log.csv")
-    assert summary.frames > 200 and summary.loop["frame_cycles"] > 0.8 * summary.frames
+    loop = summary.loop
+    assert summary.frames > 200 and loop["frame_cycles"] > 0.7 * loop["cycles"]  # frames wake the loop
     assert check_watchdog_entries(rows, deployer.guard.safe_servo_deg) == 1
     check_commands_in_travel_and_rate(rows, deployer.guard.safe_servo_deg)
 
