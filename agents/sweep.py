@@ -291,9 +291,14 @@ class TrialReporter:
     and asks the trainer to stop when the pruner says so."""
 
     def __init__(
-        self, trial: optuna.Trial, sweep: SweepConfig, references: tuple[float, float] | None = None
+        self,
+        trial: optuna.Trial,
+        sweep: SweepConfig,
+        total_steps: int,
+        references: tuple[float, float] | None = None,
     ) -> None:
         self.trial, self.sweep, self.references = trial, sweep, references  # (baseline, oracle)
+        self.total_steps = total_steps  # an evaluation at the end has nothing left to save
         # A retry inherits the evaluations its lost predecessor reported.
         self.values: dict[int, float] = dict(trial.storage.get_trial(trial._trial_id).intermediate_values)
         self.pruned = False
@@ -315,7 +320,8 @@ class TrialReporter:
             f"  trial {self.trial.number} step {step:,}: {self.sweep.objective.metric} {value:.4g}",
             flush=True,
         )
-        if self.evaluations > self.sweep.pruner.warmup_evaluations and self.trial.should_prune():
+        warm = self.evaluations > self.sweep.pruner.warmup_evaluations
+        if warm and step < self.total_steps and self.trial.should_prune():
             self.pruned = True
             return False
         return True
@@ -405,7 +411,7 @@ class Worker:
                         reference_rmse(self.study, tcfg, tcfg.eval.baseline),
                         reference_rmse(self.study, tcfg, "oracle"),
                     )
-                reporter = TrialReporter(trial, self.sweep, references)
+                reporter = TrialReporter(trial, self.sweep, tcfg.total_timesteps, references)
                 result = train_trial(run_dir, tcfg, reporter)
                 trial.set_user_attr("steps", result.steps)
                 trial.set_user_attr("baseline_rmse_10_55_deg", result.baseline_rmse)

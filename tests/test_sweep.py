@@ -467,3 +467,38 @@ def test_ctrl_c_saves_the_run_and_queues_its_trial_again(tmp_path):
     assert "resuming" in b_log.read_text()
     retry = study.get_trials()[1]
     assert root_number(retry) == number and retry.state in (TrialState.COMPLETE, TrialState.PRUNED)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_bench_measures_trials_per_hour_on_fresh_studies(tmp_path):
+    from agents.sweep_bench import bench_workers, format_rows
+
+    url = f"sqlite:///{tmp_path / 'bench.db'}"
+    start = time.monotonic()
+    rows = bench_workers(url, str(write_sweep(tmp_path, pruner={"kind": "none"})), [1], 2, tmp_path / "bench")
+    elapsed = time.monotonic() - start
+    (row,) = rows
+    assert row.workers == 1 and row.trials == 2 and 0 < row.wall_s <= elapsed
+    assert row.trials_per_hour == pytest.approx(3600 * 2 / row.wall_s)
+    assert 0 < row.mean_trial_s < row.wall_s
+    (name,) = [s.study_name for s in open_storage(url).get_all_studies()]
+    assert name.endswith("-1w") and "1 worker(s)" in format_rows(rows, url)
+
+
+def test_pruning_spares_the_first_evaluation_and_the_last(tmp_path):
+    from agents.sweep import TrialReporter, make_pruner
+
+    sweep = SweepConfig(trials=3, pruner={"kind": "median", "startup_trials": 1, "warmup_evaluations": 1})
+    study = optuna.create_study(pruner=make_pruner(sweep))
+    good = study.ask()
+    for step in (10, 100, 200):
+        good.report(1.0, step)
+    study.tell(good, 1.0)
+    early = TrialReporter(study.ask(), sweep, total_steps=200)
+    assert early(10, {"rmse_10_55_deg": 5.0}) is True  # the untrained policy's evaluation
+    assert early(100, {"rmse_10_55_deg": 5.0}) is False and early.pruned  # worse than the median
+    late = TrialReporter(study.ask(), sweep, total_steps=200)
+    assert late(10, {"rmse_10_55_deg": 5.0}) is True
+    assert late(200, {"rmse_10_55_deg": 5.0}) is True and not late.pruned  # at its end: complete
+    assert late.objective() == 5.0 and early.objective() == 5.0
