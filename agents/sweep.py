@@ -391,12 +391,12 @@ class Worker:
         return tally(self.study)
 
     def run_trial(self, trial: optuna.Trial) -> None:
-        frozen = trial.storage.get_trial(trial._trial_id)
-        root = root_number(frozen)
-        run_dir = self.out / f"trial-{root:04d}"
-        trial.set_user_attr("run_dir", str(run_dir.resolve()))
-        trial.set_user_attr("worker", self.name)
+        # The first beat goes out before anything else: a trial without one is never stale.
         with Heartbeat(trial.storage, trial._trial_id, self.sweep.heartbeat.interval_s):
+            root = root_number(trial.storage.get_trial(trial._trial_id))
+            run_dir = self.out / f"trial-{root:04d}"
+            trial.set_user_attr("run_dir", str(run_dir.resolve()))
+            trial.set_user_attr("worker", self.name)
             try:
                 params = {key: spec.suggest(trial, key) for key, spec in self.sweep.space.items()}
                 again = f" (retry of trial {root})" if root != trial.number else ""
