@@ -19,12 +19,16 @@ demo: $(STAMP)
 	$(BIN)/ankle compare --controllers feedforward,feedforward:sensed,rule-based,policy:runs/demo/train/best \
 		--scenarios held-out --out runs/demo/compare --tensorboard runs/demo/train/tb/compare
 
-# The headline result (about 25 min on 2 cores): the full PPO run, then every controller,
-# the oracle included, on the held-out scenarios.
+# The headline result: five training seeds of configs/train/headline.yaml (behaviour cloning
+# of the oracle, then a short PPO fine-tune), then every baseline, the oracle and the five
+# bundles (as seeds of one method) on nominal, randomised and held-out. Units of the comparison
+# and the oracle's pretraining plans are cached, so a rerun redoes only what changed.
+HEADLINE_ORACLE := --set controllers.oracle.generations=100 --set controllers.oracle.polish=false
 headline: $(STAMP)
-	$(BIN)/ankle train --config configs/train/ppo.yaml --out runs/headline/train
-	$(BIN)/ankle compare --controllers feedforward,feedforward:sensed,rule-based,fixed:135,oracle,policy:runs/headline/train/best \
-		--scenarios held-out --out runs/headline/compare --tensorboard runs/headline/train/tb/compare
+	$(BIN)/ankle train --config configs/train/headline.yaml --seeds 0-4 --out runs/headline/train
+	$(BIN)/ankle compare --controllers 'feedforward,feedforward:sensed,rule-based,fixed:135,oracle,policy:runs/headline/train/seed-*/best' \
+		--scenarios nominal,randomised,held-out $(HEADLINE_ORACLE) --cache runs/headline/compare-cache \
+		--out runs/headline/compare --tensorboard runs/headline/tb-compare
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

@@ -53,3 +53,25 @@ def test_oracle_plans_are_cached_and_reused(paper_cfg, tmp_path, monkeypatch):
     heavier.ankle.inertia_kg_m2 = 0.02  # the dynamics: a new key
     with pytest.raises(AssertionError, match="planned again"):
         oracle_plans(heavier, pcfg, scenario, tmp_path)
+
+
+@pytest.mark.slow
+def test_behaviour_cloning_fits_the_oracles_commands(paper_cfg, tmp_path):
+    """A fresh PPO actor cloned on a small dataset: its action error is a fraction of that of
+    answering 0 (mid travel) always, and VecNormalize starts from the dataset's statistics."""
+    from agents.pretrain import pretrain
+    from agents.train_config import TrainConfig
+    from agents.training import build_model, make_training_env
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    cfg = paper_cfg.model_copy(deep=True)
+    cfg.env.observation.gait_phase = cfg.env.observation.reference = True
+    pcfg = PretrainConfig(subjects=3, strides=1, jobs=1, epochs=60, batch_size=64, cache_dir=tmp_path / "cache")
+    pcfg.oracle.generations, pcfg.oracle.population_per_knot, pcfg.oracle.knot_spacing_pct = 5, 2, 10.0
+    tcfg = TrainConfig(n_envs=2, policy_kwargs={"net_arch": [32, 32]})
+    venv = VecNormalize(make_training_env(cfg, tcfg))
+    model = build_model(tcfg, venv, tmp_path)
+    report = pretrain(model, venv, cfg, pcfg, "ppo", 0, tmp_path)
+    assert report.samples > 200 and (tmp_path / "pretrain.json").is_file()
+    assert report.validation_mse < 0.5 * report.zero_action_validation_mse
+    assert np.all(venv.obs_rms.count == report.samples)

@@ -1,0 +1,42 @@
+# `make headline`: the training method of the headline result, run for five seeds
+# (`ankle train --seeds 0-4`). Behaviour cloning of the oracle on the training distribution
+# gives the start; a short PPO fine-tune follows; the bundle kept (best/) is the one that does
+# best on the `validation` scenario set, so neither `randomised` nor `held-out` choose it.
+# Variants tried and their figures: docs/headline_summary.md.
+project_config: ../paper.yaml
+overrides:
+  - env.observation.gait_phase=true     # sensed phase and stride period
+  - env.observation.reference=true      # reference at the sensed phase, tracking error
+training_scenario: randomised
+algorithm: ppo
+total_timesteps: 300000
+n_envs: 64
+vectorization: batched
+seed: 0
+normalize_observations: true
+normalize_rewards: true
+checkpoint_every_steps: 100000
+eval: {scenario: validation, seeds: 8, every_steps: 100000, baseline: "feedforward:sensed"}
+torch_threads: 1
+hyperparameters:
+  learning_rate: 0.00005            # small: fine-tune the cloned actor, do not overwrite it
+  n_steps: 256
+  batch_size: 2048
+  n_epochs: 5
+  gamma: 0.98
+  gae_lambda: 0.95
+  clip_range: 0.1
+  ent_coef: 0.0
+policy_kwargs:
+  net_arch: [64, 64]
+  log_std_init: -2.0                # exploration std 0.14 of the action range around the clone
+pretrain:
+  subjects: 64                      # seeds 500000.. of the training distribution
+  strides: 2
+  seeds_start: 500000
+  oracle: {knot_spacing_pct: 5.0, last_knot_pct: 70.0, population_per_knot: 4, generations: 40, restarts: 1, polish: false}
+  jobs: 2
+  cache_dir: ../../runs/pretrain-cache
+  epochs: 200
+  learning_rate: 0.001
+  batch_size: 512
