@@ -195,7 +195,8 @@ def test_the_shared_damaged_streams_through_the_firmware(board):
         expected = [s for t, s, fresh in case.decoded if t == PacketType.SERVO and fresh]
         got = [seq for seq, _ in board.received(t_in, len(expected))]
         assert got == expected, case.name
-        while board.pulses[-1][0] < t_in + 0.15:  # the command timeout: fresh seqs for the next
+        # the UART takes 87 us a byte; then the command timeout, so the next vector's seqs are fresh
+        while board.pulses[-1][0] < t_in + len(case.stream) * 87e-6 + 0.15:
             time.sleep(0.01)
 
 
