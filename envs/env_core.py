@@ -26,6 +26,7 @@ from numba import njit, prange
 from envs.config import DynamicsConfig, EnvConfig, FeedforwardConfig, PhaseEstimateConfig, RandomisationConfig
 from envs.dynamics import AnkleParams
 from envs.force_sensing import ForceSensing
+from envs.kernel_args import BoundKernel, reuse_record
 from envs.metrics import EARLY_MID_STANCE_PCT
 from envs.observation import (
     O_LAST_ACTION,
@@ -250,7 +251,10 @@ class AnkleEnvCore:
         self.clipped = np.zeros(n_envs, dtype=np.int64)
         self.saturated = np.zeros(n_envs, dtype=np.int64)
         self.np_randoms = [np.random.default_rng() for _ in range(n_envs)]
-        self._kernel = _env_step_parallel if n_envs >= PARALLEL_MIN_ENVS else _env_step_serial
+        self.kernel = BoundKernel(_env_step_parallel if n_envs >= PARALLEL_MIN_ENVS else _env_step_serial)
+        self._observe_kernel = BoundKernel(_observe_rows)
+        self._reset_kernel = BoundKernel(_reset_rows)
+        self._arrays: EnvArrays | None = None
         r = env.reward
         residual = env.action.mode == "residual"
         self.p_env = EnvParams(
@@ -267,6 +271,7 @@ class AnkleEnvCore:
             early_mid_hi_pct=float(EARLY_MID_STANCE_PCT[1]),
             control_dt_s=float(control_dt_s),
         )
+        self._reset_kernel.bind(self.obs_state, self.clipped, self.saturated)  # never replaced
         self._bind()
 
     def seed(self, i: int, seed: int | None) -> None:
@@ -276,38 +281,40 @@ class AnkleEnvCore:
     def _bind(self) -> None:
         """Gather the kernel's arrays (again whenever a table or delay line was replaced)."""
         b = self.batch
-        self._arrays = EnvArrays(
+        self._arrays = reuse_record(self._arrays, EnvArrays(
             obs=self.obs, rewards=self.rewards, obs_state=self.obs_state, clipped=self.clipped,
             saturated=self.saturated,
             last_command_deg=b.last_command_deg, gait_pct=b.gait_pct, theta_ref_deg=b.theta_ref_deg,
             stance_pct=b.current_stance_pct, sensed_rear_N=b.sensed_rear_N,
             sensed_fore_N=b.sensed_fore_N,
-        )
-        self._ankle_arrays = b.kernel_arrays()
+        ))
+        ankle_arrays = b.kernel_arrays()
+        bound = self.kernel.bound
+        if not bound or bound[0] is not self._arrays or bound[1] is not ankle_arrays:
+            self.kernel.bind(
+                self._arrays, ankle_arrays, self.p_env, b.p_ankle, b.p_damper, self.obs_params,
+                self.phase_params, self.action_params,
+            )
+            self._observe_kernel.bind(self._arrays, ankle_arrays, self.obs_params, self.phase_params)
 
     def _observe(self, ids: np.ndarray) -> None:
-        _observe_rows(
-            np.asarray(ids, dtype=np.int64), self._arrays, self._ankle_arrays, self.obs_params,
-            self.phase_params,
-        )
+        self._observe_kernel(np.ascontiguousarray(ids, dtype=np.int64))
 
     def reset(self, ids: np.ndarray) -> None:
         """New episodes for environments `ids`: a subject drawn from the randomisation ranges
         and a stride seed, both from each environment's own episode generator; the
         observation builder's state (heel-strike clock, phase, velocity, history) starts anew."""
-        ids = np.asarray(ids, dtype=np.int64)
+        ids = np.ascontiguousarray(ids, dtype=np.int64)
         reset_episodes(self.batch, self.cfg.randomisation, [self.np_randoms[i] for i in ids], ids)
-        _reset_rows(ids, self.obs_state, self.clipped, self.saturated)
+        self._reset_kernel(ids)
         self._bind()
         self._observe(ids)
 
     def step(self, actions: np.ndarray) -> np.ndarray | None:
         """Advance every environment; returns the ids whose episode is over (or None)."""
         b = self.batch
-        result = self._kernel(
-            actions, self._arrays, self._ankle_arrays, self.p_env, b.p_ankle, b.p_damper,
-            self.obs_params, self.phase_params, self.action_params,
-        )
+        actions = np.ascontiguousarray(actions, dtype=np.float64).reshape(-1)
+        result = self.kernel(actions)
         if result < 0:
             i = -result - 1
             raise ValueError(f"action[{i}]={actions[i]}: must be a finite number in [-1, 1]")

@@ -24,6 +24,7 @@ from envs.damper import Damper, damping_law_Ns_per_m
 from envs.dynamics import AnkleParams, integrate_interval, pack_ankle_params
 from envs.force_sensing import ForceSensing, GaussianForceSensing
 from envs.gait import PACKED_SLICES, GaitModel
+from envs.kernel_args import BoundKernel, reuse_record
 from envs.servo import servo_advance, valve_deg_from_servo
 
 # Columns of AnkleBatch.state.
@@ -246,8 +247,8 @@ class AnkleBatch:
         self.n_envs = n_envs
         self.gait = gait or GaitModel(cfg.gait)
         self.damper = Damper(cfg.damper, cfg.servo)
-        self.control_dt_s = cfg.integrator.control_dt_s
-        self.n_sub = cfg.integrator.substeps
+        self.control_dt_s = float(cfg.integrator.control_dt_s)
+        self.n_sub = int(cfg.integrator.substeps)
         self.p_ankle = pack_ankle_params(cfg.ankle, self.control_dt_s / self.n_sub)
         self.p_damper = DamperParams(
             fit_A_Ns_per_m=float(cfg.damper.fit_A_Ns_per_m),
@@ -274,6 +275,8 @@ class AnkleBatch:
         self.max_servo_step_deg = np.zeros(n_envs)
         self.delay_line = np.zeros((n_envs, 1))
         self._apply_subjects(np.arange(n_envs))
+        self._arrays: AnkleArrays | None = None
+        self._step = BoundKernel(_step_kernel)
         self._capacity = 0
         self._allocate_tables(int(math.ceil(2.0 / self.control_dt_s)))
 
@@ -407,21 +410,25 @@ class AnkleBatch:
         """
         command = np.ascontiguousarray(command_deg, dtype=np.float64)
         self.last_command_deg[:] = command
-        n_done = _step_kernel(command, self.kernel_arrays(), self.p_ankle, self.p_damper)
+        arrays = self.kernel_arrays()
+        if not self._step.bound or self._step.bound[0] is not arrays:
+            self._step.bind(arrays, self.p_ankle, self.p_damper)
+        n_done = self._step(command)
         done = self.step_index >= self.steps_in_stride if n_done else self._none_done
         if n_done:
             self.next_strides(np.flatnonzero(done))
         return done
 
     def kernel_arrays(self) -> AnkleArrays:
-        """The arrays `advance_ankle` works on, by name (call again after a table grew)."""
-        return AnkleArrays(
+        """The arrays `advance_ankle` works on, by name (the same record while none was
+        replaced: a table grew, the delay line widened, a clone took new subjects)."""
+        self._arrays = reuse_record(self._arrays, AnkleArrays(
             state=self.state, delay_line=self.delay_line, latency_steps=self.latency_steps,
             max_servo_step_deg=self.max_servo_step_deg, damping_scale=self.subjects.damping_scale,
             step_index=self.step_index, steps_in_stride=self.steps_in_stride, time_s=self.time_s,
-            tau_ext_sub_Nm=self.tau_ext_sub_Nm, n_sub=int(self.n_sub),
-            control_dt_s=float(self.control_dt_s),
-        )
+            tau_ext_sub_Nm=self.tau_ext_sub_Nm, n_sub=self.n_sub, control_dt_s=self.control_dt_s,
+        ))
+        return self._arrays
 
     def next_strides(self, ids: np.ndarray) -> None:
         """The chosen ankles finished their stride: count it and draw the next one."""

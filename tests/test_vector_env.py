@@ -11,6 +11,7 @@ from agents.vec_env import SB3VecEnv
 from envs.ankle_env import SemiActiveAnkleEnv
 from envs.config import EnvConfig
 from envs.env_core import PARALLEL_MIN_ENVS, _env_step_parallel, _env_step_serial
+from envs.kernel_args import BoundKernel
 from envs.vector_env import AnkleVectorEnv
 
 RANDOMISED = EnvConfig(
@@ -78,7 +79,7 @@ def test_parallel_kernel_walks_what_the_serial_kernel_walks():
     runs = []
     for kernel in (_env_step_parallel, _env_step_serial):
         venv = AnkleVectorEnv(n, env=RANDOMISED)
-        venv.core._kernel = kernel
+        venv.core.kernel = BoundKernel(kernel)
         obs, _ = venv.reset(seed=5)
         out = [obs]
         for a in actions:
