@@ -10,6 +10,7 @@ import numpy as np
 from numba import njit
 
 from envs.config import PhaseEstimateConfig
+from envs.kernel_args import BoundKernel
 from envs.phase import (
     PH_INTERVALS,
     PH_LAST_STRIKE_S,
@@ -24,7 +25,7 @@ from envs.phase import (
 
 @njit(cache=True)
 def _update_rows(
-    state: np.ndarray, time_s: np.ndarray, rear_N: np.ndarray, fore_N: np.ndarray, p: PhaseParams,
+    time_s: np.ndarray, rear_N: np.ndarray, fore_N: np.ndarray, state: np.ndarray, p: PhaseParams,
     phase_pct: np.ndarray, stride_s: np.ndarray,
 ) -> None:
     for i in range(state.shape[0]):
@@ -37,6 +38,7 @@ class PhaseEstimator:
     def __init__(self, cfg: PhaseEstimateConfig) -> None:
         self.cfg = cfg
         self.params = phase_params(cfg)
+        self._kernel = BoundKernel(_update_rows)
         self.reset(1)
 
     def reset(self, n_envs: int) -> None:
@@ -46,6 +48,7 @@ class PhaseEstimator:
             phase_reset(row)
         self.phase_pct = np.full(n_envs, np.nan)
         self.stride_s = np.full(n_envs, self.cfg.initial_stride_time_s)
+        self._kernel.bind(self.state, self.params, self.phase_pct, self.stride_s)
 
     @property
     def stride_time_s(self) -> np.ndarray:
@@ -66,8 +69,8 @@ class PhaseEstimator:
 
     def update(self, time_s: np.ndarray, rear_N: np.ndarray, fore_N: np.ndarray) -> np.ndarray:
         """Feed one step's sensed forces; returns the phase in % (NaN before the first strike)."""
-        _update_rows(
-            self.state, np.ascontiguousarray(time_s, dtype=float), np.ascontiguousarray(rear_N, dtype=float),
-            np.ascontiguousarray(fore_N, dtype=float), self.params, self.phase_pct, self.stride_s,
+        self._kernel(
+            np.ascontiguousarray(time_s, dtype=float), np.ascontiguousarray(rear_N, dtype=float),
+            np.ascontiguousarray(fore_N, dtype=float),
         )
         return self.phase_pct.copy()

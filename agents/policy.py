@@ -18,6 +18,7 @@ from agents.controllers import Controller, ControllerInput
 from agents.numpy_policy import NumpyActor, actor_of, microseconds_per_call
 from configs.schema import short_repr
 from envs.config import ActionConfig, ObservationConfig
+from envs.kernel_args import BoundKernel
 from envs.observation import ObservationBuilder, observation_names
 from envs.schedule import action_params, commands_from_actions
 
@@ -49,6 +50,8 @@ class PolicyController(Controller):
         self.builder = ObservationBuilder(self.obs_cfg, cfg.dynamics(), phase, residual)
         control_dt_s = cfg.integrator.control_dt_s
         self.action = action_params(self.action_cfg, cfg.servo, cfg.controllers.feedforward, control_dt_s)
+        self._command = BoundKernel(commands_from_actions)
+        self._command.bind(self.action)
         self.norm = normalisation
         if normalisation is not None:
             self.norm_mean = np.asarray(normalisation["mean"])
@@ -120,9 +123,8 @@ class PolicyController(Controller):
         )
         action = np.asarray(self.act_on_observation(obs)[:, 0], dtype=float)
         self.last_action = action
-        return commands_from_actions(
-            action, self.builder.phase_pct, np.asarray(reading.last_command_deg, dtype=float), self.action
-        )
+        last_command = np.ascontiguousarray(reading.last_command_deg, dtype=float)
+        return self._command(action, self.builder.phase_pct, last_command)
 
 
 def check_observation(info: dict, provided: ObservationConfig, source: str) -> None:

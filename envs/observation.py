@@ -31,6 +31,7 @@ from numba import njit
 
 from envs.config import DynamicsConfig, ObservationConfig, PhaseEstimateConfig
 from envs.encoder import quantise_angle, velocity_alpha, velocity_update
+from envs.kernel_args import BoundKernel
 from envs.phase import PhaseParams, phase_params, phase_reset, phase_state_width, phase_update
 from envs.simulator import interp_pct
 from sensing.stance import foot_loaded
@@ -211,9 +212,9 @@ def observe_into(
 
 @njit(cache=True)
 def _build_rows(
-    out: np.ndarray, state: np.ndarray, time_s: np.ndarray, rear_N: np.ndarray, fore_N: np.ndarray,
-    theta_rad: np.ndarray, omega_rad_s: np.ndarray, last_action: np.ndarray, p: ObservationParams,
-    ph: PhaseParams,
+    time_s: np.ndarray, rear_N: np.ndarray, fore_N: np.ndarray, theta_rad: np.ndarray,
+    omega_rad_s: np.ndarray, last_action: np.ndarray, out: np.ndarray, state: np.ndarray,
+    p: ObservationParams, ph: PhaseParams,
 ) -> None:
     for i in range(state.shape[0]):
         state[i, O_TIME_SINCE_STRIKE] += p.control_dt_s
@@ -237,6 +238,7 @@ class ObservationBuilder:
         reference = nominal_reference_deg(dynamics) if cfg.reference else None
         self.params = observation_params(cfg, self.control_dt_s, reference, residual_action)
         self.phase = phase_params(self.phase_cfg)
+        self._kernel = BoundKernel(_build_rows)
         self.reset(1)
 
     def reset(self, n_envs: int) -> None:
@@ -245,6 +247,7 @@ class ObservationBuilder:
         for row in self.state:
             reset_observation_state(row, -self.control_dt_s)  # 0 at the first build
         self.out = np.zeros((n_envs, len(self.names)), dtype=np.float32)
+        self._kernel.bind(self.out, self.state, self.params, self.phase)
 
     def reset_ankles(self, ids: np.ndarray) -> None:
         """New episodes for some ankles only (the others keep their phase and history)."""
@@ -266,8 +269,7 @@ class ObservationBuilder:
         def f64(x: np.ndarray) -> np.ndarray:
             return np.ascontiguousarray(x, dtype=np.float64).reshape(-1)
 
-        _build_rows(
-            self.out, self.state, f64(time_s), f64(rear_N), f64(fore_N), f64(theta_rad),
-            f64(omega_rad_s), f64(last_action), self.params, self.phase,
+        self._kernel(
+            f64(time_s), f64(rear_N), f64(fore_N), f64(theta_rad), f64(omega_rad_s), f64(last_action)
         )
         return self.out.copy()
