@@ -181,6 +181,7 @@ class Deployer:
         self._next_show_s = 0.0
         self._show_every_s = 1.0 / hw.view.update_hz
         self.rate = RateMeter()
+        self._sensed = (math.nan, math.nan, "")  # the last fresh frame's forces and stance, for the views
 
     def _warm_up(self) -> None:
         """The whole cycle's code once before the clock runs (on a copy of the pipeline, whose
@@ -327,17 +328,19 @@ class Deployer:
                 ";".join(self.guard.take_events()),
             ]
         )
-        if frame is not None or self.snapshot is None:
-            self._show(k, now_s, fields, command, valve_deg)
+        if fields[0] != "":  # the sensing of a fresh frame completed
+            self._sensed = (float(fields[0]), float(fields[1]), str(fields[2]))
+        self._show(now_s, command, valve_deg)
         return True
 
-    def _show(self, k: int, now_s: float, fields: list, command: float, valve_deg: float) -> None:
-        """The live views, at most `view.update_hz` times a second; never waits."""
+    def _show(self, now_s: float, command: float, valve_deg: float) -> None:
+        """The live views, at most `view.update_hz` times a second, from any cycle (so a stall
+        shows as SAFE at once), with the forces and stance of the last fresh frame; never waits."""
         if now_s < self._next_show_s or not (self.live or self.view is not None):
             return
         self._next_show_s = now_s + self._show_every_s
         stats = self.loop.stats
-        rear, fore, stance = (fields[0], fields[1], fields[2]) if fields[0] != "" else (np.nan, np.nan, "")
+        rear, fore, stance = self._sensed
         self.snapshot = ViewSnapshot(
             source="deploy",
             t_s=now_s,

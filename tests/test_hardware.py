@@ -285,14 +285,20 @@ def test_an_exception_in_a_cycle_sends_the_safe_setting(quick_cfg, tmp_path):
     from sensing.pipeline import SensingPipeline
 
     sensor, servo = PseudoTerminal(), PseudoTerminal()
-    hw = HardwareConfig()
+    hw = HardwareConfig(view={"update_hz": 100.0})  # a view update every cycle
     model_dir = force_model_dir(quick_cfg)
     pipeline = SensingPipeline.load(model_dir / "rear", model_dir / "fore", quick_cfg.sensing.stance)
     links = [SerialLink(p.name, 115200, hw.link) for p in (sensor, servo)]
     for link in links:
         link.connect()
     controller = Exploding()
-    d = Deployer(quick_cfg, hw, controller, pipeline, *links, tmp_path / "log.csv")
+    shown: list = []  # what a live view is handed (anything with publish())
+
+    class Sink:
+        def publish(self, snapshot) -> None:
+            shown.append(snapshot)
+
+    d = Deployer(quick_cfg, hw, controller, pipeline, *links, tmp_path / "log.csv", view=Sink())
     commands = FramedReader()
 
     def cycle(k: int, t: float) -> float:
@@ -316,6 +322,8 @@ def test_an_exception_in_a_cycle_sends_the_safe_setting(quick_cfg, tmp_path):
     command = cycle(8, 0.08)
     assert command == d.guard.safe_servo_deg and d.guard.in_safe
     assert d.guard.counters.exceptions == 1
+    assert shown[-1].in_safe and shown[-1].servo_deg == d.guard.safe_servo_deg  # the view says so at once
+    assert not shown[-2].in_safe and math.isfinite(shown[-1].force_rear_N)  # last fresh frame's forces
     d.log.close()
     with (tmp_path / "log.csv").open() as f:
         rows = list(csv.DictReader(f))
