@@ -54,6 +54,7 @@ class SimBoard:
     """The harness process: its pty, and the pulses and UART input it reports (sim time)."""
 
     def __init__(self, build: Path) -> None:
+        self.link: SerialLink | None = None
         self.proc = subprocess.Popen(
             [str(build / "ankle-simavr"), str(build / "servo_receiver.elf")],
             stdout=subprocess.PIPE,
@@ -118,13 +119,15 @@ class SimBoard:
         raise AssertionError(f"no pulse after {t_s:.3f} s")
 
     def close(self) -> None:
-        self.link.close()
+        """Stop the harness (also when a test failed half-way)."""
+        if self.link is not None:
+            self.link.close()
         self.proc.terminate()
         assert self.proc.wait(timeout=5) == 0
 
 
 @pytest.fixture()
-def board(build: Path):  # noqa: ANN201
+def board(build: Path):
     b = SimBoard(build)
     yield b
     b.close()
@@ -211,6 +214,7 @@ def test_deploy_end_to_end_on_the_simulated_board(build, tmp_path):
     )
     sim = SimBoard(build)
     sim.link.close()  # the deployer opens the port itself
+    sim.link = None
     emulator, ports = spawn_emulator(90.0, tmp_path, quick)  # stopped after the deploy
     log = tmp_path / "log.csv"
     try:
@@ -243,6 +247,7 @@ def test_deploy_end_to_end_on_the_simulated_board(build, tmp_path):
     finally:
         emulator.terminate()
         emulator.wait(timeout=10)
+        sim.close()
     acks = int(result.stdout.split("servo acks ")[1].split()[0])
     rows = list(csv.DictReader(log.open()))
     sent = [r for r in rows if r["sent"] == "1"]
@@ -255,4 +260,3 @@ def test_deploy_end_to_end_on_the_simulated_board(build, tmp_path):
     assert len(moving) > 20  # the controller moved the servo
     assert all(min(abs(w - c) for c in commands_us) <= 0.01 * w for w in moving)
     assert abs(widths[-1] - 1500.0) <= 15.0  # the safe setting on exit
-    sim.close()

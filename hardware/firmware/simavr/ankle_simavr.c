@@ -9,12 +9,13 @@
 //   pulse RISE_S WIDTH_US       every high pulse on the pin (simulated time, from the cycle count)
 //   in TIME_S BYTES             bytes handed to the simulated UART (simulated time)
 // The pty's slave stays open here, so a client may close and reopen it (as after a replug).
-// SIGINT/SIGTERM end it (exit 0); a crashed firmware exits 1.
+// SIGINT/SIGTERM, or the end of its parent process, end it (exit 0); a crashed firmware exits 1.
 #define _GNU_SOURCE
 #include <errno.h>
 #include <fcntl.h>
 #include <pty.h>
 #include <signal.h>
+#include <sys/prctl.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -125,6 +126,7 @@ int main(int argc, char** argv) {
   fcntl(master, F_SETFL, fcntl(master, F_GETFL) | O_NONBLOCK);
   signal(SIGINT, on_signal);
   signal(SIGTERM, on_signal);
+  prctl(PR_SET_PDEATHSIG, SIGTERM);  // never outlive the process that started it
   signal(SIGPIPE, SIG_IGN);
 
   // bytes written before the board has booted wait in the pty until the bridge runs
