@@ -221,19 +221,23 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hardware.soak", description=__doc__.splitlines()[0])
     parser.add_argument("--segments", type=int, default=1_000_000, help="segments per protocol")
     parser.add_argument("--seed", type=int, default=2026)
+    parser.add_argument("--only", choices=("framed", "anyskin"), default=None, help="one protocol")
     args = parser.parse_args(argv)
     if args.segments < 1:
         print(f"--segments={args.segments}: must be at least 1", file=sys.stderr)
         return 2
-    framed = soak_framed(args.segments, args.seed)
-    print("framed:  " + ", ".join(f"{k} {v}" for k, v in framed.items()), flush=True)
-    anyskin = soak_anyskin(args.segments, args.seed)
-    print("anyskin: " + ", ".join(f"{k} {v}" for k, v in anyskin.items()), flush=True)
-    ok = (
-        framed["lost"] == framed["extra"] == framed["fresh_wrong"] == 0
-        and framed["firmware_agrees"] != "False"
-        and anyskin["mis_split_accepted"] == 0
-    )
+    ok = True
+    if args.only in (None, "framed"):
+        framed = soak_framed(args.segments, args.seed)
+        print("framed:  " + ", ".join(f"{k} {v}" for k, v in framed.items()), flush=True)
+        ok = (
+            framed["lost"] == framed["extra"] == framed["fresh_wrong"] == 0
+            and framed["firmware_agrees"] != "False"
+        )
+    if args.only in (None, "anyskin"):
+        anyskin = soak_anyskin(args.segments, args.seed)
+        print("anyskin: " + ", ".join(f"{k} {v}" for k, v in anyskin.items()), flush=True)
+        ok = ok and anyskin["mis_split_accepted"] == 0
     print("soak passed" if ok else "soak FAILED")
     return 0 if ok else 1
 
