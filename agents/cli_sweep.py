@@ -121,6 +121,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     bench.add_argument(
         "--workers", default="1,2", help="worker counts, measured in turn (default: %(default)s)"
     )
-    bench.add_argument("--trials", type=int, default=6, help="trials per measurement (default: %(default)s)")
+    bench.add_argument(
+        "--trials", type=int, default=None, help="trials per measurement (default: the YAML's)"
+    )
     bench.add_argument("--out", type=Path, default=Path("runs/sweep_bench"), help="worker logs and run dirs")
     bench.set_defaults(func=cmd_bench)

@@ -36,7 +36,7 @@ def _ankle() -> str:
     return str(Path(sys.executable).with_name("ankle"))
 
 
-def bench_workers(url: str, config: str, counts: list[int], trials: int, out: Path) -> list[BenchRow]:
+def bench_workers(url: str, config: str, counts: list[int], trials: int | None, out: Path) -> list[BenchRow]:
     rows = []
     stamp = time.strftime("%Y%m%d-%H%M%S")
     for n in counts:

@@ -1,12 +1,13 @@
-# Trials per hour (README figure): a small budget, nothing pruned, so every trial costs the same.
-description: throughput benchmark - 60 k-step PPO trials, sampled learning rate
+# Trials per hour (README figure, `ankle sweep bench`): a small budget (2 PPO updates of
+# 64 x 256 steps), nothing pruned, so that every trial costs the same.
+description: throughput benchmark - 32 k-step PPO trials, sampled learning rate
 train: demo
 overrides:
-  - total_timesteps=60000
-  - eval.every_steps=30000
-  - checkpoint_every_steps=30000
+  - total_timesteps=32768
+  - eval.every_steps=16384
+  - checkpoint_every_steps=16384
   - torch_threads=1
-trials: 8
+trials: 4
 objective: {metric: rmse_10_55_deg, scenario: randomised, seeds: 4}
 pruner: {kind: none}
 heartbeat: {interval_s: 10, grace_s: 60}
