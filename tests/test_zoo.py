@@ -1,4 +1,5 @@
-"""rl-baselines3-zoo: README's train and enjoy recipe with configs/zoo/ppo.yml, on a tiny budget."""
+"""rl-baselines3-zoo: README's train, enjoy and record_video recipe with configs/zoo/ppo.yml,
+on a tiny budget."""
 
 from __future__ import annotations
 
@@ -58,3 +59,25 @@ def test_zoo_trains_and_enjoys_the_ankle(tmp_path):
     assert (run / "SemiActiveAnkleRandomised-v0.zip").is_file(), out[-2000:]
     assert (run / "SemiActiveAnkleRandomised-v0" / "vecnormalize.pkl").is_file()  # normalize: true
     zoo("enjoy", "-f", "logs", "--exp-id", "1", "-n", "250", "--no-render", cwd=tmp_path)
+    # record_video has no --gym-packages: README's one-liner imports envs first
+    record = [
+        sys.executable,
+        "-c",
+        "import envs, runpy; runpy.run_module('rl_zoo3.record_video', run_name='__main__')",
+        "--algo",
+        "ppo",
+        "--env",
+        "SemiActiveAnkleRandomised-v0",
+        "-f",
+        "logs",
+        "--exp-id",
+        "1",
+        "-n",
+        "150",
+        "-o",
+        "videos",
+    ]
+    done = subprocess.run(record, cwd=tmp_path, capture_output=True, text=True, timeout=280)
+    assert done.returncode == 0, done.stderr[-2000:]
+    videos = list((tmp_path / "videos").glob("*.mp4"))
+    assert len(videos) == 1 and videos[0].stat().st_size > 5_000
