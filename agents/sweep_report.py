@@ -1,7 +1,8 @@
 """`ankle sweep report`: what a study found. OUT/report.md (the best trials, parameter
-importances, the best trial's bundle), optimisation_history.png, parallel_coordinate.png,
-param_importances.png; with `--tensorboard DIR` every trial's parameters and objective in
-TensorBoard's HParams view (one run per trial, its evaluations as a curve).
+importances, the best trial's bundle), optimization_history.png, intermediate_values.png,
+parallel_coordinate.png, param_importances.png; with `--tensorboard DIR` every trial's
+parameters and objective in TensorBoard's HParams view (one run per trial, its evaluations
+as a curve).
 """
 
 from __future__ import annotations
@@ -114,6 +115,9 @@ def write_plots(study: optuna.Study, out: Path) -> list[Path]:
 
     done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
     plots = {"optimization_history": lambda: ovm.plot_optimization_history(study)}
+    if any(t.intermediate_values for t in study.get_trials(deepcopy=False)):
+        # Every trial's evaluations over training steps: the pruned ones stop early.
+        plots["intermediate_values"] = lambda: ovm.plot_intermediate_values(study)
     if done and done[0].params:
         plots["parallel_coordinate"] = lambda: ovm.plot_parallel_coordinate(study)
     if importances(study):

@@ -294,7 +294,7 @@ def test_report_table_plots_and_tensorboard_hparams(tmp_path, capsys):
     assert [float(r.split("|")[5]) for r in rows[:4]] == sorted(values)  # best first
     assert "/runs/t1/best" in text and "4 complete, 1 pruned" in text
     assert "`feedforward:sensed` 7.900 deg" in text
-    for name in ("optimization_history", "parallel_coordinate", "param_importances"):
+    for name in ("optimization_history", "intermediate_values", "parallel_coordinate", "param_importances"):
         assert (out / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     runs = sorted(tb.iterdir())
     assert len(runs) == 5
