@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, Field, field_validator
+from pydantic import BaseModel, Field, field_validator, model_validator
 
 # ConfigError and dump_config are re-exported: the commands import them with the project config.
 from configs.loader import dump_config as dump_config
@@ -110,6 +110,27 @@ class ProjectConfig(DynamicsConfig):
     controllers: ControllersConfig = ControllersConfig()
     sensing: SensingSection = SensingSection()
     env: EnvConfig = EnvConfig()
+
+    @model_validator(mode="after")
+    def _one_foot_loaded_setting(self) -> ProjectConfig:
+        """`sensing.stance.contact_N` is the one "foot loaded" setting: the sensed phase's and
+        the observation's heel-strike thresholds are filled from it (`sensing.stance.
+        foot_loaded` is the one test); setting either apart from it is refused."""
+        contact = self.sensing.stance.contact_N
+        copies = (
+            (self.controllers.phase_estimate, "heel_strike_N", "controllers.phase_estimate.heel_strike_N"),
+            (self.env.observation, "heel_strike_threshold_N", "env.observation.heel_strike_threshold_N"),
+        )
+        for section, name, key in copies:
+            if name in section.model_fields_set and getattr(section, name) != contact:
+                raise ValueError(
+                    f"{key}={getattr(section, name):g}: the foot-loaded threshold has one setting, "
+                    f"sensing.stance.contact_N ({contact:g}); set that instead"
+                )
+        for section, name, _ in copies:
+            if getattr(section, name) != contact:
+                setattr(section, name, contact)
+        return self
 
     def dynamics(self) -> DynamicsConfig:
         return DynamicsConfig(**{k: getattr(self, k) for k in DynamicsConfig.model_fields})

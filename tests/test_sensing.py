@@ -402,3 +402,19 @@ def test_gait_protocol_walk_rezeroing_bounds_the_error_that_drift_grows():
     assert result.ratio(result.rmse_fixed_N) > 5.0
     assert result.stance_agreement_rezero >= 0.98
     assert result.stance_agreement_fixed < result.stance_agreement_rezero
+
+
+def test_one_foot_loaded_setting_fills_the_phase_and_observation_thresholds():
+    from agents.config import load_config
+    from configs.schema import ConfigError
+    from tests.conftest import PAPER_YAML
+
+    cfg = load_config(PAPER_YAML, ["sensing.stance.contact_N=65"])
+    assert cfg.controllers.phase_estimate.heel_strike_N == 65.0
+    assert cfg.env.observation.heel_strike_threshold_N == 65.0
+    again = type(cfg)(**cfg.model_dump(mode="json"))  # a bundle's saved config loads back
+    assert again.env.observation.heel_strike_threshold_N == 65.0
+    with pytest.raises(ConfigError, match="heel_strike_threshold_N=70.*sensing.stance.contact_N"):
+        load_config(PAPER_YAML, ["env.observation.heel_strike_threshold_N=70"])
+    with pytest.raises(ConfigError, match="controllers.phase_estimate.heel_strike_N=70"):
+        load_config(PAPER_YAML, ["controllers.phase_estimate.heel_strike_N=70"])
