@@ -31,7 +31,11 @@ HEADER = struct.Struct("<2sBHH")  # sync, type, seq, length
 CRC = struct.Struct("<H")
 COMMAND_PAYLOAD_BYTES = 6  # SERVO and ACK
 MAX_CHIPS = 32  # sensor.chips_per_module (<= 16) x modules (<= 2)
-SEQ_WINDOW = 0x8000  # a seq up to this far ahead of the last fresh one is new
+# A seq 1..SEQ_WINDOW-1 ahead of the last fresh one is new. Small on purpose: a packet that
+# passes the CRC by chance (about 1 in 65536 false candidates) has a random seq, and with a
+# half-circle window it would make the next ~16000 real packets look old; a real gap this long
+# trips the watchdog first, which forgets the sequence.
+SEQ_WINDOW = 1024
 
 
 class PacketType(IntEnum):
@@ -74,7 +78,7 @@ class FramedCounters:
     packets: int = 0  # CRC-good packets, fresh or not
     fresh: int = 0
     duplicates: int = 0  # the same seq as the last fresh packet of its type
-    stale: int = 0  # a seq older than the last fresh one (replayed or reordered)
+    stale: int = 0  # a seq not 1..SEQ_WINDOW-1 ahead: older (replayed, reordered) or a jump
     crc_errors: int = 0
     bad_lengths: int = 0
     unknown_types: int = 0

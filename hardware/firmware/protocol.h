@@ -18,7 +18,8 @@ const uint8_t TYPE_SENSOR = 1, TYPE_SERVO = 2, TYPE_ACK = 3;
 const uint16_t HEADER_BYTES = 7, CRC_BYTES = 2;
 const uint16_t COMMAND_PAYLOAD_BYTES = 6;  // SERVO and ACK
 const uint8_t MAX_CHIPS = 32;
-const uint16_t SEQ_WINDOW = 0x8000;  // a seq up to this far ahead of the last fresh one is new
+// A seq 1..SEQ_WINDOW-1 ahead of the last fresh one is new (framed.py says why it is small).
+const uint16_t SEQ_WINDOW = 1024;
 
 inline uint16_t sensor_payload_bytes(uint8_t chips) { return (uint16_t)(8 + 16 * chips); }
 
