@@ -144,8 +144,9 @@ class AnySkinReader:
 
     def _values(self, start: int) -> np.ndarray | None:
         """The frame whose payload starts at `start` if it is plausible (counted), else None."""
-        values = np.frombuffer(bytes(self.buffer[start : start + self.payload_bytes]), dtype="<f4")
-        values = values.astype(float).reshape(self.chips, 4)
+        raw = np.frombuffer(bytes(self.buffer[start : start + self.payload_bytes]), dtype="<f4")
+        with np.errstate(invalid="ignore"):  # signalling NaNs in the bytes: refused below, silently
+            values = raw.astype(float).reshape(self.chips, 4)
         if not plausible(values, self.max_field_uT, self.temperature_range_degC):
             return None
         self.counters.frames += 1
