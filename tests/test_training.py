@@ -48,18 +48,18 @@ def set_args(overrides: list[str]) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def tiny_cli_run(tmp_path_factory) -> tuple[Path, str]:
+def tiny_cli_run(tmp_path_factory) -> tuple[Path, str, str]:
     """`ankle train` through the CLI with a total (3000) that is not a whole number of rollouts:
-    the run directory and what the command printed."""
+    the run directory, what the command printed and its progress bar (stderr)."""
     run = tmp_path_factory.mktemp("train") / "run"
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         code = main(
             ["train", "--config", str(PPO_YAML), "--out", str(run), *set_args(TINY)]
             + ["--set", "total_timesteps=3000"]
         )
     assert code == 0
-    return run, out.getvalue()
+    return run, out.getvalue(), err.getvalue()
 
 
 @pytest.fixture(scope="module")
@@ -108,8 +108,9 @@ def test_run_writes_tensorboard_events_that_tensorboard_reads(tiny_run: Path):
 
 @pytest.mark.slow
 def test_the_cli_notes_the_rounding_and_prints_each_evaluation_once(tiny_cli_run):
-    run, out = tiny_cli_run
+    run, out, bar = tiny_cli_run
     assert "total_timesteps=3,000 rounds up to 3,072 steps" in out
+    assert "3.07k/3.07k" in bar and "/3.00k" not in bar  # the bar keeps the total it reaches
     assert "n_steps 128 x 8 envs" in out
     final = [line for line in out.splitlines() if line.startswith("step 3,072:")]
     assert len(final) == 1, out
