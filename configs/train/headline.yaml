@@ -7,16 +7,19 @@ project_config: ../paper.yaml
 overrides:
   - env.observation.gait_phase=true     # sensed phase and stride period
   - env.observation.reference=true      # reference at the sensed phase, tracking error
+  - env.action.mode=residual            # action 0 = feedforward:sensed
+  - env.action.residual_range_deg=60    # 30 clips 40 % of the oracle's corrections, 90 clones worse
+  - env.reward.servo_travel_weight_per_deg=0.002
 training_scenario: randomised
 algorithm: ppo
-total_timesteps: 300000
+total_timesteps: 65536             # 4 PPO rollouts after the clone (see docs/headline_summary.md)
 n_envs: 64
 vectorization: batched
 seed: 0
 normalize_observations: true
 normalize_rewards: true
-checkpoint_every_steps: 100000
-eval: {scenario: validation, seeds: 8, every_steps: 100000, baseline: "feedforward:sensed"}
+checkpoint_every_steps: 32768
+eval: {scenario: validation, seeds: 8, every_steps: 32768, baseline: "feedforward:sensed"}
 torch_threads: 1
 hyperparameters:
   learning_rate: 0.00005            # small: fine-tune the cloned actor, do not overwrite it
