@@ -15,7 +15,22 @@ from agents.sensing_protocols import PROTOCOLS
 from sensing.config import ForceModelRecipe
 from sensing.datasets import Dataset
 
-DEFAULTS = argparse.ArgumentDefaultsHelpFormatter
+
+class DEFAULTS(argparse.ArgumentDefaultsHelpFormatter):
+    """Help that shows an option's default, unless there is none to show (required, None,
+    empty, or a flag): those say what they mean in their own text."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        default = action.default
+        if (
+            action.required
+            or default is None
+            or default is False
+            or default is argparse.SUPPRESS
+            or default == []
+        ):
+            return action.help
+        return super()._get_help_string(action)
 
 
 def positive_int(text: str) -> int:
