@@ -188,7 +188,8 @@ class Deployer:
         state must start fresh), so that compiling or loading compiled code (numba) and a
         policy's first inference do not land in the first control cycles."""
         with contextlib.suppress(ValueError):  # a tared model refuses frames before its tare
-            copy.deepcopy(self.pipeline).process(np.zeros(len(RAW_COLUMNS)))
+            chips = len(RAW_COLUMNS) // 3  # with the chips' temperature, as the cycles call it
+            copy.deepcopy(self.pipeline).process(np.zeros(len(RAW_COLUMNS)), np.full(chips, 25.0))
         self.damper.damper_deg_from_servo(self.guard.safe_servo_deg)
         z = np.zeros(1)
         self.controller.reset(1)
