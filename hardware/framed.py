@@ -80,6 +80,7 @@ class FramedCounters:
     duplicates: int = 0  # the same seq as the last fresh packet of its type
     stale: int = 0  # a seq not 1..SEQ_WINDOW-1 ahead: older (replayed, reordered) or a jump
     crc_errors: int = 0
+    overlapped: int = 0  # a good CRC refused: a packet with a good CRC starts inside it
     bad_lengths: int = 0
     unknown_types: int = 0
     skipped_bytes: int = 0
@@ -137,14 +138,42 @@ class FramedReader:
             total = HEADER.size + length + CRC.size
             if len(self.buffer) < total:
                 return packets
-            body = bytes(self.buffer[2 : HEADER.size + length])
-            (crc,) = CRC.unpack_from(self.buffer, HEADER.size + length)
-            if crc != crc16(body):
+            if not self._crc_ok(0, length):
                 self.counters.crc_errors += 1
                 self._skip(1)
                 continue
+            inner = self._inner_packet(total)
+            if inner is None:  # need more bytes to know
+                return packets
+            if inner:
+                self.counters.overlapped += 1
+                self._skip(1)
+                continue
+            body = bytes(self.buffer[2 : HEADER.size + length])
             del self.buffer[:total]
             packets.append(Packet(PacketType(kind), seq, body[HEADER.size - 2 :], self._count(kind, seq)))
+
+    def _crc_ok(self, start: int, length: int) -> bool:
+        end = start + HEADER.size + length
+        return CRC.unpack_from(self.buffer, end)[0] == crc16(bytes(self.buffer[start + 2 : end]))
+
+    def _inner_packet(self, total: int) -> bool | None:
+        """Whether a packet with a good CRC starts inside the candidate of `total` bytes at the
+        buffer's start (both sync bytes inside it); None: not known until more bytes come. A
+        false header that passes the CRC by chance (1 in 65536) then yields to the real packet
+        it covers; a real packet seldom holds a whole valid header, so it is seldom delayed."""
+        at = self.buffer.find(SYNC, 1, total)
+        while at >= 0:
+            if len(self.buffer) < at + HEADER.size:
+                return None
+            _, kind, _, length = HEADER.unpack_from(self.buffer, at)
+            if length_allowed(kind, length, self.sensor_chips):
+                if len(self.buffer) < at + HEADER.size + length + CRC.size:
+                    return None
+                if self._crc_ok(at, length):
+                    return True
+            at = self.buffer.find(SYNC, at + 1, total)
+        return False
 
     def _skip(self, n: int) -> None:
         if n > 0:

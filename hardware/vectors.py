@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hardware.framed import PacketType, ack_payload, encode, sensor_payload, servo_payload
+from hardware.framed import PacketType, ack_payload, crc16, encode, sensor_payload, servo_payload
 
 VECTORS = Path(__file__).resolve().parent / "firmware" / "test_vectors.txt"
 FALSE_HEADER = bytes.fromhex("a55a0200000004")  # SERVO, seq 0, length 1024: the issue's case
@@ -82,6 +82,19 @@ def _mixed(rng: np.random.Generator) -> StreamCase:
         if rng.random() < 0.4:
             stream += [b"\xa5", b"\xa5\x5a", b"\xa5\x5a\x02", rng.bytes(5)][rng.integers(4)]
     return StreamCase("mixed_servo_damage", None, bytes(stream), decoded)
+
+
+def _false_header_passing_crc() -> bytes:
+    """A false SERVO header whose 15-byte candidate, made of it and the start of the real
+    packet after it, passes the CRC by chance (found by search: about 1 in 65536)."""
+    for angle in np.arange(0.0, 30.0, 0.5):
+        real = servo(1, float(angle))
+        for seq in range(65536):
+            header = bytes.fromhex("a55a02") + seq.to_bytes(2, "little") + bytes.fromhex("0600")
+            candidate = header + real[:8]
+            if crc16(candidate[2:13]) == int.from_bytes(candidate[13:15], "little"):
+                return header + real
+    raise RuntimeError("no false header found")  # pragma: no cover - the search always finds one
 
 
 def streams() -> list[StreamCase]:
@@ -170,6 +183,12 @@ def streams() -> list[StreamCase]:
             [(sensor_t, 2, True), (sensor_t, 4, True)],
         ),
         StreamCase("sensor_wrong_chip_count", 5, _sensor(1, 10, rng) + s5[1], [(sensor_t, 2, True)]),
+        StreamCase(
+            "false_header_passing_crc",
+            None,
+            _false_header_passing_crc() + b"".join(servo(k) for k in (2, 3)),
+            _servo_run([1, 2, 3]),
+        ),
         _mixed(rng),
     ]
 

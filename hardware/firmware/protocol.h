@@ -73,17 +73,19 @@ inline uint16_t ack_payload(uint16_t command_seq, float applied_deg, uint8_t* ou
 // Everything a decoder accepted and refused, by cause (as FramedCounters in framed.py).
 struct Counters {
   uint32_t packets = 0, fresh = 0, duplicates = 0, stale = 0;
-  uint32_t crc_errors = 0, bad_lengths = 0, unknown_types = 0, skipped = 0, lost = 0;
+  uint32_t crc_errors = 0, overlapped = 0, bad_lengths = 0, unknown_types = 0, skipped = 0, lost = 0;
 };
 
-// Stream decoder holding at most CAPACITY bytes: packets longer than that are refused at the
-// header, so a servo board needs 15 bytes of RAM for it. Use:
+// Stream decoder of packets of at most CAPACITY bytes (longer ones are refused at the header);
+// it buffers up to twice that, to check a packet that starts inside a candidate (a servo board
+// needs 30 bytes of RAM for it). Use:
 //   decoder.push(byte); while (decoder.poll()) { use type, seq, fresh, length, payload() }
 // A refused candidate (unknown type, a length its type cannot have, a failed CRC) costs one
 // byte: the search resumes at the next buffered byte, so a packet inside it is still found.
+// A candidate with a good CRC is refused too when a packet with a good CRC starts inside it.
 template <uint16_t CAPACITY>
 struct Decoder {
-  uint8_t buf[CAPACITY];
+  uint8_t buf[2 * CAPACITY];
   uint16_t have = 0, frame = 0;  // frame: bytes of the packet the last poll() returned
   uint8_t sensor_chips;          // the one SENSOR length accepted (0: any)
   uint8_t type = 0; uint16_t seq = 0, length = 0; bool fresh = false;
@@ -96,7 +98,7 @@ struct Decoder {
 
   void push(uint8_t byte) {
     if (frame) drop(frame, false);
-    if (have == CAPACITY) drop(1, true);  // only if the caller skipped poll(): cannot happen otherwise
+    if (have == 2 * CAPACITY) drop(1, true);  // only if the caller skipped poll(): cannot happen otherwise
     buf[have++] = byte;
   }
 
@@ -111,14 +113,15 @@ struct Decoder {
       if (buf[2] < TYPE_SENSOR || buf[2] > TYPE_ACK) { ++counters.unknown_types; drop(1, true); continue; }
       if (have < HEADER_BYTES) return false;
       uint16_t n = get_u16(buf + 5);
-      if (!length_allowed(buf[2], n, sensor_chips) || n > CAPACITY - HEADER_BYTES - CRC_BYTES) {
+      if (!allowed(buf[2], n)) {
         ++counters.bad_lengths; drop(1, true); continue;
       }
       uint16_t total = (uint16_t)(HEADER_BYTES + n + CRC_BYTES);
       if (have < total) return false;
-      if (get_u16(buf + HEADER_BYTES + n) != crc16(buf + 2, (uint16_t)(HEADER_BYTES - 2 + n))) {
-        ++counters.crc_errors; drop(1, true); continue;
-      }
+      if (!crc_ok(0, n)) { ++counters.crc_errors; drop(1, true); continue; }
+      int8_t inner = inner_packet(total);
+      if (inner < 0) return false;  // need more bytes to know
+      if (inner) { ++counters.overlapped; drop(1, true); continue; }
       type = buf[2]; seq = get_u16(buf + 3); length = n; frame = total;
       fresh = count();
       return true;
@@ -130,6 +133,29 @@ struct Decoder {
   void forget_sequence() { for (uint8_t k = 0; k < 4; ++k) known_seq[k] = false; }
 
  private:
+  bool allowed(uint8_t t, uint16_t n) const {
+    return length_allowed(t, n, sensor_chips) && n <= CAPACITY - HEADER_BYTES - CRC_BYTES;
+  }
+
+  bool crc_ok(uint16_t at, uint16_t n) const {
+    return get_u16(buf + at + HEADER_BYTES + n) == crc16(buf + at + 2, (uint16_t)(HEADER_BYTES - 2 + n));
+  }
+
+  // Whether a packet with a good CRC starts inside the candidate of `total` bytes at buf[0]
+  // (both sync bytes inside it): 1, 0, or -1 if not known until more bytes come. A false
+  // header that passes the CRC by chance then yields to the real packet it covers.
+  int8_t inner_packet(uint16_t total) const {
+    for (uint16_t at = 1; at + 1 < total; ++at) {
+      if (buf[at] != SYNC0 || buf[at + 1] != SYNC1) continue;
+      if (have < at + HEADER_BYTES) return -1;
+      uint16_t n = get_u16(buf + at + 5);
+      if (!allowed(buf[at + 2], n)) continue;
+      if (have < at + HEADER_BYTES + n + CRC_BYTES) return -1;
+      if (crc_ok(at, n)) return 1;
+    }
+    return 0;
+  }
+
   void drop(uint16_t n, bool skipped) {
     memmove(buf, buf + n, have - n);
     have = (uint16_t)(have - n);
