@@ -23,11 +23,13 @@ demo: $(STAMP)
 # of the oracle, then a short PPO fine-tune), then every baseline, the oracle and the five
 # bundles (as seeds of one method) on nominal, randomised and held-out. Units of the comparison
 # and the oracle's pretraining plans are cached, so a rerun redoes only what changed.
-HEADLINE_ORACLE := --set controllers.oracle.generations=100 --set controllers.oracle.polish=false
+# the policies' observation terms (env.observation as trained), and the oracle's budget
+HEADLINE_SET := --set env.observation.gait_phase=true --set env.observation.reference=true \
+	--set controllers.oracle.generations=100 --set controllers.oracle.polish=false
 headline: $(STAMP)
 	$(BIN)/ankle train --config configs/train/headline.yaml --seeds 0-4 --out runs/headline/train
 	$(BIN)/ankle compare --controllers 'feedforward,feedforward:sensed,rule-based,fixed:135,oracle,policy:runs/headline/train/seed-*/best' \
-		--scenarios nominal,randomised,held-out $(HEADLINE_ORACLE) --cache runs/headline/compare-cache \
+		--scenarios nominal,randomised,held-out $(HEADLINE_SET) --cache runs/headline/compare-cache \
 		--out runs/headline/compare --tensorboard runs/headline/tb-compare
 
 test: $(STAMP)
