@@ -62,7 +62,7 @@ def rmse_figure(bars_by_scenario: dict[str, dict[str, tuple[float, float, float,
     bars and whiskers are."""
     scenarios = list(bars_by_scenario)
     controllers = list(dict.fromkeys(c for bars in bars_by_scenario.values() for c in bars))
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(controllers) * len(scenarios)), 4.6))
+    fig, ax = plt.subplots(figsize=(min(14.0, max(6.0, 0.8 * len(controllers) * len(scenarios))), 4.6))
     width = 0.8 / len(controllers)
     top = 0.0
     for k, spec in enumerate(controllers):

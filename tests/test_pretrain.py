@@ -59,14 +59,17 @@ def test_oracle_plans_are_cached_and_reused(paper_cfg, tmp_path, monkeypatch):
 def test_behaviour_cloning_fits_the_oracles_commands(paper_cfg, tmp_path):
     """A fresh PPO actor cloned on a small dataset: its action error is a fraction of that of
     answering 0 (mid travel) always, and VecNormalize starts from the dataset's statistics."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
     from agents.pretrain import pretrain
     from agents.train_config import TrainConfig
     from agents.training import build_model, make_training_env
-    from stable_baselines3.common.vec_env import VecNormalize
 
     cfg = paper_cfg.model_copy(deep=True)
     cfg.env.observation.gait_phase = cfg.env.observation.reference = True
-    pcfg = PretrainConfig(subjects=3, strides=1, jobs=1, epochs=60, batch_size=64, cache_dir=tmp_path / "cache")
+    pcfg = PretrainConfig(
+        subjects=3, strides=1, jobs=1, epochs=60, batch_size=64, cache_dir=tmp_path / "cache"
+    )
     pcfg.oracle.generations, pcfg.oracle.population_per_knot, pcfg.oracle.knot_spacing_pct = 5, 2, 10.0
     tcfg = TrainConfig(n_envs=2, policy_kwargs={"net_arch": [32, 32]})
     venv = VecNormalize(make_training_env(cfg, tcfg))
