@@ -203,7 +203,8 @@ def soak_anyskin(segments: int, seed: int, chips: int = 10) -> dict[str, int]:
     reader = AnySkinReader(chips)
     got = [f.astype("<f4").tobytes() for part in chunks(data, rng) for f in reader.feed(part)]
     mis_split = sum(g not in whole for g in got)
-    lost = match([(g, True) for g in got if g in whole], [(p, True) for p in intact])["lost"]
+    sent_intact = set(intact)  # (a flipped frame accepted in place is neither lost nor a mis-split)
+    lost = match([(g, True) for g in got if g in sent_intact], [(p, True) for p in intact])["lost"]
     c = reader.counters
     return {
         "segments": segments,
