@@ -102,4 +102,26 @@ def bench_deploy(cfg: ProjectConfig, seconds: float = 6.0, controller: str = "fe
             f"      in the deployer, frame read to command written: p50 {loop['response_p50_ms']:.3f} ms "
             f"p99 {loop['response_p99_ms']:.3f} ms",
         ]
+    lines.append(policy_inference_line())
     return "\n".join(lines)
+
+
+def policy_inference_line(train_yaml: str = "train/headline.yaml") -> str:
+    """Single-frame cost of a policy on this host, of the headline run's architecture and
+    observation. The weights are a fresh initialisation: the cost does not depend on them."""
+    from agents.policy import PolicyController, inference_microseconds
+    from agents.train_config import load_train_config
+    from agents.training import build_model, make_training_env, project_config
+    from configs import find_config
+
+    tcfg = load_train_config(find_config(train_yaml))
+    cfg = project_config(tcfg)
+    with tempfile.TemporaryDirectory(prefix="ankle-bench-policy-") as work:
+        model = build_model(tcfg, make_training_env(cfg, tcfg), Path(work))
+        controller = PolicyController.from_model(model, None, cfg, tcfg.algorithm)
+        t = inference_microseconds(controller)
+    return (
+        f"policy inference, one frame ({tcfg.algorithm}, net_arch {tcfg.policy_kwargs.get('net_arch')}, "
+        f"{len(controller.observation_names)} observations): numpy actor {t['actor_us']:.1f} us, "
+        f"whole act {t['act_us']:.1f} us (no torch; timeit best of 7 x 2000)"
+    )
