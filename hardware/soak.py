@@ -168,8 +168,9 @@ def soak_framed(segments: int, seed: int) -> dict[str, int | str]:
 def anyskin_stream(
     segments: int, rng: np.random.Generator, chips: int
 ) -> tuple[bytes, list[bytes], set[bytes]]:
-    """The bytes, the intact frames' payloads in order, and every payload sent whole at its
-    place (intact or bit-flipped: the reader cannot tell a flipped bit, but it is no mis-split)."""
+    """The bytes, the intact frames' payloads in order, and every payload that is no mis-split:
+    each frame's payload as the board made it (damage near a terminator can leave it whole) and
+    each frame-length window at a frame's place (a flipped bit, which the reader cannot see)."""
     parts, intact, whole = [], [], set()
     for kind in rng.choice(len(ANYSKIN_KINDS), size=segments, p=ANYSKIN_P):
         name = ANYSKIN_KINDS[kind]
@@ -177,6 +178,7 @@ def anyskin_stream(
         if name == "garbage":
             parts.append(rng.bytes(int(rng.integers(1, 40))))
             continue
+        whole.add(bytes(frame[:-2]))
         if name == "intact":
             intact.append(bytes(frame[:-2]))
         elif name == "drop":
