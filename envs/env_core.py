@@ -21,7 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 from gymnasium.utils import seeding
-from numba import njit, prange
+from numba import get_num_threads, njit, prange
 
 from envs.config import DynamicsConfig, EnvConfig, FeedforwardConfig, PhaseEstimateConfig, RandomisationConfig
 from envs.dynamics import AnkleParams
@@ -68,6 +68,7 @@ class EnvParams(NamedTuple):
     early_mid_lo_pct: float
     early_mid_hi_pct: float
     control_dt_s: float
+    chunks: int  # environments are stepped in this many chunks (one per thread when parallel)
 
 
 class EnvArrays(NamedTuple):
@@ -88,67 +89,76 @@ class EnvArrays(NamedTuple):
 
 
 @njit(cache=True)
-def _step_one(
-    i: int, act: float, e: EnvArrays, a: AnkleArrays, p: EnvParams, ankle: AnkleParams,
-    damper: DamperParams, obs_p: ObservationParams, phase_p: PhaseParams, act_p: ActionParams,
-) -> bool:
-    """Environment i through one control step under a finite action; True if its stride
-    ended (its observation is then left to the caller). A function of its own: inside a
-    parallel loop, numba loses writes made through a NamedTuple's fields but keeps those of a
-    called function."""
+def _step_range(
+    lo: int, hi: int, actions: np.ndarray, e: EnvArrays, a: AnkleArrays, p: EnvParams,
+    ankle: AnkleParams, damper: DamperParams, obs_p: ObservationParams, phase_p: PhaseParams,
+    act_p: ActionParams,
+) -> int:
+    """Environments lo..hi-1 through one control step under finite actions; returns how many
+    finished their stride (their observation is then left to the caller). One loop in one
+    function: a call per environment costs more than its step's logic, and inside a parallel
+    loop numba loses writes made through a NamedTuple's fields unless a called function makes
+    them."""
     state = a.state
-    if act < -1.0 or act > 1.0:
-        e.clipped[i] += 1
-        act = min(max(act, -1.0), 1.0)
-    k = a.step_index[i]
-    pct = e.gait_pct[i, k]
-    hits_before = state[i, S_HITS]
-    servo_before = state[i, S_SERVO]
-    command, saturated = command_from_action(act, e.obs_state[i, O_PHASE_PCT], e.last_command_deg[i], act_p)
-    if saturated:
-        e.saturated[i] += 1
-    e.last_command_deg[i] = command
-    advance_ankle(i, command, a, ankle, damper)
-    error_deg = math.degrees(state[i, S_THETA]) - e.theta_ref_deg[i, k + 1]
-    if p.early_mid_lo_pct <= pct <= p.early_mid_hi_pct:
-        weight = p.early_mid_stance_weight
-    elif pct <= e.stance_pct[i]:
-        weight = p.other_stance_weight
-    else:
-        weight = 0.0
-    effort_deg = abs(act - e.obs_state[i, O_LAST_ACTION]) * p.action_scale_deg
-    e.rewards[i] = (
-        -p.tracking_weight_per_deg2 * weight * error_deg * error_deg
-        - p.effort_weight_per_deg * effort_deg
-        - p.end_stop_penalty * (state[i, S_HITS] - hits_before)
-    )
-    if p.servo_travel_weight_per_deg > 0.0:
-        e.rewards[i] -= p.servo_travel_weight_per_deg * abs(state[i, S_SERVO] - servo_before)
-    e.obs_state[i, O_LAST_ACTION] = act
-    e.obs_state[i, O_TIME_SINCE_STRIKE] += p.control_dt_s
-    if k + 1 >= a.steps_in_stride[i]:
-        return True
-    observe_into(
-        e.obs[i], e.obs_state[i], a.time_s[i], e.sensed_rear_N[i, k + 1], e.sensed_fore_N[i, k + 1],
-        state[i, S_THETA], state[i, S_OMEGA], obs_p, phase_p,
-    )
-    return False
+    n_done = 0
+    for i in range(lo, hi):
+        act = actions[i]
+        if act < -1.0 or act > 1.0:
+            e.clipped[i] += 1
+            act = min(max(act, -1.0), 1.0)
+        k = a.step_index[i]
+        pct = e.gait_pct[i, k]
+        hits_before = state[i, S_HITS]
+        servo_before = state[i, S_SERVO]
+        phase_pct = e.obs_state[i, O_PHASE_PCT]
+        command, saturated = command_from_action(act, phase_pct, e.last_command_deg[i], act_p)
+        if saturated:
+            e.saturated[i] += 1
+        e.last_command_deg[i] = command
+        advance_ankle(i, command, a, ankle, damper)
+        error_deg = math.degrees(state[i, S_THETA]) - e.theta_ref_deg[i, k + 1]
+        if p.early_mid_lo_pct <= pct <= p.early_mid_hi_pct:
+            weight = p.early_mid_stance_weight
+        elif pct <= e.stance_pct[i]:
+            weight = p.other_stance_weight
+        else:
+            weight = 0.0
+        effort_deg = abs(act - e.obs_state[i, O_LAST_ACTION]) * p.action_scale_deg
+        e.rewards[i] = (
+            -p.tracking_weight_per_deg2 * weight * error_deg * error_deg
+            - p.effort_weight_per_deg * effort_deg
+            - p.end_stop_penalty * (state[i, S_HITS] - hits_before)
+        )
+        if p.servo_travel_weight_per_deg > 0.0:
+            e.rewards[i] -= p.servo_travel_weight_per_deg * abs(state[i, S_SERVO] - servo_before)
+        e.obs_state[i, O_LAST_ACTION] = act
+        e.obs_state[i, O_TIME_SINCE_STRIKE] += p.control_dt_s
+        if k + 1 >= a.steps_in_stride[i]:
+            n_done += 1
+            continue
+        observe_into(
+            e.obs[i], e.obs_state[i], a.time_s[i], e.sensed_rear_N[i, k + 1], e.sensed_fore_N[i, k + 1],
+            state[i, S_THETA], state[i, S_OMEGA], obs_p, phase_p,
+        )
+    return n_done
 
 
 def _env_step(
     actions: np.ndarray, e: EnvArrays, a: AnkleArrays, p: EnvParams, ankle: AnkleParams,
     damper: DamperParams, obs_p: ObservationParams, phase_p: PhaseParams, act_p: ActionParams,
 ) -> int:
-    """Step every environment. Returns -(i + 1) if action i is not finite (nothing stepped),
-    else the number of environments whose stride ended."""
+    """Step every environment, one chunk per thread. Returns -(i + 1) if action i is not
+    finite (nothing stepped), else the number of environments whose stride ended."""
     n = a.state.shape[0]
     for i in range(n):
         if not math.isfinite(actions[i]):
             return -(i + 1)
+    chunks = max(1, min(p.chunks, n))
     n_done = 0
-    for i in prange(n):
-        if _step_one(i, actions[i], e, a, p, ankle, damper, obs_p, phase_p, act_p):
-            n_done += 1
+    for c in prange(chunks):
+        n_done += _step_range(
+            c * n // chunks, (c + 1) * n // chunks, actions, e, a, p, ankle, damper, obs_p, phase_p, act_p
+        )
     return n_done
 
 
@@ -251,7 +261,8 @@ class AnkleEnvCore:
         self.clipped = np.zeros(n_envs, dtype=np.int64)
         self.saturated = np.zeros(n_envs, dtype=np.int64)
         self.np_randoms = [np.random.default_rng() for _ in range(n_envs)]
-        self.kernel = BoundKernel(_env_step_parallel if n_envs >= PARALLEL_MIN_ENVS else _env_step_serial)
+        parallel = n_envs >= PARALLEL_MIN_ENVS
+        self.kernel = BoundKernel(_env_step_parallel if parallel else _env_step_serial)
         self._observe_kernel = BoundKernel(_observe_rows)
         self._reset_kernel = BoundKernel(_reset_rows)
         self._arrays: EnvArrays | None = None
@@ -270,6 +281,7 @@ class AnkleEnvCore:
             early_mid_lo_pct=float(EARLY_MID_STANCE_PCT[0]),
             early_mid_hi_pct=float(EARLY_MID_STANCE_PCT[1]),
             control_dt_s=float(control_dt_s),
+            chunks=get_num_threads() if parallel else 1,
         )
         self._reset_kernel.bind(self.obs_state, self.clipped, self.saturated)  # never replaced
         self._bind()
