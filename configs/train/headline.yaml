@@ -34,7 +34,7 @@ policy_kwargs:
   net_arch: [64, 64]
   log_std_init: -2.0                # exploration std 0.14 of the action range around the clone
 pretrain:
-  subjects: 64                      # seeds 500000.. of the training distribution
+  subjects: 128                     # seeds 500000.. of the training distribution (64: worse, see docs)
   strides: 2
   seeds_start: 500000
   oracle: {knot_spacing_pct: 5.0, last_knot_pct: 70.0, population_per_knot: 4, generations: 40, restarts: 1, polish: false}
