@@ -325,7 +325,9 @@ class AnkleEnvCore:
     def step(self, actions: np.ndarray) -> np.ndarray | None:
         """Advance every environment; returns the ids whose episode is over (or None)."""
         b = self.batch
-        actions = np.ascontiguousarray(actions, dtype=np.float64).reshape(-1)
+        actions = np.ascontiguousarray(actions, dtype=np.float64)
+        if actions.ndim != 1:
+            actions = actions.reshape(-1)
         result = self.kernel(actions)
         if result < 0:
             i = -result - 1

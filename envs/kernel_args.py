@@ -19,10 +19,6 @@ from numba.core.dispatcher import Dispatcher
 from numba.core.typing.typeof import Purpose
 
 
-def _array_kind(a: np.ndarray) -> tuple:
-    return (a.dtype, a.ndim, a.flags.c_contiguous)
-
-
 class BoundKernel:
     """`kernel.bind(*records)`, then `kernel(*arrays)` calls the compiled function with the
     per-call arrays first and the bound records after them."""
@@ -38,7 +34,7 @@ class BoundKernel:
         self.bound, self._entry = records, None
 
     def __call__(self, *arrays: np.ndarray) -> Any:
-        kinds = list(map(_array_kind, arrays))
+        kinds = [(a.dtype, a.ndim, a.flags.c_contiguous) for a in arrays]
         if self._entry is None or kinds != self._kinds:
             signature = tuple(typeof(a, Purpose.argument) for a in (*arrays, *self.bound))
             self.dispatcher.compile(signature)  # at once if compiled (or cached on disk)
