@@ -27,6 +27,7 @@ from configs.schema import ConfigError
 
 HEARTBEAT_ATTR = "sweep:heartbeat_unix_s"
 FORMS = "postgresql://USER@HOST:PORT/DB, sqlite:///PATH.db or journal:PATH"
+CREATE_ATTEMPTS = 5
 StaleCallback = Callable[[optuna.Study, FrozenTrial], None]
 
 
@@ -115,11 +116,22 @@ def open_storage(url: str) -> BaseStorage:
         raise ConfigError(f"--storage {shown}: not a storage URL; use {FORMS}")
     import sqlalchemy.exc
 
-    try:
-        return RDBStorage(_rdb_url(url), engine_kwargs=kwargs)
-    except (sqlalchemy.exc.SQLAlchemyError, ImportError, ValueError) as exc:
-        reason = str(getattr(exc, "orig", None) or exc).strip().splitlines()[0]
-        raise ConfigError(f"--storage {shown}: cannot open: {reason}") from None
+    for attempt in range(CREATE_ATTEMPTS):
+        try:
+            return RDBStorage(_rdb_url(url), engine_kwargs=kwargs)
+        except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.ProgrammingError) as exc:
+            # Workers starting together on a fresh database all create Optuna's tables; the
+            # losers of that race see duplicates and find the tables made on the next try.
+            if attempt == CREATE_ATTEMPTS - 1:
+                raise ConfigError(f"--storage {shown}: cannot open: {_reason(exc)}") from None
+            time.sleep(0.5 * (attempt + 1))
+        except (sqlalchemy.exc.SQLAlchemyError, ImportError, ValueError) as exc:
+            raise ConfigError(f"--storage {shown}: cannot open: {_reason(exc)}") from None
+    raise AssertionError("unreachable")
+
+
+def _reason(exc: Exception) -> str:
+    return str(getattr(exc, "orig", None) or exc).strip().splitlines()[0]
 
 
 def enable_heartbeat(storage: BaseStorage, hb: HeartbeatConfig) -> None:
