@@ -57,6 +57,7 @@ def test_rule_based_maps_each_stance_label_to_its_setting(paper_cfg):
     np.testing.assert_allclose(controller.act(reading), damper.servo_deg_for_damper(expected))
 
 
+@pytest.mark.slow
 def test_oracle_beats_every_fixed_setting_and_its_replay_matches_its_plan(paper_cfg: ProjectConfig):
     cfg = paper_cfg.model_copy(deep=True)
     o = cfg.controllers.oracle

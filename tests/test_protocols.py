@@ -42,6 +42,7 @@ def test_parsers_never_raise_on_any_bytes(data, cuts):
         feed_all(reader, chunks(data, cuts))
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(st.lists(frame_values, min_size=3, max_size=6), garbage, st.lists(st.integers(0, 3000), max_size=10))
 def test_anyskin_resynchronises_within_one_frame_after_garbage(frames, junk, cuts):
@@ -97,6 +98,7 @@ def test_framed_never_accepts_a_corrupted_packet(frames, data):
     assert reader.counters.packets == len(got)
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(st.lists(frame_values, min_size=3, max_size=6), garbage, st.lists(st.integers(0, 3000), max_size=10))
 def test_framed_resynchronises_after_garbage_and_counts_lost_packets(frames, junk, cuts):

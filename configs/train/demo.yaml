@@ -1,4 +1,4 @@
-# `make demo`: the main job on a short budget (68 s of training on 2 cores, README). The policy is
+# `make demo`: the main job on a short budget (75 s of training on 2 cores, README). The policy is
 # young at this budget; configs/train/ppo.yaml is the headline run (see README).
 project_config: ../paper.yaml   # relative to this file
 training_scenario: randomised
