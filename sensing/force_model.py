@@ -79,7 +79,7 @@ class NumpyMLP:
             raise ModelFormatError(
                 f"{model_dir}: channel layout {meta.get('channels')} differs from {CHANNEL_NAMES}"
             )
-        npz = np.load(weights_path)
+        npz = np.load(weights_path, allow_pickle=False)  # a model directory runs no code
         n = int(npz["n_layers"])
         return cls(
             [npz[f"w{k}"] for k in range(n)],
