@@ -93,3 +93,11 @@ def test_several_strides_are_all_plotted_and_labelled():
     labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert [f"feedforward, stride {k}" for k in (1, 2, 3)] == [x for x in labels if "stride" in x]
     assert len(fig.axes[0].get_lines()) == 4  # the reference and the three strides
+
+
+def test_calibrate_refuses_zero_iterations(tmp_path, capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(["calibrate", "--iterations", "0", "--out", str(tmp_path / "cal")])
+    assert stop.value.code == 2
+    assert "--iterations: 0 must be at least 1" in capsys.readouterr().err
+    assert not (tmp_path / "cal").exists()
