@@ -3,22 +3,21 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from agents.config import ProjectConfig
 from agents.controllers import FeedforwardController
+from agents.numpy_policy import microseconds_per_call
 from agents.rollout import run_strides
 from envs.simulator import AnkleBatch
 
 
-def _best_of(fn, repeats: int) -> float:  # noqa: ANN001
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+def _best_of(fn: Callable[[], object], repeats: int) -> float:
+    """Seconds of the fastest of `repeats` single calls (the least disturbed by other load)."""
+    return microseconds_per_call(fn, repeat=repeats, number=1) * 1e-6
 
 
 def bench_dynamics(cfg: ProjectConfig, repeats: int = 5) -> str:
@@ -77,12 +76,9 @@ def bench_sensing(repeats: int = 2000) -> str:
             t = (torch.from_numpy(batch.astype(np.float32)) - mean32) / scale32
             return net(t).numpy()
 
-    def per_call_us(fn, arg, n: int) -> float:  # noqa: ANN001
-        fn(arg)
-        t0 = time.perf_counter()
-        for _ in range(n):
-            fn(arg)
-        return (time.perf_counter() - t0) / n * 1e6
+    def per_call_us(fn: Callable[[np.ndarray], object], arg: np.ndarray, n: int) -> float:
+        fn(arg)  # warm up outside the timing
+        return microseconds_per_call(lambda: fn(arg), repeat=1, number=n)
 
     single_np = min(per_call_us(model, frame, repeats) for _ in range(3))
     single_torch = min(per_call_us(torch_eval, frame[None], repeats) for _ in range(3))
@@ -114,7 +110,7 @@ def bench_sensing(repeats: int = 2000) -> str:
     )
 
 
-def _env_rate(env, steps: int) -> float:  # noqa: ANN001 - gymnasium Env
+def _env_rate(env: Any, steps: int) -> float:  # a gymnasium Env
     """Steps per second of a single environment under random actions (resets included)."""
     actions = np.random.default_rng(0).uniform(-1, 1, (steps, 1)).astype(np.float32)
     env.reset(seed=0)
@@ -126,7 +122,8 @@ def _env_rate(env, steps: int) -> float:  # noqa: ANN001 - gymnasium Env
     return steps / (time.perf_counter() - t0)
 
 
-def _vector_rate(venv, steps: int) -> float:  # noqa: ANN001 - AnkleVectorEnv
+def _vector_rate(venv: Any, steps: int) -> float:  # an AnkleVectorEnv
+    """Steps per second summed over a batched environment's ankles under random actions."""
     actions = np.random.default_rng(0).uniform(-1, 1, (steps, venv.num_envs, 1)).astype(np.float32)
     venv.reset(seed=0)
     t0 = time.perf_counter()
@@ -169,7 +166,8 @@ def bench_train(total_steps: int = 65_536, n_envs: int = 64) -> str:
     the time spent inside the environment."""
     import torch
     from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
+    from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
     from agents.vec_env import SB3VecEnv
     from envs.ankle_env import SemiActiveAnkleEnv
@@ -178,17 +176,17 @@ def bench_train(total_steps: int = 65_536, n_envs: int = 64) -> str:
     class Timed(VecEnvWrapper):
         """Seconds spent in the wrapped environment's reset and step."""
 
-        def __init__(self, venv) -> None:  # noqa: ANN001
+        def __init__(self, venv: VecEnv) -> None:
             super().__init__(venv)
             self.seconds = 0.0
 
-        def reset(self):  # noqa: ANN202
+        def reset(self) -> VecEnvObs:
             t0 = time.perf_counter()
             obs = self.venv.reset()
             self.seconds += time.perf_counter() - t0
             return obs
 
-        def step_wait(self):  # noqa: ANN202
+        def step_wait(self) -> VecEnvStepReturn:
             t0 = time.perf_counter()
             out = self.venv.step_wait()
             self.seconds += time.perf_counter() - t0

@@ -48,6 +48,8 @@ ORACLE_TOLERANCE_DEG = 1e-6
 
 @dataclass
 class UnitResult:
+    """What one worker returns: one controller on one scenario set, every seed's rows."""
+
     controller: str
     scenario: str
     rows: list[dict]

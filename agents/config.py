@@ -86,6 +86,8 @@ class OracleConfig(StrictModel):
 
 
 class ControllersConfig(StrictModel):
+    """The `controllers:` section: settings of every baseline and of the oracle."""
+
     feedforward: FeedforwardConfig = FeedforwardConfig()
     phase_estimate: PhaseEstimateConfig = PhaseEstimateConfig()
     rule_based: RuleBasedConfig = RuleBasedConfig()

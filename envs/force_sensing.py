@@ -32,6 +32,8 @@ DEFAULT_CACHE_DIR = Path.home() / ".cache" / "semi-active-ankle" / "force-models
 
 
 class ForceSensing(Protocol):
+    """How the env turns a stride's true plantar forces into the forces a controller senses."""
+
     def sense(
         self,
         true_N: np.ndarray,

@@ -33,7 +33,7 @@ from configs.schema import ConfigError
 from envs.damper import Damper
 from hardware.config import HardwareConfig
 from hardware.force_models import force_model_dir
-from hardware.framed import FramedReader, PacketType, encode, servo_payload
+from hardware.framed import FramedReader, PacketType, SensorFrame, encode, servo_payload
 from hardware.link import SerialLink
 from hardware.loop import ControlLoop, LoopStats, realtime
 from hardware.safety import SafetyGuard
@@ -214,7 +214,7 @@ class Deployer:
         self.previous_ankle = (t_frame_s, ankle_deg)
         return velocity
 
-    def _controller_step(self, frame, now_s: float) -> tuple[list, float]:  # noqa: ANN001 - SensorFrame
+    def _controller_step(self, frame: SensorFrame, now_s: float) -> tuple[list, float]:
         """Sensing and the controller on one frame; returns log fields and the request."""
         result = self.pipeline.process(channels_of(frame), frame.values[:, 0])  # chips' temperature
         t_frame = frame.time_ms * 1e-3 if frame.time_ms else now_s

@@ -39,6 +39,8 @@ SEQ_WINDOW = 1024
 
 
 class PacketType(IntEnum):
+    """The framed protocol's frame types (hardware/PROTOCOL.md)."""
+
     SENSOR = 1
     SERVO = 2
     ACK = 3
@@ -203,6 +205,8 @@ class FramedReader:
 
 @dataclass(frozen=True)
 class SensorFrame:
+    """One sensor frame as the deployer uses it, from either protocol."""
+
     time_ms: int
     values: np.ndarray  # (chips, 4): t degC, x, y, z uT
     ankle_deg: float  # NaN: no encoder on this board

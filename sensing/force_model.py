@@ -123,6 +123,8 @@ class NumpyMLP:
 
 @dataclass
 class TrainingReport:
+    """The paper's figures of one training run (validation MSE/RMSE, test MAE), and its cost."""
+
     validation_mse: float
     validation_rmse: float
     test_mae: float
