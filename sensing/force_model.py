@@ -216,24 +216,25 @@ def train_force_model(
 
 
 def save_model(model: NumpyMLP, model_dir: Path) -> None:
-    """Write weights.npz and metadata.json, each replaced atomically (a killed save leaves the
-    old file or the new one, never half of one)."""
+    """Write metadata.json, then weights.npz, each replaced atomically (a killed save leaves the
+    old file or the new one, never half of one). weights.npz comes last: caches take it as the
+    sign of a complete model, so a reader racing a writer never finds weights without metadata."""
     model_dir = Path(model_dir)
     model_dir.mkdir(parents=True, exist_ok=True)
     arrays = {f"w{k}": w for k, w in enumerate(model.weights)}
     arrays.update({f"b{k}": b for k, b in enumerate(model.biases)})
-    tmp = model_dir / "weights.npz.tmp"
-    with tmp.open("wb") as f:
-        np.savez(f, n_layers=len(model.weights), mean=model.mean, scale=model.scale, **arrays)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, model_dir / "weights.npz")
-    tmp = model_dir / "metadata.json.tmp"
+    tmp = model_dir / f"metadata.json.{os.getpid()}.tmp"  # per writer: concurrent saves never share one
     with tmp.open("w") as f:
         f.write(json.dumps(model.metadata, indent=2))
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, model_dir / "metadata.json")
+    tmp = model_dir / f"weights.npz.{os.getpid()}.tmp"
+    with tmp.open("wb") as f:
+        np.savez(f, n_layers=len(model.weights), mean=model.mean, scale=model.scale, **arrays)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, model_dir / "weights.npz")
 
 
 def predict(model: NumpyMLP, ds: Dataset) -> np.ndarray:
