@@ -106,7 +106,7 @@ class MagnetometerForceSensing:
             pipeline = self.pipeline.fresh()
             rest = int(round(self.tare.tare_s * self.rate_hz))
             if rest >= 2:
-                pipeline.tare(session.read(np.zeros((rest, 2))))
+                pipeline.tare(session.read(np.zeros((rest, 2))), check_unloaded=False)  # zero load
             entry = (rng, session, pipeline)
             self._sessions[id(rng)] = entry
         return entry[1], entry[2]

@@ -203,9 +203,12 @@ class SensingPipeline:
         """True while a tared model has no reference yet."""
         return self.reference.reference_uT is None
 
-    def tare(self, frames_uT: np.ndarray) -> TareReport:
+    def tare(self, frames_uT: np.ndarray, check_unloaded: bool = True) -> TareReport:
         """Take the reference from frames (T, 30) of the foot at rest. Refused (TareError) when
-        a channel moves, or when the rest reads as loaded against the training rest field."""
+        a channel moves, or (with `check_unloaded`) when the rest reads as loaded against the
+        training rest field: the guard for a user's start-up, where nobody knows the foot is off
+        the ground. A simulated session's rest is unloaded by construction, and its per-session
+        offsets may legitimately read as a load against the training field."""
         frames = np.asarray(frames_uT, dtype=float)
         if frames.ndim != 2 or frames.shape[1] != N_CHANNELS:
             raise TareError(f"tare: frames of shape {frames.shape}, expected (T, {N_CHANNELS})")
@@ -213,7 +216,7 @@ class SensingPipeline:
             raise TareError("tare: the force models have no rest field (format 1); retrain them to tare")
         rear, fore = self._models(frames.mean(axis=0) - self.rest_field_uT + self.unloaded_uT)
         limit = self.reference.cfg.max_rest_force_N
-        if max(rear, fore) > limit:
+        if check_unloaded and max(rear, fore) > limit:
             raise TareError(
                 f"tare: the foot is not unloaded (the rest reads rear {rear:.0f} N, fore {fore:.0f} N "
                 f"against the training rest field, allowed {limit:g} N); lift the foot during the tare"

@@ -75,6 +75,8 @@ def test_magnetometer_variant_senses_forces_through_the_simulator_and_mlp():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(env)
+    for seed in range(40):  # every session's offsets tare away: a simulated rest is never refused
+        env.reset(seed=seed)
     env.reset(seed=0)
     b = env.core.batch
     n = int(b.steps_in_stride[0]) + 1
