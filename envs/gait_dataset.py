@@ -105,16 +105,20 @@ class GaitDataset:
         return list(self.meta.conditions)
 
 
-def check_gait_pct(path: Path, pct: np.ndarray) -> None:
-    """gait_pct must increase strictly and cover 0..100 %; the error names file and row."""
+def check_gait_pct(path: Path, pct: np.ndarray, first_data_line: int = 2) -> None:
+    """gait_pct must increase strictly and cover 0..100 %; the error names the file, the line
+    (data starting at `first_data_line`) and the column."""
     bad = np.flatnonzero(np.diff(pct) <= 0)
     if bad.size:
         k = int(bad[0]) + 1
         raise CsvFormatError(
-            f"{path}:{k + 2}: gait_pct {pct[k]:g} after {pct[k - 1]:g}: gait_pct must increase strictly"
+            f"{path}:{first_data_line + k}: column gait_pct: {pct[k]:g} after {pct[k - 1]:g}, "
+            "gait_pct must increase strictly"
         )
     if pct[0] > 0.0 or pct[-1] < 100.0:
-        raise CsvFormatError(f"{path}: gait_pct covers {pct[0]:g}..{pct[-1]:g} %, it must cover 0..100 %")
+        raise CsvFormatError(
+            f"{path}: column gait_pct covers {pct[0]:g}..{pct[-1]:g} %, it must cover 0..100 %"
+        )
 
 
 def _header(path: Path) -> list[str]:

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from envs.gait_dataset import META_FILE, DatasetMeta, read_meta
+from envs.gait_dataset import META_FILE, DatasetMeta, check_gait_pct, read_meta
 from sensing.tables import CsvFormatError
 
 ROWS = 101
@@ -95,14 +95,7 @@ def read_quantity_csv(
             if not math.isfinite(values[k, j]):
                 raise CsvFormatError(f"{path}:{line}: column {c}: NaN or infinite value {cell.strip()!r}")
     pct = values[:, header.index("gait_pct")]
-    bad = np.flatnonzero(np.diff(pct) <= 0)
-    if bad.size:
-        k = int(bad[0]) + 1
-        raise CsvFormatError(
-            f"{path}:{first_data + k + 1}: column gait_pct: {pct[k]:g} after {pct[k - 1]:g}, must increase"
-        )
-    if pct[0] > 0.0 or pct[-1] < 100.0:
-        raise CsvFormatError(f"{path}: column gait_pct covers {pct[0]:g}..{pct[-1]:g}, it must cover 0..100")
+    check_gait_pct(path, pct, first_data_line=first_data + 1)
     return pct, {c: (units[c], values[:, header.index(c)]) for c in columns}
 
 
