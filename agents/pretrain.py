@@ -14,6 +14,12 @@
    counted), and the controller, acting on that action, observes as the policy would.
 4. The actor's deterministic output is fitted to the targets by MSE (Adam, minibatches), on
    observations normalised with the dataset's statistics, which also seed VecNormalize.
+5. DAgger-style relabelling (`dagger_iterations`): the clone itself then drives the same
+   subjects, and the states it visits are labelled with the action that asks for the oracle's
+   command at that step of the stride, added to the dataset and fitted again. A clone's small
+   errors take it to states the oracle never visited, where plain cloning has no data and its
+   errors compound over the stride; the relabelled states teach it the way back. The oracle's
+   plan is a time series, so relabelling costs a rollout and no new planning.
 """
 
 from __future__ import annotations
@@ -121,18 +127,22 @@ def oracle_plans(
 
 
 class PlanRecorder(Controller):
-    """Replays fixed plans through a policy controller whose actor answers, each step, the
-    action that asks for the plan's command: the controller then observes exactly as a policy
-    that had cloned the oracle perfectly would (its last-action entry included) and commands
-    the servo as the environment would. Records those observations and actions."""
+    """Records, each step, the observation a policy controller sees and the action that asks
+    for the plan's command (the target). Without a `learner`, that controller's actor answers
+    the target itself: it then observes exactly as a policy that had cloned the oracle
+    perfectly would (its last-action entry included) and commands the servo as the environment
+    would. With a `learner` (the clone so far, as a PolicyController), the learner drives and
+    its own states are labelled (DAgger)."""
 
     name = "oracle-replay"
 
-    def __init__(self, cfg: ProjectConfig, plans: list[np.ndarray], info: dict) -> None:
+    def __init__(
+        self, cfg: ProjectConfig, plans: list[np.ndarray], info: dict, learner: Controller | None = None
+    ) -> None:
         from agents.policy import PolicyController
 
         self.cfg, self.plans = cfg, plans
-        self.observer = PolicyController(self.expert_action, info, None, cfg, name=self.name)
+        self.observer = learner or PolicyController(self.expert_action, info, None, cfg, name=self.name)
         self.feedforward = make_controller("feedforward:sensed", cfg)
         self.observations: list[np.ndarray] = []
         self.actions: list[np.ndarray] = []
@@ -181,17 +191,29 @@ def target_actions(
     return clipped, int(np.count_nonzero(np.abs(raw) > 1.0 + 1e-9))
 
 
-def build_dataset(cfg: ProjectConfig, pcfg: PretrainConfig, info: dict, cache_dir: Path) -> Dataset:
-    """Observations the policy sees under the oracle's commands, and the actions that ask for
-    them, on the training distribution (see module docstring); `info` describes the policy
-    as its bundle would (observation and action)."""
+def build_dataset(
+    cfg: ProjectConfig, pcfg: PretrainConfig, info: dict, cache_dir: Path, learner: Controller | None = None
+) -> Dataset:
+    """Observations the policy sees under the oracle's commands (or, with a `learner`, under
+    its own), and the actions that ask for the oracle's commands, on the training
+    distribution (see module docstring); `info` describes the policy as its bundle would
+    (observation and action)."""
     scenario = pretrain_scenario(cfg, pcfg)
     plans = oracle_plans(cfg, pcfg, scenario, cache_dir)
-    recorder = PlanRecorder(cfg, plans, info)
+    recorder = PlanRecorder(cfg, plans, info, learner)
     run_strides(scenario_batch(cfg, scenario), recorder, scenario.strides)
     observations = np.concatenate(recorder.observations)
     actions = np.concatenate(recorder.actions)[:, None]
     return Dataset(observations, actions, recorder.clipped)
+
+
+def merged(first: Dataset, second: Dataset) -> Dataset:
+    """The aggregate dataset of DAgger: both sets of samples (clipped counts added)."""
+    return Dataset(
+        np.concatenate([first.observations, second.observations]),
+        np.concatenate([first.actions, second.actions]),
+        first.clipped + second.clipped,
+    )
 
 
 @dataclass
@@ -207,6 +229,7 @@ class CloneReport:
     zero_action_validation_mse: float
     epochs: int
     seconds: float
+    dagger_iterations: int = 0
 
 
 def behaviour_clone(
@@ -258,16 +281,27 @@ def pretrain(
     model: BaseAlgorithm, venv: VecNormalize, cfg: ProjectConfig, pcfg: PretrainConfig, algorithm: str,
     seed: int, run_dir: Path,
 ) -> CloneReport:
-    """Behaviour cloning before RL; the report goes to RUN_DIR/pretrain.json and stdout."""
+    """Behaviour cloning before RL, then `dagger_iterations` rounds of relabelling the clone's
+    own states (module docstring, 5); the report goes to RUN_DIR/pretrain.json and stdout."""
     from agents.bundle import bundle_info
+    from agents.policy import PolicyController
 
-    data = build_dataset(cfg, pcfg, bundle_info(cfg, algorithm, model.policy), pcfg.cache_dir)
-    report = behaviour_clone(model, venv, data, pcfg, seed)
+    info = bundle_info(cfg, algorithm, model.policy)
+    data = build_dataset(cfg, pcfg, info, pcfg.cache_dir)
+    seconds = 0.0
+    for iteration in range(pcfg.dagger_iterations + 1):
+        if iteration:
+            learner = PolicyController.from_model(model, venv, cfg, algorithm)
+            data = merged(data, build_dataset(cfg, pcfg, info, pcfg.cache_dir, learner))
+        report = behaviour_clone(model, venv, data, pcfg, seed)
+        seconds += report.seconds
+        print(
+            f"pretrain: {'behaviour cloning' if not iteration else f'DAgger round {iteration}'} on "
+            f"{report.samples:,} steps ({report.clipped_targets} targets clipped), {report.epochs} epochs "
+            f"in {report.seconds:.0f} s: validation MSE {report.validation_mse:.4f} "
+            f"(always 0: {report.zero_action_validation_mse:.4f})",
+            flush=True,
+        )
+    report.seconds, report.dagger_iterations = seconds, pcfg.dagger_iterations
     (Path(run_dir) / "pretrain.json").write_text(json.dumps(asdict(report), indent=2))
-    print(
-        f"pretrain: behaviour cloning on {report.samples:,} steps ({report.clipped_targets} targets "
-        f"clipped), {report.epochs} epochs in {report.seconds:.0f} s: validation MSE "
-        f"{report.validation_mse:.4f} (always 0: {report.zero_action_validation_mse:.4f})",
-        flush=True,
-    )
     return report

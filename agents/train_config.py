@@ -50,6 +50,7 @@ class PretrainConfig(StrictModel):
     learning_rate: float = Field(1e-3, gt=0.0, le=1.0)
     batch_size: int = Field(512, ge=1)
     validation_fraction: float = Field(0.1, ge=0.0, lt=1.0)
+    dagger_iterations: int = Field(0, ge=0, le=20)  # rounds of relabelling the clone's own states
 
 
 class TrainConfig(StrictModel):

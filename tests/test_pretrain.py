@@ -78,3 +78,32 @@ def test_behaviour_cloning_fits_the_oracles_commands(paper_cfg, tmp_path):
     assert report.samples > 200 and (tmp_path / "pretrain.json").is_file()
     assert report.validation_mse < 0.5 * report.zero_action_validation_mse
     assert np.all(venv.obs_rms.count == report.samples)
+
+
+def test_dagger_labels_the_learners_own_states_with_the_oracles_plan(paper_cfg, tmp_path):
+    """With a learner driving (here one that always answers 0: the feedforward), the recorded
+    states are the learner's (the ankle angle differs from the oracle's replay) and each is
+    labelled with the action that asks for the oracle's command at that step, which in
+    residual mode depends only on the sensed forces, so the labels equal the replay's."""
+    from agents.bundle import bundle_info
+    from agents.policy import PolicyController
+    from agents.pretrain import build_dataset, merged
+    from agents.train_config import TrainConfig
+    from agents.training import build_model, make_training_env
+
+    cfg = paper_cfg.model_copy(deep=True)
+    cfg.env.observation.gait_phase = cfg.env.observation.reference = True
+    cfg.env.action.mode, cfg.env.action.residual_range_deg = "residual", 60.0
+    pcfg = PretrainConfig(subjects=2, strides=1, jobs=1, cache_dir=tmp_path)
+    pcfg.oracle.generations, pcfg.oracle.population_per_knot, pcfg.oracle.knot_spacing_pct = 3, 2, 10.0
+    tcfg = TrainConfig(n_envs=1, policy_kwargs={"net_arch": [8]})
+    info = bundle_info(cfg, "ppo", build_model(tcfg, make_training_env(cfg, tcfg), tmp_path).policy)
+    replay = build_dataset(cfg, pcfg, info, tmp_path)
+    zero = PolicyController(lambda obs: np.zeros((len(obs), 1)), info, None, cfg, name="zero")
+    own = build_dataset(cfg, pcfg, info, tmp_path, learner=zero)
+    assert own.observations.shape == replay.observations.shape
+    np.testing.assert_allclose(own.actions, replay.actions, atol=1e-6)
+    angle = info["observation"]["names"].index("theta_rad")
+    assert np.abs(own.observations[:, angle] - replay.observations[:, angle]).max() > 0.01
+    both = merged(replay, own)
+    assert len(both.observations) == 2 * len(replay.observations) and both.clipped == 2 * replay.clipped
