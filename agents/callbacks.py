@@ -7,6 +7,7 @@
   the end.
 - `ProgressCallback`: the progress bar over the planned steps and the run's description in
   TensorBoard (hyperparameters, the configuration as text).
+- `CriticWarmupCallback`: PPO's actor held fixed while the critic first learns (a warm start).
 The periodic two build on SB3's `EveryNTimesteps`.
 """
 
@@ -181,6 +182,41 @@ class CheckpointCallback(DuringTraining):
 
     def save(self) -> None:
         save_checkpoint(self.model, self.run_dir, self.best_rmse())
+
+
+class CriticWarmupCallback(BaseCallback):
+    """PPO's actor (policy network, action head, log-std) held fixed until `warmup_steps`: PPO
+    moves the actor along advantages from the critic, and a critic that starts untrained
+    beside a cloned actor gives advantages that are noise, which undo the clone in the first
+    updates. Frozen parameters get no gradient, so Adam leaves them alone. A rollout that starts
+    before `warmup_steps` is followed by a critic-only update."""
+
+    def __init__(self, warmup_steps: int) -> None:
+        super().__init__()
+        self.warmup_steps = warmup_steps
+        self.frozen = False
+
+    def actor_parameters(self) -> list:
+        policy = self.model.policy
+        actor = [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters()]
+        return [*actor, policy.log_std]
+
+    def _set_frozen(self, frozen: bool) -> None:
+        for parameter in self.actor_parameters():
+            parameter.requires_grad_(not frozen)
+        self.frozen = frozen
+
+    def _on_rollout_start(self) -> None:  # the update after a rollout uses the flag set here
+        frozen = self.model.num_timesteps < self.warmup_steps
+        if frozen != self.frozen:
+            self._set_frozen(frozen)
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_training_end(self) -> None:
+        if self.frozen:
+            self._set_frozen(False)
 
 
 class ProgressCallback(BaseCallback):

@@ -73,10 +73,19 @@ class TrainConfig(StrictModel):
     hyperparameters: dict[str, Any] = {}
     policy_kwargs: dict[str, Any] = {}
     pretrain: PretrainConfig | None = None  # behaviour cloning of the oracle first (fresh runs)
+    # PPO: the actor is held fixed for the first steps while the critic learns its values
+    # (agents/callbacks.CriticWarmupCallback), so a cloned actor is not moved by the
+    # advantages of an untrained critic
+    critic_warmup_steps: int = Field(0, ge=0)
 
     @model_validator(mode="after")
     def _hyperparameters_fit_the_algorithm(self) -> TrainConfig:
         check_hyperparameters(self.algorithm, self.hyperparameters)
+        if self.critic_warmup_steps and self.algorithm != "ppo":
+            raise ValueError(
+                f"critic_warmup_steps={self.critic_warmup_steps}: only for algorithm ppo "
+                f"(got {self.algorithm!r}); use 0"
+            )
         return self
 
 

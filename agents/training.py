@@ -37,6 +37,7 @@ from agents.atomic_dir import write_file
 from agents.bundle import save_bundle
 from agents.callbacks import (
     CheckpointCallback,
+    CriticWarmupCallback,
     EvaluationCallback,
     EvaluationListener,
     ProgressCallback,
@@ -199,6 +200,7 @@ def train(
     planned = planned_steps(tcfg, model.num_timesteps)
     bar = ProgressCallback(tcfg, planned, progress)
     evaluation.subscribe(bar.on_evaluation(evaluation))
+    warmup = [CriticWarmupCallback(tcfg.critic_warmup_steps)] if tcfg.critic_warmup_steps else []
     remaining = tcfg.total_timesteps - model.num_timesteps
     if remaining <= 0:
         print(f"{run_dir} has finished its {tcfg.total_timesteps:,} steps already")
@@ -212,7 +214,7 @@ def train(
         try:
             model.learn(
                 remaining,
-                callback=CallbackList([evaluation, checkpoint, bar, *callbacks]),
+                callback=CallbackList([evaluation, checkpoint, bar, *warmup, *callbacks]),
                 tb_log_name="run",
                 reset_num_timesteps=not resume,
             )

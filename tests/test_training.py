@@ -406,3 +406,37 @@ def test_ctrl_c_saves_a_checkpoint_at_the_step_it_stops(tmp_path: Path):
     line = next(x for x in out.replace("\r", "\n").splitlines() if x.startswith("interrupted at step"))
     stopped = int(line.split()[3].rstrip(";").replace(",", ""))
     assert checkpoint_steps(run) == stopped
+
+
+def test_critic_warmup_holds_the_actor_and_trains_the_critic(tmp_path: Path):
+    """During `critic_warmup_steps` PPO's updates leave every actor parameter (log-std
+    included) unchanged and move the critic's; afterwards the actor learns again."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.callbacks import CriticWarmupCallback
+
+    tcfg = load_train_config(PPO_YAML, [*TINY, "critic_warmup_steps=2048"])
+    cfg = load_config(ROOT / "configs" / "paper.yaml")
+    model = build_model(tcfg, VecNormalize(make_training_env(cfg, tcfg)), tmp_path)
+    warmup = CriticWarmupCallback(tcfg.critic_warmup_steps)
+
+    def snapshot() -> tuple[list[np.ndarray], list[np.ndarray]]:
+        policy = model.policy
+        actor = [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters()]
+        actor.append(policy.log_std)
+        critic = [*policy.mlp_extractor.value_net.parameters(), *policy.value_net.parameters()]
+        return [p.detach().clone().numpy() for p in actor], [p.detach().clone().numpy() for p in critic]
+
+    actor0, critic0 = snapshot()
+    model.learn(2048, callback=warmup)  # two rollouts of 8 x 128, both inside the warm-up
+    actor1, critic1 = snapshot()
+    assert all(np.array_equal(a, b) for a, b in zip(actor0, actor1))
+    assert not all(np.array_equal(a, b) for a, b in zip(critic0, critic1))
+    model.learn(1024, callback=warmup, reset_num_timesteps=False)
+    actor2, _ = snapshot()
+    assert not all(np.array_equal(a, b) for a, b in zip(actor1, actor2)) and not warmup.frozen
+
+
+def test_critic_warmup_is_refused_for_off_policy_algorithms():
+    with pytest.raises(ConfigError, match="critic_warmup_steps=100: only for algorithm ppo"):
+        load_train_config(ROOT / "configs" / "train" / "sac.yaml", ["critic_warmup_steps=100"])
