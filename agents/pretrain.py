@@ -3,10 +3,11 @@
 1. Subjects are drawn from the training distribution (the run's env.randomisation) with seeds
    that no scenario set uses (checked), so the held-out set stays unseen.
 2. The oracle plans their strides (the expensive part; processes in parallel). Its plans are
-   cached on disk, `CACHE_DIR/oracle-HASH.npz`, keyed by a hash of everything they depend on:
-   the configuration that shapes the ankle, its gait and its sensed forces (observation terms,
-   action and reward excluded), the subjects, the oracle's budget and code, and what the
-   simulation does (`agents/digest.py`). Every training seed, and every variant of the observation, the
+   cached on disk per seed, `CACHE_DIR/oracle-HASH.npz`, keyed by a hash of everything they
+   depend on: the configuration that shapes the ankle, its gait and its sensed forces
+   (observation terms, action and reward excluded), the subjects' distribution and strides,
+   the oracle's budget and code, and what the simulation does (`agents/digest.py`); a larger
+   dataset plans only the seeds it adds. Every training seed, and every variant of the observation, the
    action or the reward, reuses them.
 3. The plans are replayed through the policy's own controller (`PlanRecorder`): each
    command becomes the action that asks for it (absolute: the servo angle over its travel;
@@ -82,7 +83,7 @@ def plans_key(cfg: ProjectConfig, scenario: ScenarioSet, pcfg: PretrainConfig) -
     content = {
         "format": PLANS_FORMAT,
         "config": dump,
-        "scenario": scenario.model_dump(mode="json"),
+        "scenario": scenario.model_dump(mode="json", exclude={"seeds"}),  # plans are kept per seed
         "oracle": pcfg.oracle.model_dump(mode="json"),
         "simulation": behaviour_digest(cfg, scenario),
         "oracle_source": tree_digest(ORACLE_SOURCES),
@@ -101,29 +102,36 @@ def _plan_subject(cfg: ProjectConfig, scenario: ScenarioSet, seed: int) -> np.nd
 def oracle_plans(
     cfg: ProjectConfig, pcfg: PretrainConfig, scenario: ScenarioSet, cache_dir: Path
 ) -> list[np.ndarray]:
-    """One plan per subject, from the cache when it holds them, else planned and cached."""
+    """One plan per subject. The cache file holds plans per seed, so a larger dataset plans
+    only the subjects it adds; the file is replaced atomically with the union."""
     planner = cfg.model_copy(deep=True)
     planner.controllers.oracle = pcfg.oracle
     path = Path(cache_dir) / f"oracle-{plans_key(planner, scenario, pcfg)}.npz"
+    cached: dict[str, np.ndarray] = {}
     if path.is_file():
         with np.load(path, allow_pickle=False) as data:
-            print(f"pretrain: oracle plans of {pcfg.subjects} subjects from {path}", flush=True)
-            return [data[f"seed_{s}"] for s in scenario.seed_list]
-    print(f"pretrain: the oracle plans {pcfg.subjects} subjects x {pcfg.strides} strides "
-          f"({pcfg.jobs} processes); cached in {path}", flush=True)
-    start = time.perf_counter()
+            cached = {name: data[name] for name in data.files}
     seeds = scenario.seed_list
+    missing = [s for s in seeds if f"seed_{s}" not in cached]
+    if not missing:
+        print(f"pretrain: oracle plans of {pcfg.subjects} subjects from {path}", flush=True)
+        return [cached[f"seed_{s}"] for s in seeds]
+    print(f"pretrain: the oracle plans {len(missing)} subjects x {pcfg.strides} strides "
+          f"({pcfg.jobs} processes; {len(seeds) - len(missing)} cached); cached in {path}", flush=True)
+    start = time.perf_counter()
     if pcfg.jobs == 1:
-        plans = [_plan_subject(planner, scenario, s) for s in seeds]
+        plans = [_plan_subject(planner, scenario, s) for s in missing]
     else:  # spawn: a forked child of a process that has run torch can deadlock
         with ProcessPoolExecutor(pcfg.jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            plans = list(pool.map(_plan_subject, [planner] * len(seeds), [scenario] * len(seeds), seeds))
+            n = len(missing)
+            plans = list(pool.map(_plan_subject, [planner] * n, [scenario] * n, missing))
+    cached.update({f"seed_{s}": p for s, p in zip(missing, plans)})
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, **{f"seed_{s}": p for s, p in zip(seeds, plans)})
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")  # a temp file per writer
+    np.savez(tmp, **cached)
     os.replace(tmp, path)
     print(f"pretrain: planned in {time.perf_counter() - start:.0f} s", flush=True)
-    return plans
+    return [cached[f"seed_{s}"] for s in seeds]
 
 
 class PlanRecorder(Controller):

@@ -54,6 +54,15 @@ def test_oracle_plans_are_cached_and_reused(paper_cfg, tmp_path, monkeypatch):
     with pytest.raises(AssertionError, match="planned again"):
         oracle_plans(heavier, pcfg, scenario, tmp_path)
 
+    planned: list[int] = []
+    monkeypatch.setattr(pre, "_plan_subject", lambda cfg, sc, seed: planned.append(seed) or np.full(3, seed))
+    more = pcfg.model_copy(update={"subjects": 3})  # one subject more: only it is planned
+    grown = oracle_plans(paper_cfg, more, pretrain_scenario(paper_cfg, more), tmp_path)
+    assert planned == [pcfg.seeds_start + 2] and len(list(tmp_path.glob("oracle-*.npz"))) == 1
+    for a, b in zip(grown, plans):
+        np.testing.assert_array_equal(a, b)
+    assert oracle_plans(paper_cfg, more, pretrain_scenario(paper_cfg, more), tmp_path)[2][0] == planned[0]
+
 
 @pytest.mark.slow
 def test_behaviour_cloning_fits_the_oracles_commands(paper_cfg, tmp_path):
