@@ -80,20 +80,28 @@ def cmd_synth(args: argparse.Namespace, cfg: ProjectConfig) -> int:
 
 
 def _recipe(args: argparse.Namespace, cfg: ProjectConfig) -> ForceModelRecipe:
-    recipe = cfg.sensing.force_model.model_copy()
+    """`sensing.force_model` (the paper's), or the named `--recipe`, then the options on top."""
+    recipes = cfg.sensing.recipes
+    if args.recipe is not None and args.recipe not in recipes:
+        raise ValueError(f"--recipe {args.recipe!r}: no such recipe; allowed: {', '.join(sorted(recipes))}")
+    recipe = (cfg.sensing.force_model if args.recipe is None else recipes[args.recipe]).model_copy(deep=True)
     if args.hidden:
         recipe.hidden = args.hidden
     if args.epochs is not None:
         recipe.epochs = args.epochs
     if args.tare:
         recipe.tare = True
+    if args.history is not None:
+        recipe.history = args.history
     return recipe
 
 
 def _describe(recipe: ForceModelRecipe) -> str:
+    frames = f"{recipe.history + 1} frames x 15" if recipe.history else "15"
     return (
-        f"MLP 15 -> {' -> '.join(map(str, recipe.hidden))} -> 1, {recipe.epochs} epochs, "
-        f"Adam {recipe.learning_rate:g}, tare {'on' if recipe.tare else 'off'}"
+        f"MLP {frames} -> {' -> '.join(map(str, recipe.hidden))} -> 1, {recipe.epochs} epochs, "
+        f"Adam {recipe.learning_rate:g}, split {'/'.join(f'{v:g}' for v in recipe.split)}, "
+        f"tare {'on' if recipe.tare else 'off'}"
     )
 
 
@@ -196,13 +204,35 @@ def cmd_classify(args: argparse.Namespace, cfg: ProjectConfig) -> int:
     return 0
 
 
+def history_frames(text: str) -> int:
+    """An integer 0..MAX_HISTORY: previous frames a model reads beside the present one."""
+    from sensing.config import MAX_HISTORY
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 0 <= value <= MAX_HISTORY:
+        raise argparse.ArgumentTypeError(f"{value} must be within 0..{MAX_HISTORY}")
+    return value
+
+
 def _recipe_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--recipe",
+        help="a named recipe of sensing.recipes: paper, cross-session (default: sensing.force_model)",
+    )
     p.add_argument("--hidden", type=hidden_widths, help="hidden widths, e.g. 64,32 (default: the recipe's)")
     p.add_argument("--epochs", type=positive_int, help="epochs, >= 1 (default: the recipe's)")
     p.add_argument(
         "--tare",
         action="store_true",
         help="inputs relative to each session's unloaded field (samples labelled 0)",
+    )
+    p.add_argument(
+        "--history",
+        type=history_frames,
+        help="previous frames stacked as inputs, a causal window (default: the recipe's)",
     )
 
 

@@ -25,7 +25,7 @@ from envs.config import (  # the schedule and phase settings live with the env, 
     FeedforwardConfig,
     PhaseEstimateConfig,
 )
-from sensing.config import FootSensingConfig, ForceModelRecipe, StanceConfig, TareConfig
+from sensing.config import NAMED_RECIPES, FootSensingConfig, ForceModelRecipe, StanceConfig, TareConfig
 from sensing.stance import Stance
 
 STANCE_LABELS = tuple(s.label for s in Stance)
@@ -100,6 +100,7 @@ class SensingSection(StrictModel):
 
     foot: FootSensingConfig = FootSensingConfig()
     force_model: ForceModelRecipe = ForceModelRecipe()
+    recipes: dict[str, ForceModelRecipe] = Field(default_factory=lambda: dict(NAMED_RECIPES))  # --recipe NAME
     stance: StanceConfig = StanceConfig()
     tare: TareConfig = TareConfig()
     sample_rate_hz: float = Field(100.0, gt=0.0)

@@ -53,8 +53,13 @@ class FootSensingConfig(StrictModel):
     cross_talk: bool = True
 
 
+MAX_HISTORY = 8  # the longest history window: previous frames a dataset keeps per sample
+
+
 class ForceModelRecipe(StrictModel):
-    """The force MLP's training recipe; the default is the paper's, exactly."""
+    """The force MLP's training recipe; the default is the paper's, exactly. `history` k > 0
+    stacks the k frames before each one as inputs (a causal window over the frame stream, each
+    relative to the reference when tared), so a model can absorb labels that lag the field."""
 
     hidden: list[int] = [64, 32]
     epochs: int = Field(200, ge=1)
@@ -63,7 +68,20 @@ class ForceModelRecipe(StrictModel):
     split: tuple[float, float, float] = (0.70, 0.15, 0.15)
     tare: bool = False  # option: inputs relative to each session's unloaded reference field
     unloaded_max: float = Field(0.0, ge=0.0)  # tare: labels <= this (data's unit) are unloaded
+    history: int = Field(0, ge=0, le=MAX_HISTORY)  # previous frames stacked as inputs
     seed: int = 0
+
+
+# Named recipes (`ankle sensing train/loso --recipe NAME`, `sensing.recipes`): "paper" is the
+# default recipe; "cross-session" is the one that generalised best across the two eFlesh
+# sessions by leave-one-session-out, its settings chosen on validation inside the training
+# session (README, "Plantar-force sensing"): tared, 128-64, a causal window of HISTORY frames.
+NAMED_RECIPES: dict[str, ForceModelRecipe] = {
+    "paper": ForceModelRecipe(),
+    "cross-session": ForceModelRecipe(
+        hidden=[128, 64], epochs=1600, split=(0.90, 0.05, 0.05), tare=True, history=2
+    ),
+}
 
 
 class TareConfig(StrictModel):

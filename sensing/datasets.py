@@ -3,6 +3,13 @@
 On-disk format (one module per file): a CSV with the header
 `time_s,force_N,m1_x_uT,m1_y_uT,m1_z_uT,...,m5_z_uT` and one row per sample. An optional
 `session` column (integer) marks recording sessions for per-session baseline subtraction.
+
+Every dataset also keeps, for each sample, the `MAX_HISTORY` frames before it in its
+recording's frame stream (`Dataset.previous_uT`, nearest first), for recipes with a history
+window. In the project's CSV the rows are the stream; an eFlesh recording's stream also holds
+the frames whose label is missing, so a sample's previous frame is the sensor's previous frame.
+Before a stream's first frame the first frame repeats (as a pipeline fills its window at
+start-up).
 """
 
 from __future__ import annotations
@@ -13,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sensing.config import FootSensingConfig
+from sensing.config import MAX_HISTORY, FootSensingConfig
 from sensing.magnetometer import CHANNEL_NAMES, CHANNELS_PER_MODULE, FootSensor
 from sensing.tables import CsvFormatError, read_numeric_csv
 
@@ -34,10 +41,13 @@ class Dataset:
     channels_uT: np.ndarray
     session: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     force_unit: str = "N"
+    previous_uT: np.ndarray = field(default_factory=lambda: np.zeros((0, MAX_HISTORY, 0)))
 
     def __post_init__(self) -> None:
         if self.session.size == 0:
             self.session = np.zeros(self.time_s.size, dtype=int)
+        if self.previous_uT.shape[0] == 0:  # the rows are the stream, one per session
+            self.previous_uT = previous_frames(self.channels_uT, MAX_HISTORY, self.session)
 
     def __len__(self) -> int:
         return int(self.time_s.size)
@@ -51,7 +61,21 @@ class Dataset:
             np.concatenate([p.channels_uT for p in parts]),
             np.concatenate([p.session + 1000 * k for k, p in enumerate(parts)]),
             parts[0].force_unit,
+            np.concatenate([p.previous_uT for p in parts]),
         )
+
+
+def previous_frames(frames_uT: np.ndarray, depth: int, session: np.ndarray | None = None) -> np.ndarray:
+    """(T, depth, C): for each frame of a stream (T, C), the `depth` frames before it, nearest
+    first; before the first frame of the stream (of its session, if given) the first repeats."""
+    frames = np.asarray(frames_uT, dtype=float)
+    n = frames.shape[0]
+    first = np.zeros(n, dtype=np.int64)
+    if session is not None and n:
+        starts = np.flatnonzero(np.r_[True, session[1:] != session[:-1]])
+        first = starts[np.searchsorted(starts, np.arange(n), side="right") - 1]
+    rows = np.arange(n)[:, None] - np.arange(1, depth + 1)[None, :]
+    return frames[np.maximum(rows, first[:, None])]
 
 
 # ---- protocols --------------------------------------------------------------------------
@@ -137,6 +161,7 @@ def read_eflesh(folder: Path) -> Dataset:
     folder = Path(folder)
     sensor = _read_headerless(folder / "sensor.csv", 16)
     states = _read_headerless(folder / "states.csv", 5)
+    sensor = sensor[np.argsort(sensor[:, 0], kind="stable")]  # the stream in time order
     order = np.argsort(states[:, 0])
     t_state, force = states[order, 0], states[order, 4]
     k = np.clip(np.searchsorted(t_state, sensor[:, 0]), 1, len(t_state) - 1)
@@ -144,7 +169,8 @@ def read_eflesh(folder: Path) -> Dataset:
     label = force[nearest]
     keep = label != -1
     t = sensor[keep, 0]
-    return Dataset(t - t[0], label[keep], sensor[keep, 1:], force_unit="eFlesh units")
+    previous = previous_frames(sensor[:, 1:], MAX_HISTORY)[keep]  # the sensor's own stream
+    return Dataset(t - t[0], label[keep], sensor[keep, 1:], force_unit="eFlesh units", previous_uT=previous)
 
 
 def _read_headerless(path: Path, n_cols: int) -> np.ndarray:

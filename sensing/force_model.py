@@ -2,13 +2,17 @@
 
 Default recipe (paper II-C): inputs standardised with the training set's mean and SD,
 15 -> 64 -> 32 -> 1 with ReLU, Adam at 1e-3, MSE loss, 200 epochs, random 70/15/15 split,
-seeded. Options (never silent): other widths, and a tare (`recipe.tare`): inputs relative to
+seeded. Options (never silent): other widths, a tare (`recipe.tare`): inputs relative to
 each session's unloaded reference field (sensing/tare.py), which removes the offset that moves
-between sessions and lets the pipeline re-zero in swing.
+between sessions and lets the pipeline re-zero in swing, and a history window
+(`recipe.history` = k): the inputs are the frames t, t-1, ..., t-k of the stream, blocks of 15
+nearest first (`window_inputs`), so labels that lag the field are learnt without knowing the
+lag at test time.
 
-A saved model directory holds `weights.npz` (layers, standardisation) and `metadata.json`
-(format version, channel layout, recipe, metrics, and `rest_field_uT`: the training sessions'
-mean unloaded field, against which the pipeline checks a tare and maps a live reference).
+A saved model directory holds `weights.npz` (layers, standardisation over all (k + 1) 15
+inputs) and `metadata.json` (format version, channel layout, recipe with its history,
+metrics, and `rest_field_uT`: the training sessions' mean unloaded field, against which the
+pipeline checks a tare and maps a live reference).
 `NumpyMLP` evaluates it without torch for the real-time path; torch is needed only to train.
 """
 
@@ -27,20 +31,32 @@ from sensing.datasets import Dataset
 from sensing.magnetometer import CHANNEL_NAMES
 from sensing.tare import TareError, session_references
 
-FORMAT_VERSION = 2
-READABLE_VERSIONS = (1, 2)  # version 1 has no unloaded_uT: no re-zeroing for those models
+FORMAT_VERSION = 3  # 3: the recipe may carry a history window (older readers refuse it)
+READABLE_VERSIONS = (1, 2, 3)  # version 1 has no unloaded_uT: no re-zeroing for those models
 
 
 class ModelFormatError(ValueError):
     """A model directory is missing, from another format version or another channel layout."""
 
 
-def model_inputs(ds: Dataset, tare: bool, unloaded_max: float) -> np.ndarray:
-    """Channels as the network sees them before standardisation (relative to each session's
-    unloaded reference when tared)."""
+def window_inputs(frames_uT: np.ndarray, previous_uT: np.ndarray, history: int) -> np.ndarray:
+    """(T, (history + 1) C) network inputs from frames (T, C) and the frames before each
+    (T, >= history, C), nearest first: [x(t), x(t-1), ..., x(t-history)]. The one home of the
+    window's layout (training, `predict` and the pipeline's batch path)."""
+    frames = np.asarray(frames_uT, dtype=float)
+    if history == 0:
+        return frames
+    stack = np.concatenate([frames[:, None, :], np.asarray(previous_uT)[:, :history, :]], axis=1)
+    return stack.reshape(frames.shape[0], -1)
+
+
+def model_inputs(ds: Dataset, tare: bool, unloaded_max: float, history: int = 0) -> np.ndarray:
+    """Channels as the network sees them before standardisation: the history window, relative
+    to each session's unloaded reference when tared."""
     if not tare:
-        return ds.channels_uT
-    return ds.channels_uT - session_references(ds.channels_uT, ds.force_N, ds.session, unloaded_max)
+        return window_inputs(ds.channels_uT, ds.previous_uT, history)
+    ref = session_references(ds.channels_uT, ds.force_N, ds.session, unloaded_max)
+    return window_inputs(ds.channels_uT - ref, ds.previous_uT - ref[:, None, :], history)
 
 
 def rest_field(ds: Dataset, unloaded_max: float) -> np.ndarray | None:
@@ -73,7 +89,7 @@ class NumpyMLP:
         if meta.get("format_version") not in READABLE_VERSIONS:
             raise ModelFormatError(
                 f"{model_dir}: format_version {meta.get('format_version')!r}, "
-                f"this version reads {' and '.join(map(str, READABLE_VERSIONS))}"
+                f"this version reads {', '.join(map(str, READABLE_VERSIONS))}"
             )
         if meta.get("channels") != CHANNEL_NAMES:
             raise ModelFormatError(
@@ -81,13 +97,25 @@ class NumpyMLP:
             )
         npz = np.load(weights_path, allow_pickle=False)  # a model directory runs no code
         n = int(npz["n_layers"])
-        return cls(
+        model = cls(
             [npz[f"w{k}"] for k in range(n)],
             [npz[f"b{k}"] for k in range(n)],
             npz["mean"],
             npz["scale"],
             meta,
         )
+        inputs = len(CHANNEL_NAMES) * (model.history + 1)
+        if model.weights[0].shape[0] != inputs or model.mean.shape != (inputs,):
+            raise ModelFormatError(
+                f"{model_dir}: {model.weights[0].shape[0]} inputs, but a history of {model.history} "
+                f"frames needs {inputs}"
+            )
+        return model
+
+    @property
+    def history(self) -> int:
+        """Previous frames the model reads beside the present one (0: one frame)."""
+        return int(self.metadata["recipe"].get("history", 0))
 
     @property
     def tared(self) -> bool:
@@ -111,7 +139,8 @@ class NumpyMLP:
         return str(self.metadata.get("force_unit", "N"))
 
     def __call__(self, channels_uT: np.ndarray) -> np.ndarray:
-        """Force for (15,) or (T, 15) inputs (relative to the reference if the model is tared)."""
+        """Force for (n,) or (T, n) inputs, n = 15 (history + 1) (`window_inputs`; relative to
+        the reference if the model is tared)."""
         h = (np.asarray(channels_uT, dtype=np.float64) - self.mean) / self.scale
         last = len(self.weights) - 1
         for k, (w, b) in enumerate(zip(self.weights, self.biases)):
@@ -143,7 +172,7 @@ def train_force_model(
     torch.manual_seed(recipe.seed)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # a 15-64-32-1 net trains faster on one thread than on many
-    x_all = model_inputs(ds, recipe.tare, recipe.unloaded_max)
+    x_all = model_inputs(ds, recipe.tare, recipe.unloaded_max, recipe.history)
     y_all = ds.force_N
     order = rng.permutation(len(ds))
     n_train = int(round(recipe.split[0] * len(ds)))
@@ -239,7 +268,8 @@ def save_model(model: NumpyMLP, model_dir: Path) -> None:
 
 def predict(model: NumpyMLP, ds: Dataset) -> np.ndarray:
     """Estimates for a dataset, tared from its own unloaded samples if the model is tared."""
-    return model(model_inputs(ds, model.tared, float(model.metadata["recipe"].get("unloaded_max", 0.0))))
+    unloaded_max = float(model.metadata["recipe"].get("unloaded_max", 0.0))
+    return model(model_inputs(ds, model.tared, unloaded_max, model.history))
 
 
 def error_figures(estimate: np.ndarray, reference: np.ndarray, full_scale: float) -> dict[str, float]:

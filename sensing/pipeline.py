@@ -7,6 +7,10 @@ The models read x - reference + unloaded, where `unloaded` is the unloaded field
 input space (zero for a tared model, the training rest field for an untared one), so a live
 reference re-zeroes both kinds. Before any tare, an untared model's reference is its training
 rest field (it reads the raw field); a tared model needs a tare first.
+
+Models with a history window of k frames read the frames t, t-1, ..., t-k: the pipeline keeps
+that window itself (filled with the first frame after a start or a tare, as in training); the
+batch path `forces` reads its frames (T, 30) as a stream.
 """
 
 from __future__ import annotations
@@ -18,7 +22,8 @@ import numpy as np
 from numba import njit
 
 from sensing.config import StanceConfig, TareConfig
-from sensing.force_model import NumpyMLP
+from sensing.datasets import previous_frames
+from sensing.force_model import NumpyMLP, window_inputs
 from sensing.magnetometer import CHANNELS_PER_MODULE
 from sensing.stance import Stance, StanceTracker
 from sensing.tare import ReferenceField, TareError, TareReport
@@ -96,6 +101,19 @@ def _dense_frame(
 
 
 @njit(cache=True)
+def _push(window: np.ndarray, frame: np.ndarray, filled: bool) -> None:
+    """The frame into the window (k + 1, C), nearest first, in place; an empty window is filled
+    with it (the repeat of the first frame a dataset's stream starts with)."""
+    if filled:
+        for j in range(window.shape[0] - 1, 0, -1):
+            window[j, :] = window[j - 1, :]
+    else:
+        for j in range(1, window.shape[0]):
+            window[j, :] = frame
+    window[0, :] = frame
+
+
+@njit(cache=True)
 def _temperature_corrected(
     frame: np.ndarray, ref: np.ndarray, t_degC: np.ndarray, coeff: float, t_ref_degC: float
 ) -> np.ndarray:
@@ -111,28 +129,38 @@ def _temperature_corrected(
 class FusedModels:
     """The two modules' networks as one block-diagonal network with the standardisation folded
     into the first layer: one pass per frame instead of two (compiled for single frames, numpy
-    for batches). Equal to the two models to rounding; both need the same number of layers."""
+    for batches). Equal to the two models to rounding; both need the same number of layers and
+    the same history k. Its inputs are the window of both modules' frames, (k + 1) x 30 nearest
+    frame first: the first layer's rows are each model's, reordered to that layout."""
 
     def __init__(self, rear: NumpyMLP, fore: NumpyMLP) -> None:
-        self.mean = np.concatenate([rear.mean, fore.mean])
-        scale = np.concatenate([rear.scale, fore.scale])
+        n, frames = CHANNELS_PER_MODULE, rear.history + 1
+        # fused input j * 30 + m * 15 + c is model m's input j * 15 + c
+        order = np.arange(frames * 2 * n).reshape(frames, 2, n)
+        rows = np.empty(order.size, dtype=np.int64)
+        rows[order[:, 0, :].ravel()] = np.arange(frames * n)
+        rows[order[:, 1, :].ravel()] = frames * n + np.arange(frames * n)
+        self.mean = np.concatenate([rear.mean, fore.mean])[rows]
+        scale = np.concatenate([rear.scale, fore.scale])[rows]
         self.weights, self.biases = [], []
         for k, (wr, wf) in enumerate(zip(rear.weights, fore.weights)):
             w = np.zeros((wr.shape[0] + wf.shape[0], wr.shape[1] + wf.shape[1]))
             w[: wr.shape[0], : wr.shape[1]] = wr
             w[wr.shape[0] :, wr.shape[1] :] = wf
             if k == 0:
-                w /= scale[:, None]
+                w = w[rows] / scale[:, None]
             self.weights.append(w)
             self.biases.append(np.concatenate([rear.biases[k], fore.biases[k]]))
         self.weights_t, self.biases_t = tuple(self.weights), tuple(self.biases)
 
     def frame(self, x: np.ndarray, shift: np.ndarray) -> np.ndarray:
-        """One frame (30,): forces (2,) for model inputs x - shift + mean (shift includes mean)."""
+        """One window ((k + 1) 30,): forces (2,) for model inputs x - shift + mean (shift
+        includes mean)."""
         return _dense_frame(x, shift, self.weights_t, self.biases_t)
 
     def __call__(self, inputs: np.ndarray) -> np.ndarray:
-        """(..., 30) model inputs (before standardisation) to (..., 2) forces [rear, fore]."""
+        """(..., (k + 1) 30) windows of model inputs (before standardisation) to (..., 2)
+        forces [rear, fore]."""
         h = inputs - self.mean
         last = len(self.weights) - 1
         for k, (w, b) in enumerate(zip(self.weights, self.biases)):
@@ -157,6 +185,14 @@ class SensingPipeline:
         reference_uT: np.ndarray | None = None,
     ) -> None:
         self.models = (rear_model, fore_model)
+        if rear_model.history != fore_model.history:
+            raise ValueError(
+                f"sensing pipeline: the rear model reads {rear_model.history} previous frames, the "
+                f"fore model {fore_model.history}; train both with the same history"
+            )
+        self.history = rear_model.history
+        self._window = np.zeros((self.history + 1, N_CHANNELS))
+        self._window_filled = False
         self.stance_cfg, self.tare_cfg, self.rate_hz = stance, tare, rate_hz
         self.tared = any(m.tared for m in self.models)
         rests = [m.rest_field_uT for m in self.models]
@@ -214,7 +250,8 @@ class SensingPipeline:
             raise TareError(f"tare: frames of shape {frames.shape}, expected (T, {N_CHANNELS})")
         if self.rest_field_uT is None:
             raise TareError("tare: the force models have no rest field (format 1); retrain them to tare")
-        rear, fore = self._models(frames.mean(axis=0) - self.rest_field_uT + self.unloaded_uT)
+        rest = (frames.mean(axis=0) - self.rest_field_uT + self.unloaded_uT)[None, :]
+        rear, fore = self._models(rest, np.repeat(rest[:, None, :], self.history, axis=1))[0]
         limit = self.reference.cfg.max_rest_force_N
         if check_unloaded and max(rear, fore) > limit:
             raise TareError(
@@ -223,36 +260,51 @@ class SensingPipeline:
             )
         self.tracker.reset()
         self._shift = None
+        self._window_filled = False
         return self.reference.tare(frames)
 
-    def _models(self, inputs: np.ndarray) -> np.ndarray:
-        """(..., 30) model inputs to (..., 2) forces [rear, fore]."""
+    def _models(self, inputs: np.ndarray, previous: np.ndarray) -> np.ndarray:
+        """Model inputs (T, 30) and the frames before each (T, history, 30) to (T, 2) forces
+        [rear, fore]."""
         if self._fused is not None:
-            return self._fused(inputs)
-        n = CHANNELS_PER_MODULE
-        return np.stack([self.models[0](inputs[..., :n]), self.models[1](inputs[..., n:])], axis=-1)
+            return self._fused(window_inputs(inputs, previous, self.history))
+        n, out = CHANNELS_PER_MODULE, []
+        for k, model in enumerate(self.models):
+            c = slice(k * n, (k + 1) * n)
+            out.append(model(window_inputs(inputs[:, c], previous[:, :, c], self.history)))
+        return np.stack(out, axis=-1)
 
     def forces(self, channels_uT: np.ndarray) -> np.ndarray:
-        """(..., 30) raw channels to (..., 2) forces [rear, fore] against the present reference,
-        batch-friendly (the reference does not move here; `process` re-zeroes)."""
+        """(T, 30) raw channels, or one frame (30,), to (T, 2) or (2,) forces [rear, fore]
+        against the present reference, batch-friendly (the reference does not move here;
+        `process` re-zeroes). With a history window the T frames are read as one stream
+        (its first frame repeating before it); one frame is read as a still foot."""
         x = np.asarray(channels_uT, dtype=float)
-        if x.shape[-1] != N_CHANNELS:
-            raise ValueError(f"sensing pipeline: {x.shape[-1]} channels, expected {N_CHANNELS}")
+        if x.shape[-1] != N_CHANNELS or x.ndim > 2:
+            raise ValueError(f"sensing pipeline: frames of shape {x.shape}, expected (T, {N_CHANNELS})")
         ref = self.reference.reference_uT
         if ref is None:
             raise TareError("sensing pipeline: the force models are tared; take a tare first")
-        return self._models(x - (ref - self.unloaded_uT))
+        inputs = np.atleast_2d(x - (ref - self.unloaded_uT))
+        out = self._models(inputs, previous_frames(inputs, self.history))
+        return out[0] if x.ndim == 1 else out
 
     def _frame_forces(self, frame: np.ndarray) -> tuple[float, float]:
-        if self._fused is None or frame.shape != (N_CHANNELS,):
-            rear, fore = self.forces(frame)
-            return float(rear), float(fore)
+        """One frame's forces; the frame joins the history window first."""
+        if frame.shape != (N_CHANNELS,):
+            raise ValueError(f"sensing pipeline: a frame of shape {frame.shape}, expected ({N_CHANNELS},)")
         ref = self.reference.reference_uT
         if ref is None:
             raise TareError("sensing pipeline: the force models are tared; take a tare first")
-        if self._shift is None:  # ref - unloaded + mean, kept until the reference moves
-            self._shift = ref - self.unloaded_uT + self._fused.mean
-        out = self._fused.frame(frame, self._shift)
+        _push(self._window, frame, self._window_filled)
+        self._window_filled = True
+        if self._fused is None:
+            shifted = self._window - (ref - self.unloaded_uT)
+            rear, fore = self._models(shifted[:1], shifted[None, 1:])[0]
+            return float(rear), float(fore)
+        if self._shift is None:  # ref - unloaded + mean, per frame of the window, until the reference moves
+            self._shift = np.tile(ref - self.unloaded_uT, self.history + 1) + self._fused.mean
+        out = self._fused.frame(self._window.ravel(), self._shift)
         return float(out[0]), float(out[1])
 
     def temperature_corrected(self, frame: np.ndarray, temperature_degC: np.ndarray | float) -> np.ndarray:

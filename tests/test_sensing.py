@@ -27,7 +27,7 @@ from sensing.force_model import (
     save_model,
     train_force_model,
 )
-from sensing.magnetometer import FootSensor, Lattice
+from sensing.magnetometer import CHANNEL_NAMES, FootSensor, Lattice
 from sensing.pipeline import SensingPipeline
 from sensing.stance import Stance, StanceTracker, classify
 
@@ -418,3 +418,108 @@ def test_one_foot_loaded_setting_fills_the_phase_and_observation_thresholds():
         load_config(PAPER_YAML, ["env.observation.heel_strike_threshold_N=70"])
     with pytest.raises(ConfigError, match="controllers.phase_estimate.heel_strike_N=70"):
         load_config(PAPER_YAML, ["controllers.phase_estimate.heel_strike_N=70"])
+
+
+# ---- history window (causal) -------------------------------------------------------------
+
+
+def test_previous_frames_are_the_stream_before_each_frame_clamped_at_session_starts():
+    from sensing.datasets import previous_frames
+
+    frames = np.arange(7, dtype=float)[:, None] * np.ones((1, 2))
+    session = np.array([0, 0, 0, 0, 5, 5, 5])
+    prev = previous_frames(frames, 3, session)
+    expected = []  # by hand: frame t - j, never before its session's first frame
+    for t in range(7):
+        first = 0 if t < 4 else 4
+        expected.append([max(t - j, first) for j in (1, 2, 3)])
+    assert prev.shape == (7, 3, 2) and np.array_equal(prev[:, :, 0], np.array(expected, dtype=float))
+    ds = Dataset(np.arange(7.0), np.zeros(7), np.repeat(frames, 15, axis=1)[:, :15], session)
+    assert np.array_equal(ds.previous_uT[:, :3, 0], prev[:, :, 0])
+    both = Dataset.concatenate([ds, ds])
+    assert np.array_equal(both.previous_uT[7:], ds.previous_uT)  # each part keeps its own stream
+
+
+def test_eflesh_history_is_the_sensors_own_stream_with_unlabelled_frames():
+    folder = eflesh_recordings()[0]
+    raw = np.loadtxt(folder / "sensor.csv", delimiter=",")
+    ds = read_eflesh(folder)
+    rows = [int(np.argmin(np.abs(raw[:, 0] - (raw[0, 0] + t)))) for t in ds.time_s[:50]]
+    rows = [r for r in rows if r >= 3]
+    assert len(rows) > 20
+    for r in rows:
+        k = int(np.flatnonzero(np.isclose(ds.channels_uT, raw[r, 1:]).all(axis=1))[0])
+        assert np.array_equal(ds.previous_uT[k, :3], raw[[r - 1, r - 2, r - 3], 1:])
+    # labelled samples are every other sensor row here: the previous frame is mostly unlabelled
+    assert np.mean(np.diff(rows) >= 2) > 0.5
+
+
+def _history_net(seed: int, history: int) -> NumpyMLP:
+    r = np.random.default_rng(seed)
+    sizes = [15 * (history + 1), 16, 8, 1]
+    return NumpyMLP(
+        [r.normal(0, 0.3, (a, b)) for a, b in zip(sizes, sizes[1:])],
+        [r.normal(0, 0.3, b) for b in sizes[1:]],
+        r.normal(5000, 100, sizes[0]), r.uniform(50, 150, sizes[0]),
+        {
+            "format_version": 3,
+            "channels": CHANNEL_NAMES,
+            "recipe": {"tare": False, "history": history},
+            "rest_field_uT": r.normal(5000, 100, 15).tolist(),
+        },
+    )
+
+
+def test_pipeline_keeps_the_history_window_itself(tmp_path):  # noqa: ANN001
+    """Frame by frame, the pipeline's forces equal the models on the stacked window
+    [x(t), x(t-1), x(t-2)] (first frame repeating), fused or not, batch or stream; a saved
+    history model loads with its window and a wrong input count is refused."""
+    rng = np.random.default_rng(4)
+    rear, fore = _history_net(5, 2), _history_net(6, 2)
+    frames = rng.normal(5000, 300, (40, 30))
+    padded = np.vstack([frames[:1], frames[:1], frames])
+    window = np.stack([padded[2:], padded[1:-1], padded[:-2]], axis=1)  # (40, 3, 30), by hand
+    expected = np.column_stack(
+        [rear(window[:, :, :15].reshape(40, -1)), fore(window[:, :, 15:].reshape(40, -1))]
+    )
+    from sensing.config import TareConfig
+
+    still = TareConfig(rezero=False)  # the reference holds: forces depend on the window only
+    pipe = SensingPipeline(rear, fore, StanceConfig(), still)
+    streamed, _ = pipe.fresh().stream(frames)
+    assert np.allclose(streamed, expected, atol=1e-9)
+    assert np.allclose(pipe.forces(frames), expected, atol=1e-9)
+    deeper = _history_net(7, 2)
+    deeper.weights.insert(1, np.eye(16))
+    deeper.biases.insert(1, np.zeros(16))  # other depth: not fused, the two-model path
+    expected_deep = deeper(window[:, :, 15:].reshape(40, -1))
+    unfused, _ = SensingPipeline(rear, deeper, StanceConfig(), still).stream(frames)
+    assert np.allclose(unfused[:, 1], expected_deep, atol=1e-9)
+    save_model(rear, tmp_path / "rear")
+    assert NumpyMLP.load(tmp_path / "rear").history == 2
+    with pytest.raises(ValueError, match="same history"):
+        SensingPipeline(rear, _history_net(8, 1), StanceConfig())
+    meta = json.loads((tmp_path / "rear" / "metadata.json").read_text())
+    meta["recipe"]["history"] = 1
+    (tmp_path / "rear" / "metadata.json").write_text(json.dumps(meta))
+    with pytest.raises(ModelFormatError, match="45 inputs, but a history of 1 frames needs 30"):
+        NumpyMLP.load(tmp_path / "rear")
+
+
+@pytest.mark.slow
+def test_history_window_absorbs_a_known_label_lag():
+    """Labels recorded 3 frames after the field they belong to (as the eFlesh labels lag theirs):
+    one frame cannot know the force 3 frames ago on a fast load, a causal window of 3 can."""
+    rng = np.random.default_rng(0)
+    knots = rng.uniform(0.0, 600.0, 120)
+    force = np.interp(np.arange(1200) / 10.0, np.arange(120), knots)  # a new level every 10 frames
+    channels = synthesize(force, FootSensingConfig(), 100.0, 0)[:, :15]
+    lag = 3
+    labels = np.r_[np.zeros(lag), force[:-lag]]  # label t = the force of frame t - lag
+    errors = {}
+    for name, y, history in (("lagged", labels, 0), ("window", labels, lag), ("aligned", force, 0)):
+        recipe = ForceModelRecipe(hidden=[32, 16], epochs=400, history=history, split=(0.8, 0.1, 0.1))
+        _, report, _ = train_force_model(Dataset(np.arange(1200) * 0.01, y, channels), recipe)
+        errors[name] = report.validation_rmse
+    assert errors["lagged"] > 2.0 * errors["window"]  # the window absorbs the lag ...
+    assert errors["window"] < 1.5 * errors["aligned"]  # ... about as well as aligned labels

@@ -61,6 +61,10 @@ def test_loso_and_walk_report_per_session_and_per_stride(gait_model, tmp_path, c
     assert main(["sensing", "loso", *CFG, "--data", str(data), str(other), "--epochs", "2", "--tare"]) == 0
     out = capsys.readouterr().out
     assert out.count("held out") == 2 and "tare on" in out and "SD" in out
+    assert main(["sensing", "loso", *CFG, "--data", str(data), str(other), "--recipe", "cross-session",
+                 "--epochs", "2"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("held out") == 2 and "3 frames x 15 -> 128 -> 64" in out and "tare on" in out
     models = tmp_path / "models"
     for module in ("rear", "fore"):
         shutil.copytree(model, models / module)
@@ -81,6 +85,8 @@ def test_loso_and_walk_report_per_session_and_per_stride(gait_model, tmp_path, c
         (["classify", "--fore", "10", "--rear", "-5"], "--rear"),
         (["classify", "--fore", "inf", "--rear", "5"], "--fore"),
         (["walk", "--drift-uT-per-s", "-1"], "--drift-uT-per-s"),
+        (["loso", "--history", "9"], "--history"),
+        (["loso", "--history", "-1"], "--history"),
     ],
 )
 def test_bad_options_exit_2_naming_the_option(argv, words, capsys):
@@ -89,6 +95,12 @@ def test_bad_options_exit_2_naming_the_option(argv, words, capsys):
     assert exit_.value.code == 2
     err = capsys.readouterr().err
     assert words in err.splitlines()[-1] and "Traceback" not in err
+
+
+def test_unknown_recipe_exits_2_naming_the_allowed_ones(capsys):
+    assert main(["sensing", "loso", *CFG, "--recipe", "best"]) == 2
+    err = capsys.readouterr().err
+    assert "--recipe 'best'" in err and "cross-session, paper" in err and len(err.strip().splitlines()) == 1
 
 
 def test_bad_dataset_exits_2_with_file_and_line(tmp_path, capsys):
