@@ -53,18 +53,28 @@ def deploy_on_emulator(
     return summary, deployer, ports
 
 
-def latencies_ms(truth_csv: Path) -> np.ndarray:
-    """Frame sent -> first command naming that frame received, per answered frame (ms)."""
+SEQ_MODULUS = 1 << 16  # a servo command names its sensor frame's seq modulo this
+
+
+def latencies_ms(truth_csv: Path) -> tuple[np.ndarray, int]:
+    """Per sensor frame sent while the deployer answered: frame sent -> first command back that
+    answers it or a later frame (ms), and how many of those frames no command named (two came
+    in one read and the cycle acted on the newer: the older is answered by that command, so
+    the tail counts a frame that waited, rather than leaving it out)."""
     truth = np.loadtxt(truth_csv, delimiter=",", skiprows=1, ndmin=2)
-    sent = dict(zip(truth[:, 0].astype(int), truth[:, 1]))
     commands = np.loadtxt(Path(truth_csv).with_suffix(".commands.csv"), delimiter=",", skiprows=1, ndmin=2)
-    latency, answered = [], set()
-    for t_received, _, seq in commands:
-        seq = int(seq)
-        if seq in sent and seq not in answered:  # the first command after a frame
-            answered.add(seq)
-            latency.append(1e3 * (t_received - sent[seq]))
-    return np.array(latency)
+    if not len(commands):
+        return np.zeros(0), 0
+    received_s, named = commands[:, 0], commands[:, 2].astype(np.int64)
+    wraps = np.concatenate([[0], np.cumsum(np.diff(named) < -SEQ_MODULUS // 2)])
+    answered = np.maximum.accumulate(named + SEQ_MODULUS * wraps)  # highest seq answered so far
+    seq, sent_s = truth[:, 0].astype(np.int64), truth[:, 1]
+    first = np.searchsorted(answered, seq, side="left")  # the first command covering each frame
+    # frames sent after the first command came back (the deployer is running) and answered
+    keep = (sent_s >= received_s[0]) & (first < len(answered))
+    first = first[keep]
+    superseded = int(np.count_nonzero(answered[first] != seq[keep]))
+    return 1e3 * (received_s[first] - sent_s[keep]), superseded
 
 
 def bench_deploy(cfg: ProjectConfig, seconds: float = 6.0, controller: str = "feedforward:sensed") -> str:
@@ -91,12 +101,13 @@ def bench_deploy(cfg: ProjectConfig, seconds: float = 6.0, controller: str = "fe
         ]
         hw = HardwareConfig(realtime_priority=priority)
         summary, _, _ = deploy_on_emulator(cfg, controller, seconds, work, args, hw)
-        lat = latencies_ms(truth)
+        lat, superseded = latencies_ms(truth)
         p50, p99 = np.percentile(lat, [50, 99])
         loop = summary.loop
         lines += [
             f"    sensor frames at {rate_hz:g} Hz: p50 {p50:.3f} ms   p99 {p99:.3f} ms"
-            f"   max {lat.max():.2f} ms over {len(lat)} frames",
+            f"   max {lat.max():.2f} ms over {len(lat)} frames"
+            f" ({superseded} answered by a newer frame's command)",
             f"      loop: {loop['cycles']} cycles ({loop['frame_cycles']} on a frame), missed ticks "
             f"{loop['misses']}, cycle work p50 {loop['work_p50_ms']:.3f} ms p99 {loop['work_p99_ms']:.3f} ms",
             f"      in the deployer, frame read to command written: p50 {loop['response_p50_ms']:.3f} ms "

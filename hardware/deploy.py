@@ -40,7 +40,7 @@ from hardware.safety import SafetyGuard
 from hardware.sensor_stream import SensorStream, channels_of
 from hardware.web_view import RateMeter, SnapshotSink, ViewSnapshot
 from sensing.magnetometer import CHANNEL_NAMES
-from sensing.pipeline import SensingPipeline
+from sensing.pipeline import SensingPipeline, SensingResult
 
 RAW_COLUMNS = tuple(f"{module}_{c}" for module in ("rear", "fore") for c in CHANNEL_NAMES)
 SENSED_COLUMNS = (
@@ -214,8 +214,9 @@ class Deployer:
         self.previous_ankle = (t_frame_s, ankle_deg)
         return velocity
 
-    def _controller_step(self, frame: SensorFrame, now_s: float) -> tuple[list, float]:
-        """Sensing and the controller on one frame; returns log fields and the request."""
+    def _controller_step(self, frame: SensorFrame, now_s: float) -> tuple[SensingResult, float, float]:
+        """Sensing and the controller on one frame, nothing else (it is on the frame-to-command
+        path); returns the sensing result, the ankle velocity and the request."""
         result = self.pipeline.process(channels_of(frame), frame.values[:, 0])  # chips' temperature
         t_frame = frame.time_ms * 1e-3 if frame.time_ms else now_s
         velocity = self._ankle_velocity_deg_s(t_frame, frame.ankle_deg)
@@ -228,22 +229,24 @@ class Deployer:
             theta_dot_deg_s=np.array([velocity]),
             last_command_deg=np.array([self.guard.last_sent_deg]),
         )
-        requested = float(self.controller.act(reading)[0])
-        observation = self.controller.last_observation
-        obs_text = " ".join(f"{v:.5g}" for v in observation[0]) if observation is not None else ""
+        return result, velocity, float(self.controller.act(reading)[0])
+
+    def _sensed_fields(self, frame: SensorFrame, result: SensingResult, velocity: float) -> list:
+        """The log's SENSED_COLUMNS of a frame's cycle (after its command is out), and its
+        sensing faults as events."""
         for fault in result.faults:
             self.guard.counters.events.append(f"sensing: {fault}")
-        fields = [
+        observation = self.controller.last_observation
+        return [
             result.force_rear_N,
             result.force_fore_N,
             result.stance.label,
             frame.ankle_deg,
             velocity,
-            obs_text,
+            " ".join(f"{v:.5g}" for v in observation[0]) if observation is not None else "",
             int(result.rezeroed),
             self._reference_shift_uT(),
         ]
-        return fields, requested
 
     def _reference_shift_uT(self) -> str:
         """How far re-zeroing has moved the reference from the tare's, for the log."""
@@ -289,8 +292,10 @@ class Deployer:
 
     def cycle(self, k: int, now_s: float, due: bool = True) -> bool:
         """One cycle at loop time now_s: read the sensor link, and if a fresh frame came (or
-        the deadline is `due`) compute and send a command. Returns whether a cycle ran."""
-        frame, fields = None, [""] * len(SENSED_COLUMNS)
+        the deadline is `due`) compute and send a command. Returns whether a cycle ran. Only
+        sensing, control and safety come before the command is written; the log fields, ACKs
+        and views after it."""
+        frame, sensed = None, None
         was_safe = self.guard.in_safe
         try:
             frames = self.sensors.poll()
@@ -299,7 +304,8 @@ class Deployer:
             if frames:
                 frame = frames[-1]
                 self.guard.frame_arrived(now_s)
-                fields, self.requested = self._controller_step(frame, now_s)
+                result, velocity, self.requested = self._controller_step(frame, now_s)
+                sensed = (result, velocity)
             command = self.guard.command(self.requested, now_s)
         except Exception as exc:  # noqa: BLE001 - any failure must reach the safe setting
             command = self.guard.fault(f"{type(exc).__name__}: {exc}")
@@ -308,6 +314,12 @@ class Deployer:
         if frame is not None:
             self.response_s.append(self.loop.now_s() - now_s)
         # the command is out; the rest of the cycle adds no latency
+        fields = [""] * len(SENSED_COLUMNS)
+        if sensed:
+            try:
+                fields = self._sensed_fields(frame, *sensed)
+            except Exception as exc:  # noqa: BLE001 - the log must not end the run
+                self.guard.counters.events.append(f"log: {type(exc).__name__}: {exc}")
         if self.guard.in_safe and not was_safe:
             self.sensors.forget_sequence()  # the board may restart and count from 0 again
         self.acks.feed(self.servo_link.read_available())

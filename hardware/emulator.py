@@ -37,6 +37,7 @@ from envs.simulator import S_THETA, AnkleBatch
 from hardware.anyskin import encode_anyskin
 from hardware.config import HardwareConfig
 from hardware.framed import FramedReader, PacketType, ack_payload, encode, parse_servo, sensor_payload
+from hardware.loop import steady_heap
 from hardware.web_view import RateMeter, SnapshotSink, ViewSnapshot
 from sensing.datasets import synthesize
 from sensing.stance import Stance, classify
@@ -209,8 +210,10 @@ class Emulator:
         forces = np.column_stack([b.force_rear_N[0, :n], b.force_fore_N[0, :n]])
         return synthesize(forces, self.cfg.sensing.foot, self.hw.loop_rate_hz, int(self.rng.integers(2**31)))
 
-    def _frame(self, t_s: float, fraction: float) -> bytes:
-        """The sensor frame at `fraction` (0..1) of the way from this control step to the next."""
+    def _frame(self, t_s: float, fraction: float) -> tuple[bytes, tuple[float, float, float]]:
+        """The sensor frame at `fraction` (0..1) of the way from this control step to the next,
+        and its truth (rear force N, fore force N, ankle deg), which `run` records with the time
+        the frame leaves."""
         b = self.batch
         k = int(b.step_index[0])
         channels = (1 - fraction) * self._stride_channels[k] + fraction * self._stride_channels[k + 1]
@@ -223,11 +226,11 @@ class Emulator:
             (1 - fraction) * f[0, k] + fraction * f[0, k + 1] for f in (b.force_rear_N, b.force_fore_N)
         )
         self.seq += 1
-        self.truth.append((self.seq, t_s, float(rear), float(fore), ankle_deg))
+        truth = (float(rear), float(fore), ankle_deg)
         if self.hw.sensor.protocol == "anyskin":
-            return encode_anyskin(values)
+            return encode_anyskin(values), truth
         angle = ankle_deg if self.hw.ankle_angle_in_frames else float("nan")
-        return encode(PacketType.SENSOR, self.seq, sensor_payload(values, angle, int(t_s * 1e3) + 1))
+        return encode(PacketType.SENSOR, self.seq, sensor_payload(values, angle, int(t_s * 1e3) + 1)), truth
 
     def _read_commands(self, now_s: float) -> None:
         for packet in self.commands.feed(self.servo.read()):
@@ -270,10 +273,14 @@ class Emulator:
         """Run in real time for duration_s (counted from the first command if the faults say
         so, or from the start if none comes within FIRST_COMMAND_WAIT_S); `on_ready` is called
         once the links exist."""
-        step_period = 1.0 / self.cfg.integrator.control_rate_hz
-        frame_period = 1.0 / self.frame_rate_hz
         if on_ready is not None:
             on_ready()
+        with steady_heap():  # as the deployer's loop: no collection walks the whole heap
+            self._run(duration_s)
+
+    def _run(self, duration_s: float) -> None:
+        step_period = 1.0 / self.cfg.integrator.control_rate_hz
+        frame_period = 1.0 / self.frame_rate_hz
         t0 = time.perf_counter()
         next_step = next_frame = last_step = next_show = t0
         while True:
@@ -294,12 +301,15 @@ class Emulator:
                 self.late_frames += now - next_frame > 0.5 * frame_period
                 next_frame += frame_period
                 self._unplug(tf)
-                frame = self._frame(t, min(max((now - last_step) / step_period, 0.0), 1.0))
+                frame, truth = self._frame(t, min(max((now - last_step) / step_period, 0.0), 1.0))
                 if self.faults.garbage_per_s and self.rng.random() < self.faults.garbage_per_s * frame_period:
                     frame = self.rng.bytes(int(self.rng.integers(1, 64))) + frame
                 stalled = Faults.within(self.faults.stalls, tf)
                 dropped = self.rng.random() < self.faults.drop_fraction
                 self.dropped_frames += dropped
+                # stamped as it leaves, after this iteration's model step and stride synthesis
+                # (2-3 ms at a stride's start), which are the board's business, not latency
+                self.truth.append((self.seq, time.perf_counter() - t0, *truth))
                 if not (stalled or dropped or self.unplugged):
                     self.sensor.write(frame)
             if self.view is not None and now >= next_show:

@@ -4,12 +4,19 @@ terminal) with timeouts everywhere and reconnection after the device goes away.
 The control loop must never wait on a port: reads take only what has arrived, and closing a
 lost port or opening it again happens on a helper thread (pyserial's socket `close()` alone
 sleeps 300 ms). While a port is away the link reads nothing and refuses writes (counted).
+
+A device or pseudo-terminal (pyserial's POSIX `Serial`, whose descriptor it opens
+non-blocking and raw) is read and written with one system call each on the frame-to-command
+path: pyserial's own `in_waiting` + `read` take an ioctl, a select and a read, and its
+`write` a write and a select. pyserial remains the fallback for the rest of a partial write
+(within the write timeout) and for the URL transports.
 """
 
 from __future__ import annotations
 
 import contextlib
 import importlib.util
+import os
 import queue
 import threading
 import time
@@ -72,6 +79,21 @@ class _Worker:
         self.thread.join(timeout_s)
 
 
+def direct_fd(port: serial.SerialBase) -> int | None:
+    """The non-blocking descriptor of a device or pseudo-terminal opened by pyserial's POSIX
+    `Serial`, for single-call reads and writes; None for anything else (URL transports, a
+    port whose descriptor is blocking or closed)."""
+    if type(port) is not serial.Serial:  # not the VTIME variant, not a URL handler
+        return None
+    fd = getattr(port, "fd", None)
+    if not isinstance(fd, int) or fd < 0:
+        return None
+    try:
+        return None if os.get_blocking(fd) else fd
+    except OSError:
+        return None
+
+
 def _close_quietly(port: serial.SerialBase) -> None:
     with contextlib.suppress(*_PORT_ERRORS):
         port.close()
@@ -91,6 +113,7 @@ class SerialLink:
         self.write_failures = 0
         self.opens = 0  # successful opens; a reader compares it to notice a fresh connection
         self.last_error = ""
+        self._direct: tuple[serial.SerialBase, int] | None = None  # a port and its direct_fd
         self._reopening = False
         self._next_attempt = 0.0
         self._lock = threading.Lock()
@@ -115,6 +138,8 @@ class SerialLink:
             return False
         with self._lock:
             self.port = port
+            fd = direct_fd(port)  # checked once here: the loop's reads and writes add no call
+            self._direct = (port, fd) if fd is not None else None
             self.opens += 1
         return True
 
@@ -146,6 +171,10 @@ class SerialLink:
         if self.port is None and not self._reopening and time.monotonic() >= self._next_attempt:
             self._reopen_in_background()
         return self.port is not None
+
+    def _fd(self, port: serial.SerialBase) -> int | None:
+        direct = self._direct
+        return direct[1] if direct is not None and direct[0] is port else None
 
     def _lost(self, port: serial.SerialBase) -> None:
         with self._lock:
@@ -181,7 +210,15 @@ class SerialLink:
         port = self.port
         if port is None:
             return b""
+        fd = self._fd(port)
         try:
+            if fd is not None:
+                with contextlib.suppress(BlockingIOError):
+                    data = os.read(fd, limit)
+                    if data:
+                        return data
+                # nothing (pyserial's VMIN 0 reads return b"" rather than EAGAIN): pyserial's
+                # ioctl below tells an empty port from one that went away
             waiting = port.in_waiting
             if not waiting:
                 return b""
@@ -199,6 +236,15 @@ class SerialLink:
             self.write_failures += 1
             return False
         try:
+            fd = self._fd(port)
+            if fd is not None:
+                try:
+                    written = os.write(fd, data)
+                except BlockingIOError:
+                    written = 0
+                if written == len(data):
+                    return True
+                data = data[written:]  # the rest through pyserial, within its write timeout
             port.write(data)
             return True
         except serial.SerialTimeoutException:

@@ -5,11 +5,17 @@ restored afterwards).
 
 Waiting is one `select` on the sensor link's descriptor with the deadline as its timeout, so
 a frame is handled within the wake-up latency of the OS, not at the next tick.
+
+The loop runs on a frozen heap (`steady_heap`): everything built before it (modules, models,
+configuration) is moved out of the garbage collector's reach, so that a full collection, which
+otherwise walks that whole heap (30-60 ms with the deployer's imports, longer than the
+watchdog), scans only what the loop itself keeps.
 """
 
 from __future__ import annotations
 
 import contextlib
+import gc
 import math
 import os
 import select
@@ -106,36 +112,49 @@ class ControlLoop:
         previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         s = self.stats
         try:
-            self.t0 = time.perf_counter()
-            next_tick_s = 0.0  # the first cycle is due at once
-            k = 0
-            while not self.stopping:
-                deadline_s = min(next_tick_s, wake_by())
-                if self.duration_s is not None:
-                    deadline_s = min(deadline_s, self.duration_s)
-                self._wait(fileno(), deadline_s - self.now_s())
-                start_s = self.now_s()
-                if self.duration_s is not None and start_s >= self.duration_s:
-                    self.stop("duration reached")
-                    break
-                due = start_s >= deadline_s
-                if not step(k, start_s, due):
-                    continue
-                s.work_s.append(self.now_s() - start_s)
-                s.cycles += 1
-                if due:
-                    s.tick_cycles += 1
-                    lateness_s = start_s - deadline_s
-                    s.tick_lateness_s.append(lateness_s)
-                    s.misses += lateness_s > MISS_FRACTION * self.period_s
-                else:
-                    s.frame_cycles += 1
-                next_tick_s = start_s + self.period_s * (1.0 if due else 1.0 + FRAME_GRACE)
-                k += 1
+            with steady_heap():
+                self.t0 = time.perf_counter()
+                next_tick_s = 0.0  # the first cycle is due at once
+                k = 0
+                while not self.stopping:
+                    deadline_s = min(next_tick_s, wake_by())
+                    if self.duration_s is not None:
+                        deadline_s = min(deadline_s, self.duration_s)
+                    self._wait(fileno(), deadline_s - self.now_s())
+                    start_s = self.now_s()
+                    if self.duration_s is not None and start_s >= self.duration_s:
+                        self.stop("duration reached")
+                        break
+                    due = start_s >= deadline_s
+                    if not step(k, start_s, due):
+                        continue
+                    s.work_s.append(self.now_s() - start_s)
+                    s.cycles += 1
+                    if due:
+                        s.tick_cycles += 1
+                        lateness_s = start_s - deadline_s
+                        s.tick_lateness_s.append(lateness_s)
+                        s.misses += lateness_s > MISS_FRACTION * self.period_s
+                    else:
+                        s.frame_cycles += 1
+                    next_tick_s = start_s + self.period_s * (1.0 if due else 1.0 + FRAME_GRACE)
+                    k += 1
         finally:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
         return s
+
+
+@contextlib.contextmanager
+def steady_heap() -> Iterator[None]:
+    """Collect once, then freeze every object that exists (see the module docstring) for the
+    block, and thaw them after it."""
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 @contextlib.contextmanager

@@ -587,7 +587,7 @@ def test_sensor_frames_at_1_khz_drive_the_cycles(quick_cfg, tmp_path):
     )
     loop = summary.loop
     assert summary.frames > 1500 and loop["frame_cycles"] > 0.95 * loop["cycles"] > 400
-    latency_ms = latencies_ms(truth)  # of the frames a command answered
+    latency_ms, _ = latencies_ms(truth)  # of every frame sent while the deployer ran
     assert len(latency_ms) >= loop["frame_cycles"] - 5
     assert np.median(latency_ms) < 2.0  # a tick-driven 100 Hz loop would give ~5 ms
     check_commands_in_travel_and_rate(read_rows(tmp_path / "log.csv"), deployer.guard.safe_servo_deg)
