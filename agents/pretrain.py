@@ -1,7 +1,9 @@
 """Behaviour cloning of the oracle: a warm start for RL (`pretrain:` in the training YAML).
 
-1. Subjects are drawn from the training distribution (the run's env.randomisation) with seeds
-   that no scenario set uses (checked), so the held-out set stays unseen.
+1. Subjects are drawn from the training distribution (the run's env.randomisation), plus any
+   `extra_subjects` from another scenario set's conditions (the paper's operating point, which
+   the broad distribution meets rarely), with seeds that no scenario set uses (checked), so
+   the held-out set stays unseen.
 2. The oracle plans their strides (the expensive part; processes in parallel). Its plans are
    cached on disk per seed, `CACHE_DIR/oracle-HASH.npz`, keyed by a hash of everything they
    depend on: the configuration that shapes the ankle, its gait and its sensed forces
@@ -54,21 +56,36 @@ if TYPE_CHECKING:
 PLANS_FORMAT = 1
 
 
-def pretrain_scenario(cfg: ProjectConfig, pcfg: PretrainConfig) -> ScenarioSet:
-    """The dataset's subjects: the training distribution, on seeds of no scenario set."""
-    scenario = ScenarioSet(
+def pretrain_scenarios(cfg: ProjectConfig, pcfg: PretrainConfig) -> list[ScenarioSet]:
+    """The dataset's subjects: the training distribution, then each of `extra_subjects` (the
+    conditions of the scenario set it names), all on seeds of no scenario set."""
+    scenarios = [ScenarioSet(
         name="pretrain", seeds=SeedRange(start=pcfg.seeds_start, count=pcfg.subjects),
         strides=pcfg.strides, randomisation=cfg.env.randomisation,
-    )
-    mine = set(scenario.seed_list)
-    for name in scenario_names():
-        shared = mine & set(load_scenario(name).seed_list)
-        if shared:
+    )]
+    for i, extra in enumerate(pcfg.extra_subjects):
+        if extra.conditions not in scenario_names():
             raise ConfigError(
-                f"pretrain.seeds_start={pcfg.seeds_start}: seeds {min(shared)}.. of the dataset belong "
-                f"to the scenario set {name!r}; choose a start whose {pcfg.subjects} seeds no set uses"
+                f"pretrain.extra_subjects[{i}].conditions={extra.conditions!r}: not a scenario set; "
+                f"choose one of {scenario_names()}"
             )
-    return scenario
+        seeds = SeedRange(start=extra.seeds_start, count=extra.subjects)
+        scenarios.append(ScenarioSet(
+            name=f"pretrain-{extra.conditions}", seeds=seeds, strides=pcfg.strides,
+            randomisation=load_scenario(extra.conditions).randomisation,
+        ))
+    sets = {name: set(load_scenario(name).seed_list) for name in scenario_names()}
+    for scenario in scenarios:
+        where = "pretrain.seeds_start" if scenario.name == "pretrain" else "pretrain.extra_subjects"
+        for name, seeds in sets.items():
+            shared = set(scenario.seed_list) & seeds
+            if shared:
+                raise ConfigError(
+                    f"{where}: seeds {min(shared)}.. of the dataset's {scenario.name!r} subjects belong "
+                    f"to the scenario set {name!r}; choose a start whose seeds no set and no other part use"
+                )
+        sets[scenario.name] = set(scenario.seed_list)  # the dataset's parts must not share seeds either
+    return scenarios
 
 
 def plans_key(cfg: ProjectConfig, scenario: ScenarioSet, pcfg: PretrainConfig) -> str:
@@ -114,9 +131,9 @@ def oracle_plans(
     seeds = scenario.seed_list
     missing = [s for s in seeds if f"seed_{s}" not in cached]
     if not missing:
-        print(f"pretrain: oracle plans of {pcfg.subjects} subjects from {path}", flush=True)
+        print(f"pretrain: oracle plans of {len(seeds)} {scenario.name} subjects from {path}", flush=True)
         return [cached[f"seed_{s}"] for s in seeds]
-    print(f"pretrain: the oracle plans {len(missing)} subjects x {pcfg.strides} strides "
+    print(f"pretrain: the oracle plans {len(missing)} {scenario.name} subjects x {pcfg.strides} strides "
           f"({pcfg.jobs} processes; {len(seeds) - len(missing)} cached); cached in {path}", flush=True)
     start = time.perf_counter()
     if pcfg.jobs == 1:
@@ -203,24 +220,26 @@ def build_dataset(
     cfg: ProjectConfig, pcfg: PretrainConfig, info: dict, cache_dir: Path, learner: Controller | None = None
 ) -> Dataset:
     """Observations the policy sees under the oracle's commands (or, with a `learner`, under
-    its own), and the actions that ask for the oracle's commands, on the training
-    distribution (see module docstring); `info` describes the policy as its bundle would
-    (observation and action)."""
-    scenario = pretrain_scenario(cfg, pcfg)
-    plans = oracle_plans(cfg, pcfg, scenario, cache_dir)
-    recorder = PlanRecorder(cfg, plans, info, learner)
-    run_strides(scenario_batch(cfg, scenario), recorder, scenario.strides)
-    observations = np.concatenate(recorder.observations)
-    actions = np.concatenate(recorder.actions)[:, None]
-    return Dataset(observations, actions, recorder.clipped)
+    its own), and the actions that ask for the oracle's commands, on the dataset's subjects
+    (see module docstring); `info` describes the policy as its bundle would (observation and
+    action)."""
+    parts = []
+    for scenario in pretrain_scenarios(cfg, pcfg):
+        plans = oracle_plans(cfg, pcfg, scenario, cache_dir)
+        recorder = PlanRecorder(cfg, plans, info, learner)
+        run_strides(scenario_batch(cfg, scenario), recorder, scenario.strides)
+        observations = np.concatenate(recorder.observations)
+        parts.append(Dataset(observations, np.concatenate(recorder.actions)[:, None], recorder.clipped))
+    return merged(*parts)
 
 
-def merged(first: Dataset, second: Dataset) -> Dataset:
-    """The aggregate dataset of DAgger: both sets of samples (clipped counts added)."""
+def merged(*parts: Dataset) -> Dataset:
+    """One dataset of all the parts' samples (clipped counts added): the dataset's subject
+    groups, and DAgger's aggregate."""
     return Dataset(
-        np.concatenate([first.observations, second.observations]),
-        np.concatenate([first.actions, second.actions]),
-        first.clipped + second.clipped,
+        np.concatenate([p.observations for p in parts]),
+        np.concatenate([p.actions for p in parts]),
+        sum(p.clipped for p in parts),
     )
 
 

@@ -35,6 +35,15 @@ class EvalConfig(StrictModel):
     baseline: str = "feedforward:sensed"  # the prototype's phase source
 
 
+class ExtraSubjects(StrictModel):
+    """More cloning subjects drawn from another scenario set's conditions (its randomisation),
+    e.g. the paper's operating point, which the training distribution meets only rarely."""
+
+    conditions: str = Field(min_length=1)  # a scenario set's name: its randomisation is used
+    subjects: int = Field(ge=1, le=100_000)
+    seeds_start: int = Field(ge=0)
+
+
 class PretrainConfig(StrictModel):
     """Behaviour cloning of the oracle before RL (agents/pretrain.py): the dataset's subjects
     (the training distribution, on seeds of no scenario set), the oracle's budget for them,
@@ -51,6 +60,7 @@ class PretrainConfig(StrictModel):
     batch_size: int = Field(512, ge=1)
     validation_fraction: float = Field(0.1, ge=0.0, lt=1.0)
     dagger_iterations: int = Field(0, ge=0, le=20)  # rounds of relabelling the clone's own states
+    extra_subjects: list[ExtraSubjects] = []
 
 
 class TrainConfig(StrictModel):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from agents.config import ConfigError
-from agents.pretrain import oracle_plans, pretrain_scenario, target_actions
+from agents.pretrain import oracle_plans, pretrain_scenarios, target_actions
 from agents.train_config import PretrainConfig
 
 
@@ -25,10 +25,18 @@ def test_targets_are_the_actions_that_ask_for_the_oracles_commands(paper_cfg):
 
 
 def test_the_dataset_meets_no_subject_of_any_scenario_set(paper_cfg):
-    scenario = pretrain_scenario(paper_cfg, PretrainConfig(subjects=8))
+    (scenario,) = pretrain_scenarios(paper_cfg, PretrainConfig(subjects=8))
     assert scenario.randomisation == paper_cfg.env.randomisation
     with pytest.raises(ConfigError, match="belong to the scenario set 'held-out'"):
-        pretrain_scenario(paper_cfg, PretrainConfig(seeds_start=899_990, subjects=20))
+        pretrain_scenarios(paper_cfg, PretrainConfig(seeds_start=899_990, subjects=20))
+    extra = {"conditions": "nominal", "subjects": 4, "seeds_start": 600_000}
+    main, paper = pretrain_scenarios(paper_cfg, PretrainConfig(subjects=8, extra_subjects=[extra]))
+    assert paper.randomisation.body_mass_kg is None and paper.seed_list[0] == 600_000
+    overlapping = PretrainConfig(subjects=8, extra_subjects=[{**extra, "seeds_start": 500_004}])
+    with pytest.raises(ConfigError, match="'pretrain-nominal' subjects belong to the scenario set 'pretr"):
+        pretrain_scenarios(paper_cfg, overlapping)
+    with pytest.raises(ConfigError, match="conditions='nominl': not a scenario set"):
+        pretrain_scenarios(paper_cfg, PretrainConfig(extra_subjects=[{**extra, "conditions": "nominl"}]))
 
 
 def test_oracle_plans_are_cached_and_reused(paper_cfg, tmp_path, monkeypatch):
@@ -36,7 +44,7 @@ def test_oracle_plans_are_cached_and_reused(paper_cfg, tmp_path, monkeypatch):
 
     pcfg = PretrainConfig(subjects=2, strides=1, jobs=1)
     pcfg.oracle.generations, pcfg.oracle.population_per_knot, pcfg.oracle.knot_spacing_pct = 3, 2, 10.0
-    scenario = pretrain_scenario(paper_cfg, pcfg)
+    scenario = pretrain_scenarios(paper_cfg, pcfg)[0]
     plans = oracle_plans(paper_cfg, pcfg, scenario, tmp_path)
     assert len(plans) == 2 and len(list(tmp_path.glob("oracle-*.npz"))) == 1
 
@@ -57,11 +65,11 @@ def test_oracle_plans_are_cached_and_reused(paper_cfg, tmp_path, monkeypatch):
     planned: list[int] = []
     monkeypatch.setattr(pre, "_plan_subject", lambda cfg, sc, seed: planned.append(seed) or np.full(3, seed))
     more = pcfg.model_copy(update={"subjects": 3})  # one subject more: only it is planned
-    grown = oracle_plans(paper_cfg, more, pretrain_scenario(paper_cfg, more), tmp_path)
+    grown = oracle_plans(paper_cfg, more, pretrain_scenarios(paper_cfg, more)[0], tmp_path)
     assert planned == [pcfg.seeds_start + 2] and len(list(tmp_path.glob("oracle-*.npz"))) == 1
     for a, b in zip(grown, plans):
         np.testing.assert_array_equal(a, b)
-    assert oracle_plans(paper_cfg, more, pretrain_scenario(paper_cfg, more), tmp_path)[2][0] == planned[0]
+    assert oracle_plans(paper_cfg, more, pretrain_scenarios(paper_cfg, more)[0], tmp_path)[2][0] == planned[0]
 
 
 @pytest.mark.slow
