@@ -1,14 +1,18 @@
 """`ankle bench deploy`: frame-in to command-out latency through real pseudo-terminals.
 
-The emulator (its own process) stamps each sensor frame when it leaves and each servo command
-when it comes back; a command names the sensor frame it answers, so latency = command
-received - frame sent, measured on one clock, and includes both serial hops, parsing,
-sensing, control and safety. Run with sensor frames at 100 Hz and at 1 kHz: the deployer
-runs a cycle per fresh frame, so neither waits for a tick.
+The emulator (its own process) stamps each sensor frame just before its write (after the
+model step and stride synthesis that produce it) and each servo command as its select wakes
+for it; a command names the sensor frame it answers, so latency = command received - frame
+sent, measured on one clock, and includes both serial hops (each through the kernel's pty
+worker), parsing, sensing, control and safety. Every frame sent while the deployer runs counts:
+one that a newer frame overtook in the same read is answered by the newer frame's command.
+Run with sensor frames at 100 Hz and at 1 kHz: the deployer runs a cycle per fresh frame, so
+neither waits for a tick. docs/hardware-latency.md says where the time goes.
 """
 
 from __future__ import annotations
 
+import os
 import tempfile
 from pathlib import Path
 
@@ -89,32 +93,46 @@ def bench_deploy(cfg: ProjectConfig, seconds: float = 6.0, controller: str = "fe
                 if priority == 0
                 else f"  SCHED_FIFO priority {priority}, both processes:"
             )
-        work = Path(tempfile.mkdtemp(prefix="ankle-bench-deploy-"))
-        truth = work / "truth.csv"
-        args = [
-            "--truth",
-            str(truth),
-            "--frame-rate-hz",
-            str(rate_hz),
-            "--hw-set",
-            f"realtime_priority={priority}",
-        ]
-        hw = HardwareConfig(realtime_priority=priority)
-        summary, _, _ = deploy_on_emulator(cfg, controller, seconds, work, args, hw)
-        lat, superseded = latencies_ms(truth)
-        p50, p99 = np.percentile(lat, [50, 99])
-        loop = summary.loop
-        lines += [
-            f"    sensor frames at {rate_hz:g} Hz: p50 {p50:.3f} ms   p99 {p99:.3f} ms"
-            f"   max {lat.max():.2f} ms over {len(lat)} frames"
-            f" ({superseded} answered by a newer frame's command)",
-            f"      loop: {loop['cycles']} cycles ({loop['frame_cycles']} on a frame), missed ticks "
-            f"{loop['misses']}, cycle work p50 {loop['work_p50_ms']:.3f} ms p99 {loop['work_p99_ms']:.3f} ms",
-            f"      in the deployer, frame read to command written: p50 {loop['response_p50_ms']:.3f} ms "
-            f"p99 {loop['response_p99_ms']:.3f} ms",
-        ]
+        load = os.getloadavg()[0]  # the figures depend on what else runs: said beside them
+        with tempfile.TemporaryDirectory(prefix="ankle-bench-deploy-") as tmp:
+            lines += _bench_case(cfg, controller, seconds, priority, rate_hz, Path(tmp), load)
     lines.append(policy_inference_line())
     return "\n".join(lines)
+
+
+def _bench_case(
+    cfg: ProjectConfig,
+    controller: str,
+    seconds: float,
+    priority: int,
+    rate_hz: float,
+    work: Path,
+    load: float,
+) -> list[str]:
+    """One deploy against the emulator at `rate_hz` under `priority`: its report lines."""
+    truth = work / "truth.csv"
+    args = [
+        "--truth",
+        str(truth),
+        "--frame-rate-hz",
+        str(rate_hz),
+        "--hw-set",
+        f"realtime_priority={priority}",
+    ]
+    hw = HardwareConfig(realtime_priority=priority)
+    summary, _, _ = deploy_on_emulator(cfg, controller, seconds, work, args, hw)
+    lat, superseded = latencies_ms(truth)
+    p50, p99 = np.percentile(lat, [50, 99])
+    loop = summary.loop
+    return [
+        f"    sensor frames at {rate_hz:g} Hz: p50 {p50:.3f} ms   p99 {p99:.3f} ms"
+        f"   max {lat.max():.2f} ms over {len(lat)} frames"
+        f" ({superseded} answered by a newer frame's command); load average {load:.2f}",
+        f"      loop: {loop['cycles']} cycles ({loop['frame_cycles']} on a frame), missed ticks "
+        f"{loop['misses']}, cycle work p50 {loop['work_p50_ms']:.3f} ms p99 {loop['work_p99_ms']:.3f} ms",
+        f"      in the deployer, frame read to command written: p50 {loop['response_p50_ms']:.3f} ms "
+        f"p99 {loop['response_p99_ms']:.3f} ms",
+    ]
 
 
 def policy_inference_line(train_yaml: str = "train/headline.yaml") -> str:

@@ -220,16 +220,19 @@ class Deployer:
         result = self.pipeline.process(channels_of(frame), frame.values[:, 0])  # chips' temperature
         t_frame = frame.time_ms * 1e-3 if frame.time_ms else now_s
         velocity = self._ankle_velocity_deg_s(t_frame, frame.ankle_deg)
-        reading = ControllerInput(
-            time_s=np.array([now_s]),
-            gait_pct=np.array([np.nan]),
-            force_rear_N=np.array([result.force_rear_N]),
-            force_fore_N=np.array([result.force_fore_N]),
-            theta_deg=np.array([frame.ankle_deg]),
-            theta_dot_deg_s=np.array([velocity]),
-            last_command_deg=np.array([self.guard.last_sent_deg]),
+        # one array, its rows ControllerInput's fields in order (one allocation, not seven)
+        rows = np.array(
+            [
+                [now_s],
+                [np.nan],  # no gait clock on the prototype
+                [result.force_rear_N],
+                [result.force_fore_N],
+                [frame.ankle_deg],
+                [velocity],
+                [self.guard.last_sent_deg],
+            ]
         )
-        return result, velocity, float(self.controller.act(reading)[0])
+        return result, velocity, float(self.controller.act(ControllerInput(*rows))[0])
 
     def _sensed_fields(self, frame: SensorFrame, result: SensingResult, velocity: float) -> list:
         """The log's SENSED_COLUMNS of a frame's cycle (after its command is out), and its

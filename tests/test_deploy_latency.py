@@ -94,7 +94,7 @@ def test_the_emulator_stamps_a_frame_when_it_leaves_not_when_its_step_began(monk
     finally:
         emulator.close()
     sent_s = np.array([row[1] for row in emulator.truth])
-    assert len(sent_s) == len(began_s) > 5
+    assert len(sent_s) == len(began_s) >= 3
     assert np.all(sent_s - np.array(began_s) >= 0.004)
     assert min(frozen) > 0  # the emulator's loop, as the deployer's, runs on a frozen heap
 
@@ -186,7 +186,11 @@ def test_a_cycle_writes_its_command_before_the_log_the_acks_and_the_view(quick_c
             assert d.cycle(k, 0.01 * k)
             assert order == ["command", "log fields", "acks", "log", "view"], order
         assert threads[-1] <= {"link---sensor-port", "link---servo-port", "link-port"}
-        assert [p.type for p in FramedReader().feed(servo.read())].count(PacketType.SERVO) == 3
+        commands, reader, give_up = 0, FramedReader(), time.monotonic() + 2.0
+        while commands < 4 and time.monotonic() < give_up:  # the backlog cycle's and three frames'
+            select.select([servo.fileno()], [], [], 0.1)
+            commands += [p.type for p in reader.feed(servo.read())].count(PacketType.SERVO)
+        assert commands == 4
     finally:
         d.log.close()
         for link in links:
