@@ -93,6 +93,8 @@ def _recipe(args: argparse.Namespace, cfg: ProjectConfig) -> ForceModelRecipe:
         recipe.tare = True
     if args.history is not None:
         recipe.history = args.history
+    if args.seed is not None:
+        recipe.seed = args.seed
     return recipe
 
 
@@ -164,10 +166,15 @@ def cmd_loso(args: argparse.Namespace, cfg: ProjectConfig) -> int:
     for r in rows:
         print(
             f"  held out {r.name}: RMSE {r.rmse:.1f} {unit}, MAE {r.mae:.1f} {unit}, "
-            f"{r.rmse_pct_full_scale:.2f} % FS"
+            f"{r.rmse_pct_full_scale:.2f} % FS (validation inside the training session "
+            f"{r.validation_pct_full_scale:.2f} % FS)"
         )
     pct = np.array([r.rmse_pct_full_scale for r in rows])
-    print(f"mean {pct.mean():.2f} % FS, SD {pct.std(ddof=1):.2f}, range {pct.min():.2f}..{pct.max():.2f}")
+    val = np.mean([r.validation_pct_full_scale for r in rows])
+    print(
+        f"mean {pct.mean():.2f} % FS, SD {pct.std(ddof=1):.2f}, range {pct.min():.2f}..{pct.max():.2f}; "
+        f"validation mean {val:.2f} % FS (choose recipes by this, never by the held-out figures)"
+    )
     return 0
 
 
@@ -234,6 +241,7 @@ def _recipe_args(p: argparse.ArgumentParser) -> None:
         type=history_frames,
         help="previous frames stacked as inputs, a causal window (default: the recipe's)",
     )
+    p.add_argument("--seed", type=int, help="seed of the split and the weights (default: the recipe's)")
 
 
 def add_parser(sub: argparse._SubParsersAction, add_config: Callable) -> None:

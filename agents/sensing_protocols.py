@@ -64,12 +64,15 @@ def synth_dataset(cfg: ProjectConfig, protocol: str, module: str, strides: int, 
 
 @dataclass
 class HeldOut:
-    """One held-out session's figures (force in the data's unit, % of that session's peak)."""
+    """One held-out session's figures (force in the data's unit, % of that session's peak), and
+    the validation RMSE inside the training sessions (% of their peak): the figure to choose a
+    recipe by, since the held-out session must not choose it."""
 
     name: str
     rmse: float
     mae: float
     rmse_pct_full_scale: float
+    validation_pct_full_scale: float
 
 
 def leave_one_session_out(sessions: dict[str, Dataset], recipe: ForceModelRecipe) -> list[HeldOut]:
@@ -81,9 +84,10 @@ def leave_one_session_out(sessions: dict[str, Dataset], recipe: ForceModelRecipe
     out = []
     for name, test in sessions.items():
         train = Dataset.concatenate([ds for other, ds in sessions.items() if other != name])
-        model, _, _ = train_force_model(train, recipe)
+        model, report, _ = train_force_model(train, recipe)
         fig = error_figures(predict(model, test), test.force_N, float(np.max(np.abs(test.force_N))))
-        out.append(HeldOut(name, fig["rmse"], fig["mae"], fig["rmse_pct_full_scale"]))
+        validation = 100.0 * report.validation_rmse / float(np.max(np.abs(train.force_N)))
+        out.append(HeldOut(name, fig["rmse"], fig["mae"], fig["rmse_pct_full_scale"], validation))
     return out
 
 

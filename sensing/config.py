@@ -69,6 +69,7 @@ class ForceModelRecipe(StrictModel):
     tare: bool = False  # option: inputs relative to each session's unloaded reference field
     unloaded_max: float = Field(0.0, ge=0.0)  # tare: labels <= this (data's unit) are unloaded
     history: int = Field(0, ge=0, le=MAX_HISTORY)  # previous frames stacked as inputs
+    scale_output: bool = False  # train on force / training peak (O(1) targets), exported in the unit
     seed: int = 0
 
 
@@ -79,7 +80,7 @@ class ForceModelRecipe(StrictModel):
 NAMED_RECIPES: dict[str, ForceModelRecipe] = {
     "paper": ForceModelRecipe(),
     "cross-session": ForceModelRecipe(
-        hidden=[128, 64], epochs=1600, split=(0.90, 0.05, 0.05), tare=True, history=2
+        hidden=[128, 64], epochs=1600, split=(0.90, 0.05, 0.05), tare=True, history=8, scale_output=True
     ),
 }
 

@@ -191,9 +191,14 @@ def train_force_model(
     opt = torch.optim.Adam(net.parameters(), lr=recipe.learning_rate)
     loss_fn = nn.MSELoss()
 
+    # scale_output: the network learns force / (training peak |force|), O(1) like its inputs;
+    # the scale is folded into the last layer afterwards, so the saved model reads as any other
+    y_scale = float(np.max(np.abs(y_all[tr]))) if recipe.scale_output else 1.0
+    y_scale = y_scale if y_scale > 0.0 else 1.0
+
     def tensor(idx: np.ndarray) -> tuple:
         x = torch.from_numpy(((x_all[idx] - mean) / scale).astype(np.float32))
-        return x, torch.from_numpy(y_all[idx][:, None].astype(np.float32))
+        return x, torch.from_numpy((y_all[idx][:, None] / y_scale).astype(np.float32))
 
     x_tr, y_tr = tensor(tr)
     x_va, y_va = tensor(va)
@@ -210,9 +215,12 @@ def train_force_model(
             opt.step()
         if progress and (epoch + 1) % max(1, recipe.epochs // 10) == 0:
             with torch.no_grad():
-                val = float(loss_fn(net(x_va), y_va))
+                val = float(loss_fn(net(x_va), y_va)) * y_scale**2
             print(f"  epoch {epoch + 1:4d}/{recipe.epochs}: validation MSE {val:.3f}", flush=True)
     seconds = time.perf_counter() - t0
+    with torch.no_grad():  # the output back in the data's unit, in the module and the export
+        net[-1].weight.mul_(y_scale)
+        net[-1].bias.mul_(y_scale)
     torch.set_num_threads(threads)
     linears = [m for m in net if isinstance(m, nn.Linear)]
     model = NumpyMLP(

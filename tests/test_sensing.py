@@ -126,11 +126,13 @@ def test_eflesh_reader_matches_nearest_label_and_drops_missing():
 
 def test_default_recipe_is_the_papers():
     r = ForceModelRecipe()
-    assert (r.hidden, r.epochs, r.learning_rate, r.split, r.tare) == (
+    assert (r.hidden, r.epochs, r.learning_rate, r.split, r.tare, r.history, r.scale_output) == (
         [64, 32],
         200,
         1e-3,
         (0.70, 0.15, 0.15),
+        False,
+        0,
         False,
     )
 
@@ -143,11 +145,12 @@ def test_numpy_evaluator_equals_torch_and_round_trips(tmp_path):  # noqa: ANN001
     ds = Dataset(
         np.arange(forces.size) * 0.01, forces, synthesize(forces, FootSensingConfig(), 100.0, 0)[:, :15]
     )
-    model, report, net = train_force_model(ds, ForceModelRecipe(epochs=3))
     x = ds.channels_uT
-    with torch.no_grad():
-        ref = net(torch.from_numpy(((x - model.mean) / model.scale).astype(np.float32))).numpy()[:, 0]
-    assert np.allclose(model(x), ref, rtol=1e-5, atol=1e-3)
+    for scale_output in (True, False):  # a scaled output is folded back into the last layer
+        model, report, net = train_force_model(ds, ForceModelRecipe(epochs=3, scale_output=scale_output))
+        with torch.no_grad():
+            ref = net(torch.from_numpy(((x - model.mean) / model.scale).astype(np.float32))).numpy()[:, 0]
+        assert np.allclose(model(x), ref, rtol=1e-5, atol=1e-3)
     save_model(model, tmp_path / "m")
     loaded = NumpyMLP.load(tmp_path / "m")
     assert np.array_equal(loaded(x), model(x))
