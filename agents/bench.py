@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -13,6 +13,9 @@ from agents.controllers import FeedforwardController
 from agents.numpy_policy import microseconds_per_call
 from agents.rollout import run_strides
 from envs.simulator import AnkleBatch
+
+if TYPE_CHECKING:
+    from sensing.pipeline import SensingPipeline
 
 
 def _best_of(fn: Callable[[], object], repeats: int) -> float:
@@ -94,6 +97,14 @@ def bench_sensing(repeats: int = 2000) -> str:
             pipeline.process(frame)
 
     per_frame = min(per_call_us(whole_stream, frames, 1) for _ in range(3)) / len(frames)
+    window_pipeline = _cross_session_pipeline(frames[0])  # the named recipe's shape and window
+
+    def window_stream(fr: np.ndarray) -> None:
+        for frame in fr:
+            window_pipeline.process(frame)
+
+    window_stream(frames[:2])
+    per_frame_window = min(per_call_us(window_stream, frames, 1) for _ in range(3)) / len(frames)
     big = np.repeat(x, 50, axis=0)  # 100k frames
     batch_np = min(per_call_us(model, big, 3) for _ in range(3))
     batch_torch = min(per_call_us(torch_eval, big, 3) for _ in range(3))
@@ -106,8 +117,41 @@ def bench_sensing(repeats: int = 2000) -> str:
             f"agreement: max |numpy - torch| = {np.max(np.abs(model(x) - torch_eval(x)[:, 0])):.2e}",
             f"sensing pipeline per frame (30 channels: health, both force models, stance, re-zeroing): "
             f"{per_frame:.1f} us",
+            f"  with the cross-session recipe's models (a window of {window_pipeline.history + 1} frames, "
+            f"{'-'.join(str(w.shape[1]) for w in window_pipeline.models[0].weights[:-1])}): "
+            f"{per_frame_window:.1f} us",
         ]
     )
+
+
+def _cross_session_pipeline(rest_uT: np.ndarray) -> SensingPipeline:
+    """A pipeline whose two models have the shape of the named cross-session recipe (seeded
+    random weights: the cost does not depend on them), tared at `rest_uT` (30,)."""
+    from sensing.config import NAMED_RECIPES, StanceConfig
+    from sensing.force_model import FORMAT_VERSION, NumpyMLP
+    from sensing.magnetometer import CHANNEL_NAMES
+    from sensing.pipeline import SensingPipeline
+
+    recipe = NAMED_RECIPES["cross-session"]
+    rng = np.random.default_rng(1)
+    sizes = [15 * (recipe.history + 1), *recipe.hidden, 1]
+    meta = {
+        "format_version": FORMAT_VERSION,
+        "channels": CHANNEL_NAMES,
+        "recipe": recipe.model_dump(mode="json"),
+        "rest_field_uT": [0.0] * 15,
+    }
+    models = [
+        NumpyMLP(
+            [rng.normal(0.0, 0.1, (a, b)) for a, b in zip(sizes, sizes[1:])],
+            [rng.normal(0.0, 0.1, b) for b in sizes[1:]],
+            np.zeros(sizes[0]),
+            np.ones(sizes[0]),
+            meta,
+        )
+        for _ in range(2)
+    ]
+    return SensingPipeline(models[0], models[1], StanceConfig(), reference_uT=rest_uT)
 
 
 def _env_rate(env: Any, steps: int) -> float:  # a gymnasium Env

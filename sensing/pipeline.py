@@ -81,18 +81,23 @@ class ChannelHealth:
 
 @njit(cache=True)
 def _dense_frame(
-    x: np.ndarray, shift: np.ndarray, weights: tuple[np.ndarray, ...], biases: tuple[np.ndarray, ...]
+    x: np.ndarray,
+    shift: np.ndarray,
+    weights: tuple[np.ndarray, ...],
+    biases: tuple[np.ndarray, ...],
+    spans: tuple[np.ndarray, ...],
 ) -> np.ndarray:
     """One frame through dense ReLU layers (linear last), inputs x - shift: compiled, since a
-    single frame's cost in numpy is call overhead, not arithmetic."""
+    single frame's cost in numpy is call overhead, not arithmetic. Row i of layer k has its
+    nonzero weights in columns spans[k][i, 0] .. spans[k][i, 1] - 1 (its module's block)."""
     h = x - shift
     last = len(weights) - 1
     for k in range(len(weights)):
-        w, out = weights[k], biases[k].copy()
+        w, out, span = weights[k], biases[k].copy(), spans[k]
         for i in range(w.shape[0]):
             hi = h[i]
             if hi != 0.0:
-                for j in range(w.shape[1]):
+                for j in range(span[i, 0], span[i, 1]):
                     out[j] += hi * w[i, j]
         if k < last:
             np.maximum(out, 0.0, out)
@@ -126,6 +131,16 @@ def _temperature_corrected(
     return out
 
 
+def _column_spans(w: np.ndarray) -> np.ndarray:
+    """(rows, 2) first and one-past-last nonzero column of each row (0, 0 for a zero row): a
+    block-diagonal layer's frame pass skips the other module's block."""
+    nonzero = w != 0.0
+    any_ = nonzero.any(axis=1)
+    lo = np.where(any_, nonzero.argmax(axis=1), 0)
+    hi = np.where(any_, w.shape[1] - nonzero[:, ::-1].argmax(axis=1), 0)
+    return np.column_stack([lo, hi]).astype(np.int64)
+
+
 class FusedModels:
     """The two modules' networks as one block-diagonal network with the standardisation folded
     into the first layer: one pass per frame instead of two (compiled for single frames, numpy
@@ -152,11 +167,12 @@ class FusedModels:
             self.weights.append(w)
             self.biases.append(np.concatenate([rear.biases[k], fore.biases[k]]))
         self.weights_t, self.biases_t = tuple(self.weights), tuple(self.biases)
+        self.spans_t = tuple(_column_spans(w) for w in self.weights)
 
     def frame(self, x: np.ndarray, shift: np.ndarray) -> np.ndarray:
         """One window ((k + 1) 30,): forces (2,) for model inputs x - shift + mean (shift
         includes mean)."""
-        return _dense_frame(x, shift, self.weights_t, self.biases_t)
+        return _dense_frame(x, shift, self.weights_t, self.biases_t, self.spans_t)
 
     def __call__(self, inputs: np.ndarray) -> np.ndarray:
         """(..., (k + 1) 30) windows of model inputs (before standardisation) to (..., 2)
