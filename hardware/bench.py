@@ -25,7 +25,13 @@ from hardware.emulator import spawn_emulator
 from hardware.force_models import make_simulated_force_models
 
 FRAME_RATES_HZ = (100.0, 1000.0)
-REALTIME_PRIORITIES = (0, 10)  # hardware.yaml realtime_priority: off, then on
+# (heading, hardware.yaml realtime_priority, cpu_wakeup_latency_us): the deployer's request
+# holds for the whole machine, the emulator's process included
+SETTINGS: tuple[tuple[str, int, int | None], ...] = (
+    ("normal scheduler", 0, None),
+    ("normal scheduler, idle CPUs polling (cpu_wakeup_latency_us 0)", 0, 0),
+    ("SCHED_FIFO priority 10 (both processes), idle CPUs polling", 10, 0),
+)
 
 
 def deploy_on_emulator(
@@ -86,16 +92,13 @@ def bench_deploy(cfg: ProjectConfig, seconds: float = 6.0, controller: str = "fe
     lines = [
         f"frame-in to command-out latency through two pseudo-terminals ({controller}, {seconds:g} s each):"
     ]
-    for priority, rate_hz in ((p, r) for p in REALTIME_PRIORITIES for r in FRAME_RATES_HZ):
-        if rate_hz == FRAME_RATES_HZ[0]:
-            lines.append(
-                "  normal scheduler:"
-                if priority == 0
-                else f"  SCHED_FIFO priority {priority}, both processes:"
-            )
-        load = os.getloadavg()[0]  # the figures depend on what else runs: said beside them
-        with tempfile.TemporaryDirectory(prefix="ankle-bench-deploy-") as tmp:
-            lines += _bench_case(cfg, controller, seconds, priority, rate_hz, Path(tmp), load)
+    for heading, priority, wakeup_us in SETTINGS:
+        lines.append(f"  {heading}:")
+        hw = HardwareConfig(realtime_priority=priority, cpu_wakeup_latency_us=wakeup_us)
+        for rate_hz in FRAME_RATES_HZ:
+            load = os.getloadavg()[0]  # the figures depend on what else runs: said beside them
+            with tempfile.TemporaryDirectory(prefix="ankle-bench-deploy-") as tmp:
+                lines += _bench_case(cfg, controller, seconds, hw, rate_hz, Path(tmp), load)
     lines.append(policy_inference_line())
     return "\n".join(lines)
 
@@ -104,12 +107,12 @@ def _bench_case(
     cfg: ProjectConfig,
     controller: str,
     seconds: float,
-    priority: int,
+    hw: HardwareConfig,
     rate_hz: float,
     work: Path,
     load: float,
 ) -> list[str]:
-    """One deploy against the emulator at `rate_hz` under `priority`: its report lines."""
+    """One deploy against the emulator at `rate_hz` with `hw`'s scheduling: its report lines."""
     truth = work / "truth.csv"
     args = [
         "--truth",
@@ -117,9 +120,8 @@ def _bench_case(
         "--frame-rate-hz",
         str(rate_hz),
         "--hw-set",
-        f"realtime_priority={priority}",
+        f"realtime_priority={hw.realtime_priority}",
     ]
-    hw = HardwareConfig(realtime_priority=priority)
     summary, _, _ = deploy_on_emulator(cfg, controller, seconds, work, args, hw)
     lat, superseded = latencies_ms(truth)
     p50, p99 = np.percentile(lat, [50, 99])

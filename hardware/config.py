@@ -79,6 +79,10 @@ class HardwareConfig(StrictModel):
     # SCHED_FIFO priority of the deploy and emulate processes (0: the normal scheduler); on a
     # busy host it keeps other jobs from delaying a cycle; needs the right to raise priority
     realtime_priority: int = Field(0, ge=0, le=99)
+    # while deploying, hold the kernel's PM QoS request (/dev/cpu_dma_latency) that no CPU sleeps
+    # in an idle state slower than this to wake (None: no request); 0 keeps idle CPUs polling, so
+    # a frame's wake-up skips the halt and, in a VM, the host's wake-up; idle CPUs then burn power
+    cpu_wakeup_latency_us: int | None = Field(None, ge=0, le=2_000_000_000)
     log_flush_every: int = Field(10, ge=1)  # cycles between log flushes
     ankle_angle_in_frames: bool = True  # the framed sensor frame carries the ankle encoder
 

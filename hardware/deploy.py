@@ -35,7 +35,7 @@ from hardware.config import HardwareConfig
 from hardware.force_models import force_model_dir
 from hardware.framed import FramedReader, PacketType, SensorFrame, encode, servo_payload
 from hardware.link import SerialLink
-from hardware.loop import ControlLoop, LoopStats, realtime
+from hardware.loop import ControlLoop, LoopStats, cpu_wakeup_latency, realtime
 from hardware.safety import SafetyGuard
 from hardware.sensor_stream import SensorStream, channels_of
 from hardware.web_view import RateMeter, SnapshotSink, ViewSnapshot
@@ -388,9 +388,13 @@ class Deployer:
         try:
             if self.tare_s > 0:
                 self.tare()
-            with realtime(self.hw.realtime_priority) as note:
-                if note:
-                    print(note, file=sys.stderr, flush=True)
+            with (
+                realtime(self.hw.realtime_priority) as note,
+                cpu_wakeup_latency(self.hw.cpu_wakeup_latency_us) as idle_note,
+            ):
+                for line in (note, idle_note):
+                    if line:
+                        print(line, file=sys.stderr, flush=True)
                 stats = self.loop.run(self.cycle, self.sensors.link.fileno, self._wake_by)
         except KeyboardInterrupt:
             self.loop.stop("SIGINT")

@@ -20,6 +20,7 @@ import math
 import os
 import select
 import signal
+import struct
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -174,3 +175,26 @@ def realtime(priority: int) -> Iterator[str]:
         yield f"running under SCHED_FIFO priority {priority}"
     finally:
         os.sched_setscheduler(0, policy, param)
+
+
+CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"  # the kernel's PM QoS CPU latency request
+
+
+@contextlib.contextmanager
+def cpu_wakeup_latency(limit_us: int | None, device: str = CPU_LATENCY_DEVICE) -> Iterator[str]:
+    """Hold the kernel's request that no CPU idles in a state slower than `limit_us` to wake
+    (None: no request) for the block; the request lasts while the descriptor is open. Yields a
+    one-line note (a refusal is a note, not an error)."""
+    if limit_us is None:
+        yield ""
+        return
+    try:
+        fd = os.open(device, os.O_WRONLY)
+    except OSError as exc:
+        yield f"cpu_wakeup_latency_us={limit_us}: not applied ({exc}); CPUs idle as the kernel chooses"
+        return
+    try:
+        os.write(fd, struct.pack("=i", limit_us))  # the device takes a native 32-bit integer
+        yield f"holding CPU wake-up latency <= {limit_us} us ({device})"
+    finally:
+        os.close(fd)

@@ -5,8 +5,11 @@ reads and writes with one system call, and a cycle writes its command before any
 
 from __future__ import annotations
 
+import contextlib
 import gc
+import os
 import select
+import struct
 import termios
 import threading
 import time
@@ -22,7 +25,7 @@ from hardware.deploy import Deployer
 from hardware.emulator import Emulator, PseudoTerminal
 from hardware.framed import FramedReader, PacketType, encode, sensor_payload
 from hardware.link import SerialLink, direct_fd
-from hardware.loop import ControlLoop
+from hardware.loop import ControlLoop, cpu_wakeup_latency
 from tests.conftest import PAPER_YAML
 
 QUICK_FORCE_MODEL = ["sensing.force_model.epochs=50"]  # as test_hardware: trained once, cached
@@ -72,6 +75,30 @@ def test_the_control_loop_runs_on_a_frozen_heap_and_thaws_it_after():
     ControlLoop(1000.0, duration_s=0.02).run(step)
     assert seen and min(seen) > before  # what existed before the loop is out of the collector's reach
     assert gc.get_freeze_count() == before
+
+
+def test_the_cpu_wakeup_latency_request_is_held_for_the_block_or_refused_in_a_line(tmp_path):
+    device = tmp_path / "cpu_dma_latency"  # stands in for the kernel's device: a plain file
+    device.write_bytes(b"")
+
+    def holders() -> int:  # this process's descriptors open on the device
+        count = 0
+        for fd in os.listdir("/proc/self/fd"):
+            with contextlib.suppress(OSError):  # the listing's own descriptor, gone already
+                count += os.readlink(f"/proc/self/fd/{fd}") == str(device)
+        return count
+
+    with cpu_wakeup_latency(0, str(device)) as note:
+        assert "<= 0 us" in note
+        assert struct.unpack("=i", device.read_bytes()) == (0,)
+        assert holders() == 1  # the kernel keeps the request while this stays open
+    assert holders() == 0
+    with cpu_wakeup_latency(None, str(device)) as note:
+        assert note == ""
+    with cpu_wakeup_latency(5, str(tmp_path / "absent")) as note:
+        assert note.startswith("cpu_wakeup_latency_us=5: not applied") and "\n" not in note
+    with pytest.raises(ValueError, match="cpu_wakeup_latency_us"):
+        HardwareConfig(cpu_wakeup_latency_us=-1)
 
 
 def test_the_emulator_stamps_a_frame_when_it_leaves_not_when_its_step_began(monkeypatch):
