@@ -97,6 +97,8 @@ def plans_key(cfg: ProjectConfig, scenario: ScenarioSet, pcfg: PretrainConfig) -
     observed = env.pop("observation")
     sensed = ("force_sensing", "force_model_dir", "heel_strike_threshold_N")
     env["sensing"] = {k: observed.get(k) for k in sensed}
+    if observed.get("force_sensing") != "magnetometer":  # the sensing stack is then not simulated
+        dump["sensing"] = {"stance": dump["sensing"]["stance"]}
     content = {
         "format": PLANS_FORMAT,
         "config": dump,
