@@ -74,13 +74,14 @@ class ForceModelRecipe(StrictModel):
 
 
 # Named recipes (`ankle sensing train/loso --recipe NAME`, `sensing.recipes`): "paper" is the
-# default recipe; "cross-session" is the one that generalised best across the two eFlesh
-# sessions by leave-one-session-out, its settings chosen on validation inside the training
-# session (README, "Plantar-force sensing"): tared, 128-64, a causal window of HISTORY frames.
+# default recipe; "cross-session" is the recipe for a new session, chosen by the validation
+# RMSE inside the training session (never the held-out one) among those whose pipeline costs
+# <= 20 us a frame (docs/sensing-cross-session.md): tared, targets scaled, 64-32 (the paper's
+# widths), 1600 epochs, a 90/5/5 split and a causal window of 5 frames (t, t-1, ..., t-4).
 NAMED_RECIPES: dict[str, ForceModelRecipe] = {
     "paper": ForceModelRecipe(),
     "cross-session": ForceModelRecipe(
-        hidden=[128, 64], epochs=1600, split=(0.90, 0.05, 0.05), tare=True, history=8, scale_output=True
+        hidden=[64, 32], epochs=1600, split=(0.90, 0.05, 0.05), tare=True, history=4, scale_output=True
     ),
 }
 

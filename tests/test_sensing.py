@@ -180,16 +180,25 @@ def test_paper_protocol_on_simulated_data():
 
 @pytest.mark.slow
 def test_cross_session_on_real_eflesh_data():
-    """Both directions; the tared recipe is never worse than the paper's (README's table)."""
+    """Both directions; the tared paper recipe and the named cross-session recipe are never
+    worse than the paper's without tare (README's table)."""
+    from sensing.config import NAMED_RECIPES
+
     sessions = [read_eflesh(p) for p in eflesh_recordings()]
+    recipes = {
+        "paper": ForceModelRecipe(),
+        "paper + tare": ForceModelRecipe(tare=True),
+        "cross-session": NAMED_RECIPES["cross-session"],
+    }
     for train, test in (sessions, sessions[::-1]):
         pct = {}
-        for tare in (False, True):
-            model, _, _ = train_force_model(train, ForceModelRecipe(tare=tare))
+        for name, recipe in recipes.items():
+            model, _, _ = train_force_model(train, recipe)
             figures = error_figures(predict(model, test), test.force_N, test.force_N.max())
-            pct[tare] = figures["rmse_pct_full_scale"]
-        assert pct[False] < 3.0  # measured 2.15 and 2.62 % (README)
-        assert pct[True] <= pct[False]
+            pct[name] = figures["rmse_pct_full_scale"]
+        assert pct["paper"] < 3.0  # measured 2.15 and 2.62 % (README)
+        assert pct["paper + tare"] <= pct["paper"]
+        assert pct["cross-session"] <= pct["paper"]
 
 
 # ---- stance classifier and pipeline -----------------------------------------------------

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from agents.cli import main
+from sensing.config import NAMED_RECIPES
 from tests.conftest import PAPER_YAML, ROOT
 
 CFG = ["--config", str(PAPER_YAML)]
@@ -64,7 +65,9 @@ def test_loso_and_walk_report_per_session_and_per_stride(gait_model, tmp_path, c
     assert main(["sensing", "loso", *CFG, "--data", str(data), str(other), "--recipe", "cross-session",
                  "--epochs", "2"]) == 0
     out = capsys.readouterr().out
-    assert out.count("held out") == 2 and "3 frames x 15 -> 128 -> 64" in out and "tare on" in out
+    named = NAMED_RECIPES["cross-session"]
+    shape = f"{named.history + 1} frames x 15 -> {' -> '.join(map(str, named.hidden))} -> 1, 2 epochs"
+    assert out.count("held out") == 2 and shape in out and "tare on" in out and "validation" in out
     models = tmp_path / "models"
     for module in ("rear", "fore"):
         shutil.copytree(model, models / module)
