@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import csv
+import gc
 import json
 import math
 import os
@@ -172,6 +173,7 @@ class Deployer:
             self.period_s,
         )
         self._warm_up()
+        gc.collect()  # once, at start-up: the loop then freezes what is left (loop.steady_heap)
         self.command_seq = 0
         self.requested: float | None = None
         self.previous_ankle: tuple[float, float] | None = None  # (time s, deg)

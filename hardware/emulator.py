@@ -17,6 +17,7 @@ back, so tests and `ankle bench deploy` can check tracking and latency end to en
 from __future__ import annotations
 
 import contextlib
+import gc
 import json
 import os
 import select
@@ -273,6 +274,7 @@ class Emulator:
         """Run in real time for duration_s (counted from the first command if the faults say
         so, or from the start if none comes within FIRST_COMMAND_WAIT_S); `on_ready` is called
         once the links exist."""
+        gc.collect()  # once, before the clock: the run freezes what is left (loop.steady_heap)
         if on_ready is not None:
             on_ready()
         with steady_heap():  # as the deployer's loop: no collection walks the whole heap

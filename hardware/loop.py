@@ -8,7 +8,7 @@ a frame is handled within the wake-up latency of the OS, not at the next tick.
 
 The loop runs on a frozen heap (`steady_heap`): everything built before it (modules, models,
 configuration) is moved out of the garbage collector's reach, so that a full collection, which
-otherwise walks that whole heap (30-60 ms with the deployer's imports, longer than the
+otherwise walks that whole heap (26-28 ms over the deployer's 131 k objects, half the
 watchdog), scans only what the loop itself keeps.
 """
 
@@ -148,9 +148,10 @@ class ControlLoop:
 
 @contextlib.contextmanager
 def steady_heap() -> Iterator[None]:
-    """Collect once, then freeze every object that exists (see the module docstring) for the
-    block, and thaw them after it."""
-    gc.collect()
+    """Freeze every object that exists (see the module docstring) for the block, and thaw them
+    after it. Freezing costs nothing; garbage that exists is frozen with the rest, so a caller
+    with a start-up to spare collects first (`gc.collect()`, tens of ms: not here, where a
+    loop's clock may already run)."""
     gc.freeze()
     try:
         yield

@@ -117,12 +117,12 @@ def test_the_emulator_stamps_a_frame_when_it_leaves_not_when_its_step_began(monk
 
     monkeypatch.setattr(emulator, "_frame", slow_frame)
     try:
-        emulator.run(0.1)
+        emulator.run(0.3)
     finally:
         emulator.close()
     sent_s = np.array([row[1] for row in emulator.truth])
     assert len(sent_s) == len(began_s) >= 3
-    assert np.all(sent_s - np.array(began_s) >= 0.004)
+    assert np.all(sent_s - np.array(began_s) >= 0.0039)  # the sleep, less float rounding
     assert min(frozen) > 0  # the emulator's loop, as the deployer's, runs on a frozen heap
 
 
@@ -170,6 +170,7 @@ def test_a_cycle_writes_its_command_before_the_log_the_acks_and_the_view(quick_c
     from hardware.force_models import force_model_dir
     from sensing.pipeline import SensingPipeline
 
+    others = set(threading.enumerate())  # threads earlier tests left behind are not this deploy's
     sensor, servo = PseudoTerminal(), PseudoTerminal()
     hw = HardwareConfig(view={"update_hz": 100.0})  # the view is fed every cycle
     model_dir = force_model_dir(quick_cfg)
@@ -193,7 +194,7 @@ def test_a_cycle_writes_its_command_before_the_log_the_acks_and_the_view(quick_c
         def call(*args: object, **kwargs: object) -> object:
             order.append(tag)
             if tag == "command":
-                threads.append({t.name for t in threading.enumerate() if t is not threading.main_thread()})
+                threads.append({t.name for t in set(threading.enumerate()) - others})
                 assert all(link._worker.jobs.empty() for link in links)
             return inner(*args, **kwargs)
 
@@ -212,7 +213,7 @@ def test_a_cycle_writes_its_command_before_the_log_the_acks_and_the_view(quick_c
             time.sleep(0.01)  # the whole frame is there
             assert d.cycle(k, 0.01 * k)
             assert order == ["command", "log fields", "acks", "log", "view"], order
-        assert threads[-1] <= {"link---sensor-port", "link---servo-port", "link-port"}
+        assert threads[-1] == {"link-port"}  # the two links' helpers (both named after the role)
         commands, reader, give_up = 0, FramedReader(), time.monotonic() + 2.0
         while commands < 4 and time.monotonic() < give_up:  # the backlog cycle's and three frames'
             select.select([servo.fileno()], [], [], 0.1)
