@@ -1,7 +1,8 @@
 # `make headline`: the training method of the headline result, run for five seeds
 # (`ankle train --seeds 0-4`). Behaviour cloning of the oracle on the training distribution
-# gives the start; a short PPO fine-tune follows; the bundle kept (best/) is the one that does
-# best on the `validation` scenario set, so neither `randomised` nor `held-out` choose it.
+# gives the start; the critic then learns alone for 16 rollouts (the cloned actor held fixed),
+# and PPO fine-tunes for 3 M steps; the bundle kept (best/) is the one that does best on the
+# `validation` scenario set, so neither `randomised` nor `held-out` choose it.
 # Variants tried and their figures: docs/headline_summary.md.
 project_config: ../paper.yaml
 overrides:
@@ -12,14 +13,15 @@ overrides:
   - env.reward.servo_travel_weight_per_deg=0.002
 training_scenario: randomised
 algorithm: ppo
-total_timesteps: 65536             # 4 PPO rollouts after the clone (see docs/headline_summary.md)
+total_timesteps: 3145728           # 192 PPO rollouts after the clone (see docs/headline_summary.md)
+critic_warmup_steps: 262144        # the first 16 rollouts train the critic only
 n_envs: 64
 vectorization: batched
 seed: 0
 normalize_observations: true
 normalize_rewards: true
-checkpoint_every_steps: 32768
-eval: {scenario: validation, seeds: 8, every_steps: 32768, baseline: "feedforward:sensed"}
+checkpoint_every_steps: 524288
+eval: {scenario: validation, seeds: 8, every_steps: 262144, baseline: "feedforward:sensed"}
 torch_threads: 1
 hyperparameters:
   learning_rate: 0.00005            # small: fine-tune the cloned actor, do not overwrite it
@@ -34,7 +36,7 @@ policy_kwargs:
   net_arch: [64, 64]
   log_std_init: -2.0                # exploration std 0.14 of the action range around the clone
 pretrain:
-  subjects: 128                     # seeds 500000.. of the training distribution (64: worse, see docs)
+  subjects: 256                     # seeds 500000.. of the training distribution (64, 128, 512: docs)
   strides: 2
   seeds_start: 500000
   oracle: {knot_spacing_pct: 5.0, last_knot_pct: 70.0, population_per_knot: 4, generations: 40, restarts: 1, polish: false}
