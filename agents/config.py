@@ -105,6 +105,19 @@ class SensingSection(StrictModel):
     tare: TareConfig = TareConfig()
     sample_rate_hz: float = Field(100.0, gt=0.0)
 
+    @field_validator("recipes", mode="before")
+    @classmethod
+    def _over_the_named_recipes(cls, value: Any) -> Any:
+        """Settings given for a named recipe go over its own (`--set sensing.recipes.
+        cross-session.epochs=400` changes that one setting and keeps the other names); a new
+        name starts from the defaults."""
+        if not isinstance(value, dict):
+            return value
+        merged: dict[str, Any] = {name: r.model_dump() for name, r in NAMED_RECIPES.items()}
+        for name, given in value.items():
+            merged[name] = {**merged.get(name, {}), **given} if isinstance(given, dict) else given
+        return merged
+
 
 class ProjectConfig(DynamicsConfig):
     """The root of every YAML file in `configs/`."""

@@ -138,3 +138,14 @@ def test_sensing_imports_nothing_else_of_the_project():
                 [node.module or ""] if isinstance(node, ast.ImportFrom) else []
             )
             assert not any(n.split(".")[0] in ours for n in names), (path, names)
+
+
+def test_a_setting_given_for_a_named_recipe_goes_over_its_own():
+    from agents.config import load_config
+
+    overrides = ["sensing.recipes.cross-session.epochs=400", "sensing.recipes.mine.history=3"]
+    cfg = load_config(PAPER_YAML, overrides)
+    named = NAMED_RECIPES["cross-session"]
+    assert cfg.sensing.recipes["cross-session"] == named.model_copy(update={"epochs": 400})
+    assert cfg.sensing.recipes["paper"] == NAMED_RECIPES["paper"]
+    assert cfg.sensing.recipes["mine"].history == 3 and cfg.sensing.recipes["mine"].hidden == [64, 32]
