@@ -29,7 +29,14 @@ from scipy import stats
 from tqdm import tqdm
 
 from agents.config import ProjectConfig
-from agents.digest import ORACLE_SOURCES, POLICY_SOURCES, behaviour_digest, json_digest, tree_digest
+from agents.digest import (
+    ORACLE_SOURCES,
+    POLICY_SOURCES,
+    behaviour_digest,
+    config_content,
+    json_digest,
+    tree_digest,
+)
 from agents.registry import make_controller
 from agents.rollout import Trajectory
 from agents.scenarios import ScenarioSet, run_scenario, scenario_batch
@@ -122,7 +129,7 @@ def unit_key(cfg: ProjectConfig, spec: str, scenario: ScenarioSet, seeds: list[i
     bundle by its files and the policy code), scenario, seeds and what the simulation does
     (`agents/digest.py`)."""
     content = {
-        "format": UNIT_FORMAT, "config": cfg.model_dump(mode="json"), "spec": spec,
+        "format": UNIT_FORMAT, "config": config_content(cfg), "spec": spec,
         "scenario": scenario.model_dump(mode="json"), "seeds": seeds, "simulation": simulation,
     }
     name, _, arg = spec.partition(":")

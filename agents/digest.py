@@ -40,6 +40,16 @@ def tree_digest(entries: tuple[str, ...], root: Path = ROOT) -> str:
     return h.hexdigest()
 
 
+def config_content(cfg: ProjectConfig) -> dict:
+    """The configuration as a cache key sees it: everything, except the sensing stack's
+    settings (force-model recipes, tare) when the environment does not simulate that stack
+    (gaussian sensed forces); its stance threshold stays, as the sensed phase reads it."""
+    dump = cfg.model_dump(mode="json")
+    if cfg.env.observation.force_sensing != "magnetometer":
+        dump["sensing"] = {"stance": dump["sensing"]["stance"]}
+    return dump
+
+
 def json_digest(content: object) -> str:
     """Hash of a JSON-able value (keys sorted), 20 hex digits."""
     return hashlib.sha256(json.dumps(content, sort_keys=True, default=str).encode()).hexdigest()[:20]
