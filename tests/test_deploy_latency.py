@@ -117,7 +117,7 @@ def test_the_emulator_stamps_a_frame_when_it_leaves_not_when_its_step_began(monk
 
     monkeypatch.setattr(emulator, "_frame", slow_frame)
     try:
-        emulator.run(0.3)
+        emulator.run(1.0)  # a loaded machine can spend 0.2 s on the first stride's synthesis
     finally:
         emulator.close()
     sent_s = np.array([row[1] for row in emulator.truth])
