@@ -24,6 +24,6 @@ view:                       # --view web
   history_s: 10.0           # seconds of force history in the plot
 loop_rate_hz: 100.0         # the tick: a cycle runs per fresh frame, and at least this often without
 realtime_priority: 0        # SCHED_FIFO priority of deploy/emulate (0: off); 10 on a busy host (needs the right)
-cpu_wakeup_latency_us: null # deploy holds /dev/cpu_dma_latency at this (0: idle CPUs poll; needs the right)
+cpu_wakeup_latency_us: 0    # deploy holds /dev/cpu_dma_latency at this: 0, idle CPUs poll, which p99 <= 1 ms frame-to-command needs (docs/hardware-latency.md); null: no request (saves power); needs the right, else one line says so
 log_flush_every: 10         # cycles between log flushes: a crash loses at most 0.1 s of log
 ankle_angle_in_frames: true # the project's board carries the ankle encoder in each frame
