@@ -1,7 +1,7 @@
 # `make headline`: the training method of the headline result, run for five seeds
 # (`ankle train --seeds 0-4`). Behaviour cloning of the oracle on the training distribution
 # gives the start; the critic then learns alone for 16 rollouts (the cloned actor held fixed),
-# and PPO fine-tunes for 3 M steps; the bundle kept (best/) is the one that does best on the
+# and PPO fine-tunes for 6.3 M steps; the bundle kept (best/) is the one that does best on the
 # `validation` scenario set, so neither `randomised` nor `held-out` choose it.
 # Variants tried and their figures: docs/headline_summary.md.
 project_config: ../paper.yaml
@@ -13,7 +13,7 @@ overrides:
   - env.reward.servo_travel_weight_per_deg=0.002
 training_scenario: randomised
 algorithm: ppo
-total_timesteps: 3145728           # 192 PPO rollouts after the clone (see docs/headline_summary.md)
+total_timesteps: 6291456           # 384 PPO rollouts after the clone (see docs/headline_summary.md)
 critic_warmup_steps: 262144        # the first 16 rollouts train the critic only
 n_envs: 64
 vectorization: batched
