@@ -1,10 +1,14 @@
-"""Shared fixtures: the paper's configuration, loaded once; under CI=true a skip is a failure."""
+"""Shared fixtures: the paper's configuration, loaded once; the quick force-model configuration
+and a deployer over two pseudo-terminals for the hardware tests; under CI=true a skip is a
+failure."""
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Generator
+from collections.abc import Generator, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -13,11 +17,58 @@ from agents.config import ProjectConfig, load_config
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_YAML = ROOT / "configs" / "paper.yaml"
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
+QUICK_FORCE_MODEL = ["sensing.force_model.epochs=50"]  # ~10 s to train once, then cached
 
 
 @pytest.fixture()
 def paper_cfg() -> ProjectConfig:
     return load_config(PAPER_YAML)
+
+
+@pytest.fixture(scope="module")
+def quick_cfg() -> ProjectConfig:
+    """The paper's configuration with the quick force-model recipe, its simulated-foot models
+    made (once; cached) before any clock runs: a deploy only looks them up."""
+    from hardware.force_models import make_simulated_force_models
+
+    cfg = load_config(PAPER_YAML, QUICK_FORCE_MODEL)
+    make_simulated_force_models(cfg)
+    return cfg
+
+
+@contextlib.contextmanager
+def pty_deployer(
+    cfg: ProjectConfig, hw: Any, controller: Any, log_path: Path, pipeline_args: tuple = (),
+    **deployer_kwargs: Any,
+) -> Iterator[tuple]:
+    """A Deployer on the configuration's simulated-foot models, its sensor and servo links
+    connected to two pseudo-terminals: yields (deployer, sensor pty, servo pty, links) and
+    closes the log, the links and the ptys however the block ends. `pipeline_args` (tare
+    config, rate) go to SensingPipeline.load after the stance, `deployer_kwargs` to Deployer."""
+    from hardware.deploy import Deployer
+    from hardware.emulator import PseudoTerminal
+    from hardware.force_models import force_model_dir
+    from hardware.link import SerialLink
+    from sensing.pipeline import SensingPipeline
+
+    model_dir = force_model_dir(cfg)
+    stance = cfg.sensing.stance
+    pipeline = SensingPipeline.load(model_dir / "rear", model_dir / "fore", stance, *pipeline_args)
+    sensor, servo = PseudoTerminal(), PseudoTerminal()
+    links = [SerialLink(p.name, 115200, hw.link) for p in (sensor, servo)]
+    deployer = None
+    try:
+        for link in links:
+            link.connect()
+        deployer = Deployer(cfg, hw, controller, pipeline, *links, log_path, **deployer_kwargs)
+        yield deployer, sensor, servo, links
+    finally:
+        if deployer is not None:
+            deployer.log.close()
+        for link in links:
+            link.close()
+        sensor.close()
+        servo.close()
 
 
 @pytest.hookimpl(hookwrapper=True)

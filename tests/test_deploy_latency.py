@@ -21,14 +21,11 @@ import serial
 from agents.config import load_config
 from hardware.bench import latencies_ms
 from hardware.config import HardwareConfig
-from hardware.deploy import Deployer
 from hardware.emulator import Emulator, PseudoTerminal
 from hardware.framed import FramedReader, PacketType, encode, sensor_payload
 from hardware.link import SerialLink, direct_fd
 from hardware.loop import ControlLoop, cpu_wakeup_latency
-from tests.conftest import PAPER_YAML
-
-QUICK_FORCE_MODEL = ["sensing.force_model.epochs=50"]  # as test_hardware: trained once, cached
+from tests.conftest import PAPER_YAML, pty_deployer
 
 
 def _write_truth(path, frames: list[tuple[int, float]], commands: list[tuple[float, int]]) -> None:
@@ -154,58 +151,41 @@ def test_a_pty_link_is_raw_and_reads_and_writes_with_one_call_each(monkeypatch):
         board.close()
 
 
-@pytest.fixture(scope="module")
-def quick_cfg():
-    from hardware.force_models import make_simulated_force_models
-
-    cfg = load_config(PAPER_YAML, QUICK_FORCE_MODEL)
-    make_simulated_force_models(cfg)
-    return cfg
-
-
 def test_a_cycle_writes_its_command_before_the_log_the_acks_and_the_view(quick_cfg, tmp_path):
     """Only sensing, control and safety stand between a frame and its command, and the loop
     thread is the only one with Python work: the links' helper threads wait on empty queues."""
     from agents.registry import make_controller
-    from hardware.force_models import force_model_dir
-    from sensing.pipeline import SensingPipeline
 
     others = set(threading.enumerate())  # threads earlier tests left behind are not this deploy's
-    sensor, servo = PseudoTerminal(), PseudoTerminal()
     hw = HardwareConfig(view={"update_hz": 100.0})  # the view is fed every cycle
-    model_dir = force_model_dir(quick_cfg)
-    pipeline = SensingPipeline.load(model_dir / "rear", model_dir / "fore", quick_cfg.sensing.stance)
-    links = [SerialLink(p.name, 115200, hw.link) for p in (sensor, servo)]
-    for link in links:
-        link.connect()
+    order: list[str] = []
+    threads: list[set[str]] = []
 
     class Sink:
         def publish(self, snapshot: object) -> None:
             order.append("view")
 
     controller = make_controller("feedforward:sensed", quick_cfg)
-    d = Deployer(quick_cfg, hw, controller, pipeline, *links, tmp_path / "log.csv", view=Sink())
-    order: list[str] = []
-    threads: list[set[str]] = []
+    deploy = pty_deployer(quick_cfg, hw, controller, tmp_path / "log.csv", view=Sink())
+    with deploy as (d, sensor, servo, links):
 
-    def spy(obj: object, name: str, tag: str) -> None:
-        inner = getattr(obj, name)
+        def spy(obj: object, name: str, tag: str) -> None:
+            inner = getattr(obj, name)
 
-        def call(*args: object, **kwargs: object) -> object:
-            order.append(tag)
-            if tag == "command":
-                threads.append({t.name for t in set(threading.enumerate()) - others})
-                assert all(link._worker.jobs.empty() for link in links)
-            return inner(*args, **kwargs)
+            def call(*args: object, **kwargs: object) -> object:
+                order.append(tag)
+                if tag == "command":
+                    threads.append({t.name for t in set(threading.enumerate()) - others})
+                    assert all(link._worker.jobs.empty() for link in links)
+                return inner(*args, **kwargs)
 
-        setattr(obj, name, call)
+            setattr(obj, name, call)
 
-    d.cycle(0, 0.0)  # the start-up backlog
-    spy(d.servo_link, "write", "command")
-    spy(d.servo_link, "read_available", "acks")
-    spy(d, "_sensed_fields", "log fields")
-    spy(d.log, "write", "log")
-    try:
+        d.cycle(0, 0.0)  # the start-up backlog
+        spy(d.servo_link, "write", "command")
+        spy(d.servo_link, "read_available", "acks")
+        spy(d, "_sensed_fields", "log fields")
+        spy(d.log, "write", "log")
         for k in range(1, 4):
             order.clear()
             sensor.write(encode(PacketType.SENSOR, k, sensor_payload(np.zeros((10, 4)), 0.0, 10 * k)))
@@ -219,9 +199,3 @@ def test_a_cycle_writes_its_command_before_the_log_the_acks_and_the_view(quick_c
             select.select([servo.fileno()], [], [], 0.1)
             commands += [p.type for p in reader.feed(servo.read())].count(PacketType.SERVO)
         assert commands == 4
-    finally:
-        d.log.close()
-        for link in links:
-            link.close()
-        sensor.close()
-        servo.close()

@@ -12,18 +12,13 @@ import time
 import numpy as np
 import pytest
 
-from agents.config import load_config
 from hardware.config import HardwareConfig
-from hardware.deploy import Deployer
 from hardware.emulator import PseudoTerminal
 from hardware.framed import PacketType, encode, sensor_payload
-from hardware.link import SerialLink
 from sensing.config import FootSensingConfig
 from sensing.magnetometer import FootSensor, SensorSession
 from sensing.tare import TareError
-from tests.conftest import PAPER_YAML
-
-QUICK = ["sensing.force_model.epochs=50"]  # the hardware tests' quick models (cached once)
+from tests.conftest import pty_deployer
 
 
 class Still:
@@ -39,30 +34,13 @@ class Still:
         return np.full(reading.time_s.shape, 0.0)
 
 
-@pytest.fixture(scope="module")
-def cfg():
-    from hardware.force_models import make_simulated_force_models
-
-    c = load_config(PAPER_YAML, QUICK)
-    make_simulated_force_models(c)
-    return c
-
-
 def _deployer(cfg, tmp_path, tare_s: float):  # noqa: ANN001, ANN202
-    from hardware.force_models import force_model_dir
-    from sensing.pipeline import SensingPipeline
-
-    sensor, servo = PseudoTerminal(), PseudoTerminal()
+    """A dry-run deployer with a tare of `tare_s` over two ptys (closed on leaving)."""
     hw = HardwareConfig()
-    model_dir = force_model_dir(cfg)
-    pipeline = SensingPipeline.load(
-        model_dir / "rear", model_dir / "fore", cfg.sensing.stance, cfg.sensing.tare, hw.loop_rate_hz
+    return pty_deployer(
+        cfg, hw, Still(), tmp_path / "log.csv", pipeline_args=(cfg.sensing.tare, hw.loop_rate_hz),
+        dry_run=True, tare_s=tare_s,
     )
-    links = [SerialLink(p.name, 115200, hw.link) for p in (sensor, servo)]
-    for link in links:
-        link.connect()
-    d = Deployer(cfg, hw, Still(), pipeline, *links, tmp_path / "log.csv", dry_run=True, tare_s=tare_s)
-    return d, sensor, servo, links
 
 
 def _stream(sensor: PseudoTerminal, channels: np.ndarray, stop: threading.Event) -> None:
@@ -75,28 +53,23 @@ def _stream(sensor: PseudoTerminal, channels: np.ndarray, stop: threading.Event)
 
 
 def _run_tare(cfg, tmp_path, forces_N: np.ndarray, tare_s: float = 0.4):  # noqa: ANN001, ANN202
-    d, sensor, servo, links = _deployer(cfg, tmp_path, tare_s)
     session = SensorSession(FootSensor(FootSensingConfig()), 100.0, np.random.default_rng(4))
     channels = session.read(forces_N)
-    stop = threading.Event()
-    feeder = threading.Thread(target=_stream, args=(sensor, channels, stop))
-    feeder.start()
-    try:
-        d.tare()
-        return d, channels
-    finally:
-        stop.set()
-        feeder.join()
-        d.log.close()
-        for link in links:
-            link.close()
-        sensor.close()
-        servo.close()
+    with _deployer(cfg, tmp_path, tare_s) as (d, sensor, _, _):
+        stop = threading.Event()
+        feeder = threading.Thread(target=_stream, args=(sensor, channels, stop))
+        feeder.start()
+        try:
+            d.tare()
+            return d, channels
+        finally:
+            stop.set()
+            feeder.join()
 
 
 @pytest.mark.slow
-def test_a_tare_at_rest_sets_and_logs_the_reference(cfg, tmp_path, capsys):
-    d, channels = _run_tare(cfg, tmp_path, np.zeros((200, 2)))
+def test_a_tare_at_rest_sets_and_logs_the_reference(quick_cfg, tmp_path, capsys):
+    d, channels = _run_tare(quick_cfg, tmp_path, np.zeros((200, 2)))
     ref = d.pipeline.reference.reference_uT
     assert np.max(np.abs(ref - channels[:40].mean(axis=0))) < 10.0  # the rest's mean, to noise
     assert "tare: " in capsys.readouterr().out
@@ -111,26 +84,18 @@ def test_a_tare_at_rest_sets_and_logs_the_reference(cfg, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_a_loaded_foot_is_refused(cfg, tmp_path):
+def test_a_loaded_foot_is_refused(quick_cfg, tmp_path):
     with pytest.raises(TareError, match="not unloaded"):
-        _run_tare(cfg, tmp_path, np.full((200, 2), 400.0))
+        _run_tare(quick_cfg, tmp_path, np.full((200, 2), 400.0))
 
 
 @pytest.mark.slow
-def test_a_moving_foot_is_refused(cfg, tmp_path):
+def test_a_moving_foot_is_refused(quick_cfg, tmp_path):
     moving = np.column_stack([np.linspace(0, 300, 200), np.zeros(200)])
     with pytest.raises(TareError, match="not (at rest|unloaded)"):
-        _run_tare(cfg, tmp_path, moving)
+        _run_tare(quick_cfg, tmp_path, moving)
 
 
-def test_no_frames_in_the_tare_names_the_port(cfg, tmp_path):
-    d, sensor, servo, links = _deployer(cfg, tmp_path, 0.1)
-    try:
-        with pytest.raises(TareError, match="--sensor-port"):
-            d.tare()
-    finally:
-        d.log.close()
-        for link in links:
-            link.close()
-        sensor.close()
-        servo.close()
+def test_no_frames_in_the_tare_names_the_port(quick_cfg, tmp_path):
+    with _deployer(quick_cfg, tmp_path, 0.1) as (d, _, _, _), pytest.raises(TareError, match="--sensor-port"):
+        d.tare()

@@ -20,16 +20,15 @@ from configs.schema import ConfigError
 from hardware.bench import deploy_on_emulator, latencies_ms
 from hardware.cli import main
 from hardware.config import HardwareConfig, LinkConfig, SafetyConfig, load_hardware
-from hardware.deploy import Deployer, build_deployer
+from hardware.deploy import build_deployer
 from hardware.emulator import PseudoTerminal
 from hardware.framed import FramedReader, PacketType, encode, parse_servo, sensor_payload
 from hardware.link import LinkError, SerialLink, check_url
 from hardware.loop import ControlLoop
 from hardware.review import event_counts, review
 from hardware.safety import SafetyGuard
-from tests.conftest import PAPER_YAML
+from tests.conftest import QUICK_FORCE_MODEL, pty_deployer
 
-QUICK_FORCE_MODEL = ["sensing.force_model.epochs=50"]  # ~10 s to train once, then cached
 WATCHDOG_S, PERIOD_S = 0.05, 0.01
 # Scheduling allowance for timing bounds measured on this shared 2-core machine: a process that
 # the kernel wakes may wait for a CPU behind the other jobs (load average 15-22 while these
@@ -40,17 +39,6 @@ SCHEDULING_ALLOWANCE_S = 0.04
 
 def guard() -> SafetyGuard:
     return SafetyGuard(SafetyConfig(), -60.0, 60.0, safe_servo_deg=0.0, loop_period_s=PERIOD_S)
-
-
-@pytest.fixture(scope="module")
-def quick_cfg():
-    """The paper's configuration with the quick force-model recipe, its simulated-foot models
-    made (once; cached) before any clock runs: a deploy only looks them up."""
-    from hardware.force_models import make_simulated_force_models
-
-    cfg = load_config(PAPER_YAML, QUICK_FORCE_MODEL)
-    make_simulated_force_models(cfg)
-    return cfg
 
 
 # ---- safety ------------------------------------------------------------------------------
@@ -281,16 +269,7 @@ def test_backlog_at_start_and_replayed_frames_are_not_fresh():
 
 
 def test_an_exception_in_a_cycle_sends_the_safe_setting(quick_cfg, tmp_path):
-    from hardware.force_models import force_model_dir
-    from sensing.pipeline import SensingPipeline
-
-    sensor, servo = PseudoTerminal(), PseudoTerminal()
     hw = HardwareConfig(view={"update_hz": 100.0})  # a view update every cycle
-    model_dir = force_model_dir(quick_cfg)
-    pipeline = SensingPipeline.load(model_dir / "rear", model_dir / "fore", quick_cfg.sensing.stance)
-    links = [SerialLink(p.name, 115200, hw.link) for p in (sensor, servo)]
-    for link in links:
-        link.connect()
     controller = Exploding()
     shown: list = []  # what a live view is handed (anything with publish())
 
@@ -298,41 +277,36 @@ def test_an_exception_in_a_cycle_sends_the_safe_setting(quick_cfg, tmp_path):
         def publish(self, snapshot) -> None:
             shown.append(snapshot)
 
-    d = Deployer(quick_cfg, hw, controller, pipeline, *links, tmp_path / "log.csv", view=Sink())
     commands = FramedReader()
+    with pty_deployer(quick_cfg, hw, controller, tmp_path / "log.csv", view=Sink()) as (d, sensor, servo, _):
 
-    def cycle(k: int, t: float) -> float:
-        sensor.write(_frame(k + 1))
-        wait_until(lambda: d.sensors.link.port.in_waiting > 0)
-        assert d.cycle(k, t, due=True)
-        packets: list = []
-        wait_until(
-            lambda: (
-                packets.extend(p for p in commands.feed(servo.read()) if p.type == PacketType.SERVO)
-                or packets
+        def cycle(k: int, t: float) -> float:
+            sensor.write(_frame(k + 1))
+            wait_until(lambda: d.sensors.link.port.in_waiting > 0)
+            assert d.cycle(k, t, due=True)
+            packets: list = []
+            wait_until(
+                lambda: (
+                    packets.extend(p for p in commands.feed(servo.read()) if p.type == PacketType.SERVO)
+                    or packets
+                )
             )
-        )
-        return parse_servo(packets[-1].payload)[0]
+            return parse_servo(packets[-1].payload)[0]
 
-    d.cycle(0, 0.0)  # the backlog read after opening
-    for k in range(1, 8):  # healthy frames: control resumes, the request moves the servo
-        last = cycle(k, 0.01 * k)
-    assert not d.guard.in_safe and last != d.guard.safe_servo_deg
-    controller.armed = True
-    command = cycle(8, 0.08)
-    assert command == d.guard.safe_servo_deg and d.guard.in_safe
-    assert d.guard.counters.exceptions == 1
-    assert shown[-1].in_safe and shown[-1].servo_deg == d.guard.safe_servo_deg  # the view says so at once
-    assert not shown[-2].in_safe and math.isfinite(shown[-1].force_rear_N)  # last fresh frame's forces
-    d.log.close()
+        d.cycle(0, 0.0)  # the backlog read after opening
+        for k in range(1, 8):  # healthy frames: control resumes, the request moves the servo
+            last = cycle(k, 0.01 * k)
+        assert not d.guard.in_safe and last != d.guard.safe_servo_deg
+        controller.armed = True
+        command = cycle(8, 0.08)
+        assert command == d.guard.safe_servo_deg and d.guard.in_safe
+        assert d.guard.counters.exceptions == 1
+        assert shown[-1].in_safe and shown[-1].servo_deg == d.guard.safe_servo_deg  # the view says so at once
+        assert not shown[-2].in_safe and math.isfinite(shown[-1].force_rear_N)  # last fresh frame's forces
     with (tmp_path / "log.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert "fault: RuntimeError: controller exploded" in rows[-1]["events"]
     assert float(rows[-1]["command_servo_deg"]) == d.guard.safe_servo_deg
-    for link in links:
-        link.close()
-    sensor.close()
-    servo.close()
 
 
 # ---- the command line -----------------------------------------------------------------------
