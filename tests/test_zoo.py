@@ -17,22 +17,18 @@ pytestmark = [
 ]
 
 
-def zoo(module, *args, cwd):
-    cmd = [
-        sys.executable,
-        "-m",
-        f"rl_zoo3.{module}",
-        "--algo",
-        "ppo",
-        "--env",
-        "SemiActiveAnkleRandomised-v0",
-        "--gym-packages",
-        "envs",
-        *args,
-    ]
+ALGO_AND_ENV = ["--algo", "ppo", "--env", "SemiActiveAnkleRandomised-v0"]
+
+
+def run_checked(cmd: list[str], cwd):
     done = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=280)
     assert done.returncode == 0, done.stderr[-2000:]
     return done.stdout
+
+
+def zoo(module, *args, cwd):
+    cmd = [sys.executable, "-m", f"rl_zoo3.{module}", *ALGO_AND_ENV, "--gym-packages", "envs", *args]
+    return run_checked(cmd, cwd)
 
 
 def test_zoo_trains_and_enjoys_the_ankle(tmp_path):
@@ -60,24 +56,8 @@ def test_zoo_trains_and_enjoys_the_ankle(tmp_path):
     assert (run / "SemiActiveAnkleRandomised-v0" / "vecnormalize.pkl").is_file()  # normalize: true
     zoo("enjoy", "-f", "logs", "--exp-id", "1", "-n", "250", "--no-render", cwd=tmp_path)
     # record_video has no --gym-packages: README's one-liner imports envs first
-    record = [
-        sys.executable,
-        "-c",
-        "import envs, runpy; runpy.run_module('rl_zoo3.record_video', run_name='__main__')",
-        "--algo",
-        "ppo",
-        "--env",
-        "SemiActiveAnkleRandomised-v0",
-        "-f",
-        "logs",
-        "--exp-id",
-        "1",
-        "-n",
-        "150",
-        "-o",
-        "videos",
-    ]
-    done = subprocess.run(record, cwd=tmp_path, capture_output=True, text=True, timeout=280)
-    assert done.returncode == 0, done.stderr[-2000:]
+    launcher = "import envs, runpy; runpy.run_module('rl_zoo3.record_video', run_name='__main__')"
+    record_args = ["-f", "logs", "--exp-id", "1", "-n", "150", "-o", "videos"]
+    run_checked([sys.executable, "-c", launcher, *ALGO_AND_ENV, *record_args], tmp_path)
     videos = list((tmp_path / "videos").glob("*.mp4"))
     assert len(videos) == 1 and videos[0].stat().st_size > 5_000
