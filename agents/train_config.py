@@ -44,6 +44,14 @@ class ExtraSubjects(StrictModel):
     seeds_start: int = Field(ge=0)
 
 
+class MixedConditions(StrictModel):
+    """A scenario set's conditions mixed into the training distribution: an episode draws its
+    subject from them with `probability` (env.randomisation_mixture)."""
+
+    conditions: str = Field(min_length=1)  # a scenario set's name: its randomisation is used
+    probability: float = Field(gt=0.0, lt=1.0)
+
+
 class PretrainConfig(StrictModel):
     """Behaviour cloning of the oracle before RL (agents/pretrain.py): the dataset's subjects
     (the training distribution, on seeds of no scenario set), the oracle's budget for them,
@@ -70,6 +78,7 @@ class TrainConfig(StrictModel):
     project_config: RelPath = packaged("paper.yaml")
     overrides: list[str] = []  # `--set` lines applied to the project configuration
     training_scenario: ConfigReference | None = "randomised"  # its ranges become env.randomisation
+    training_mixture: list[MixedConditions] = []  # other sets' conditions, each with its share
     algorithm: Literal["ppo", "sac", "td3"] = "ppo"
     total_timesteps: int = Field(1_000_000, ge=1)
     n_envs: int = Field(64, ge=1)

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from pydantic import ValidationError
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
@@ -46,7 +47,7 @@ from agents.callbacks import (
 from agents.checkpoint import find_checkpoint, load_checkpoint, prepare_resume
 from agents.config import ConfigError, ProjectConfig, dump_config, load_config
 from agents.registry import make_controller
-from agents.scenarios import load_scenario
+from agents.scenarios import load_scenario, scenario_names
 from agents.train_config import (
     TrainConfig,
     algorithm_class,
@@ -57,6 +58,7 @@ from agents.train_config import (
 from agents.vec_env import SB3VecEnv
 from configs.schema import short_repr
 from envs.ankle_env import SemiActiveAnkleEnv
+from envs.config import EnvConfig, MixtureComponent
 from envs.vector_env import AnkleVectorEnv
 
 
@@ -67,6 +69,20 @@ def project_config(tcfg: TrainConfig) -> ProjectConfig:
         scenario = load_scenario(tcfg.training_scenario)
         cfg.env.randomisation = scenario.randomisation
         cfg.gait = scenario.gait_config(cfg.gait)  # its gait dataset, if it names one
+    mixture = []
+    for i, mixed in enumerate(tcfg.training_mixture):
+        if mixed.conditions not in scenario_names():
+            raise ConfigError(
+                f"training_mixture[{i}].conditions={mixed.conditions!r}: not a scenario set; "
+                f"choose one of {scenario_names()}"
+            )
+        conditions = load_scenario(mixed.conditions).randomisation
+        mixture.append(MixtureComponent(probability=mixed.probability, randomisation=conditions))
+    if mixture:
+        try:
+            cfg.env = EnvConfig.model_validate({**dict(cfg.env), "randomisation_mixture": mixture})
+        except ValidationError as exc:
+            raise ConfigError(f"training_mixture: {exc.errors()[0]['msg']}") from None
     return cfg
 
 

@@ -269,11 +269,32 @@ class ActionConfig(StrictModel):
     filter_time_constant_s: float = Field(0.0, ge=0.0, le=1.0)
 
 
+class MixtureComponent(StrictModel):
+    """Other conditions that an episode draws its subject from with `probability` instead of
+    `env.randomisation`: e.g. the paper's operating point, which wide ranges meet only at a
+    corner (stride variability 0 is the edge of [0, 1])."""
+
+    probability: float = Field(gt=0.0, lt=1.0)
+    randomisation: RandomisationConfig
+
+
 class EnvConfig(StrictModel):
-    """The Gymnasium environment: episode length, observation, reward, randomisation."""
+    """The Gymnasium environment: episode length, observation, reward, randomisation (and the
+    components mixed into it, drawn first when there are any)."""
 
     strides_per_episode: int = Field(3, ge=1)
     observation: ObservationConfig = ObservationConfig()
     action: ActionConfig = ActionConfig()
     reward: RewardConfig = RewardConfig()
     randomisation: RandomisationConfig = RandomisationConfig()
+    randomisation_mixture: list[MixtureComponent] = []
+
+    @model_validator(mode="after")
+    def _mixture_leaves_room(self) -> EnvConfig:
+        total = sum(c.probability for c in self.randomisation_mixture)
+        if total >= 1.0:
+            raise ValueError(
+                f"randomisation_mixture: probabilities sum to {total:g}; they must leave "
+                "env.randomisation a share (sum < 1)"
+            )
+        return self

@@ -23,7 +23,14 @@ import numpy as np
 from gymnasium.utils import seeding
 from numba import get_num_threads, njit, prange
 
-from envs.config import DynamicsConfig, EnvConfig, FeedforwardConfig, PhaseEstimateConfig, RandomisationConfig
+from envs.config import (
+    DynamicsConfig,
+    EnvConfig,
+    FeedforwardConfig,
+    MixtureComponent,
+    PhaseEstimateConfig,
+    RandomisationConfig,
+)
 from envs.dynamics import AnkleParams
 from envs.force_sensing import ForceSensing
 from envs.kernel_args import BoundKernel, reuse_record
@@ -203,18 +210,35 @@ def episode_generator(seed: int | None) -> np.random.Generator:
     return seeding.np_random(seed)[0]
 
 
+def episode_randomisation(
+    randomisation: RandomisationConfig, mixture: list[MixtureComponent], rng: np.random.Generator
+) -> RandomisationConfig:
+    """The conditions one episode draws from: a mixture component with its probability, else
+    `randomisation`. Without a mixture nothing is drawn, so seeds give the subjects they gave."""
+    if not mixture:
+        return randomisation
+    u = rng.uniform()
+    for component in mixture:
+        if u < component.probability:
+            return component.randomisation
+        u -= component.probability
+    return randomisation
+
+
 def reset_episodes(
     batch: AnkleBatch, randomisation: RandomisationConfig, rngs: list[np.random.Generator],
-    ids: np.ndarray,
+    ids: np.ndarray, mixture: list[MixtureComponent] | None = None,
 ) -> None:
     """Reset ankles `ids` of a batch to new episodes: each draws its subject from the
-    randomisation ranges, then its stride seed, from its own episode generator (what the
-    environments and the scenario sets share, so both meet the same subjects)."""
+    randomisation ranges (or a `mixture` component), then its stride seed, from its own
+    episode generator (what the environments and the scenario sets share, so both meet the
+    same subjects)."""
     subjects, seeds = [], []
     for rng in rngs:
+        conditions = episode_randomisation(randomisation, mixture or [], rng)
         subjects.append(
             SubjectParameters.draw(
-                batch.cfg, randomisation, rng, batch.gait.speed_range_m_s, batch.gait.conditions
+                batch.cfg, conditions, rng, batch.gait.speed_range_m_s, batch.gait.conditions
             )
         )
         seeds.append(int(rng.integers(2**31)))
@@ -317,7 +341,10 @@ class AnkleEnvCore:
         and a stride seed, both from each environment's own episode generator; the
         observation builder's state (heel-strike clock, phase, velocity, history) starts anew."""
         ids = np.ascontiguousarray(ids, dtype=np.int64)
-        reset_episodes(self.batch, self.cfg.randomisation, [self.np_randoms[i] for i in ids], ids)
+        reset_episodes(
+            self.batch, self.cfg.randomisation, [self.np_randoms[i] for i in ids], ids,
+            self.cfg.randomisation_mixture,
+        )
         self._reset_kernel(ids)
         self._bind()
         self._observe(ids)

@@ -4,12 +4,14 @@ domain randomisation drawn per episode from the configured ranges."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
+from pydantic import ValidationError
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecNormalize
 
 from agents.vec_env import SB3VecEnv
 from envs.ankle_env import SemiActiveAnkleEnv
-from envs.config import EnvConfig
+from envs.config import EnvConfig, MixtureComponent, RandomisationConfig
 from envs.env_core import PARALLEL_MIN_ENVS, _env_step_parallel, _env_step_serial
 from envs.kernel_args import BoundKernel
 from envs.vector_env import AnkleVectorEnv
@@ -70,6 +72,33 @@ def test_randomisation_draws_subjects_inside_the_configured_ranges():
         values = getattr(s, name)
         assert lo <= values.min() and values.max() <= hi, name
         assert values.std() > 0, name
+
+
+def test_a_mixture_component_gets_its_share_of_episodes_and_no_mixture_draws_as_before():
+    """`env.randomisation_mixture`: each episode draws from a component with its probability
+    (here the paper's subject, 75 kg, p = 0.3); an empty mixture leaves every seed's subject
+    as it was, so scenario sets and old runs meet the same subjects."""
+    paper = RandomisationConfig(body_mass_kg=(75.0, 75.0), damping_scale=(1.0, 1.0))
+    mixed = RANDOMISED.model_copy(update={
+        "randomisation_mixture": [MixtureComponent(probability=0.3, randomisation=paper)],
+    })
+    n = 2000
+    masses = {}
+    for name, cfg in (("plain", RANDOMISED), ("mixed", mixed)):
+        venv = AnkleVectorEnv(n, env=cfg)
+        venv.reset(seed=3)
+        masses[name] = venv.core.batch.subjects.body_mass_kg.copy()
+    share = np.mean(masses["mixed"] == 75.0)
+    assert abs(share - 0.3) < 4 * np.sqrt(0.3 * 0.7 / n), share
+    assert np.mean(masses["plain"] == 75.0) == 0.0
+    # the subjects these seeds drew before the mixture existed
+    np.testing.assert_allclose(masses["plain"][:3], [55.13895003, 106.58336633, 98.30017542])
+
+
+def test_a_mixture_must_leave_the_main_ranges_a_share():
+    component = {"probability": 0.6, "randomisation": {}}
+    with pytest.raises(ValidationError, match="probabilities sum to 1.2"):
+        EnvConfig(randomisation_mixture=[component, component])
 
 
 def test_parallel_kernel_walks_what_the_serial_kernel_walks():
