@@ -19,9 +19,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import yaml
 from stable_baselines3.common.callbacks import BaseCallback, EveryNTimesteps
 from stable_baselines3.common.logger import Figure, HParam
+from stable_baselines3.common.running_mean_std import RunningMeanStd
+from stable_baselines3.common.vec_env import VecNormalize
 from tqdm import tqdm
 
 from agents.bundle import save_bundle
@@ -184,17 +187,37 @@ class CheckpointCallback(DuringTraining):
         save_checkpoint(self.model, self.run_dir, self.best_rmse())
 
 
+class _HeldRunningMeanStd(RunningMeanStd):
+    """Observation statistics that ignore updates: the held actor's inputs stay as cloned."""
+
+    def update(self, arr: np.ndarray) -> None:
+        return None
+
+
 class CriticWarmupCallback(BaseCallback):
     """PPO's actor (policy network, action head, log-std) held fixed until `warmup_steps`: PPO
     moves the actor along advantages from the critic, and a critic that starts untrained
     beside a cloned actor gives advantages that are noise, which undo the clone in the first
     updates. Frozen parameters get no gradient, so Adam leaves them alone. A rollout that starts
-    before `warmup_steps` is followed by a critic-only update."""
+    before `warmup_steps` is followed by a critic-only update. VecNormalize's observation
+    statistics are held too (its reward scale still learns, for the critic): statistics that
+    drift would move the held actor's inputs, and with them its actions."""
 
     def __init__(self, warmup_steps: int) -> None:
         super().__init__()
         self.warmup_steps = warmup_steps
         self.frozen = False
+
+    def _hold_observation_statistics(self, held: bool) -> None:
+        venv = self.model.get_env()
+        if not isinstance(venv, VecNormalize) or not venv.norm_obs:
+            return
+        stats = venv.obs_rms
+        kind = _HeldRunningMeanStd if held else RunningMeanStd
+        if type(stats) is not kind:
+            replacement = kind(shape=stats.mean.shape)
+            replacement.mean, replacement.var, replacement.count = stats.mean, stats.var, stats.count
+            venv.obs_rms = replacement
 
     def actor_parameters(self) -> list:
         policy = self.model.policy
@@ -204,6 +227,7 @@ class CriticWarmupCallback(BaseCallback):
     def _set_frozen(self, frozen: bool) -> None:
         for parameter in self.actor_parameters():
             parameter.requires_grad_(not frozen)
+        self._hold_observation_statistics(frozen)
         self.frozen = frozen
 
     def _on_rollout_start(self) -> None:  # the update after a rollout uses the flag set here

@@ -411,6 +411,7 @@ def test_ctrl_c_saves_a_checkpoint_at_the_step_it_stops(tmp_path: Path):
 def test_critic_warmup_holds_the_actor_and_trains_the_critic(tmp_path: Path):
     """During `critic_warmup_steps` PPO's updates leave every actor parameter (log-std
     included) unchanged and move the critic's; afterwards the actor learns again."""
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
     from stable_baselines3.common.vec_env import VecNormalize
 
     from agents.callbacks import CriticWarmupCallback
@@ -427,14 +428,47 @@ def test_critic_warmup_holds_the_actor_and_trains_the_critic(tmp_path: Path):
         critic = [*policy.mlp_extractor.value_net.parameters(), *policy.value_net.parameters()]
         return [p.detach().clone().numpy() for p in actor], [p.detach().clone().numpy() for p in critic]
 
+    venv = model.get_env()
+    held: list[tuple[np.ndarray, np.ndarray]] = []
+
+    class FirstRolloutStatistics(BaseCallback):
+        def _on_rollout_start(self) -> None:
+            if not held:
+                held.append((venv.obs_rms.mean.copy(), venv.obs_rms.var.copy()))
+
+        def _on_step(self) -> bool:
+            return True
+
     actor0, critic0 = snapshot()
-    model.learn(2048, callback=warmup)  # two rollouts of 8 x 128, both inside the warm-up
+    # two rollouts of 8 x 128, both inside the warm-up
+    model.learn(2048, callback=CallbackList([warmup, FirstRolloutStatistics()]))
+    stats0 = held[0]
     actor1, critic1 = snapshot()
     assert all(np.array_equal(a, b) for a, b in zip(actor0, actor1))
     assert not all(np.array_equal(a, b) for a, b in zip(critic0, critic1))
+    # the held actor's inputs did not move: observation statistics held, reward scale learnt
+    assert np.array_equal(venv.obs_rms.mean, stats0[0]) and np.array_equal(venv.obs_rms.var, stats0[1])
+    assert venv.ret_rms.count > 1.0
     model.learn(1024, callback=warmup, reset_num_timesteps=False)
     actor2, _ = snapshot()
     assert not all(np.array_equal(a, b) for a, b in zip(actor1, actor2)) and not warmup.frozen
+    assert not np.array_equal(venv.obs_rms.mean, stats0[0])  # the statistics learn again
+
+
+def test_training_mixture_resolves_scenario_conditions_and_refuses_unknown_ones():
+    from agents.training import project_config
+
+    mixed = "training_mixture=[{conditions: validation-nominal, probability: 0.25}]"
+    cfg = project_config(load_train_config(PPO_YAML, [mixed]))
+    (component,) = cfg.env.randomisation_mixture
+    assert component.probability == 0.25 and component.randomisation.body_mass_kg is None
+    unknown = load_train_config(PPO_YAML, ["training_mixture=[{conditions: moon, probability: 0.1}]"])
+    with pytest.raises(ConfigError, match=r"training_mixture\[0\].conditions='moon': not a scenario set"):
+        project_config(unknown)
+    too_much = load_train_config(PPO_YAML, [mixed.replace("0.25", "0.6")])
+    too_much.training_mixture = too_much.training_mixture * 2
+    with pytest.raises(ConfigError, match="probabilities sum to 1.2"):
+        project_config(too_much)
 
 
 def test_critic_warmup_is_refused_for_off_policy_algorithms():
