@@ -214,6 +214,10 @@ class ObservationConfig(StrictModel):
     time_since_heel_strike: bool = True
     gait_phase: bool = False  # sensed gait phase (0..1) and stride period (controllers.phase_estimate)
     reference: bool = False  # reference angle at the sensed phase and the tracking error against it
+    # the last whole stride (strike to strike) in three numbers: peak sensed load, and the mean
+    # and RMS tracking error over its sensed 10-55 %, which tell the subject's weight and how
+    # the damper behaves (scale, latency) before this stride's early stance
+    last_stride: bool = False
     history_length: int = Field(1, ge=1, le=32)  # K: the last K observations, newest first
     encoder: EncoderConfig = EncoderConfig()
     heel_strike_threshold_N: float = Field(50.0, ge=0.0)

@@ -40,6 +40,7 @@ from envs.observation import (
     O_PHASE_PCT,
     O_TIME_SINCE_STRIKE,
     ObservationParams,
+    nominal_reference_deg,
     observation_names,
     observation_params,
     observation_state_width,
@@ -271,10 +272,7 @@ class AnkleEnvCore:
         control_dt_s = self.batch.control_dt_s
         obs = env.observation
         self.names = observation_names(obs)
-        reference = None
-        if obs.reference:
-            stride = self.batch.gait.sample_stride(np.random.default_rng(0), variability=0.0)
-            reference = np.asarray(stride.theta_ref_deg, dtype=float)
+        reference = nominal_reference_deg(dynamics) if obs.reference or obs.last_stride else None
         self.obs_params = observation_params(obs, control_dt_s, reference, env.action.mode == "residual")
         self.phase_params = phase_params(self.phase_cfg)
         self.action_params = action_params(env.action, dynamics.servo, self.feedforward, control_dt_s)

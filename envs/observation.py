@@ -13,6 +13,10 @@ Entries (float32; each term switchable in `ObservationConfig`, in this order):
                                    and stride-time estimate (`envs/phase.py`)
     theta_ref_rad, tracking_error_rad   the configured gait's reference angle at the sensed
                                    phase, and the measured angle minus it
+    last_stance_peak_kN, last_stride_error_mean_rad, last_stride_error_rms_rad
+                                   the last whole stride (sensed strike to strike): its peak
+                                   total sensed force, and the mean and RMS of the tracking error
+                                   over its sensed 10-55 % (0 until one stride is complete)
 With `history_length` K > 1 the last K observations are stacked, newest first: the names of
 the older ones carry "@t-1" .. "@t-(K-1)". Values are clipped into OBSERVATION_BOUNDS.
 
@@ -32,7 +36,15 @@ from numba import njit
 from envs.config import DynamicsConfig, ObservationConfig, PhaseEstimateConfig
 from envs.encoder import quantise_angle, velocity_alpha, velocity_update
 from envs.kernel_args import BoundKernel
-from envs.phase import PhaseParams, phase_params, phase_reset, phase_state_width, phase_update
+from envs.metrics import EARLY_MID_STANCE_PCT
+from envs.phase import (
+    PH_STRIKES,
+    PhaseParams,
+    phase_params,
+    phase_reset,
+    phase_state_width,
+    phase_update,
+)
 from envs.simulator import interp_pct
 from sensing.stance import foot_loaded
 
@@ -44,6 +56,7 @@ OBSERVATION_TERMS = (
     ("time_since_heel_strike", ("time_since_heel_strike_s",)),
     ("gait_phase", ("gait_phase", "stride_period_s")),
     ("reference", ("theta_ref_rad", "tracking_error_rad")),
+    ("last_stride", ("last_stance_peak_kN", "last_stride_error_mean_rad", "last_stride_error_rms_rad")),
 )
 ESTIMATED_VELOCITY_NAME = "theta_dot_est_rad_s"
 OBSERVATION_BOUNDS = {
@@ -58,12 +71,17 @@ OBSERVATION_BOUNDS = {
     "stride_period_s": (0.0, 5.0),
     "theta_ref_rad": (-math.pi / 2, math.pi / 2),
     "tracking_error_rad": (-math.pi, math.pi),
+    "last_stance_peak_kN": (0.0, 10.0),
+    "last_stride_error_mean_rad": (-math.pi, math.pi),
+    "last_stride_error_rms_rad": (0.0, math.pi),
 }
 # Columns of one ankle's observation state (`obs_state`); the phase estimator's row follows.
+# O_STRIDE_*: this stride's running peak load and error sums; O_LAST_*: the last whole stride's.
 (
     O_LAST_ACTION, O_TIME_SINCE_STRIKE, O_LOADED, O_FRESH, O_THETA_PREV, O_VELOCITY,
-    O_PHASE_PCT, O_STRIDE_S, O_PHASE,
-) = range(9)
+    O_PHASE_PCT, O_STRIDE_S, O_STRIDE_PEAK_N, O_STRIDE_ERR_SUM, O_STRIDE_ERR_SQ, O_STRIDE_ERR_N,
+    O_LAST_PEAK_N, O_LAST_ERR_MEAN, O_LAST_ERR_RMS, O_PHASE,
+) = range(16)
 
 
 class ObservationParams(NamedTuple):
@@ -101,8 +119,8 @@ def observation_params(
     the sensed phase is tracked when a term or a residual action needs it."""
     names = observation_names(cfg)
     low, high = np.array([OBSERVATION_BOUNDS[n.split("@")[0]] for n in names], dtype=np.float32).T
-    if cfg.reference and reference_deg is None:
-        raise ValueError("env.observation.reference: the builder needs the gait's reference curve")
+    if (cfg.reference or cfg.last_stride) and reference_deg is None:
+        raise ValueError("env.observation.reference, last_stride: the builder needs the gait's reference")
     enc = cfg.encoder
     return ObservationParams(
         flags=np.array([getattr(cfg, key) for key, _ in OBSERVATION_TERMS], dtype=np.bool_),
@@ -116,7 +134,7 @@ def observation_params(
         encoder_resolution_rad=math.radians(enc.resolution_deg),
         velocity_estimated=enc.velocity == "estimated",
         velocity_alpha=velocity_alpha(control_dt_s, enc.velocity_time_constant_s),
-        track_phase=bool(cfg.gait_phase or cfg.reference or residual_action),
+        track_phase=bool(cfg.gait_phase or cfg.reference or cfg.last_stride or residual_action),
     )
 
 
@@ -146,6 +164,31 @@ def reset_observation_state(row: np.ndarray, time_since_strike_s: float) -> None
 
 
 @njit(cache=True)
+def update_stride_summary(
+    row: np.ndarray, struck: bool, had_struck: bool, total_N: float, phase_pct: float,
+    error_rad: float,
+) -> None:
+    """At a sensed heel strike that closes a whole stride, its running figures become the last
+    stride's (a strike that opens the first stride only starts them); then this step counts
+    toward the stride under way."""
+    if struck:
+        n = row[O_STRIDE_ERR_N]
+        if had_struck:
+            row[O_LAST_PEAK_N] = row[O_STRIDE_PEAK_N]
+            row[O_LAST_ERR_MEAN] = row[O_STRIDE_ERR_SUM] / n if n > 0.0 else 0.0
+            row[O_LAST_ERR_RMS] = math.sqrt(row[O_STRIDE_ERR_SQ] / n) if n > 0.0 else 0.0
+        row[O_STRIDE_PEAK_N] = 0.0
+        row[O_STRIDE_ERR_SUM] = 0.0
+        row[O_STRIDE_ERR_SQ] = 0.0
+        row[O_STRIDE_ERR_N] = 0.0
+    row[O_STRIDE_PEAK_N] = max(row[O_STRIDE_PEAK_N], total_N)
+    if EARLY_MID_STANCE_PCT[0] <= phase_pct <= EARLY_MID_STANCE_PCT[1]:  # False for NaN
+        row[O_STRIDE_ERR_SUM] += error_rad
+        row[O_STRIDE_ERR_SQ] += error_rad * error_rad
+        row[O_STRIDE_ERR_N] += 1.0
+
+
+@njit(cache=True)
 def observe_into(
     out: np.ndarray, row: np.ndarray, time_s: float, rear_N: float, fore_N: float, theta_rad: float,
     omega_rad_s: float, p: ObservationParams, ph: PhaseParams,
@@ -157,12 +200,18 @@ def observe_into(
         row[O_TIME_SINCE_STRIKE] = 0.0
     row[O_LOADED] = 1.0 if loaded else 0.0
     phase_pct, stride_s = np.nan, ph.initial_stride_time_s
+    strikes_before = row[O_PHASE + PH_STRIKES]
     if p.track_phase:
         phase_pct, stride_s = phase_update(row[O_PHASE:], time_s, rear_N, fore_N, ph)
         row[O_PHASE_PCT] = phase_pct
         row[O_STRIDE_S] = stride_s
     fresh = row[O_FRESH] != 0.0
     theta = quantise_angle(theta_rad, p.encoder_resolution_rad)
+    known = math.isfinite(phase_pct)
+    theta_ref = math.radians(interp_pct(p.reference_deg, phase_pct if known else 0.0))
+    if p.flags[7]:
+        update_stride_summary(row, row[O_PHASE + PH_STRIKES] > strikes_before, strikes_before > 0.0,
+                              rear_N + fore_N, phase_pct, theta - theta_ref)
     omega = omega_rad_s
     if p.velocity_estimated:
         omega = 0.0 if fresh else velocity_update(
@@ -192,16 +241,19 @@ def observe_into(
     if flags[4]:
         out[k] = row[O_TIME_SINCE_STRIKE]
         k += 1
-    known = math.isfinite(phase_pct)
     if flags[5]:
         out[k] = phase_pct * 0.01 if known else 0.0
         out[k + 1] = stride_s
         k += 2
     if flags[6]:
-        theta_ref = math.radians(interp_pct(p.reference_deg, phase_pct if known else 0.0))
         out[k] = theta_ref
         out[k + 1] = theta - theta_ref
         k += 2
+    if flags[7]:
+        out[k] = row[O_LAST_PEAK_N] * 1e-3
+        out[k + 1] = row[O_LAST_ERR_MEAN]
+        out[k + 2] = row[O_LAST_ERR_RMS]
+        k += 3
     for j in range(k):
         out[j] = min(max(out[j], p.low[j]), p.high[j])
     if fresh:
@@ -235,7 +287,7 @@ class ObservationBuilder:
         self.names = observation_names(cfg)
         self.phase_cfg = phase or PhaseEstimateConfig()
         self.control_dt_s = dynamics.integrator.control_dt_s
-        reference = nominal_reference_deg(dynamics) if cfg.reference else None
+        reference = nominal_reference_deg(dynamics) if cfg.reference or cfg.last_stride else None
         self.params = observation_params(cfg, self.control_dt_s, reference, residual_action)
         self.phase = phase_params(self.phase_cfg)
         self._kernel = BoundKernel(_build_rows)

@@ -23,7 +23,7 @@ from envs.simulator import S_THETA, S_TRAVEL
 from envs.vector_env import AnkleVectorEnv
 
 ALL_TERMS = {
-    "gait_phase": True, "reference": True, "history_length": 3,
+    "gait_phase": True, "reference": True, "last_stride": True, "history_length": 3,
     "encoder": {"resolution_deg": 0.1, "velocity": "estimated", "velocity_time_constant_s": 0.03},
 }
 
@@ -135,7 +135,7 @@ def test_policy_controller_sees_and_commands_exactly_what_the_env_does(paper_cfg
     scenario = load_scenario("randomised")
     seeds = scenario.seed_list[:3]
     names = observation_names(paper_cfg.env.observation)
-    assert len(names) == 3 * 10 and names[10] == "force_rear_kN@t-1"
+    assert len(names) == 3 * 13 and names[13] == "force_rear_kN@t-1"
     assert "theta_dot_est_rad_s" in names and "tracking_error_rad" in names
     actor = LinearActor(len(names))
     info = {
@@ -168,8 +168,10 @@ def test_policy_controller_sees_and_commands_exactly_what_the_env_does(paper_cfg
         env_seen = np.array([o[i] for o in env_obs[:steps]])
         np.testing.assert_array_equal(env_seen, np.array([o[i] for o in seen[:steps]]))
     history = np.array([o[0] for o in env_obs])
-    np.testing.assert_array_equal(history[1:, 10:20], history[:-1, :10])  # t-1 is the last step
-    np.testing.assert_array_equal(history[0, 20:], history[0, :10])  # a new episode fills it
+    np.testing.assert_array_equal(history[1:, 13:26], history[:-1, :13])  # t-1 is the last step
+    np.testing.assert_array_equal(history[0, 26:], history[0, :13])  # a new episode fills it
+    peak = history[:, names.index("last_stance_peak_kN")]
+    assert peak[0] == 0.0 and peak.max() > 0.4  # a whole stride's load, once one is complete
     phase = history[:, names.index("gait_phase")]
     assert phase.max() > 0.9 and (np.diff(phase) < -0.5).sum() >= scenario.strides - 1
 
@@ -271,7 +273,7 @@ def test_builder_resets_one_ankle_and_keeps_the_others(paper_cfg):
     np.testing.assert_array_equal(builder.state[1], fresh.state[0])
     assert builder.phase_pct[0] > 0 and np.isnan(builder.phase_pct[1])
     np.testing.assert_array_equal(builder.state[0], kept)
-    assert out.shape == (2, 30)
+    assert out.shape == (2, 39)
 
 
 def test_a_bundle_trained_on_another_encoder_model_is_refused():
@@ -305,3 +307,50 @@ def test_checkers_pass_with_every_new_option_on():
         warnings.filterwarnings("ignore", message=".*alternative render modes.*")  # no spec outside make
         check_env(SemiActiveAnkleEnv(env=cfg, feedforward=FeedforwardConfig()))
         sb3_check_env(SemiActiveAnkleEnv(env=cfg, feedforward=FeedforwardConfig()), warn=True)
+
+
+def test_last_stride_summary_holds_the_previous_whole_strides_peak_and_error():
+    """`last_stride`: from each sensed heel strike on, the stride that it closed (strike to
+    strike): its peak total force, and the mean and RMS of the tracking error where its sensed
+    phase lay in 10-55 %; zeros until the first whole stride."""
+    from agents.config import load_config
+    from envs.metrics import EARLY_MID_STANCE_PCT
+
+    cfg = load_config(None)
+    terms = {"gait_phase": True, "reference": True, "last_stride": True}
+    obs_cfg = cfg.env.observation.model_copy(update=terms)
+    builder = ObservationBuilder(obs_cfg, cfg.dynamics(), cfg.controllers.phase_estimate)
+    names = builder.names
+    rng = np.random.default_rng(4)
+    dt, t, rear, fore = 0.01, [], [], []
+    now = 0.0
+    for stride_s in rng.uniform(0.9, 1.3, 6):
+        peak = rng.uniform(500.0, 1200.0)
+        for k in range(int(stride_s / dt)):
+            pct = k * dt / stride_s
+            load = peak * math.sin(math.pi * pct / 0.6) if pct < 0.6 else 0.0
+            t.append(now)
+            rear.append(load * (1 - pct))
+            fore.append(load * pct)
+            now += dt
+    theta = rng.normal(0.0, 0.2, len(t))
+    zero = np.zeros(1)
+    rows = np.array([
+        builder.build(np.array([a]), np.array([b]), np.array([c]), np.array([th]), zero, zero)[0]
+        for a, b, c, th in zip(t, rear, fore, theta)
+    ])
+    phase = reference_phase(cfg.controllers.phase_estimate, t, rear, fore)
+    strikes = [i for i in range(len(t)) if np.isfinite(phase[i]) and (i == 0 or not phase[i] >= phase[i - 1])]
+    assert len(strikes) >= 5
+    error = rows[:, names.index("tracking_error_rad")]
+    total = np.array(rear) + np.array(fore)
+    lo, hi = EARLY_MID_STANCE_PCT
+    summary = rows[:, [names.index(n) for n in
+                       ("last_stance_peak_kN", "last_stride_error_mean_rad", "last_stride_error_rms_rad")]]
+    np.testing.assert_array_equal(summary[: strikes[1]], 0.0)
+    for a, b, end in zip(strikes, strikes[1:], [*strikes[2:], len(t)]):
+        in_window = (phase[a:b] >= lo) & (phase[a:b] <= hi)
+        e = error[a:b][in_window]
+        expected = [total[a:b].max() * 1e-3, e.mean(), math.sqrt(np.mean(e**2))]
+        held = np.broadcast_to(expected, (end - b, 3))
+        np.testing.assert_allclose(summary[b:end], held, rtol=1e-5, atol=1e-7)
