@@ -35,6 +35,7 @@ from agents.digest import (
     behaviour_digest,
     config_content,
     json_digest,
+    simulation_content,
     tree_digest,
 )
 from agents.registry import make_controller
@@ -128,11 +129,12 @@ def unit_key(cfg: ProjectConfig, spec: str, scenario: ScenarioSet, seeds: list[i
     """What a unit's result depends on: configuration, controller (the oracle by its code, a
     bundle by its files and the policy code), scenario, seeds and what the simulation does
     (`agents/digest.py`)."""
+    name, _, arg = spec.partition(":")
     content = {
-        "format": UNIT_FORMAT, "config": config_content(cfg), "spec": spec,
+        "format": UNIT_FORMAT, "spec": spec,
+        "config": config_content(cfg) if name == "policy" else simulation_content(cfg),
         "scenario": scenario.model_dump(mode="json"), "seeds": seeds, "simulation": simulation,
     }
-    name, _, arg = spec.partition(":")
     if name == "oracle":
         content["oracle_source"] = tree_digest(ORACLE_SOURCES)
     if name == "policy":

@@ -50,6 +50,20 @@ def config_content(cfg: ProjectConfig) -> dict:
     return dump
 
 
+def simulation_content(cfg: ProjectConfig) -> dict:
+    """`config_content` without what only a policy reads (the env's observation terms, action,
+    reward and training distribution): the key of results no policy shapes (the baselines,
+    the oracle and its cloning plans), which run on a scenario set's own subjects. The sensed
+    forces' settings stay, as every controller's phase reads them."""
+    dump = config_content(cfg)
+    env = dump["env"]
+    observed = env.pop("observation")
+    for policy_only in ("action", "reward", "randomisation", "randomisation_mixture", "strides_per_episode"):
+        env.pop(policy_only, None)
+    env["sensing"] = {k: observed.get(k) for k in ("force_sensing", "force_model_dir")}
+    return dump
+
+
 def json_digest(content: object) -> str:
     """Hash of a JSON-able value (keys sorted), 20 hex digits."""
     return hashlib.sha256(json.dumps(content, sort_keys=True, default=str).encode()).hexdigest()[:20]

@@ -40,7 +40,7 @@ import numpy as np
 
 from agents.config import ConfigError, ProjectConfig
 from agents.controllers import Controller, ControllerInput
-from agents.digest import ORACLE_SOURCES, behaviour_digest, config_content, json_digest, tree_digest
+from agents.digest import ORACLE_SOURCES, behaviour_digest, json_digest, simulation_content, tree_digest
 from agents.oracle import OracleController
 from agents.registry import make_controller
 from agents.rollout import run_strides
@@ -90,16 +90,9 @@ def pretrain_scenarios(cfg: ProjectConfig, pcfg: PretrainConfig) -> list[Scenari
 
 def plans_key(cfg: ProjectConfig, scenario: ScenarioSet, pcfg: PretrainConfig) -> str:
     """The cache key: what the oracle's plans depend on, and nothing else."""
-    dump = config_content(cfg)
-    env = dump["env"]
-    env.pop("reward", None)
-    env.pop("action", None)
-    observed = env.pop("observation")
-    sensed = ("force_sensing", "force_model_dir", "heel_strike_threshold_N")
-    env["sensing"] = {k: observed.get(k) for k in sensed}
     content = {
         "format": PLANS_FORMAT,
-        "config": dump,
+        "config": simulation_content(cfg),
         "scenario": scenario.model_dump(mode="json", exclude={"seeds"}),  # plans are kept per seed
         "oracle": pcfg.oracle.model_dump(mode="json"),
         "simulation": behaviour_digest(cfg, scenario),

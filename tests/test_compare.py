@@ -213,6 +213,12 @@ def test_cached_units_are_reused_until_something_they_depend_on_changes(tmp_path
     assert again.rows == first.rows
     np.testing.assert_array_equal(again.examples["one"]["feedforward"].rows,
                                   first.examples["one"]["feedforward"].rows)
+    policy_only = paper_cfg.model_copy(deep=True)  # what only a policy reads: not a baseline's key
+    policy_only.env.observation.history_length = 4
+    policy_only.env.reward.effort_weight_per_deg = 0.5
+    policy_only.env.action.mode = "residual"
+    cmp.compare(policy_only, ["fixed:135", "feedforward"], [scenario], jobs=1, progress=False,
+                cache_dir=cache)
     changed = paper_cfg.model_copy(deep=True)
     changed.servo.latency_s = 0.03
     with pytest.raises(AssertionError, match="a cached unit ran again"):

@@ -55,6 +55,8 @@ def test_oracle_plans_are_cached_and_reused(paper_cfg, tmp_path, monkeypatch):
     observed = paper_cfg.model_copy(deep=True)
     observed.env.observation.ankle_velocity = False  # what the policy sees: not in the key
     observed.env.reward.effort_weight_per_deg = 0.5
+    observed.env.observation.history_length = 4
+    observed.env.strides_per_episode = 5  # the dataset's subjects walk the scenario's strides
     observed.sensing.force_model.epochs = 7  # the magnetometer stack, unused by gaussian sensing
     for a, b in zip(oracle_plans(observed, pcfg, scenario, tmp_path), plans):
         np.testing.assert_array_equal(a, b)
