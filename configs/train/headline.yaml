@@ -1,6 +1,7 @@
 # `make headline`: the training method of the headline result, run for five seeds
 # (`ankle train --seeds 0-4`). Behaviour cloning of the oracle on the training distribution
-# gives the start; the critic then learns alone for 16 rollouts (the cloned actor held fixed),
+# gives the start; the critic then learns alone for 16 rollouts (the cloned actor and the
+# observation statistics held fixed),
 # and PPO fine-tunes for 6.3 M steps; the bundle kept (best/) is the one that does best on the
 # `validation` scenario set, so neither `randomised` nor `held-out` choose it.
 # Variants tried and their figures: docs/headline_summary.md.
@@ -8,6 +9,7 @@ project_config: ../paper.yaml
 overrides:
   - env.observation.gait_phase=true     # sensed phase and stride period
   - env.observation.reference=true      # reference at the sensed phase, tracking error
+  - env.observation.history_length=4    # the last 4 observations (40 ms), newest first
   - env.action.mode=residual            # action 0 = feedforward:sensed
   - env.action.residual_range_deg=60    # 30 clips 40 % of the oracle's corrections, 90 clones worse
   - env.reward.servo_travel_weight_per_deg=0.002
