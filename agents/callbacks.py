@@ -230,6 +230,9 @@ class CriticWarmupCallback(BaseCallback):
         self._hold_observation_statistics(frozen)
         self.frozen = frozen
 
+    def _on_training_start(self) -> None:  # before the first rollout's first step
+        self._on_rollout_start()
+
     def _on_rollout_start(self) -> None:  # the update after a rollout uses the flag set here
         frozen = self.model.num_timesteps < self.warmup_steps
         if frozen != self.frozen:

@@ -51,10 +51,11 @@ def config_content(cfg: ProjectConfig) -> dict:
 
 
 def simulation_content(cfg: ProjectConfig) -> dict:
-    """`config_content` without what only a policy reads (the env's observation terms, action,
-    reward and training distribution): the key of results no policy shapes (the baselines,
-    the oracle and its cloning plans), which run on a scenario set's own subjects. The sensed
-    forces' settings stay, as every controller's phase reads them."""
+    """`config_content` without what only a policy or its training reads (the env's observation
+    terms, action, reward, training distribution and episode length): the key of results no
+    policy shapes (the baselines, the oracle and its cloning plans), which run on a scenario
+    set's own subjects and strides. The sensed forces' settings stay, as every controller's
+    phase reads them."""
     dump = config_content(cfg)
     env = dump["env"]
     observed = env.pop("observation")

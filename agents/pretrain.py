@@ -44,7 +44,7 @@ from agents.digest import ORACLE_SOURCES, behaviour_digest, json_digest, simulat
 from agents.oracle import OracleController
 from agents.registry import make_controller
 from agents.rollout import run_strides
-from agents.scenarios import ScenarioSet, load_scenario, scenario_batch, scenario_names
+from agents.scenarios import ScenarioSet, load_scenario, scenario_batch, scenario_conditions, scenario_names
 from agents.train_config import PretrainConfig
 from envs.scenario_sets import SeedRange
 from envs.servo import action_from_servo_deg
@@ -57,22 +57,20 @@ PLANS_FORMAT = 1
 
 
 def pretrain_scenarios(cfg: ProjectConfig, pcfg: PretrainConfig) -> list[ScenarioSet]:
-    """The dataset's subjects: the training distribution, then each of `extra_subjects` (the
-    conditions of the scenario set it names), all on seeds of no scenario set."""
+    """The dataset's subjects: the training distribution's main ranges (env.randomisation; a
+    training mixture's components are not drawn here, name them in `extra_subjects`), then each
+    of `extra_subjects` (the conditions of the scenario set it names), all on seeds of no
+    scenario set."""
     scenarios = [ScenarioSet(
         name="pretrain", seeds=SeedRange(start=pcfg.seeds_start, count=pcfg.subjects),
         strides=pcfg.strides, randomisation=cfg.env.randomisation,
     )]
     for i, extra in enumerate(pcfg.extra_subjects):
-        if extra.conditions not in scenario_names():
-            raise ConfigError(
-                f"pretrain.extra_subjects[{i}].conditions={extra.conditions!r}: not a scenario set; "
-                f"choose one of {scenario_names()}"
-            )
+        conditions = scenario_conditions(extra.conditions, f"pretrain.extra_subjects[{i}].conditions")
         seeds = SeedRange(start=extra.seeds_start, count=extra.subjects)
         scenarios.append(ScenarioSet(
             name=f"pretrain-{extra.conditions}", seeds=seeds, strides=pcfg.strides,
-            randomisation=load_scenario(extra.conditions).randomisation,
+            randomisation=conditions,
         ))
     sets = {name: set(load_scenario(name).seed_list) for name in scenario_names()}
     for scenario in scenarios:

@@ -5,15 +5,24 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.config import ProjectConfig
+from agents.config import ConfigError, ProjectConfig
 from agents.controllers import Controller
 from agents.rollout import Trajectory, run_strides
+from envs.config import RandomisationConfig
 from envs.env_core import episode_generator, reset_episodes
 from envs.force_sensing import make_force_sensing
 from envs.scenario_sets import ScenarioSet as ScenarioSet
 from envs.scenario_sets import load_scenario as load_scenario
 from envs.scenario_sets import scenario_names as scenario_names
 from envs.simulator import AnkleBatch
+
+
+def scenario_conditions(name: str, where: str) -> RandomisationConfig:
+    """The randomisation of the shipped scenario set `name` (for cloning subjects and training
+    mixtures drawn from another set's conditions); `where` names the field in the error."""
+    if name not in scenario_names():
+        raise ConfigError(f"{where}={name!r}: not a scenario set; choose one of {scenario_names()}")
+    return load_scenario(name).randomisation
 
 
 def run_scenario(

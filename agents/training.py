@@ -47,7 +47,7 @@ from agents.callbacks import (
 from agents.checkpoint import find_checkpoint, load_checkpoint, prepare_resume
 from agents.config import ConfigError, ProjectConfig, dump_config, load_config
 from agents.registry import make_controller
-from agents.scenarios import load_scenario, scenario_names
+from agents.scenarios import load_scenario, scenario_conditions
 from agents.train_config import (
     TrainConfig,
     algorithm_class,
@@ -69,15 +69,18 @@ def project_config(tcfg: TrainConfig) -> ProjectConfig:
         scenario = load_scenario(tcfg.training_scenario)
         cfg.env.randomisation = scenario.randomisation
         cfg.gait = scenario.gait_config(cfg.gait)  # its gait dataset, if it names one
-    mixture = []
-    for i, mixed in enumerate(tcfg.training_mixture):
-        if mixed.conditions not in scenario_names():
-            raise ConfigError(
-                f"training_mixture[{i}].conditions={mixed.conditions!r}: not a scenario set; "
-                f"choose one of {scenario_names()}"
-            )
-        conditions = load_scenario(mixed.conditions).randomisation
-        mixture.append(MixtureComponent(probability=mixed.probability, randomisation=conditions))
+    mixture = [
+        MixtureComponent(
+            probability=mixed.probability,
+            randomisation=scenario_conditions(mixed.conditions, f"training_mixture[{i}].conditions"),
+        )
+        for i, mixed in enumerate(tcfg.training_mixture)
+    ]
+    if mixture and cfg.env.randomisation_mixture:
+        raise ConfigError(
+            "training_mixture and env.randomisation_mixture (in overrides) are both set; "
+            "name the mixture in one of them"
+        )
     if mixture:
         try:
             cfg.env = EnvConfig.model_validate({**dict(cfg.env), "randomisation_mixture": mixture})

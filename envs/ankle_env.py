@@ -7,7 +7,8 @@ NaN or infinite actions raise ValueError.
 Observation: see `envs/observation.py` (sensed rearfoot and forefoot force, ankle angle and
 velocity, last command, time since the sensed heel strike; each term switchable).
 Reward: see `envs/env_core.py`. Episode: `strides_per_episode` strides, then truncated; each
-episode draws a subject from `EnvConfig.randomisation`.
+episode draws a subject from `EnvConfig.randomisation` (or, with its probability, from a
+component of `EnvConfig.randomisation_mixture`).
 
 `SemiActiveAnkle-v0` senses forces with Gaussian error; `SemiActiveAnkleMagnetometer-v0` runs
 them through the magnetometer simulator and the force MLP, as on the prototype;

@@ -272,7 +272,8 @@ class AnkleEnvCore:
         control_dt_s = self.batch.control_dt_s
         obs = env.observation
         self.names = observation_names(obs)
-        reference = nominal_reference_deg(dynamics) if obs.reference or obs.last_stride else None
+        needs_reference = obs.reference or obs.last_stride
+        reference = nominal_reference_deg(dynamics, self.batch.gait) if needs_reference else None
         self.obs_params = observation_params(obs, control_dt_s, reference, env.action.mode == "residual")
         self.phase_params = phase_params(self.phase_cfg)
         self.action_params = action_params(env.action, dynamics.servo, self.feedforward, control_dt_s)

@@ -28,7 +28,7 @@ observation row itself: each build shifts it by one observation.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -46,6 +46,9 @@ from envs.phase import (
     phase_update,
 )
 from envs.simulator import interp_pct
+
+if TYPE_CHECKING:
+    from envs.gait import GaitModel
 from sensing.stance import foot_loaded
 
 OBSERVATION_TERMS = (
@@ -75,6 +78,11 @@ OBSERVATION_BOUNDS = {
     "last_stride_error_mean_rad": (-math.pi, math.pi),
     "last_stride_error_rms_rad": (0.0, math.pi),
 }
+# The entries computed from the measured ankle angle (a deployment must stream the angle).
+ANGLE_READING_NAMES = frozenset({
+    "theta_rad", ESTIMATED_VELOCITY_NAME, "tracking_error_rad", "last_stride_error_mean_rad",
+    "last_stride_error_rms_rad",
+})
 # Columns of one ankle's observation state (`obs_state`); the phase estimator's row follows.
 # O_STRIDE_*: this stride's running peak load and error sums; O_LAST_*: the last whole stride's.
 (
@@ -98,7 +106,12 @@ class ObservationParams(NamedTuple):
     encoder_resolution_rad: float
     velocity_estimated: bool
     velocity_alpha: float
-    track_phase: bool  # run the phase estimator (phase or reference terms, residual actions)
+    track_phase: bool  # run the phase estimator (phase, reference or last-stride terms, residual actions)
+
+
+def reads_ankle_angle(names: list[str]) -> bool:
+    """Whether an observation with these entries needs the measured ankle angle."""
+    return any(n.split("@")[0] in ANGLE_READING_NAMES for n in names)
 
 
 def observation_names(cfg: ObservationConfig) -> list[str]:
@@ -115,8 +128,8 @@ def observation_params(
     cfg: ObservationConfig, control_dt_s: float, reference_deg: np.ndarray | None = None,
     residual_action: bool = False,
 ) -> ObservationParams:
-    """The builder's record; `reference_deg` (over PCT_GRID) is needed when `reference` is on;
-    the sensed phase is tracked when a term or a residual action needs it."""
+    """The builder's record; `reference_deg` (over PCT_GRID) is needed when `reference` or
+    `last_stride` is on; the sensed phase is tracked when a term or a residual action needs it."""
     names = observation_names(cfg)
     low, high = np.array([OBSERVATION_BOUNDS[n.split("@")[0]] for n in names], dtype=np.float32).T
     if (cfg.reference or cfg.last_stride) and reference_deg is None:
@@ -138,11 +151,13 @@ def observation_params(
     )
 
 
-def nominal_reference_deg(dynamics: DynamicsConfig) -> np.ndarray:
-    """The configured gait's mean reference angle over PCT_GRID (what the prototype knows)."""
+def nominal_reference_deg(dynamics: DynamicsConfig, gait: GaitModel | None = None) -> np.ndarray:
+    """The configured gait's mean reference angle over PCT_GRID (what the prototype knows);
+    `gait`: that gait's model, when one is built already."""
     from envs.gait import GaitModel
 
-    stride = GaitModel(dynamics.gait).sample_stride(np.random.default_rng(0), variability=0.0)
+    gait = gait or GaitModel(dynamics.gait)
+    stride = gait.sample_stride(np.random.default_rng(0), variability=0.0)
     return np.asarray(stride.theta_ref_deg, dtype=float)
 
 
@@ -170,13 +185,15 @@ def update_stride_summary(
 ) -> None:
     """At a sensed heel strike that closes a whole stride, its running figures become the last
     stride's (a strike that opens the first stride only starts them); then this step counts
-    toward the stride under way."""
+    toward the stride under way. A stride with no step in 10-55 % keeps the error figures
+    of the one before (0 is not a measurement)."""
     if struck:
         n = row[O_STRIDE_ERR_N]
         if had_struck:
             row[O_LAST_PEAK_N] = row[O_STRIDE_PEAK_N]
-            row[O_LAST_ERR_MEAN] = row[O_STRIDE_ERR_SUM] / n if n > 0.0 else 0.0
-            row[O_LAST_ERR_RMS] = math.sqrt(row[O_STRIDE_ERR_SQ] / n) if n > 0.0 else 0.0
+            if n > 0.0:
+                row[O_LAST_ERR_MEAN] = row[O_STRIDE_ERR_SUM] / n
+                row[O_LAST_ERR_RMS] = math.sqrt(row[O_STRIDE_ERR_SQ] / n)
         row[O_STRIDE_PEAK_N] = 0.0
         row[O_STRIDE_ERR_SUM] = 0.0
         row[O_STRIDE_ERR_SQ] = 0.0
@@ -208,7 +225,9 @@ def observe_into(
     fresh = row[O_FRESH] != 0.0
     theta = quantise_angle(theta_rad, p.encoder_resolution_rad)
     known = math.isfinite(phase_pct)
-    theta_ref = math.radians(interp_pct(p.reference_deg, phase_pct if known else 0.0))
+    theta_ref = 0.0
+    if p.flags[6] or p.flags[7]:
+        theta_ref = math.radians(interp_pct(p.reference_deg, phase_pct if known else 0.0))
     if p.flags[7]:
         update_stride_summary(row, row[O_PHASE + PH_STRIKES] > strikes_before, strikes_before > 0.0,
                               rear_N + fore_N, phase_pct, theta - theta_ref)

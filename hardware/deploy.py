@@ -32,6 +32,7 @@ from agents.config import ProjectConfig
 from agents.controllers import Controller, ControllerInput
 from configs.schema import ConfigError
 from envs.damper import Damper
+from envs.observation import reads_ankle_angle
 from hardware.config import HardwareConfig
 from hardware.force_models import force_model_dir
 from hardware.framed import FramedReader, PacketType, SensorFrame, encode, servo_payload
@@ -474,11 +475,12 @@ def build_deployer(
             f"damper.adjustment_max_deg={limit:g}"
         )
     controller = make_controller(controller_spec, cfg)
-    needs_angle = "theta_rad" in controller.observation_names
+    needs_angle = reads_ankle_angle(controller.observation_names)
     if needs_angle and (hw.sensor.protocol == "anyskin" or not hw.ankle_angle_in_frames):
         raise ConfigError(
-            f"controller {controller_spec}: the policy observes the ankle angle, but the sensor stream "
-            f"({hw.sensor.protocol}, ankle_angle_in_frames={hw.ankle_angle_in_frames}) carries none"
+            f"controller {controller_spec}: the policy observes terms of the ankle angle, but the "
+            f"sensor stream ({hw.sensor.protocol}, ankle_angle_in_frames={hw.ankle_angle_in_frames}) "
+            "carries none"
         )
     bundle = Path(controller_spec.partition(":")[2]) if controller_spec.startswith("policy:") else None
     model_dir = force_model_dir(cfg, models, bundle)

@@ -354,3 +354,19 @@ def test_last_stride_summary_holds_the_previous_whole_strides_peak_and_error():
         expected = [total[a:b].max() * 1e-3, e.mean(), math.sqrt(np.mean(e**2))]
         held = np.broadcast_to(expected, (end - b, 3))
         np.testing.assert_allclose(summary[b:end], held, rtol=1e-5, atol=1e-7)
+
+
+def test_every_term_made_from_the_ankle_angle_is_known_to_need_it():
+    """The deployer refuses a policy that needs the angle when the stream carries none; every
+    term computed from the angle must say so, history included."""
+    from envs.config import ObservationConfig
+    from envs.observation import reads_ankle_angle
+
+    no_angle = {"ankle_angle": False, "ankle_velocity": False}
+    assert not reads_ankle_angle(observation_names(ObservationConfig(**no_angle, gait_phase=True)))
+    for extra in ({"reference": True}, {"last_stride": True}, {"ankle_angle": True},
+                  {"ankle_velocity": True, "encoder": {"velocity": "estimated"}}):
+        names = observation_names(ObservationConfig(**{**no_angle, **extra}))
+        assert reads_ankle_angle(names), extra
+        assert reads_ankle_angle([n for n in observation_names(
+            ObservationConfig(**{**no_angle, **extra}, history_length=2)) if "@" in n]), extra

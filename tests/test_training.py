@@ -469,6 +469,10 @@ def test_training_mixture_resolves_scenario_conditions_and_refuses_unknown_ones(
     too_much.training_mixture = too_much.training_mixture * 2
     with pytest.raises(ConfigError, match="probabilities sum to 1.2"):
         project_config(too_much)
+    both = load_train_config(PPO_YAML, [mixed])
+    both.overrides = [*both.overrides, "env.randomisation_mixture=[{probability: 0.1, randomisation: {}}]"]
+    with pytest.raises(ConfigError, match="training_mixture and env.randomisation_mixture"):
+        project_config(both)
 
 
 def test_critic_warmup_is_refused_for_off_policy_algorithms():
