@@ -478,9 +478,9 @@ def build_deployer(
     needs_angle = reads_ankle_angle(controller.observation_names)
     if needs_angle and (hw.sensor.protocol == "anyskin" or not hw.ankle_angle_in_frames):
         raise ConfigError(
-            f"controller {controller_spec}: the policy observes terms of the ankle angle, but the "
-            f"sensor stream ({hw.sensor.protocol}, ankle_angle_in_frames={hw.ankle_angle_in_frames}) "
-            "carries none"
+            f"controller {controller_spec}: the policy observes the ankle angle (or terms made "
+            f"from it), but the sensor stream ({hw.sensor.protocol}, "
+            f"ankle_angle_in_frames={hw.ankle_angle_in_frames}) carries none"
         )
     bundle = Path(controller_spec.partition(":")[2]) if controller_spec.startswith("policy:") else None
     model_dir = force_model_dir(cfg, models, bundle)
