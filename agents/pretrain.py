@@ -47,6 +47,7 @@ from agents.rollout import run_strides
 from agents.scenarios import ScenarioSet, load_scenario, scenario_batch, scenario_conditions, scenario_names
 from agents.train_config import PretrainConfig
 from envs.scenario_sets import SeedRange
+from envs.schedule import command_filter_alpha
 from envs.servo import action_from_servo_deg
 
 if TYPE_CHECKING:
@@ -160,6 +161,9 @@ class PlanRecorder(Controller):
         self.cfg, self.plans = cfg, plans
         self.observer = learner or PolicyController(self.expert_action, info, None, cfg, name=self.name)
         self.feedforward = make_controller("feedforward:sensed", cfg)
+        self.filter_alpha = command_filter_alpha(
+            cfg.env.action.filter_time_constant_s, cfg.dynamics().integrator.control_dt_s
+        )
         self.observations: list[np.ndarray] = []
         self.actions: list[np.ndarray] = []
         self.pending = np.zeros(0)  # this step's expert action, per ankle
@@ -176,6 +180,9 @@ class PlanRecorder(Controller):
     def act(self, reading: ControllerInput) -> np.ndarray:
         planned = np.array([p[min(self.step, len(p) - 1)] for p in self.plans])
         self.step += 1
+        if self.filter_alpha < 1.0:  # the filter moves a fraction alpha toward the request
+            last = np.asarray(reading.last_command_deg, dtype=float)
+            planned = last + (planned - last) / self.filter_alpha
         baseline = np.asarray(self.feedforward.act(reading), dtype=float)
         self.pending, clipped = target_actions(self.cfg, planned, baseline)
         self.clipped += clipped

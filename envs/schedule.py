@@ -45,19 +45,24 @@ def schedule_servo_points(schedule: FeedforwardConfig, servo: ServoConfig) -> tu
     return pct, servo_deg_for_valve(valve, servo.min_deg, servo.max_deg, servo.gear_ratio)
 
 
+def command_filter_alpha(filter_time_constant_s: float, control_dt_s: float) -> float:
+    """The command filter's step fraction (1: no filter; see module docstring)."""
+    tau = filter_time_constant_s
+    return 1.0 if tau == 0.0 else control_dt_s / (tau + control_dt_s)
+
+
 def action_params(
     action: ActionConfig, servo: ServoConfig, schedule: FeedforwardConfig, control_dt_s: float
 ) -> ActionParams:
     """The action configuration, the servo and the schedule as the kernel's record."""
     pct, servo_deg = schedule_servo_points(schedule, servo)
-    tau = action.filter_time_constant_s
     return ActionParams(
         residual=action.mode == "residual",
         residual_range_deg=float(action.residual_range_deg),
         servo_min_deg=float(servo.min_deg),
         servo_max_deg=float(servo.max_deg),
         half_travel_deg=0.5 * float(servo.travel_deg),
-        filter_alpha=1.0 if tau == 0.0 else control_dt_s / (tau + control_dt_s),
+        filter_alpha=command_filter_alpha(action.filter_time_constant_s, control_dt_s),
         schedule_pct=pct,
         schedule_servo_deg=servo_deg,
     )

@@ -127,3 +127,32 @@ def test_dagger_labels_the_learners_own_states_with_the_oracles_plan(paper_cfg, 
     assert np.abs(own.observations[:, angle] - replay.observations[:, angle]).max() > 0.01
     both = merged(replay, own)
     assert len(both.observations) == 2 * len(replay.observations) and both.clipped == 2 * replay.clipped
+
+
+def test_with_a_command_filter_the_targets_ask_for_what_makes_the_filtered_command_the_plan(paper_cfg):
+    """The command filter moves a fraction alpha toward what is asked; the replay's targets
+    ask for last + (plan - last) / alpha, so the commands realised are the plan's wherever
+    that request stays inside the residual range."""
+    from agents.pretrain import PlanRecorder
+    from agents.rollout import run_strides
+    from agents.scenarios import load_scenario, scenario_batch
+    from envs.observation import observation_names
+
+    cfg = paper_cfg.model_copy(deep=True)
+    cfg.env.action = cfg.env.action.model_validate(
+        {"mode": "residual", "residual_range_deg": 60.0, "filter_time_constant_s": 0.02}
+    )
+    scenario = load_scenario("nominal")
+    steps = np.arange(400)
+    plan = 30.0 * np.sin(2 * np.pi * steps / 110.0)  # smooth: each request within reach
+    info = {
+        "observation": {"names": observation_names(cfg.env.observation),
+                        "config": cfg.env.observation.model_dump(mode="json")},
+        "action": {"config": cfg.env.action.model_dump(mode="json")},
+    }
+    recorder = PlanRecorder(cfg, [plan], info)
+    (run,) = run_strides(scenario_batch(cfg, scenario, [0]), recorder, 1)
+    realised = run.column("servo_cmd_deg")
+    unclipped = np.abs(np.concatenate(recorder.actions)) < 1.0
+    assert unclipped.mean() > 0.6  # the schedule's own switches ask for more than the range
+    np.testing.assert_allclose(realised[unclipped], plan[: len(realised)][unclipped], atol=1e-6)
