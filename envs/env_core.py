@@ -40,9 +40,9 @@ from envs.observation import (
     O_PHASE_PCT,
     O_TIME_SINCE_STRIKE,
     ObservationParams,
-    nominal_reference_deg,
     observation_names,
     observation_params,
+    observation_reference_deg,
     observation_state_width,
     observe_into,
     reset_observation_state,
@@ -272,8 +272,7 @@ class AnkleEnvCore:
         control_dt_s = self.batch.control_dt_s
         obs = env.observation
         self.names = observation_names(obs)
-        needs_reference = obs.reference or obs.last_stride
-        reference = nominal_reference_deg(dynamics, self.batch.gait) if needs_reference else None
+        reference = observation_reference_deg(obs, dynamics, self.batch.gait)
         self.obs_params = observation_params(obs, control_dt_s, reference, env.action.mode == "residual")
         self.phase_params = phase_params(self.phase_cfg)
         self.action_params = action_params(env.action, dynamics.servo, self.feedforward, control_dt_s)

@@ -46,10 +46,10 @@ from envs.phase import (
     phase_update,
 )
 from envs.simulator import interp_pct
+from sensing.stance import foot_loaded
 
 if TYPE_CHECKING:
     from envs.gait import GaitModel
-from sensing.stance import foot_loaded
 
 OBSERVATION_TERMS = (
     ("forces", ("force_rear_kN", "force_fore_kN")),
@@ -132,7 +132,7 @@ def observation_params(
     `last_stride` is on; the sensed phase is tracked when a term or a residual action needs it."""
     names = observation_names(cfg)
     low, high = np.array([OBSERVATION_BOUNDS[n.split("@")[0]] for n in names], dtype=np.float32).T
-    if (cfg.reference or cfg.last_stride) and reference_deg is None:
+    if reads_reference(cfg) and reference_deg is None:
         raise ValueError("env.observation.reference, last_stride: the builder needs the gait's reference")
     enc = cfg.encoder
     return ObservationParams(
@@ -147,13 +147,22 @@ def observation_params(
         encoder_resolution_rad=math.radians(enc.resolution_deg),
         velocity_estimated=enc.velocity == "estimated",
         velocity_alpha=velocity_alpha(control_dt_s, enc.velocity_time_constant_s),
-        track_phase=bool(cfg.gait_phase or cfg.reference or cfg.last_stride or residual_action),
+        track_phase=bool(cfg.gait_phase or reads_reference(cfg) or residual_action),
     )
 
 
-def nominal_reference_deg(dynamics: DynamicsConfig, gait: GaitModel | None = None) -> np.ndarray:
-    """The configured gait's mean reference angle over PCT_GRID (what the prototype knows);
-    `gait`: that gait's model, when one is built already."""
+def reads_reference(cfg: ObservationConfig) -> bool:
+    """Whether a term compares the angle with the reference (`reference`, `last_stride`)."""
+    return bool(cfg.reference or cfg.last_stride)
+
+
+def observation_reference_deg(
+    cfg: ObservationConfig, dynamics: DynamicsConfig, gait: GaitModel | None = None
+) -> np.ndarray | None:
+    """The configured gait's mean reference angle over PCT_GRID (what the prototype knows),
+    when a term reads it (else None); `gait`: that gait's model, when one is built already."""
+    if not reads_reference(cfg):
+        return None
     from envs.gait import GaitModel
 
     gait = gait or GaitModel(dynamics.gait)
@@ -306,7 +315,7 @@ class ObservationBuilder:
         self.names = observation_names(cfg)
         self.phase_cfg = phase or PhaseEstimateConfig()
         self.control_dt_s = dynamics.integrator.control_dt_s
-        reference = nominal_reference_deg(dynamics) if cfg.reference or cfg.last_stride else None
+        reference = observation_reference_deg(cfg, dynamics)
         self.params = observation_params(cfg, self.control_dt_s, reference, residual_action)
         self.phase = phase_params(self.phase_cfg)
         self._kernel = BoundKernel(_build_rows)
