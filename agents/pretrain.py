@@ -14,7 +14,9 @@
 3. The plans are replayed through the policy's own controller (`PlanRecorder`): each
    command becomes the action that asks for it (absolute: the servo angle over its travel;
    residual: (oracle - feedforward:sensed) / residual_range_deg; outside [-1, 1] clipped and
-   counted), and the controller, acting on that action, observes as the policy would.
+   counted; 0 where `env.action.schedule_alone_from_pct` has the schedule command alone, as
+   the action there changes nothing), and the controller, acting on that action, observes as
+   the policy would.
 4. The actor's deterministic output is fitted to the targets by MSE (Adam, minibatches), on
    observations normalised with the dataset's statistics, which also seed VecNormalize.
 5. DAgger-style relabelling (`dagger_iterations`): the clone itself then drives the same
@@ -47,12 +49,14 @@ from agents.rollout import run_strides
 from agents.scenarios import ScenarioSet, load_scenario, scenario_batch, scenario_conditions, scenario_names
 from agents.train_config import PretrainConfig
 from envs.scenario_sets import SeedRange
-from envs.schedule import command_filter_alpha
+from envs.schedule import command_filter_alpha, schedule_alone_rows
 from envs.servo import action_from_servo_deg
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
     from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.policy import PolicyController
 
 PLANS_FORMAT = 1
 
@@ -154,7 +158,7 @@ class PlanRecorder(Controller):
     name = "oracle-replay"
 
     def __init__(
-        self, cfg: ProjectConfig, plans: list[np.ndarray], info: dict, learner: Controller | None = None
+        self, cfg: ProjectConfig, plans: list[np.ndarray], info: dict, learner: PolicyController | None = None
     ) -> None:
         from agents.policy import PolicyController
 
@@ -185,10 +189,11 @@ class PlanRecorder(Controller):
             planned = last + (planned - last) / self.filter_alpha
         baseline = np.asarray(self.feedforward.act(reading), dtype=float)
         self.pending, clipped = target_actions(self.cfg, planned, baseline)
-        self.clipped += clipped
         command = self.observer.act(reading)
+        ignored = schedule_alone_rows(self.observer.builder.phase_pct, self.observer.action)
+        self.clipped += int(np.count_nonzero(clipped & ~ignored))
         self.observations.append(np.array(self.observer.last_observation, dtype=np.float32))
-        self.actions.append(self.pending.astype(np.float32))
+        self.actions.append(np.where(ignored, 0.0, self.pending).astype(np.float32))
         return command
 
 
@@ -203,19 +208,21 @@ class Dataset:
 
 def target_actions(
     cfg: ProjectConfig, command_deg: np.ndarray, feedforward_deg: np.ndarray
-) -> tuple[np.ndarray, int]:
-    """The actions that ask for the commands under env.action, clipped into [-1, 1] (count)."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """The actions that ask for the commands under env.action, clipped into [-1, 1], and
+    which of them were clipped."""
     servo, action = cfg.servo, cfg.env.action
     if action.mode == "residual":
         raw = (command_deg - feedforward_deg) / action.residual_range_deg
     else:
         raw = action_from_servo_deg(command_deg, servo.min_deg, 0.5 * (servo.max_deg - servo.min_deg))
     clipped = np.clip(raw, -1.0, 1.0)
-    return clipped, int(np.count_nonzero(np.abs(raw) > 1.0 + 1e-9))
+    return clipped, np.abs(raw) > 1.0 + 1e-9
 
 
 def build_dataset(
-    cfg: ProjectConfig, pcfg: PretrainConfig, info: dict, cache_dir: Path, learner: Controller | None = None
+    cfg: ProjectConfig, pcfg: PretrainConfig, info: dict, cache_dir: Path,
+    learner: PolicyController | None = None,
 ) -> Dataset:
     """Observations the policy sees under the oracle's commands (or, with a `learner`, under
     its own), and the actions that ask for the oracle's commands, on the dataset's subjects

@@ -265,11 +265,15 @@ class ActionConfig(StrictModel):
     """What the action in [-1, 1] means. `absolute`: the servo angle over its travel.
     `residual`: a correction of up to +-`residual_range_deg` (servo deg) added to the
     feedforward:sensed command (controllers.feedforward on the sensed phase), so action 0 is
-    that baseline. An optional first-order low-pass (`filter_time_constant_s`, 0: off) smooths
-    the servo command in either mode."""
+    that baseline. From `schedule_alone_from_pct` of the sensed gait cycle to the next heel
+    strike the schedule commands alone and the action is ignored (100: never): late in swing
+    the foot is off the ground, the damper does not change the tracking, and a policy's
+    command there only moves the servo. An optional first-order low-pass
+    (`filter_time_constant_s`, 0: off) smooths the servo command in either mode."""
 
     mode: Literal["absolute", "residual"] = "absolute"
     residual_range_deg: float = Field(30.0, gt=0.0, le=180.0)
+    schedule_alone_from_pct: float = Field(100.0, gt=0.0, le=100.0)
     filter_time_constant_s: float = Field(0.0, ge=0.0, le=1.0)
 
 

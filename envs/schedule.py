@@ -8,6 +8,7 @@ the cycle), and so it does for an unknown phase (NaN, before the first sensed he
 the environment kernel and by the policy controller (compare, bundles, deploy):
     absolute  servo = servo_min + (a + 1) * travel / 2
     residual  servo = schedule(sensed phase) + a * residual_range_deg   (action 0: the baseline)
+    either    servo = schedule(sensed phase)   from schedule_alone_from_pct to the next strike
 then clamped to the servo's travel and, if configured, low-passed:
     command = last + alpha * (servo - last),  alpha = dt / (filter_time_constant_s + dt).
 All compiled with numba.
@@ -33,6 +34,7 @@ class ActionParams(NamedTuple):
     servo_min_deg: float
     servo_max_deg: float
     half_travel_deg: float
+    schedule_alone_from_pct: float  # sensed gait % from which the action is ignored (100: never)
     filter_alpha: float  # 1: no filter
     schedule_pct: np.ndarray  # the feedforward schedule's points (gait %, increasing)
     schedule_servo_deg: np.ndarray  # and the servo angle each asks for
@@ -62,6 +64,7 @@ def action_params(
         servo_min_deg=float(servo.min_deg),
         servo_max_deg=float(servo.max_deg),
         half_travel_deg=0.5 * float(servo.travel_deg),
+        schedule_alone_from_pct=float(action.schedule_alone_from_pct),
         filter_alpha=command_filter_alpha(action.filter_time_constant_s, control_dt_s),
         schedule_pct=pct,
         schedule_servo_deg=servo_deg,
@@ -83,13 +86,22 @@ def schedule_servo_deg(pct_points: np.ndarray, servo_points: np.ndarray, phase_p
 
 
 @njit(cache=True)
+def schedule_alone(phase_pct: float, p: ActionParams) -> bool:
+    """Whether the schedule commands alone at this sensed phase (the action ignored); before
+    the first sensed heel strike (NaN) the action acts."""
+    return phase_pct >= p.schedule_alone_from_pct
+
+
+@njit(cache=True)
 def command_from_action(
     action: float, phase_pct: float, last_command_deg: float, p: ActionParams
 ) -> tuple[float, bool]:
     """The servo command (deg) for an action in [-1, 1] (see module docstring), and whether a
     residual command had to be clamped to the servo's travel (the caller counts it)."""
     saturated = False
-    if p.residual:
+    if schedule_alone(phase_pct, p):
+        command = schedule_servo_deg(p.schedule_pct, p.schedule_servo_deg, phase_pct)
+    elif p.residual:
         base = schedule_servo_deg(p.schedule_pct, p.schedule_servo_deg, phase_pct)
         wanted = base + action * p.residual_range_deg
         command = min(max(wanted, p.servo_min_deg), p.servo_max_deg)
@@ -109,6 +121,15 @@ def schedule_servo_rows(
     out = np.empty(phase_pct.shape[0])
     for i in range(phase_pct.shape[0]):
         out[i] = schedule_servo_deg(pct_points, servo_points, phase_pct[i])
+    return out
+
+
+@njit(cache=True)
+def schedule_alone_rows(phase_pct: np.ndarray, p: ActionParams) -> np.ndarray:
+    """`schedule_alone` for each of n phases."""
+    out = np.empty(phase_pct.shape[0], dtype=np.bool_)
+    for i in range(phase_pct.shape[0]):
+        out[i] = schedule_alone(phase_pct[i], p)
     return out
 
 

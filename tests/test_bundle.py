@@ -130,6 +130,7 @@ def test_a_bundle_records_the_observation_terms_history_and_residual_action(tmp_
     assert info["action"]["config"] == {
         "mode": "residual",
         "residual_range_deg": 20.0,
+        "schedule_alone_from_pct": 100.0,
         "filter_time_constant_s": 0.0,
     }
     controller = PolicyController.load(tmp_path / "b", other)

@@ -5,6 +5,7 @@ observation builder and action mapping give the policy controller exactly what t
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -370,3 +371,83 @@ def test_every_term_made_from_the_ankle_angle_is_known_to_need_it():
         assert reads_ankle_angle(names), extra
         assert reads_ankle_angle([n for n in observation_names(
             ObservationConfig(**{**no_angle, **extra}, history_length=2)) if "@" in n]), extra
+
+
+def test_from_schedule_alone_from_pct_on_the_action_changes_nothing(paper_cfg):
+    """Late in the sensed cycle the schedule commands alone: two action sequences that differ
+    only there give the same commands and the same ankle; earlier, and before the first
+    sensed heel strike (phase NaN), the action acts."""
+    from envs.observation import O_PHASE_PCT
+
+    env_cfg = EnvConfig(
+        strides_per_episode=4, observation={"gait_phase": True},
+        action={"mode": "residual", "residual_range_deg": 60.0, "schedule_alone_from_pct": 75.0},
+    )
+    rng = np.random.default_rng(7)
+    first = rng.uniform(-1, 1, 400)
+    other = rng.uniform(-1, 1, 400)
+
+    def run(actions_for: Callable[[int, float], float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        c = paper_cfg.controllers
+        venv = AnkleVectorEnv(
+            1, paper_cfg.dynamics(), env_cfg, feedforward=c.feedforward, phase=c.phase_estimate
+        )
+        venv.reset(seed=3)
+        core, commands, thetas, phases = venv.core, [], [], []
+        for k in range(400):
+            phase = core.obs_state[0, O_PHASE_PCT]
+            venv.step(np.array([[actions_for(k, phase)]], dtype=np.float32))
+            commands.append(core.batch.last_command_deg[0])
+            thetas.append(core.batch.state[0, S_THETA])
+            phases.append(phase)
+        return np.array(commands), np.array(thetas), np.array(phases)
+
+    base_cmd, base_theta, phase = run(lambda k, ph: first[k])
+    late = phase >= 75.0
+    assert 0.15 < late.mean() < 0.3 and np.isnan(phase[0])
+    cmd, theta, _ = run(lambda k, ph: other[k] if ph >= 75.0 else first[k])
+    np.testing.assert_array_equal(cmd, base_cmd)
+    np.testing.assert_array_equal(theta, base_theta)
+    ff = make_controller("feedforward:sensed", paper_cfg)
+    schedule = ff.servo_for_phase(phase[late])
+    np.testing.assert_allclose(base_cmd[late], schedule, atol=1e-9)
+    cmd, _, _ = run(lambda k, ph: other[k] if not ph >= 75.0 else first[k])  # NaN included
+    assert not np.allclose(cmd[~late], base_cmd[~late])
+    assert cmd[0] != base_cmd[0]  # before the first strike the action acts
+
+
+def test_the_cloning_targets_are_zero_where_the_schedule_commands_alone(paper_cfg):
+    from agents.pretrain import PlanRecorder
+    from agents.scenarios import load_scenario, scenario_batch
+    from envs.schedule import schedule_alone_rows
+
+    cfg = paper_cfg.model_copy(deep=True)
+    cfg.env.observation = cfg.env.observation.model_validate({"gait_phase": True})
+    cfg.env.action = cfg.env.action.model_validate(
+        {"mode": "residual", "residual_range_deg": 60.0, "schedule_alone_from_pct": 75.0}
+    )
+    plan = np.full(400, 40.0)  # a correction everywhere in the cycle
+    info = {
+        "observation": {"names": observation_names(cfg.env.observation),
+                        "config": cfg.env.observation.model_dump(mode="json")},
+        "action": {"config": cfg.env.action.model_dump(mode="json")},
+    }
+    recorder = PlanRecorder(cfg, [plan], info)
+    phases = []
+    act = recorder.act
+
+    def act_and_note_phase(reading):  # the phase the step's command was made at
+        command = act(reading)
+        phases.append(recorder.observer.builder.phase_pct[0])
+        return command
+
+    recorder.act = act_and_note_phase
+    run_strides(scenario_batch(cfg, load_scenario("nominal"), [0]), recorder, 2)
+    targets = np.concatenate(recorder.actions)
+    late = np.array(phases) >= 75.0
+    assert late.any() and (~late).any()
+    np.testing.assert_array_equal(targets[late], 0.0)
+    assert np.abs(targets[~late]).max() > 0.1
+    assert schedule_alone_rows(np.array([np.nan, 74.9, 75.0]), recorder.observer.action).tolist() == [
+        False, False, True,
+    ]

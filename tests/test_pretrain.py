@@ -16,12 +16,12 @@ def test_targets_are_the_actions_that_ask_for_the_oracles_commands(paper_cfg):
     ff = np.array([-60.0, 20.0, -30.0, 0.0])
     actions, clipped = target_actions(paper_cfg, oracle, ff)  # absolute: servo over its travel
     np.testing.assert_allclose(actions, [-1.0, 0.0, 0.5, 1.0])
-    assert clipped == 0
+    assert not clipped.any()
     cfg = paper_cfg.model_copy(deep=True)
     cfg.env.action.mode, cfg.env.action.residual_range_deg = "residual", 40.0
     actions, clipped = target_actions(cfg, oracle, ff)  # residual: (oracle - ff) / range
     np.testing.assert_allclose(actions, [0.0, -0.5, 1.0, 1.0])
-    assert clipped == 2  # 60 and 60 deg corrections exceed the 40 deg range
+    assert clipped.sum() == 2  # 60 and 60 deg corrections exceed the 40 deg range
 
 
 def test_the_dataset_meets_no_subject_of_any_scenario_set(paper_cfg):
