@@ -14,9 +14,11 @@
 3. The plans are replayed through the policy's own controller (`PlanRecorder`): each
    command becomes the action that asks for it (absolute: the servo angle over its travel;
    residual: (oracle - feedforward:sensed) / residual_range_deg; outside [-1, 1] clipped and
-   counted; 0 where `env.action.schedule_alone_from_pct` has the schedule command alone, as
-   the action there changes nothing), and the controller, acting on that action, observes as
-   the policy would.
+   counted), and the controller, acting on that action, observes as the policy would. The
+   oracle drives the whole stride, even where `env.action.schedule_alone_from_pct` hands the
+   policy's command to the schedule (late swing): it planned each stride from the state its
+   own swing left, and a replay with the schedule's swing would label states it never
+   planned from (cloned that way, the start was worse than feedforward:sensed).
 4. The actor's deterministic output is fitted to the targets by MSE (Adam, minibatches), on
    observations normalised with the dataset's statistics, which also seed VecNormalize.
 5. DAgger-style relabelling (`dagger_iterations`): the clone itself then drives the same
@@ -49,7 +51,7 @@ from agents.rollout import run_strides
 from agents.scenarios import ScenarioSet, load_scenario, scenario_batch, scenario_conditions, scenario_names
 from agents.train_config import PretrainConfig
 from envs.scenario_sets import SeedRange
-from envs.schedule import command_filter_alpha, schedule_alone_rows
+from envs.schedule import command_filter_alpha, commands_from_actions
 from envs.servo import action_from_servo_deg
 
 if TYPE_CHECKING:
@@ -164,6 +166,8 @@ class PlanRecorder(Controller):
 
         self.cfg, self.plans = cfg, plans
         self.observer = learner or PolicyController(self.expert_action, info, None, cfg, name=self.name)
+        # without a learner, the policy's action mapping with the schedule never alone
+        self.replay_action = None if learner else self.observer.action._replace(schedule_alone_from_pct=100.0)
         self.feedforward = make_controller("feedforward:sensed", cfg)
         self.filter_alpha = command_filter_alpha(
             cfg.env.action.filter_time_constant_s, cfg.dynamics().integrator.control_dt_s
@@ -189,11 +193,14 @@ class PlanRecorder(Controller):
             planned = last + (planned - last) / self.filter_alpha
         baseline = np.asarray(self.feedforward.act(reading), dtype=float)
         self.pending, clipped = target_actions(self.cfg, planned, baseline)
+        self.clipped += int(np.count_nonzero(clipped))
         command = self.observer.act(reading)
-        ignored = schedule_alone_rows(self.observer.builder.phase_pct, self.observer.action)
-        self.clipped += int(np.count_nonzero(clipped & ~ignored))
+        if self.replay_action is not None:  # the oracle drives late swing too (module docstring)
+            last = np.ascontiguousarray(reading.last_command_deg, dtype=float)
+            phase = self.observer.builder.phase_pct
+            command = commands_from_actions(self.pending, phase, last, self.replay_action)
         self.observations.append(np.array(self.observer.last_observation, dtype=np.float32))
-        self.actions.append(np.where(ignored, 0.0, self.pending).astype(np.float32))
+        self.actions.append(self.pending.astype(np.float32))
         return command
 
 

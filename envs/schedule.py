@@ -125,15 +125,6 @@ def schedule_servo_rows(
 
 
 @njit(cache=True)
-def schedule_alone_rows(phase_pct: np.ndarray, p: ActionParams) -> np.ndarray:
-    """`schedule_alone` for each of n phases."""
-    out = np.empty(phase_pct.shape[0], dtype=np.bool_)
-    for i in range(phase_pct.shape[0]):
-        out[i] = schedule_alone(phase_pct[i], p)
-    return out
-
-
-@njit(cache=True)
 def commands_from_actions(
     actions: np.ndarray, phase_pct: np.ndarray, last_command_deg: np.ndarray, p: ActionParams
 ) -> np.ndarray:

@@ -416,17 +416,20 @@ def test_from_schedule_alone_from_pct_on_the_action_changes_nothing(paper_cfg):
     assert cmd[0] != base_cmd[0]  # before the first strike the action acts
 
 
-def test_the_cloning_targets_are_zero_where_the_schedule_commands_alone(paper_cfg):
+def test_the_replay_realises_the_oracles_plan_where_the_schedule_commands_alone(paper_cfg):
+    """The oracle planned each stride from the state its own swing left, so the replay drives
+    late swing with the plan even where the policy's command is the schedule's; the targets
+    there are the plan's too."""
     from agents.pretrain import PlanRecorder
     from agents.scenarios import load_scenario, scenario_batch
-    from envs.schedule import schedule_alone_rows
 
     cfg = paper_cfg.model_copy(deep=True)
     cfg.env.observation = cfg.env.observation.model_validate({"gait_phase": True})
     cfg.env.action = cfg.env.action.model_validate(
         {"mode": "residual", "residual_range_deg": 60.0, "schedule_alone_from_pct": 75.0}
     )
-    plan = np.full(400, 40.0)  # a correction everywhere in the cycle
+    steps = np.arange(400)
+    plan = 30.0 * np.sin(2 * np.pi * steps / 110.0)
     info = {
         "observation": {"names": observation_names(cfg.env.observation),
                         "config": cfg.env.observation.model_dump(mode="json")},
@@ -442,12 +445,9 @@ def test_the_cloning_targets_are_zero_where_the_schedule_commands_alone(paper_cf
         return command
 
     recorder.act = act_and_note_phase
-    run_strides(scenario_batch(cfg, load_scenario("nominal"), [0]), recorder, 2)
-    targets = np.concatenate(recorder.actions)
+    (run,) = run_strides(scenario_batch(cfg, load_scenario("nominal"), [0]), recorder, 2)
     late = np.array(phases) >= 75.0
-    assert late.any() and (~late).any()
-    np.testing.assert_array_equal(targets[late], 0.0)
-    assert np.abs(targets[~late]).max() > 0.1
-    assert schedule_alone_rows(np.array([np.nan, 74.9, 75.0]), recorder.observer.action).tolist() == [
-        False, False, True,
-    ]
+    unclipped = np.abs(np.concatenate(recorder.actions)) < 1.0
+    assert (late & unclipped).sum() > 30
+    realised = run.column("servo_cmd_deg")
+    np.testing.assert_allclose(realised[unclipped], plan[: len(realised)][unclipped], atol=1e-6)
