@@ -3,7 +3,7 @@
 # gives the start; the critic then learns alone for 16 rollouts (the cloned actor and the
 # observation statistics held fixed),
 # and PPO fine-tunes for 6.3 M steps; the bundle kept (best/) is the one that does best on the
-# `validation` scenario set, so neither `randomised` nor `held-out` choose it.
+# whole `validation` scenario set, so neither `randomised` nor `held-out` choose it.
 # Variants tried and their figures: docs/headline_summary.md.
 project_config: ../paper.yaml
 overrides:
@@ -13,6 +13,8 @@ overrides:
   - env.action.mode=residual            # action 0 = feedforward:sensed
   - env.action.residual_range_deg=60    # 30 clips 40 % of the oracle's corrections, 90 clones worse
   - env.reward.servo_travel_weight_per_deg=0.002
+  - env.action.schedule_alone_from_pct=75   # late swing: the schedule alone (servo travel, no tracking)
+  - env.action.filter_time_constant_s=0.05  # 50 ms low-pass on the command (targets cloned through it)
 training_scenario: randomised
 algorithm: ppo
 total_timesteps: 6291456           # 384 PPO rollouts after the clone (see docs/headline_summary.md)
@@ -23,7 +25,7 @@ seed: 0
 normalize_observations: true
 normalize_rewards: true
 checkpoint_every_steps: 524288
-eval: {scenario: validation, seeds: 8, every_steps: 262144, baseline: "feedforward:sensed"}
+eval: {scenario: validation, seeds: 20, every_steps: 262144, baseline: "feedforward:sensed"}  # all 20: 8 let a lucky early bundle win
 torch_threads: 1
 hyperparameters:
   learning_rate: 0.00005            # small: fine-tune the cloned actor, do not overwrite it
