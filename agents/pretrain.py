@@ -50,6 +50,7 @@ from agents.registry import make_controller
 from agents.rollout import run_strides
 from agents.scenarios import ScenarioSet, load_scenario, scenario_batch, scenario_conditions, scenario_names
 from agents.train_config import PretrainConfig
+from envs.config import RandomisationConfig
 from envs.scenario_sets import SeedRange
 from envs.schedule import command_filter_alpha, commands_from_actions
 from envs.servo import action_from_servo_deg
@@ -67,17 +68,23 @@ def pretrain_scenarios(cfg: ProjectConfig, pcfg: PretrainConfig) -> list[Scenari
     """The dataset's subjects: the training distribution's main ranges (env.randomisation; a
     training mixture's components are not drawn here, name them in `extra_subjects`), then each
     of `extra_subjects` (the conditions of the scenario set it names), all on seeds of no
-    scenario set."""
+    scenario set; with `mean_strides`, all on their mean strides."""
+
+    def walked(conditions: RandomisationConfig) -> RandomisationConfig:
+        if not pcfg.mean_strides:
+            return conditions
+        return conditions.model_copy(update={"stride_variability": (0.0, 0.0)})
+
     scenarios = [ScenarioSet(
         name="pretrain", seeds=SeedRange(start=pcfg.seeds_start, count=pcfg.subjects),
-        strides=pcfg.strides, randomisation=cfg.env.randomisation,
+        strides=pcfg.strides, randomisation=walked(cfg.env.randomisation),
     )]
     for i, extra in enumerate(pcfg.extra_subjects):
         conditions = scenario_conditions(extra.conditions, f"pretrain.extra_subjects[{i}].conditions")
         seeds = SeedRange(start=extra.seeds_start, count=extra.subjects)
         scenarios.append(ScenarioSet(
             name=f"pretrain-{extra.conditions}", seeds=seeds, strides=pcfg.strides,
-            randomisation=conditions,
+            randomisation=walked(conditions),
         ))
     sets = {name: set(load_scenario(name).seed_list) for name in scenario_names()}
     for scenario in scenarios:

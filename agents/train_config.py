@@ -69,6 +69,10 @@ class PretrainConfig(StrictModel):
     validation_fraction: float = Field(0.1, ge=0.0, lt=1.0)
     dagger_iterations: int = Field(0, ge=0, le=20)  # rounds of relabelling the clone's own states
     extra_subjects: list[ExtraSubjects] = []
+    # the dataset's subjects walk their mean stride (stride_variability 0): the oracle foresees
+    # each stride's deviations, which no policy can, so cloning its answers to them teaches
+    # their average; on mean strides a plan depends on the subject alone
+    mean_strides: bool = False
 
 
 class TrainConfig(StrictModel):

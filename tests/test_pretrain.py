@@ -156,3 +156,15 @@ def test_with_a_command_filter_the_targets_ask_for_what_makes_the_filtered_comma
     unclipped = np.abs(np.concatenate(recorder.actions)) < 1.0
     assert unclipped.mean() > 0.6  # the schedule's own switches ask for more than the range
     np.testing.assert_allclose(realised[unclipped], plan[: len(realised)][unclipped], atol=1e-6)
+
+
+def test_mean_strides_take_the_stride_variability_out_of_every_part_of_the_dataset(paper_cfg):
+    cfg = paper_cfg.model_copy(deep=True)
+    cfg.env.randomisation = cfg.env.randomisation.model_validate({"stride_variability": (0.0, 1.0)})
+    extra = [{"conditions": "randomised", "subjects": 2, "seeds_start": 600000}]
+    varied = pretrain_scenarios(cfg, PretrainConfig(subjects=4, extra_subjects=extra))
+    mean = pretrain_scenarios(cfg, PretrainConfig(subjects=4, extra_subjects=extra, mean_strides=True))
+    assert [s.randomisation.stride_variability for s in varied] == [(0.0, 1.0), (0.0, 1.0)]
+    assert [s.randomisation.stride_variability for s in mean] == [(0.0, 0.0), (0.0, 0.0)]
+    for a, b in zip(varied, mean):  # nothing else changes
+        assert a.randomisation.model_copy(update={"stride_variability": (0.0, 0.0)}) == b.randomisation
