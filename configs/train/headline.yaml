@@ -43,6 +43,7 @@ pretrain:
   subjects: 256                     # seeds 500000.. of the training distribution (64, 128, 512: docs)
   strides: 2
   seeds_start: 500000
+  mean_strides: true                # plans that do not foresee each stride's deviations
   oracle: {knot_spacing_pct: 5.0, last_knot_pct: 70.0, population_per_knot: 4, generations: 40, restarts: 1, polish: false}
   jobs: 2
   cache_dir: ../../runs/pretrain-cache
