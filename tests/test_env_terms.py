@@ -373,7 +373,7 @@ def test_every_term_made_from_the_ankle_angle_is_known_to_need_it():
             ObservationConfig(**{**no_angle, **extra}, history_length=2)) if "@" in n]), extra
 
 
-def test_from_schedule_alone_from_pct_on_the_action_changes_nothing(paper_cfg):
+def test_the_action_changes_nothing_where_the_schedule_commands_alone(paper_cfg):
     """Late in the sensed cycle the schedule commands alone: two action sequences that differ
     only there give the same commands and the same ankle; earlier, and before the first
     sensed heel strike (phase NaN), the action acts."""
