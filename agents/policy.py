@@ -45,9 +45,8 @@ class PolicyController(Controller):
         # the action as trained (bundles before residual actions: absolute), on the project's
         # schedule and servo: `command_from_action`, as in the environment's kernel
         self.action_cfg = ActionConfig(**info["action"].get("config", {}))
-        residual = self.action_cfg.mode == "residual"
         phase = cfg.controllers.phase_estimate
-        self.builder = ObservationBuilder(self.obs_cfg, cfg.dynamics(), phase, residual)
+        self.builder = ObservationBuilder(self.obs_cfg, cfg.dynamics(), phase, self.action_cfg.reads_schedule)
         control_dt_s = cfg.integrator.control_dt_s
         self.action = action_params(self.action_cfg, cfg.servo, cfg.controllers.feedforward, control_dt_s)
         self._command = BoundKernel(commands_from_actions)

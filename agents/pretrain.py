@@ -173,8 +173,9 @@ class PlanRecorder(Controller):
 
         self.cfg, self.plans = cfg, plans
         self.observer = learner or PolicyController(self.expert_action, info, None, cfg, name=self.name)
-        # without a learner, the policy's action mapping with the schedule never alone
-        self.replay_action = None if learner else self.observer.action._replace(schedule_alone_from_pct=100.0)
+        # without a learner, the policy's action mapping with the schedule never alone (a
+        # learner drives as the policy would: DAgger labels the states the policy visits)
+        self.replay_params = None if learner else self.observer.action._replace(schedule_alone_from_pct=100.0)
         self.feedforward = make_controller("feedforward:sensed", cfg)
         self.filter_alpha = command_filter_alpha(
             cfg.env.action.filter_time_constant_s, cfg.dynamics().integrator.control_dt_s
@@ -202,10 +203,10 @@ class PlanRecorder(Controller):
         self.pending, clipped = target_actions(self.cfg, planned, baseline)
         self.clipped += int(np.count_nonzero(clipped))
         command = self.observer.act(reading)
-        if self.replay_action is not None:  # the oracle drives late swing too (module docstring)
+        if self.replay_params is not None:  # the oracle drives late swing too (module docstring)
             last = np.ascontiguousarray(reading.last_command_deg, dtype=float)
             phase = self.observer.builder.phase_pct
-            command = commands_from_actions(self.pending, phase, last, self.replay_action)
+            command = commands_from_actions(self.pending, phase, last, self.replay_params)
         self.observations.append(np.array(self.observer.last_observation, dtype=np.float32))
         self.actions.append(self.pending.astype(np.float32))
         return command

@@ -268,13 +268,20 @@ class ActionConfig(StrictModel):
     that baseline. From `schedule_alone_from_pct` of the sensed gait cycle to the next heel
     strike the schedule commands alone and the action is ignored (100: never): late in swing
     the foot is off the ground, the damper does not change the tracking, and a policy's
-    command there only moves the servo. An optional first-order low-pass
+    command there only moves the servo. (The ignored action still counts in the effort term
+    and the last-action observation, as any action does.) An optional first-order low-pass
     (`filter_time_constant_s`, 0: off) smooths the servo command in either mode."""
 
     mode: Literal["absolute", "residual"] = "absolute"
     residual_range_deg: float = Field(30.0, gt=0.0, le=180.0)
     schedule_alone_from_pct: float = Field(100.0, gt=0.0, le=100.0)
     filter_time_constant_s: float = Field(0.0, ge=0.0, le=1.0)
+
+    @property
+    def reads_schedule(self) -> bool:
+        """Whether a command reads the schedule at the sensed phase (residual mode, or a
+        schedule-alone window): the phase must then be tracked and the schedule given."""
+        return self.mode == "residual" or self.schedule_alone_from_pct < 100.0
 
 
 class MixtureComponent(StrictModel):

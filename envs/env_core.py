@@ -260,10 +260,11 @@ class AnkleEnvCore:
         feedforward: FeedforwardConfig | None = None,
         phase: PhaseEstimateConfig | None = None,
     ) -> None:
-        if env.action.mode == "residual" and feedforward is None:
+        if env.action.reads_schedule and feedforward is None:
             raise ValueError(
-                "env.action.mode=residual: the environment needs the feedforward schedule "
-                "(pass feedforward=cfg.controllers.feedforward)"
+                f"env.action (mode={env.action.mode}, schedule_alone_from_pct="
+                f"{env.action.schedule_alone_from_pct:g}): the environment needs the feedforward "
+                "schedule (pass feedforward=cfg.controllers.feedforward)"
             )
         self.dynamics_cfg, self.cfg, self.n_envs = dynamics, env, n_envs
         self.feedforward = feedforward or FeedforwardConfig()
@@ -273,7 +274,7 @@ class AnkleEnvCore:
         obs = env.observation
         self.names = observation_names(obs)
         reference = observation_reference_deg(obs, dynamics, self.batch.gait)
-        self.obs_params = observation_params(obs, control_dt_s, reference, env.action.mode == "residual")
+        self.obs_params = observation_params(obs, control_dt_s, reference, env.action.reads_schedule)
         self.phase_params = phase_params(self.phase_cfg)
         self.action_params = action_params(env.action, dynamics.servo, self.feedforward, control_dt_s)
         self.low, self.high = self.obs_params.low, self.obs_params.high

@@ -126,10 +126,11 @@ def observation_names(cfg: ObservationConfig) -> list[str]:
 
 def observation_params(
     cfg: ObservationConfig, control_dt_s: float, reference_deg: np.ndarray | None = None,
-    residual_action: bool = False,
+    action_reads_schedule: bool = False,
 ) -> ObservationParams:
     """The builder's record; `reference_deg` (over PCT_GRID) is needed when `reference` or
-    `last_stride` is on; the sensed phase is tracked when a term or a residual action needs it."""
+    `last_stride` is on; the sensed phase is tracked when a term or the action's mapping
+    (`ActionConfig.reads_schedule`) needs it."""
     names = observation_names(cfg)
     low, high = np.array([OBSERVATION_BOUNDS[n.split("@")[0]] for n in names], dtype=np.float32).T
     if reads_reference(cfg) and reference_deg is None:
@@ -147,7 +148,7 @@ def observation_params(
         encoder_resolution_rad=math.radians(enc.resolution_deg),
         velocity_estimated=enc.velocity == "estimated",
         velocity_alpha=velocity_alpha(control_dt_s, enc.velocity_time_constant_s),
-        track_phase=bool(cfg.gait_phase or reads_reference(cfg) or residual_action),
+        track_phase=bool(cfg.gait_phase or reads_reference(cfg) or action_reads_schedule),
     )
 
 
@@ -309,14 +310,14 @@ class ObservationBuilder:
 
     def __init__(
         self, cfg: ObservationConfig, dynamics: DynamicsConfig, phase: PhaseEstimateConfig | None = None,
-        residual_action: bool = False,
+        action_reads_schedule: bool = False,
     ) -> None:
         self.cfg = cfg
         self.names = observation_names(cfg)
         self.phase_cfg = phase or PhaseEstimateConfig()
         self.control_dt_s = dynamics.integrator.control_dt_s
         reference = observation_reference_deg(cfg, dynamics)
-        self.params = observation_params(cfg, self.control_dt_s, reference, residual_action)
+        self.params = observation_params(cfg, self.control_dt_s, reference, action_reads_schedule)
         self.phase = phase_params(self.phase_cfg)
         self._kernel = BoundKernel(_build_rows)
         self.reset(1)

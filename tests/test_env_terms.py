@@ -301,7 +301,8 @@ def test_checkers_pass_with_every_new_option_on():
 
     cfg = EnvConfig(
         observation=ALL_TERMS, reward={"servo_travel_weight_per_deg": 0.005},
-        action={"mode": "residual", "residual_range_deg": 20.0, "filter_time_constant_s": 0.02},
+        action={"mode": "residual", "residual_range_deg": 20.0, "filter_time_constant_s": 0.02,
+                "schedule_alone_from_pct": 75.0},
     )
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -451,3 +452,27 @@ def test_the_replay_realises_the_oracles_plan_where_the_schedule_commands_alone(
     assert (late & unclipped).sum() > 30
     realised = run.column("servo_cmd_deg")
     np.testing.assert_allclose(realised[unclipped], plan[: len(realised)][unclipped], atol=1e-6)
+
+
+def test_a_schedule_alone_window_in_absolute_mode_tracks_the_phase_and_needs_the_schedule(paper_cfg):
+    from envs.observation import O_PHASE_PCT
+
+    env_cfg = EnvConfig(strides_per_episode=5, action={"schedule_alone_from_pct": 75.0})
+    with pytest.raises(ValueError, match="feedforward"):
+        AnkleVectorEnv(1, paper_cfg.dynamics(), env_cfg)
+    c = paper_cfg.controllers
+    venv = AnkleVectorEnv(
+        1, paper_cfg.dynamics(), env_cfg, feedforward=c.feedforward, phase=c.phase_estimate
+    )
+    venv.reset(seed=2)
+    ff = make_controller("feedforward:sensed", paper_cfg)
+    core, late = venv.core, 0
+    for _ in range(250):
+        phase = core.obs_state[0, O_PHASE_PCT]
+        venv.step(np.array([[1.0]], dtype=np.float32))  # absolute: the servo's maximum
+        if phase >= 75.0:
+            late += 1
+            assert core.batch.last_command_deg[0] == ff.servo_for_phase(np.array([phase]))[0]
+        else:
+            assert core.batch.last_command_deg[0] == paper_cfg.servo.max_deg
+    assert late > 30

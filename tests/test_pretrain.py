@@ -166,5 +166,6 @@ def test_mean_strides_take_the_stride_variability_out_of_every_part_of_the_datas
     mean = pretrain_scenarios(cfg, PretrainConfig(subjects=4, extra_subjects=extra, mean_strides=True))
     assert [s.randomisation.stride_variability for s in varied] == [(0.0, 1.0), (0.0, 1.0)]
     assert [s.randomisation.stride_variability for s in mean] == [(0.0, 0.0), (0.0, 0.0)]
-    for a, b in zip(varied, mean):  # nothing else changes
+    for a, b in zip(varied, mean):  # the ranges are otherwise the same (the subjects drawn are
+        # not: a fixed range draws no random number)
         assert a.randomisation.model_copy(update={"stride_variability": (0.0, 0.0)}) == b.randomisation
