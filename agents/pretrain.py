@@ -52,7 +52,7 @@ from agents.scenarios import ScenarioSet, load_scenario, scenario_batch, scenari
 from agents.train_config import PretrainConfig
 from envs.config import RandomisationConfig
 from envs.scenario_sets import SeedRange
-from envs.schedule import command_filter_alpha, commands_from_actions
+from envs.schedule import commands_from_actions
 from envs.servo import action_from_servo_deg
 
 if TYPE_CHECKING:
@@ -177,9 +177,6 @@ class PlanRecorder(Controller):
         # learner drives as the policy would: DAgger labels the states the policy visits)
         self.replay_params = None if learner else self.observer.action._replace(schedule_alone_from_pct=100.0)
         self.feedforward = make_controller("feedforward:sensed", cfg)
-        self.filter_alpha = command_filter_alpha(
-            cfg.env.action.filter_time_constant_s, cfg.dynamics().integrator.control_dt_s
-        )
         self.observations: list[np.ndarray] = []
         self.actions: list[np.ndarray] = []
         self.pending = np.zeros(0)  # this step's expert action, per ankle
@@ -196,9 +193,10 @@ class PlanRecorder(Controller):
     def act(self, reading: ControllerInput) -> np.ndarray:
         planned = np.array([p[min(self.step, len(p) - 1)] for p in self.plans])
         self.step += 1
-        if self.filter_alpha < 1.0:  # the filter moves a fraction alpha toward the request
+        alpha = self.observer.action.filter_alpha
+        if alpha < 1.0:  # the filter moves a fraction alpha toward the request
             last = np.asarray(reading.last_command_deg, dtype=float)
-            planned = last + (planned - last) / self.filter_alpha
+            planned = last + (planned - last) / alpha
         baseline = np.asarray(self.feedforward.act(reading), dtype=float)
         self.pending, clipped = target_actions(self.cfg, planned, baseline)
         self.clipped += int(np.count_nonzero(clipped))
