@@ -189,6 +189,9 @@ class PhaseEstimateConfig(StrictModel):
     initial_stride_time_s: float = Field(1.1, gt=0.2, le=5.0)  # before two strikes are seen
     strides_averaged: int = Field(3, ge=1, le=32)
     min_stride_time_s: float = Field(0.4, gt=0.0)  # shorter intervals are bounces, ignored
+    # when the strike happened: where the force crossed the threshold between two steps, or
+    # the step that first read it (the first version; up to one control step late)
+    strike_timing: Literal["interpolated", "step"] = "interpolated"
 
 
 class EncoderConfig(StrictModel):

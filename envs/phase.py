@@ -23,7 +23,7 @@ from envs.config import PhaseEstimateConfig
 from sensing.stance import foot_loaded
 
 # Layout of one ankle's estimator state row; the intervals (s, NaN: not yet seen) follow.
-PH_LAST_STRIKE_S, PH_LOADED, PH_STRIKES, PH_INTERVALS = range(4)
+PH_LAST_STRIKE_S, PH_LOADED, PH_STRIKES, PH_PREV_TIME_S, PH_PREV_TOTAL_N, PH_INTERVALS = range(6)
 MAX_PHASE_PCT = 99.99
 
 
@@ -34,6 +34,7 @@ class PhaseParams(NamedTuple):
     min_stride_time_s: float
     initial_stride_time_s: float
     strides_averaged: int
+    interpolate_strike: bool
 
 
 def phase_params(cfg: PhaseEstimateConfig) -> PhaseParams:
@@ -43,6 +44,7 @@ def phase_params(cfg: PhaseEstimateConfig) -> PhaseParams:
         min_stride_time_s=float(cfg.min_stride_time_s),
         initial_stride_time_s=float(cfg.initial_stride_time_s),
         strides_averaged=int(cfg.strides_averaged),
+        interpolate_strike=cfg.strike_timing == "interpolated",
     )
 
 
@@ -71,6 +73,17 @@ def stride_time_estimate_s(row: np.ndarray, p: PhaseParams) -> float:
 
 
 @njit(cache=True)
+def strike_time_s(row: np.ndarray, time_s: float, total_N: float, p: PhaseParams) -> float:
+    """When the total force crossed the threshold: linearly between the previous step and this
+    one when interpolating (and the previous step was seen), else this step."""
+    prev_s, prev_N = row[PH_PREV_TIME_S], row[PH_PREV_TOTAL_N]
+    if not (p.interpolate_strike and math.isfinite(prev_s) and total_N > prev_N):
+        return time_s
+    fraction_before = (total_N - p.heel_strike_N) / (total_N - prev_N)  # in [0, 1]
+    return time_s - min(max(fraction_before, 0.0), 1.0) * (time_s - prev_s)
+
+
+@njit(cache=True)
 def phase_update(
     row: np.ndarray, time_s: float, rear_N: float, fore_N: float, p: PhaseParams
 ) -> tuple[float, float]:
@@ -79,15 +92,20 @@ def phase_update(
     loaded = foot_loaded(rear_N, fore_N, p.heel_strike_N)  # the one detector (sensing.stance)
     rising = loaded and row[PH_LOADED] == 0.0
     row[PH_LOADED] = 1.0 if loaded else 0.0
-    last = row[PH_LAST_STRIKE_S]
-    since = time_s - last
-    if rising and not since < p.min_stride_time_s:  # NaN (no strike yet) passes
-        if math.isfinite(last):
-            for j in range(PH_INTERVALS + p.strides_averaged - 1, PH_INTERVALS, -1):
-                row[j] = row[j - 1]
-            row[PH_INTERVALS] = since
-        row[PH_LAST_STRIKE_S] = time_s
-        row[PH_STRIKES] += 1.0
+    total_N = rear_N + fore_N
+    if rising:
+        struck_s = strike_time_s(row, time_s, total_N, p)
+        last = row[PH_LAST_STRIKE_S]
+        since = struck_s - last
+        if not since < p.min_stride_time_s:  # NaN (no strike yet) passes
+            if math.isfinite(last):
+                for j in range(PH_INTERVALS + p.strides_averaged - 1, PH_INTERVALS, -1):
+                    row[j] = row[j - 1]
+                row[PH_INTERVALS] = since
+            row[PH_LAST_STRIKE_S] = struck_s
+            row[PH_STRIKES] += 1.0
+    row[PH_PREV_TIME_S] = time_s
+    row[PH_PREV_TOTAL_N] = total_N
     stride_s = stride_time_estimate_s(row, p)
     phase = 100.0 * (time_s - row[PH_LAST_STRIKE_S]) / stride_s
     return (min(phase, MAX_PHASE_PCT) if math.isfinite(phase) else np.nan), stride_s

@@ -32,14 +32,14 @@ def test_sensed_phase_follows_the_true_gait_clock_after_the_first_strides(paper_
     assert np.max(np.abs(errors)) < 3.0  # % of the gait cycle
 
 
-def test_feedforward_with_sensed_phase_is_close_to_but_not_the_clock(paper_cfg):
+def test_feedforward_with_sensed_phase_is_close_to_but_never_better_than_the_clock(paper_cfg):
     results = {}
     for spec in ("feedforward", "feedforward:sensed"):
         batch = AnkleBatch(paper_cfg.dynamics(), 1)
         batch.reset(seeds=[0])
         run = run_strides(batch, make_controller(spec, paper_cfg), 3)[0]
         results[spec] = run.metrics[2]["rmse_10_55_deg"]
-    assert results["feedforward"] < results["feedforward:sensed"] < results["feedforward"] + 1.5
+    assert results["feedforward"] - 1e-9 <= results["feedforward:sensed"] < results["feedforward"] + 1.5
 
 
 def test_rule_based_maps_each_stance_label_to_its_setting(paper_cfg):

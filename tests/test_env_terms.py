@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
+from agents.phase import PhaseEstimator
 from agents.policy import PolicyController
 from agents.registry import make_controller
-from agents.rollout import run_strides
+from agents.rollout import mean_metrics, reading_of, run_strides
 from agents.scenarios import load_scenario, run_scenario, scenario_batch
 from envs.config import ActionConfig, EnvConfig, PhaseEstimateConfig
 from envs.encoder import VelocityEstimator
@@ -32,21 +33,29 @@ ALL_TERMS = {
 def reference_phase(cfg: PhaseEstimateConfig, time_s, rear, fore):
     """The sensed-phase estimator written out from its description (numpy, one ankle)."""
     last, loaded_before, intervals, out = math.nan, False, [], []
+    prev_t, prev_total = math.nan, math.nan
     for t, r, f in zip(time_s, rear, fore):
-        loaded = r + f >= cfg.heel_strike_N
+        total = r + f
+        loaded = total >= cfg.heel_strike_N
         rising = loaded and not loaded_before
         loaded_before = loaded
-        if rising and (math.isnan(last) or t - last >= cfg.min_stride_time_s):
+        struck = t
+        if cfg.strike_timing == "interpolated" and not math.isnan(prev_t) and total > prev_total:
+            crossed = prev_t + (t - prev_t) * (cfg.heel_strike_N - prev_total) / (total - prev_total)
+            struck = min(max(crossed, prev_t), t)
+        prev_t, prev_total = t, total
+        if rising and (math.isnan(last) or struck - last >= cfg.min_stride_time_s):
             if not math.isnan(last):
-                intervals = ([t - last] + intervals)[: cfg.strides_averaged]
-            last = t
+                intervals = ([struck - last] + intervals)[: cfg.strides_averaged]
+            last = struck
         stride = sum(intervals) / len(intervals) if intervals else cfg.initial_stride_time_s
         out.append(min(100.0 * (t - last) / stride, 99.99) if not math.isnan(last) else math.nan)
     return np.array(out)
 
 
-def test_phase_estimator_follows_its_description_with_bounces_and_speed_changes():
-    cfg = PhaseEstimateConfig(strides_averaged=2)
+@pytest.mark.parametrize("timing", ["interpolated", "step"])
+def test_phase_estimator_follows_its_description_with_bounces_and_speed_changes(timing):
+    cfg = PhaseEstimateConfig(strides_averaged=2, strike_timing=timing)
     rng = np.random.default_rng(0)
     dt = 0.01
     t, rear, fore = list(np.arange(20) * dt), [0.0] * 20, [0.0] * 20  # swing before the first strike
@@ -65,8 +74,37 @@ def test_phase_estimator_follows_its_description_with_bounces_and_speed_changes(
     phase_reset(row)
     p = phase_params(cfg)
     ours = np.array([phase_update(row, a, b, c, p)[0] for a, b, c in zip(t, rear, fore)])
-    np.testing.assert_array_equal(ours, reference_phase(cfg, t, rear, fore))
+    np.testing.assert_allclose(ours, reference_phase(cfg, t, rear, fore), rtol=0, atol=1e-9)
     assert np.isnan(ours[0]) and np.nanmax(ours) == pytest.approx(99.99)
+
+
+def test_interpolated_strike_timing_removes_the_control_step_lag(paper_cfg):
+    """On the paper's subject the strike read at a control step lags the true heel strike by
+    about a step (0.9 % of the stride); timed where the force crosses the threshold, the sensed
+    phase is within 0.2 % of the true one and the sensed schedule matches the clock's."""
+    scenario = load_scenario("nominal")
+    seeds = scenario.seed_list[:2]
+    lag_pct = {}
+    for timing in ("step", "interpolated"):
+        cfg = paper_cfg.model_copy(deep=True)
+        cfg.controllers.phase_estimate.strike_timing = timing
+        batch = scenario_batch(cfg, scenario, seeds)
+        estimator = PhaseEstimator(cfg.controllers.phase_estimate)
+        estimator.reset(len(seeds))
+        errors = []
+        while (batch.stride_count < 2).all():
+            reading = reading_of(batch)
+            sensed = estimator.update(reading.time_s, reading.force_rear_N, reading.force_fore_N)
+            errors.append((sensed - reading.gait_pct + 50.0) % 100.0 - 50.0)
+            batch.step(np.full(len(seeds), 90.0))
+        lag_pct[timing] = -np.nanmean(errors)
+    assert lag_pct["step"] == pytest.approx(100.0 * 0.01 / 1.1, abs=0.1)
+    assert abs(lag_pct["interpolated"]) < 0.2
+    sensed = run_scenario(paper_cfg, scenario, make_controller("feedforward:sensed", paper_cfg), seeds)
+    clock = run_scenario(paper_cfg, scenario, make_controller("feedforward", paper_cfg), seeds)
+    for s, c in zip(sensed, clock):
+        rmse_deg = [mean_metrics(t.metrics)["rmse_10_55_deg"] for t in (s, c)]
+        assert rmse_deg[0] == pytest.approx(rmse_deg[1], abs=0.02)
 
 
 def run_env_rows(venv: AnkleVectorEnv, action_of) -> list[list[tuple]]:

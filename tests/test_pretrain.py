@@ -101,7 +101,8 @@ def test_behaviour_cloning_fits_the_oracles_commands(paper_cfg, tmp_path):
 
 
 def test_dagger_labels_the_learners_own_states_with_the_oracles_plan(paper_cfg, tmp_path):
-    """With a learner driving (here one that always answers 0: the feedforward), the recorded
+    """With a learner driving (here one that always asks for a third of the residual range
+    more than the feedforward), the recorded
     states are the learner's (the ankle angle differs from the oracle's replay) and each is
     labelled with the action that asks for the oracle's command at that step, which in
     residual mode depends only on the sensed forces, so the labels equal the replay's."""
@@ -119,8 +120,8 @@ def test_dagger_labels_the_learners_own_states_with_the_oracles_plan(paper_cfg, 
     tcfg = TrainConfig(n_envs=1, policy_kwargs={"net_arch": [8]})
     info = bundle_info(cfg, "ppo", build_model(tcfg, make_training_env(cfg, tcfg), tmp_path).policy)
     replay = build_dataset(cfg, pcfg, info, tmp_path)
-    zero = PolicyController(lambda obs: np.zeros((len(obs), 1)), info, None, cfg, name="zero")
-    own = build_dataset(cfg, pcfg, info, tmp_path, learner=zero)
+    offset = PolicyController(lambda obs: np.full((len(obs), 1), 0.3), info, None, cfg, name="offset")
+    own = build_dataset(cfg, pcfg, info, tmp_path, learner=offset)
     assert own.observations.shape == replay.observations.shape
     np.testing.assert_allclose(own.actions, replay.actions, atol=1e-6)
     angle = info["observation"]["names"].index("theta_rad")
