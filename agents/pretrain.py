@@ -309,7 +309,8 @@ def behaviour_clone(
         for batch in np.array_split(rng.permutation(train), max(1, len(train) // pcfg.batch_size)):
             # _predict: SB3's deterministic action in torch (the mean for PPO, tanh of it for
             # SAC and TD3), differentiable, before any clipping
-            loss = torch.mean((policy._predict(x[batch], deterministic=True) - y[batch]) ** 2)
+            error = policy._predict(x[batch], deterministic=True) - y[batch]
+            loss = torch.mean(error.abs() if pcfg.loss == "l1" else error**2)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()

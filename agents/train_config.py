@@ -66,6 +66,9 @@ class PretrainConfig(StrictModel):
     epochs: int = Field(100, ge=1, le=100_000)
     learning_rate: float = Field(1e-3, gt=0.0, le=1.0)
     batch_size: int = Field(512, ge=1)
+    # the fit's loss: `mse` clones the mean of the oracle's corrections at similar states,
+    # `l1` their median (a correction that only some subjects need is not applied to all)
+    loss: Literal["mse", "l1"] = "mse"
     validation_fraction: float = Field(0.1, ge=0.0, lt=1.0)
     dagger_iterations: int = Field(0, ge=0, le=20)  # rounds of relabelling the clone's own states
     extra_subjects: list[ExtraSubjects] = []

@@ -262,6 +262,9 @@ class RewardConfig(StrictModel):
     effort_weight_per_deg: float = Field(0.001, ge=0.0)
     end_stop_penalty: float = Field(1.0, ge=0.0)
     servo_travel_weight_per_deg: float = Field(0.0, ge=0.0)  # per deg the servo actually moved
+    # residual mode: per deg of correction asked of the schedule, so a policy leaves the
+    # schedule only where that pays (an L1 cost: below its weight, no correction at all)
+    residual_weight_per_deg: float = Field(0.0, ge=0.0)
 
 
 class ActionConfig(StrictModel):
@@ -306,6 +309,15 @@ class EnvConfig(StrictModel):
     reward: RewardConfig = RewardConfig()
     randomisation: RandomisationConfig = RandomisationConfig()
     randomisation_mixture: list[MixtureComponent] = []
+
+    @model_validator(mode="after")
+    def _residual_cost_needs_residual_actions(self) -> EnvConfig:
+        if self.reward.residual_weight_per_deg > 0.0 and self.action.mode != "residual":
+            raise ValueError(
+                f"reward.residual_weight_per_deg={self.reward.residual_weight_per_deg:g}: a cost "
+                "of the correction to the schedule needs action.mode=residual"
+            )
+        return self
 
     @model_validator(mode="after")
     def _mixture_leaves_room(self) -> EnvConfig:

@@ -72,6 +72,7 @@ class EnvParams(NamedTuple):
     effort_weight_per_deg: float
     action_scale_deg: float  # degrees of command per unit of action (for the effort term)
     servo_travel_weight_per_deg: float
+    residual_weight_per_deg: float  # 0 unless residual (the action is then the correction)
     end_stop_penalty: float
     early_mid_lo_pct: float
     early_mid_hi_pct: float
@@ -139,6 +140,8 @@ def _step_range(
         )
         if p.servo_travel_weight_per_deg > 0.0:
             e.rewards[i] -= p.servo_travel_weight_per_deg * abs(state[i, S_SERVO] - servo_before)
+        if p.residual_weight_per_deg > 0.0:
+            e.rewards[i] -= p.residual_weight_per_deg * abs(act) * p.action_scale_deg
         e.obs_state[i, O_LAST_ACTION] = act
         e.obs_state[i, O_TIME_SINCE_STRIKE] += p.control_dt_s
         if k + 1 >= a.steps_in_stride[i]:
@@ -300,6 +303,7 @@ class AnkleEnvCore:
                 self.action_params.residual_range_deg if residual else self.action_params.half_travel_deg
             ),
             servo_travel_weight_per_deg=float(r.servo_travel_weight_per_deg),
+            residual_weight_per_deg=float(r.residual_weight_per_deg),
             end_stop_penalty=float(r.end_stop_penalty),
             early_mid_lo_pct=float(EARLY_MID_STANCE_PCT[0]),
             early_mid_hi_pct=float(EARLY_MID_STANCE_PCT[1]),

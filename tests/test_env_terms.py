@@ -295,6 +295,29 @@ def test_command_filter_and_servo_travel_reward(paper_cfg):
     assert travel0.sum() > 100.0
 
 
+def test_residual_cost_charges_each_degree_of_correction_and_needs_residual_actions(paper_cfg):
+    actions = np.random.default_rng(5).uniform(-1, 1, (150, 1)).astype(np.float32)
+    range_deg = 40.0
+
+    def rewards(weight: float) -> np.ndarray:
+        env_cfg = EnvConfig(
+            action={"mode": "residual", "residual_range_deg": range_deg},
+            reward={"residual_weight_per_deg": weight},
+        )
+        c = paper_cfg.controllers
+        venv = AnkleVectorEnv(
+            1, paper_cfg.dynamics(), env_cfg, feedforward=c.feedforward, phase=c.phase_estimate
+        )
+        venv.reset(seed=2)
+        return np.array([venv.step(a[None])[1][0] for a in actions])
+
+    np.testing.assert_allclose(
+        rewards(0.0) - rewards(0.01), 0.01 * range_deg * np.abs(actions[:, 0]), rtol=0, atol=1e-6
+    )
+    with pytest.raises(ValueError, match="residual_weight_per_deg=0.01: .*action.mode=residual"):
+        EnvConfig(reward={"residual_weight_per_deg": 0.01})
+
+
 def test_builder_resets_one_ankle_and_keeps_the_others(paper_cfg):
     base = paper_cfg.env.observation
     obs_cfg = base.model_validate({**base.model_dump(), **ALL_TERMS})

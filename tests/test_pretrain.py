@@ -170,3 +170,27 @@ def test_mean_strides_take_the_stride_variability_out_of_every_part_of_the_datas
     for a, b in zip(varied, mean):  # the ranges are otherwise the same (the subjects drawn are
         # not: a fixed range draws no random number)
         assert a.randomisation.model_copy(update={"stride_variability": (0.0, 0.0)}) == b.randomisation
+
+
+@pytest.mark.parametrize(("loss", "expected"), [("mse", 0.3), ("l1", 0.0)])
+def test_the_clone_learns_the_mean_or_the_median_of_the_targets_at_one_state(
+    paper_cfg, tmp_path, loss, expected
+):
+    """One state, labelled 0 on 70 % of its samples and 1 on the rest (a correction only some
+    subjects need): the MSE fit answers their mean, the L1 fit their median, 0."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.pretrain import Dataset, behaviour_clone
+    from agents.train_config import TrainConfig
+    from agents.training import build_model, make_training_env
+
+    tcfg = TrainConfig(n_envs=1, policy_kwargs={"net_arch": [8]})
+    venv = VecNormalize(make_training_env(paper_cfg, tcfg), norm_obs=False)
+    model = build_model(tcfg, venv, tmp_path)
+    n = 1000
+    obs = np.zeros((n, venv.observation_space.shape[0]), dtype=np.float32)
+    targets = (np.arange(n) % 10 >= 7).astype(np.float32).reshape(-1, 1)
+    pcfg = PretrainConfig(epochs=150, batch_size=100, learning_rate=0.01, loss=loss)
+    behaviour_clone(model, venv, Dataset(obs, targets, clipped=0), pcfg, seed=0)
+    action = model.policy._predict(model.policy.obs_to_tensor(obs[:1])[0], deterministic=True)
+    assert float(action) == pytest.approx(expected, abs=0.05)
