@@ -50,3 +50,4 @@ pretrain:
   epochs: 200
   learning_rate: 0.001
   batch_size: 512
+  loss: l1                          # the median of the oracle's corrections at a state, not their mean
