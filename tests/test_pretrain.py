@@ -192,5 +192,5 @@ def test_the_clone_learns_the_mean_or_the_median_of_the_targets_at_one_state(
     targets = (np.arange(n) % 10 >= 7).astype(np.float32).reshape(-1, 1)
     pcfg = PretrainConfig(epochs=150, batch_size=100, learning_rate=0.01, loss=loss)
     behaviour_clone(model, venv, Dataset(obs, targets, clipped=0), pcfg, seed=0)
-    action = model.policy._predict(model.policy.obs_to_tensor(obs[:1])[0], deterministic=True)
-    assert float(action) == pytest.approx(expected, abs=0.05)
+    action, _ = model.policy.predict(obs[:1], deterministic=True)
+    assert float(action[0, 0]) == pytest.approx(expected, abs=0.05)
