@@ -19,7 +19,8 @@
    policy's command to the schedule (late swing): it planned each stride from the state its
    own swing left, and a replay with the schedule's swing would label states it never
    planned from (cloned that way, the start was worse than feedforward:sensed).
-4. The actor's deterministic output is fitted to the targets by MSE (Adam, minibatches), on
+4. The actor's deterministic output is fitted to the targets (Adam, minibatches; squared
+   error, their mean, or `loss: l1`, their median; the report gives the MSE either way), on
    observations normalised with the dataset's statistics, which also seed VecNormalize.
 5. DAgger-style relabelling (`dagger_iterations`): the clone itself then drives the same
    subjects, and the states it visits are labelled with the action that asks for the oracle's

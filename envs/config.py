@@ -183,7 +183,8 @@ class FeedforwardConfig(StrictModel):
 
 class PhaseEstimateConfig(StrictModel):
     """Gait phase from the sensed forces, as the prototype must: a heel strike is the total
-    force rising past `heel_strike_N`; the stride time is the mean of the last strides."""
+    force rising past `heel_strike_N`, timed between control steps (`strike_timing`); the
+    stride time is the mean of the last strides."""
 
     heel_strike_N: float = Field(50.0, gt=0.0)
     initial_stride_time_s: float = Field(1.1, gt=0.2, le=5.0)  # before two strikes are seen
@@ -254,7 +255,8 @@ class RandomisationConfig(StrictModel):
 
 
 class RewardConfig(StrictModel):
-    """Reward per control step: tracking over stance, minus servo effort and end-stop impacts."""
+    """Reward per control step: tracking over stance, minus servo effort, servo travel, the
+    correction asked of the schedule (residual mode) and end-stop impacts."""
 
     tracking_weight_per_deg2: float = Field(0.01, ge=0.0)
     early_mid_stance_weight: float = Field(1.0, ge=0.0)  # 10-55 %: where a damper can act
@@ -274,8 +276,8 @@ class ActionConfig(StrictModel):
     that baseline. From `schedule_alone_from_pct` of the sensed gait cycle to the next heel
     strike the schedule commands alone and the action is ignored (100: never): late in swing
     the foot is off the ground, the damper does not change the tracking, and a policy's
-    command there only moves the servo. (The ignored action still counts in the effort term
-    and the last-action observation, as any action does.) An optional first-order low-pass
+    command there only moves the servo. (The ignored action still counts in the effort term,
+    the residual cost and the last-action observation, as any action does.) An optional first-order low-pass
     (`filter_time_constant_s`, 0: off) smooths the servo command in either mode."""
 
     mode: Literal["absolute", "residual"] = "absolute"

@@ -8,8 +8,9 @@ s + i walks exactly the trajectory of a single environment seeded with s + i.
 Reward per control step (weights in `RewardConfig`): minus the squared tracking error (deg^2)
 weighted over stance (10-55 % weighs most), minus action effort |delta action| in degrees of
 command (the servo's half travel per unit in absolute mode, `residual_range_deg` in residual
-mode), minus the servo's actual travel (deg, off by default), minus a penalty per new end-stop
-contact. The action's meaning (absolute or residual over the feedforward:sensed schedule,
+mode), minus the servo's actual travel (deg, off by default), in residual mode minus the
+correction asked of the schedule (|action| in degrees, off by default), minus a penalty per
+new end-stop contact. The action's meaning (absolute or residual over the feedforward:sensed schedule,
 optional command filter) is `envs.schedule.command_from_action`.
 """
 

@@ -9,6 +9,9 @@ Entries (float32; each term switchable in `ObservationConfig`, in this order):
                                    from the encoder angle, `envs/encoder.py`)
     last_command                   last action applied, in [-1, 1]
     time_since_heel_strike_s       since the sensed total force last rose past the threshold
+                                   (the step that read it, with no bounce filter: the first
+                                   version's term, kept so its bundles stay valid; the phase's
+                                   strike is timed between steps)
     gait_phase, stride_period_s    the sensed gait phase (0..1, 0 before the first heel strike)
                                    and stride-time estimate (`envs/phase.py`)
     theta_ref_rad, tracking_error_rad   the configured gait's reference angle at the sensed

@@ -1,10 +1,12 @@
 """Gait phase from the sensed plantar forces: what the prototype knows of its gait cycle.
 
 A heel strike is the total sensed force rising past a threshold (intervals shorter than a
-minimum stride time are bounces and ignored); the stride time is the mean of the last few
-strike-to-strike intervals (the configured initial value until one is seen). The phase is the
-time since the last strike over that estimate, in % of the gait cycle, held below 100 % until
-the next strike, and NaN before the first strike.
+minimum stride time are bounces and ignored), timed where the line between the two control
+steps' totals crosses the threshold (`strike_timing: interpolated`), or at the step that first
+read it (`step`, up to one control step late: about 0.9 % of the stride at 100 Hz); the
+stride time is the mean of the last few strike-to-strike intervals (the configured initial
+value until one is seen). The phase is the time since the last strike over that estimate, in
+% of the gait cycle, held below 100 % until the next strike, and NaN before the first strike.
 
 One compiled home for the estimator: the observation builder (env, compare, deploy) and the
 `feedforward:sensed` controller (`agents.phase.PhaseEstimator`) call `phase_update` on one
@@ -79,7 +81,9 @@ def strike_time_s(row: np.ndarray, time_s: float, total_N: float, p: PhaseParams
     prev_s, prev_N = row[PH_PREV_TIME_S], row[PH_PREV_TOTAL_N]
     if not (p.interpolate_strike and math.isfinite(prev_s) and total_N > prev_N):
         return time_s
-    fraction_before = (total_N - p.heel_strike_N) / (total_N - prev_N)  # in [0, 1]
+    # in [0, 1] on a rising edge (the previous step read below the threshold, this one at or
+    # above it); the clamp only guards a caller that passes another edge
+    fraction_before = (total_N - p.heel_strike_N) / (total_N - prev_N)
     return time_s - min(max(fraction_before, 0.0), 1.0) * (time_s - prev_s)
 
 

@@ -10,36 +10,61 @@ from agents.controllers import ControllerInput, FeedforwardController
 from agents.oracle import OracleController
 from agents.phase import PhaseEstimator
 from agents.registry import make_controller
-from agents.rollout import reading_of, run_strides
+from agents.rollout import mean_metrics, reading_of, run_strides
+from agents.scenarios import load_scenario, run_scenario, scenario_batch
+from envs.config import PhaseEstimateConfig
 from envs.damper import Damper
 from envs.simulator import AnkleBatch
+
+
+def sensed_phase_errors(phase_cfg: PhaseEstimateConfig, batch: AnkleBatch, strides: int):
+    """Step the batch (servo held) for `strides` strides; per step and ankle the stride, the
+    true gait % and the sensed phase's error against it (% of the cycle, circular)."""
+    estimator = PhaseEstimator(phase_cfg)
+    estimator.reset(batch.n_envs)
+    stride, true_pct, error_pct = [], [], []
+    while (batch.stride_count < strides).all():
+        r = reading_of(batch)
+        phase = estimator.update(r.time_s, r.force_rear_N, r.force_fore_N)
+        stride.append(batch.stride_count.copy())
+        true_pct.append(r.gait_pct)
+        error_pct.append((phase - r.gait_pct + 50.0) % 100.0 - 50.0)
+        batch.step(np.full(batch.n_envs, 90.0))
+    return estimator, np.array(stride), np.array(true_pct), np.array(error_pct)
 
 
 def test_sensed_phase_follows_the_true_gait_clock_after_the_first_strides(paper_cfg):
     batch = AnkleBatch(paper_cfg.dynamics(), 1)
     batch.reset(seeds=[0])
-    estimator = PhaseEstimator(paper_cfg.controllers.phase_estimate)
-    estimator.reset(1)
-    errors = []
-    while batch.stride_count[0] < 4:
-        r = reading_of(batch)
-        phase = estimator.update(r.time_s, r.force_rear_N, r.force_fore_N)
-        if batch.stride_count[0] >= 2 and r.gait_pct[0] < 60:
-            errors.append((phase[0] - r.gait_pct[0] + 50.0) % 100.0 - 50.0)  # circular
-        batch.step(np.zeros(1))
+    phase_cfg = paper_cfg.controllers.phase_estimate
+    estimator, stride, true_pct, error_pct = sensed_phase_errors(phase_cfg, batch, 4)
     assert estimator.strikes[0] == 4
     assert abs(estimator.stride_time_s[0] - batch.steps_in_stride[0] * batch.control_dt_s) < 0.03
-    assert np.max(np.abs(errors)) < 3.0  # % of the gait cycle
+    assert np.max(np.abs(error_pct[(stride >= 2) & (true_pct < 60)])) < 3.0  # % of the gait cycle
 
 
-def test_feedforward_with_sensed_phase_is_close_to_but_never_better_than_the_clock(paper_cfg):
-    results = {}
-    for spec in ("feedforward", "feedforward:sensed"):
-        batch = AnkleBatch(paper_cfg.dynamics(), 1)
-        batch.reset(seeds=[0])
-        run = run_strides(batch, make_controller(spec, paper_cfg), 3)[0]
-        results[spec] = run.metrics[2]["rmse_10_55_deg"]
-    assert results["feedforward"] - 1e-9 <= results["feedforward:sensed"] < results["feedforward"] + 1.5
+def test_interpolated_strike_timing_removes_the_control_step_lag(paper_cfg):
+    """On the paper's subject the strike read at a control step lags the true heel strike by
+    about a step (0.9 % of the stride); timed where the force crosses the threshold, the sensed
+    phase is within 0.2 % of the true one and the sensed schedule matches the clock's."""
+    scenario = load_scenario("nominal")
+    seeds = scenario.seed_list[:2]
+    lag_pct, one_step_pct = {}, 0.0
+    for timing in ("step", "interpolated"):
+        cfg = paper_cfg.model_copy(deep=True)
+        cfg.controllers.phase_estimate.strike_timing = timing
+        estimator, *_, error_pct = sensed_phase_errors(
+            cfg.controllers.phase_estimate, scenario_batch(cfg, scenario, seeds), 2
+        )
+        lag_pct[timing] = -np.nanmean(error_pct)
+        one_step_pct = 100.0 * paper_cfg.integrator.control_dt_s / estimator.stride_time_s.mean()
+    assert lag_pct["step"] == pytest.approx(one_step_pct, abs=0.1)
+    assert abs(lag_pct["interpolated"]) < 0.2
+    sensed = run_scenario(paper_cfg, scenario, make_controller("feedforward:sensed", paper_cfg), seeds)
+    clock = run_scenario(paper_cfg, scenario, make_controller("feedforward", paper_cfg), seeds)
+    for s, c in zip(sensed, clock):
+        rmse_deg = [mean_metrics(t.metrics)["rmse_10_55_deg"] for t in (s, c)]
+        assert rmse_deg[0] == pytest.approx(rmse_deg[1], abs=0.02)
 
 
 def test_rule_based_maps_each_stance_label_to_its_setting(paper_cfg):

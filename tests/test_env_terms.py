@@ -11,16 +11,15 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from agents.phase import PhaseEstimator
 from agents.policy import PolicyController
 from agents.registry import make_controller
-from agents.rollout import mean_metrics, reading_of, run_strides
+from agents.rollout import run_strides
 from agents.scenarios import load_scenario, run_scenario, scenario_batch
 from envs.config import ActionConfig, EnvConfig, PhaseEstimateConfig
 from envs.encoder import VelocityEstimator
 from envs.metrics import stride_metrics
 from envs.observation import ObservationBuilder, observation_names
-from envs.phase import phase_params, phase_reset, phase_state_width, phase_update
+from envs.phase import PH_STRIKES, phase_params, phase_reset, phase_state_width, phase_update
 from envs.simulator import S_THETA, S_TRAVEL
 from envs.vector_env import AnkleVectorEnv
 
@@ -64,47 +63,20 @@ def test_phase_estimator_follows_its_description_with_bounces_and_speed_changes(
         for k in range(int(stride_s / dt)):
             pct = k * dt / stride_s
             load = 700.0 if pct < 0.6 else 0.0
-            if 0.62 < pct < 0.64:  # a bounce shortly after toe-off: not a heel strike
-                load = 80.0
+            if 0.03 < pct < 0.06:  # the heel bounces off: loaded again within 0.4 s, no strike
+                load = 0.0
             t.append(now)
             rear.append(load * (1 - pct) + rng.normal(0, 5))
             fore.append(load * pct + rng.normal(0, 5))
             now += dt
+    rear[400] = math.nan  # a lost sample reads unloaded
     row = np.zeros(phase_state_width(cfg))
     phase_reset(row)
     p = phase_params(cfg)
     ours = np.array([phase_update(row, a, b, c, p)[0] for a, b, c in zip(t, rear, fore)])
     np.testing.assert_allclose(ours, reference_phase(cfg, t, rear, fore), rtol=0, atol=1e-9)
     assert np.isnan(ours[0]) and np.nanmax(ours) == pytest.approx(99.99)
-
-
-def test_interpolated_strike_timing_removes_the_control_step_lag(paper_cfg):
-    """On the paper's subject the strike read at a control step lags the true heel strike by
-    about a step (0.9 % of the stride); timed where the force crosses the threshold, the sensed
-    phase is within 0.2 % of the true one and the sensed schedule matches the clock's."""
-    scenario = load_scenario("nominal")
-    seeds = scenario.seed_list[:2]
-    lag_pct = {}
-    for timing in ("step", "interpolated"):
-        cfg = paper_cfg.model_copy(deep=True)
-        cfg.controllers.phase_estimate.strike_timing = timing
-        batch = scenario_batch(cfg, scenario, seeds)
-        estimator = PhaseEstimator(cfg.controllers.phase_estimate)
-        estimator.reset(len(seeds))
-        errors = []
-        while (batch.stride_count < 2).all():
-            reading = reading_of(batch)
-            sensed = estimator.update(reading.time_s, reading.force_rear_N, reading.force_fore_N)
-            errors.append((sensed - reading.gait_pct + 50.0) % 100.0 - 50.0)
-            batch.step(np.full(len(seeds), 90.0))
-        lag_pct[timing] = -np.nanmean(errors)
-    assert lag_pct["step"] == pytest.approx(100.0 * 0.01 / 1.1, abs=0.1)
-    assert abs(lag_pct["interpolated"]) < 0.2
-    sensed = run_scenario(paper_cfg, scenario, make_controller("feedforward:sensed", paper_cfg), seeds)
-    clock = run_scenario(paper_cfg, scenario, make_controller("feedforward", paper_cfg), seeds)
-    for s, c in zip(sensed, clock):
-        rmse_deg = [mean_metrics(t.metrics)["rmse_10_55_deg"] for t in (s, c)]
-        assert rmse_deg[0] == pytest.approx(rmse_deg[1], abs=0.02)
+    assert row[PH_STRIKES] == 12  # one per stride: neither the bounces nor the lost sample
 
 
 def run_env_rows(venv: AnkleVectorEnv, action_of) -> list[list[tuple]]:

@@ -101,8 +101,8 @@ def test_behaviour_cloning_fits_the_oracles_commands(paper_cfg, tmp_path):
 
 
 def test_dagger_labels_the_learners_own_states_with_the_oracles_plan(paper_cfg, tmp_path):
-    """With a learner driving (here one that always asks for a third of the residual range
-    more than the feedforward), the recorded
+    """With a learner driving (here one that always asks for 0.3 of the residual range more
+    than the feedforward), the recorded
     states are the learner's (the ankle angle differs from the oracle's replay) and each is
     labelled with the action that asks for the oracle's command at that step, which in
     residual mode depends only on the sensed forces, so the labels equal the replay's."""
