@@ -141,6 +141,8 @@ def bundle_info(cfg: ProjectConfig, algorithm: str, policy: BasePolicy) -> dict:
         "architecture": architecture_of(policy, algorithm),
         "observation": {"names": names, "config": obs.model_dump(mode="json")},
         "action": action,
+        # the sensed-phase estimator the observation and the residual base were made with
+        "phase_estimate": cfg.controllers.phase_estimate.model_dump(mode="json"),
         "sensing": {"force_sensing": obs.force_sensing},
         "control_rate_hz": cfg.integrator.control_rate_hz,
         "project_version": project_version(),

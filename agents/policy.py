@@ -17,7 +17,7 @@ from agents.config import ConfigError, ProjectConfig
 from agents.controllers import Controller, ControllerInput
 from agents.numpy_policy import NumpyActor, actor_of, microseconds_per_call
 from configs.schema import short_repr
-from envs.config import ActionConfig, ObservationConfig
+from envs.config import ActionConfig, ObservationConfig, PhaseEstimateConfig
 from envs.kernel_args import BoundKernel
 from envs.observation import ObservationBuilder, observation_names
 from envs.schedule import action_params, commands_from_actions
@@ -64,6 +64,7 @@ class PolicyController(Controller):
         observation differs from what `cfg`'s environment provides (names, order, sensing)."""
         bundle = load_bundle(bundle_dir)
         check_observation(bundle.info, cfg.env.observation, str(bundle_dir))
+        check_phase_estimate(bundle.info, cfg.controllers.phase_estimate, str(bundle_dir))
         return cls(
             bundle.actor,
             bundle.info,
@@ -149,6 +150,22 @@ def check_observation(info: dict, provided: ObservationConfig, source: str) -> N
             f"policy:{source}: env.observation.encoder={short_repr(provided.encoder.model_dump())} but the "
             f"policy was trained with {short_repr(encoder.model_dump())}"
         )
+
+
+# bundles from before the estimator was recorded: the heel strike timed at the step that read it
+PHASE_ESTIMATE_BEFORE_RECORDED = {"strike_timing": "step"}
+
+
+def check_phase_estimate(info: dict, provided: PhaseEstimateConfig, source: str) -> None:
+    """One-line error when the bundle's sensed phase was estimated otherwise than the project
+    estimates it (the policy would see another phase, and its residual another base)."""
+    trained = info.get("phase_estimate", PHASE_ESTIMATE_BEFORE_RECORDED)
+    for key, value in trained.items():
+        if getattr(provided, key, None) != value:
+            raise ConfigError(
+                f"policy:{source}: controllers.phase_estimate.{key}={getattr(provided, key, None)!r} "
+                f"but the policy was trained with {short_repr(value)}; set it as in the bundle"
+            )
 
 
 def inference_microseconds(

@@ -323,6 +323,22 @@ def test_a_bundle_trained_on_another_encoder_model_is_refused():
         check_observation(info, other, "b")
 
 
+def test_a_bundle_trained_on_another_phase_estimate_is_refused(paper_cfg):
+    """The estimator is recorded in the bundle; one from before that (its strike timed at the
+    step that read it) runs only where the project times strikes so too."""
+    from agents.policy import check_phase_estimate
+    from configs.schema import ConfigError
+
+    phase = paper_cfg.controllers.phase_estimate
+    check_phase_estimate({"phase_estimate": phase.model_dump(mode="json")}, phase, "b")
+    with pytest.raises(ConfigError, match=r"phase_estimate.strike_timing='interpolated' but .*'step'"):
+        check_phase_estimate({}, phase, "b")
+    check_phase_estimate({}, phase.model_copy(update={"strike_timing": "step"}), "b")
+    other = phase.model_copy(update={"heel_strike_N": 60.0})
+    with pytest.raises(ConfigError, match="phase_estimate.heel_strike_N=60.0"):
+        check_phase_estimate({"phase_estimate": phase.model_dump(mode="json")}, other, "b")
+
+
 def test_checkers_pass_with_every_new_option_on():
     import warnings
 
