@@ -20,7 +20,7 @@ demo: $(STAMP)
 		--scenarios held-out --out runs/demo/compare --tensorboard runs/demo/train/tb/compare
 
 # The headline result: five training seeds of configs/train/headline.yaml (behaviour cloning
-# of the oracle, critic warm-up, a PPO fine-tune of 6.3 M steps), then every baseline, the oracle and the five
+# of the oracle, critic warm-up, a PPO fine-tune of 12.6 M steps), then every baseline, the oracle and the five
 # bundles (as seeds of one method) on nominal, randomised and held-out. Units of the comparison
 # and the oracle's pretraining plans are cached, so a rerun redoes only what changed.
 # the policies' observation terms (env.observation as trained), and the oracle's budget

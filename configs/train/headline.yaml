@@ -2,7 +2,7 @@
 # (`ankle train --seeds 0-4`). Behaviour cloning of the oracle on the training distribution
 # gives the start; the critic then learns alone for 16 rollouts (the cloned actor and the
 # observation statistics held fixed),
-# and PPO fine-tunes for 6.3 M steps; the bundle kept (best/) is the one that does best on the
+# and PPO fine-tunes for 12.6 M steps; the bundle kept (best/) is the one that does best on the
 # whole `validation` scenario set, so neither `randomised` nor `held-out` choose it.
 # Variants tried and their figures: docs/headline_summary.md.
 project_config: ../paper.yaml
@@ -17,7 +17,7 @@ overrides:
   - env.action.filter_time_constant_s=0.05  # 50 ms low-pass on the command (targets cloned through it)
 training_scenario: randomised
 algorithm: ppo
-total_timesteps: 6291456           # 384 PPO rollouts after the clone (see docs/headline_summary.md)
+total_timesteps: 12582912          # 768 PPO rollouts after the clone (6.3 M: 5.09 on validation over 5 seeds, 12.6 M: 5.00)
 critic_warmup_steps: 262144        # the first 16 rollouts train the critic only
 n_envs: 64
 vectorization: batched
