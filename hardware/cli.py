@@ -204,8 +204,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=float,
         default=0.0,
         help="seconds of rest at start-up for the tare (foot unloaded and still; 2 on a real "
-        "foot); 0: none, the models read the raw field until re-zeroing in swing takes over, "
-        "which needs a swing read below the contact threshold (README: a known limit)",
+        "foot); 0: none, the models read the raw field until re-zeroing in swing takes over",
     )
     p.set_defaults(func=cmd_deploy)
 

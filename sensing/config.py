@@ -96,6 +96,13 @@ class TareConfig(StrictModel):
     rezero: bool = True
     settle_s: float = Field(0.15, ge=0.0)  # skip the lattice's recovery right after unloading
     tau_s: float = Field(0.5, gt=0.0)
+    # swing read against the walk itself, so an offset that lifts the swing reading above the
+    # contact threshold cannot lock re-zeroing out: the total force within `swing_band_N` of
+    # its minimum over the last `swing_window_s`, while that window spans at least
+    # `walking_range_N` (a stride, not a foot standing still); 0 N: the classifier alone
+    swing_band_N: float = Field(80.0, ge=0.0)  # the swing reading varies by tens of N
+    swing_window_s: float = Field(2.0, gt=0.0, le=10.0)  # longer than the slowest stride
+    walking_range_N: float = Field(300.0, gt=0.0)
     max_rest_sd_uT: float = Field(40.0, gt=0.0)  # tare: a channel moving more is not at rest
     # tare: a rest reading more than this (either module, against the training rest field) is a
     # loaded foot; session offsets alone read up to ~40 N in simulation, a standing user >300 N

@@ -26,7 +26,7 @@ from sensing.datasets import previous_frames
 from sensing.force_model import NumpyMLP, window_inputs
 from sensing.magnetometer import CHANNELS_PER_MODULE
 from sensing.stance import Stance, StanceTracker
-from sensing.tare import ReferenceField, TareError, TareReport
+from sensing.tare import ReferenceField, RelativeSwing, TareError, TareReport
 
 N_CHANNELS = 2 * CHANNELS_PER_MODULE
 
@@ -225,6 +225,7 @@ class SensingPipeline:
         elif reference_uT is None and not self.tared:
             reference_uT = self.unloaded_uT  # untared: the raw field until a tare or a re-zero
         self.reference = ReferenceField(tare, 1.0 / rate_hz, reference_uT)
+        self.swing = RelativeSwing(tare, 1.0 / rate_hz)
         self.tracker = StanceTracker(stance)
         self.health = ChannelHealth(full_scale_uT)
         same_depth = len(rear_model.weights) == len(fore_model.weights)
@@ -275,6 +276,7 @@ class SensingPipeline:
                 f"against the training rest field, allowed {limit:g} N); lift the foot during the tare"
             )
         self.tracker.reset()
+        self.swing.reset()
         self._shift = None
         self._window_filled = False
         return self.reference.tare(frames)
@@ -344,7 +346,8 @@ class SensingPipeline:
         inputs = frame if temperature_degC is None else self.temperature_corrected(frame, temperature_degC)
         rear, fore = self._frame_forces(inputs)
         stance = self.tracker.update(rear, fore)
-        rezeroed = self.reference.update(frame, stance == Stance.NO_CONTACT)
+        in_swing = self.swing.update(rear + fore) or stance == Stance.NO_CONTACT
+        rezeroed = self.reference.update(frame, in_swing)
         if rezeroed:
             self._shift = None
         return SensingResult(rear, fore, stance, faults, rezeroed)

@@ -8,10 +8,13 @@ and every session has one:
   (`session_references`);
 - at start-up, the mean field over a short rest (`ReferenceField.tare`), refused when a channel
   moves (the foot is not at rest) or when the models read the rest as a load;
-- while walking, re-zeroing in swing (`ReferenceField.update`): once the stance classifier has
-  said no-contact for `TareConfig.settle_s`, the reference follows the field through the
-  first-order low-pass ref += a (x - ref), a = dt / (tau + dt) (time constant tau_s), so drift
-  and temperature are cancelled stride by stride. In stance the reference holds.
+- while walking, re-zeroing in swing (`ReferenceField.update`): once the foot has been in
+  swing for `TareConfig.settle_s`, the reference follows the field through the first-order
+  low-pass ref += a (x - ref), a = dt / (tau + dt) (time constant tau_s), so drift and
+  temperature are cancelled stride by stride. In stance the reference holds. Swing is the
+  stance classifier's no-contact, or the total force near its own minimum over the last
+  stride while that stride spans a walking range (`RelativeSwing`): an offset that lifts the
+  swing reading above the contact threshold would otherwise stop re-zeroing for good.
 
 `SensingPipeline` owns one `ReferenceField`; the magnetometer environment and the deployer
 run through that pipeline, so the three share this code.
@@ -19,6 +22,7 @@ run through that pipeline, so the three share this code.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,6 +36,42 @@ def _follow(reference_uT: np.ndarray, frame_uT: np.ndarray, alpha: float) -> Non
     """One step of the re-zero low-pass, in place: ref += alpha (x - ref)."""
     for k in range(reference_uT.size):
         reference_uT[k] += alpha * (frame_uT[k] - reference_uT[k])
+
+
+@njit(cache=True)
+def _window_range(totals_N: np.ndarray) -> tuple[float, float]:
+    """Minimum and maximum of the window (NaN if any entry is: a window with a lost frame
+    decides nothing)."""
+    lo, hi = totals_N[0], totals_N[0]
+    for v in totals_N:
+        if not math.isfinite(v):
+            return math.nan, math.nan
+        lo, hi = min(lo, v), max(hi, v)
+    return lo, hi
+
+
+class RelativeSwing:
+    """Swing read against the walk's own forces: the total within `swing_band_N` of its
+    minimum over the last `swing_window_s`, while that window spans `walking_range_N` (see
+    module doc). False until the window has filled, and always with `swing_band_N` 0."""
+
+    def __init__(self, cfg: TareConfig, dt_s: float) -> None:
+        self.cfg = cfg
+        self.totals_N = np.full(max(2, int(round(cfg.swing_window_s / dt_s))), np.nan)
+        self.frames = 0
+
+    def reset(self) -> None:
+        """Forget the window (after a tare the forces read against another reference)."""
+        self.totals_N[:] = np.nan
+        self.frames = 0
+
+    def update(self, total_N: float) -> bool:
+        self.totals_N[self.frames % self.totals_N.size] = total_N
+        self.frames += 1
+        if self.cfg.swing_band_N <= 0.0 or self.frames < self.totals_N.size:
+            return False
+        lo, hi = _window_range(self.totals_N)
+        return hi - lo >= self.cfg.walking_range_N and total_N <= lo + self.cfg.swing_band_N
 
 
 class TareError(ValueError):

@@ -535,3 +535,65 @@ def test_history_window_absorbs_a_known_label_lag():
         errors[name] = report.validation_rmse
     assert errors["lagged"] > 2.0 * errors["window"]  # the window absorbs the lag ...
     assert errors["window"] < 1.5 * errors["aligned"]  # ... about as well as aligned labels
+
+
+def test_relative_swing_finds_a_lifted_swing_and_not_stance_or_standing():
+    """An offset of +200 N lifts the swing reading above the 50 N contact threshold: swing is
+    still found near the stride's own minimum (after the window fills), never in stance, and
+    never on a foot standing still; with a band of 0 the gate is off."""
+    from sensing.config import TareConfig
+    from sensing.tare import RelativeSwing
+
+    dt = 0.01
+    pct = (np.arange(1100) * dt / 1.1) % 1.0
+    walking = np.where(pct < 0.6, 800.0 * np.sin(np.pi * pct / 0.6) + 100.0, 0.0) + 200.0
+    gate = RelativeSwing(TareConfig(), dt)
+    swing = np.array([gate.update(v) for v in walking])
+    filled = int(round(TareConfig().swing_window_s / dt))
+    assert not swing[:filled - 1].any()
+    assert swing[filled:][pct[filled:] >= 0.6].all() and not swing[filled:][pct[filled:] < 0.6].any()
+    standing = RelativeSwing(TareConfig(), dt)
+    rng = np.random.default_rng(0)
+    assert not any(standing.update(v) for v in 700.0 + rng.normal(0, 20, 500))
+    off = RelativeSwing(TareConfig(swing_band_N=0.0), dt)
+    assert not any(off.update(v) for v in walking)
+    lost = RelativeSwing(TareConfig(), dt)
+    values = walking.copy()
+    values[filled + 50] = np.nan  # a lost frame: no decision while it is in the window
+    decided = np.array([lost.update(v) for v in values])
+    assert not decided[filled + 50: filled + 50 + filled].any()
+
+
+@pytest.mark.slow
+def test_rezeroing_takes_over_from_an_offset_that_lifts_the_swing_above_contact():
+    """No tare and a session offset several times the usual (the models read the raw field
+    against the training rest): the classifier's no-contact alone may never come, and with it
+    no re-zeroing; swing read against the stride's own minimum re-zeroes within a few strides."""
+    from agents.config import load_config
+    from agents.sensing_protocols import gait_forces
+    from envs.force_sensing import default_force_models
+    from sensing.magnetometer import FootSensor, SensorSession
+    from sensing.pipeline import SensingPipeline
+    from tests.conftest import PAPER_YAML
+
+    cfg = load_config(PAPER_YAML)
+    models = default_force_models(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
+    rate = cfg.sensing.sample_rate_hz
+    forces, bounds = gait_forces(cfg, 30, 3, rate)
+    foot = cfg.sensing.foot.model_copy(deep=True)
+    foot.magnetometer.session_offset_uT = 150.0
+    frames = SensorSession(FootSensor(foot), rate, np.random.default_rng(4)).read(forces)
+    swing = forces.sum(axis=1) == 0.0
+    late = np.arange(len(forces)) >= bounds[20]
+    swing_error_N = {}
+    for band in (80.0, 0.0):
+        tare = cfg.sensing.tare.model_copy(update={"swing_band_N": band})
+        pipeline = SensingPipeline.load(
+            models / "rear", models / "fore", cfg.sensing.stance, tare, rate,
+            foot.magnetometer.full_scale_uT,
+        )
+        estimate, _ = pipeline.stream(frames)
+        swing_error_N[band] = float(np.sqrt(np.mean(estimate.sum(axis=1)[swing & late] ** 2)))
+    print(swing_error_N)
+    assert swing_error_N[80.0] < 30.0
+    assert swing_error_N[0.0] > 3 * swing_error_N[80.0]
