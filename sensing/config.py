@@ -99,8 +99,11 @@ class TareConfig(StrictModel):
     # swing read against the walk itself, so an offset that lifts the swing reading above the
     # contact threshold cannot lock re-zeroing out: the total force within `swing_band_N` of
     # its minimum over the last `swing_window_s`, while that window spans at least
-    # `walking_range_N` (a stride, not a foot standing still); 0 N: the classifier alone
-    swing_band_N: float = Field(80.0, ge=0.0)  # the swing reading varies by tens of N
+    # `walking_range_N` (a stride, not a foot standing still); 0 N: the classifier alone.
+    # Off by default: a user standing and shifting weight by more than `walking_range_N`
+    # holds a light load near the window's minimum, and the gate would re-zero it away
+    # (80 N suits the simulated walk, whose swing reading varies by tens of N)
+    swing_band_N: float = Field(0.0, ge=0.0)
     swing_window_s: float = Field(2.0, gt=0.0, le=10.0)  # longer than the slowest stride
     walking_range_N: float = Field(300.0, gt=0.0)
     max_rest_sd_uT: float = Field(40.0, gt=0.0)  # tare: a channel moving more is not at rest

@@ -12,9 +12,10 @@ and every session has one:
   swing for `TareConfig.settle_s`, the reference follows the field through the first-order
   low-pass ref += a (x - ref), a = dt / (tau + dt) (time constant tau_s), so drift and
   temperature are cancelled stride by stride. In stance the reference holds. Swing is the
-  stance classifier's no-contact, or the total force near its own minimum over the last
-  stride while that stride spans a walking range (`RelativeSwing`): an offset that lifts the
-  swing reading above the contact threshold would otherwise stop re-zeroing for good.
+  stance classifier's no-contact, or (opt-in, `TareConfig.swing_band_N`) the total force near
+  its own minimum over the last stride while that stride spans a walking range
+  (`RelativeSwing`): an offset that lifts the swing reading above the contact threshold would
+  otherwise stop re-zeroing for good.
 
 `SensingPipeline` owns one `ReferenceField`; the magnetometer environment and the deployer
 run through that pipeline, so the three share this code.

@@ -540,24 +540,25 @@ def test_history_window_absorbs_a_known_label_lag():
 def test_relative_swing_finds_a_lifted_swing_and_not_stance_or_standing():
     """An offset of +200 N lifts the swing reading above the 50 N contact threshold: swing is
     still found near the stride's own minimum (after the window fills), never in stance, and
-    never on a foot standing still; with a band of 0 the gate is off."""
+    never on a foot standing still; with a band of 0 (the default) the gate is off."""
     from sensing.config import TareConfig
     from sensing.tare import RelativeSwing
 
     dt = 0.01
     pct = (np.arange(1100) * dt / 1.1) % 1.0
     walking = np.where(pct < 0.6, 800.0 * np.sin(np.pi * pct / 0.6) + 100.0, 0.0) + 200.0
-    gate = RelativeSwing(TareConfig(), dt)
+    on = TareConfig(swing_band_N=80.0)
+    gate = RelativeSwing(on, dt)
     swing = np.array([gate.update(v) for v in walking])
-    filled = int(round(TareConfig().swing_window_s / dt))
+    filled = int(round(on.swing_window_s / dt))
     assert not swing[:filled - 1].any()
     assert swing[filled:][pct[filled:] >= 0.6].all() and not swing[filled:][pct[filled:] < 0.6].any()
-    standing = RelativeSwing(TareConfig(), dt)
+    standing = RelativeSwing(on, dt)
     rng = np.random.default_rng(0)
     assert not any(standing.update(v) for v in 700.0 + rng.normal(0, 20, 500))
-    off = RelativeSwing(TareConfig(swing_band_N=0.0), dt)
+    off = RelativeSwing(TareConfig(), dt)  # the default: off
     assert not any(off.update(v) for v in walking)
-    lost = RelativeSwing(TareConfig(), dt)
+    lost = RelativeSwing(on, dt)
     values = walking.copy()
     values[filled + 50] = np.nan  # a lost frame: no decision while it is in the window
     decided = np.array([lost.update(v) for v in values])
