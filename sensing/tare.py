@@ -67,9 +67,11 @@ class RelativeSwing:
         self.frames = 0
 
     def update(self, total_N: float) -> bool:
+        if self.cfg.swing_band_N <= 0.0:  # off: no window to keep on the frame's hot path
+            return False
         self.totals_N[self.frames % self.totals_N.size] = total_N
         self.frames += 1
-        if self.cfg.swing_band_N <= 0.0 or self.frames < self.totals_N.size:
+        if self.frames < self.totals_N.size:
             return False
         lo, hi = _window_range(self.totals_N)
         return hi - lo >= self.cfg.walking_range_N and total_N <= lo + self.cfg.swing_band_N

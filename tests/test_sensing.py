@@ -595,6 +595,5 @@ def test_rezeroing_takes_over_from_an_offset_that_lifts_the_swing_above_contact(
         )
         estimate, _ = pipeline.stream(frames)
         swing_error_N[band] = float(np.sqrt(np.mean(estimate.sum(axis=1)[swing & late] ** 2)))
-    print(swing_error_N)
     assert swing_error_N[80.0] < 30.0
     assert swing_error_N[0.0] > 3 * swing_error_N[80.0]
