@@ -1,14 +1,19 @@
 """`ankle emulate`: the whole prototype with no hardware attached.
 
 Two pseudo-terminals (or two TCP sockets, `--transport socket`) stand in for the sensing
-board and the servo board. The emulator walks
-the ankle model under the gait input at the control rate, makes each stride's raw channels
-with the magnetometer simulator, and sends sensor frames in either protocol at the sensor
-board's own rate (`--frame-rate-hz`, default the control rate; between control steps the
-channels, forces and ankle angle are interpolated linearly, as a faster board sees them), reads
-servo commands (framed protocol) and applies them through the servo's latency and slew, and
-acknowledges each one. Faults on request: stalls, garbage bytes, dropped frames, unplug and
-replug (the sensor pseudo-terminal closes and a new one opens under the same link name).
+board and the servo board. The emulator walks the ankle model under the gait input at the
+control rate, makes each stride's raw channels with the magnetometer simulator, and sends
+sensor frames in either protocol at the sensor board's own rate (`--frame-rate-hz`, default
+the control rate; between control steps the channels, forces and ankle angle are interpolated
+linearly, as a faster board sees them), reads servo commands (framed protocol) and applies
+them through the servo's latency and slew, and acknowledges each one.
+
+The whole run is one sensor session (`SensorSession`), as on the prototype: its offsets are
+drawn once, and its drift, temperature path, hysteresis and creep carry on from stride to
+stride; the frames carry the session's temperature.
+
+Faults on request: stalls, garbage bytes, dropped frames, unplug and replug (the sensor
+pseudo-terminal closes and a new one opens under the same link name).
 
 It records, per frame, the true forces and when the frame left, and per command when it came
 back, so tests and `ankle bench deploy` can check tracking and latency end to end.
@@ -40,7 +45,7 @@ from hardware.config import HardwareConfig
 from hardware.framed import FramedReader, PacketType, ack_payload, encode, parse_servo, sensor_payload
 from hardware.loop import steady_heap
 from hardware.web_view import RateMeter, SnapshotSink, ViewSnapshot
-from sensing.datasets import synthesize
+from sensing.magnetometer import FootSensor, SensorSession
 from sensing.stance import Stance, classify
 
 COMMAND_TIMEOUT_S = 0.1  # the servo firmware's: no command this long, the safe angle
@@ -189,7 +194,14 @@ class Emulator:
         self.dropped_frames = 0
         self.late_frames = 0
         self.rate = RateMeter()
-        self._stride_channels = self._channels_for_stride()
+        rate_hz = cfg.integrator.control_rate_hz
+        self.sensor_session = SensorSession(
+            FootSensor(cfg.sensing.foot), rate_hz, np.random.default_rng(int(self.rng.integers(2**63)))
+        )
+        # the stride boundary's sample, read once: the end of one stride's last interval and
+        # the start of the next stride (the same instant)
+        self._boundary = self._read_session(self._stride_forces_N()[:1])
+        self._stride_channels, self._stride_temperature_degC = self._channels_for_stride()
         self._previous_ankle_deg = float(np.degrees(self.batch.state[0, S_THETA]))
         self.unplugged = False
 
@@ -204,12 +216,26 @@ class Emulator:
         os.symlink(name, path)
         return path
 
-    def _channels_for_stride(self) -> np.ndarray:
-        """Raw channels (steps + 1, 30) of the current stride from the magnetometer simulator."""
+    def _stride_forces_N(self) -> np.ndarray:
+        """True forces (steps + 1, 2) of the current stride, its end sample included."""
         b = self.batch
         n = int(b.steps_in_stride[0]) + 1
-        forces = np.column_stack([b.force_rear_N[0, :n], b.force_fore_N[0, :n]])
-        return synthesize(forces, self.cfg.sensing.foot, self.hw.loop_rate_hz, int(self.rng.integers(2**31)))
+        return np.column_stack([b.force_rear_N[0, :n], b.force_fore_N[0, :n]])
+
+    def _read_session(self, forces_N: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The session's next samples for forces (T, 2): raw channels (T, 30) uT and the
+        chips' temperature (T,) degC."""
+        temperature = self.sensor_session.temperature_degC(forces_N.shape[0])
+        return self.sensor_session.read(forces_N, temperature_degC=temperature), temperature
+
+    def _channels_for_stride(self) -> tuple[np.ndarray, np.ndarray]:
+        """Raw channels (steps + 1, 30) and temperatures (steps + 1,) of the current stride:
+        the boundary sample the last stride ended on, then this stride's own samples."""
+        channels, temperature = self._read_session(self._stride_forces_N()[1:])
+        channels = np.vstack([self._boundary[0], channels])
+        temperature = np.concatenate([self._boundary[1], temperature])
+        self._boundary = (channels[-1:], temperature[-1:])
+        return channels, temperature
 
     def _frame(self, t_s: float, fraction: float) -> tuple[bytes, tuple[float, float, float]]:
         """The sensor frame at `fraction` (0..1) of the way from this control step to the next,
@@ -219,7 +245,8 @@ class Emulator:
         k = int(b.step_index[0])
         channels = (1 - fraction) * self._stride_channels[k] + fraction * self._stride_channels[k + 1]
         channels = channels.reshape(-1, 3)
-        temperature = np.full((channels.shape[0], 1), 25.0)
+        t_degC = self._stride_temperature_degC
+        temperature = np.full((channels.shape[0], 1), (1 - fraction) * t_degC[k] + fraction * t_degC[k + 1])
         values = np.hstack([temperature, channels])
         ankle_now = float(np.degrees(b.state[0, S_THETA]))
         ankle_deg = (1 - fraction) * self._previous_ankle_deg + fraction * ankle_now
@@ -296,7 +323,7 @@ class Emulator:
                 self._check_command_timeout(t)
                 self.batch.step(np.array([self.command_deg]))
                 if self.batch.step_index[0] == 0:  # a new stride began
-                    self._stride_channels = self._channels_for_stride()
+                    self._stride_channels, self._stride_temperature_degC = self._channels_for_stride()
                 last_step = next_step
                 next_step += step_period
             if now >= next_frame:

@@ -407,6 +407,36 @@ def test_emulate_creates_its_link_dir_and_writes_plain_truth_csvs(tmp_path, caps
     assert first[0] == "1" and len(first) == 5
 
 
+def test_the_emulators_walk_is_one_sensor_session(paper_cfg):
+    """The emulator's offsets are drawn once: the unloaded field in swing stays put from stride
+    to stride (drift 0.5 uT/sqrt(s) and noise only), and the stride boundary is one sample.
+    Each stride was once a new session, 20 uT (SD) of offset away from the last, which the
+    deployer's force models read as 50-390 N in swing."""
+    from hardware.emulator import Emulator
+
+    emulator = Emulator(paper_cfg, HardwareConfig())
+    try:
+        swing_means, boundaries = [], []
+        for _ in range(6):
+            n = int(emulator.batch.steps_in_stride[0])
+            forces = emulator._stride_forces_N()
+            channels = emulator._stride_channels
+            unloaded = forces.sum(axis=1) == 0.0
+            swing_means.append(channels[unloaded].mean(axis=0))
+            boundaries.append(channels[-1].copy())
+            temperature_end = emulator._stride_temperature_degC[-1]
+            for _ in range(n):
+                emulator.batch.step(np.array([0.0]))
+            assert emulator.batch.step_index[0] == 0
+            emulator._stride_channels, emulator._stride_temperature_degC = emulator._channels_for_stride()
+            assert np.array_equal(emulator._stride_channels[0], boundaries[-1])
+            assert emulator._stride_temperature_degC[0] == temperature_end
+        shift_uT = np.abs(np.array(swing_means) - swing_means[0]).max()
+        assert shift_uT < 5.0, shift_uT
+    finally:
+        emulator.close()
+
+
 # ---- end to end against the emulator -------------------------------------------------------
 
 
@@ -474,9 +504,9 @@ def test_deploy_keeps_time_and_estimated_forces_track_the_truth(emulated_run):
     est, ref = np.array(est), np.array(ref)
     assert len(est) > 400
     rmse = np.sqrt(np.mean((est - ref) ** 2, axis=0))
-    # within 8 % of each module's peak (6 % before the sensor simulator gained drift and creep;
-    # without a tare the stretches after a stall or an unplug read up to ~150 N high)
-    assert (rmse < 0.08 * ref.max(axis=0)).all(), rmse
+    # within 5 % of each module's peak: 1.3 % rearfoot and 3.3 % forefoot (quick models, no tare,
+    # re-zeroed in swing). While each emulated stride was a new sensor session it was 3.2 / 5.2 %.
+    assert (rmse < 0.05 * ref.max(axis=0)).all(), rmse
 
 
 @pytest.mark.slow
