@@ -9,13 +9,17 @@ from collections.abc import Callable
 from pathlib import Path
 
 from agents.cli_sensing import positive_int
-from agents.config import ConfigError, ProjectConfig, load_config
+from agents.config import DEFAULT_PROJECT_YAML, ConfigError, ProjectConfig, load_config
 
 USAGE_ERROR = 2
 
 
-def add_config_args(p: argparse.ArgumentParser, default: str | None = "configs/paper.yaml") -> None:
-    p.add_argument("--config", type=Path, default=default, help="YAML file (default: %(default)s)")
+def add_config_args(
+    p: argparse.ArgumentParser,
+    default: str | None = DEFAULT_PROJECT_YAML,
+    config_help: str = "YAML file (default: %(default)s)",
+) -> None:
+    p.add_argument("--config", type=Path, default=default, help=config_help)
     p.add_argument(
         "--set",
         dest="overrides",

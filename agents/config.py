@@ -152,6 +152,9 @@ class ProjectConfig(DynamicsConfig):
         return DynamicsConfig(**{k: getattr(self, k) for k in DynamicsConfig.model_fields})
 
 
+DEFAULT_PROJECT_YAML = "configs/paper.yaml"  # every command's --config default: the paper's setup
+
+
 def load_config(
     path: Path | str | None, overrides: list[str] | None = None, model: type[BaseModel] = ProjectConfig,
     option: str = "--config",

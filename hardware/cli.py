@@ -13,7 +13,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from agents.config import ProjectConfig, load_config
+from agents.config import DEFAULT_PROJECT_YAML, ProjectConfig, load_config
 from configs.schema import ConfigError
 from hardware.config import DEFAULT_HARDWARE_YAML, load_hardware
 
@@ -48,14 +48,28 @@ def parse_windows(option: str, text: str | None) -> list[tuple[float, float]]:
     return windows  # type: ignore[return-value]
 
 
+def deploy_config_path(given: Path | None, controller: str) -> Path:
+    """The project configuration of a deploy: the one given, else a policy bundle's own (the
+    observation, action and sensing it was trained with), else the paper's."""
+    if given is not None:
+        return given
+    if controller.startswith("policy:"):
+        bundle_yaml = Path(controller.removeprefix("policy:")) / "config.yaml"
+        if bundle_yaml.is_file():
+            return bundle_yaml
+    return Path(DEFAULT_PROJECT_YAML)
+
+
 def cmd_deploy(args: argparse.Namespace) -> int:
     from hardware.deploy import build_deployer
     from hardware.web_view import web_view
 
     _check("--duration", args.duration, 0.0, above=True)
     _check("--tare-s", args.tare_s, 0.0)
-    cfg = load_config(args.config, args.overrides)
+    config = deploy_config_path(args.config, args.controller)
+    cfg = load_config(config, args.overrides)
     hw = load_hardware(args.hardware_config, args.hw_overrides)
+    print(f"configuration: {config}", flush=True)
     with web_view(hw.view, args.view, args.view_port) as view:
         deployer = build_deployer(
             cfg,
@@ -148,11 +162,15 @@ def cmd_review(args: argparse.Namespace) -> int:
     return 0
 
 
-def _hardware_args(p: argparse.ArgumentParser) -> None:
+def _hardware_args(
+    p: argparse.ArgumentParser,
+    config_default: str | None = DEFAULT_PROJECT_YAML,
+    config_help: str = "YAML file (default: %(default)s)",
+) -> None:
     """The project configuration's arguments (as every command has) plus the hardware's."""
     from agents.cli import add_config_args
 
-    add_config_args(p)
+    add_config_args(p, config_default, config_help)
     p.add_argument("--hardware-config", default=DEFAULT_HARDWARE_YAML, help="hardware YAML")
     p.add_argument(
         "--hw-set",
@@ -175,7 +193,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "deploy", help="run a controller on the prototype (or the emulator)", formatter_class=DEFAULTS
     )
-    _hardware_args(p)
+    _hardware_args(
+        p,
+        config_default=None,
+        config_help=f"YAML file (None: a policy bundle's own config.yaml, else {DEFAULT_PROJECT_YAML})",
+    )
     p.add_argument(
         "--controller",
         default="feedforward:sensed",

@@ -11,6 +11,7 @@ import signal
 import socket
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -317,6 +318,20 @@ def _one_line_error(capsys, argv: list[str]) -> str:
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "Traceback" not in err, err
     return err
+
+
+def test_a_policy_deploys_on_its_bundles_own_configuration_unless_one_is_given(tmp_path):
+    """The observation, action and sensing a policy was trained with live in its bundle's
+    config.yaml; a deploy that was not given --config uses that one, not the paper's."""
+    from hardware.cli import deploy_config_path
+
+    bundle = tmp_path / "best"
+    bundle.mkdir()
+    assert deploy_config_path(None, f"policy:{bundle}") == Path("configs/paper.yaml")  # none recorded
+    (bundle / "config.yaml").write_text("{}\n")
+    assert deploy_config_path(None, f"policy:{bundle}") == bundle / "config.yaml"
+    assert deploy_config_path(tmp_path / "mine.yaml", f"policy:{bundle}") == tmp_path / "mine.yaml"
+    assert deploy_config_path(None, "feedforward:sensed") == Path("configs/paper.yaml")
 
 
 def test_deploy_refuses_what_cannot_run_on_the_prototype(capsys):
