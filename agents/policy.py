@@ -127,13 +127,24 @@ class PolicyController(Controller):
         return self._command(action, self.builder.phase_pct, last_command)
 
 
+def _names(names: list[str], shown: int = 6) -> str:
+    """A short list of observation names for a one-line message."""
+    more = f" (+{len(names) - shown} more)" if len(names) > shown else ""
+    return ", ".join(names[:shown]) + more
+
+
 def check_observation(info: dict, provided: ObservationConfig, source: str) -> None:
     """One-line error when the bundle's observation is not what the environment provides."""
     wanted = info["observation"]["names"]
     have = observation_names(provided)
     if wanted != have:
+        missing = [name for name in wanted if name not in have]
+        extra = [name for name in have if name not in wanted]
+        differs = "orders them otherwise"
+        if missing or extra:
+            differs = f"lacks {_names(missing)}" if missing else f"adds {_names(extra)}"
         raise ConfigError(
-            f"policy:{source}: the policy observes {str(wanted)[:400]} but the environment provides {have}; "
+            f"policy:{source}: the policy observes {len(wanted)} terms and the environment {differs}; "
             "set env.observation as in the bundle's config.yaml"
         )
     trained = info["observation"]["config"]
