@@ -41,12 +41,13 @@ def deploy_on_emulator(
     work: Path,
     emulator_args: list[str] | None = None,
     hw: HardwareConfig | None = None,
+    tare_s: float = 0.0,
 ) -> tuple[DeploySummary, Deployer, dict]:
-    """Deploy `controller` for `seconds` against an emulator process (writing into `work`),
-    whose fault windows and run (1 s longer) count from the deployer's first command; returns
-    the summary, the deployer and the emulator's link names."""
+    """Deploy `controller` for `seconds` (after a tare of `tare_s`) against an emulator process
+    (writing into `work`), whose fault windows and run (1 s longer than both) count from the
+    deployer's first command; returns the summary, the deployer and the emulator's link names."""
     emulator, ports = spawn_emulator(
-        seconds + 1, work, ["--clock-from-first-command", *(emulator_args or [])]
+        seconds + tare_s + 1, work, ["--clock-from-first-command", *(emulator_args or [])]
     )
     try:
         deployer = build_deployer(
@@ -56,6 +57,7 @@ def deploy_on_emulator(
             ports["sensor_port"],
             ports["servo_port"],
             work / "log.csv",
+            tare_s=tare_s,
         )
         summary = deployer.run(seconds)
     finally:

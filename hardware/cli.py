@@ -111,6 +111,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
     _check("--drop-fraction", args.drop_fraction, 0.0, 1.0)
     _check("--garbage-per-s", args.garbage_per_s, 0.0)
     _check("--frame-rate-hz", args.frame_rate_hz, 0.0, 5000.0, above=True)
+    _check("--rest-s", args.rest_s, 0.0)
     hw = load_hardware(args.hardware_config, args.hw_overrides)
     faults = Faults(
         parse_windows("--stall", args.stall),
@@ -130,6 +131,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
             transport=args.transport,
             frame_rate_hz=args.frame_rate_hz,
             view=view,
+            rest_s=args.rest_s,
         )
 
         def ready() -> None:
@@ -261,6 +263,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="count the fault windows and --duration from the first servo command (tests: the "
         "deployer's start-up does not shift them)",
+    )
+    p.add_argument(
+        "--rest-s",
+        type=float,
+        default=0.0,
+        help="the foot rests unloaded until this long after the first servo command, then walks "
+        "(for `ankle deploy --tare-s`, whose tare holds the safe setting); 0: it walks from the start",
     )
     p.add_argument(
         "--truth", type=Path, default=None, help="write true forces (CSV) and commands (.commands.csv)"

@@ -10,7 +10,9 @@ them through the servo's latency and slew, and acknowledges each one.
 
 The whole run is one sensor session (`SensorSession`), as on the prototype: its offsets are
 drawn once, and its drift, temperature path, hysteresis and creep carry on from stride to
-stride; the frames carry the session's temperature.
+stride; the frames carry the session's temperature. With `--rest-s` the foot first rests
+unloaded (the ankle still, the session read at zero force) until that long after the first
+servo command, so `ankle deploy --tare-s` can take its tare, then walks.
 
 Faults on request: stalls, garbage bytes, dropped frames, unplug and replug (the sensor
 pseudo-terminal closes and a new one opens under the same link name).
@@ -166,6 +168,7 @@ class Emulator:
         transport: str = "pty",
         frame_rate_hz: float | None = None,
         view: SnapshotSink | None = None,
+        rest_s: float = 0.0,
     ) -> None:
         self.cfg, self.hw = cfg, hw
         self.frame_rate_hz = frame_rate_hz or cfg.integrator.control_rate_hz
@@ -201,7 +204,12 @@ class Emulator:
         # the stride boundary's sample, read once: the end of one stride's last interval and
         # the start of the next stride (the same instant)
         self._boundary = self._read_session(self._stride_forces_N()[:1])
-        self._stride_channels, self._stride_temperature_degC = self._channels_for_stride()
+        self.rest_s = rest_s  # the unloaded rest before the walk, after the first command
+        self.resting = rest_s > 0.0
+        if self.resting:
+            self._hold_boundary()
+        else:
+            self._stride_channels, self._stride_temperature_degC = self._channels_for_stride()
         self._previous_ankle_deg = float(np.degrees(self.batch.state[0, S_THETA]))
         self.unplugged = False
 
@@ -236,6 +244,25 @@ class Emulator:
         temperature = np.concatenate([self._boundary[1], temperature])
         self._boundary = (channels[-1:], temperature[-1:])
         return channels, temperature
+
+    def _hold_boundary(self) -> None:
+        """While resting, the frames repeat the boundary sample: the unloaded foot."""
+        channels, temperature = self._boundary
+        self._stride_channels, self._stride_temperature_degC = (
+            np.repeat(channels, 2, axis=0),
+            np.repeat(temperature, 2),
+        )
+
+    def _rest_step(self, t_s: float) -> None:
+        """One control step of the rest: the session's next sample at zero force (its drift
+        and temperature go on) and the ankle held still; the rest ends `rest_s` after the first
+        command, where the first stride begins on the rest's last sample."""
+        if not self.command_log or t_s - self.command_log[0][0] < self.rest_s:
+            self._boundary = self._read_session(np.zeros((1, 2)))
+            self._hold_boundary()
+            return
+        self.resting = False
+        self._stride_channels, self._stride_temperature_degC = self._channels_for_stride()
 
     def _frame(self, t_s: float, fraction: float) -> tuple[bytes, tuple[float, float, float]]:
         """The sensor frame at `fraction` (0..1) of the way from this control step to the next,
@@ -321,16 +348,20 @@ class Emulator:
             if now >= next_step:
                 self._previous_ankle_deg = float(np.degrees(self.batch.state[0, S_THETA]))
                 self._check_command_timeout(t)
-                self.batch.step(np.array([self.command_deg]))
-                if self.batch.step_index[0] == 0:  # a new stride began
-                    self._stride_channels, self._stride_temperature_degC = self._channels_for_stride()
+                if self.resting:
+                    self._rest_step(t)
+                else:
+                    self.batch.step(np.array([self.command_deg]))
+                    if self.batch.step_index[0] == 0:  # a new stride began
+                        self._stride_channels, self._stride_temperature_degC = self._channels_for_stride()
                 last_step = next_step
                 next_step += step_period
             if now >= next_frame:
                 self.late_frames += now - next_frame > 0.5 * frame_period
                 next_frame += frame_period
                 self._unplug(tf)
-                frame, truth = self._frame(t, min(max((now - last_step) / step_period, 0.0), 1.0))
+                fraction = 0.0 if self.resting else min(max((now - last_step) / step_period, 0.0), 1.0)
+                frame, truth = self._frame(t, fraction)
                 if self.faults.garbage_per_s and self.rng.random() < self.faults.garbage_per_s * frame_period:
                     frame = self.rng.bytes(int(self.rng.integers(1, 64))) + frame
                 stalled = Faults.within(self.faults.stalls, tf)

@@ -99,3 +99,34 @@ def test_a_moving_foot_is_refused(quick_cfg, tmp_path):
 def test_no_frames_in_the_tare_names_the_port(quick_cfg, tmp_path):
     with _deployer(quick_cfg, tmp_path, 0.1) as (d, _, _, _), pytest.raises(TareError, match="--sensor-port"):
         d.tare()
+
+
+@pytest.mark.slow
+def test_a_tared_deploy_against_the_emulators_rest_then_walk(quick_cfg, tmp_path):
+    """End to end: the emulator's foot rests unloaded (`--rest-s`) while the deployer tares on
+    it, then walks; the tare is taken and saved, and the forces track the truth."""
+    from hardware.bench import deploy_on_emulator
+    from tests.conftest import QUICK_FORCE_MODEL
+    from tests.test_hardware import read_rows
+
+    truth_csv = tmp_path / "truth.csv"
+    quick = [a for kv in QUICK_FORCE_MODEL for a in ("--set", kv)]
+    args = ["--rest-s", "1.5", "--truth", str(truth_csv), *quick]
+    summary, _, _ = deploy_on_emulator(quick_cfg, "feedforward:sensed", 3.0, tmp_path, args, tare_s=1.0)
+    record = json.loads((tmp_path / "log.csv.tare.json").read_text())
+    assert record["frames"] >= 50 and record["max_sd_uT"] < quick_cfg.sensing.tare.max_rest_sd_uT
+    assert summary.safety["exceptions"] == 0
+    truth = np.loadtxt(truth_csv, delimiter=",", skiprows=1)
+    first_command_s = np.loadtxt(truth_csv.with_suffix(".commands.csv"), delimiter=",", skiprows=1)[0, 0]
+    resting = truth[:, 1] < first_command_s + 1.4
+    assert resting.sum() > 100 and (truth[resting, 2:4] == 0.0).all()  # unloaded through the tare
+    assert truth[~resting, 2:4].max() > 300.0  # then it walked
+    true_by_seq = {int(r[0]): r[2:4] for r in truth}
+    pairs = [
+        ([float(r["force_rear_N"]), float(r["force_fore_N"])], true_by_seq[int(r["frame_seq"])])
+        for r in read_rows(tmp_path / "log.csv")
+        if r["frame_seq"] and int(r["frame_seq"]) in true_by_seq
+    ]
+    est, ref = (np.array(x) for x in zip(*pairs))
+    rmse = np.sqrt(np.mean((est - ref) ** 2, axis=0))
+    assert (rmse < 0.05 * ref.max(axis=0)).all(), rmse

@@ -333,7 +333,8 @@ def test_bundle_with_another_observation_is_refused(tmp_path: Path):
     cfg = load_config(ROOT / "configs" / "paper.yaml")
     bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "b")
     other = load_config(ROOT / "configs" / "paper.yaml", ["env.observation.last_command=false"])
-    with pytest.raises(ConfigError, match="the policy observes 6 terms and the environment lacks last_command;"):
+    expected = "the policy observes 6 terms and the environment lacks last_command;"
+    with pytest.raises(ConfigError, match=expected):
         PolicyController.load(bundle, other)
 
 
