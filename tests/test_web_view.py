@@ -1,6 +1,8 @@
 """The live browser view (`--view web`): the handoff never blocks the loop, the server streams
 server-sent events, and in a real headless Chromium the page shows values that move, for
-`ankle deploy` and `ankle emulate`; the deploy's page is saved to docs/figures/."""
+`ankle deploy` and `ankle emulate`. The deploy's page is saved as a screenshot, into
+docs/figures/ (README's) only when ANKLE_SAVE_FIGURES=1, so a test run leaves the checkout
+as it was."""
 
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ from hardware.web_view import ViewSnapshot, WebView
 from tests.conftest import ROOT
 
 CHROMIUM, CHROMEDRIVER = shutil.which("chromium"), shutil.which("chromedriver")
-FIGURE = ROOT / "docs" / "figures" / "deploy_web_view.png"
+README_FIGURE = ROOT / "docs" / "figures" / "deploy_web_view.png"
 QUICK = ["--set", "sensing.force_model.epochs=50"]
 
 
@@ -174,7 +176,8 @@ def test_deploy_view_in_headless_chromium(tmp_path):
     )
     try:
         url = _view_url(deploy)
-        seen = _watch(url, tmp_path, FIGURE)
+        figure = README_FIGURE if os.environ.get("ANKLE_SAVE_FIGURES") == "1" else tmp_path / "web_view.png"
+        seen = _watch(url, tmp_path, figure)
     finally:
         deploy.terminate()
         deploy.wait(timeout=30)
@@ -189,7 +192,7 @@ def test_deploy_view_in_headless_chromium(tmp_path):
         -60 <= float(v) <= 60 for v in seen["servo"]
     )
     assert float(seen["rate"][1]) > 50  # the loop's cycles per second
-    assert FIGURE.stat().st_size > 20_000
+    assert figure.stat().st_size > 20_000
 
 
 @pytest.mark.slow
