@@ -160,7 +160,7 @@ def cmd_review(args: argparse.Namespace) -> int:
     from hardware.review import review
 
     hw = load_hardware(args.hardware_config, [])
-    print(review(args.log, args.out, args.tensorboard, loop_rate_hz=hw.loop_rate_hz))
+    print(review(args.log, args.out, args.tensorboard, loop_rate_hz=hw.loop_rate_hz, truth_csv=args.truth))
     return 0
 
 
@@ -293,6 +293,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--hardware-config", default=DEFAULT_HARDWARE_YAML, help="hardware YAML of the deploy (its tick)"
+    )
+    p.add_argument(
+        "--truth",
+        type=Path,
+        default=None,
+        help="the emulator's truth CSV (`ankle emulate --truth`): force RMSE against it, stride by "
+        "stride (first and last 20 strides), and force_error_by_stride.png",
     )
     p.set_defaults(func=cmd_review)
 

@@ -1,5 +1,6 @@
 """`ankle review LOG`: a deploy log as plots (forces with stance, commands, loop timing) and
-TensorBoard scalars, with the numbers printed beside them."""
+TensorBoard scalars, with the numbers printed beside them; given the emulator's truth
+(`ankle emulate --truth`), also the estimated forces against the true ones, stride by stride."""
 
 from __future__ import annotations
 
@@ -59,7 +60,101 @@ def _column(rows: list[dict], name: str) -> np.ndarray:
         raise ValueError(f"column {name}: {exc}") from None
 
 
-def review(log: Path, out: Path, tensorboard: Path | None = None, loop_rate_hz: float = 100.0) -> str:
+TRUTH_COLUMNS = ("seq", "t_sent_s", "force_rear_N", "force_fore_N", "ankle_deg")
+STRIDES_COMPARED = 20  # the first and the last this many strides
+TRUTH_CLOCK_TOLERANCE_MS = 50.0  # a frame's own time against when the emulator recorded it
+
+
+def read_truth(path: Path) -> np.ndarray:
+    """The emulator's truth CSV (`ankle emulate --truth`) as (frames, 5); a ValueError (one
+    line) if it is not one."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"--truth {path}: no such file")
+    with path.open() as f:
+        header = f.readline().strip()
+    if header != ",".join(TRUTH_COLUMNS):
+        raise ValueError(f"--truth {path}: header {header[:80]!r}, expected {','.join(TRUTH_COLUMNS)}")
+    try:
+        truth = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as exc:
+        raise ValueError(f"--truth {path}: {exc}") from None
+    if truth.shape[1] != len(TRUTH_COLUMNS) or not np.isfinite(truth).all():
+        raise ValueError(f"--truth {path}: rows must hold {len(TRUTH_COLUMNS)} finite numbers")
+    return truth
+
+
+def force_error_by_stride(rows: list[dict[str, str]], truth: np.ndarray) -> dict[str, np.ndarray]:
+    """The logged force estimates against the truth of the frame each one read (matched by
+    sequence number): per-cycle estimate and truth (n, 2) [rear, fore], and the stride each
+    belongs to (0 before the first true heel strike; a stride starts where the true total
+    force leaves zero)."""
+    true_by_seq = {int(r[0]): r[2:4] for r in truth}
+    sent_ms_by_seq = {int(r[0]): 1e3 * r[1] for r in truth}
+    seqs = [int(r["frame_seq"]) if r.get("frame_seq") else -1 for r in rows]
+    keep = [k for k, q in enumerate(seqs) if q in true_by_seq]
+    if len(keep) < 2:
+        raise ValueError("--truth: fewer than 2 logged frames are in the truth (another run's truth?)")
+    stamped = [k for k in keep if rows[k].get("frame_time_ms")]  # framed frames carry the board's ms
+    lag_ms = [float(rows[k]["frame_time_ms"]) - sent_ms_by_seq[seqs[k]] for k in stamped]
+    if stamped and abs(float(np.median(lag_ms))) > TRUTH_CLOCK_TOLERANCE_MS:
+        raise ValueError(
+            f"--truth: the frames' own times differ from the truth's by {np.median(lag_ms):.0f} ms "
+            f"(median; at most {TRUTH_CLOCK_TOLERANCE_MS:g} allowed): another run's truth"
+        )
+    estimate = np.array([[float(rows[k]["force_rear_N"]), float(rows[k]["force_fore_N"])] for k in keep])
+    true = np.array([true_by_seq[seqs[k]] for k in keep])
+    loaded = true.sum(axis=1) > 0.0
+    strikes = np.flatnonzero(loaded[1:] & ~loaded[:-1]) + 1
+    stride = np.searchsorted(strikes, np.arange(len(true)), side="right")
+    return {"estimate_N": estimate, "true_N": true, "stride": stride}
+
+
+def _rmse_N(error_N: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean(error_N**2, axis=0))
+
+
+def truth_lines(rows: list[dict[str, str]], truth_csv: Path, out: Path) -> list[str]:
+    """Force RMSE against the emulator's truth, over the whole log and over the first and the
+    last STRIDES_COMPARED whole strides, with a plot of the per-stride RMSE."""
+    from agents.plots import plt, save
+
+    m = force_error_by_stride(rows, read_truth(truth_csv))
+    error, stride = m["estimate_N"] - m["true_N"], m["stride"]
+    whole = np.arange(1, stride.max())  # strides with a start and an end in the log
+    per_stride = np.array([_rmse_N(error[stride == s]) for s in whole]).reshape(-1, 2)
+    overall = _rmse_N(error)
+    lines = [
+        f"forces against the truth ({len(error)} frames): RMSE rear {overall[0]:.1f} N, "
+        f"fore {overall[1]:.1f} N (peaks {m['true_N'][:, 0].max():.0f} / {m['true_N'][:, 1].max():.0f} N)"
+    ]
+    if len(whole) >= 2 * STRIDES_COMPARED:
+        first = _rmse_N(error[(stride >= 1) & (stride <= STRIDES_COMPARED)]).mean()
+        last = _rmse_N(error[(stride > whole[-1] - STRIDES_COMPARED) & (stride <= whole[-1])]).mean()
+        lines.append(
+            f"{len(whole)} whole strides: mean module RMSE first {STRIDES_COMPARED} {first:.2f} N, "
+            f"last {STRIDES_COMPARED} {last:.2f} N (ratio {last / first:.2f})"
+        )
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(whole, per_stride[:, 0], ".-", label="rearfoot")
+    ax.plot(whole, per_stride[:, 1], ".-", label="forefoot")
+    ax.set_xlabel("stride")
+    ax.set_ylabel("force RMSE against the truth [N]")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    save(fig, out / "force_error_by_stride.png")
+    lines.append(f"wrote {out}/force_error_by_stride.png")
+    return lines
+
+
+def review(
+    log: Path,
+    out: Path,
+    tensorboard: Path | None = None,
+    loop_rate_hz: float = 100.0,
+    truth_csv: Path | None = None,
+) -> str:
     from agents.plots import plt, save
 
     rows = read_log(log)
@@ -138,5 +233,6 @@ def review(log: Path, out: Path, tensorboard: Path | None = None, loop_rate_hz: 
             f"cycles in the safe setting: {int(np.nansum(in_safe))}; events: {kinds}",
             f"wrote {out}/deploy_review.png, loop_timing.png"
             + (f", TensorBoard in {tensorboard}" if tensorboard else ""),
+            *(truth_lines(rows, truth_csv, out) if truth_csv is not None else []),
         ]
     )

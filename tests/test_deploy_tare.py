@@ -106,6 +106,7 @@ def test_a_tared_deploy_against_the_emulators_rest_then_walk(quick_cfg, tmp_path
     """End to end: the emulator's foot rests unloaded (`--rest-s`) while the deployer tares on
     it, then walks; the tare is taken and saved, and the forces track the truth."""
     from hardware.bench import deploy_on_emulator
+    from hardware.review import force_error_by_stride
     from tests.conftest import QUICK_FORCE_MODEL
     from tests.test_hardware import read_rows
 
@@ -121,12 +122,7 @@ def test_a_tared_deploy_against_the_emulators_rest_then_walk(quick_cfg, tmp_path
     resting = truth[:, 1] < first_command_s + 1.4
     assert resting.sum() > 100 and (truth[resting, 2:4] == 0.0).all()  # unloaded through the tare
     assert truth[~resting, 2:4].max() > 300.0  # then it walked
-    true_by_seq = {int(r[0]): r[2:4] for r in truth}
-    pairs = [
-        ([float(r["force_rear_N"]), float(r["force_fore_N"])], true_by_seq[int(r["frame_seq"])])
-        for r in read_rows(tmp_path / "log.csv")
-        if r["frame_seq"] and int(r["frame_seq"]) in true_by_seq
-    ]
-    est, ref = (np.array(x) for x in zip(*pairs))
+    matched = force_error_by_stride(read_rows(tmp_path / "log.csv"), truth)
+    est, ref = matched["estimate_N"], matched["true_N"]
     rmse = np.sqrt(np.mean((est - ref) ** 2, axis=0))
     assert (rmse < 0.05 * ref.max(axis=0)).all(), rmse

@@ -26,7 +26,7 @@ from hardware.emulator import PseudoTerminal
 from hardware.framed import FramedReader, PacketType, encode, parse_servo, sensor_payload
 from hardware.link import LinkError, SerialLink, check_url
 from hardware.loop import ControlLoop
-from hardware.review import event_counts, review
+from hardware.review import TRUTH_COLUMNS, event_counts, force_error_by_stride, read_truth, review
 from hardware.safety import SafetyGuard
 from tests.conftest import QUICK_FORCE_MODEL, pty_deployer
 
@@ -390,6 +390,31 @@ def test_deploy_without_force_models_names_how_to_make_them(capsys, tmp_path):
     assert "ankle emulate --make-force-models" in err and "ankle sensing train" in err
 
 
+def test_forces_are_matched_to_the_truth_by_frame_and_split_at_true_heel_strikes(tmp_path):
+    """Each logged estimate meets the truth of the frame it read; strides start where the true
+    total force leaves zero; another run's truth (frames stamped at other times) is refused,
+    and so is a file that is not a truth CSV."""
+    loaded = np.tile(np.r_[np.zeros(4), np.full(6, 300.0)], 3)  # 3 strides of 10 frames
+    seq = np.arange(1, loaded.size + 1)
+    truth = np.column_stack([seq, 0.01 * seq, loaded, 0.5 * loaded, np.zeros(seq.size)])
+    rows = [
+        {"frame_seq": str(q), "frame_time_ms": str(10 * q + 1), "force_rear_N": f"{f + 3:.1f}",
+         "force_fore_N": f"{0.5 * f:.1f}"}
+        for q, f in zip(seq[1:], loaded[1:])  # the first frame was not read
+    ] + [{"frame_seq": "", "frame_time_ms": "", "force_rear_N": "", "force_fore_N": ""}]  # a tick
+    m = force_error_by_stride(rows, truth)
+    assert np.allclose(m["estimate_N"] - m["true_N"], [3.0, 0.0])
+    assert list(m["stride"]) == [0] * 3 + [1] * 10 + [2] * 10 + [3] * 6
+    shifted = truth.copy()
+    shifted[:, 1] += 1.0
+    with pytest.raises(ValueError, match="another run's truth"):
+        force_error_by_stride(rows, shifted)
+    bad = tmp_path / "t.csv"
+    bad.write_text("seq,force\n1,2\n")
+    with pytest.raises(ValueError, match="header 'seq,force', expected seq,t_sent_s"):
+        read_truth(bad)
+
+
 def test_review_refuses_a_log_with_missing_columns(capsys, tmp_path):
     log = tmp_path / "log.csv"
     log.write_text("time_s,force_rear_N\n0.0,1.0\n0.01,2.0\n")
@@ -510,13 +535,8 @@ def test_deploy_keeps_time_and_estimated_forces_track_the_truth(emulated_run):
     # 2-core machine (load average 8-17) 1-4 % are; the typical tick is on time whatever the load
     assert summary.loop["on_time_fraction"] >= 0.9 and summary.loop["tick_lateness_p50_ms"] < 1.0
     assert len(rows) == summary.loop["cycles"] and summary.loop["frame_cycles"] > 0.8 * summary.frames
-    true_by_seq = {int(r[0]): r[2:4] for r in truth}
-    est, ref = [], []
-    for r in rows:
-        if r["frame_seq"] and int(r["frame_seq"]) in true_by_seq:
-            est.append([float(r["force_rear_N"]), float(r["force_fore_N"])])
-            ref.append(true_by_seq[int(r["frame_seq"])])
-    est, ref = np.array(est), np.array(ref)
+    matched = force_error_by_stride(rows, truth)
+    est, ref = matched["estimate_N"], matched["true_N"]
     assert len(est) > 400
     rmse = np.sqrt(np.mean((est - ref) ** 2, axis=0))
     # within 5 % of each module's peak: 1.3 % rearfoot and 3.3 % forefoot (quick models, no tare,
@@ -540,16 +560,20 @@ def test_commands_stay_in_travel_and_rate_and_stall_and_unplug_reach_the_safe_se
 
 @pytest.mark.slow
 def test_review_turns_the_log_into_plots(emulated_run, tmp_path):
-    rows, _, summary, _ = emulated_run
+    rows, truth, summary, _ = emulated_run
     log = tmp_path / "log.csv"
     with log.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    text = review(log, tmp_path / "review", tmp_path / "tb")
+    truth_csv = tmp_path / "truth.csv"
+    np.savetxt(truth_csv, truth, delimiter=",", comments="", header=",".join(TRUTH_COLUMNS))
+    text = review(log, tmp_path / "review", tmp_path / "tb", truth_csv=truth_csv)
     assert "cycles over" in text and (tmp_path / "review" / "deploy_review.png").stat().st_size > 10_000
     assert f"rate limited {summary.safety['rate_limited']}" in text
     assert list((tmp_path / "tb").glob("events.out.tfevents.*"))
+    assert "forces against the truth" in text
+    assert (tmp_path / "review" / "force_error_by_stride.png").is_file()
 
 
 @pytest.mark.slow
