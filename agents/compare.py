@@ -52,6 +52,9 @@ CHUNK_SEEDS = {"oracle": 1}
 SEED_FOLDER = re.compile(r"seed-\d+")
 # Below this, a controller "beating" the oracle is rounding, not a failure of the optimiser.
 ORACLE_TOLERANCE_DEG = 1e-6
+# "gap closed" is a share of the baseline's gap to the oracle: where that gap is smaller than
+# this, the baseline is at the oracle already and a share of it means nothing (shown as "-")
+MIN_GAP_TO_ORACLE_DEG = 0.05
 
 
 @dataclass
@@ -350,7 +353,7 @@ def group_section(
         if oracle:
             o_mean = float(np.mean(list(oracle.values())))
             gap = base_mean - o_mean
-            if gap > 0:
+            if gap > MIN_GAP_TO_ORACLE_DEG:
                 # gap closed is linear in the mean RMSE, so its interval maps from the mean's
                 closed = summarise_seeds(100.0 * (1.0 - (scores - o_mean) / gap))
                 lines.append("| gap to oracle closed [%] | " + " | ".join(ci(closed, fmt="{:.0f}")) + " |")
@@ -407,7 +410,8 @@ def summary_markdown(
                 gap = f"{mean:.2f} ± {half:.2f}"
                 if base and spec != baseline:
                     base_gap = np.mean([base[s] - oracle[s] for s in base])
-                    closed = f"{100.0 * (1.0 - mean / base_gap):.0f} %" if base_gap > 0 else "-"
+                    if base_gap > MIN_GAP_TO_ORACLE_DEG:
+                        closed = f"{100.0 * (1.0 - mean / base_gap):.0f} %"
             lines.append(
                 f"| {spec} | {len(head)} | " + " | ".join(cells) + f" | {ratio} | {gap} | {closed} |"
             )

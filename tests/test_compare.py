@@ -165,6 +165,20 @@ def test_summary_gives_per_seed_mean_iqm_gap_closed_and_travel_ratio():
     assert "1.10 / 1.00 / 0.90" in ratio
 
 
+def test_no_gap_closed_where_the_baseline_is_at_the_oracle_already():
+    """A share of a gap of a few thousandths of a degree is noise (it read -493157 % once):
+    below MIN_GAP_TO_ORACLE_DEG the column says "-", per controller and per seed group."""
+    members = [f"policy:r/seed-{k}/best" for k in range(2)]
+    base = [2.470, 2.472]
+    values = {"feedforward:sensed": base, "oracle": [b - 0.001 for b in base], "rule-based": [2.68, 2.69],
+              members[0]: [2.8, 2.9], members[1]: [2.7, 2.8]}
+    text = summary_markdown(synthetic_rows(values, dict.fromkeys(values, 100.0)), list(values), ["s"],
+                            {"s": [0.0]}, {"policy:r/seed-*/best": members})
+    row = next(line for line in text.splitlines() if line.startswith("| rule-based |"))
+    assert row.split("|")[9].strip() == "-"
+    assert "gap to oracle closed" not in text
+
+
 def test_a_controller_beating_the_oracle_is_reported_loudly(tmp_path, capsys):
     values = {"feedforward": [5.0, 5.0], "oracle": [6.0, 6.0], "fixed:135": [9.0, 9.0]}
     travel = dict.fromkeys(values, 100.0)
