@@ -136,7 +136,9 @@ def cmd_gait_import(args: argparse.Namespace) -> int:
     meta = import_dataset(files, units, args.meta, args.out, args.name, args.source, args.licence)
     dataset = load_dataset(args.out)
     n_derived = len(dataset.derived_forces)
-    derived = f"; forces derived from the moment for {n_derived}" if n_derived else ""
+    derived = ""
+    if n_derived:
+        derived = f"; plantar forces derived from the moment for {n_derived} of them (no --grf)"
     print(f"wrote {args.out}: {len(meta.conditions)} conditions ({', '.join(list(meta.conditions)[:6])}"
           f"{', ...' if len(meta.conditions) > 6 else ''}){derived}")
     print(f"use it with --set gait.dataset={args.out} --set gait.task={next(iter(meta.conditions))}")

@@ -321,3 +321,22 @@ def test_a_training_yaml_trains_on_a_scenario_sets_dataset_with_paths_relative_t
     cfg = project_config(tcfg)
     assert cfg.gait.dataset.resolve() == (scenario.parent / "../ds").resolve() == (tmp_path / "ds").resolve()
     assert cfg.env.randomisation.conditions == ["A", "B"] and cfg.gait.task == "A"
+
+
+def test_the_readmes_worked_import_example_imports_and_walks(tmp_path, capsys):
+    """README's `ankle gait import` example (docs/examples/gait-import/) runs as written: its
+    subjects import, S02 (Bovi's Natural curves) walks like the shipped Natural condition, and
+    its scenario set points at the import's --out."""
+    example = ROOT / "docs" / "examples" / "gait-import"
+    out = tmp_path / "my-lab"
+    args = ["gait", "import", "--angle", str(example / "angle.csv"), "--moment", str(example / "moment.csv"),
+            "--meta", str(example / "subjects.csv"), "--name", "my-lab", "--source", "s", "--licence", "l",
+            "--out", str(out)]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    assert "3 conditions (S01, S02, S03); plantar forces derived from the moment for 3 of them" in printed
+    dataset = load_dataset(out)
+    natural = load_dataset(BOVI_DIR)
+    assert np.allclose(dataset.curves["S02"].angle_deg, natural.curves["Natural"].angle_deg, atol=1e-5)
+    scenario = yaml.safe_load((example / "my_subjects.yaml").read_text())
+    assert (example / scenario["gait"]["dataset"]).resolve() == (ROOT / "runs" / "gait" / "my-lab").resolve()
