@@ -84,6 +84,7 @@ def cmd_deploy(args: argparse.Namespace) -> int:
             view=view,
             tare_s=args.tare_s,
         )
+        print(deployer.force_models_note, flush=True)
         print(
             f"deploying {args.controller} at {hw.loop_rate_hz:g} Hz (a cycle per fresh frame, at least "
             f"one per tick): sensors {args.sensor_port} ({hw.sensor.protocol}), servo {args.servo_port}"

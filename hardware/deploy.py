@@ -34,7 +34,7 @@ from configs.schema import ConfigError
 from envs.damper import Damper
 from envs.observation import reads_ankle_angle
 from hardware.config import HardwareConfig
-from hardware.force_models import force_model_dir
+from hardware.force_models import SIMULATED_FOOT, force_model_dir
 from hardware.framed import FramedReader, PacketType, SensorFrame, encode, servo_payload
 from hardware.link import SerialLink
 from hardware.loop import ControlLoop, LoopStats, cpu_wakeup_latency, realtime
@@ -154,8 +154,10 @@ class Deployer:
         live: bool = False,
         view: SnapshotSink | None = None,
         tare_s: float = 0.0,
+        force_models_note: str = "",
     ) -> None:
         self.cfg, self.hw, self.controller, self.pipeline = cfg, hw, controller, pipeline
+        self.force_models_note = force_models_note  # which force models read the field, and why
         self.sensors = SensorStream(sensor_link, hw.sensor)
         self.servo_link = servo_link
         self.acks = FramedReader()
@@ -483,7 +485,10 @@ def build_deployer(
             f"ankle_angle_in_frames={hw.ankle_angle_in_frames}) carries none"
         )
     bundle = Path(controller_spec.partition(":")[2]) if controller_spec.startswith("policy:") else None
-    model_dir = force_model_dir(cfg, models, bundle)
+    model_dir, model_source = force_model_dir(cfg, models, bundle)
+    caveat = ""
+    if model_source == SIMULATED_FOOT:
+        caveat = "; right for the emulator only, a real foot needs --force-models"
     pipeline = SensingPipeline.load(
         model_dir / "rear",
         model_dir / "fore",
@@ -517,4 +522,5 @@ def build_deployer(
         live=live,
         view=view,
         tare_s=tare_s,
+        force_models_note=f"force models: {model_dir} ({model_source}{caveat})",
     )

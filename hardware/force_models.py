@@ -18,27 +18,32 @@ def _complete(model_dir: Path) -> bool:
     return all((model_dir / module / "weights.npz").is_file() for module in ("rear", "fore"))
 
 
-def force_model_dir(cfg: ProjectConfig, given: Path | None = None, bundle: Path | None = None) -> Path:
-    """The force models (a dir with rear/ and fore/): given, else the policy bundle's own,
-    else the configuration's, else the simulated-foot models already made for this foot (right
-    for the emulator; a real foot needs its own). Missing ones are a ConfigError naming how to
-    make them."""
+SIMULATED_FOOT = "the simulated foot's cache"
+
+
+def force_model_dir(
+    cfg: ProjectConfig, given: Path | None = None, bundle: Path | None = None
+) -> tuple[Path, str]:
+    """The force models (a dir with rear/ and fore/) and where they came from: given, else the
+    policy bundle's own, else the configuration's, else the simulated-foot models already made
+    for this foot (`SIMULATED_FOOT`: right for the emulator; a real foot needs its own).
+    Missing ones are a ConfigError naming how to make them."""
     from envs.force_sensing import default_force_model_dir
 
     if given is not None:
         source, model_dir = "--force-models", Path(given)
     elif bundle is not None and _complete(bundle / "force_model"):
-        return bundle / "force_model"
+        return bundle / "force_model", "the policy bundle's"
     elif cfg.env.observation.force_model_dir is not None:
         source, model_dir = "env.observation.force_model_dir", Path(cfg.env.observation.force_model_dir)
     else:
-        source = "the simulated foot's cache"
+        source = SIMULATED_FOOT
         model_dir = default_force_model_dir(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
     if not _complete(model_dir):
         raise ConfigError(
             f"force models ({source}) {model_dir}: no rear/ and fore/ models there; {MAKE_HINT}"
         )
-    return model_dir
+    return model_dir, source
 
 
 def make_simulated_force_models(cfg: ProjectConfig) -> Path:

@@ -51,7 +51,7 @@ def pty_deployer(
     from hardware.link import SerialLink
     from sensing.pipeline import SensingPipeline
 
-    model_dir = force_model_dir(cfg)
+    model_dir, _ = force_model_dir(cfg)
     stance = cfg.sensing.stance
     pipeline = SensingPipeline.load(model_dir / "rear", model_dir / "fore", stance, *pipeline_args)
     sensor, servo = PseudoTerminal(), PseudoTerminal()

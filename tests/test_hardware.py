@@ -390,6 +390,24 @@ def test_deploy_without_force_models_names_how_to_make_them(capsys, tmp_path):
     assert "ankle emulate --make-force-models" in err and "ankle sensing train" in err
 
 
+def test_a_deploy_says_which_force_models_it_reads_and_warns_of_the_simulated_foots(quick_cfg, tmp_path):
+    """A real foot deployed without --force-models would read the simulated foot's models:
+    the deployer names the models it loaded and says when they are the simulated foot's."""
+    from hardware.force_models import SIMULATED_FOOT, force_model_dir
+
+    simulated, source = force_model_dir(quick_cfg)
+    assert source == SIMULATED_FOOT
+    assert force_model_dir(quick_cfg, simulated) == (simulated, "--force-models")
+    log = tmp_path / "l.csv"
+    deployer = build_deployer(quick_cfg, HardwareConfig(), "rule-based", "loop://", "loop://", log)
+    try:
+        assert deployer.force_models_note.startswith(f"force models: {simulated} (the simulated foot's")
+        assert "a real foot needs --force-models" in deployer.force_models_note
+    finally:
+        deployer.sensors.link.close()
+        deployer.servo_link.close()
+
+
 def test_forces_are_matched_to_the_truth_by_frame_and_split_at_true_heel_strikes(tmp_path):
     """Each logged estimate meets the truth of the frame it read; strides start where the true
     total force leaves zero; another run's truth (frames stamped at other times) is refused,
