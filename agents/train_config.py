@@ -172,9 +172,21 @@ def check_hyperparameters(algorithm: str, hyperparameters: dict[str, Any]) -> No
 
 
 def load_train_config(path: Path | None, overrides: list[str] | None = None) -> TrainConfig:
+    """The training YAML, validated, with its scenario sets looked up (an unknown name is
+    refused here, before a run says it starts)."""
+    from agents.scenarios import load_scenario
+
     try:
-        return load_config(path, overrides, model=TrainConfig)
+        tcfg = load_config(path, overrides, model=TrainConfig)
     except ConfigError:
         raise
     except ValueError as exc:
         raise ConfigError(f"{path}: {exc}") from None
+    named = {"training_scenario": tcfg.training_scenario, "eval.scenario": tcfg.eval.scenario}
+    for field, scenario in named.items():
+        if scenario is not None:
+            try:
+                load_scenario(scenario)
+            except ConfigError as exc:
+                raise ConfigError(f"{field}: {exc}") from None
+    return tcfg

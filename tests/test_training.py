@@ -479,3 +479,14 @@ def test_training_mixture_resolves_scenario_conditions_and_refuses_unknown_ones(
 def test_critic_warmup_is_refused_for_off_policy_algorithms():
     with pytest.raises(ConfigError, match="critic_warmup_steps=100: only for algorithm ppo"):
         load_train_config(ROOT / "configs" / "train" / "sac.yaml", ["critic_warmup_steps=100"])
+
+
+def test_an_unknown_scenario_set_is_refused_when_the_training_yaml_loads():
+    """Refused with the field named, before `ankle train` prints that a run starts."""
+    from agents.train_config import load_train_config
+
+    ppo = ROOT / "configs" / "train" / "ppo.yaml"
+    with pytest.raises(ConfigError, match="training_scenario: unknown scenario set 'randomized'; valid: "):
+        load_train_config(ppo, ["training_scenario=randomized"])
+    with pytest.raises(ConfigError, match="eval.scenario: unknown scenario set 'nope'"):
+        load_train_config(ppo, ["eval.scenario=nope"])
