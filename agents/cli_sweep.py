@@ -55,7 +55,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     from agents.sweep_report import write_report
     from agents.sweep_storage import load_study, open_storage
 
-    study = load_study(open_storage(args.storage), args.study, args.storage)
+    study = load_study(open_storage(args.storage, existing=True), args.study, args.storage)
     print(write_report(study, args.out, args.tensorboard))
     return 0
 

@@ -38,6 +38,7 @@ from agents.digest import (
     simulation_content,
     tree_digest,
 )
+from agents.oracle_gap import gap_closed
 from agents.registry import make_controller
 from agents.rollout import Trajectory
 from agents.scenarios import ScenarioSet, run_scenario, scenario_batch
@@ -52,9 +53,6 @@ CHUNK_SEEDS = {"oracle": 1}
 SEED_FOLDER = re.compile(r"seed-\d+")
 # Below this, a controller "beating" the oracle is rounding, not a failure of the optimiser.
 ORACLE_TOLERANCE_DEG = 1e-6
-# "gap closed" is a share of the baseline's gap to the oracle: where that gap is smaller than
-# this, the baseline is at the oracle already and a share of it means nothing (shown as "-")
-MIN_GAP_TO_ORACLE_DEG = 0.05
 
 
 @dataclass
@@ -352,10 +350,10 @@ def group_section(
         oracle = per_seed(rows, "oracle", scenario, HEADLINE)
         if oracle:
             o_mean = float(np.mean(list(oracle.values())))
-            gap = base_mean - o_mean
-            if gap > MIN_GAP_TO_ORACLE_DEG:
+            shares = gap_closed(scores, base_mean, o_mean)
+            if shares is not None:
                 # gap closed is linear in the mean RMSE, so its interval maps from the mean's
-                closed = summarise_seeds(100.0 * (1.0 - (scores - o_mean) / gap))
+                closed = summarise_seeds(100.0 * shares)
                 lines.append("| gap to oracle closed [%] | " + " | ".join(ci(closed, fmt="{:.0f}")) + " |")
     lines.append("")
     return lines
@@ -409,9 +407,10 @@ def summary_markdown(
                 mean, half = interval95(np.array([head[s] - oracle[s] for s in head]))
                 gap = f"{mean:.2f} ± {half:.2f}"
                 if base and spec != baseline:
-                    base_gap = np.mean([base[s] - oracle[s] for s in base])
-                    if base_gap > MIN_GAP_TO_ORACLE_DEG:
-                        closed = f"{100.0 * (1.0 - mean / base_gap):.0f} %"
+                    o_mean = float(np.mean([oracle[s] for s in head]))
+                    share = gap_closed(o_mean + mean, float(np.mean(list(base.values()))), o_mean)
+                    if share is not None:
+                        closed = f"{100.0 * share:.0f} %"
             lines.append(
                 f"| {spec} | {len(head)} | " + " | ".join(cells) + f" | {ratio} | {gap} | {closed} |"
             )

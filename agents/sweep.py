@@ -30,6 +30,7 @@ import optuna
 from optuna.storages import BaseStorage, fail_stale_trials
 from optuna.trial import FrozenTrial, TrialState
 
+from agents.oracle_gap import MIN_GAP_TO_ORACLE_DEG, gap_closed
 from agents.sweep_config import SweepConfig, check_space, train_base_path, trial_train_config
 from agents.sweep_storage import enable_heartbeat, load_study, open_storage
 from agents.train_config import TrainConfig, load_train_config
@@ -257,17 +258,6 @@ class Heartbeat:
         self._thread.join()
 
 
-def gap_closed(policy_rmse: float, baseline_rmse: float, oracle_rmse: float) -> float:
-    """The share of the baseline's gap to the oracle the policy closes (compare's 'gap closed')."""
-    gap = baseline_rmse - oracle_rmse
-    if gap <= 0.0:
-        raise ConfigError(
-            f"objective gap_closed: the oracle ({oracle_rmse:.3f} deg) is not better than the baseline "
-            f"({baseline_rmse:.3f} deg) on this evaluation set; use metric rmse_10_55_deg"
-        )
-    return (baseline_rmse - policy_rmse) / gap
-
-
 def reference_rmse(study: optuna.Study, tcfg: TrainConfig, spec: str) -> float:
     """A reference controller's RMSE 10-55 % on the trial's evaluation set (the baseline, the
     oracle), computed once per project configuration and kept in the study, so that every
@@ -308,7 +298,15 @@ class TrialReporter:
         if self.sweep.objective.metric == "rmse_10_55_deg":
             return policy_rmse
         assert self.references is not None
-        return gap_closed(policy_rmse, *self.references)
+        baseline_rmse, oracle_rmse = self.references
+        share = gap_closed(policy_rmse, baseline_rmse, oracle_rmse)
+        if share is None:
+            raise ConfigError(
+                f"objective gap_closed: the oracle ({oracle_rmse:.3f} deg) is not better than the baseline "
+                f"({baseline_rmse:.3f} deg) by {MIN_GAP_TO_ORACLE_DEG} deg on this evaluation set; "
+                "use metric rmse_10_55_deg"
+            )
+        return float(share)
 
     def __call__(self, step: int, metrics: dict[str, float]) -> bool:
         """Told after each evaluation; False stops the training run (pruned)."""

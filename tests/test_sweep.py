@@ -21,11 +21,11 @@ from optuna.storages import fail_stale_trials  # noqa: E402
 from optuna.trial import TrialState  # noqa: E402
 
 from agents.cli import main  # noqa: E402
+from agents.oracle_gap import gap_closed  # noqa: E402
 from agents.sweep import (  # noqa: E402
     ATTR_SWEEP,
     ATTR_TRIALS,
     _enqueue,
-    gap_closed,
     pop_queued_trial,
     retried_numbers,
     root_number,
@@ -137,8 +137,8 @@ def test_gap_closed_is_compares_share_of_the_baselines_gap_to_the_oracle():
         [b - o for b, o in zip(baseline, oracle)]
     )
     assert gap_closed(mean(policy), mean(baseline), mean(oracle)) == pytest.approx(expected)
-    with pytest.raises(ValueError, match="not better than the baseline"):
-        gap_closed(2.0, 2.0, 2.5)
+    assert gap_closed(2.0, 2.0, 2.5) is None  # the oracle is no better: no share to close
+    assert gap_closed(2.0, 2.04, 2.0) is None  # a gap below MIN_GAP_TO_ORACLE_DEG is noise
 
 
 # --- heartbeats: a silent trial fails once and is queued once ------------------------------
@@ -216,6 +216,13 @@ def test_an_unknown_study_is_one_line_and_exit_2(tmp_path, capsys):
         ["sweep", "report", "--storage", url, "--study", "other", "--out", str(tmp_path / "r")],
         "not an `ankle sweep` study",
     )
+    missing = tmp_path / "missing.db"
+    _one_line_exit_2(
+        capsys,
+        ["sweep", "report", "--storage", f"sqlite:///{missing}", "--study", "x", "--out", str(tmp_path)],
+        "no such file",
+    )
+    assert not missing.exists()  # a report reads; it creates no database
 
 
 @pytest.mark.parametrize(
