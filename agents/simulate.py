@@ -42,7 +42,7 @@ def write_outputs(
     write_trajectory_csv(run, out / "trajectory.csv")
     summary = {
         "controller": controller_spec,
-        "strides": [{"stride": k, **m} for k, m in enumerate(run.metrics)],
+        "strides": [{"stride": k, **m} for k, m in enumerate(run.metrics, start=1)],  # 1..N, as plotted
         "mean": mean_metrics(run.metrics),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
