@@ -157,8 +157,8 @@ DEFAULT_PROJECT_YAML = "configs/paper.yaml"  # every command's --config default:
 
 def load_config(
     path: Path | str | None, overrides: list[str] | None = None, model: type[BaseModel] = ProjectConfig,
-    option: str = "--config",
+    option: str = "--config", override_option: str = "--set",
 ) -> Any:
     """The project configuration (or another `model`) from a YAML file and `--set` overrides,
     as `configs.loader.load_model` reads every configuration."""
-    return load_model(path, overrides, model, option)
+    return load_model(path, overrides, model, option, override_option)

@@ -95,7 +95,7 @@ def _is_path_field(model: type[BaseModel], dotted: str) -> bool:
 
 def load_model(
     source: Path | str | dict | None, overrides: list[str] | None, model: type[BaseModel],
-    option: str = "--config",
+    option: str = "--config", override_option: str = "--set",
 ) -> Any:
     """`model` validated from a YAML file (found as `configs.find_config` says), a dict (as a
     Python caller gives it) or the defaults (None), plus `--set` overrides."""
@@ -111,7 +111,7 @@ def load_model(
         _set_path(tree, key, value)
     name = "config dict" if isinstance(source, dict) else str(source) if source is not None else "defaults"
     if overrides:
-        name += " with --set"
+        name += f" with {override_option}"
     context = {"base_dir": found.resolve().parent if found is not None else None}
     try:
         return model.model_validate(tree, context=context)

@@ -93,4 +93,6 @@ def load_hardware(
     """The hardware configuration (`--hardware-config`, `--hw-set` overrides)."""
     from agents.config import load_config
 
-    return load_config(path, overrides, model=HardwareConfig, option="--hardware-config")
+    return load_config(
+        path, overrides, model=HardwareConfig, option="--hardware-config", override_option="--hw-set"
+    )

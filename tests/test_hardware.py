@@ -343,7 +343,8 @@ def test_deploy_refuses_what_cannot_run_on_the_prototype(capsys):
         capsys, ["deploy", "--sensor-port", "bogus://x", "--servo-port", "loop://"]
     )
     inf = _one_line_error(capsys, ["deploy", "--hw-set", "safety.watchdog_s=.inf", *ports])
-    assert "safety.watchdog_s" in inf and "finite" in inf
+    assert "safety.watchdog_s" in inf and "finite" in inf and "with --hw-set" in inf
+    assert "--rest-s -1" in _one_line_error(capsys, ["emulate", "--rest-s", "-1"])
     assert "--drop-fraction 2" in _one_line_error(capsys, ["emulate", "--drop-fraction", "2"])
 
 
