@@ -41,8 +41,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     storage, study, sweep = open_study(args.storage, args.study, given, args.trials)
     out = args.out or Path("runs/sweeps") / args.study
     print(progress_line(study, sweep))
-    Worker(storage, study, sweep, out).run(args.max_trials)
-    print(progress_line(study, sweep))
+    worker = Worker(storage, study, sweep, out)
+    worker.run(args.max_trials)
+    final = progress_line(study, sweep)
+    if final != worker.last_progress_line:  # others finished trials while this one waited
+        print(final)
     print(
         f"run directories in {out}; report: ankle sweep report --storage URL --study {args.study} --out DIR"
     )

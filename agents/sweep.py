@@ -342,6 +342,7 @@ class Worker:
     sweep: SweepConfig
     out: Path
     name: str = field(default_factory=lambda: f"{socket.gethostname()}:{os.getpid()}")
+    last_progress_line: str = ""  # printed after this worker's last trial
 
     def prepare_out(self) -> None:
         """OUT belongs to one study: a directory holding another study's trials is refused."""
@@ -385,7 +386,8 @@ class Worker:
             waiting_printed = False
             self.run_trial(trial)
             ran += 1
-            print(progress_line(self.study, self.sweep), flush=True)
+            self.last_progress_line = progress_line(self.study, self.sweep)
+            print(self.last_progress_line, flush=True)
         return tally(self.study)
 
     def run_trial(self, trial: optuna.Trial) -> None:
