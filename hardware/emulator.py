@@ -154,6 +154,28 @@ class SocketEndpoint:
         self.server.close()
 
 
+@dataclass
+class StrideSamples:
+    """What the frames of one stride are interpolated from, one row per control step plus the
+    stride's end (which is the next stride's start): true forces (rows, 2) N [rear, fore], the
+    session's raw channels (rows, 30) uT and the chips' temperature (rows,) degC."""
+
+    forces_N: np.ndarray
+    channels_uT: np.ndarray
+    temperature_degC: np.ndarray
+
+    def last(self) -> StrideSamples:
+        return StrideSamples(self.forces_N[-1:], self.channels_uT[-1:], self.temperature_degC[-1:])
+
+    def then(self, later: StrideSamples) -> StrideSamples:
+        """These rows followed by `later`'s."""
+        return StrideSamples(
+            np.vstack([self.forces_N, later.forces_N]),
+            np.vstack([self.channels_uT, later.channels_uT]),
+            np.concatenate([self.temperature_degC, later.temperature_degC]),
+        )
+
+
 class Emulator:
     """The prototype (both boards, the ankle, the foot's sensors) on two links; see the
     module docstring. `run()` plays it in real time; `truth` and `command_log` record it."""
@@ -206,10 +228,7 @@ class Emulator:
         self._boundary = self._read_session(self._stride_forces_N()[:1])
         self.rest_s = rest_s  # the unloaded rest before the walk, after the first command
         self.resting = rest_s > 0.0
-        if self.resting:
-            self._hold_boundary()
-        else:
-            self._stride_channels, self._stride_temperature_degC = self._channels_for_stride()
+        self._samples = self._boundary.then(self._boundary) if self.resting else self._stride_samples()
         self._previous_ankle_deg = float(np.degrees(self.batch.state[0, S_THETA]))
         self.unplugged = False
 
@@ -230,56 +249,52 @@ class Emulator:
         n = int(b.steps_in_stride[0]) + 1
         return np.column_stack([b.force_rear_N[0, :n], b.force_fore_N[0, :n]])
 
-    def _read_session(self, forces_N: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The session's next samples for forces (T, 2): raw channels (T, 30) uT and the
-        chips' temperature (T,) degC."""
+    def _read_session(self, forces_N: np.ndarray) -> StrideSamples:
+        """The session's next samples for true forces (T, 2)."""
         temperature = self.sensor_session.temperature_degC(forces_N.shape[0])
-        return self.sensor_session.read(forces_N, temperature_degC=temperature), temperature
+        channels = self.sensor_session.read(forces_N, temperature_degC=temperature)
+        return StrideSamples(forces_N, channels, temperature)
 
-    def _channels_for_stride(self) -> tuple[np.ndarray, np.ndarray]:
-        """Raw channels (steps + 1, 30) and temperatures (steps + 1,) of the current stride:
-        the boundary sample the last stride ended on, then this stride's own samples."""
-        channels, temperature = self._read_session(self._stride_forces_N()[1:])
-        channels = np.vstack([self._boundary[0], channels])
-        temperature = np.concatenate([self._boundary[1], temperature])
-        self._boundary = (channels[-1:], temperature[-1:])
-        return channels, temperature
+    def _stride_samples(self) -> StrideSamples:
+        """The current stride's samples: the boundary sample the last stride (or the rest)
+        ended on, then this stride's own; its last row becomes the next boundary."""
+        samples = self._boundary.then(self._read_session(self._stride_forces_N()[1:]))
+        self._boundary = samples.last()
+        return samples
 
-    def _hold_boundary(self) -> None:
-        """While resting, the frames repeat the boundary sample: the unloaded foot."""
-        channels, temperature = self._boundary
-        self._stride_channels, self._stride_temperature_degC = (
-            np.repeat(channels, 2, axis=0),
-            np.repeat(temperature, 2),
-        )
-
-    def _rest_step(self, t_s: float) -> None:
-        """One control step of the rest: the session's next sample at zero force (its drift
-        and temperature go on) and the ankle held still; the rest ends `rest_s` after the first
-        command, where the first stride begins on the rest's last sample."""
-        if not self.command_log or t_s - self.command_log[0][0] < self.rest_s:
-            self._boundary = self._read_session(np.zeros((1, 2)))
-            self._hold_boundary()
+    def _model_step(self, t_s: float) -> None:
+        """One control step of the prototype: the servo board's watchdog, then the rest (the
+        session read at zero force, the ankle still) until `rest_s` after the first command,
+        or the ankle model's step, with a new stride's samples when one begins."""
+        self._previous_ankle_deg = float(np.degrees(self.batch.state[0, S_THETA]))
+        self._check_command_timeout(t_s)
+        if self.resting:
+            if not self.command_log or t_s - self.command_log[0][0] < self.rest_s:
+                self._boundary = self._read_session(np.zeros((1, 2)))
+                self._samples = self._boundary.then(self._boundary)
+                return
+            self.resting = False  # the first stride starts on the rest's last sample
+            self._samples = self._stride_samples()
             return
-        self.resting = False
-        self._stride_channels, self._stride_temperature_degC = self._channels_for_stride()
+        self.batch.step(np.array([self.command_deg]))
+        if self.batch.step_index[0] == 0:  # a new stride began
+            self._samples = self._stride_samples()
 
     def _frame(self, t_s: float, fraction: float) -> tuple[bytes, tuple[float, float, float]]:
         """The sensor frame at `fraction` (0..1) of the way from this control step to the next,
         and its truth (rear force N, fore force N, ankle deg), which `run` records with the time
         the frame leaves."""
-        b = self.batch
-        k = int(b.step_index[0])
-        channels = (1 - fraction) * self._stride_channels[k] + fraction * self._stride_channels[k + 1]
-        channels = channels.reshape(-1, 3)
-        t_degC = self._stride_temperature_degC
-        temperature = np.full((channels.shape[0], 1), (1 - fraction) * t_degC[k] + fraction * t_degC[k + 1])
-        values = np.hstack([temperature, channels])
-        ankle_now = float(np.degrees(b.state[0, S_THETA]))
+        k = 0 if self.resting else int(self.batch.step_index[0])
+        x = self._samples
+
+        def at(rows: np.ndarray) -> np.ndarray:
+            return (1 - fraction) * rows[k] + fraction * rows[k + 1]
+
+        channels = at(x.channels_uT).reshape(-1, 3)
+        values = np.hstack([np.full((channels.shape[0], 1), at(x.temperature_degC)), channels])
+        ankle_now = float(np.degrees(self.batch.state[0, S_THETA]))
         ankle_deg = (1 - fraction) * self._previous_ankle_deg + fraction * ankle_now
-        rear, fore = (
-            (1 - fraction) * f[0, k] + fraction * f[0, k + 1] for f in (b.force_rear_N, b.force_fore_N)
-        )
+        rear, fore = at(x.forces_N)
         self.seq += 1
         truth = (float(rear), float(fore), ankle_deg)
         if self.hw.sensor.protocol == "anyskin":
@@ -346,22 +361,14 @@ class Emulator:
             if tf >= duration_s or (tf == -np.inf and t >= duration_s + FIRST_COMMAND_WAIT_S):
                 break
             if now >= next_step:
-                self._previous_ankle_deg = float(np.degrees(self.batch.state[0, S_THETA]))
-                self._check_command_timeout(t)
-                if self.resting:
-                    self._rest_step(t)
-                else:
-                    self.batch.step(np.array([self.command_deg]))
-                    if self.batch.step_index[0] == 0:  # a new stride began
-                        self._stride_channels, self._stride_temperature_degC = self._channels_for_stride()
+                self._model_step(t)
                 last_step = next_step
                 next_step += step_period
             if now >= next_frame:
                 self.late_frames += now - next_frame > 0.5 * frame_period
                 next_frame += frame_period
                 self._unplug(tf)
-                fraction = 0.0 if self.resting else min(max((now - last_step) / step_period, 0.0), 1.0)
-                frame, truth = self._frame(t, fraction)
+                frame, truth = self._frame(t, min(max((now - last_step) / step_period, 0.0), 1.0))
                 if self.faults.garbage_per_s and self.rng.random() < self.faults.garbage_per_s * frame_period:
                     frame = self.rng.bytes(int(self.rng.integers(1, 64))) + frame
                 stalled = Faults.within(self.faults.stalls, tf)

@@ -468,30 +468,62 @@ def test_emulate_creates_its_link_dir_and_writes_plain_truth_csvs(tmp_path, caps
 
 def test_the_emulators_walk_is_one_sensor_session(paper_cfg):
     """The emulator's offsets are drawn once: the unloaded field in swing stays put from stride
-    to stride (drift 0.5 uT/sqrt(s) and noise only), and the stride boundary is one sample.
-    Each stride was once a new session, 20 uT (SD) of offset away from the last, which the
-    deployer's force models read as 50-390 N in swing."""
+    to stride (drift 0.5 uT/sqrt(s) and noise only), and each stride starts on the sample the
+    last one ended on. Each stride was once a new session, 20 uT (SD) of offset away from the
+    last, which the deployer's force models read as 50-390 N in swing."""
     from hardware.emulator import Emulator
 
     emulator = Emulator(paper_cfg, HardwareConfig())
     try:
-        swing_means, boundaries = [], []
+        swing_means, t_s = [], 0.0
         for _ in range(6):
-            n = int(emulator.batch.steps_in_stride[0])
-            forces = emulator._stride_forces_N()
-            channels = emulator._stride_channels
-            unloaded = forces.sum(axis=1) == 0.0
-            swing_means.append(channels[unloaded].mean(axis=0))
-            boundaries.append(channels[-1].copy())
-            temperature_end = emulator._stride_temperature_degC[-1]
-            for _ in range(n):
-                emulator.batch.step(np.array([0.0]))
-            assert emulator.batch.step_index[0] == 0
-            emulator._stride_channels, emulator._stride_temperature_degC = emulator._channels_for_stride()
-            assert np.array_equal(emulator._stride_channels[0], boundaries[-1])
-            assert emulator._stride_temperature_degC[0] == temperature_end
+            ended = emulator._samples
+            unloaded = ended.forces_N.sum(axis=1) == 0.0
+            swing_means.append(ended.channels_uT[unloaded].mean(axis=0))
+            for _ in range(int(emulator.batch.steps_in_stride[0])):
+                emulator._model_step(t_s)
+                t_s += 0.01
+            began = emulator._samples
+            assert emulator.batch.step_index[0] == 0 and began is not ended  # a new stride's samples
+            assert np.array_equal(began.channels_uT[0], ended.channels_uT[-1])
+            assert began.temperature_degC[0] == ended.temperature_degC[-1]
+            assert np.array_equal(began.forces_N[0], ended.forces_N[-1])  # the truth is the sample's
         shift_uT = np.abs(np.array(swing_means) - swing_means[0]).max()
         assert shift_uT < 5.0, shift_uT
+    finally:
+        emulator.close()
+
+
+def test_the_emulators_foot_rests_unloaded_until_rest_s_after_the_first_command(paper_cfg):
+    """`--rest-s`: no command, no walk; the rest's frames read the session at zero force (its
+    drift goes on) with a zero truth, the ankle still; the walk starts `rest_s` after the first
+    command, on the rest's last sample."""
+    from envs.simulator import S_THETA
+    from hardware.emulator import Emulator
+
+    emulator = Emulator(paper_cfg, HardwareConfig(), rest_s=0.05)
+    try:
+        ankle_deg = float(emulator.batch.state[0, S_THETA])
+        rest_samples = []
+        for k in range(10):  # 0.1 s without a command
+            emulator._model_step(0.01 * k)
+            rest_samples.append(emulator._samples.channels_uT[0].copy())
+            _, truth = emulator._frame(0.01 * k, 0.5)
+            assert truth[:2] == (0.0, 0.0)
+        assert emulator.resting and float(emulator.batch.state[0, S_THETA]) == ankle_deg
+        assert len({tuple(r) for r in rest_samples}) > 1  # a live session, not one frozen frame
+        emulator.command_log.append((0.1, 0.0, 1))  # the deployer's first command (its tare's)
+        t_s = 0.1
+        while emulator.resting:
+            last_rest_uT = emulator._samples.channels_uT[0].copy()
+            emulator._model_step(t_s)
+            t_s += 0.01
+        assert 0.15 <= t_s <= 0.17
+        first_stride = emulator._samples
+        assert np.array_equal(first_stride.channels_uT[0], last_rest_uT)  # the walk starts on it
+        assert (first_stride.forces_N[0] == 0.0).all() and first_stride.forces_N.max() > 300.0
+        emulator._model_step(t_s)
+        assert emulator.batch.step_index[0] == 1  # walking
     finally:
         emulator.close()
 
