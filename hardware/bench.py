@@ -23,6 +23,7 @@ from hardware.config import HardwareConfig
 from hardware.deploy import Deployer, DeploySummary, build_deployer
 from hardware.emulator import spawn_emulator
 from hardware.force_models import make_simulated_force_models
+from hardware.framed import unwrap_seq
 
 FRAME_RATES_HZ = (100.0, 1000.0)
 # (heading, hardware.yaml realtime_priority, cpu_wakeup_latency_us): the deployer's request
@@ -65,9 +66,6 @@ def deploy_on_emulator(
     return summary, deployer, ports
 
 
-SEQ_MODULUS = 1 << 16  # a servo command names its sensor frame's seq modulo this
-
-
 def latencies_ms(truth_csv: Path) -> tuple[np.ndarray, int]:
     """Per sensor frame sent while the deployer answered: frame sent -> first command back that
     answers it or a later frame (ms), and how many of those frames no command named (two came
@@ -78,8 +76,7 @@ def latencies_ms(truth_csv: Path) -> tuple[np.ndarray, int]:
     if not len(commands):
         return np.zeros(0), 0
     received_s, named = commands[:, 0], commands[:, 2].astype(np.int64)
-    wraps = np.concatenate([[0], np.cumsum(np.diff(named) < -SEQ_MODULUS // 2)])
-    answered = np.maximum.accumulate(named + SEQ_MODULUS * wraps)  # highest seq answered so far
+    answered = np.maximum.accumulate(unwrap_seq(named))  # highest seq answered so far
     seq, sent_s = truth[:, 0].astype(np.int64), truth[:, 1]
     first = np.searchsorted(answered, seq, side="left")  # the first command covering each frame
     # frames sent after the first command came back (the deployer is running) and answered

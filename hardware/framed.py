@@ -90,12 +90,24 @@ class FramedCounters:
     last_seq: dict[int, int] = field(default_factory=dict)  # the last fresh seq per type
 
 
+SEQ_MODULUS = 1 << 16  # a packet's seq is sent modulo this
+
+
+def unwrap_seq(seq: np.ndarray) -> np.ndarray:
+    """Sequence numbers in the order they were sent or logged, each lap of SEQ_MODULUS added
+    back (a drop of more than half the modulus is a wrap), so they can be matched to a
+    record that counts on."""
+    seq = np.asarray(seq, dtype=np.int64)
+    laps = np.concatenate([[0], np.cumsum(np.diff(seq) < -SEQ_MODULUS // 2)]) if seq.size else seq
+    return seq + SEQ_MODULUS * laps
+
+
 def crc16(data: bytes) -> int:
     return binascii.crc_hqx(data, 0xFFFF)
 
 
 def encode(kind: PacketType, seq: int, payload: bytes) -> bytes:
-    body = HEADER.pack(SYNC, int(kind), seq & 0xFFFF, len(payload))[2:] + payload
+    body = HEADER.pack(SYNC, int(kind), seq % SEQ_MODULUS, len(payload))[2:] + payload
     return SYNC + body + CRC.pack(crc16(body))
 
 

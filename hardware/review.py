@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from hardware.deploy import LOG_COLUMNS
+from hardware.framed import unwrap_seq
 from sensing.stance import Stance
 
 NEEDED = (
@@ -85,25 +86,34 @@ def read_truth(path: Path) -> np.ndarray:
 
 
 def force_error_by_stride(rows: list[dict[str, str]], truth: np.ndarray) -> dict[str, np.ndarray]:
-    """The logged force estimates against the truth of the frame each one read (matched by
-    sequence number): per-cycle estimate and truth (n, 2) [rear, fore], and the stride each
-    belongs to (0 before the first true heel strike; a stride starts where the true total
-    force leaves zero)."""
-    true_by_seq = {int(r[0]): r[2:4] for r in truth}
-    sent_ms_by_seq = {int(r[0]): 1e3 * r[1] for r in truth}
-    seqs = [int(r["frame_seq"]) if r.get("frame_seq") else -1 for r in rows]
-    keep = [k for k, q in enumerate(seqs) if q in true_by_seq]
-    if len(keep) < 2:
-        raise ValueError("--truth: fewer than 2 logged frames are in the truth (another run's truth?)")
-    stamped = [k for k in keep if rows[k].get("frame_time_ms")]  # framed frames carry the board's ms
-    lag_ms = [float(rows[k]["frame_time_ms"]) - sent_ms_by_seq[seqs[k]] for k in stamped]
-    if stamped and abs(float(np.median(lag_ms))) > TRUTH_CLOCK_TOLERANCE_MS:
+    """The logged force estimates against the truth of the frame each one read: per-cycle
+    estimate and truth (n, 2) [rear, fore], and the stride each belongs to (0 before the first
+    true heel strike; a stride starts where the true total force leaves zero). Frames are
+    matched by sequence number (the log's 16-bit seqs unwrapped) and checked against the
+    frame's own time stamp: a match sent more than TRUTH_CLOCK_TOLERANCE_MS from it is left out
+    (the emulator held up between stamping and sending), and most of them so is another run's
+    truth. Cycles without a frame or without an estimate (a failed cycle) are left out too."""
+    read = [r for r in rows if r.get("frame_seq") and r["force_rear_N"] and r["force_fore_N"]]
+    if read and not any(r.get("frame_time_ms") for r in read):
         raise ValueError(
-            f"--truth: the frames' own times differ from the truth's by {np.median(lag_ms):.0f} ms "
-            f"(median; at most {TRUTH_CLOCK_TOLERANCE_MS:g} allowed): another run's truth"
+            "--truth: the log's frames carry no board time (the AnySkin stream); it needs the framed protocol"
         )
-    estimate = np.array([[float(rows[k]["force_rear_N"]), float(rows[k]["force_fore_N"])] for k in keep])
-    true = np.array([true_by_seq[seqs[k]] for k in keep])
+    seq = unwrap_seq(np.array([int(r["frame_seq"]) for r in read], dtype=np.int64))
+    index_of = {int(q): k for k, q in enumerate(truth[:, 0].astype(np.int64))}
+    pairs = [(r, index_of[int(q)]) for r, q in zip(read, seq) if int(q) in index_of]
+    if len(pairs) < 2:
+        raise ValueError("--truth: fewer than 2 logged frames are in the truth (another run's truth?)")
+    lag_ms = np.array([float(r["frame_time_ms"]) - 1e3 * truth[i, 1] for r, i in pairs])
+    on_time = np.abs(lag_ms) <= TRUTH_CLOCK_TOLERANCE_MS
+    if on_time.mean() < 0.5:
+        raise ValueError(
+            f"--truth: {np.count_nonzero(~on_time)} of {len(pairs)} frames were sent more than "
+            f"{TRUTH_CLOCK_TOLERANCE_MS:g} ms from their own time stamp (median "
+            f"{np.median(lag_ms):.0f} ms): another run's truth"
+        )
+    pairs = [pair for pair, ok in zip(pairs, on_time) if ok]  # a frame stamped, then held up
+    estimate = np.array([[float(r["force_rear_N"]), float(r["force_fore_N"])] for r, _ in pairs])
+    true = truth[[i for _, i in pairs], 2:4]
     loaded = true.sum(axis=1) > 0.0
     strikes = np.flatnonzero(loaded[1:] & ~loaded[:-1]) + 1
     stride = np.searchsorted(strikes, np.arange(len(true)), side="right")
@@ -134,6 +144,11 @@ def truth_lines(rows: list[dict[str, str]], truth_csv: Path, out: Path) -> list[
         lines.append(
             f"{len(whole)} whole strides: mean module RMSE first {STRIDES_COMPARED} {first:.2f} N, "
             f"last {STRIDES_COMPARED} {last:.2f} N (ratio {last / first:.2f})"
+        )
+    else:
+        lines.append(
+            f"{len(whole)} whole strides: fewer than {2 * STRIDES_COMPARED}, "
+            "so no comparison of the first strides with the last"
         )
     fig, ax = plt.subplots(figsize=(7, 3.5))
     ax.plot(whole, per_stride[:, 0], ".-", label="rearfoot")

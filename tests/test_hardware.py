@@ -410,24 +410,32 @@ def test_a_deploy_says_which_force_models_it_reads_and_warns_of_the_simulated_fo
 
 
 def test_forces_are_matched_to_the_truth_by_frame_and_split_at_true_heel_strikes(tmp_path):
-    """Each logged estimate meets the truth of the frame it read; strides start where the true
-    total force leaves zero; another run's truth (frames stamped at other times) is refused,
-    and so is a file that is not a truth CSV."""
+    """Each logged estimate meets the truth of the frame it read, across the 16-bit seq's wrap;
+    strides start where the true total force leaves zero; a failed cycle (no estimate) is left
+    out; another run's truth (frames stamped at other times), a stream without time stamps and
+    a file that is not a truth CSV are refused."""
     loaded = np.tile(np.r_[np.zeros(4), np.full(6, 300.0)], 3)  # 3 strides of 10 frames
-    seq = np.arange(1, loaded.size + 1)
-    truth = np.column_stack([seq, 0.01 * seq, loaded, 0.5 * loaded, np.zeros(seq.size)])
-    rows = [
-        {"frame_seq": str(q), "frame_time_ms": str(10 * q + 1), "force_rear_N": f"{f + 3:.1f}",
-         "force_fore_N": f"{0.5 * f:.1f}"}
-        for q, f in zip(seq[1:], loaded[1:])  # the first frame was not read
-    ] + [{"frame_seq": "", "frame_time_ms": "", "force_rear_N": "", "force_fore_N": ""}]  # a tick
+    seq = 65_520 + np.arange(1, loaded.size + 1)  # the log's seqs wrap at 65 536
+    sent_s = 0.01 * np.arange(1, loaded.size + 1)
+    truth = np.column_stack([seq, sent_s, loaded, 0.5 * loaded, np.zeros(seq.size)])
+
+    def row(q: int, t_s: float, rear: str, fore: str) -> dict[str, str]:
+        ms = f"{1e3 * t_s + 1:.0f}"
+        return {"frame_seq": str(q % 65_536), "frame_time_ms": ms, "force_rear_N": rear, "force_fore_N": fore}
+
+    rows = [row(q, t, f"{f + 3:.1f}", f"{0.5 * f:.1f}") for q, t, f in zip(seq[1:], sent_s[1:], loaded[1:])]
+    rows.insert(5, row(seq[6], sent_s[6], "", ""))  # a failed cycle: its frame, no estimate
+    rows.append({"frame_seq": "", "frame_time_ms": "", "force_rear_N": "", "force_fore_N": ""})  # a tick
     m = force_error_by_stride(rows, truth)
-    assert np.allclose(m["estimate_N"] - m["true_N"], [3.0, 0.0])
+    assert np.allclose(m["estimate_N"] - m["true_N"], [3.0, 0.0]) and len(m["true_N"]) == 29
     assert list(m["stride"]) == [0] * 3 + [1] * 10 + [2] * 10 + [3] * 6
     shifted = truth.copy()
     shifted[:, 1] += 1.0
     with pytest.raises(ValueError, match="another run's truth"):
         force_error_by_stride(rows, shifted)
+    unstamped = [{**r, "frame_time_ms": ""} for r in rows]
+    with pytest.raises(ValueError, match="needs the framed protocol"):
+        force_error_by_stride(unstamped, truth)
     bad = tmp_path / "t.csv"
     bad.write_text("seq,force\n1,2\n")
     with pytest.raises(ValueError, match="header 'seq,force', expected seq,t_sent_s"):
