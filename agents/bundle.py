@@ -200,6 +200,14 @@ def read_weights(path: Path, source: str) -> dict[str, np.ndarray]:
         raise ConfigError(f"policy:{source}: weights.npz refused (arrays only): {str(exc)[:120]}") from None
 
 
+def bundle_dir_of(spec_arg: str) -> Path:
+    """The directory a `policy:DIR` names, as `load_bundle` reads it: the newest complete of
+    DIR, DIR.tmp and DIR.old (after a kill mid-swap), else DIR itself; an empty DIR is refused."""
+    if not spec_arg.strip():
+        raise ConfigError("controller policy: names no bundle directory; use policy:DIR")
+    return newest_complete(Path(spec_arg)) or Path(spec_arg)
+
+
 def load_bundle(bundle_dir: str | Path) -> Bundle:
     """Read a bundle (the newest complete copy, also after a kill mid-swap) with no pickle."""
     source = str(bundle_dir)[:200]

@@ -40,11 +40,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     given = load_sweep_config(args.config) if args.config is not None else None
     storage, study, sweep = open_study(args.storage, args.study, given, args.trials)
     out = args.out or Path("runs/sweeps") / args.study
-    print(progress_line(study, sweep))
-    worker = Worker(storage, study, sweep, out)
+    worker = Worker(storage, study, sweep, out, last_progress_line=progress_line(study, sweep))
+    print(worker.last_progress_line)
     worker.run(args.max_trials)
     final = progress_line(study, sweep)
-    if final != worker.last_progress_line:  # others finished trials while this one waited
+    if final != worker.last_progress_line:  # the study moved on since this worker last said
         print(final)
     print(
         f"run directories in {out}; report: ankle sweep report --storage URL --study {args.study} --out DIR"

@@ -407,7 +407,8 @@ def summary_markdown(
                 mean, half = interval95(np.array([head[s] - oracle[s] for s in head]))
                 gap = f"{mean:.2f} ± {half:.2f}"
                 if base and spec != baseline:
-                    o_mean = float(np.mean([oracle[s] for s in head]))
+                    # the paired means: the controller's gap on its seeds, the baseline's on its own
+                    o_mean = float(np.mean([oracle[s] for s in base]))
                     share = gap_closed(o_mean + mean, float(np.mean(list(base.values()))), o_mean)
                     if share is not None:
                         closed = f"{100.0 * share:.0f} %"

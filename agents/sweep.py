@@ -342,7 +342,7 @@ class Worker:
     sweep: SweepConfig
     out: Path
     name: str = field(default_factory=lambda: f"{socket.gethostname()}:{os.getpid()}")
-    last_progress_line: str = ""  # printed after this worker's last trial
+    last_progress_line: str = ""  # the study's progress as this worker last printed it
 
     def prepare_out(self) -> None:
         """OUT belongs to one study: a directory holding another study's trials is refused."""

@@ -98,22 +98,21 @@ def open_storage(url: str, existing: bool = False) -> BaseStorage:
     form, a server that does not answer or a path that cannot be written is one ConfigError.
     `existing` (a report reads, it never creates): a file storage must be there already."""
     shown = redacted(url)
-    path = journal_path(url)
-    file_db = path
-    if url.startswith("sqlite:///"):
-        file_db = Path(url[len("sqlite:///") :])
+    journal = journal_path(url)
+    sqlite = Path(url[len("sqlite:///") :]) if url.startswith("sqlite:///") else None
+    file_db = journal or sqlite
     if existing and file_db is not None and not file_db.is_file():
         raise ConfigError(f"--storage {shown}: no such file {file_db} (a report reads a sweep's storage)")
-    if path is not None:
-        if not str(path) or not path.parent.is_dir():
-            raise ConfigError(f"--storage {shown}: the journal's directory {path.parent} does not exist")
+    if journal is not None:
+        if not str(journal) or not journal.parent.is_dir():
+            raise ConfigError(f"--storage {shown}: the journal's directory {journal.parent} does not exist")
         try:
-            return JournalHeartbeatStorage(path)
+            return JournalHeartbeatStorage(journal)
         except OSError as exc:
             raise ConfigError(f"--storage {shown}: cannot open the journal file: {exc}") from None
-    if file_db is not None and url.startswith("sqlite:///"):
-        if not file_db.parent.is_dir():
-            raise ConfigError(f"--storage {shown}: the database's directory {file_db.parent} does not exist")
+    if sqlite is not None:
+        if not sqlite.parent.is_dir():
+            raise ConfigError(f"--storage {shown}: the database's directory {sqlite.parent} does not exist")
         kwargs: dict[str, Any] = {"connect_args": {"timeout": 60}}
     elif url.startswith(("postgresql://", "postgres://", "postgresql+")):
         kwargs = {"connect_args": {"connect_timeout": 10}, "pool_pre_ping": True}

@@ -54,7 +54,9 @@ def deploy_config_path(given: Path | None, controller: str) -> Path:
     if given is not None:
         return given
     if controller.startswith("policy:"):
-        bundle_yaml = Path(controller.removeprefix("policy:")) / "config.yaml"
+        from agents.bundle import bundle_dir_of
+
+        bundle_yaml = bundle_dir_of(controller.removeprefix("policy:")) / "config.yaml"
         if bundle_yaml.is_file():
             return bundle_yaml
     return Path(DEFAULT_PROJECT_YAML)

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.bundle import bundle_dir_of
 from agents.config import ProjectConfig
 from agents.controllers import Controller, ControllerInput
 from configs.schema import ConfigError
@@ -484,7 +485,9 @@ def build_deployer(
             f"from it), but the sensor stream ({hw.sensor.protocol}, "
             f"ankle_angle_in_frames={hw.ankle_angle_in_frames}) carries none"
         )
-    bundle = Path(controller_spec.partition(":")[2]) if controller_spec.startswith("policy:") else None
+    bundle = None
+    if controller_spec.startswith("policy:"):
+        bundle = bundle_dir_of(controller_spec.partition(":")[2])
     model_dir, model_source = force_model_dir(cfg, models, bundle)
     caveat = ""
     if model_source == SIMULATED_FOOT:

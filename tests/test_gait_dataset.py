@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -325,8 +326,8 @@ def test_a_training_yaml_trains_on_a_scenario_sets_dataset_with_paths_relative_t
 
 def test_the_readmes_worked_import_example_imports_and_walks(tmp_path, capsys):
     """README's `ankle gait import` example (docs/examples/gait-import/) runs as written: its
-    subjects import, S02 (Bovi's Natural curves) walks like the shipped Natural condition, and
-    its scenario set points at the import's --out."""
+    subjects import, S02 (Bovi's Natural curves) carries those curves and walks at the paper's
+    2.47 deg under the feedforward schedule, and its scenario set points at the import's --out."""
     example = ROOT / "docs" / "examples" / "gait-import"
     out = tmp_path / "my-lab"
     args = ["gait", "import", "--angle", str(example / "angle.csv"), "--moment", str(example / "moment.csv"),
@@ -338,5 +339,10 @@ def test_the_readmes_worked_import_example_imports_and_walks(tmp_path, capsys):
     dataset = load_dataset(out)
     natural = load_dataset(BOVI_DIR)
     assert np.allclose(dataset.curves["S02"].angle_deg, natural.curves["Natural"].angle_deg, atol=1e-5)
+    sim = tmp_path / "s02"
+    walk = ["--set", f"gait.dataset={out}", "--set", "gait.task=S02", "--set", "gait.body_mass_kg=75"]
+    assert main(["simulate", *walk, "--out", str(sim)]) == 0
+    rmse_deg = json.loads((sim / "summary.json").read_text())["mean"]["rmse_10_55_deg"]
+    assert rmse_deg == pytest.approx(2.47, abs=0.01)
     scenario = yaml.safe_load((example / "my_subjects.yaml").read_text())
     assert (example / scenario["gait"]["dataset"]).resolve() == (ROOT / "runs" / "gait" / "my-lab").resolve()

@@ -323,6 +323,7 @@ def _one_line_error(capsys, argv: list[str]) -> str:
 def test_a_policy_deploys_on_its_bundles_own_configuration_unless_one_is_given(tmp_path):
     """The observation, action and sensing a policy was trained with live in its bundle's
     config.yaml; a deploy that was not given --config uses that one, not the paper's."""
+    from agents.atomic_dir import MARKER
     from hardware.cli import deploy_config_path
 
     bundle = tmp_path / "best"
@@ -332,6 +333,14 @@ def test_a_policy_deploys_on_its_bundles_own_configuration_unless_one_is_given(t
     assert deploy_config_path(None, f"policy:{bundle}") == bundle / "config.yaml"
     assert deploy_config_path(tmp_path / "mine.yaml", f"policy:{bundle}") == tmp_path / "mine.yaml"
     assert deploy_config_path(None, "feedforward:sensed") == Path("configs/paper.yaml")
+    (bundle / MARKER).write_text('{"step": 100}')  # a kill mid-swap left a newer complete copy
+    newer = tmp_path / "best.tmp"
+    newer.mkdir()
+    (newer / MARKER).write_text('{"step": 200}')
+    (newer / "config.yaml").write_text("{}\n")
+    assert deploy_config_path(None, f"policy:{bundle}") == newer / "config.yaml"  # as load_bundle reads
+    with pytest.raises(ConfigError, match="names no bundle directory"):
+        deploy_config_path(None, "policy:")
 
 
 def test_deploy_refuses_what_cannot_run_on_the_prototype(capsys):

@@ -25,7 +25,7 @@ def test_simulate_writes_every_artefact(tmp_path):
     data = np.array(rows[1:], dtype=float)
     assert np.allclose(np.diff(data[:, 0]), 0.01)  # control rate 100 Hz
     summary = json.loads((out / "summary.json").read_text())
-    assert len(summary["strides"]) == 2
+    assert [st["stride"] for st in summary["strides"]] == [1, 2]  # numbered as printed and plotted
     assert set(summary["strides"][0]) >= {
         "rmse_10_55_deg", "rmse_stance_deg", "peak_dorsiflexion_deg", "peak_dorsiflexion_pct",
         "end_stop_hits", "servo_travel_deg", "damper_energy_J",
