@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import glob
+import io
 import json
 import multiprocessing
 import os
@@ -28,6 +29,7 @@ import numpy as np
 from scipy import stats
 from tqdm import tqdm
 
+from agents.atomic_dir import write_file
 from agents.config import ProjectConfig
 from agents.digest import (
     ORACLE_SOURCES,
@@ -429,11 +431,13 @@ def summary_markdown(
 
 
 def write_results_csv(rows: list[dict], path: Path) -> None:
-    with path.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=RESULT_COLUMNS)
-        writer.writeheader()
-        for r in rows:
-            writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    """results.csv, replaced atomically (a reader or a kill never leaves half a table)."""
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=RESULT_COLUMNS)
+    writer.writeheader()
+    for r in rows:
+        writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+    write_file(path, text.getvalue())
 
 
 def bar_stats(
@@ -474,7 +478,7 @@ def write_outputs(
     for warning in warnings:
         print(warning, file=sys.stderr, flush=True)
     summary = summary_markdown(rows, specs, scenario_names, comparison.spreads, groups, warnings)
-    (out / "summary.md").write_text(summary)
+    write_file(out / "summary.md", summary)
     later_seeds = {m for members in groups.values() for m in members[1:]}  # one run per group
     figures = {
         f"trajectories_{name}": trajectory_figure(
