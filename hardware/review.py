@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from hardware.deploy import LOG_COLUMNS
-from hardware.framed import unwrap_seq
+from hardware.framed import SEQ_MODULUS, unwrap_seq
 from sensing.stance import Stance
 
 NEEDED = (
@@ -89,17 +89,24 @@ def force_error_by_stride(rows: list[dict[str, str]], truth: np.ndarray) -> dict
     """The logged force estimates against the truth of the frame each one read: per-cycle
     estimate and truth (n, 2) [rear, fore], and the stride each belongs to (0 before the first
     true heel strike; a stride starts where the true total force leaves zero). Frames are
-    matched by sequence number (the log's 16-bit seqs unwrapped) and checked against the
-    frame's own time stamp: a match sent more than TRUTH_CLOCK_TOLERANCE_MS from it is left out
-    (the emulator held up between stamping and sending), and most of them so is another run's
-    truth. Cycles without a frame or without an estimate (a failed cycle) are left out too."""
+    matched by sequence number (the log's 16-bit seqs unwrapped, their first lap found by the
+    first frame's time stamp) and checked against each frame's own time stamp: a match sent
+    more than TRUTH_CLOCK_TOLERANCE_MS from it is left out (the emulator was held up between
+    stamping and sending), and when most matches are, the truth is another run's. Cycles
+    without a frame or without an estimate (a failed cycle) are left out too."""
     read = [r for r in rows if r.get("frame_seq") and r["force_rear_N"] and r["force_fore_N"]]
     if read and not any(r.get("frame_time_ms") for r in read):
         raise ValueError(
             "--truth: the log's frames carry no board time (the AnySkin stream); it needs the framed protocol"
         )
     seq = unwrap_seq(np.array([int(r["frame_seq"]) for r in read], dtype=np.int64))
-    index_of = {int(q): k for k, q in enumerate(truth[:, 0].astype(np.int64))}
+    truth_seq = truth[:, 0].astype(np.int64)
+    if read:  # the laps the emulator had sent before the log's first frame: by its time stamp
+        same = np.flatnonzero(truth_seq % SEQ_MODULUS == seq[0] % SEQ_MODULUS)
+        first_ms = float(read[0]["frame_time_ms"] or "nan")
+        if same.size and np.isfinite(first_ms):
+            seq = seq + truth_seq[same[np.argmin(np.abs(1e3 * truth[same, 1] - first_ms))]] - seq[0]
+    index_of = {int(q): k for k, q in enumerate(truth_seq)}
     pairs = [(r, index_of[int(q)]) for r, q in zip(read, seq) if int(q) in index_of]
     if len(pairs) < 2:
         raise ValueError("--truth: fewer than 2 logged frames are in the truth (another run's truth?)")

@@ -438,6 +438,9 @@ def test_forces_are_matched_to_the_truth_by_frame_and_split_at_true_heel_strikes
     m = force_error_by_stride(rows, truth)
     assert np.allclose(m["estimate_N"] - m["true_N"], [3.0, 0.0]) and len(m["true_N"]) == 29
     assert list(m["stride"]) == [0] * 3 + [1] * 10 + [2] * 10 + [3] * 6
+    a_lap_later = truth.copy()
+    a_lap_later[:, 0] += 65_536  # the emulator had sent a whole lap before this deploy began
+    assert np.array_equal(force_error_by_stride(rows, a_lap_later)["true_N"], m["true_N"])
     shifted = truth.copy()
     shifted[:, 1] += 1.0
     with pytest.raises(ValueError, match="another run's truth"):
