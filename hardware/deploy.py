@@ -37,7 +37,7 @@ from envs.observation import reads_ankle_angle
 from hardware.config import HardwareConfig
 from hardware.force_models import SIMULATED_FOOT, force_model_dir
 from hardware.framed import FramedReader, PacketType, SensorFrame, encode, servo_payload
-from hardware.link import SerialLink
+from hardware.link import SerialLink, is_board_device
 from hardware.loop import ControlLoop, LoopStats, cpu_wakeup_latency, realtime
 from hardware.safety import SafetyGuard
 from hardware.sensor_stream import SensorStream, channels_of
@@ -491,6 +491,12 @@ def build_deployer(
     model_dir, model_source = force_model_dir(cfg, models, bundle)
     caveat = ""
     if model_source == SIMULATED_FOOT:
+        if is_board_device(sensor_url):
+            raise ConfigError(
+                f"--force-models: the sensor port {sensor_url} is a board, and the only force models "
+                f"found are the simulated foot's ({model_dir}); train the foot's own with `ankle "
+                "sensing train` and pass --force-models DIR"
+            )
         caveat = "; right for the emulator only, a real foot needs --force-models"
     pipeline = SensingPipeline.load(
         model_dir / "rear",

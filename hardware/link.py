@@ -34,6 +34,15 @@ class LinkError(OSError):
     """A port that could not be opened within the connect timeout (named, with the error)."""
 
 
+def is_board_device(url: str) -> bool:
+    """True for a serial device of real hardware (/dev/ttyACM0, /dev/ttyUSB0, a udev symlink
+    to one); False for URLs and pseudo-terminals (the emulator's links resolve to /dev/pts/N)."""
+    if "://" in url:
+        return False
+    real = os.path.realpath(url)
+    return real.startswith("/dev/") and not real.startswith(("/dev/pts/", "/dev/ptmx"))
+
+
 def check_url(url: str, role: str = "port") -> None:
     """Refuse a malformed pyserial URL at once (a ValueError naming it), so that a typo is a
     usage error rather than a port that never comes. A plain path is a device (checked when

@@ -24,7 +24,7 @@ from hardware.config import HardwareConfig, LinkConfig, SafetyConfig, load_hardw
 from hardware.deploy import build_deployer
 from hardware.emulator import PseudoTerminal
 from hardware.framed import FramedReader, PacketType, encode, parse_servo, sensor_payload
-from hardware.link import LinkError, SerialLink, check_url
+from hardware.link import LinkError, SerialLink, check_url, is_board_device
 from hardware.loop import ControlLoop
 from hardware.review import TRUTH_COLUMNS, event_counts, force_error_by_stride, read_truth, review
 from hardware.safety import SafetyGuard
@@ -402,7 +402,8 @@ def test_deploy_without_force_models_names_how_to_make_them(capsys, tmp_path):
 
 def test_a_deploy_says_which_force_models_it_reads_and_warns_of_the_simulated_foots(quick_cfg, tmp_path):
     """A real foot deployed without --force-models would read the simulated foot's models:
-    the deployer names the models it loaded and says when they are the simulated foot's."""
+    the deployer names the models it loaded and says when they are the simulated foot's, and
+    refuses them on a board's serial device (the emulator's links are pseudo-terminals)."""
     from hardware.force_models import SIMULATED_FOOT, force_model_dir
 
     simulated, source = force_model_dir(quick_cfg)
@@ -416,6 +417,14 @@ def test_a_deploy_says_which_force_models_it_reads_and_warns_of_the_simulated_fo
     finally:
         deployer.sensors.link.close()
         deployer.servo_link.close()
+    with pytest.raises(ConfigError, match="/dev/ttyACM0 is a board, and the only force models found"):
+        build_deployer(quick_cfg, HardwareConfig(), "rule-based", "/dev/ttyACM0", "/dev/ttyACM1", log)
+    pty = PseudoTerminal()
+    try:
+        assert not is_board_device(pty.name) and not is_board_device("loop://")  # the emulator's kinds
+        assert is_board_device("/dev/ttyUSB0") and not is_board_device("socket://127.0.0.1:9")
+    finally:
+        pty.close()
 
 
 def test_forces_are_matched_to_the_truth_by_frame_and_split_at_true_heel_strikes(tmp_path):
