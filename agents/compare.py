@@ -13,6 +13,7 @@ the oracle by more than its restart spread is reported loudly: the oracle is the
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import glob
 import io
@@ -494,7 +495,31 @@ def write_outputs(
         write_tensorboard(tensorboard, rows, specs, scenario_names, groups, figures, summary)
     for tag, fig in figures.items():
         save(fig, out / f"{tag}.png")
+    replace_manifest(out, ["results.csv", "summary.md", *(f"{tag}.png" for tag in figures)])
     return summary
+
+
+OUTPUTS_MANIFEST = "outputs.json"  # what the last comparison wrote into its --out
+
+
+def replace_manifest(out: Path, written: list[str]) -> None:
+    """Record what this comparison wrote, and remove what the previous one in the same folder
+    wrote and this one did not (a plot of a scenario set no longer compared), so the folder
+    holds one comparison; files it did not write are never touched."""
+    manifest = out / OUTPUTS_MANIFEST
+    loaded: object = []
+    if manifest.is_file():
+        with contextlib.suppress(ValueError, OSError):
+            loaded = json.loads(manifest.read_text())
+    # names of files in `out` only: a damaged or edited manifest deletes nothing elsewhere
+    names = loaded if isinstance(loaded, list) else []
+    previous = [n for n in names if isinstance(n, str) and Path(n).name == n]
+    stale = [name for name in previous if name not in written and (out / name).is_file()]
+    for name in stale:
+        (out / name).unlink()
+    if stale:
+        print(f"removed {len(stale)} output(s) of the previous comparison in {out}: {', '.join(stale)}")
+    write_file(manifest, json.dumps(written, indent=1))
 
 
 def write_tensorboard(

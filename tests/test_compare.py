@@ -237,3 +237,24 @@ def test_cached_units_are_reused_until_something_they_depend_on_changes(tmp_path
     changed.servo.latency_s = 0.03
     with pytest.raises(AssertionError, match="a cached unit ran again"):
         cmp.compare(changed, ["fixed:135"], [scenario], jobs=1, progress=False, cache_dir=cache)
+
+
+def test_a_new_comparison_removes_only_what_the_last_one_wrote(tmp_path, capsys):
+    """A folder holds one comparison: a plot the last comparison wrote and this one does not is
+    removed; a file it did not write, or a manifest entry outside the folder, is left alone."""
+    from agents.compare import OUTPUTS_MANIFEST, replace_manifest
+
+    out = tmp_path / "cmp"
+    out.mkdir()
+    outside = tmp_path / "keep.png"
+    for path in (out / "results.csv", out / "trajectories_old.png", out / "notes.txt", outside):
+        path.write_text("x")
+    (out / OUTPUTS_MANIFEST).write_text(json.dumps(["results.csv", "trajectories_old.png", "../keep.png"]))
+    replace_manifest(out, ["results.csv", "rmse.png"])
+    assert not (out / "trajectories_old.png").exists()
+    assert (out / "results.csv").exists() and (out / "notes.txt").exists() and outside.exists()
+    assert json.loads((out / OUTPUTS_MANIFEST).read_text()) == ["results.csv", "rmse.png"]
+    assert "removed 1 output(s) of the previous comparison" in capsys.readouterr().out
+    (out / OUTPUTS_MANIFEST).write_text("{not json")  # a damaged manifest removes nothing
+    replace_manifest(out, ["results.csv"])
+    assert (out / "results.csv").exists() and (out / "notes.txt").exists()
