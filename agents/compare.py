@@ -41,7 +41,7 @@ from agents.digest import (
     simulation_content,
     tree_digest,
 )
-from agents.oracle_gap import gap_closed
+from agents.oracle_gap import gap_closed, share_of_gap
 from agents.registry import make_controller
 from agents.rollout import Trajectory
 from agents.scenarios import ScenarioSet, run_scenario, scenario_batch
@@ -410,9 +410,8 @@ def summary_markdown(
                 mean, half = interval95(np.array([head[s] - oracle[s] for s in head]))
                 gap = f"{mean:.2f} ± {half:.2f}"
                 if base and spec != baseline:
-                    # the paired means: the controller's gap on its seeds, the baseline's on its own
-                    o_mean = float(np.mean([oracle[s] for s in base]))
-                    share = gap_closed(o_mean + mean, float(np.mean(list(base.values()))), o_mean)
+                    # paired gaps: the controller's on its seeds, the baseline's on its own
+                    share = share_of_gap(mean, float(np.mean([base[s] - oracle[s] for s in base])))
                     if share is not None:
                         closed = f"{100.0 * share:.0f} %"
             lines.append(

@@ -10,12 +10,17 @@ import numpy as np
 MIN_GAP_TO_ORACLE_DEG = 0.05
 
 
+def share_of_gap(policy_gap_deg: float | np.ndarray, baseline_gap_deg: float) -> float | np.ndarray | None:
+    """1 - policy gap / baseline gap (each a gap to the oracle): 1 at the oracle, 0 at the
+    baseline; None where the baseline's gap is below MIN_GAP_TO_ORACLE_DEG."""
+    if baseline_gap_deg <= MIN_GAP_TO_ORACLE_DEG:
+        return None
+    return 1.0 - policy_gap_deg / baseline_gap_deg
+
+
 def gap_closed(
     policy_rmse: float | np.ndarray, baseline_rmse: float, oracle_rmse: float
 ) -> float | np.ndarray | None:
-    """(baseline - policy) / (baseline - oracle), 1 at the oracle and 0 at the baseline; None
-    where the gap is below MIN_GAP_TO_ORACLE_DEG. `policy_rmse` may be an array of scores."""
-    gap = baseline_rmse - oracle_rmse
-    if gap <= MIN_GAP_TO_ORACLE_DEG:
-        return None
-    return (baseline_rmse - policy_rmse) / gap
+    """`share_of_gap` from RMSEs: (baseline - policy) / (baseline - oracle). `policy_rmse` may
+    be an array of scores."""
+    return share_of_gap(policy_rmse - oracle_rmse, baseline_rmse - oracle_rmse)
