@@ -199,7 +199,7 @@ class FramedReader:
         c = self.counters
         c.packets += 1
         if kind in c.last_seq:
-            ahead = (seq - c.last_seq[kind]) & 0xFFFF
+            ahead = (seq - c.last_seq[kind]) % SEQ_MODULUS
             if ahead == 0:
                 c.duplicates += 1
                 return False
@@ -243,7 +243,7 @@ def parse_sensor(payload: bytes, chips: int) -> SensorFrame | None:
 
 
 def servo_payload(angle_deg: float, sensor_seq: int = 0) -> bytes:
-    return struct.pack("<fH", angle_deg, sensor_seq & 0xFFFF)
+    return struct.pack("<fH", angle_deg, sensor_seq % SEQ_MODULUS)
 
 
 def parse_servo(payload: bytes) -> tuple[float, int] | None:
@@ -252,4 +252,4 @@ def parse_servo(payload: bytes) -> tuple[float, int] | None:
 
 
 def ack_payload(command_seq: int, applied_deg: float) -> bytes:
-    return struct.pack("<Hf", command_seq & 0xFFFF, applied_deg)
+    return struct.pack("<Hf", command_seq % SEQ_MODULUS, applied_deg)

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from hardware.anyskin import AnySkinReader, encode_anyskin
-from hardware.framed import FramedReader, PacketType, encode, sensor_payload, servo_payload
+from hardware.framed import SEQ_MODULUS, FramedReader, PacketType, encode, sensor_payload, servo_payload
 
 HOST_TEST = Path(__file__).resolve().parent / "firmware" / "host_test.cpp"
 SENSOR_CHIPS = 10
@@ -80,13 +80,13 @@ def framed_stream(segments: int, rng: np.random.Generator) -> FramedStream:
             if name == "sensor" or (name in ("cut", "flip") and rng.random() < 0.4)
             else PacketType.SERVO
         )
-        seqs[ptype] = (seqs[ptype] + 1) & 0xFFFF
+        seqs[ptype] = (seqs[ptype] + 1) % SEQ_MODULUS
         if ptype == PacketType.SENSOR:
             payload = sensor_payload(
                 _values(rng, SENSOR_CHIPS), float(rng.uniform(-20, 20)), int(rng.integers(2**32))
             )
         else:
-            payload = servo_payload(float(rng.uniform(-60, 60)), int(rng.integers(65536)))
+            payload = servo_payload(float(rng.uniform(-60, 60)), int(rng.integers(SEQ_MODULUS)))
         packet = encode(ptype, seqs[ptype], payload)
         if name == "cut":
             cuts.append((len(parts), packet))

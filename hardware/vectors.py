@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hardware.framed import PacketType, ack_payload, crc16, encode, sensor_payload, servo_payload
+from hardware.framed import SEQ_MODULUS, PacketType, ack_payload, crc16, encode, sensor_payload, servo_payload
 
 VECTORS = Path(__file__).resolve().parent / "firmware" / "test_vectors.txt"
 FALSE_HEADER = bytes.fromhex("a55a0200000004")  # SERVO, seq 0, length 1024: the issue's case
@@ -89,7 +89,7 @@ def _false_header_passing_crc() -> bytes:
     packet after it, passes the CRC by chance (found by search: about 1 in 65536)."""
     for angle in np.arange(0.0, 30.0, 0.5):
         real = servo(1, float(angle))
-        for seq in range(65536):
+        for seq in range(SEQ_MODULUS):
             header = bytes.fromhex("a55a02") + seq.to_bytes(2, "little") + bytes.fromhex("0600")
             candidate = header + real[:8]
             if crc16(candidate[2:13]) == int.from_bytes(candidate[13:15], "little"):
