@@ -57,6 +57,7 @@ class PolicyController(Controller):
             self.norm_scale = np.sqrt(np.asarray(normalisation["var"]) + normalisation["epsilon"])
         self.servo_min_deg = cfg.servo.min_deg
         self.last_action = np.full(1, -1.0)
+        self.last_correction_deg = np.zeros(1)  # the residual filter's memory (envs.schedule)
 
     @classmethod
     def load(cls, bundle_dir: str | Path, cfg: ProjectConfig, name: str | None = None) -> PolicyController:
@@ -99,6 +100,7 @@ class PolicyController(Controller):
         """New episodes: observation builder (phase, velocity, history) and last action."""
         self.builder.reset(n_envs)
         self.last_action = np.full(n_envs, -1.0)  # the environment starts at minimum damping
+        self.last_correction_deg = np.zeros(n_envs)
 
     def normalise(self, obs: np.ndarray) -> np.ndarray:
         """VecNormalize's observation transform with the saved statistics."""
@@ -124,7 +126,10 @@ class PolicyController(Controller):
         action = np.asarray(self.act_on_observation(obs)[:, 0], dtype=float)
         self.last_action = action
         last_command = np.ascontiguousarray(reading.last_command_deg, dtype=float)
-        return self._command(action, self.builder.phase_pct, last_command)
+        command, self.last_correction_deg = self._command(
+            action, self.builder.phase_pct, last_command, self.last_correction_deg
+        )
+        return command
 
 
 def _names(names: list[str], shown: int = 6) -> str:

@@ -194,18 +194,25 @@ class PlanRecorder(Controller):
     def act(self, reading: ControllerInput) -> np.ndarray:
         planned = np.array([p[min(self.step, len(p) - 1)] for p in self.plans])
         self.step += 1
-        alpha = self.observer.action.filter_alpha
-        if alpha < 1.0:  # the filter moves a fraction alpha toward the request
-            last = np.asarray(reading.last_command_deg, dtype=float)
-            planned = last + (planned - last) / alpha
         baseline = np.asarray(self.feedforward.act(reading), dtype=float)
+        action = self.observer.action
+        last_correction = self.observer.last_correction_deg  # before the observer's act
+        if action.filter_alpha < 1.0:  # the filter moves a fraction alpha toward the request
+            if action.filter_residual:  # of the correction over the schedule
+                last = last_correction
+                planned = baseline + last + (planned - baseline - last) / action.filter_alpha
+            else:
+                last = np.asarray(reading.last_command_deg, dtype=float)
+                planned = last + (planned - last) / action.filter_alpha
         self.pending, clipped = target_actions(self.cfg, planned, baseline)
         self.clipped += int(np.count_nonzero(clipped))
         command = self.observer.act(reading)
         if self.replay_params is not None:  # the oracle drives late swing too (module docstring)
             last = np.ascontiguousarray(reading.last_command_deg, dtype=float)
             phase = self.observer.builder.phase_pct
-            command = commands_from_actions(self.pending, phase, last, self.replay_params)
+            command, self.observer.last_correction_deg = commands_from_actions(
+                self.pending, phase, last, last_correction, self.replay_params
+            )
         self.observations.append(np.array(self.observer.last_observation, dtype=np.float32))
         self.actions.append(self.pending.astype(np.float32))
         return command

@@ -278,12 +278,24 @@ class ActionConfig(StrictModel):
     the foot is off the ground, the damper does not change the tracking, and a policy's
     command there only moves the servo. (The ignored action still counts in the effort term,
     the residual cost and the last-action observation, as any action does.) An optional first-order low-pass
-    (`filter_time_constant_s`, 0: off) smooths the servo command in either mode."""
+    (`filter_time_constant_s`, 0: off) smooths the servo command in either mode, or in
+    residual mode only the correction (`filter_input: residual`): the schedule's own steps then
+    reach the servo unsmoothed, so the action 0 is the baseline exactly, filter or not."""
 
     mode: Literal["absolute", "residual"] = "absolute"
     residual_range_deg: float = Field(30.0, gt=0.0, le=180.0)
     schedule_alone_from_pct: float = Field(100.0, gt=0.0, le=100.0)
     filter_time_constant_s: float = Field(0.0, ge=0.0, le=1.0)
+    filter_input: Literal["command", "residual"] = "command"
+
+    @model_validator(mode="after")
+    def _residual_filter_needs_residual_mode(self) -> ActionConfig:
+        if self.filter_input == "residual" and self.mode != "residual":
+            raise ValueError(
+                f"filter_input='residual' filters the correction over the schedule, so it needs "
+                f"mode='residual' (got mode={self.mode!r}); use filter_input='command'"
+            )
+        return self
 
     @property
     def reads_schedule(self) -> bool:

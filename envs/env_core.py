@@ -91,6 +91,7 @@ class EnvArrays(NamedTuple):
     clipped: np.ndarray  # out-of-range actions per environment this episode
     saturated: np.ndarray  # residual commands clamped to the servo's travel this episode
     last_command_deg: np.ndarray
+    last_correction_deg: np.ndarray  # the residual filter's memory (envs.schedule)
     gait_pct: np.ndarray
     theta_ref_deg: np.ndarray
     stance_pct: np.ndarray
@@ -121,10 +122,13 @@ def _step_range(
         hits_before = state[i, S_HITS]
         servo_before = state[i, S_SERVO]
         phase_pct = e.obs_state[i, O_PHASE_PCT]
-        command, saturated = command_from_action(act, phase_pct, e.last_command_deg[i], act_p)
+        command, correction_deg, saturated = command_from_action(
+            act, phase_pct, e.last_command_deg[i], e.last_correction_deg[i], act_p
+        )
         if saturated:
             e.saturated[i] += 1
         e.last_command_deg[i] = command
+        e.last_correction_deg[i] = correction_deg
         advance_ankle(i, command, a, ankle, damper)
         error_deg = math.degrees(state[i, S_THETA]) - e.theta_ref_deg[i, k + 1]
         if p.early_mid_lo_pct <= pct <= p.early_mid_hi_pct:
@@ -189,11 +193,15 @@ def _observe_rows(
 
 
 @njit(cache=True)
-def _reset_rows(ids: np.ndarray, obs_state: np.ndarray, clipped: np.ndarray, saturated: np.ndarray) -> None:
+def _reset_rows(
+    ids: np.ndarray, obs_state: np.ndarray, clipped: np.ndarray, saturated: np.ndarray,
+    last_correction_deg: np.ndarray,
+) -> None:
     for i in ids:
         reset_observation_state(obs_state[i], 0.0)
         clipped[i] = 0
         saturated[i] = 0
+        last_correction_deg[i] = 0.0
 
 
 def _renamed(fn: FunctionType, name: str) -> FunctionType:
@@ -287,6 +295,7 @@ class AnkleEnvCore:
         self.obs_state = np.zeros((n_envs, observation_state_width(self.phase_cfg)))
         self.clipped = np.zeros(n_envs, dtype=np.int64)
         self.saturated = np.zeros(n_envs, dtype=np.int64)
+        self.last_correction_deg = np.zeros(n_envs)
         self.np_randoms = [np.random.default_rng() for _ in range(n_envs)]
         parallel = n_envs >= PARALLEL_MIN_ENVS
         self.kernel = BoundKernel(_env_step_parallel if parallel else _env_step_serial)
@@ -311,7 +320,8 @@ class AnkleEnvCore:
             control_dt_s=float(control_dt_s),
             chunks=get_num_threads() if parallel else 1,
         )
-        self._reset_kernel.bind(self.obs_state, self.clipped, self.saturated)  # never replaced
+        # never replaced
+        self._reset_kernel.bind(self.obs_state, self.clipped, self.saturated, self.last_correction_deg)
         self._bind()
 
     def seed(self, i: int, seed: int | None) -> None:
@@ -324,7 +334,8 @@ class AnkleEnvCore:
         self._arrays = reuse_record(self._arrays, EnvArrays(
             obs=self.obs, rewards=self.rewards, obs_state=self.obs_state, clipped=self.clipped,
             saturated=self.saturated,
-            last_command_deg=b.last_command_deg, gait_pct=b.gait_pct, theta_ref_deg=b.theta_ref_deg,
+            last_command_deg=b.last_command_deg, last_correction_deg=self.last_correction_deg,
+            gait_pct=b.gait_pct, theta_ref_deg=b.theta_ref_deg,
             stance_pct=b.current_stance_pct, sensed_rear_N=b.sensed_rear_N,
             sensed_fore_N=b.sensed_fore_N,
         ))

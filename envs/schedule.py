@@ -11,6 +11,12 @@ the environment kernel and by the policy controller (compare, bundles, deploy):
     either    servo = schedule(sensed phase)   from schedule_alone_from_pct to the next strike
 then clamped to the servo's travel and, if configured, low-passed:
     command = last + alpha * (servo - last),  alpha = dt / (filter_time_constant_s + dt).
+With `filter_input: residual` the low-pass smooths the correction instead, before the clamp:
+    correction = last_correction + alpha * (a * residual_range_deg - last_correction)
+    servo = clamp(schedule(sensed phase) + correction)
+and the filter remembers the correction the clamp let through (so it cannot wind up against
+the travel's ends), 0 while the schedule commands alone. The schedule's steps then reach the
+servo as they do under feedforward:sensed; a command filter would lag each of them.
 All compiled with numba.
 """
 
@@ -36,6 +42,7 @@ class ActionParams(NamedTuple):
     half_travel_deg: float
     schedule_alone_from_pct: float  # sensed gait % from which the action is ignored (100: never)
     filter_alpha: float  # 1: no filter
+    filter_residual: bool  # the filter smooths the correction, not the command
     schedule_pct: np.ndarray  # the feedforward schedule's points (gait %, increasing)
     schedule_servo_deg: np.ndarray  # and the servo angle each asks for
 
@@ -66,6 +73,7 @@ def action_params(
         half_travel_deg=0.5 * float(servo.travel_deg),
         schedule_alone_from_pct=float(action.schedule_alone_from_pct),
         filter_alpha=command_filter_alpha(action.filter_time_constant_s, control_dt_s),
+        filter_residual=action.filter_input == "residual",
         schedule_pct=pct,
         schedule_servo_deg=servo_deg,
     )
@@ -94,23 +102,30 @@ def schedule_alone(phase_pct: float, p: ActionParams) -> bool:
 
 @njit(cache=True)
 def command_from_action(
-    action: float, phase_pct: float, last_command_deg: float, p: ActionParams
-) -> tuple[float, bool]:
-    """The servo command (deg) for an action in [-1, 1] (see module docstring), and whether a
-    residual command had to be clamped to the servo's travel (the caller counts it)."""
+    action: float, phase_pct: float, last_command_deg: float, last_correction_deg: float, p: ActionParams
+) -> tuple[float, float, bool]:
+    """The servo command (deg) for an action in [-1, 1] (see module docstring); the correction
+    the residual filter remembers for the next step (deg; 0 without it); and whether a residual
+    command had to be clamped to the servo's travel (the caller counts it)."""
     saturated = False
+    correction_deg = 0.0
     if schedule_alone(phase_pct, p):
         command = schedule_servo_deg(p.schedule_pct, p.schedule_servo_deg, phase_pct)
     elif p.residual:
         base = schedule_servo_deg(p.schedule_pct, p.schedule_servo_deg, phase_pct)
-        wanted = base + action * p.residual_range_deg
+        asked = action * p.residual_range_deg
+        if p.filter_residual:
+            asked = last_correction_deg + p.filter_alpha * (asked - last_correction_deg)
+        wanted = base + asked
         command = min(max(wanted, p.servo_min_deg), p.servo_max_deg)
         saturated = command != wanted
+        if p.filter_residual:
+            correction_deg = command - base
     else:
         command = servo_deg_from_action(action, p.servo_min_deg, p.half_travel_deg)
-    if p.filter_alpha < 1.0:
+    if p.filter_alpha < 1.0 and not p.filter_residual:
         command = last_command_deg + p.filter_alpha * (command - last_command_deg)
-    return command, saturated
+    return command, correction_deg, saturated
 
 
 @njit(cache=True)
@@ -126,11 +141,16 @@ def schedule_servo_rows(
 
 @njit(cache=True)
 def commands_from_actions(
-    actions: np.ndarray, phase_pct: np.ndarray, last_command_deg: np.ndarray, p: ActionParams
-) -> np.ndarray:
-    """`command_from_action` for each of n ankles (the policy controller's batch; a clamped
-    residual command needs no count here: the deployer's safety layer clamps and counts)."""
-    out = np.empty(actions.shape[0])
+    actions: np.ndarray, phase_pct: np.ndarray, last_command_deg: np.ndarray,
+    last_correction_deg: np.ndarray, p: ActionParams,
+) -> tuple[np.ndarray, np.ndarray]:
+    """`command_from_action` for each of n ankles (the policy controller's batch): commands
+    and the residual filter's corrections (a clamped residual command needs no count here: the
+    deployer's safety layer clamps and counts)."""
+    commands = np.empty(actions.shape[0])
+    corrections = np.empty(actions.shape[0])
     for i in range(actions.shape[0]):
-        out[i] = command_from_action(actions[i], phase_pct[i], last_command_deg[i], p)[0]
-    return out
+        commands[i], corrections[i], _ = command_from_action(
+            actions[i], phase_pct[i], last_command_deg[i], last_correction_deg[i], p
+        )
+    return commands, corrections

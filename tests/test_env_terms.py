@@ -99,13 +99,19 @@ def run_env_rows(venv: AnkleVectorEnv, action_of) -> list[list[tuple]]:
     return rows
 
 
-def test_zero_residual_action_reproduces_feedforward_sensed(paper_cfg):
+RESIDUAL_FILTER = {"filter_time_constant_s": 0.05, "filter_input": "residual"}
+
+
+@pytest.mark.parametrize("residual_filter", [{}, RESIDUAL_FILTER])
+def test_zero_residual_action_reproduces_feedforward_sensed(paper_cfg, residual_filter):
+    """Action 0 is the baseline, command for command; a filter on the correction keeps it so
+    (a command filter would lag each of the schedule's steps)."""
     scenario = load_scenario("randomised")
     seeds = scenario.seed_list[:4]
     baseline = run_scenario(paper_cfg, scenario, make_controller("feedforward:sensed", paper_cfg), seeds)
     env_cfg = paper_cfg.env.model_copy(update={
         "randomisation": scenario.randomisation, "strides_per_episode": scenario.strides,
-        "action": ActionConfig(mode="residual", residual_range_deg=25.0),
+        "action": ActionConfig(mode="residual", residual_range_deg=25.0, **residual_filter),
     })
     c = paper_cfg.controllers
     venv = AnkleVectorEnv(
@@ -134,14 +140,16 @@ class LinearActor:
         return np.tanh(obs @ self.w)
 
 
-def test_policy_controller_sees_and_commands_exactly_what_the_env_does(paper_cfg):
-    """All new terms on, residual actions with the command filter: the controller (compare,
+@pytest.mark.parametrize("filter_input", ["command", "residual"])
+def test_policy_controller_sees_and_commands_exactly_what_the_env_does(paper_cfg, filter_input):
+    """All new terms on, residual actions with either filter: the controller (compare,
     deploy) and the environment build the same observations and send the same commands."""
     paper_cfg.env.observation = paper_cfg.env.observation.model_validate(
         {**paper_cfg.env.observation.model_dump(), **ALL_TERMS}
     )
     paper_cfg.env.action = paper_cfg.env.action.model_validate(
-        {"mode": "residual", "residual_range_deg": 20.0, "filter_time_constant_s": 0.02}
+        {"mode": "residual", "residual_range_deg": 20.0, "filter_time_constant_s": 0.02,
+         "filter_input": filter_input}
     )
     scenario = load_scenario("randomised")
     seeds = scenario.seed_list[:3]
@@ -226,6 +234,41 @@ def test_residual_action_is_bounded_around_the_schedule_and_needs_it(paper_cfg):
             outside += (wanted < servo.min_deg) | (wanted > servo.max_deg)
         np.testing.assert_array_equal(venv.core.saturated, outside)  # clamped commands are counted
         assert action < 0 or outside.min() > 0  # the schedule reaches the top of the travel
+
+
+def test_residual_filter_smooths_the_correction_and_passes_the_schedule_through(paper_cfg):
+    """`filter_input: residual` (envs.schedule): the correction follows the first-order
+    low-pass of action x range, the command is the schedule plus it, clamped to the travel,
+    and the filter keeps only what the clamp let through; from schedule_alone_from_pct the
+    schedule commands alone and the correction restarts from 0."""
+    from envs.schedule import action_params, command_from_action, schedule_servo_deg
+
+    dt, tau, range_deg = paper_cfg.integrator.control_dt_s, 0.05, 40.0
+    cfg = ActionConfig(mode="residual", residual_range_deg=range_deg, filter_time_constant_s=tau,
+                       filter_input="residual", schedule_alone_from_pct=75.0)
+    p = action_params(cfg, paper_cfg.servo, paper_cfg.controllers.feedforward, dt)
+    alpha = dt / (tau + dt)
+    rng = np.random.default_rng(6)
+    phases = np.linspace(0.0, 99.0, 300)
+    actions = rng.uniform(-1.0, 1.0, phases.size)
+    servo = paper_cfg.servo
+    last_command, correction, clamped = servo.min_deg, 0.0, 0
+    for phase, action in zip(phases, actions):
+        base = schedule_servo_deg(p.schedule_pct, p.schedule_servo_deg, phase)
+        command, kept, saturated = command_from_action(action, phase, last_command, correction, p)
+        if phase >= 75.0:
+            assert (command, kept, saturated) == (base, 0.0, False)
+        else:
+            filtered = correction + alpha * (action * range_deg - correction)
+            expected = min(max(base + filtered, servo.min_deg), servo.max_deg)
+            assert command == pytest.approx(expected, abs=1e-12)
+            assert kept == pytest.approx(expected - base, abs=1e-12)  # no wind-up at the travel's ends
+            assert saturated == (expected != pytest.approx(base + filtered, abs=1e-12))
+            clamped += saturated
+        last_command, correction = command, kept
+    assert clamped > 0  # the schedule's top setting was met with a positive correction
+    with pytest.raises(ValueError, match="filter_input='residual'.*mode='residual'"):
+        ActionConfig(filter_time_constant_s=tau, filter_input="residual")
 
 
 def make_reading(batch):

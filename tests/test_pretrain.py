@@ -130,10 +130,12 @@ def test_dagger_labels_the_learners_own_states_with_the_oracles_plan(paper_cfg, 
     assert len(both.observations) == 2 * len(replay.observations) and both.clipped == 2 * replay.clipped
 
 
-def test_with_a_command_filter_the_targets_ask_for_what_makes_the_filtered_command_the_plan(paper_cfg):
-    """The command filter moves a fraction alpha toward what is asked; the replay's targets
-    ask for last + (plan - last) / alpha, so the commands realised are the plan's wherever
-    that request stays inside the residual range."""
+@pytest.mark.parametrize("filter_input", ["command", "residual"])
+def test_with_a_filter_the_targets_ask_for_what_makes_the_filtered_command_the_plan(paper_cfg, filter_input):
+    """The filter moves a fraction alpha toward what is asked; the replay's targets ask for
+    last + (plan - last) / alpha of the command (or of the correction over the schedule), so
+    the commands realised are the plan's wherever that request stays inside the residual
+    range."""
     from agents.pretrain import PlanRecorder
     from agents.rollout import run_strides
     from agents.scenarios import load_scenario, scenario_batch
@@ -141,7 +143,8 @@ def test_with_a_command_filter_the_targets_ask_for_what_makes_the_filtered_comma
 
     cfg = paper_cfg.model_copy(deep=True)
     cfg.env.action = cfg.env.action.model_validate(
-        {"mode": "residual", "residual_range_deg": 60.0, "filter_time_constant_s": 0.02}
+        {"mode": "residual", "residual_range_deg": 60.0, "filter_time_constant_s": 0.02,
+         "filter_input": filter_input}
     )
     scenario = load_scenario("nominal")
     steps = np.arange(400)
