@@ -192,7 +192,10 @@ class PlanRecorder(Controller):
         self.step = 0
 
     def act(self, reading: ControllerInput) -> np.ndarray:
+        # a subject whose strides are done walks on while slower ones finish theirs: it holds
+        # its plan's last command, and those steps are not recorded (the plan labels none)
         planned = np.array([p[min(self.step, len(p) - 1)] for p in self.plans])
+        planned_step = np.array([self.step < len(p) for p in self.plans])
         self.step += 1
         baseline = np.asarray(self.feedforward.act(reading), dtype=float)
         action = self.observer.action
@@ -205,7 +208,7 @@ class PlanRecorder(Controller):
                 last = np.asarray(reading.last_command_deg, dtype=float)
                 planned = last + (planned - last) / action.filter_alpha
         self.pending, clipped = target_actions(self.cfg, planned, baseline)
-        self.clipped += int(np.count_nonzero(clipped))
+        self.clipped += int(np.count_nonzero(clipped & planned_step))
         command = self.observer.act(reading)
         if self.replay_params is not None:  # the oracle drives late swing too (module docstring)
             last = np.ascontiguousarray(reading.last_command_deg, dtype=float)
@@ -213,8 +216,8 @@ class PlanRecorder(Controller):
             command, self.observer.last_correction_deg = commands_from_actions(
                 self.pending, phase, last, last_correction, self.replay_params
             )
-        self.observations.append(np.array(self.observer.last_observation, dtype=np.float32))
-        self.actions.append(self.pending.astype(np.float32))
+        self.observations.append(np.array(self.observer.last_observation[planned_step], dtype=np.float32))
+        self.actions.append(self.pending[planned_step].astype(np.float32))
         return command
 
 

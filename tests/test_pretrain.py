@@ -130,6 +130,37 @@ def test_dagger_labels_the_learners_own_states_with_the_oracles_plan(paper_cfg, 
     assert len(both.observations) == 2 * len(replay.observations) and both.clipped == 2 * replay.clipped
 
 
+def test_the_replay_records_only_the_steps_each_plan_labels(paper_cfg):
+    """One replay walks subjects whose strides differ in length, until the slowest is done;
+    a faster subject then walks on, holding its plan's last command, and those steps are not
+    recorded (before, a quarter of the headline's cloning data was such steps)."""
+    from agents.pretrain import PlanRecorder
+    from agents.registry import make_controller
+    from agents.rollout import run_strides
+    from agents.scenarios import load_scenario, scenario_batch
+    from envs.observation import observation_names
+
+    cfg = paper_cfg.model_copy(deep=True)
+    cfg.env.action = cfg.env.action.model_validate({"mode": "residual", "residual_range_deg": 60.0})
+    scenario = load_scenario("randomised")
+    seeds = scenario.seed_list[:3]
+    walked = run_strides(scenario_batch(cfg, scenario, seeds), make_controller("feedforward:sensed", cfg), 1)
+    steps = [len(run.rows) for run in walked]
+    assert len(set(steps)) == 3  # three stride lengths
+    info = {
+        "observation": {"names": observation_names(cfg.env.observation),
+                        "config": cfg.env.observation.model_dump(mode="json")},
+        "action": {"config": cfg.env.action.model_dump(mode="json")},
+    }
+    recorder = PlanRecorder(cfg, [np.full(n, 10.0) for n in steps], info)
+    run_strides(scenario_batch(cfg, scenario, seeds), recorder, 1)
+    recorded = [len(obs) for obs in recorder.observations]
+    assert len(recorded) == max(steps) and sum(recorded) == sum(steps)
+    expected = [sum(step < n for n in steps) for step in range(max(steps))]
+    assert recorded == expected
+    assert sum(len(a) for a in recorder.actions) == sum(steps)
+
+
 @pytest.mark.parametrize("filter_input", ["command", "residual"])
 def test_with_a_filter_the_targets_ask_for_what_makes_the_filtered_command_the_plan(paper_cfg, filter_input):
     """The filter moves a fraction alpha toward what is asked; the replay's targets ask for
