@@ -21,7 +21,12 @@ if TYPE_CHECKING:
 
 ROOT = Path(__file__).resolve().parent.parent
 ORACLE_SOURCES = ("agents/oracle.py",)
-POLICY_SOURCES = ("agents/policy.py", "agents/numpy_policy.py", "agents/bundle.py")
+# what a policy's results depend on beyond its bundle: its loading, its actor, what it
+# observes and what its actions command (the behaviour probes run neither of the last two)
+POLICY_SOURCES = (
+    "agents/policy.py", "agents/numpy_policy.py", "agents/bundle.py",
+    "envs/observation.py", "envs/schedule.py",
+)
 PROBES = ("feedforward:sensed", "rule-based")
 
 

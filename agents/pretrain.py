@@ -13,8 +13,10 @@
    action or the reward, reuses them.
 3. The plans are replayed through the policy's own controller (`PlanRecorder`): each
    command becomes the action that asks for it (absolute: the servo angle over its travel;
-   residual: (oracle - feedforward:sensed) / residual_range_deg; outside [-1, 1] clipped and
-   counted), and the controller, acting on that action, observes as the policy would. The
+   residual: (oracle - feedforward:sensed) / residual_range_deg; through a filter, the request
+   that makes the filtered command the plan's; outside [-1, 1] clipped and counted), and the
+   controller, acting on that action, observes as the policy would. Only the steps a plan
+   covers are recorded (a subject done with its strides walks on while slower ones finish). The
    oracle drives the whole stride, even where `env.action.schedule_alone_from_pct` hands the
    policy's command to the schedule (late swing): it planned each stride from the state its
    own swing left, and a replay with the schedule's swing would label states it never
@@ -158,8 +160,8 @@ def oracle_plans(
 
 
 class PlanRecorder(Controller):
-    """Records, each step, the observation a policy controller sees and the action that asks
-    for the plan's command (the target). Without a `learner`, that controller's actor answers
+    """Records, each step its plan covers, the observation a policy controller sees and the
+    action that asks for the plan's command (the target). Without a `learner`, that controller's actor answers
     the target itself: it then observes exactly as a policy that had cloned the oracle
     perfectly would (its last-action entry included) and commands the servo as the environment
     would. With a `learner` (the clone so far, as a PolicyController), the learner drives and
@@ -181,6 +183,7 @@ class PlanRecorder(Controller):
         self.observations: list[np.ndarray] = []
         self.actions: list[np.ndarray] = []
         self.pending = np.zeros(0)  # this step's expert action, per ankle
+        self.replay_correction_deg = np.zeros(0)  # the replay's residual-filter memory, per ankle
         self.clipped = 0
 
     def expert_action(self, obs: np.ndarray) -> np.ndarray:
@@ -189,6 +192,7 @@ class PlanRecorder(Controller):
     def reset(self, n_envs: int) -> None:
         self.observer.reset(n_envs)
         self.feedforward.reset(n_envs)
+        self.replay_correction_deg = np.zeros(n_envs)
         self.step = 0
 
     def act(self, reading: ControllerInput) -> np.ndarray:
@@ -199,7 +203,13 @@ class PlanRecorder(Controller):
         self.step += 1
         baseline = np.asarray(self.feedforward.act(reading), dtype=float)
         action = self.observer.action
-        last_correction = self.observer.last_correction_deg  # before the observer's act
+        # the residual filter's memory: the policy's own (0 after a step where the schedule
+        # commands alone, as in the env), except on those steps, where the replay drives with
+        # the plan from its own memory
+        last_correction = self.observer.last_correction_deg
+        if self.replay_params is not None:
+            alone = self.feedforward.estimator.phase_pct >= action.schedule_alone_from_pct
+            last_correction = np.where(alone, self.replay_correction_deg, last_correction)
         if action.filter_alpha < 1.0:  # the filter moves a fraction alpha toward the request
             if action.filter_residual:  # of the correction over the schedule
                 last = last_correction
@@ -213,10 +223,11 @@ class PlanRecorder(Controller):
         if self.replay_params is not None:  # the oracle drives late swing too (module docstring)
             last = np.ascontiguousarray(reading.last_command_deg, dtype=float)
             phase = self.observer.builder.phase_pct
-            command, self.observer.last_correction_deg = commands_from_actions(
+            command, self.replay_correction_deg = commands_from_actions(
                 self.pending, phase, last, last_correction, self.replay_params
             )
-        self.observations.append(np.array(self.observer.last_observation[planned_step], dtype=np.float32))
+        observed = self.observer.last_observation
+        self.observations.append(np.array(observed[planned_step], dtype=np.float32))
         self.actions.append(self.pending[planned_step].astype(np.float32))
         return command
 

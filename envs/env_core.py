@@ -11,7 +11,7 @@ command (the servo's half travel per unit in absolute mode, `residual_range_deg`
 mode), minus the servo's actual travel (deg, off by default), in residual mode minus the
 correction asked of the schedule (|action| in degrees, off by default), minus a penalty per
 new end-stop contact. The action's meaning (absolute or residual over the feedforward:sensed schedule,
-optional command filter) is `envs.schedule.command_from_action`.
+an optional filter on the command or on the correction) is `envs.schedule.command_from_action`.
 """
 
 from __future__ import annotations

@@ -55,7 +55,8 @@ def schedule_servo_points(schedule: FeedforwardConfig, servo: ServoConfig) -> tu
 
 
 def command_filter_alpha(filter_time_constant_s: float, control_dt_s: float) -> float:
-    """The command filter's step fraction (1: no filter; see module docstring)."""
+    """The filter's step fraction, on the command or the correction (1: no filter; see
+    module docstring)."""
     tau = filter_time_constant_s
     return 1.0 if tau == 0.0 else control_dt_s / (tau + control_dt_s)
 
@@ -114,7 +115,7 @@ def command_from_action(
     elif p.residual:
         base = schedule_servo_deg(p.schedule_pct, p.schedule_servo_deg, phase_pct)
         asked = action * p.residual_range_deg
-        if p.filter_residual:
+        if p.filter_residual and p.filter_alpha < 1.0:
             asked = last_correction_deg + p.filter_alpha * (asked - last_correction_deg)
         wanted = base + asked
         command = min(max(wanted, p.servo_min_deg), p.servo_max_deg)
@@ -145,8 +146,9 @@ def commands_from_actions(
     last_correction_deg: np.ndarray, p: ActionParams,
 ) -> tuple[np.ndarray, np.ndarray]:
     """`command_from_action` for each of n ankles (the policy controller's batch): commands
-    and the residual filter's corrections (a clamped residual command needs no count here: the
-    deployer's safety layer clamps and counts)."""
+    and the residual filter's corrections. Clamped residual commands are not counted here
+    (the environment counts its own; on the prototype the safety layer clamps again to its
+    own limits and counts those)."""
     commands = np.empty(actions.shape[0])
     corrections = np.empty(actions.shape[0])
     for i in range(actions.shape[0]):

@@ -249,7 +249,7 @@ def test_residual_filter_smooths_the_correction_and_passes_the_schedule_through(
     p = action_params(cfg, paper_cfg.servo, paper_cfg.controllers.feedforward, dt)
     alpha = dt / (tau + dt)
     rng = np.random.default_rng(6)
-    phases = np.linspace(0.0, 99.0, 300)
+    phases = np.tile(np.linspace(0.0, 99.0, 150), 2)  # two cycles: the restart after 75 %
     actions = rng.uniform(-1.0, 1.0, phases.size)
     servo = paper_cfg.servo
     last_command, correction, clamped = servo.min_deg, 0.0, 0

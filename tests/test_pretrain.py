@@ -130,6 +130,53 @@ def test_dagger_labels_the_learners_own_states_with_the_oracles_plan(paper_cfg, 
     assert len(both.observations) == 2 * len(replay.observations) and both.clipped == 2 * replay.clipped
 
 
+def test_residual_filter_targets_realise_the_plan_through_the_policys_own_mapping(paper_cfg):
+    """With the schedule alone from 75 %, the env's residual-filter memory is 0 at every heel
+    strike, while the replay drives late swing with the plan from its own memory. Played back
+    through the policy's own mapping (a controller answering the recorded targets), the
+    targets realise the plan on every step where the action acts and no target was clipped,
+    the steps right after each strike included."""
+    from agents.policy import PolicyController
+    from agents.pretrain import PlanRecorder
+    from agents.rollout import run_strides
+    from agents.scenarios import load_scenario, scenario_batch
+    from envs.observation import observation_names
+
+    cfg = paper_cfg.model_copy(deep=True)
+    cfg.env.action = cfg.env.action.model_validate(
+        {"mode": "residual", "residual_range_deg": 60.0, "filter_time_constant_s": 0.02,
+         "filter_input": "residual", "schedule_alone_from_pct": 75.0}
+    )
+    scenario = load_scenario("nominal")
+    steps = np.arange(400)
+    plan = 30.0 * np.sin(2 * np.pi * steps / 110.0)
+    info = {
+        "observation": {"names": observation_names(cfg.env.observation),
+                        "config": cfg.env.observation.model_dump(mode="json")},
+        "action": {"config": cfg.env.action.model_dump(mode="json")},
+    }
+    recorder = PlanRecorder(cfg, [plan], info)
+    run_strides(scenario_batch(cfg, scenario, [0]), recorder, 3)
+    targets = np.concatenate(recorder.actions)
+    answered = iter(targets)
+    playback = PolicyController(lambda obs: np.array([[next(answered)]]), info, None, cfg, name="playback")
+    phases = []
+    act = playback.act
+
+    def act_and_note_phase(reading):
+        command = act(reading)
+        phases.append(playback.builder.phase_pct[0])
+        return command
+
+    playback.act = act_and_note_phase
+    (run,) = run_strides(scenario_batch(cfg, scenario, [0]), playback, 3)
+    realised = run.column("servo_cmd_deg")
+    acting = ~(np.array(phases) >= 75.0) & (np.abs(targets) < 1.0)
+    after_strike = np.flatnonzero(np.diff(np.array(phases) >= 75.0) & ~(np.array(phases[1:]) >= 75.0)) + 1
+    assert len(after_strike) >= 2 and all(acting[k : k + 10].any() for k in after_strike)
+    np.testing.assert_allclose(realised[acting], plan[: len(realised)][acting], atol=1e-6)
+
+
 def test_the_replay_records_only_the_steps_each_plan_labels(paper_cfg):
     """One replay walks subjects whose strides differ in length, until the slowest is done;
     a faster subject then walks on, holding its plan's last command, and those steps are not
