@@ -58,6 +58,8 @@ class PolicyController(Controller):
         self.servo_min_deg = cfg.servo.min_deg
         self.last_action = np.full(1, -1.0)
         self.last_correction_deg = np.zeros(1)  # the residual filter's memory (envs.schedule)
+        self.asked_deg = np.full(1, np.nan)  # the last command asked for
+        self.base_deg = np.full(1, np.nan)  # the schedule under it (NaN: the schedule alone)
 
     @classmethod
     def load(cls, bundle_dir: str | Path, cfg: ProjectConfig, name: str | None = None) -> PolicyController:
@@ -101,6 +103,8 @@ class PolicyController(Controller):
         self.builder.reset(n_envs)
         self.last_action = np.full(n_envs, -1.0)  # the environment starts at minimum damping
         self.last_correction_deg = np.zeros(n_envs)
+        self.asked_deg = np.full(n_envs, np.nan)
+        self.base_deg = np.full(n_envs, np.nan)
 
     def normalise(self, obs: np.ndarray) -> np.ndarray:
         """VecNormalize's observation transform with the saved statistics."""
@@ -126,9 +130,21 @@ class PolicyController(Controller):
         action = np.asarray(self.act_on_observation(obs)[:, 0], dtype=float)
         self.last_action = action
         last_command = np.ascontiguousarray(reading.last_command_deg, dtype=float)
+        phase = self.builder.phase_pct
+        if self.action.filter_residual:
+            # where the servo was sent other than asked (the deployer's safety layer: the safe
+            # setting, its rate limit), the filter goes on from the correction really applied,
+            # as a command filter goes on from the command sent
+            overridden = last_command != self.asked_deg
+            applied = np.where(np.isnan(self.base_deg), 0.0, last_command - self.base_deg)
+            self.last_correction_deg = np.where(overridden, applied, self.last_correction_deg)
         command, self.last_correction_deg = self._command(
-            action, self.builder.phase_pct, last_command, self.last_correction_deg
+            action, phase, last_command, self.last_correction_deg
         )
+        if self.action.filter_residual:
+            self.asked_deg = command
+            alone = phase >= self.action.schedule_alone_from_pct
+            self.base_deg = np.where(alone, np.nan, command - self.last_correction_deg)
         return command
 
 

@@ -271,6 +271,36 @@ def test_residual_filter_smooths_the_correction_and_passes_the_schedule_through(
         ActionConfig(filter_time_constant_s=tau, filter_input="residual")
 
 
+def test_residual_filter_goes_on_from_the_correction_really_sent(paper_cfg):
+    """Where the servo was sent other than the policy asked (the deployer's safe setting or
+    rate limit), the residual filter goes on from the correction applied, sent minus the
+    schedule under it, as a command filter goes on from the command sent."""
+    import dataclasses
+
+    from envs.schedule import action_params, command_from_action
+
+    cfg = paper_cfg.model_copy(deep=True)
+    cfg.env.action = ActionConfig(mode="residual", residual_range_deg=40.0, **RESIDUAL_FILTER)
+    info = {
+        "observation": {"names": observation_names(cfg.env.observation),
+                        "config": cfg.env.observation.model_dump(mode="json")},
+        "action": {"config": cfg.env.action.model_dump(mode="json")},
+    }
+    controller = PolicyController(lambda obs: np.full((len(obs), 1), 0.5), info, None, cfg)
+    p = action_params(cfg.env.action, cfg.servo, cfg.controllers.feedforward, cfg.integrator.control_dt_s)
+    batch = scenario_batch(cfg, load_scenario("nominal"), [0])
+    controller.reset(1)
+    for _ in range(40):  # into stance, the phase known
+        batch.step(controller.act(make_reading(batch)))
+    kept, base = controller.last_correction_deg[0], controller.base_deg[0]
+    sent_deg = 0.0  # the safe setting, not what was asked
+    assert abs(sent_deg - base - kept) > 5.0
+    command = controller.act(dataclasses.replace(make_reading(batch), last_command_deg=np.array([sent_deg])))
+    phase = controller.builder.phase_pct[0]
+    expected, _, _ = command_from_action(0.5, phase, sent_deg, sent_deg - base, p)
+    assert command[0] == pytest.approx(expected, abs=1e-9)
+
+
 def make_reading(batch):
     from agents.rollout import reading_of
 
