@@ -118,16 +118,10 @@ def architecture_of(policy: BasePolicy, algorithm: str) -> dict:
     return {"policy_class": type(policy).__name__, "constructor": params, "actor_ops": ops, "squash": squash}
 
 
-def bundle_info(cfg: ProjectConfig, algorithm: str, policy: BasePolicy) -> dict:
-    """bundle.json's content: what the policy observes and commands, how it is built, and
-    where it came from."""
+def policy_interface(cfg: ProjectConfig) -> dict:
+    """What a policy under `cfg` observes and what its actions command, as bundle.json
+    records them and `PolicyController` reads them."""
     obs = cfg.env.observation
-    names = observation_names(obs)
-    if tuple(policy.observation_space.shape) != (len(names),):
-        raise ConfigError(
-            f"bundle: the policy takes observations of shape {tuple(policy.observation_space.shape)} "
-            f"but env.observation gives {len(names)} entries"
-        )
     action = {
         "low": -1.0,
         "high": 1.0,
@@ -135,12 +129,26 @@ def bundle_info(cfg: ProjectConfig, algorithm: str, policy: BasePolicy) -> dict:
         "servo_max_deg": cfg.servo.max_deg,
         "config": cfg.env.action.model_dump(mode="json"),  # absolute or residual, filter
     }
+    observed = {"names": observation_names(obs), "config": obs.model_dump(mode="json")}
+    return {"observation": observed, "action": action}
+
+
+def bundle_info(cfg: ProjectConfig, algorithm: str, policy: BasePolicy) -> dict:
+    """bundle.json's content: what the policy observes and commands, how it is built, and
+    where it came from."""
+    obs = cfg.env.observation
+    interface = policy_interface(cfg)
+    names = interface["observation"]["names"]
+    if tuple(policy.observation_space.shape) != (len(names),):
+        raise ConfigError(
+            f"bundle: the policy takes observations of shape {tuple(policy.observation_space.shape)} "
+            f"but env.observation gives {len(names)} entries"
+        )
     return {
         "format_version": BUNDLE_FORMAT,
         "algorithm": algorithm,
         "architecture": architecture_of(policy, algorithm),
-        "observation": {"names": names, "config": obs.model_dump(mode="json")},
-        "action": action,
+        **interface,
         # the sensed-phase estimator the observation and the residual base were made with
         "phase_estimate": cfg.controllers.phase_estimate.model_dump(mode="json"),
         "sensing": {"force_sensing": obs.force_sensing},

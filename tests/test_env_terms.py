@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
+from agents.bundle import policy_interface
 from agents.policy import PolicyController
 from agents.registry import make_controller
 from agents.rollout import run_strides
@@ -157,10 +158,7 @@ def test_policy_controller_sees_and_commands_exactly_what_the_env_does(paper_cfg
     assert len(names) == 3 * 13 and names[13] == "force_rear_kN@t-1"
     assert "theta_dot_est_rad_s" in names and "tracking_error_rad" in names
     actor = LinearActor(len(names))
-    info = {
-        "observation": {"names": names, "config": paper_cfg.env.observation.model_dump(mode="json")},
-        "action": {"config": paper_cfg.env.action.model_dump(mode="json")},
-    }
+    info = policy_interface(paper_cfg)
     controller = PolicyController(actor, info, None, paper_cfg)
     seen = []
     original = controller.act_on_observation
@@ -281,11 +279,7 @@ def test_residual_filter_goes_on_from_the_correction_really_sent(paper_cfg):
 
     cfg = paper_cfg.model_copy(deep=True)
     cfg.env.action = ActionConfig(mode="residual", residual_range_deg=40.0, **RESIDUAL_FILTER)
-    info = {
-        "observation": {"names": observation_names(cfg.env.observation),
-                        "config": cfg.env.observation.model_dump(mode="json")},
-        "action": {"config": cfg.env.action.model_dump(mode="json")},
-    }
+    info = policy_interface(cfg)
     controller = PolicyController(lambda obs: np.full((len(obs), 1), 0.5), info, None, cfg)
     p = action_params(cfg.env.action, cfg.servo, cfg.controllers.feedforward, cfg.integrator.control_dt_s)
     batch = scenario_batch(cfg, load_scenario("nominal"), [0])
@@ -553,11 +547,7 @@ def test_the_replay_realises_the_oracles_plan_where_the_schedule_commands_alone(
     )
     steps = np.arange(400)
     plan = 30.0 * np.sin(2 * np.pi * steps / 110.0)
-    info = {
-        "observation": {"names": observation_names(cfg.env.observation),
-                        "config": cfg.env.observation.model_dump(mode="json")},
-        "action": {"config": cfg.env.action.model_dump(mode="json")},
-    }
+    info = policy_interface(cfg)
     recorder = PlanRecorder(cfg, [plan], info)
     phases = []
     act = recorder.act

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from agents.bundle import policy_interface
 from agents.config import ConfigError
 from agents.pretrain import oracle_plans, pretrain_scenarios, target_actions
 from agents.train_config import PretrainConfig
@@ -140,7 +141,6 @@ def test_residual_filter_targets_realise_the_plan_through_the_policys_own_mappin
     from agents.pretrain import PlanRecorder
     from agents.rollout import run_strides
     from agents.scenarios import load_scenario, scenario_batch
-    from envs.observation import observation_names
 
     cfg = paper_cfg.model_copy(deep=True)
     cfg.env.action = cfg.env.action.model_validate(
@@ -150,11 +150,7 @@ def test_residual_filter_targets_realise_the_plan_through_the_policys_own_mappin
     scenario = load_scenario("nominal")
     steps = np.arange(400)
     plan = 30.0 * np.sin(2 * np.pi * steps / 110.0)
-    info = {
-        "observation": {"names": observation_names(cfg.env.observation),
-                        "config": cfg.env.observation.model_dump(mode="json")},
-        "action": {"config": cfg.env.action.model_dump(mode="json")},
-    }
+    info = policy_interface(cfg)
     recorder = PlanRecorder(cfg, [plan], info)
     run_strides(scenario_batch(cfg, scenario, [0]), recorder, 3)
     targets = np.concatenate(recorder.actions)
@@ -185,7 +181,6 @@ def test_the_replay_records_only_the_steps_each_plan_labels(paper_cfg):
     from agents.registry import make_controller
     from agents.rollout import run_strides
     from agents.scenarios import load_scenario, scenario_batch
-    from envs.observation import observation_names
 
     cfg = paper_cfg.model_copy(deep=True)
     cfg.env.action = cfg.env.action.model_validate({"mode": "residual", "residual_range_deg": 60.0})
@@ -194,11 +189,7 @@ def test_the_replay_records_only_the_steps_each_plan_labels(paper_cfg):
     walked = run_strides(scenario_batch(cfg, scenario, seeds), make_controller("feedforward:sensed", cfg), 1)
     steps = [len(run.rows) for run in walked]
     assert len(set(steps)) == 3  # three stride lengths
-    info = {
-        "observation": {"names": observation_names(cfg.env.observation),
-                        "config": cfg.env.observation.model_dump(mode="json")},
-        "action": {"config": cfg.env.action.model_dump(mode="json")},
-    }
+    info = policy_interface(cfg)
     recorder = PlanRecorder(cfg, [np.full(n, 10.0) for n in steps], info)
     run_strides(scenario_batch(cfg, scenario, seeds), recorder, 1)
     recorded = [len(obs) for obs in recorder.observations]
@@ -217,7 +208,6 @@ def test_with_a_filter_the_targets_ask_for_what_makes_the_filtered_command_the_p
     from agents.pretrain import PlanRecorder
     from agents.rollout import run_strides
     from agents.scenarios import load_scenario, scenario_batch
-    from envs.observation import observation_names
 
     cfg = paper_cfg.model_copy(deep=True)
     cfg.env.action = cfg.env.action.model_validate(
@@ -227,11 +217,7 @@ def test_with_a_filter_the_targets_ask_for_what_makes_the_filtered_command_the_p
     scenario = load_scenario("nominal")
     steps = np.arange(400)
     plan = 30.0 * np.sin(2 * np.pi * steps / 110.0)  # smooth: each request within reach
-    info = {
-        "observation": {"names": observation_names(cfg.env.observation),
-                        "config": cfg.env.observation.model_dump(mode="json")},
-        "action": {"config": cfg.env.action.model_dump(mode="json")},
-    }
+    info = policy_interface(cfg)
     recorder = PlanRecorder(cfg, [plan], info)
     (run,) = run_strides(scenario_batch(cfg, scenario, [0]), recorder, 1)
     realised = run.column("servo_cmd_deg")
