@@ -50,6 +50,24 @@ class SafetyConfig(StrictModel):
     max_rate_deg_per_s: float = Field(400.0, gt=0.0)  # servo-side rate limit of commands
 
 
+class ServoHardwareConfig(StrictModel):
+    """The prototype's servo and gear as built. The safety guard clamps to this travel, and
+    the deployer refuses a project configuration (a bundle's own included) that assumes
+    another servo: the limits that protect the hardware must not come from a file a policy
+    brings."""
+
+    travel_deg: float = Field(120.0, gt=0.0, le=180.0)  # servo degrees, centred on 0 (-60..60)
+    gear_ratio: float = Field(2.25, gt=0.0)  # valve degrees per servo degree
+
+    @property
+    def min_deg(self) -> float:
+        return -0.5 * self.travel_deg
+
+    @property
+    def max_deg(self) -> float:
+        return 0.5 * self.travel_deg
+
+
 class LinkConfig(StrictModel):
     """Serial link timing: nothing on a link may hold the control loop."""
 
@@ -72,6 +90,7 @@ class HardwareConfig(StrictModel):
     """Everything about the prototype's boards, links, loop and safety (configs/hardware.yaml)."""
 
     sensor: SensorStreamConfig = SensorStreamConfig()
+    servo: ServoHardwareConfig = ServoHardwareConfig()
     safety: SafetyConfig = SafetyConfig()
     link: LinkConfig = LinkConfig()
     view: ViewConfig = ViewConfig()

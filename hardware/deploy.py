@@ -6,7 +6,13 @@ classifier, channel health) -> the controller (a policy builds its observation w
 environment's own `ObservationBuilder`) -> the safety layer -> the servo link. Only after the
 command is out come the log row, the ACKs, the live line and the browser view, so none of them
 adds latency. Anything that raises in a cycle sends the safe setting; on exit (duration,
-Ctrl-C, SIGTERM) the safe setting is sent and the log flushed and closed.
+Ctrl-C, SIGTERM) the safe setting is sent, logged, and the log flushed and closed. A sensing
+fault (a stuck or saturated channel, an ankle angle the controller needs and the frame lacks)
+holds the safe setting like a stalled stream; whenever the guard goes safe, or the controller
+asks for a non-finite angle or raises, the controller's state (phase, history, filters)
+restarts, so one bad frame cannot poison the rest of the run. The servo's limits are the
+hardware configuration's (`servo:`), never a bundle's. A previous log at the same path is
+kept (renamed with its time), not overwritten.
 
 Servo degrees (-60..60, what the servo board is sent) and valve degrees (0..270, the damper's
 adjustment, what the configs and controllers speak) are both logged and shown.
@@ -21,6 +27,7 @@ import gc
 import json
 import math
 import os
+import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -28,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.atomic_dir import write_file
 from agents.bundle import bundle_dir_of
 from agents.config import ProjectConfig
 from agents.controllers import Controller, ControllerInput
@@ -81,15 +89,38 @@ NOT_ON_HARDWARE = {
 }
 
 
+def keep_previous(path: Path) -> Path | None:
+    """Move an earlier run's file at `path` aside, named by its modification time (and its
+    tare record with it), so a new run never overwrites collected data; returns the new name."""
+    if not path.exists():
+        return None
+    stamp = time.strftime("%Y%m%dT%H%M%S", time.localtime(path.stat().st_mtime))
+    kept = path.with_name(f"{path.stem}.{stamp}{path.suffix}")
+    n = 1
+    while kept.exists():
+        kept, n = path.with_name(f"{path.stem}.{stamp}-{n}{path.suffix}"), n + 1
+    os.replace(path, kept)
+    tare = tare_record_path(path)
+    if tare.exists():
+        os.replace(tare, tare_record_path(kept))
+    return kept
+
+
+def tare_record_path(log_path: Path) -> Path:
+    """Where a deploy's start-up tare is recorded: beside its log."""
+    return log_path.with_name(log_path.name + ".tare.json")
+
+
 class CycleLog:
     """Every cycle as a CSV row (LOG_COLUMNS: *_servo_deg are servo degrees, -60..60,
     command_valve_deg the valve adjustment they give, 0..270; `events` holds "kind: detail"
     entries separated by ";"); flushed every `flush_every` rows so that a crash loses at most
-    those rows, and fsynced on close."""
+    those rows, and fsynced on close. An earlier log at the path is kept (`previous`)."""
 
     def __init__(self, path: Path, flush_every: int) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.previous = keep_previous(self.path)
         self.file = self.path.open("w", newline="")
         self.writer = csv.writer(self.file)
         self.writer.writerow(LOG_COLUMNS)
@@ -163,6 +194,9 @@ class Deployer:
         self.servo_link = servo_link
         self.acks = FramedReader()
         self.log = CycleLog(log_path, hw.log_flush_every)
+        if self.log.previous is not None:
+            print(f"deploy: the previous log at {log_path} was kept as {self.log.previous.name}", flush=True)
+        self.needs_angle = reads_ankle_angle(controller.observation_names)
         self.dry_run, self.live = dry_run, live
         self.view = view
         self.tare_s = tare_s  # start-up rest for the tare (sensing/tare.py); 0: none
@@ -171,9 +205,9 @@ class Deployer:
         self.period_s = 1.0 / hw.loop_rate_hz
         self.guard = SafetyGuard(
             hw.safety,
-            cfg.servo.min_deg,
-            cfg.servo.max_deg,
-            float(self.damper.servo_deg_for_damper(hw.safety.safe_damper_deg)),
+            hw.servo.min_deg,
+            hw.servo.max_deg,
+            safe_servo_deg(cfg, hw),
             self.period_s,
         )
         self._warm_up()
@@ -213,17 +247,38 @@ class Deployer:
     def _ankle_velocity_deg_s(self, t_frame_s: float, ankle_deg: float) -> float:
         """Backward difference of the encoder angle over the board's own frame times (not
         envs.encoder's fixed-period estimator: cycles here follow frames, at any rate)."""
+        if not math.isfinite(ankle_deg):
+            return 0.0  # a stream without the encoder (or a lost angle) gives no velocity
         velocity = 0.0
-        if self.previous_ankle is not None and math.isfinite(ankle_deg):
+        if self.previous_ankle is not None:
             dt = t_frame_s - self.previous_ankle[0]
             velocity = (ankle_deg - self.previous_ankle[1]) / dt if dt > 0 else 0.0
         self.previous_ankle = (t_frame_s, ankle_deg)
         return velocity
 
-    def _controller_step(self, frame: SensorFrame, now_s: float) -> tuple[SensingResult, float, float]:
+    def _untrusted(self, frame: SensorFrame, result: SensingResult) -> str:
+        """Why a fresh frame's sensing cannot steer the controller ("" when it can)."""
+        if result.faults:
+            return "; ".join(result.faults)
+        if not (math.isfinite(result.force_rear_N) and math.isfinite(result.force_fore_N)):
+            return f"forces not finite (rear {result.force_rear_N}, fore {result.force_fore_N})"
+        if self.needs_angle and not math.isfinite(frame.ankle_deg):
+            seq = self.sensors.last_seq
+            return f"ankle angle {frame.ankle_deg} in frame {seq}, which the controller observes"
+        return ""
+
+    def _controller_step(
+        self, frame: SensorFrame, now_s: float
+    ) -> tuple[SensingResult, float, float | None]:
         """Sensing and the controller on one frame, nothing else (it is on the frame-to-command
-        path); returns the sensing result, the ankle velocity and the request."""
+        path); returns the sensing result, the ankle velocity and the request (None, and the
+        guard told, when the frame's sensing is not to be trusted)."""
         result = self.pipeline.process(channels_of(frame), frame.values[:, 0])  # chips' temperature
+        fault = self._untrusted(frame, result)
+        if fault:
+            self.guard.sensing_fault(fault)
+            return result, math.nan, None
+        self.guard.frame_arrived(now_s)
         t_frame = frame.time_ms * 1e-3 if frame.time_ms else now_s
         velocity = self._ankle_velocity_deg_s(t_frame, frame.ankle_deg)
         # one array, its rows ControllerInput's fields in order (one allocation, not seven)
@@ -241,10 +296,8 @@ class Deployer:
         return result, velocity, float(self.controller.act(ControllerInput(*rows))[0])
 
     def _sensed_fields(self, frame: SensorFrame, result: SensingResult, velocity: float) -> list:
-        """The log's SENSED_COLUMNS of a frame's cycle (after its command is out), and its
-        sensing faults as events."""
-        for fault in result.faults:
-            self.guard.counters.events.append(f"sensing: {fault}")
+        """The log's SENSED_COLUMNS of a frame's cycle (after its command is out; its sensing
+        faults are already events, from the guard)."""
         observation = self.controller.last_observation
         return [
             result.force_rear_N,
@@ -294,10 +347,7 @@ class Deployer:
             "max_sd_uT": report.max_sd_uT,
             "reference_uT": dict(zip(RAW_COLUMNS, report.reference_uT.tolist())),
         }
-        path = self.log.path.with_name(self.log.path.name + ".tare.json")
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(record, indent=1))
-        os.replace(tmp, path)
+        write_file(tare_record_path(self.log.path), json.dumps(record, indent=1))
 
     def cycle(self, k: int, now_s: float, due: bool = True) -> bool:
         """One cycle at loop time now_s: read the sensor link, and if a fresh frame came (or
@@ -306,19 +356,24 @@ class Deployer:
         and views after it."""
         frame, sensed = None, None
         was_safe = self.guard.in_safe
+        restart = False
+        if self.guard.stalled(now_s):
+            # the board may have restarted and count from 0 again (PROTOCOL.md): while no
+            # fresh frame comes, the next one is accepted whatever its seq
+            self.sensors.forget_sequence()
         try:
             frames = self.sensors.poll()
             if not frames and not due:
                 return False
             if frames:
                 frame = frames[-1]
-                self.guard.frame_arrived(now_s)
                 result, velocity, self.requested = self._controller_step(frame, now_s)
                 sensed = (result, velocity)
+            restart = self.requested is not None and not math.isfinite(self.requested)
             command = self.guard.command(self.requested, now_s)
         except Exception as exc:  # noqa: BLE001 - any failure must reach the safe setting
             command = self.guard.fault(f"{type(exc).__name__}: {exc}")
-            self.requested = None
+            self.requested, restart = None, True
         sent = self._send(command, self.sensors.last_seq)
         if frame is not None:
             self.response_s.append(self.loop.now_s() - now_s)
@@ -329,9 +384,19 @@ class Deployer:
                 fields = self._sensed_fields(frame, *sensed)
             except Exception as exc:  # noqa: BLE001 - the log must not end the run
                 self.guard.counters.events.append(f"log: {type(exc).__name__}: {exc}")
-        if self.guard.in_safe and not was_safe:
-            self.sensors.forget_sequence()  # the board may restart and count from 0 again
+        if restart or (self.guard.in_safe and not was_safe):
+            self.controller.reset(1)  # control resumes from a clean state, not a poisoned one
         self.acks.feed(self.servo_link.read_available())
+        valve_deg = self._log_row(now_s, k, frame, fields, command, sent)
+        if fields[0] != "":  # the sensing of a fresh frame completed
+            self._sensed = (float(fields[0]), float(fields[1]), str(fields[2]))
+        self._show(now_s, command, valve_deg)
+        return True
+
+    def _log_row(
+        self, now_s: float, k: int | str, frame: SensorFrame | None, fields: list, command: float, sent: bool
+    ) -> float:
+        """One log row (this cycle's events with it); returns the command's valve angle."""
         valve_deg = float(self.damper.damper_deg_from_servo(command))
         raw = channels_of(frame).tolist() if frame is not None else [""] * len(RAW_COLUMNS)
         self.log.write(
@@ -350,10 +415,19 @@ class Deployer:
                 ";".join(self.guard.take_events()),
             ]
         )
-        if fields[0] != "":  # the sensing of a fresh frame completed
-            self._sensed = (float(fields[0]), float(fields[1]), str(fields[2]))
-        self._show(now_s, command, valve_deg)
-        return True
+        return valve_deg
+
+    def _stop_safe(self) -> None:
+        """The safe setting, three times (a lost packet must not leave the damper where
+        control left it), and a last log row that says so."""
+        sent = False
+        for _ in range(3):
+            sent = self._send(self.guard.safe_servo_deg, self.sensors.last_seq) or sent
+            time.sleep(0.002)
+        self.guard.in_safe, self.requested = True, None
+        self.guard.counters.events.append(f"stop: safe setting sent ({self.loop.stop_reason or 'start-up'})")
+        no_frame = [""] * len(SENSED_COLUMNS)
+        self._log_row(self.loop.now_s(), "", None, no_frame, self.guard.safe_servo_deg, sent)
 
     def _show(self, now_s: float, command: float, valve_deg: float) -> None:
         """The live views, at most `view.update_hz` times a second, from any cycle (so a stall
@@ -393,7 +467,8 @@ class Deployer:
         stats: LoopStats
         try:
             if self.tare_s > 0:
-                self.tare()
+                with sigterm_interrupts():
+                    self.tare()
             with (
                 realtime(self.hw.realtime_priority) as note,
                 cpu_wakeup_latency(self.hw.cpu_wakeup_latency_us) as idle_note,
@@ -406,9 +481,7 @@ class Deployer:
             self.loop.stop("SIGINT")
             stats = self.loop.stats
         finally:
-            for _ in range(3):  # the safe setting, whatever happened
-                self._send(self.guard.safe_servo_deg, self.sensors.last_seq)
-                time.sleep(0.002)
+            self._stop_safe()  # whatever happened
             self.log.close()
             self.sensors.link.close()
             self.servo_link.close()
@@ -423,6 +496,7 @@ class Deployer:
                 "rate_limited",
                 "watchdog_trips",
                 "exceptions",
+                "sensing_faults",
                 "cycles_in_safe",
             )
         }
@@ -440,6 +514,46 @@ class Deployer:
             self.acks.counters.packets,
             self.loop.stop_reason,
         )
+
+
+@contextlib.contextmanager
+def sigterm_interrupts():  # noqa: ANN201 - a generator context manager
+    """SIGTERM as Ctrl-C while it is held (the tare, before the loop's own handlers), so a
+    terminated deploy still reaches the safe setting and closes its log."""
+
+    def interrupt(_signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def safe_servo_deg(cfg: ProjectConfig, hw: HardwareConfig) -> float:
+    """The safe setting in servo degrees; refused (ConfigError) where the prototype's servo
+    cannot reach it, rather than clipped."""
+    reachable = hw.servo.travel_deg * hw.servo.gear_ratio
+    limit = min(cfg.damper.adjustment_max_deg, reachable)
+    if not 0.0 <= hw.safety.safe_damper_deg <= limit:
+        raise ConfigError(
+            f"safety.safe_damper_deg={hw.safety.safe_damper_deg:g}: valve degrees, 0 to {limit:g} "
+            f"(damper.adjustment_max_deg={cfg.damper.adjustment_max_deg:g}; the servo reaches {reachable:g})"
+        )
+    return hw.servo.min_deg + hw.safety.safe_damper_deg / hw.servo.gear_ratio
+
+
+def check_servo_matches(cfg: ProjectConfig, hw: HardwareConfig) -> None:
+    """Refuse a project configuration (a bundle's own included) that assumes another servo
+    than the prototype's: its commands would mean other valve angles."""
+    for name in ("travel_deg", "gear_ratio"):
+        assumed, built = getattr(cfg.servo, name), getattr(hw.servo, name)
+        if not math.isclose(assumed, built, rel_tol=1e-9):
+            raise ConfigError(
+                f"servo.{name}={assumed:g} in the project configuration, but the prototype's is "
+                f"{built:g} (hardware config servo.{name}); deploy under the prototype's servo"
+            )
 
 
 def check_deployable(controller_spec: str) -> None:
@@ -471,13 +585,15 @@ def build_deployer(
     check_deployable(controller_spec)
     check_url(sensor_url, "--sensor-port")
     check_url(servo_url, "--servo-port")
-    limit = cfg.damper.adjustment_max_deg
-    if hw.safety.safe_damper_deg > limit:
-        raise ConfigError(
-            f"safety.safe_damper_deg={hw.safety.safe_damper_deg:g}: valve degrees, at most "
-            f"damper.adjustment_max_deg={limit:g}"
-        )
+    check_servo_matches(cfg, hw)
+    safe_servo_deg(cfg, hw)
     controller = make_controller(controller_spec, cfg)
+    control_rate_hz = cfg.integrator.control_rate_hz
+    if controller_spec.startswith("policy:") and not math.isclose(hw.loop_rate_hz, control_rate_hz):
+        raise ConfigError(
+            f"loop_rate_hz={hw.loop_rate_hz:g}: the policy was trained at integrator.control_rate_hz="
+            f"{control_rate_hz:g} (its history and filters count steps of that length); deploy at that rate"
+        )
     needs_angle = reads_ankle_angle(controller.observation_names)
     if needs_angle and (hw.sensor.protocol == "anyskin" or not hw.ankle_angle_in_frames):
         raise ConfigError(

@@ -1,7 +1,9 @@
 """The safety layer between any controller and the servo, whatever the controller says:
 a NaN guard, a clamp to the servo's travel, a rate limit, and a watchdog that drives the
-damper to the safe setting when no fresh sensor frame has arrived for `watchdog_s` or
-anything raised, holding it until `healthy_frames_to_recover` fresh frames came in a row.
+damper to the safe setting when no fresh sensor frame has arrived for `watchdog_s`, when the
+sensing reports a fault (a stuck or saturated channel, an unreadable ankle angle), when the
+controller asks for a non-finite angle, or when anything raised, holding it until
+`healthy_frames_to_recover` fresh, fault-free frames came in a row.
 
 Angles here are servo degrees (-60..60 on the prototype), not valve degrees (0..270).
 """
@@ -21,14 +23,15 @@ class SafetyCounters:
     nan_commands: int = 0
     clamped: int = 0
     rate_limited: int = 0
-    watchdog_trips: int = 0
+    watchdog_trips: int = 0  # stalls of the sensor stream only (faults are counted apart)
     exceptions: int = 0
+    sensing_faults: int = 0  # frames the sensing could not vouch for
     cycles_in_safe: int = 0
     events: list[str] = field(default_factory=list)
 
 
 # Event names as they appear in the deploy log's `events` column (`ankle review` counts them).
-EVENT_KINDS = ("nan guard", "clamped", "rate limited", "watchdog", "fault", "recovered", "sensing")
+EVENT_KINDS = ("nan guard", "clamped", "rate limited", "watchdog", "fault", "recovered", "sensing", "stop")
 
 
 class SafetyGuard:
@@ -50,7 +53,12 @@ class SafetyGuard:
     ) -> None:
         self.cfg = cfg
         self.lo, self.hi = servo_min_deg, servo_max_deg
-        self.safe_servo_deg = min(max(safe_servo_deg, self.lo), self.hi)
+        if not self.lo <= safe_servo_deg <= self.hi:
+            raise ValueError(
+                f"safety: the safe setting is servo {safe_servo_deg:.1f} deg, outside the servo's "
+                f"{self.lo:g}..{self.hi:g} deg"
+            )
+        self.safe_servo_deg = safe_servo_deg
         self.period_s = loop_period_s
         self.last_sent_deg = self.safe_servo_deg
         self.last_command_s = -math.inf
@@ -64,9 +72,21 @@ class SafetyGuard:
         self.last_fresh_frame_s = now_s
         self.healthy_run += 1
 
+    def sensing_fault(self, reason: str) -> None:
+        """A fresh frame whose sensing cannot be trusted (a stuck or saturated channel, an
+        ankle angle the controller needs and the frame lacks): the safe setting from this
+        cycle on, and recovery needs a healthy run again. The frame feeds no watchdog."""
+        self.counters.sensing_faults += 1
+        self.counters.events.append(f"sensing: {reason}")
+        self._enter_safe()
+
     def watchdog_expiry_s(self) -> float:
         """When the watchdog trips if no fresh frame comes first (the loop wakes by then)."""
         return self.last_fresh_frame_s + self.cfg.watchdog_s
+
+    def stalled(self, now_s: float) -> bool:
+        """No fresh frame for longer than the watchdog allows."""
+        return now_s - self.last_fresh_frame_s > self.cfg.watchdog_s
 
     def fault(self, reason: str) -> float:
         """Anything raised: the safe setting now (returned, and recorded as sent), and recovery
@@ -79,15 +99,14 @@ class SafetyGuard:
         return self.safe_servo_deg
 
     def _enter_safe(self) -> None:
-        if not self.in_safe:
-            self.counters.watchdog_trips += 1
         self.in_safe = True
         self.healthy_run = 0
 
     def sensing_ok(self, now_s: float) -> bool:
         """The watchdog: True while frames keep coming and the recovery run is complete."""
-        if now_s - self.last_fresh_frame_s > self.cfg.watchdog_s:
+        if self.stalled(now_s):
             if not self.in_safe:
+                self.counters.watchdog_trips += 1
                 self.counters.events.append("watchdog: sensor stream stalled")
             self._enter_safe()
             return False
@@ -98,14 +117,16 @@ class SafetyGuard:
 
     def command(self, requested_deg: float | None, now_s: float) -> float:
         """The servo angle to send this cycle (requested None: no controller output, which
-        means the safe setting)."""
+        means the safe setting). A non-finite request is a broken controller: the safe
+        setting, held until a healthy run (the deployer restarts the controller's state)."""
         target = requested_deg
         going_safe = True
-        if not self.sensing_ok(now_s) or target is None:
-            target = self.safe_servo_deg
-        elif not math.isfinite(target):
+        if target is not None and not math.isfinite(target):
             self.counters.nan_commands += 1
             self.counters.events.append(f"nan guard: {target}")
+            self._enter_safe()
+            target = None
+        if not self.sensing_ok(now_s) or target is None:
             target = self.safe_servo_deg
         else:
             going_safe = False

@@ -57,10 +57,15 @@ def test_safety_guards_nan_clamps_rate_limits_and_trips_the_watchdog():
     assert g.command(500.0, 0.07) == pytest.approx(8.0) and g.counters.clamped == 1
     g.frame_arrived(0.08)
     assert g.command(float("nan"), 0.08) == 0.0 and g.counters.nan_commands == 1
-    g.frame_arrived(0.09)
-    g.command(10.0, 0.09)
-    assert g.command(10.0, 0.09 + 0.049) != 0.0  # within the watchdog time: still controlling
-    assert g.command(10.0, 0.09 + 0.051) == 0.0 and g.in_safe and g.counters.watchdog_trips == 1
+    assert g.in_safe  # a broken controller: safe until a healthy run, not just this cycle
+    for k in range(5):
+        g.frame_arrived(0.09 + 0.01 * k)
+        g.command(0.0, 0.09 + 0.01 * k)
+    assert not g.in_safe and g.counters.watchdog_trips == 0  # no stall so far
+    g.frame_arrived(0.14)
+    g.command(10.0, 0.14)
+    assert g.command(10.0, 0.14 + 0.049) != 0.0  # within the watchdog time: still controlling
+    assert g.command(10.0, 0.14 + 0.051) == 0.0 and g.in_safe and g.counters.watchdog_trips == 1
     for k in range(4):
         g.frame_arrived(0.2 + 0.01 * k)
         assert g.command(10.0, 0.2 + 0.01 * k) == 0.0  # holds until 5 healthy frames
@@ -561,8 +566,13 @@ def test_the_emulators_foot_rests_unloaded_until_rest_s_after_the_first_command(
 
 
 def read_rows(path) -> list[dict]:
+    """The log's cycle rows (the stop's row, which every log ends with, checked and left out)."""
     with open(path) as f:
-        return list(csv.DictReader(f))
+        rows = list(csv.DictReader(f))
+    stop = rows.pop()
+    assert stop["cycle"] == "" and stop["in_safe"] == "1"
+    assert stop["events"].startswith("stop: safe setting sent")
+    return rows
 
 
 def check_watchdog_entries(rows: list[dict], safe_deg: float) -> int:
