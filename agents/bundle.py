@@ -25,6 +25,7 @@ Stable-Baselines3 policy itself for users who want torch:
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import subprocess
 import zipfile
@@ -245,7 +246,37 @@ def load_bundle(bundle_dir: str | Path) -> Bundle:
     except (KeyError, TypeError, IndexError, ValueError, AttributeError) as exc:
         what = f"{type(exc).__name__}: {str(exc)[:80]}"
         raise ConfigError(f"policy:{source}: bundle.json is malformed ({what})") from None
-    return Bundle(path, info, _read_json(path / "normalisation.json", source), weights, actor)
+    normalisation = _read_json(path / "normalisation.json", source)
+    check_normalisation(normalisation, len(info["observation"]["names"]), source)
+    return Bundle(path, info, normalisation, weights, actor)
+
+
+def check_normalisation(norm: Any, n_observations: int, source: str) -> None:
+    """normalisation.json is null or VecNormalize's statistics for this observation: a
+    malformed one is refused at load, naming the field, not met as numpy's error mid-run."""
+    if norm is None:
+        return
+    where = f"policy:{source}: normalisation.json"
+    if not isinstance(norm, dict):
+        raise ConfigError(f"{where}: expected an object with mean, var, clip_obs and epsilon (or null)")
+    for key in ("mean", "var"):
+        values = norm.get(key)
+        try:
+            array = np.asarray(values, dtype=float)
+        except (TypeError, ValueError):
+            array = None
+        if array is None or array.shape != (n_observations,) or not np.isfinite(array).all():
+            raise ConfigError(
+                f"{where}:{key}={str(values)[:40]}: must be {n_observations} finite numbers, "
+                "one per observation entry"
+            )
+        if key == "var" and (array < 0).any():
+            raise ConfigError(f"{where}:var: variances must be >= 0")
+    for key in ("clip_obs", "epsilon"):
+        value = norm.get(key)
+        number = isinstance(value, int | float) and not isinstance(value, bool)
+        if not number or not math.isfinite(value) or value < 0:
+            raise ConfigError(f"{where}:{key}={str(value)[:40]}: must be a finite number >= 0")
 
 
 def _space(spec: dict) -> Any:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -12,6 +13,7 @@ from agents.cli_sensing import positive_int
 from agents.config import DEFAULT_PROJECT_YAML, ConfigError, ProjectConfig, load_config
 
 USAGE_ERROR = 2
+INTERNAL_ERROR = 1  # an exception no check foresaw: one line, and a bug to report
 
 
 def add_config_args(
@@ -378,6 +380,15 @@ def main(
     except KeyboardInterrupt:
         print("ankle: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # noqa: BLE001 - a user sees one line, never a traceback
+        if os.environ.get("ANKLE_DEBUG"):
+            raise
+        print(
+            f"ankle: internal error: {type(exc).__name__}: {str(exc)[:300]} "
+            "(a bug: please report it with the command; ANKLE_DEBUG=1 shows the traceback)",
+            file=sys.stderr,
+        )
+        return INTERNAL_ERROR
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import os
 import time
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -85,7 +86,12 @@ class NumpyMLP:
         meta_path, weights_path = model_dir / "metadata.json", model_dir / "weights.npz"
         if not meta_path.is_file() or not weights_path.is_file():
             raise ModelFormatError(f"{model_dir}: not a force model (needs metadata.json and weights.npz)")
-        meta = json.loads(meta_path.read_text())
+        try:
+            meta = json.loads(meta_path.read_text())
+        except (OSError, ValueError) as exc:
+            raise ModelFormatError(f"{meta_path}: unreadable ({str(exc)[:100]})") from None
+        if not isinstance(meta, dict):
+            raise ModelFormatError(f"{meta_path}: not a JSON object")
         if meta.get("format_version") not in READABLE_VERSIONS:
             raise ModelFormatError(
                 f"{model_dir}: format_version {meta.get('format_version')!r}, "
@@ -95,15 +101,19 @@ class NumpyMLP:
             raise ModelFormatError(
                 f"{model_dir}: channel layout {meta.get('channels')} differs from {CHANNEL_NAMES}"
             )
-        npz = np.load(weights_path, allow_pickle=False)  # a model directory runs no code
-        n = int(npz["n_layers"])
-        model = cls(
-            [npz[f"w{k}"] for k in range(n)],
-            [npz[f"b{k}"] for k in range(n)],
-            npz["mean"],
-            npz["scale"],
-            meta,
-        )
+        try:
+            with np.load(weights_path, allow_pickle=False) as npz:  # a model directory runs no code
+                n = int(npz["n_layers"])
+                model = cls(
+                    [npz[f"w{k}"] for k in range(n)],
+                    [npz[f"b{k}"] for k in range(n)],
+                    npz["mean"],
+                    npz["scale"],
+                    meta,
+                )
+        except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile) as exc:
+            what = f"{type(exc).__name__}: {str(exc)[:100]}"
+            raise ModelFormatError(f"{weights_path}: not the arrays of a force model ({what})") from None
         inputs = len(CHANNEL_NAMES) * (model.history + 1)
         if model.weights[0].shape[0] != inputs or model.mean.shape != (inputs,):
             raise ModelFormatError(

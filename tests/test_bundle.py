@@ -191,6 +191,27 @@ def test_a_malformed_bundle_json_is_one_line(tmp_path: Path, cfg):
         PolicyController.load(bundle, cfg)
 
 
+GOOD_NORMALISATION = {"mean": [0.0] * 6, "var": [1.0] * 6, "clip_obs": 10.0, "epsilon": 1e-8}
+
+
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        ({"mean": None}, "normalisation.json:mean=None"),
+        ({"mean": [0.0] * 5}, "must be 6 finite numbers"),
+        ({"var": [-1.0] * 6}, "variances must be >= 0"),
+        ({"clip_obs": "ten"}, "clip_obs=ten"),
+    ],
+)
+def test_a_malformed_normalisation_is_refused_at_load_naming_the_field(tmp_path: Path, cfg, change, words):
+    bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "b")
+    (bundle / "normalisation.json").write_text(json.dumps(GOOD_NORMALISATION))
+    PolicyController.load(bundle, cfg)
+    (bundle / "normalisation.json").write_text(json.dumps(GOOD_NORMALISATION | change))
+    with pytest.raises(ConfigError, match=words.replace(".", r"\.")):
+        PolicyController.load(bundle, cfg)
+
+
 @pytest.mark.slow
 def test_running_a_bundle_imports_neither_torch_nor_sb3(tmp_path: Path, cfg):
     bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "b")

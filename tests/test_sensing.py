@@ -163,6 +163,15 @@ def test_numpy_evaluator_equals_torch_and_round_trips(tmp_path):  # noqa: ANN001
     (tmp_path / "m" / "metadata.json").write_text(json.dumps(meta))
     with pytest.raises(ModelFormatError, match="channel layout"):
         NumpyMLP.load(tmp_path / "m")
+    (tmp_path / "m" / "metadata.json").write_text('{"format_version": ')  # a truncated file
+    with pytest.raises(ModelFormatError, match="metadata.json: unreadable"):
+        NumpyMLP.load(tmp_path / "m")
+    meta["channels"] = loaded.metadata["channels"]
+    (tmp_path / "m" / "metadata.json").write_text(json.dumps(meta))
+    weights = tmp_path / "m" / "weights.npz"
+    weights.write_bytes(weights.read_bytes()[:200])  # a truncated copy
+    with pytest.raises(ModelFormatError, match="weights.npz: not the arrays of a force model"):
+        NumpyMLP.load(tmp_path / "m")
 
 
 @pytest.mark.slow

@@ -101,3 +101,22 @@ def test_calibrate_refuses_zero_iterations(tmp_path, capsys):
     assert stop.value.code == 2
     assert "--iterations: 0 must be at least 1" in capsys.readouterr().err
     assert not (tmp_path / "cal").exists()
+
+
+def test_an_unforeseen_exception_is_one_line_not_a_traceback(capsys, monkeypatch):
+    """The last line of defence: whatever no check foresaw reaches the user as one line and
+    exit 1 (ANKLE_DEBUG=1 re-raises it for a developer)."""
+
+    def register(sub) -> None:  # noqa: ANN001
+        def boom(_args) -> int:  # noqa: ANN001
+            raise KeyError("a bug")
+
+        sub.add_parser("boom").set_defaults(func=boom)
+
+    monkeypatch.delenv("ANKLE_DEBUG", raising=False)
+    assert main(["boom"], register=register) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "internal error: KeyError" in err and "Traceback" not in err
+    monkeypatch.setenv("ANKLE_DEBUG", "1")
+    with pytest.raises(KeyError):
+        main(["boom"], register=register)
