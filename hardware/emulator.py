@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import gc
+import io
 import json
 import os
 import select
@@ -39,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.atomic_dir import write_file
 from agents.config import ProjectConfig
 from envs.damper import Damper
 from envs.simulator import S_THETA, AnkleBatch
@@ -423,24 +425,21 @@ class Emulator:
         self.servo.close()
 
     def write_truth(self, path: Path) -> Path:
-        """The record as CSVs: the true forces per frame (`path`) and each command as it came
-        back (`path` with suffix .commands.csv, returned)."""
-        np.savetxt(
-            path,
-            np.array(self.truth).reshape(-1, 5),
-            delimiter=",",
-            comments="",
-            header="seq,t_sent_s,force_rear_N,force_fore_N,ankle_deg",
-            fmt=["%d", "%.6f", "%.3f", "%.3f", "%.4f"],
-        )
+        """The record as CSVs, each replaced atomically: the true forces per frame (`path`)
+        and each command as it came back (`path` with suffix .commands.csv, returned)."""
+
+        def write_csv(target: Path, rows: np.ndarray, header: str, fmt: list[str]) -> None:
+            text = io.StringIO()
+            np.savetxt(text, rows, delimiter=",", comments="", header=header, fmt=fmt)
+            write_file(target, text.getvalue())
+
+        truth = np.array(self.truth).reshape(-1, 5)
+        header = "seq,t_sent_s,force_rear_N,force_fore_N,ankle_deg"
+        write_csv(Path(path), truth, header, ["%d", "%.6f", "%.3f", "%.3f", "%.4f"])
         commands = Path(path).with_suffix(".commands.csv")
-        np.savetxt(
-            commands,
-            np.array(self.command_log).reshape(-1, 3),
-            delimiter=",",
-            comments="",
-            header="t_received_s,servo_deg,sensor_seq",
-            fmt=["%.6f", "%.4f", "%d"],
+        write_csv(
+            commands, np.array(self.command_log).reshape(-1, 3), "t_received_s,servo_deg,sensor_seq",
+            ["%.6f", "%.4f", "%d"],
         )
         return commands
 
