@@ -35,10 +35,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from pydantic import ValidationError
 
 from agents.atomic_dir import newest_complete, write_dir
 from agents.config import ConfigError, ProjectConfig, dump_config
 from agents.numpy_policy import NumpyActor, actor_ops
+from configs.loader import format_validation_error
+from configs.schema import short_repr
+from envs.config import ActionConfig, ObservationConfig, PhaseEstimateConfig
 from envs.observation import observation_names
 
 if TYPE_CHECKING:
@@ -235,20 +239,49 @@ def load_bundle(bundle_dir: str | Path) -> Bundle:
             f"policy:{source}: bundle format {str(version)[:20]}, this version reads {BUNDLE_FORMAT}"
         )
     weights = read_weights(path / "weights.npz", source)
+    check_interface(info, source)
+    n_observations = len(info["observation"]["names"])
     try:
         arch = info["architecture"]
         action = arch["constructor"]["action_space"]
         actor = NumpyActor(arch["actor_ops"], weights, bool(arch["squash"]), action["low"], action["high"])
-        if not {"names", "config"} <= info["observation"].keys():
-            raise KeyError("observation.names/config")
+        out = actor(np.zeros((1, n_observations), dtype=np.float32))  # the layers chain, or say so here
+        if out.shape != (1, actor.low.size):
+            raise ValueError(f"{out.shape[-1]} actions out, the action space has {actor.low.size}")
     except ConfigError:
         raise
     except (KeyError, TypeError, IndexError, ValueError, AttributeError) as exc:
         what = f"{type(exc).__name__}: {str(exc)[:80]}"
-        raise ConfigError(f"policy:{source}: bundle.json is malformed ({what})") from None
+        raise ConfigError(f"policy:{source}: bundle.json or weights.npz is malformed ({what})") from None
     normalisation = _read_json(path / "normalisation.json", source)
-    check_normalisation(normalisation, len(info["observation"]["names"]), source)
+    check_normalisation(normalisation, n_observations, source)
     return Bundle(path, info, normalisation, weights, actor)
+
+
+def check_interface(info: dict, source: str) -> None:
+    """bundle.json's observation, action and phase estimator are what PolicyController reads,
+    typed as the configuration's own models: a malformed one is refused here in one line,
+    naming the field."""
+    where = f"policy:{source}: bundle.json"
+    observation = info.get("observation")
+    names = observation.get("names") if isinstance(observation, dict) else None
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise ConfigError(f"{where}:observation.names={short_repr(names)}: must be a list of names")
+    action = info.get("action", {})
+    if not isinstance(action, dict):
+        raise ConfigError(f"{where}:action={short_repr(action)}: must be an object")
+    sections = (
+        ("observation.config", observation.get("config"), ObservationConfig),
+        ("action.config", action.get("config", {}), ActionConfig),
+        ("phase_estimate", info.get("phase_estimate", {}), PhaseEstimateConfig),
+    )
+    for name, value, model in sections:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}:{name}={short_repr(value)}: must be an object")
+        try:
+            model(**value)
+        except ValidationError as err:
+            raise ConfigError(format_validation_error(err, model, f"{where}:{name}")) from None
 
 
 def check_normalisation(norm: Any, n_observations: int, source: str) -> None:

@@ -17,7 +17,6 @@ are loaded into it.
 from __future__ import annotations
 
 import json
-import pickle
 import time
 import zipfile
 from pathlib import Path
@@ -138,8 +137,42 @@ def _getattr_path(obj: object, dotted: str) -> Any:
     return obj
 
 
+def _read_json(path: Path) -> Any:
+    """A checkpoint's JSON file, or a one-line ConfigError naming it."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"checkpoint {path}: unreadable: {str(exc)[:120]}") from None
+
+
 def read_state(ckpt: Path) -> dict:
-    return json.loads((ckpt / "state.json").read_text())
+    state = _read_json(ckpt / "state.json")
+    if not isinstance(state, dict):
+        raise ConfigError(f"checkpoint {ckpt}/state.json: not a JSON object")
+    return state
+
+
+# a field missing, of another type or shape: a damaged file, refused in one line naming it
+MALFORMED = (KeyError, TypeError, ValueError, IndexError, AttributeError)
+
+
+def _what(exc: Exception) -> str:
+    return f"{type(exc).__name__}: {str(exc)[:80]}"
+
+
+def _restore_replay_buffer(buffer: Any, ckpt: Path) -> None:
+    """The off-policy replay buffer's arrays, each shape checked against the model's."""
+    with np.load(ckpt / "replay_buffer.npz", allow_pickle=False) as npz:
+        for field in REPLAY_FIELDS:
+            if field in npz.files:
+                target = getattr(buffer, field)
+                if target.shape != npz[field].shape:
+                    raise ConfigError(
+                        f"checkpoint {ckpt}: replay buffer {field} {npz[field].shape}, "
+                        f"the model {target.shape}"
+                    )
+                target[...] = npz[field]
+        buffer.pos, buffer.full = int(npz["pos"]), bool(npz["full"])
 
 
 def load_checkpoint(model: BaseAlgorithm, ckpt: Path) -> dict:
@@ -149,7 +182,7 @@ def load_checkpoint(model: BaseAlgorithm, ckpt: Path) -> dict:
 
     try:
         payload = torch.load(ckpt / "params.pt", map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, zipfile.BadZipFile, OSError) as exc:
+    except Exception as exc:  # noqa: BLE001 - whatever torch's weights-only reader cannot read is refused
         first = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
         raise ConfigError(f"checkpoint {ckpt}/params.pt: refused (not plain tensors): {first}") from None
     try:
@@ -162,25 +195,24 @@ def load_checkpoint(model: BaseAlgorithm, ckpt: Path) -> dict:
         ) from None
     vecnorm = model.get_vec_normalize_env()
     if vecnorm is not None and (ckpt / "vecnormalize.json").is_file():
-        restore_vecnormalize(vecnorm, json.loads((ckpt / "vecnormalize.json").read_text()))
+        try:
+            restore_vecnormalize(vecnorm, _read_json(ckpt / "vecnormalize.json"))
+        except MALFORMED as exc:
+            raise ConfigError(f"checkpoint {ckpt}/vecnormalize.json: malformed ({_what(exc)})") from None
     buffer = getattr(model, "replay_buffer", None)
     if buffer is not None and (ckpt / "replay_buffer.npz").is_file():
-        with np.load(ckpt / "replay_buffer.npz", allow_pickle=False) as npz:
-            for field in REPLAY_FIELDS:
-                if field in npz.files:
-                    target = getattr(buffer, field)
-                    if target.shape != npz[field].shape:
-                        raise ConfigError(
-                            f"checkpoint {ckpt}: replay buffer {field} {npz[field].shape}, "
-                            f"the model {target.shape}"
-                        )
-                    target[...] = npz[field]
-            buffer.pos, buffer.full = int(npz["pos"]), bool(npz["full"])
+        try:
+            _restore_replay_buffer(buffer, ckpt)
+        except (*MALFORMED, zipfile.BadZipFile, EOFError, OSError) as exc:
+            raise ConfigError(f"checkpoint {ckpt}/replay_buffer.npz: malformed ({_what(exc)})") from None
     state = read_state(ckpt)
-    model.num_timesteps = int(state["num_timesteps"])
-    model._n_updates = int(state["n_updates"])
-    model._episode_num = int(state["episode_num"])
-    _restore_rng(state["rng"])
+    try:
+        model.num_timesteps = int(state["num_timesteps"])
+        model._n_updates = int(state["n_updates"])
+        model._episode_num = int(state["episode_num"])
+        _restore_rng(state["rng"])
+    except MALFORMED as exc:
+        raise ConfigError(f"checkpoint {ckpt}/state.json: malformed ({_what(exc)})") from None
     return state
 
 

@@ -115,8 +115,13 @@ class NumpyActor:
         self.ops = [list(op) for op in ops]
         self.steps = [_step(op, weights) for op in ops]
         self.squash = squash
-        self.low = np.asarray(action_low, dtype=np.float32)
-        self.high = np.asarray(action_high, dtype=np.float32)
+        self.low = np.asarray(action_low, dtype=np.float32).ravel()
+        self.high = np.asarray(action_high, dtype=np.float32).ravel()
+        bounds = f"bundle: action space low={self.low} high={self.high}"
+        if self.low.shape != self.high.shape or not np.isfinite([*self.low, *self.high]).all():
+            raise ConfigError(f"{bounds}: must be finite, one of each per action")
+        if not (self.low < self.high).all():
+            raise ConfigError(f"{bounds}: low must be below high")
         self.half_range = np.float32(0.5) * (self.high - self.low)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:

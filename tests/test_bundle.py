@@ -187,7 +187,42 @@ def test_a_malformed_bundle_json_is_one_line(tmp_path: Path, cfg):
     info = json.loads((bundle / "bundle.json").read_text())
     del info["architecture"]["constructor"]["action_space"]
     (bundle / "bundle.json").write_text(json.dumps(info))
-    with pytest.raises(ConfigError, match="bundle.json is malformed"):
+    with pytest.raises(ConfigError, match="bundle.json or weights.npz is malformed"):
+        PolicyController.load(bundle, cfg)
+
+
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        ({"observation": {"names": 5}}, r"observation.names=5: must be a list of names"),
+        ({"observation": {"names": ["a"], "config": "x"}}, r"observation.config='x': must be an object"),
+        ({"action": None}, r"action=None: must be an object"),
+        ({"action": {"config": {"bogus": 1}}}, r"action.config: unknown key 'bogus'; allowed here: .*mode"),
+        ({"phase_estimate": 7}, r"phase_estimate=7: must be an object"),
+        ({"phase_estimate": {"strike_timing": "late"}}, r"phase_estimate: strike_timing='late'"),
+    ],
+)
+def test_a_malformed_bundle_interface_is_one_line_naming_the_field(tmp_path: Path, cfg, change, words):
+    bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "b")
+    info = json.loads((bundle / "bundle.json").read_text())
+    (bundle / "bundle.json").write_text(json.dumps(info | change))
+    with pytest.raises(ConfigError, match=words):
+        PolicyController.load(bundle, cfg)
+
+
+def test_weights_that_do_not_chain_and_non_finite_action_bounds_are_refused(tmp_path: Path, cfg):
+    bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "b")
+    with np.load(bundle / "weights.npz") as npz:
+        weights = dict(npz)
+    first = next(k for k in weights if k.endswith(".weight"))
+    np.savez(bundle / "weights.npz", **(weights | {first: weights[first][:, :3]}))
+    with pytest.raises(ConfigError, match="weights.npz is malformed .*ValueError"):
+        PolicyController.load(bundle, cfg)
+    np.savez(bundle / "weights.npz", **weights)
+    info = json.loads((bundle / "bundle.json").read_text())
+    info["architecture"]["constructor"]["action_space"]["low"] = [float("nan")]
+    (bundle / "bundle.json").write_text(json.dumps(info))
+    with pytest.raises(ConfigError, match="action space .* must be finite"):
         PolicyController.load(bundle, cfg)
 
 

@@ -249,6 +249,29 @@ def test_resume_refuses_a_pickle_planted_in_a_checkpoint(tiny_run: Path, tmp_pat
     assert not (tmp_path / "pwned").exists()
 
 
+def _drop_n_updates(ckpt: Path) -> None:
+    state = json.loads((ckpt / "state.json").read_text())
+    del state["n_updates"]
+    (ckpt / "state.json").write_text(json.dumps(state))
+
+
+@pytest.mark.parametrize(
+    "damage, words",
+    [
+        (lambda c: (c / "params.pt").write_bytes(b"junk"), "params.pt: refused"),
+        (_drop_n_updates, r"state.json: malformed \(KeyError: 'n_updates'\)"),
+        (lambda c: (c / "state.json").write_text('{"num'), "state.json: unreadable"),
+        (lambda c: (c / "vecnormalize.json").write_text("{}"), "vecnormalize.json: malformed"),
+    ],
+)
+def test_a_damaged_checkpoint_is_refused_in_one_line_naming_the_file(tiny_run: Path, tmp_path, damage, words):
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    damage(run / "checkpoints" / "latest")
+    with pytest.raises(ConfigError, match=words):
+        rebuilt_model(run, tmp_path / "work")
+
+
 @pytest.mark.slow
 def test_an_evaluation_listener_hears_every_evaluation_and_can_stop_the_run(tmp_path: Path):
     heard: list[tuple[int, dict]] = []
