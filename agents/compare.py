@@ -22,6 +22,7 @@ import multiprocessing
 import os
 import re
 import sys
+import zipfile
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -164,14 +165,20 @@ def save_unit(result: UnitResult, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def load_unit(path: Path) -> UnitResult:
-    with np.load(path, allow_pickle=False) as data:
-        meta = json.loads(str(data["meta"]))
-        example = None
-        if meta["metrics"] is not None:
-            example = Trajectory(data["example_rows"], data["example_stride"], meta["metrics"])
-        spread = data["spread"].tolist()
-        return UnitResult(meta["controller"], meta["scenario"], meta["rows"], example, spread)
+def load_unit(path: Path) -> UnitResult | None:
+    """A cached unit, or None (said in one line) when the file is damaged: a cache entry that
+    cannot be read is a miss, recomputed and replaced, not the end of the comparison."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            example = None
+            if meta["metrics"] is not None:
+                example = Trajectory(data["example_rows"], data["example_stride"], meta["metrics"])
+            spread = data["spread"].tolist()
+            return UnitResult(meta["controller"], meta["scenario"], meta["rows"], example, spread)
+    except (OSError, EOFError, zipfile.BadZipFile, KeyError, TypeError, ValueError) as exc:
+        print(f"compare: cache entry {path} unreadable ({type(exc).__name__}); recomputing it", flush=True)
+        return None
 
 
 def plan_units(specs: list[str], scenarios: list[ScenarioSet]) -> list[tuple[str, ScenarioSet, list[int]]]:
@@ -218,7 +225,8 @@ def compare(
         if cache_dir is not None else None
         for unit in units
     ]
-    done = {k: load_unit(p) for k, p in enumerate(paths) if p is not None and p.is_file()}
+    cached = {k: load_unit(p) for k, p in enumerate(paths) if p is not None and p.is_file()}
+    done = {k: unit for k, unit in cached.items() if unit is not None}
     todo = [k for k in range(len(units)) if k not in done]
     bar = tqdm(total=len(units), initial=len(done), desc="compare", unit="unit", disable=not progress)
 

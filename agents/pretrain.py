@@ -38,6 +38,7 @@ import json
 import multiprocessing
 import os
 import time
+import zipfile
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -134,8 +135,12 @@ def oracle_plans(
     path = Path(cache_dir) / f"oracle-{plans_key(planner, scenario, pcfg)}.npz"
     cached: dict[str, np.ndarray] = {}
     if path.is_file():
-        with np.load(path, allow_pickle=False) as data:
-            cached = {name: data[name] for name in data.files}
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                cached = {name: data[name] for name in data.files}
+        except (OSError, EOFError, zipfile.BadZipFile, ValueError) as exc:  # a miss: planned again
+            why = type(exc).__name__
+            print(f"pretrain: the plans cache {path} is unreadable ({why}); planning anew", flush=True)
     seeds = scenario.seed_list
     missing = [s for s in seeds if f"seed_{s}" not in cached]
     if not missing:

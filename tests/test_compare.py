@@ -239,6 +239,22 @@ def test_cached_units_are_reused_until_something_they_depend_on_changes(tmp_path
         cmp.compare(changed, ["fixed:135"], [scenario], jobs=1, progress=False, cache_dir=cache)
 
 
+def test_a_damaged_cache_entry_is_recomputed_and_replaced(tmp_path, paper_cfg, capsys):
+    import agents.compare as cmp
+    from agents.scenarios import load_scenario
+
+    path = tmp_path / "one.yaml"
+    path.write_text(yaml.safe_dump({"seeds": {"start": 0, "count": 2}, "strides": 1}))
+    scenario = load_scenario(str(path))
+    cache = tmp_path / "cache"
+    first = cmp.compare(paper_cfg, ["fixed:135"], [scenario], jobs=1, progress=False, cache_dir=cache)
+    (entry,) = cache.glob("unit-*.npz")
+    entry.write_bytes(entry.read_bytes()[:100])  # a copy cut short (a full disk, a kill mid-copy)
+    again = cmp.compare(paper_cfg, ["fixed:135"], [scenario], jobs=1, progress=False, cache_dir=cache)
+    assert again.rows == first.rows and "unreadable (BadZipFile); recomputing it" in capsys.readouterr().out
+    assert cmp.load_unit(entry) is not None  # replaced whole
+
+
 def test_a_new_comparison_removes_only_what_the_last_one_wrote(tmp_path, capsys):
     """A folder holds one comparison: a plot the last comparison wrote and this one does not is
     removed; a file it did not write, or a manifest entry outside the folder, is left alone."""

@@ -66,6 +66,13 @@ def test_oracle_plans_are_cached_and_reused(paper_cfg, tmp_path, monkeypatch):
     with pytest.raises(AssertionError, match="planned again"):
         oracle_plans(heavier, pcfg, scenario, tmp_path)
 
+    (cache,) = tmp_path.glob("oracle-*.npz")
+    saved = cache.read_bytes()
+    cache.write_bytes(saved[:100])  # damaged: a miss, planned anew (here by the refusing planner)
+    with pytest.raises(AssertionError, match="planned again"):
+        oracle_plans(paper_cfg, pcfg, scenario, tmp_path)
+    cache.write_bytes(saved)
+
     planned: list[int] = []
     monkeypatch.setattr(pre, "_plan_subject", lambda cfg, sc, seed: planned.append(seed) or np.full(3, seed))
     more = pcfg.model_copy(update={"subjects": 3})  # one subject more: only it is planned
