@@ -159,8 +159,8 @@ def read_eflesh(folder: Path) -> Dataset:
     README): each sensor row takes the label of the state row nearest in time; rows whose
     state has force -1 (no reading) are dropped. Force stays in the file's unit."""
     folder = Path(folder)
-    sensor = _read_headerless(folder / "sensor.csv", 16)
-    states = _read_headerless(folder / "states.csv", 5)
+    sensor = _read_headerless(folder / "sensor.csv", 16, min_rows=1)
+    states = _read_headerless(folder / "states.csv", 5, min_rows=2)  # labels lie between states
     sensor = sensor[np.argsort(sensor[:, 0], kind="stable")]  # the stream in time order
     order = np.argsort(states[:, 0])
     t_state, force = states[order, 0], states[order, 4]
@@ -168,12 +168,15 @@ def read_eflesh(folder: Path) -> Dataset:
     nearest = np.where(np.abs(t_state[k - 1] - sensor[:, 0]) <= np.abs(t_state[k] - sensor[:, 0]), k - 1, k)
     label = force[nearest]
     keep = label != -1
+    if not keep.any():
+        states_csv = folder / "states.csv"
+        raise DatasetError(f"{states_csv}: every sensor row's nearest state has force -1 (unlabelled)")
     t = sensor[keep, 0]
     previous = previous_frames(sensor[:, 1:], MAX_HISTORY)[keep]  # the sensor's own stream
     return Dataset(t - t[0], label[keep], sensor[keep, 1:], force_unit="eFlesh units", previous_uT=previous)
 
 
-def _read_headerless(path: Path, n_cols: int) -> np.ndarray:
+def _read_headerless(path: Path, n_cols: int, min_rows: int) -> np.ndarray:
     if not path.is_file():
         raise DatasetError(f"{path}: file not found")
     rows = []
@@ -186,6 +189,8 @@ def _read_headerless(path: Path, n_cols: int) -> np.ndarray:
             except ValueError:
                 raise DatasetError(f"{path}:{line_no}: non-numeric cell") from None
     arr = np.asarray(rows)
+    if len(arr) < min_rows:
+        raise DatasetError(f"{path}: {len(arr)} rows, a recording needs at least {min_rows}")
     if not np.all(np.isfinite(arr)):
         raise DatasetError(f"{path}: NaN or infinite value")
     return arr

@@ -121,6 +121,21 @@ def test_eflesh_reader_matches_nearest_label_and_drops_missing():
     assert ds.force_N.max() == pytest.approx(states[:, 4].max(), rel=0.01)
 
 
+def test_an_empty_or_unlabelled_eflesh_recording_is_one_line(tmp_path):
+    import shutil
+
+    folder = tmp_path / "rec"
+    shutil.copytree(eflesh_recordings()[0], folder)
+    states = np.loadtxt(folder / "states.csv", delimiter=",")
+    states[:, 4] = -1
+    np.savetxt(folder / "states.csv", states, delimiter=",")
+    with pytest.raises(DatasetError, match="states.csv: every sensor row's nearest state has force -1"):
+        read_eflesh(folder)
+    (folder / "sensor.csv").write_text("")
+    with pytest.raises(DatasetError, match="sensor.csv: 0 rows, a recording needs at least 1"):
+        read_eflesh(folder)
+
+
 # ---- force estimator --------------------------------------------------------------------
 
 
