@@ -189,16 +189,16 @@ def train(
         tcfg = train_cfg
     torch.set_num_threads(tcfg.torch_threads)
     cfg = project_config(tcfg)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    if not resume:
-        _write_train_yaml(tcfg, run_dir / "train.yaml")
-        dump_config(cfg, run_dir / "config.yaml")
     venv = make_training_env(cfg, tcfg)
     gamma = tcfg.hyperparameters.get("gamma", 0.99)
     venv = VecNormalize(
         venv, norm_obs=tcfg.normalize_observations, norm_reward=tcfg.normalize_rewards, gamma=gamma
     )
-    model = build_model(tcfg, venv, run_dir)
+    model = build_model(tcfg, venv, run_dir)  # bad hyperparameters refused before any output
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if not resume:
+        _write_train_yaml(tcfg, run_dir / "train.yaml")
+        dump_config(cfg, run_dir / "config.yaml")
     best = float("inf")
     if not resume and tcfg.pretrain is not None:  # a resumed run has its weights already
         from agents.pretrain import pretrain

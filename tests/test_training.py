@@ -309,6 +309,13 @@ def test_bad_hyperparameter_fails_naming_the_key(capsys):
     assert "hyperparameters.n_steps=-5: must lie in [1" in capsys.readouterr().err
 
 
+def test_bad_policy_kwargs_are_refused_before_the_run_directory_is_made(tmp_path: Path, capsys):
+    out = tmp_path / "run"
+    bogus = ["--set", "policy_kwargs.bogus=1"]
+    assert main(["train", "--config", str(PPO_YAML), *bogus, "--out", str(out)]) == 2
+    assert "policy_kwargs" in capsys.readouterr().err and not out.exists()  # the corrected rerun may use it
+
+
 def test_seed_specs():
     assert parse_seeds("0-4") == [0, 1, 2, 3, 4]
     assert parse_seeds("0,2,5") == [0, 2, 5]
