@@ -9,6 +9,7 @@ working directory.
 from __future__ import annotations
 
 import copy
+import typing
 from pathlib import Path
 from typing import Any
 
@@ -21,14 +22,29 @@ from configs.schema import ConfigError, safe_load_yaml, short_repr
 __all__ = ["ConfigError", "dump_config", "format_validation_error", "load_model", "parse_override"]
 
 
+def _section_model(annotation: Any) -> type[BaseModel] | None:
+    """The model a field's annotation holds: itself, or the model inside an optional
+    (`Section | None`) or a list of sections."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for arg in typing.get_args(annotation):
+        found = _section_model(arg)
+        if found is not None:
+            return found
+    return None
+
+
 def _allowed_keys(model: type[BaseModel], loc: tuple) -> list[str]:
-    """The field names allowed at the level where an unknown key `loc[-1]` appeared."""
+    """The field names allowed at the level where an unknown key `loc[-1]` appeared (a list
+    index in `loc` stays at the list's section)."""
     for part in loc[:-1]:
+        if isinstance(part, int):
+            continue
         field = model.model_fields.get(str(part))
-        annotation = getattr(field, "annotation", None)
-        if not (isinstance(annotation, type) and issubclass(annotation, BaseModel)):
+        section = _section_model(getattr(field, "annotation", None))
+        if section is None:
             return []
-        model = annotation
+        model = section
     return sorted(model.model_fields)
 
 

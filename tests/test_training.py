@@ -316,6 +316,18 @@ def test_bad_policy_kwargs_are_refused_before_the_run_directory_is_made(tmp_path
     assert "policy_kwargs" in capsys.readouterr().err and not out.exists()  # the corrected rerun may use it
 
 
+@pytest.mark.parametrize(
+    "override, allowed",
+    [
+        ("pretrain.bogus=1", "allowed here: batch_size, cache_dir"),  # an optional section
+        ("training_mixture=[{conditions: nominal, probability: 0.2, x: 1}]", "here: conditions, probability"),
+    ],
+)
+def test_an_unknown_key_inside_an_optional_section_or_a_list_lists_its_keys(override: str, allowed: str):
+    with pytest.raises(ConfigError, match=allowed):
+        load_train_config(PPO_YAML, [override])
+
+
 def test_seed_specs():
     assert parse_seeds("0-4") == [0, 1, 2, 3, 4]
     assert parse_seeds("0,2,5") == [0, 2, 5]
