@@ -47,7 +47,7 @@ from hardware.force_models import SIMULATED_FOOT, force_model_dir
 from hardware.framed import FramedReader, PacketType, SensorFrame, encode, servo_payload
 from hardware.link import SerialLink, is_board_device
 from hardware.loop import ControlLoop, LoopStats, cpu_wakeup_latency, realtime
-from hardware.safety import SafetyGuard
+from hardware.safety import SafetyGuard, safe_servo_deg
 from hardware.sensor_stream import SensorStream, channels_of
 from hardware.web_view import RateMeter, SnapshotSink, ViewSnapshot
 from sensing.magnetometer import CHANNEL_NAMES
@@ -529,19 +529,6 @@ def sigterm_interrupts():  # noqa: ANN201 - a generator context manager
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
-
-
-def safe_servo_deg(cfg: ProjectConfig, hw: HardwareConfig) -> float:
-    """The safe setting in servo degrees; refused (ConfigError) where the prototype's servo
-    cannot reach it, rather than clipped."""
-    reachable = hw.servo.travel_deg * hw.servo.gear_ratio
-    limit = min(cfg.damper.adjustment_max_deg, reachable)
-    if not 0.0 <= hw.safety.safe_damper_deg <= limit:
-        raise ConfigError(
-            f"safety.safe_damper_deg={hw.safety.safe_damper_deg:g}: valve degrees, 0 to {limit:g} "
-            f"(damper.adjustment_max_deg={cfg.damper.adjustment_max_deg:g}; the servo reaches {reachable:g})"
-        )
-    return hw.servo.min_deg + hw.safety.safe_damper_deg / hw.servo.gear_ratio
 
 
 def check_servo_matches(cfg: ProjectConfig, hw: HardwareConfig) -> None:

@@ -48,6 +48,7 @@ from hardware.anyskin import encode_anyskin
 from hardware.config import HardwareConfig
 from hardware.framed import FramedReader, PacketType, ack_payload, encode, parse_servo, sensor_payload
 from hardware.loop import steady_heap
+from hardware.safety import safe_servo_deg
 from hardware.web_view import RateMeter, SnapshotSink, ViewSnapshot
 from sensing.magnetometer import FootSensor, SensorSession
 from sensing.stance import Stance, classify
@@ -211,7 +212,9 @@ class Emulator:
         self.sensor_link = self._link("sensor", self.sensor.name)
         self.servo_link = self._link("servo", self.servo.name)
         self.commands = FramedReader()
-        self.command_deg = cfg.servo.min_deg
+        self.safe_deg = safe_servo_deg(cfg, hw)  # where the servo firmware starts and times out to
+        self.command_deg = self.safe_deg
+        self.refused_commands = 0  # duplicated or old seqs: not applied, not acknowledged
         self.seq = 0
         self.truth: list[tuple[int, float, float, float, float]] = []  # seq, t_sent, rear, fore, ankle
         self.command_log: list[tuple[float, float, int]] = []  # t_received, angle, sensor seq
@@ -305,17 +308,23 @@ class Emulator:
         return encode(PacketType.SENSOR, self.seq, sensor_payload(values, angle, int(t_s * 1e3) + 1)), truth
 
     def _read_commands(self, now_s: float) -> None:
+        """The servo firmware's reception (hardware/firmware/servo_receiver): a fresh command is
+        clamped to the travel (NaN: the safe angle), applied and acknowledged; a duplicated or
+        older one is refused, neither applied nor acknowledged."""
         for packet in self.commands.feed(self.servo.read()):
             if packet.type != PacketType.SERVO:
                 continue
             parsed = parse_servo(packet.payload)
             if parsed is None:
                 continue
+            if not packet.fresh:
+                self.refused_commands += 1
+                continue
             angle, sensor_seq = parsed
             self.command_log.append((now_s, angle, sensor_seq))
             self.last_command_s = now_s
-            if np.isfinite(angle):
-                self.command_deg = float(np.clip(angle, self.cfg.servo.min_deg, self.cfg.servo.max_deg))
+            target = angle if np.isfinite(angle) else self.safe_deg
+            self.command_deg = float(np.clip(target, self.cfg.servo.min_deg, self.cfg.servo.max_deg))
             self.servo.write(encode(PacketType.ACK, packet.seq, ack_payload(packet.seq, self.command_deg)))
 
     def _unplug(self, now_s: float) -> None:
@@ -390,10 +399,13 @@ class Emulator:
                 self._read_commands(time.perf_counter() - t0)
 
     def _check_command_timeout(self, t_s: float) -> None:
-        """The servo board's own watchdog: no command for COMMAND_TIMEOUT_S, the safe angle."""
+        """The servo board's own watchdog: no command for COMMAND_TIMEOUT_S, the safe angle,
+        and the sequence forgotten (a restarted host counts from 1 again)."""
         silent = t_s - self.last_command_s > COMMAND_TIMEOUT_S
         if silent and not self.timed_out:
             self.command_timeouts += 1
+            self.command_deg = self.safe_deg
+            self.commands.forget_sequence()
         self.timed_out = silent
 
     def _show(self, t_s: float) -> None:

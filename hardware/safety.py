@@ -12,8 +12,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-from hardware.config import SafetyConfig
+from configs.schema import ConfigError
+from hardware.config import HardwareConfig, SafetyConfig
+
+if TYPE_CHECKING:
+    from agents.config import ProjectConfig
 
 
 @dataclass
@@ -150,3 +155,16 @@ class SafetyGuard:
     def take_events(self) -> list[str]:
         events, self.counters.events = self.counters.events, []
         return events
+
+
+def safe_servo_deg(cfg: ProjectConfig, hw: HardwareConfig) -> float:
+    """The safe setting in servo degrees; refused (ConfigError) where the prototype's servo
+    cannot reach it, rather than clipped."""
+    reachable = hw.servo.travel_deg * hw.servo.gear_ratio
+    limit = min(cfg.damper.adjustment_max_deg, reachable)
+    if not 0.0 <= hw.safety.safe_damper_deg <= limit:
+        raise ConfigError(
+            f"safety.safe_damper_deg={hw.safety.safe_damper_deg:g}: valve degrees, 0 to {limit:g} "
+            f"(damper.adjustment_max_deg={cfg.damper.adjustment_max_deg:g}; the servo reaches {reachable:g})"
+        )
+    return hw.servo.min_deg + hw.safety.safe_damper_deg / hw.servo.gear_ratio

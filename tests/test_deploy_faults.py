@@ -15,9 +15,10 @@ from agents.config import ProjectConfig
 from agents.controllers import Controller, ControllerInput
 from configs.schema import ConfigError
 from hardware.config import HardwareConfig
-from hardware.deploy import CycleLog, Deployer, check_servo_matches, safe_servo_deg, tare_record_path
+from hardware.deploy import CycleLog, Deployer, check_servo_matches, tare_record_path
 from hardware.force_models import force_model_dir
 from hardware.framed import PacketType, encode, sensor_payload
+from hardware.safety import safe_servo_deg
 from sensing.pipeline import SensingPipeline
 
 PERIOD_S = 0.01
@@ -185,3 +186,45 @@ def test_a_new_log_keeps_the_earlier_runs_log_and_tare_record(tmp_path):
     assert second.previous is not None and second.previous.read_text().splitlines()[1] == "first run"
     assert tare_record_path(second.previous).read_text() == "{}" and not tare_record_path(path).exists()
     assert path.read_text().splitlines()[0].startswith("time_s,cycle")
+
+
+def test_the_emulated_servo_board_behaves_as_its_firmware(quick_cfg):
+    """hardware/firmware/servo_receiver: it starts at the safe angle, applies and acknowledges
+    fresh commands only (a replay neither moves the servo nor counts as a sign of life), and
+    100 ms without one takes it back to the safe angle with the sequence forgotten."""
+    import os
+
+    from hardware.emulator import Emulator
+    from hardware.framed import FramedReader, servo_payload
+
+    emulator = Emulator(quick_cfg, HardwareConfig())
+    host = os.open(emulator.servo.name, os.O_RDWR | os.O_NOCTTY)
+    acks = FramedReader()
+
+    def command(seq: int, angle_deg: float, t_s: float) -> int:
+        """Send one command, let the board read it; the number of ACKs that came back."""
+        os.write(host, encode(PacketType.SERVO, seq, servo_payload(angle_deg)))
+        emulator._read_commands(t_s)
+        os.set_blocking(host, False)
+        try:
+            data = os.read(host, 4096)
+        except BlockingIOError:
+            data = b""
+        return sum(p.type == PacketType.ACK for p in acks.feed(data))
+
+    try:
+        safe = safe_servo_deg(quick_cfg, HardwareConfig())
+        assert emulator.command_deg == safe
+        assert command(5, 30.0, 0.00) == 1 and emulator.command_deg == 30.0
+        assert command(5, -40.0, 0.01) == 0 and command(4, -40.0, 0.02) == 0  # a duplicate, a replay
+        assert emulator.command_deg == 30.0 and emulator.refused_commands == 2
+        assert command(6, 999.0, 0.03) == 1 and emulator.command_deg == quick_cfg.servo.max_deg  # clamped
+        assert command(7, math.nan, 0.04) == 1 and emulator.command_deg == safe
+        assert command(8, 20.0, 0.05) == 1
+        emulator._check_command_timeout(0.06)  # each model step checks: commanded, not silent
+        emulator._check_command_timeout(0.16)  # 110 ms of silence
+        assert emulator.command_deg == safe and emulator.command_timeouts == 1
+        assert command(1, 10.0, 0.17) == 1 and emulator.command_deg == 10.0  # a restarted host is heard
+    finally:
+        os.close(host)
+        emulator.close()
