@@ -13,13 +13,16 @@ from __future__ import annotations
 import csv
 import math
 import os
+import shutil
+import uuid
 from pathlib import Path
 
 import numpy as np
 import yaml
+from pydantic import ValidationError
 
-from envs.gait_dataset import META_FILE, DatasetMeta, check_gait_pct, read_meta
-from sensing.tables import CsvFormatError
+from envs.gait_dataset import META_FILE, ConditionMeta, DatasetMeta, check_gait_pct, read_meta
+from sensing.tables import CsvFormatError, check_row_length, open_csv
 
 ROWS = 101
 # quantity: (column written, {unit: factor to the written unit})
@@ -46,6 +49,50 @@ def _unit_error(path: Path, line: int, column: str, unit: str, quantity: str) ->
     )
 
 
+def _check_unique(path: Path, header: list[str]) -> None:
+    """Of two columns with one name only one would be read; the other would be lost."""
+    seen: dict[str, int] = {}
+    for k, name in enumerate(header, start=1):
+        if name in seen:
+            raise CsvFormatError(
+                f"{path}:1: column {name!r} is both column {seen[name]} and column {k}; "
+                "each column needs its own name"
+            )
+        seen[name] = k
+
+
+def _check_meta_ranges(path: Path, line: int, row: dict[str, str], entry: dict[str, float]) -> None:
+    """The dataset format's limits (ConditionMeta), checked here so that a value out of range is
+    reported against the user's metadata CSV, not the dataset.yaml written from it."""
+    try:
+        ConditionMeta(file="", **entry)
+    except ValidationError as err:
+        first = err.errors()[0]
+        column = str(first["loc"][0])
+        value = repr(row.get(column))
+        if column == "stance_pct" and not row.get(column):  # given as stance_fraction
+            column = "stance_fraction"
+            value = f"{row[column]!r} = stance_pct {entry['stance_pct']:g}"
+        raise CsvFormatError(f"{path}:{line}: column {column}: {value}: {first['msg']}") from None
+
+
+def _file_names(conditions: list[str], reference: Path) -> dict[str, str]:
+    """Each condition's CSV in the dataset folder. Two conditions must not share a file (nor
+    names differing only in case: one file on macOS and Windows), else one would overwrite the other."""
+    names: dict[str, str] = {}
+    owner: dict[str, str] = {}
+    for c in conditions:
+        names[c] = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in c) + ".csv"
+        other = owner.setdefault(names[c].lower(), c)
+        if other != c:
+            same = names[c] if names[c] == names[other] else f"{names[other]} and {names[c]} (case ignored)"
+            raise CsvFormatError(
+                f"{reference}:1: columns {other!r} and {c!r} would both be written to {same}; a file name "
+                "keeps letters, digits and - _ . (others become _); rename one of them"
+            )
+    return names
+
+
 def read_quantity_csv(
     path: Path, quantity: str, unit: str
 ) -> tuple[np.ndarray, dict[str, tuple[str, np.ndarray]]]:
@@ -54,15 +101,14 @@ def read_quantity_csv(
     if unit not in QUANTITIES[quantity][1]:
         known = ", ".join(QUANTITIES[quantity][1])
         raise CsvFormatError(f"--{quantity}-unit {unit!r} (for {path}): unknown unit; known: {known}")
-    if not path.is_file():
-        raise CsvFormatError(f"{path}: file not found")
-    with path.open(newline="") as f:
+    with open_csv(path) as f:
         rows = [r for r in csv.reader(f) if r and any(c.strip() for c in r)]
     if not rows:
         raise CsvFormatError(f"{path}:1: empty file, expected a header gait_pct,<subject>,...")
     header = [h.strip() for h in rows[0]]
     if "gait_pct" not in header:
         raise CsvFormatError(f"{path}:1: missing column gait_pct; header has {', '.join(header)}")
+    _check_unique(path, header)
     columns = [h for h in header if h != "gait_pct"]
     if not columns:
         raise CsvFormatError(f"{path}:1: no subject or trial columns beside gait_pct")
@@ -83,8 +129,7 @@ def read_quantity_csv(
     values = np.full((ROWS, len(header)), np.nan)
     for k, row in enumerate(body):
         line = first_data + k + 1
-        if len(row) < len(header):
-            raise CsvFormatError(f"{path}:{line}: {len(row)} cells, header has {len(header)}")
+        check_row_length(path, line, row, header)
         for j, (c, cell) in enumerate(zip(header, row)):
             try:
                 values[k, j] = float(cell)
@@ -103,11 +148,10 @@ def read_meta_csv(path: Path, conditions: list[str]) -> dict[str, dict[str, floa
     """Per condition: body_mass_kg, stride_time_s, stance_pct (from stance_pct or
     stance_fraction), optional walking_speed_m_s and stride_time_sd_s."""
     path = Path(path)
-    if not path.is_file():
-        raise CsvFormatError(f"{path}: file not found")
-    with path.open(newline="") as f:
+    with open_csv(path) as f:
         reader = csv.DictReader(f)
         header = [h.strip() for h in reader.fieldnames or []]
+        _check_unique(path, header)
         missing = [c for c in META_REQUIRED if c not in header]
         if not {"stance_pct", "stance_fraction"} & set(header):
             missing.append("stance_pct or stance_fraction")
@@ -115,9 +159,20 @@ def read_meta_csv(path: Path, conditions: list[str]) -> dict[str, dict[str, floa
             raise CsvFormatError(
                 f"{path}:1: missing column(s) {', '.join(missing)}; header has {', '.join(header)}"
             )
-        table = {}
-        for line, raw in enumerate(reader, start=2):
+        table: dict[str, dict[str, float]] = {}
+        first_line: dict[str, int] = {}
+        for raw in reader:
+            line = reader.line_num  # the file's line (DictReader skips blank ones)
+            if None in raw:  # DictReader's key for cells past the header
+                check_row_length(path, line, [*(raw[h] for h in reader.fieldnames), *raw[None]], header)
             row = {k.strip(): (v or "").strip() for k, v in raw.items() if k}
+            condition = row["condition"]
+            if condition in first_line:
+                raise CsvFormatError(
+                    f"{path}:{line}: column condition: {condition!r} again (first on line "
+                    f"{first_line[condition]}); give each subject or trial one row"
+                )
+            first_line[condition] = line
             entry = {}
             for c in (
                 "body_mass_kg",
@@ -138,15 +193,14 @@ def read_meta_csv(path: Path, conditions: list[str]) -> dict[str, dict[str, floa
                         raise CsvFormatError(f"{path}:{line}: column {c}: NaN or infinite value")
             for c in ("body_mass_kg", "stride_time_s"):
                 if c not in entry:
-                    raise CsvFormatError(
-                        f"{path}:{line}: column {c}: empty for condition {row['condition']!r}"
-                    )
+                    raise CsvFormatError(f"{path}:{line}: column {c}: empty for condition {condition!r}")
             if "stance_pct" not in entry:
                 if "stance_fraction" not in entry:
                     raise CsvFormatError(f"{path}:{line}: column stance_pct/stance_fraction: empty")
                 entry["stance_pct"] = 100.0 * entry.pop("stance_fraction")
             entry.pop("stance_fraction", None)
-            table[row["condition"]] = entry
+            _check_meta_ranges(path, line, row, entry)
+            table[condition] = entry
     absent = [c for c in conditions if c not in table]
     if absent:
         raise CsvFormatError(
@@ -174,38 +228,42 @@ def import_dataset(
             if c not in cols:
                 raise CsvFormatError(f"{files[q]}:1: missing column {c} (a column of {reference})")
     meta_rows = read_meta_csv(meta_csv, conditions)
+    names = _file_names(conditions, reference)
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise FileExistsError(f"--out {out}: exists and is not empty; choose a new folder")
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.mkdir(parents=True, exist_ok=True)
-    entries = {}
-    for c in conditions:
-        header, columns = ["gait_pct"], [read["angle"][0]]
-        for q, (_, cols) in read.items():
-            unit, values = cols[c]
-            header.append(QUANTITIES[q][0] or WRITTEN[(q, unit)])
-            columns.append(values * QUANTITIES[q][1][unit])
-        safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in c)
-        with (tmp / f"{safe}.csv").open("w", newline="") as f:
-            writer = csv.writer(f, lineterminator="\n")
-            writer.writerow(header)
-            writer.writerows([f"{v:.6g}" for v in row] for row in np.stack(columns, axis=1))
-        entries[c] = {"file": f"{safe}.csv", **meta_rows[c]}
-    masses = [e["body_mass_kg"] for e in entries.values()]
-    meta = {
-        "name": name,
-        "source": source,
-        "licence": licence,
-        "body_mass_kg": round(float(np.mean(masses)), 3),
-        "conditions": entries,
-    }
-    (tmp / META_FILE).write_text(
-        "# Written by `ankle gait import` (format: docs/gait-datasets.md).\n"
-        + yaml.safe_dump(meta, sort_keys=False)
-    )
-    validated = read_meta(tmp)
-    if out.exists():
-        out.rmdir()
-    os.replace(tmp, out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.{uuid.uuid4().hex[:8]}.tmp")  # ours alone, so ours to remove
+    tmp.mkdir()
+    try:
+        entries = {}
+        for c in conditions:
+            header, columns = ["gait_pct"], [read["angle"][0]]
+            for q, (_, cols) in read.items():
+                unit, values = cols[c]
+                header.append(QUANTITIES[q][0] or WRITTEN[(q, unit)])
+                columns.append(values * QUANTITIES[q][1][unit])
+            with (tmp / names[c]).open("w", newline="") as f:
+                writer = csv.writer(f, lineterminator="\n")
+                writer.writerow(header)
+                writer.writerows([f"{v:.6g}" for v in row] for row in np.stack(columns, axis=1))
+            entries[c] = {"file": names[c], **meta_rows[c]}
+        masses = [e["body_mass_kg"] for e in entries.values()]
+        meta = {
+            "name": name,
+            "source": source,
+            "licence": licence,
+            "body_mass_kg": round(float(np.mean(masses)), 3),
+            "conditions": entries,
+        }
+        (tmp / META_FILE).write_text(
+            "# Written by `ankle gait import` (format: docs/gait-datasets.md).\n"
+            + yaml.safe_dump(meta, sort_keys=False)
+        )
+        validated = read_meta(tmp)
+        if out.exists():
+            out.rmdir()
+        os.replace(tmp, out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)  # there only after a failure
     return validated

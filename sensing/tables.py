@@ -4,13 +4,57 @@ the sensing datasets and by the gait and damper-bench inputs of envs/)."""
 from __future__ import annotations
 
 import csv
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
 
 class CsvFormatError(ValueError):
     """A CSV is malformed; the message names the file, the line and what is wrong."""
+
+
+def _not_utf8(path: Path) -> CsvFormatError:
+    """The error for a file that is not UTF-8, at its first bad byte (the decoder's own message
+    names neither the file nor the line)."""
+    raw = path.read_bytes()
+    try:
+        raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        line = raw.count(b"\n", 0, err.start) + 1
+        return CsvFormatError(
+            f"{path}:{line}: byte 0x{raw[err.start]:02x} is not UTF-8; the file must be UTF-8 text"
+        )
+    return CsvFormatError(f"{path}: not UTF-8 text; the file must be UTF-8 text")  # rewritten since
+
+
+@contextmanager
+def open_csv(path: Path) -> Iterator[TextIO]:
+    """`path` opened for csv.reader as UTF-8 (a spreadsheet's byte-order mark is skipped); a
+    missing file or one that is not UTF-8 fails naming the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise CsvFormatError(f"{path}: file not found")
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as f:
+            yield f
+    except UnicodeDecodeError:
+        raise _not_utf8(path) from None
+
+
+def check_row_length(path: Path, line: int, row: list[str], header: list[str]) -> None:
+    """A row needs a cell per header column; cells past the header must be empty (a value
+    there belongs to no column and would be lost)."""
+    if len(row) < len(header):
+        raise CsvFormatError(f"{path}:{line}: {len(row)} cells, header has {len(header)}")
+    past = next((k for k in range(len(header), len(row)) if row[k].strip()), None)
+    if past is not None:
+        raise CsvFormatError(
+            f"{path}:{line}: {len(row)} cells, header has {len(header)}; "
+            f"cell {past + 1} ({row[past].strip()[:40]!r}) is past the last column"
+        )
 
 
 def read_numeric_csv(
@@ -20,9 +64,7 @@ def read_numeric_csv(
     (those in `text` are kept as text), the `optional` ones are read when present. Raises
     CsvFormatError with file and line."""
     path = Path(path)
-    if not path.is_file():
-        raise CsvFormatError(f"{path}: file not found")
-    with path.open(newline="") as f:
+    with open_csv(path) as f:
         reader = csv.reader(f)
         try:
             header = [h.strip() for h in next(reader)]
@@ -38,8 +80,7 @@ def read_numeric_csv(
         for line_no, row in enumerate(reader, start=2):
             if not row or all(not cell.strip() for cell in row):
                 continue
-            if len(row) < len(header):
-                raise CsvFormatError(f"{path}:{line_no}: {len(row)} cells, header has {len(header)}")
+            check_row_length(path, line_no, row, header)
             for c, i in idx.items():
                 cell = row[i].strip()
                 if c in text:

@@ -13,7 +13,7 @@ from envs.config import GaitConfig
 from envs.gait import GaitModel
 from envs.scenario_sets import ScenarioSet
 from hardware.config import HardwareConfig
-from sensing.tables import CsvFormatError
+from sensing.tables import CsvFormatError, read_numeric_csv
 from tests.conftest import PAPER_YAML, ROOT
 
 
@@ -211,6 +211,7 @@ def test_user_torque_and_reference_csvs(tmp_path):
         ("gait_pct,torque_Nm_per_kg\n0,1\n50,abc\n100,2\n", [":3:", "'abc'", "not a number"]),
         ("gait_pct,torque_Nm_per_kg\n0,1\n50,2\n", ["covers 0..50", "0..100"]),
         ("gait_pct,torque_Nm_per_kg\n0,1\n50\n100,2\n", [":3:", "1 cells"]),
+        ("gait_pct,torque_Nm_per_kg\n0,1\n50,2,,3\n100,2\n", [":3:", "4 cells, header has 2", "'3'"]),
     ],
 )
 def test_malformed_csv_names_file_line_and_problem(tmp_path, text, words):
@@ -221,3 +222,10 @@ def test_malformed_csv_names_file_line_and_problem(tmp_path, text, words):
     assert str(path) in str(err.value)
     for w in words:
         assert w in str(err.value)
+
+
+def test_a_csv_that_is_not_utf8_names_the_file_and_line(tmp_path):
+    path = tmp_path / "latin1.csv"
+    path.write_bytes("time_s,force_N\n0,1\n1,2 \u00b0\n".encode("latin-1"))
+    with pytest.raises(CsvFormatError, match=r"latin1.csv:3: byte 0xb0 is not UTF-8; the file must be UTF-8"):
+        read_numeric_csv(path, ["time_s", "force_N"])

@@ -177,6 +177,18 @@ def test_an_unknown_unit_option_is_named(tmp_path, capsys):
     assert "--moment-unit 'lbf_ft'" in err and "moment.csv" in err and "Nm_per_kg, Nm" in err
 
 
+def rename(folder, old, new):
+    """Subject `old` called `new` in the angle, moment and meta CSVs."""
+    for f in ("angle.csv", "moment.csv", "meta.csv"):
+        (folder / f).write_text((folder / f).read_text().replace(old, new))
+
+
+def edit_line(path, line, edit):
+    lines = path.read_text().splitlines()
+    lines[line - 1] = edit(lines[line - 1])
+    path.write_text("\n".join(lines) + "\n")
+
+
 @pytest.mark.parametrize(
     "breakage, words",
     [
@@ -211,6 +223,49 @@ def test_an_unknown_unit_option_is_named(tmp_path, capsys):
             ),
             ["meta.csv", "column condition", "S2"],
         ),
+        (
+            lambda d: (rename(d, "S1", "S 1"), rename(d, "S2", "S_1")),
+            ["angle.csv:1", "'S 1' and 'S_1'", "both be written to S_1.csv"],
+        ),
+        (lambda d: rename(d, "S2", "s1"), ["angle.csv:1", "'S1' and 's1'", "S1.csv and s1.csv"]),
+        (
+            lambda d: quantity_csv(d / "moment.csv", ["S1", "S2", "S2"]),
+            ["moment.csv:1", "column 'S2' is both column 3 and column 4"],
+        ),
+        (
+            lambda d: rename(d, "walking_speed_m_s", "body_mass_kg"),
+            ["meta.csv:1", "column 'body_mass_kg' is both column 2 and column 5"],
+        ),
+        (
+            lambda d: (d / "meta.csv").write_text((d / "meta.csv").read_text() + "S1,75,1.0,0.6,1.3\n"),
+            ["meta.csv:4", "column condition: 'S1' again (first on line 2)"],
+        ),
+        (
+            lambda d: edit_line(d / "moment.csv", 43, lambda s: s + ",7"),
+            ["moment.csv:43", "4 cells, header has 3", "'7'"],
+        ),
+        (
+            lambda d: edit_line(d / "meta.csv", 3, lambda s: s + ",1.5"),
+            ["meta.csv:3", "6 cells, header has 5", "'1.5'"],
+        ),
+        (
+            lambda d: rename(d, "S2,90,", "S2,900,"),
+            ["meta.csv:3", "column body_mass_kg: '900'", "less than or equal to 250"],
+        ),
+        (
+            lambda d: rename(d, "1.1,0.61", "1.1,0.061"),
+            ["meta.csv:2", "column stance_fraction: '0.061' = stance_pct 6.1", "greater than 20"],
+        ),
+        (
+            lambda d: (d / "meta.csv").write_bytes((d / "meta.csv").read_bytes().replace(b"S2", b"S\xb2")),
+            ["meta.csv:3", "byte 0xb2 is not UTF-8", "must be UTF-8 text"],
+        ),
+        (
+            lambda d: (d / "angle.csv").write_bytes(
+                (d / "angle.csv").read_bytes().replace(b",rad", b",\xb5rad", 1)  # latin-1 micro sign
+            ),
+            ["angle.csv:2", "byte 0xb5 is not UTF-8"],
+        ),
     ],
 )
 def test_importer_errors_name_file_column_and_row(tmp_path, capsys, breakage, words):
@@ -221,7 +276,32 @@ def test_importer_errors_name_file_column_and_row(tmp_path, capsys, breakage, wo
     assert len(err.splitlines()) == 1, err
     for w in words:
         assert w in err, err
-    assert not (tmp_path / "out").exists()
+    assert "dataset.yaml" not in err  # the user's files are named, not what the import writes
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["angle.csv", "meta.csv", "moment.csv"]
+
+
+def test_a_failed_import_leaves_neither_out_nor_its_temporary_folder(tmp_path, capsys, monkeypatch):
+    import envs.gait_import
+
+    def fail(folder):
+        assert (folder / "S1.csv").is_file()  # fails while the output is half written
+        raise OSError("disk full")
+
+    monkeypatch.setattr(envs.gait_import, "read_meta", fail)
+    base = importer_inputs(tmp_path)
+    assert main([*base, "--out", str(tmp_path / "runs" / "out")]) == 2
+    assert "disk full" in capsys.readouterr().err
+    assert list((tmp_path / "runs").iterdir()) == []
+
+
+def test_trailing_empty_cells_and_a_byte_order_mark_are_accepted(tmp_path):
+    """Spreadsheets write both; an empty cell past the header holds no data, so it is accepted."""
+    base = importer_inputs(tmp_path)
+    edit_line(tmp_path / "moment.csv", 43, lambda s: s + ",,")
+    (tmp_path / "meta.csv").write_bytes(b"\xef\xbb\xbf" + (tmp_path / "meta.csv").read_bytes())
+    edit_line(tmp_path / "meta.csv", 2, lambda s: s + ", ")
+    assert main([*base, "--out", str(tmp_path / "two")]) == 0
+    assert load_dataset(tmp_path / "two").meta.conditions["S1"].body_mass_kg == 70.0
 
 
 def two_condition_scenario(tmp_path):
