@@ -44,11 +44,15 @@ def write_file(path: Path, text: str) -> None:
     """Replace a small text file atomically: written beside it, fsynced, renamed over it."""
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with tmp.open("w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # a failed write (a full disk, a directory at `path`) leaves nothing
+        raise
     _fsync_path(path.parent)
 
 

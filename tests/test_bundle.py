@@ -349,3 +349,15 @@ def test_a_failure_while_writing_removes_the_tmp_and_keeps_the_old(tmp_path: Pat
         save_bundle(model, None, cfg_bad, "ppo", tmp_path / "bundle")
     assert not (tmp_path / "bundle.tmp").exists()
     assert load_bundle(bundle).info["algorithm"] == "ppo"
+
+
+def test_a_failed_file_replacement_leaves_no_temporary_file(tmp_path: Path):
+    from agents.atomic_dir import write_file
+
+    target = tmp_path / "out"
+    target.mkdir()  # a directory where the file should go: the rename fails
+    with pytest.raises(OSError):
+        write_file(target, "text")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+    write_file(tmp_path / "ok.txt", "text")
+    assert (tmp_path / "ok.txt").read_text() == "text" and not (tmp_path / "ok.txt.tmp").exists()
