@@ -9,7 +9,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from agents.cli_sensing import positive_int
+from agents.cli_sensing import name_list, non_negative, non_negative_int, positive, positive_int
 from agents.config import DEFAULT_PROJECT_YAML, ConfigError, ProjectConfig, load_config
 
 USAGE_ERROR = 2
@@ -93,13 +93,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from agents.scenarios import load_scenario
 
     cfg = _config(args)
-    specs = [s.strip() for s in args.controllers.split(",") if s.strip()]
     # a set over several gait conditions is reported per condition (NAME:CONDITION)
-    names = [s.strip() for s in args.scenarios.split(",") if s.strip()]
-    scenarios = [sub for name in names for sub in load_scenario(name).per_condition()]
-    comparison = compare(cfg, specs, scenarios, jobs=args.jobs, cache_dir=args.cache)
+    scenarios = [sub for name in args.scenarios for sub in load_scenario(name).per_condition()]
+    comparison = compare(cfg, args.controllers, scenarios, jobs=args.jobs, cache_dir=args.cache)
     names = [s.name for s in scenarios]
-    summary = write_outputs(comparison, specs, names, args.out, args.tensorboard)
+    summary = write_outputs(comparison, args.controllers, names, args.out, args.tensorboard)
     print(summary)
     print(
         f"wrote {args.out}/results.csv ({len(comparison.rows)} rows), summary.md, rmse.png, "
@@ -260,6 +258,7 @@ def build_parser(
     add_config_args(p)
     p.add_argument(
         "--controllers",
+        type=name_list,
         default="feedforward,feedforward:sensed,rule-based,fixed:135,oracle",
         help="comma-separated: feedforward[:sensed], rule-based, fixed:DEG, oracle, "
         "policy:BUNDLE_DIR, policy:GLOB (several bundles as the training seeds of one "
@@ -267,6 +266,7 @@ def build_parser(
     )
     p.add_argument(
         "--scenarios",
+        type=name_list,
         default="nominal",
         help="comma-separated scenario sets in configs/scenarios/ or YAML paths (default: %(default)s)",
     )
@@ -325,7 +325,7 @@ def build_parser(
     )
     p.add_argument(
         "--quasi-static-m-s",
-        type=float,
+        type=positive,
         default=1e-3,
         help="rows slower than this form the quasi-static test (default 1e-3)",
     )
@@ -334,8 +334,8 @@ def build_parser(
 
     p = damper.add_parser("example", help="write bench data generated from the paper's fit")
     p.add_argument("--out", type=Path, default=Path("runs/damper_bench.csv"), help="CSV to write")
-    p.add_argument("--noise-N", type=float, default=2.0, help="force noise SD (default 2 N)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--noise-N", type=non_negative, default=2.0, help="force noise SD (default 2 N)")
+    p.add_argument("--seed", type=non_negative_int, default=0)
     p.set_defaults(func=cmd_damper_example)
 
     from agents import cli_sensing

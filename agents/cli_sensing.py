@@ -33,36 +33,81 @@ class DEFAULTS(argparse.ArgumentDefaultsHelpFormatter):
         return super()._get_help_string(action)
 
 
-def positive_int(text: str) -> int:
-    """An integer >= 1 (argparse names the option when this refuses)."""
+def _integer(text: str) -> int:
+    """int(text), refused as argparse expects (so that it names the option)."""
     try:
-        value = int(text)
+        return int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+
+
+def _number(text: str) -> float:
+    """float(text), refused as argparse expects (so that it names the option)."""
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1 (argparse names the option when this refuses)."""
+    value = _integer(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"{value} must be at least 1")
     return value
 
 
-def hidden_widths(text: str) -> list[int]:
-    """'64,32' -> [64, 32]: comma-separated layer widths, each >= 1."""
-    try:
-        widths = [int(v) for v in text.split(",")]
-    except ValueError:
-        widths = []
-    if not widths or min(widths) < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated widths >= 1, e.g. 64,32")
-    return widths
+def non_negative_int(text: str) -> int:
+    """An integer >= 0: a seed (numpy refuses negative ones without naming the option)."""
+    value = _integer(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} must be an integer >= 0")
+    return value
+
+
+def positive_int_list(what: str, example: str) -> Callable[[str], list[int]]:
+    """An argparse type for comma-separated integers >= 1 ('64,32' -> [64, 32]); `what` and
+    `example` word its refusal."""
+
+    def parse(text: str) -> list[int]:
+        try:
+            values = [int(v) for v in text.split(",")]
+        except ValueError:
+            values = []
+        if not values or min(values) < 1:
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: expected comma-separated {what} >= 1, e.g. {example}"
+            )
+        return values
+
+    return parse
+
+
+hidden_widths = positive_int_list("widths", "64,32")
+
+
+def name_list(text: str) -> list[str]:
+    """'a, b,' -> ['a', 'b']: comma-separated names, blanks dropped; at least one (an empty list
+    would leave nothing to run)."""
+    values = [v.strip() for v in text.split(",") if v.strip()]
+    if not values:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected at least one comma-separated name")
+    return values
 
 
 def non_negative(text: str) -> float:
-    """A finite number >= 0 (forces in N, drift, temperature swing, creep)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    """A finite number >= 0 (forces in N, drift, temperature swing, creep, noise)."""
+    value = _number(text)
     if not math.isfinite(value) or value < 0.0:
         raise argparse.ArgumentTypeError(f"{text}: must be a finite number >= 0")
+    return value
+
+
+def positive(text: str) -> float:
+    """A finite number > 0 (a full scale, a speed threshold): NaN, inf, 0 and below mean nothing."""
+    value = _number(text)
+    if not math.isfinite(value) or value <= 0.0:
+        raise argparse.ArgumentTypeError(f"{text}: must be a finite number > 0")
     return value
 
 
@@ -215,10 +260,7 @@ def history_frames(text: str) -> int:
     """An integer 0..MAX_HISTORY: previous frames a model reads beside the present one."""
     from sensing.config import MAX_HISTORY
 
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    value = _integer(text)
     if not 0 <= value <= MAX_HISTORY:
         raise argparse.ArgumentTypeError(f"{value} must be within 0..{MAX_HISTORY}")
     return value
@@ -241,7 +283,9 @@ def _recipe_args(p: argparse.ArgumentParser) -> None:
         type=history_frames,
         help="previous frames stacked as inputs, a causal window (default: the recipe's)",
     )
-    p.add_argument("--seed", type=int, help="seed of the split and the weights (default: the recipe's)")
+    p.add_argument(
+        "--seed", type=non_negative_int, help="seed of the split and the weights (default: the recipe's)"
+    )
 
 
 def add_parser(sub: argparse._SubParsersAction, add_config: Callable) -> None:
@@ -255,7 +299,7 @@ def add_parser(sub: argparse._SubParsersAction, add_config: Callable) -> None:
     p.add_argument("--protocol", choices=PROTOCOLS, required=True, help="loading protocol")
     p.add_argument("--module", choices=("rear", "fore"), default="rear", help="gait protocol only")
     p.add_argument("--strides", type=positive_int, default=20, help="gait protocol: strides to walk")
-    p.add_argument("--seed", type=int, default=0, help="session seed (offsets, noise, drift)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="session seed (offsets, noise, drift)")
     p.add_argument("--out", type=Path, required=True, help="CSV to write")
     p.set_defaults(func=cmd_synth)
 
@@ -285,7 +329,7 @@ def add_parser(sub: argparse._SubParsersAction, add_config: Callable) -> None:
         help="model directory (weights.npz, metadata.json) from `ankle sensing train`",
     )
     p.add_argument("--data", type=Path, required=True, help="dataset CSV or eFlesh recording folder")
-    p.add_argument("--full-scale", type=float, help="full scale for %% FS (default: data's peak)")
+    p.add_argument("--full-scale", type=positive, help="full scale for %% FS (default: data's peak)")
     p.add_argument("--out", type=Path, help="PNG to write (default MODEL/eval_<data name>.png)")
     p.set_defaults(func=cmd_eval)
 
@@ -310,7 +354,9 @@ def add_parser(sub: argparse._SubParsersAction, add_config: Callable) -> None:
     )
     add_config(p)
     p.add_argument("--strides", type=positive_int, default=200, help="strides in the one session")
-    p.add_argument("--seed", type=int, default=0, help="seed of the gait and of the sensor session")
+    p.add_argument(
+        "--seed", type=non_negative_int, default=0, help="seed of the gait and of the sensor session"
+    )
     p.add_argument("--drift-uT-per-s", type=non_negative, default=0.5, help="steady drift SD over channels")
     p.add_argument(
         "--temperature-swing-degC", type=non_negative, default=5.0, help="temperature swing amplitude"

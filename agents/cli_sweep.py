@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from agents.cli_sensing import positive_int_list
 from configs.schema import ConfigError
 
 NEEDS_EXTRA = "ankle sweep needs Optuna: pip install '.[sweep]' (psycopg too, for PostgreSQL)"
@@ -68,10 +69,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     _optuna()
     from agents.sweep_bench import bench_workers, format_rows
 
-    counts = [int(c) for c in args.workers.split(",") if c.strip()]
-    if not counts or min(counts) < 1:
-        raise ConfigError(f"--workers {args.workers}: give worker counts >= 1, e.g. 1,2")
-    rows = bench_workers(args.storage, args.config, counts, args.trials, args.out)
+    rows = bench_workers(args.storage, args.config, args.workers, args.trials, args.out)
     print(format_rows(rows, args.storage))
     return 0
 
@@ -122,7 +120,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     _storage_args(bench, study=False)
     bench.add_argument("--config", default="bench", help="sweep YAML (default: %(default)s)")
     bench.add_argument(
-        "--workers", default="1,2", help="worker counts, measured in turn (default: %(default)s)"
+        "--workers",
+        type=positive_int_list("worker counts", "1,2"),
+        default="1,2",
+        help="worker counts, measured in turn (default: %(default)s)",
     )
     bench.add_argument(
         "--trials", type=int, default=None, help="trials per measurement (default: the YAML's)"

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import curve_fit
 
+from envs.config import VALVE_RANGE_DEG
 from envs.damper import damping_law_Ns_per_m
 from sensing.tables import read_numeric_csv
 
@@ -88,9 +89,22 @@ def fit_damper(
     return DamperFit(float(k_r), float(f0), angles, b, float(a), float(k), float(c), float(r2))
 
 
-def fit_damper_csv(path: Path, quasi_static_m_s: float = 1e-3) -> DamperFit:
-    """`fit_damper` on a bench-data CSV with the COLUMNS."""
+def fit_damper_csv(
+    path: Path, quasi_static_m_s: float = 1e-3, adjustment_max_deg: float = VALVE_RANGE_DEG
+) -> DamperFit:
+    """`fit_damper` on a bench-data CSV with the COLUMNS. An adjustment angle outside the
+    valve's range 0..adjustment_max_deg is a typo in the data, refused (the fit would bend
+    the law to it)."""
     data = {k: np.asarray(v) for k, v in read_numeric_csv(Path(path), COLUMNS).items()}
+    phi = data["adjustment_deg"]
+    outside = np.flatnonzero((phi < 0.0) | (phi > adjustment_max_deg))
+    if outside.size:
+        row = outside[0]
+        raise ValueError(
+            f"{path}: data row {row + 1}: adjustment_deg {phi[row]:g} is outside the valve's range "
+            f"0..{adjustment_max_deg:g} deg (damper.adjustment_max_deg)"
+            + (f" ({outside.size} rows outside in all)" if outside.size > 1 else "")
+        )
     return fit_damper(
         data["adjustment_deg"], data["displacement_m"], data["velocity_m_s"], data["force_N"],
         quasi_static_m_s,

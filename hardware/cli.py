@@ -9,10 +9,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import tempfile
 from pathlib import Path
 
+from agents.cli_sensing import non_negative_int
 from agents.config import DEFAULT_PROJECT_YAML, ProjectConfig, load_config
 from configs.schema import ConfigError
 from hardware.config import DEFAULT_HARDWARE_YAML, load_hardware
@@ -29,6 +31,23 @@ def _check(option: str, value: float | None, low: float, high: float = math.inf,
         bound = f"> {low:g}" if above else f">= {low:g}"
         allowed = f"{bound} and <= {high:g}" if math.isfinite(high) else bound
         raise ConfigError(f"{option} {value:g}: must be a finite number {allowed}")
+
+
+def _check_output(option: str, path: Path | None, folder: bool = False) -> None:
+    """An output path, checked before anything runs (emulate writes its truth only at the end:
+    a bad path would lose the whole run). A file must not be a directory and is written into
+    its folder as it is; a folder must not be a file and is created with its parents. None
+    (not given) passes."""
+    if path is None:
+        return
+    kind = "folder" if folder else "file"
+    if path.exists() and path.is_dir() != folder:
+        raise ConfigError(f"{option} {path}: is a {'file' if folder else 'directory'}; give a {kind} path")
+    base = next(p for p in (path, *path.parents) if p.exists()) if folder else path.parent
+    if not base.is_dir():
+        raise ConfigError(f"{option} {path}: {base} is not an existing folder")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise ConfigError(f"{option} {path}: folder {base} is not writable")
 
 
 def parse_windows(option: str, text: str | None) -> list[tuple[float, float]]:
@@ -115,6 +134,8 @@ def cmd_emulate(args: argparse.Namespace) -> int:
     _check("--garbage-per-s", args.garbage_per_s, 0.0)
     _check("--frame-rate-hz", args.frame_rate_hz, 0.0, 5000.0, above=True)
     _check("--rest-s", args.rest_s, 0.0)
+    _check_output("--truth", args.truth)
+    _check_output("--link-dir", args.link_dir, folder=True)
     hw = load_hardware(args.hardware_config, args.hw_overrides)
     faults = Faults(
         parse_windows("--stall", args.stall),
@@ -238,7 +259,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("emulate", help="emulate the prototype on pseudo-terminals", formatter_class=DEFAULTS)
     _hardware_args(p)
     p.add_argument("--duration", type=float, default=3600.0, help="seconds")
-    p.add_argument("--seed", type=int, default=0, help="seed of the subject, the gait and the sensor noise")
+    p.add_argument(
+        "--seed", type=non_negative_int, default=0, help="seed of the subject, the gait and the sensor noise"
+    )
     p.add_argument(
         "--link-dir",
         type=Path,

@@ -24,22 +24,55 @@ NEEDED = (
     "in_safe",
     "events",
 )
+# The numeric columns read (empty: no value that cycle), checked where the file and line are known.
+PARSERS = {
+    "time_s": float,
+    "frame_time_ms": float,
+    "frame_seq": int,
+    "force_rear_N": float,
+    "force_fore_N": float,
+    "command_servo_deg": float,
+    "requested_servo_deg": float,
+    "in_safe": float,
+}
+
+
+def _check_row(log: Path, line: int, row: dict[str, str | None], header: list[str]) -> None:
+    """A ValueError naming the file and line for a row cut short or with a number that is not one."""
+    missing = [c for c in header if row[c] is None]
+    if missing:
+        listed = ", ".join(missing[:3]) + (f" and {len(missing) - 3} more" if len(missing) > 3 else "")
+        raise ValueError(
+            f"{log}:{line}: {len(header) - len(missing)} cells, the header has {len(header)}: no {listed}"
+        )
+    for name, parse in PARSERS.items():
+        cell = row.get(name)
+        try:
+            if cell:
+                parse(cell)
+        except ValueError:
+            number = "an integer" if parse is int else "a number"
+            raise ValueError(f"{log}:{line}: {cell!r} in column {name} is not {number}") from None
 
 
 def read_log(log: Path) -> list[dict[str, str]]:
-    """The rows of a deploy log; a ValueError (one line) if it is not one."""
+    """The rows of a deploy log; a ValueError (one line, with the file and line) if it is not one."""
     path = Path(log)
     if not path.is_file():
         raise ValueError(f"{log}: no such deploy log")
     with path.open(newline="") as f:
         reader = csv.DictReader(f)
-        missing = [c for c in NEEDED if c not in (reader.fieldnames or [])]
+        header = list(reader.fieldnames or [])
+        missing = [c for c in NEEDED if c not in header]
         if missing:
             raise ValueError(
                 f"{log}: not a deploy log of this version: missing columns {', '.join(missing)} "
                 f"(expected {len(LOG_COLUMNS)} columns from `ankle deploy --log`)"
             )
-        rows = list(reader)
+        rows = []
+        for row in reader:
+            _check_row(log, reader.line_num, row, header)
+            rows.append(row)
     if len(rows) < 2:
         raise ValueError(f"{log}: {len(rows)} cycles logged; a review needs at least 2")
     return rows
@@ -55,10 +88,8 @@ def event_counts(rows: list[dict[str, str]]) -> Counter:
 
 
 def _column(rows: list[dict], name: str) -> np.ndarray:
-    try:
-        return np.array([float(r[name]) if r[name] not in ("", None) else np.nan for r in rows])
-    except ValueError as exc:
-        raise ValueError(f"column {name}: {exc}") from None
+    """A numeric column of rows `read_log` checked; NaN where a cycle has no value."""
+    return np.array([float(r[name]) if r[name] else np.nan for r in rows])
 
 
 TRUTH_COLUMNS = ("seq", "t_sent_s", "force_rear_N", "force_fore_N", "ankle_deg")

@@ -274,3 +274,14 @@ def test_a_new_comparison_removes_only_what_the_last_one_wrote(tmp_path, capsys)
     (out / OUTPUTS_MANIFEST).write_text("{not json")  # a damaged manifest removes nothing
     replace_manifest(out, ["results.csv"])
     assert (out / "results.csv").exists() and (out / "notes.txt").exists()
+
+
+@pytest.mark.parametrize("option", ["--controllers", "--scenarios"])
+@pytest.mark.parametrize("value", [",", " , ", ""])
+def test_compare_refuses_an_empty_list_naming_the_option(tmp_path, capsys, option, value):
+    with pytest.raises(SystemExit) as exit_:
+        main(["compare", option, value, "--out", str(tmp_path)])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument {option}: {value!r}: expected at least one comma-separated name" in err.splitlines()[-1]
+    assert "Traceback" not in err and not (tmp_path / "results.csv").exists()

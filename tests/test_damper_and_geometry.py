@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import csv
 import math
 
 import numpy as np
 import pytest
 
+from agents.cli import main
 from envs.config import DamperConfig, ServoConfig
 from envs.damper import Damper
 from envs.damper_fit import fit_damper, synthetic_bench_data
@@ -101,3 +103,43 @@ def test_fit_recovers_paper_coefficients_from_noisy_data():
     assert fit.spring_k_N_per_m == pytest.approx(2000.0, rel=0.05)
     assert fit.preload_N == pytest.approx(20.0, rel=0.05)
     assert fit.r_squared > 0.99
+
+
+@pytest.mark.parametrize(
+    "argv, option",
+    [
+        (["example", "--noise-N", "nan"], "--noise-N"),
+        (["example", "--noise-N", "-5"], "--noise-N"),
+        (["example", "--noise-N", "inf"], "--noise-N"),
+        (["example", "--seed", "-1"], "--seed"),
+        (["fit", "--data", "d.csv", "--quasi-static-m-s", "-1"], "--quasi-static-m-s"),
+        (["fit", "--data", "d.csv", "--quasi-static-m-s", "nan"], "--quasi-static-m-s"),
+        (["fit", "--data", "d.csv", "--quasi-static-m-s", "0"], "--quasi-static-m-s"),
+    ],
+)
+def test_damper_tools_refuse_bad_options_naming_them(tmp_path, capsys, argv, option):
+    out = tmp_path / "bench.csv"
+    with pytest.raises(SystemExit) as exit_:
+        main(["damper", *argv, "--out", str(out)])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument {option}: {argv[-1]}" in err.splitlines()[-1] and "Traceback" not in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("angle", ["-280", "9000"])
+def test_damper_fit_refuses_an_angle_outside_the_valve_range(tmp_path, capsys, angle):
+    data = tmp_path / "bench.csv"
+    assert main(["damper", "example", "--out", str(data)]) == 0
+    rows = list(csv.reader(data.open()))
+    rows[60][0] = angle  # data row 60, among the compression strokes
+    with data.open("w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    capsys.readouterr()
+    assert main(["damper", "fit", "--data", str(data), "--out", str(tmp_path / "fit")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (
+        f"ankle: error: {data}: data row 60: adjustment_deg {angle} is outside the valve's range "
+        "0..270 deg (damper.adjustment_max_deg)"
+    )
+    assert not (tmp_path / "fit").exists()

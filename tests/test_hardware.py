@@ -800,3 +800,77 @@ def test_a_trained_policy_bundle_deploys_against_the_emulator(quick_cfg, tmp_pat
     anyskin = HardwareConfig(sensor={"protocol": "anyskin"})  # no ankle encoder in that stream
     with pytest.raises(ConfigError, match="observes the ankle angle"):
         build_deployer(cfg, anyskin, f"policy:{run / 'final'}", "loop://", "loop://", tmp_path / "l.csv")
+
+
+
+def _emulation_must_not_start(*args, **kwargs):
+    raise AssertionError("the emulation started before its output paths were checked")
+
+
+@pytest.mark.parametrize(
+    "option, name, words",
+    [
+        ("--truth", ".", "is a directory; give a file path"),
+        ("--truth", "missing/truth.csv", "{tmp}/missing is not an existing folder"),
+        ("--link-dir", "links.txt", "is a file; give a folder path"),
+        ("--link-dir", "links.txt/sub", "{tmp}/links.txt is not an existing folder"),
+    ],
+)
+def test_emulate_checks_its_output_paths_before_it_runs(capsys, tmp_path, monkeypatch, option, name, words):
+    (tmp_path / "links.txt").write_text("")
+    monkeypatch.setattr("hardware.emulator.Emulator", _emulation_must_not_start)
+    path = tmp_path / name
+    err = _one_line_error(capsys, ["emulate", "--duration", "1", option, str(path)])
+    assert err == f"ankle: config error: {option} {path}: {words.format(tmp=tmp_path)}"
+
+
+def test_emulate_refuses_a_truth_in_a_folder_it_cannot_write(capsys, tmp_path, monkeypatch):
+    monkeypatch.setattr("hardware.emulator.Emulator", _emulation_must_not_start)
+    # as root every folder is writable: the check's answer is faked instead
+    monkeypatch.setattr("hardware.cli.os.access", lambda path, mode: Path(path) != tmp_path)
+    truth = tmp_path / "t.csv"
+    err = _one_line_error(capsys, ["emulate", "--duration", "1", "--truth", str(truth)])
+    assert err == f"ankle: config error: --truth {truth}: folder {tmp_path} is not writable"
+
+
+@pytest.mark.parametrize("seed", ["-1", "x"])
+def test_emulate_names_the_option_of_a_bad_seed(capsys, seed):
+    with pytest.raises(SystemExit) as exit_:
+        main(["emulate", "--seed", seed])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert err.splitlines()[-1].startswith("ankle emulate: error: argument --seed: ")
+    assert "Traceback" not in err
+
+
+def _five_cycles() -> list[list[str]]:
+    """A deploy log's header and five cycles (uneven periods, as a real loop's)."""
+    from hardware.deploy import LOG_COLUMNS
+
+    cells = {"stance": "swing", "events": ""}
+    times = (0.0, 0.011, 0.019, 0.031, 0.04)
+    cycles = [[cells.get(c, f"{t:.4f}" if c == "time_s" else "1") for c in LOG_COLUMNS] for t in times]
+    return [list(LOG_COLUMNS), *cycles]
+
+
+def _review_of(capsys, tmp_path: Path, rows: list[list[str]]) -> tuple[Path, str]:
+    log = tmp_path / "log.csv"
+    with log.open("w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    return log, _one_line_error(capsys, ["review", str(log), "--out", str(tmp_path / "r")])
+
+
+def test_review_refuses_a_truncated_row_or_a_bad_number_with_file_and_line(capsys, tmp_path):
+    rows = _five_cycles()
+    header = rows[0]
+    with (tmp_path / "good.csv").open("w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    assert main(["review", str(tmp_path / "good.csv"), "--out", str(tmp_path / "r")]) == 0
+    capsys.readouterr()
+    cut = [*rows[:3], rows[3][:5], *rows[4:]]
+    log, err = _review_of(capsys, tmp_path, cut)
+    assert err.startswith(f"ankle: error: {log}:4: 5 cells, the header has {len(header)}: no {header[5]}, ")
+    garbled = [row.copy() for row in rows]
+    garbled[2][header.index("command_servo_deg")] = "x"
+    log, err = _review_of(capsys, tmp_path, garbled)
+    assert err == f"ankle: error: {log}:3: 'x' in column command_servo_deg is not a number"

@@ -90,6 +90,12 @@ def test_loso_and_walk_report_per_session_and_per_stride(gait_model, tmp_path, c
         (["walk", "--drift-uT-per-s", "-1"], "--drift-uT-per-s"),
         (["loso", "--history", "9"], "--history"),
         (["loso", "--history", "-1"], "--history"),
+        (["eval", "--model", "m", "--data", "d.csv", "--full-scale", "-5"], "--full-scale"),
+        (["eval", "--model", "m", "--data", "d.csv", "--full-scale", "nan"], "--full-scale"),
+        (["eval", "--model", "m", "--data", "d.csv", "--full-scale", "0"], "--full-scale"),
+        (["synth", "--protocol", "gait", "--seed", "-1", "--out", "x.csv"], "--seed"),
+        (["walk", "--seed", "-1"], "--seed"),
+        (["loso", "--seed", "x"], "--seed"),
     ],
 )
 def test_bad_options_exit_2_naming_the_option(argv, words, capsys):
@@ -149,3 +155,14 @@ def test_a_setting_given_for_a_named_recipe_goes_over_its_own():
     assert cfg.sensing.recipes["cross-session"] == named.model_copy(update={"epochs": 400})
     assert cfg.sensing.recipes["paper"] == NAMED_RECIPES["paper"]
     assert cfg.sensing.recipes["mine"].history == 3 and cfg.sensing.recipes["mine"].hidden == [64, 32]
+
+
+@pytest.mark.parametrize("workers", ["abc", "0", "1,0", ","])
+def test_sweep_bench_refuses_bad_worker_counts_naming_the_option(workers, capsys):
+    """--workers shares the list type of --hidden (defined beside it): argparse names the option."""
+    with pytest.raises(SystemExit) as exit_:
+        main(["sweep", "bench", "--storage", "sqlite:///unused.db", "--workers", workers])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument --workers: {workers!r}: expected comma-separated worker counts >= 1" in err
+    assert "Traceback" not in err
