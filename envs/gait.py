@@ -53,8 +53,8 @@ def load_user_curve(path: Path, value_column: str) -> np.ndarray:
     try:
         data = read_numeric_csv(path, ["gait_pct", value_column])
     except CsvFormatError as exc:
-        header = Path(path).read_text().partition("\n")[0] if Path(path).is_file() else ""
-        names = {h.strip() for h in header.split(",")}
+        header = Path(path).read_bytes().partition(b"\n")[0] if Path(path).is_file() else b""
+        names = {h.strip() for h in header.decode("utf-8-sig", errors="replace").split(",")}
         held = [c for c in (f"torque_{u}" for u in TORQUE_UNITS) if c in names and c != value_column]
         if value_column.startswith("torque_") and value_column not in names and held:
             unit = held[0].removeprefix("torque_")

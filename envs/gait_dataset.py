@@ -28,7 +28,7 @@ import numpy as np
 from pydantic import Field
 
 from configs.schema import ConfigError, StrictModel
-from sensing.tables import CsvFormatError, read_numeric_csv
+from sensing.tables import CsvFormatError, open_csv, read_numeric_csv
 
 GRAVITY_M_S2 = 9.81
 PCT_GRID = np.arange(101, dtype=float)
@@ -122,9 +122,7 @@ def check_gait_pct(path: Path, pct: np.ndarray, first_data_line: int = 2) -> Non
 
 
 def _header(path: Path) -> list[str]:
-    if not path.is_file():
-        raise CsvFormatError(f"{path}: file not found")
-    with path.open(newline="") as f:
+    with open_csv(path) as f:
         return [h.strip() for h in f.readline().split(",")]
 
 

@@ -229,3 +229,13 @@ def test_a_csv_that_is_not_utf8_names_the_file_and_line(tmp_path):
     path.write_bytes("time_s,force_N\n0,1\n1,2 \u00b0\n".encode("latin-1"))
     with pytest.raises(CsvFormatError, match=r"latin1.csv:3: byte 0xb0 is not UTF-8; the file must be UTF-8"):
         read_numeric_csv(path, ["time_s", "force_N"])
+    from envs.gait import load_user_curve
+    from envs.gait_dataset import _header
+
+    curve = tmp_path / "torque.csv"
+    curve.write_bytes("gait_pct,torque_Nm\n0,1\n100,2 \u00b0\n".encode("latin-1"))
+    with pytest.raises(CsvFormatError, match=r"torque.csv:3: byte 0xb0 is not UTF-8"):
+        load_user_curve(curve, "torque_Nm")  # a user's reference or torque curve
+    curve.write_bytes("gait_pct,\u00b0\n".encode("latin-1"))
+    with pytest.raises(CsvFormatError, match=r"torque.csv:1: byte 0xb0 is not UTF-8"):
+        _header(curve)  # a dataset's condition file
