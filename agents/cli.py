@@ -9,7 +9,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from agents.cli_sensing import name_list, non_negative, non_negative_int, positive, positive_int
+from agents.cli_types import name_list, non_negative, non_negative_int, positive, positive_int
 from agents.config import DEFAULT_PROJECT_YAML, ConfigError, ProjectConfig, load_config
 
 USAGE_ERROR = 2

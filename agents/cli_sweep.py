@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from agents.cli_sensing import positive_int_list
+from agents.cli_types import positive_int_list
 from configs.schema import ConfigError
 
 NEEDS_EXTRA = "ankle sweep needs Optuna: pip install '.[sweep]' (psycopg too, for PostgreSQL)"

@@ -14,12 +14,10 @@ import sys
 import tempfile
 from pathlib import Path
 
-from agents.cli_sensing import non_negative_int
+from agents.cli_types import DEFAULTS, non_negative_int
 from agents.config import DEFAULT_PROJECT_YAML, ProjectConfig, load_config
 from configs.schema import ConfigError
 from hardware.config import DEFAULT_HARDWARE_YAML, load_hardware
-
-DEFAULTS = argparse.ArgumentDefaultsHelpFormatter
 
 
 def _check(option: str, value: float | None, low: float, high: float = math.inf, above: bool = False) -> None:
