@@ -99,7 +99,9 @@ def parse_override(text: str) -> tuple[str, Any]:
 
 def load_tree(path: Path) -> dict:
     """The mapping in a YAML file, read safely (see `configs.schema.safe_load_yaml`)."""
-    tree = safe_load_yaml(path.read_text(), str(path)) or {}
+    tree = safe_load_yaml(path.read_text(), str(path))
+    if tree is None:  # an empty file is a mistake, not "all defaults" (write {} for that)
+        raise ConfigError(f"{path}: empty file; a configuration needs its sections ({{}}: all defaults)")
     if not isinstance(tree, dict):
         raise ConfigError(f"{path}: the top level must be a mapping of sections")
     return tree

@@ -328,6 +328,15 @@ def test_an_unknown_key_inside_an_optional_section_or_a_list_lists_its_keys(over
         load_train_config(PPO_YAML, [override])
 
 
+def test_an_empty_yaml_is_refused_rather_than_read_as_all_defaults(tmp_path: Path):
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("# nothing but a comment\n")
+    with pytest.raises(ConfigError, match=r"empty.yaml: empty file; a configuration needs its sections"):
+        load_train_config(empty)
+    empty.write_text("{}\n")  # said on purpose: all defaults
+    assert load_train_config(empty).algorithm == "ppo"
+
+
 def test_seed_specs():
     assert parse_seeds("0-4") == [0, 1, 2, 3, 4]
     assert parse_seeds("0,2,5") == [0, 2, 5]
