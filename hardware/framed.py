@@ -87,7 +87,9 @@ class FramedCounters:
     unknown_types: int = 0
     skipped_bytes: int = 0
     lost: int = 0  # sequence numbers skipped over between fresh packets, per type
+    restarts: int = 0  # after a forget, a packet that did not continue the count: a new one
     last_seq: dict[int, int] = field(default_factory=dict)  # the last fresh seq per type
+    forgotten: set[int] = field(default_factory=set)  # types whose next packet is fresh anyway
 
 
 SEQ_MODULUS = 1 << 16  # a packet's seq is sent modulo this
@@ -122,8 +124,10 @@ class FramedReader:
 
     def forget_sequence(self) -> None:
         """The next packet of each type is fresh whatever its seq: call it when the link was
-        silent long enough for the sender to have restarted (the watchdog tripped)."""
-        self.counters.last_seq.clear()
+        silent long enough for the sender to have restarted (the watchdog tripped). If that
+        packet continues the old count, the seqs it skipped are still counted as lost; if not,
+        it starts a new count (`restarts`)."""
+        self.counters.forgotten.update(self.counters.last_seq)
 
     def feed(self, data: bytes) -> list[Packet]:
         self.buffer += data
@@ -200,13 +204,18 @@ class FramedReader:
         c.packets += 1
         if kind in c.last_seq:
             ahead = (seq - c.last_seq[kind]) % SEQ_MODULUS
-            if ahead == 0:
+            forgotten = kind in c.forgotten
+            c.forgotten.discard(kind)
+            if forgotten and not 0 < ahead < SEQ_WINDOW:
+                c.restarts += 1
+            elif ahead == 0:
                 c.duplicates += 1
                 return False
-            if ahead >= SEQ_WINDOW:
+            elif ahead >= SEQ_WINDOW:
                 c.stale += 1
                 return False
-            c.lost += ahead - 1
+            else:
+                c.lost += ahead - 1
         c.last_seq[kind] = seq
         c.fresh += 1
         return True

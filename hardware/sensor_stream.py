@@ -22,7 +22,7 @@ from hardware.framed import FramedReader, PacketType, SensorFrame, parse_sensor
 from hardware.link import SerialLink
 
 # Reader counters that are not drops.
-_NOT_DROPS = ("packets", "fresh", "frames")
+_NOT_DROPS = ("packets", "fresh", "frames", "restarts")
 
 
 class SensorStream:

@@ -158,6 +158,19 @@ def test_a_board_that_restarts_during_a_stall_is_followed_from_its_new_count(qui
         clock.cycle()
     clock.frames(range(1, 11))  # then the board restarts and counts from 1
     assert not d.guard.in_safe and d.sensors.last_seq == 10
+    counters = d.sensors.reader.counters
+    assert counters.restarts == 1 and counters.lost == 0  # a new count, not 30000 frames lost
+
+
+def test_frames_lost_across_a_stall_are_still_counted(quick_cfg, tmp_path):
+    d, sensor = deployer(quick_cfg, tmp_path, Recording())
+    clock = Clock(d, sensor)
+    clock.frames(range(1, 21))
+    for _ in range(10):
+        clock.cycle()
+    clock.frames(range(31, 41))  # the count goes on after 10 frames that never came
+    assert not d.guard.in_safe and d.sensors.drops()["lost"] == 10
+    assert d.sensors.reader.counters.restarts == 0
 
 
 def test_the_servo_limits_are_the_hardwares_not_the_bundles(quick_cfg):
