@@ -57,13 +57,12 @@ class DamperConfig(StrictModel):
     adjustment_max_deg: float = Field(VALVE_RANGE_DEG, gt=0.0, le=360.0)
 
 
-class ServoConfig(StrictModel):
-    """Micro servo turning the damper valve through a gear: travel, gear, speed and latency."""
+class ServoGeometry(StrictModel):
+    """A servo's travel (servo degrees, centred on 0) and the gear to the valve: what maps a
+    command onto the damper, in the model and on the prototype (hardware.config)."""
 
     travel_deg: float = Field(120.0, gt=0.0, le=180.0)
-    gear_ratio: float = Field(2.25, gt=0.0)
-    slew_deg_per_s: float = Field(400.0, gt=0.0)
-    latency_s: float = Field(0.02, ge=0.0, le=0.5)
+    gear_ratio: float = Field(2.25, gt=0.0)  # valve degrees per servo degree
 
     @property
     def min_deg(self) -> float:
@@ -72,6 +71,13 @@ class ServoConfig(StrictModel):
     @property
     def max_deg(self) -> float:
         return 0.5 * self.travel_deg
+
+
+class ServoConfig(ServoGeometry):
+    """Micro servo turning the damper valve through a gear: travel, gear, speed and latency."""
+
+    slew_deg_per_s: float = Field(400.0, gt=0.0)
+    latency_s: float = Field(0.02, ge=0.0, le=0.5)
 
 
 class IntegratorConfig(StrictModel):

@@ -12,6 +12,7 @@ from typing import Literal
 from pydantic import Field, model_validator
 
 from configs.schema import Range, StrictModel
+from envs.config import ServoGeometry
 
 DEFAULT_HARDWARE_YAML = "configs/hardware.yaml"  # found as configs.find_config says
 
@@ -50,22 +51,11 @@ class SafetyConfig(StrictModel):
     max_rate_deg_per_s: float = Field(400.0, gt=0.0)  # servo-side rate limit of commands
 
 
-class ServoHardwareConfig(StrictModel):
+class ServoHardwareConfig(ServoGeometry):
     """The prototype's servo and gear as built. The safety guard clamps to this travel, and
     the deployer refuses a project configuration (a bundle's own included) that assumes
     another servo: the limits that protect the hardware must not come from a file a policy
     brings."""
-
-    travel_deg: float = Field(120.0, gt=0.0, le=180.0)  # servo degrees, centred on 0 (-60..60)
-    gear_ratio: float = Field(2.25, gt=0.0)  # valve degrees per servo degree
-
-    @property
-    def min_deg(self) -> float:
-        return -0.5 * self.travel_deg
-
-    @property
-    def max_deg(self) -> float:
-        return 0.5 * self.travel_deg
 
 
 class LinkConfig(StrictModel):
