@@ -267,7 +267,7 @@ def check_interface(info: dict, source: str) -> None:
     names = observation.get("names") if isinstance(observation, dict) else None
     if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
         raise ConfigError(f"{where}:observation.names={short_repr(names)}: must be a list of names")
-    action = info.get("action", {})
+    action = info.get("action")
     if not isinstance(action, dict):
         raise ConfigError(f"{where}:action={short_repr(action)}: must be an object")
     sections = (
@@ -305,11 +305,11 @@ def check_normalisation(norm: Any, n_observations: int, source: str) -> None:
             )
         if key == "var" and (array < 0).any():
             raise ConfigError(f"{where}:var: variances must be >= 0")
-    for key in ("clip_obs", "epsilon"):
+    for key in ("clip_obs", "epsilon"):  # epsilon > 0: a variance of 0 must not divide by 0
         value = norm.get(key)
         number = isinstance(value, int | float) and not isinstance(value, bool)
-        if not number or not math.isfinite(value) or value < 0:
-            raise ConfigError(f"{where}:{key}={str(value)[:40]}: must be a finite number >= 0")
+        if not number or not math.isfinite(value) or value <= 0:
+            raise ConfigError(f"{where}:{key}={str(value)[:40]}: must be a finite number > 0")
 
 
 def _space(spec: dict) -> Any:

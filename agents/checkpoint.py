@@ -197,12 +197,16 @@ def load_checkpoint(model: BaseAlgorithm, ckpt: Path) -> dict:
     if vecnorm is not None and (ckpt / "vecnormalize.json").is_file():
         try:
             restore_vecnormalize(vecnorm, _read_json(ckpt / "vecnormalize.json"))
+        except ConfigError:
+            raise
         except MALFORMED as exc:
             raise ConfigError(f"checkpoint {ckpt}/vecnormalize.json: malformed ({_what(exc)})") from None
     buffer = getattr(model, "replay_buffer", None)
     if buffer is not None and (ckpt / "replay_buffer.npz").is_file():
         try:
             _restore_replay_buffer(buffer, ckpt)
+        except ConfigError:
+            raise
         except (*MALFORMED, zipfile.BadZipFile, EOFError, OSError) as exc:
             raise ConfigError(f"checkpoint {ckpt}/replay_buffer.npz: malformed ({_what(exc)})") from None
     state = read_state(ckpt)

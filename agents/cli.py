@@ -283,7 +283,7 @@ def build_parser(
     p = sub.add_parser("calibrate", help="fit the feedforward schedule to the reference (scipy)")
     add_config_args(p)
     p.add_argument("--iterations", type=positive_int, default=40, help="evolution generations, >= 1")
-    p.add_argument("--seed", type=int, default=0, help="optimiser seed")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="optimiser seed")
     p.add_argument("--out", type=Path, default=Path("runs/calibrate"), help="output directory")
     p.set_defaults(func=cmd_calibrate)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from agents.cli_types import positive_int_list
+from agents.cli_types import positive_int, positive_int_list
 from configs.schema import ConfigError
 
 NEEDS_EXTRA = "ankle sweep needs Optuna: pip install '.[sweep]' (psycopg too, for PostgreSQL)"
@@ -31,9 +31,6 @@ def _optuna() -> None:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     _needs(args, "storage", "study")
-    for name in ("trials", "max_trials"):
-        if getattr(args, name) is not None and getattr(args, name) < 1:
-            raise ConfigError(f"--{name.replace('_', '-')} {getattr(args, name)}: must be at least 1")
     _optuna()
     from agents.sweep import Worker, open_study, progress_line
     from agents.sweep_config import load_sweep_config
@@ -98,10 +95,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="sweep YAML (configs/sweeps/NAME.yaml or a shipped name); needed to create",
     )
     _storage_args(p)
-    p.add_argument(
-        "--trials", type=int, default=None, help="the study's size when creating it (default: the YAML's)"
-    )
-    p.add_argument("--max-trials", type=int, default=None, help="this worker stops after this many trials")
+    p.add_argument("--trials", type=positive_int, help="the study's size when creating it (default: YAML's)")
+    p.add_argument("--max-trials", type=positive_int, help="this worker stops after this many trials")
     p.add_argument("--out", type=Path, default=None, help="trial run directories (default runs/sweeps/STUDY)")
     p.set_defaults(func=cmd_sweep)
     tools = p.add_subparsers(dest="sweep_command", metavar="report|bench")
@@ -126,7 +121,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="worker counts, measured in turn (default: %(default)s)",
     )
     bench.add_argument(
-        "--trials", type=int, default=None, help="trials per measurement (default: the YAML's)"
+        "--trials", type=positive_int, default=None, help="trials per measurement (default: the YAML's)"
     )
     bench.add_argument("--out", type=Path, default=Path("runs/sweep_bench"), help="worker logs and run dirs")
     bench.set_defaults(func=cmd_bench)

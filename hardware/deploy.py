@@ -214,6 +214,7 @@ class Deployer:
         gc.collect()  # once, at start-up: the loop then freezes what is left (loop.steady_heap)
         self.command_seq = 0
         self.requested: float | None = None
+        self.last_frame_s = -math.inf  # loop time of the last fresh frame, trusted or not
         self.previous_ankle: tuple[float, float] | None = None  # (time s, deg)
         self.loop = ControlLoop(hw.loop_rate_hz)
         self.snapshot: ViewSnapshot | None = None
@@ -298,7 +299,8 @@ class Deployer:
     def _sensed_fields(self, frame: SensorFrame, result: SensingResult, velocity: float) -> list:
         """The log's SENSED_COLUMNS of a frame's cycle (after its command is out; its sensing
         faults are already events, from the guard)."""
-        observation = self.controller.last_observation
+        # a frame whose sensing was not trusted never reached the controller
+        observation = self.controller.last_observation if self.requested is not None else None
         return [
             result.force_rear_N,
             result.force_fore_N,
@@ -357,9 +359,9 @@ class Deployer:
         frame, sensed = None, None
         was_safe = self.guard.in_safe
         restart = False
-        if self.guard.stalled(now_s):
+        if now_s - self.last_frame_s > self.hw.safety.watchdog_s:
             # the board may have restarted and count from 0 again (PROTOCOL.md): while no
-            # fresh frame comes, the next one is accepted whatever its seq
+            # fresh frame comes (a silent link, not a faulted one), the next is accepted
             self.sensors.forget_sequence()
         try:
             frames = self.sensors.poll()
@@ -367,6 +369,7 @@ class Deployer:
                 return False
             if frames:
                 frame = frames[-1]
+                self.last_frame_s = now_s
                 result, velocity, self.requested = self._controller_step(frame, now_s)
                 sensed = (result, velocity)
             restart = self.requested is not None and not math.isfinite(self.requested)
@@ -388,6 +391,8 @@ class Deployer:
             self.controller.reset(1)  # control resumes from a clean state, not a poisoned one
         self.acks.feed(self.servo_link.read_available())
         valve_deg = self._log_row(now_s, k, frame, fields, command, sent)
+        if restart:
+            self.requested = None  # logged once; the ticks until the next frame ask nothing
         if fields[0] != "":  # the sensing of a fresh frame completed
             self._sensed = (float(fields[0]), float(fields[1]), str(fields[2]))
         self._show(now_s, command, valve_deg)
@@ -467,7 +472,7 @@ class Deployer:
         stats: LoopStats
         try:
             if self.tare_s > 0:
-                with sigterm_interrupts():
+                with sigterm_interrupts(self.loop):
                     self.tare()
             with (
                 realtime(self.hw.realtime_priority) as note,
@@ -481,12 +486,14 @@ class Deployer:
             self.loop.stop("SIGINT")
             stats = self.loop.stats
         finally:
-            self._stop_safe()  # whatever happened
-            self.log.close()
-            self.sensors.link.close()
-            self.servo_link.close()
-            if self.live:
-                sys.stderr.write("\n")
+            try:
+                self._stop_safe()  # whatever happened
+            finally:
+                self.log.close()
+                self.sensors.link.close()
+                self.servo_link.close()
+                if self.live:
+                    sys.stderr.write("\n")
         c = self.guard.counters
         safety = {
             k: getattr(c, k)
@@ -517,11 +524,13 @@ class Deployer:
 
 
 @contextlib.contextmanager
-def sigterm_interrupts():  # noqa: ANN201 - a generator context manager
+def sigterm_interrupts(loop: ControlLoop):  # noqa: ANN201 - a generator context manager
     """SIGTERM as Ctrl-C while it is held (the tare, before the loop's own handlers), so a
-    terminated deploy still reaches the safe setting and closes its log."""
+    terminated deploy still reaches the safe setting and closes its log; the loop records
+    SIGTERM as the reason."""
 
     def interrupt(_signum: int, _frame: object) -> None:
+        loop.stop("SIGTERM")
         raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGTERM, interrupt)
@@ -575,7 +584,8 @@ def build_deployer(
     check_servo_matches(cfg, hw)
     safe_servo_deg(cfg, hw)
     controller = make_controller(controller_spec, cfg)
-    control_rate_hz = cfg.integrator.control_rate_hz
+    trained = getattr(controller, "info", {})  # a policy's bundle records its training rate
+    control_rate_hz = float(trained.get("control_rate_hz", cfg.integrator.control_rate_hz))
     if controller_spec.startswith("policy:") and not math.isclose(hw.loop_rate_hz, control_rate_hz):
         raise ConfigError(
             f"loop_rate_hz={hw.loop_rate_hz:g}: the policy was trained at integrator.control_rate_hz="

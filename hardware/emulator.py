@@ -324,7 +324,7 @@ class Emulator:
             self.command_log.append((now_s, angle, sensor_seq))
             self.last_command_s = now_s
             target = angle if np.isfinite(angle) else self.safe_deg
-            self.command_deg = float(np.clip(target, self.cfg.servo.min_deg, self.cfg.servo.max_deg))
+            self.command_deg = float(np.clip(target, self.hw.servo.min_deg, self.hw.servo.max_deg))
             self.servo.write(encode(PacketType.ACK, packet.seq, ack_payload(packet.seq, self.command_deg)))
 
     def _unplug(self, now_s: float) -> None:

@@ -73,8 +73,9 @@ def read_log(log: Path) -> list[dict[str, str]]:
         for row in reader:
             _check_row(log, reader.line_num, row, header)
             rows.append(row)
-    if len(rows) < 2:
-        raise ValueError(f"{log}: {len(rows)} cycles logged; a review needs at least 2")
+    cycles = sum(1 for r in rows if r["cycle"] != "")  # the stop's row, last, is not a cycle
+    if cycles < 2:
+        raise ValueError(f"{log}: {cycles} cycles logged; a review needs at least 2")
     return rows
 
 
@@ -214,7 +215,7 @@ def review(
     t = _column(rows, "time_s")
     rear, fore = _column(rows, "force_rear_N"), _column(rows, "force_fore_N")
     command, requested = _column(rows, "command_servo_deg"), _column(rows, "requested_servo_deg")
-    in_safe = _column(rows, "in_safe")
+    in_safe = np.where([r["cycle"] != "" for r in rows], _column(rows, "in_safe"), 0.0)  # cycles only
     events = event_counts(rows)
     out.mkdir(parents=True, exist_ok=True)
     fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)

@@ -208,6 +208,10 @@ def test_a_malformed_bundle_interface_is_one_line_naming_the_field(tmp_path: Pat
     (bundle / "bundle.json").write_text(json.dumps(info | change))
     with pytest.raises(ConfigError, match=words):
         PolicyController.load(bundle, cfg)
+    del info["action"]  # every bundle records its action
+    (bundle / "bundle.json").write_text(json.dumps(info))
+    with pytest.raises(ConfigError, match=r"action=None: must be an object"):
+        PolicyController.load(bundle, cfg)
 
 
 def test_weights_that_do_not_chain_and_non_finite_action_bounds_are_refused(tmp_path: Path, cfg):
@@ -236,6 +240,7 @@ GOOD_NORMALISATION = {"mean": [0.0] * 6, "var": [1.0] * 6, "clip_obs": 10.0, "ep
         ({"mean": [0.0] * 5}, "must be 6 finite numbers"),
         ({"var": [-1.0] * 6}, "variances must be >= 0"),
         ({"clip_obs": "ten"}, "clip_obs=ten"),
+        ({"var": [0.0] * 6, "epsilon": 0.0}, r"epsilon=0.0: must be a finite number > 0"),
     ],
 )
 def test_a_malformed_normalisation_is_refused_at_load_naming_the_field(tmp_path: Path, cfg, change, words):

@@ -241,3 +241,60 @@ def test_the_emulated_servo_board_behaves_as_its_firmware(quick_cfg):
     finally:
         os.close(host)
         emulator.close()
+
+
+def test_a_sensing_fault_keeps_duplicates_and_replays_out(quick_cfg, tmp_path):
+    """Frames keep coming through a fault: the link is not silent, so the sequence is not
+    forgotten, and a duplicated or replayed frame is still not fresh."""
+    d, sensor = deployer(quick_cfg, tmp_path, Recording())
+    clock = Clock(d, sensor)
+    clock.frames(range(1, 21))
+    clock.frames(range(21, 90), stuck=True)  # a fault far longer than the watchdog's 50 ms
+    assert d.guard.in_safe
+    clock.cycle(frame(89) + frame(5))  # a duplicate and a replay
+    counters = d.sensors.reader.counters
+    assert counters.duplicates == 1 and counters.stale == 1 and counters.restarts == 0
+    clock.frames(range(90, 92))
+    assert d.sensors.drops()["lost"] == 0
+
+
+def test_one_non_finite_request_is_counted_once_while_ticks_follow(quick_cfg, tmp_path):
+    controller = Recording()
+    d, sensor = deployer(quick_cfg, tmp_path, controller)
+    clock = Clock(d, sensor)
+    clock.frames(range(1, 21))
+    resets = controller.resets
+    controller.nan_once = True
+    clock.cycle(frame(21))
+    for _ in range(3):  # ticks with no frame
+        clock.cycle()
+    assert d.guard.counters.nan_commands == 1 and controller.resets == resets + 1
+
+
+def test_the_stop_row_is_logged_and_the_review_counts_cycles_only(quick_cfg, tmp_path):
+    from hardware.review import review
+
+    d, sensor = deployer(quick_cfg, tmp_path, Recording())
+    clock = Clock(d, sensor)
+    clock.frames(range(1, 21))
+    d._stop_safe()
+    d.log.close()
+    rows = (tmp_path / "log.csv").read_text().splitlines()
+    assert "stop: safe setting sent" in rows[-1]
+    text = review(tmp_path / "log.csv", tmp_path / "review")
+    assert f"cycles in the safe setting: {d.guard.counters.cycles_in_safe};" in text
+
+
+def test_sigterm_during_the_tare_stops_with_its_own_name():
+    import os
+    import signal
+
+    from hardware.deploy import sigterm_interrupts
+    from hardware.loop import ControlLoop
+
+    loop = ControlLoop(100.0)
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(KeyboardInterrupt), sigterm_interrupts(loop):
+        os.kill(os.getpid(), signal.SIGTERM)
+    loop.stop("SIGINT")  # what the deployer's KeyboardInterrupt handler then says
+    assert loop.stop_reason == "SIGTERM" and signal.getsignal(signal.SIGTERM) is before

@@ -249,6 +249,12 @@ def test_resume_refuses_a_pickle_planted_in_a_checkpoint(tiny_run: Path, tmp_pat
     assert not (tmp_path / "pwned").exists()
 
 
+def _shorten_obs_rms(ckpt: Path) -> None:
+    state = json.loads((ckpt / "vecnormalize.json").read_text())
+    state["obs_rms"]["mean"] = [0.0, 0.0]
+    (ckpt / "vecnormalize.json").write_text(json.dumps(state))
+
+
 def _drop_n_updates(ckpt: Path) -> None:
     state = json.loads((ckpt / "state.json").read_text())
     del state["n_updates"]
@@ -262,6 +268,7 @@ def _drop_n_updates(ckpt: Path) -> None:
         (_drop_n_updates, r"state.json: malformed \(KeyError: 'n_updates'\)"),
         (lambda c: (c / "state.json").write_text('{"num'), "state.json: unreadable"),
         (lambda c: (c / "vecnormalize.json").write_text("{}"), "vecnormalize.json: malformed"),
+        (_shorten_obs_rms, r"vecnormalize obs_rms has shape \(2,\), the env \(\d+,\)"),  # its words, whole
     ],
 )
 def test_a_damaged_checkpoint_is_refused_in_one_line_naming_the_file(tiny_run: Path, tmp_path, damage, words):
