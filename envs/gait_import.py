@@ -5,7 +5,9 @@ CoP) as its own CSV: a `gait_pct` column with 101 rows over the gait cycle (0..1
 column per subject or trial. An optional second row starting with `unit` gives each column's
 unit (otherwise the command's `--*-unit` option holds for the file). A metadata CSV gives each
 subject's or trial's body mass, stride time and stance fraction (and optionally the walking
-speed). Every problem is one line naming the file, the line (row) and the column.
+speed). The angle CSV's columns name the subjects or trials: the other curve files have those
+columns and no others, and the metadata CSV one row for each and no others. Every problem is one
+line naming the file, the line (row) and the column.
 """
 
 from __future__ import annotations
@@ -144,10 +146,14 @@ def read_quantity_csv(
     return pct, {c: (units[c], values[:, header.index(c)]) for c in columns}
 
 
-def read_meta_csv(path: Path, conditions: list[str]) -> dict[str, dict[str, float]]:
+def read_meta_csv(
+    path: Path, conditions: list[str], reference: Path | None = None
+) -> dict[str, dict[str, float]]:
     """Per condition: body_mass_kg, stride_time_s, stance_pct (from stance_pct or
-    stance_fraction), optional walking_speed_m_s and stride_time_sd_s."""
+    stance_fraction, one of them per row), optional walking_speed_m_s and stride_time_sd_s.
+    One row for each of `conditions` (the columns of the curve file `reference`) and no others."""
     path = Path(path)
+    curves = str(reference) if reference else "the curve files"
     with open_csv(path) as f:
         reader = csv.DictReader(f)
         header = [h.strip() for h in reader.fieldnames or []]
@@ -173,6 +179,11 @@ def read_meta_csv(path: Path, conditions: list[str]) -> dict[str, dict[str, floa
                     f"{first_line[condition]}); give each subject or trial one row"
                 )
             first_line[condition] = line
+            if row.get("stance_pct") and row.get("stance_fraction"):
+                raise CsvFormatError(
+                    f"{path}:{line}: columns stance_pct and stance_fraction: both given "
+                    f"({row['stance_pct']!r} and {row['stance_fraction']!r}); give one of them per row"
+                )
             entry = {}
             for c in (
                 "body_mass_kg",
@@ -201,6 +212,13 @@ def read_meta_csv(path: Path, conditions: list[str]) -> dict[str, dict[str, floa
             entry.pop("stance_fraction", None)
             _check_meta_ranges(path, line, row, entry)
             table[condition] = entry
+    unknown = [c for c in table if c not in conditions]
+    if unknown:
+        also = "".join(f"; also {c!r} on line {first_line[c]}" for c in unknown[1:])
+        raise CsvFormatError(
+            f"{path}:{first_line[unknown[0]]}: column condition: {unknown[0]!r} is not a column of "
+            f"{curves} (columns: {', '.join(conditions)}){also}; give rows only to those"
+        )
     absent = [c for c in conditions if c not in table]
     if absent:
         raise CsvFormatError(
@@ -227,7 +245,13 @@ def import_dataset(
         for c in conditions:
             if c not in cols:
                 raise CsvFormatError(f"{files[q]}:1: missing column {c} (a column of {reference})")
-    meta_rows = read_meta_csv(meta_csv, conditions)
+        extra = [c for c in cols if c not in conditions]
+        if extra:
+            raise CsvFormatError(
+                f"{files[q]}:1: column(s) {', '.join(extra)} not in {reference}, whose columns name the "
+                f"subjects or trials ({', '.join(conditions)}); add them there or remove them here"
+            )
+    meta_rows = read_meta_csv(meta_csv, conditions, reference)
     names = _file_names(conditions, reference)
     out = Path(out)
     if out.exists() and any(out.iterdir()):

@@ -224,6 +224,26 @@ def edit_line(path, line, edit):
             ["meta.csv", "column condition", "S2"],
         ),
         (
+            lambda d: quantity_csv(d / "moment.csv", ["S1", "S2", "S3", "S4"]),
+            ["moment.csv:1", "column(s) S3, S4 not in", "angle.csv", "(S1, S2)"],
+        ),
+        (
+            lambda d: (d / "meta.csv").write_text((d / "meta.csv").read_text() + "S3,80,1.0,0.6,1.3\n"),
+            ["meta.csv:4", "column condition: 'S3' is not a column of", "angle.csv (columns: S1, S2)"],
+        ),
+        (
+            lambda d: (d / "meta.csv").write_text(
+                (d / "meta.csv").read_text() + "S3,80,1.0,0.6,1.3\nS4,80,1.0,0.6,1.3\n"
+            ),
+            ["meta.csv:4", "'S3' is not a column", "also 'S4' on line 5"],
+        ),
+        (
+            lambda d: (d / "meta.csv").write_text(
+                "condition,body_mass_kg,stride_time_s,stance_pct,stance_fraction\nS1,70,1,60,\nS2,80,1,61,0.61\n"
+            ),
+            ["meta.csv:3", "columns stance_pct and stance_fraction: both given ('61' and '0.61')", "one of"],
+        ),
+        (
             lambda d: (rename(d, "S1", "S 1"), rename(d, "S2", "S_1")),
             ["angle.csv:1", "'S 1' and 'S_1'", "both be written to S_1.csv"],
         ),
@@ -278,6 +298,28 @@ def test_importer_errors_name_file_column_and_row(tmp_path, capsys, breakage, wo
         assert w in err, err
     assert "dataset.yaml" not in err  # the user's files are named, not what the import writes
     assert sorted(p.name for p in tmp_path.iterdir()) == ["angle.csv", "meta.csv", "moment.csv"]
+
+
+@pytest.mark.parametrize("quantity", ["grf", "cop"])
+def test_a_force_or_cop_column_not_in_the_angle_csv_is_refused(tmp_path, capsys, quantity):
+    base = importer_inputs(tmp_path)
+    quantity_csv(tmp_path / f"{quantity}.csv", ["S1", "S2", "S9"], fn=lambda j, p: 0.5)
+    given = [f"--{quantity}", str(tmp_path / f"{quantity}.csv")]
+    assert main([*base, *given, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert f"{quantity}.csv:1: column(s) S9 not in" in err and "angle.csv" in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_stance_pct_and_stance_fraction_columns_may_share_a_file_one_per_row(tmp_path):
+    base = importer_inputs(tmp_path)
+    (tmp_path / "meta.csv").write_text(
+        "condition,body_mass_kg,stride_time_s,stance_pct,stance_fraction\nS1,70,1.1,61,\nS2,90,1.0,,0.6\n"
+    )
+    assert main([*base, "--out", str(tmp_path / "two")]) == 0
+    conditions = load_dataset(tmp_path / "two").meta.conditions
+    assert conditions["S1"].stance_pct == 61.0 and conditions["S2"].stance_pct == pytest.approx(60.0)
 
 
 def test_a_failed_import_leaves_neither_out_nor_its_temporary_folder(tmp_path, capsys, monkeypatch):
