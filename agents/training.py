@@ -32,7 +32,7 @@ import yaml
 from pydantic import ValidationError
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
+from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 
 from agents.atomic_dir import write_file
 from agents.bundle import save_bundle
@@ -55,7 +55,7 @@ from agents.train_config import (
     planned_steps,
     steps_per_rollout,
 )
-from agents.vec_env import SB3VecEnv
+from agents.vec_env import SB3VecEnv, SeededDummyVecEnv
 from configs.schema import short_repr
 from envs.ankle_env import SemiActiveAnkleEnv
 from envs.config import EnvConfig, MixtureComponent
@@ -97,7 +97,8 @@ def make_training_env(cfg: ProjectConfig, tcfg: TrainConfig) -> VecEnv:
     if tcfg.vectorization == "batched":
         venv: VecEnv = SB3VecEnv(AnkleVectorEnv(tcfg.n_envs, cfg.dynamics(), cfg.env, **schedule))
     else:
-        venv = DummyVecEnv([lambda: SemiActiveAnkleEnv(cfg.dynamics(), cfg.env, **schedule)] * tcfg.n_envs)
+        single = [lambda: SemiActiveAnkleEnv(cfg.dynamics(), cfg.env, **schedule)] * tcfg.n_envs
+        venv = SeededDummyVecEnv(single)
     venv = VecMonitor(venv)
     venv.seed(tcfg.seed)
     return venv

@@ -12,12 +12,42 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from stable_baselines3.common.vec_env import DummyVecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvStepReturn
 
 from envs.vector_env import AnkleVectorEnv
 
+TRAINING_SEED_BIT = 1 << 62  # set in every training env's seed: no scenario set's seed has it
 
-class SB3VecEnv(VecEnv):
+
+def training_env_seeds(run_seed: int, n_envs: int) -> list[int]:
+    """Each training environment's seed for a run seeded `run_seed`: a stream of its own for
+    every (run seed, env) pair. SB3's default, run seed + env index, gives runs 0 and 1 the
+    same episodes in all but one env, so "independent" training seeds would share almost
+    all their subjects, strides and sensor noise."""
+    return [
+        int(np.random.SeedSequence([run_seed, i]).generate_state(1, np.uint64)[0] >> 2) | TRAINING_SEED_BIT
+        for i in range(n_envs)
+    ]
+
+
+class RunSeeded:
+    """VecEnv.seed with `training_env_seeds` in place of SB3's seed + index."""
+
+    num_envs: int
+
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        if seed is None:
+            seed = int(np.random.SeedSequence().generate_state(1)[0])
+        self._seeds = training_env_seeds(seed, self.num_envs)
+        return self._seeds
+
+
+class SeededDummyVecEnv(RunSeeded, DummyVecEnv):
+    """SB3's DummyVecEnv (one Python env per slot, for comparison), seeded per run and env."""
+
+
+class SB3VecEnv(RunSeeded, VecEnv):
     """`AnkleVectorEnv` seen through SB3's VecEnv interface."""
 
     def __init__(self, venv: AnkleVectorEnv) -> None:

@@ -9,7 +9,7 @@ from pydantic import ValidationError
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.vec_env import SB3VecEnv
+from agents.vec_env import SB3VecEnv, training_env_seeds
 from envs.ankle_env import SemiActiveAnkleEnv
 from envs.config import EnvConfig, MixtureComponent, RandomisationConfig
 from envs.env_core import PARALLEL_MIN_ENVS, _env_step_parallel, _env_step_serial
@@ -125,7 +125,7 @@ def test_sb3_adapter_passes_the_batched_env_through_with_episode_ends():
     n, cfg = 3, EnvConfig(strides_per_episode=1)
     raw = AnkleVectorEnv(n, env=cfg)
     adapter = SB3VecEnv(AnkleVectorEnv(n, env=cfg))
-    raw_obs, _ = raw.reset(seed=7)
+    raw_obs, _ = raw.reset(seed=training_env_seeds(7, n))
     adapter.seed(7)
     np.testing.assert_array_equal(adapter.reset(), raw_obs)
     actions = np.random.default_rng(0).uniform(-1, 1, (250, n, 1)).astype(np.float32)
@@ -141,6 +141,22 @@ def test_sb3_adapter_passes_the_batched_env_through_with_episode_ends():
             assert infos[i]["TimeLimit.truncated"]
             np.testing.assert_array_equal(infos[i]["terminal_observation"], raw_info["final_obs"][i])
     assert ends >= n  # every environment finished its one-stride episode at least once
+
+
+def test_training_seeds_walk_episodes_of_their_own():
+    """Run seeds 0 and 1 share no environment's stream (SB3's seed + index would share all
+    but one), the same run seed gives the same seeds, and no scenario seed is among them."""
+    runs = [training_env_seeds(s, 64) for s in range(5)]
+    assert len({seed for run in runs for seed in run}) == 5 * 64
+    assert training_env_seeds(3, 64) == runs[3] and min(min(r) for r in runs) >= 1 << 62
+    masses = []
+    heavy_and_light = EnvConfig(randomisation=RandomisationConfig(body_mass_kg=(50, 110)))
+    for run_seed in (0, 1):
+        adapter = SB3VecEnv(AnkleVectorEnv(4, env=heavy_and_light))
+        adapter.seed(run_seed)
+        adapter.reset()
+        masses.append(adapter.venv.core.batch.subjects.body_mass_kg.copy())
+    assert not np.intersect1d(masses[0], masses[1]).size  # not the same subjects, shifted by one
 
 
 def test_ppo_with_vecnormalize_trains_on_the_adapter():
