@@ -118,7 +118,7 @@ def _step_range(
             e.clipped[i] += 1
             act = min(max(act, -1.0), 1.0)
         k = a.step_index[i]
-        pct = e.gait_pct[i, k]
+        pct = e.gait_pct[i, k + 1]  # the phase of the error weighed: the state after this step
         hits_before = state[i, S_HITS]
         servo_before = state[i, S_SERVO]
         phase_pct = e.obs_state[i, O_PHASE_PCT]

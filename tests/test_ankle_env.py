@@ -83,3 +83,23 @@ def test_magnetometer_variant_senses_forces_through_the_simulator_and_mlp():
     for sensed, true in ((b.sensed_rear_N, b.force_rear_N), (b.sensed_fore_N, b.force_fore_N)):
         rmse = np.sqrt(np.mean((sensed[0, :n] - true[0, :n]) ** 2))
         assert rmse < 0.08 * true[0, :n].max()
+
+
+def test_the_reward_weighs_each_error_by_the_phase_it_is_measured_at():
+    """A step's tracking term is the error of the state after it, so its stance window is
+    read at that state's gait phase (k + 1), as the reported RMSE 10-55 % reads it."""
+    from envs.config import EnvConfig, RewardConfig
+
+    reward = RewardConfig(effort_weight_per_deg=0.0, end_stop_penalty=0.0, other_stance_weight=0.0)
+    env = SemiActiveAnkleEnv(env=EnvConfig(reward=reward, strides_per_episode=1))
+    env.reset(seed=0)
+    batch = env.core.batch
+    weighed, unweighed = [], []
+    for _ in range(int(batch.steps_in_stride[0])):
+        k = int(batch.step_index[0])
+        after_pct = float(batch.gait_pct[0, k + 1])
+        _, r, _, truncated, _ = env.step(np.zeros(1, dtype=np.float32))
+        (weighed if 10.0 <= after_pct <= 55.0 else unweighed).append(r)
+        if truncated:
+            break
+    assert np.all(np.array(unweighed) == 0.0) and np.all(np.array(weighed) < 0.0)
