@@ -124,7 +124,7 @@ def test_a_lost_ankle_angle_holds_the_safe_setting_and_never_reaches_the_control
     assert d.guard.counters.nan_commands == 0
 
 
-def test_a_non_finite_request_restarts_the_controller_and_control_resumes(quick_cfg, tmp_path):
+def test_a_non_finite_request_restarts_the_controller_once_and_control_resumes(quick_cfg, tmp_path):
     controller = Recording()
     d, sensor = deployer(quick_cfg, tmp_path, controller)
     clock = Clock(d, sensor)
@@ -132,6 +132,8 @@ def test_a_non_finite_request_restarts_the_controller_and_control_resumes(quick_
     resets = controller.resets
     controller.nan_once = True  # from now on its state answers NaN, until it is reset
     assert clock.cycle(frame(21)) == d.guard.safe_servo_deg and d.guard.in_safe
+    for _ in range(3):  # ticks with no frame: the one NaN is not asked again
+        clock.cycle()
     assert d.guard.counters.nan_commands == 1 and controller.resets == resets + 1
     assert clock.frames(range(22, 30)) != d.guard.safe_servo_deg and not d.guard.in_safe
 
@@ -256,19 +258,6 @@ def test_a_sensing_fault_keeps_duplicates_and_replays_out(quick_cfg, tmp_path):
     assert counters.duplicates == 1 and counters.stale == 1 and counters.restarts == 0
     clock.frames(range(90, 92))
     assert d.sensors.drops()["lost"] == 0
-
-
-def test_one_non_finite_request_is_counted_once_while_ticks_follow(quick_cfg, tmp_path):
-    controller = Recording()
-    d, sensor = deployer(quick_cfg, tmp_path, controller)
-    clock = Clock(d, sensor)
-    clock.frames(range(1, 21))
-    resets = controller.resets
-    controller.nan_once = True
-    clock.cycle(frame(21))
-    for _ in range(3):  # ticks with no frame
-        clock.cycle()
-    assert d.guard.counters.nan_commands == 1 and controller.resets == resets + 1
 
 
 def test_the_stop_row_is_logged_and_the_review_counts_cycles_only(quick_cfg, tmp_path):
