@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from configs.schema import ConfigError
+from envs.servo import servo_deg_for_valve, valve_deg_from_servo
 from hardware.config import HardwareConfig, SafetyConfig
 
 if TYPE_CHECKING:
@@ -160,11 +161,12 @@ class SafetyGuard:
 def safe_servo_deg(cfg: ProjectConfig, hw: HardwareConfig) -> float:
     """The safe setting in servo degrees; refused (ConfigError) where the prototype's servo
     cannot reach it, rather than clipped."""
-    reachable = hw.servo.travel_deg * hw.servo.gear_ratio
+    servo, safe_valve_deg = hw.servo, hw.safety.safe_damper_deg
+    reachable = float(valve_deg_from_servo(servo.max_deg, servo.min_deg, servo.gear_ratio))
     limit = min(cfg.damper.adjustment_max_deg, reachable)
-    if not 0.0 <= hw.safety.safe_damper_deg <= limit:
+    if not 0.0 <= safe_valve_deg <= limit:
         raise ConfigError(
-            f"safety.safe_damper_deg={hw.safety.safe_damper_deg:g}: valve degrees, 0 to {limit:g} "
+            f"safety.safe_damper_deg={safe_valve_deg:g}: valve degrees, 0 to {limit:g} "
             f"(damper.adjustment_max_deg={cfg.damper.adjustment_max_deg:g}; the servo reaches {reachable:g})"
         )
-    return hw.servo.min_deg + hw.safety.safe_damper_deg / hw.servo.gear_ratio
+    return float(servo_deg_for_valve(safe_valve_deg, servo.min_deg, servo.max_deg, servo.gear_ratio))
