@@ -41,7 +41,7 @@ from agents.atomic_dir import newest_complete, write_dir
 from agents.config import ConfigError, ProjectConfig, dump_config
 from agents.numpy_policy import NumpyActor, actor_ops
 from configs.loader import format_validation_error
-from configs.schema import short_repr
+from configs.schema import read_json_file, short_repr
 from envs.config import ActionConfig, ObservationConfig, PhaseEstimateConfig
 from envs.observation import observation_names
 
@@ -197,13 +197,6 @@ class Bundle:
     actor: NumpyActor
 
 
-def _read_json(path: Path, source: str) -> Any:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"policy:{source}: {path.name} unreadable: {str(exc)[:120]}") from None
-
-
 def read_weights(path: Path, source: str) -> dict[str, np.ndarray]:
     """weights.npz as arrays; anything needing pickle (object arrays) is refused unread."""
     try:
@@ -232,7 +225,7 @@ def load_bundle(bundle_dir: str | Path) -> Bundle:
                 f"this version reads format {BUNDLE_FORMAT}: retrain or re-export it"
             )
         raise ConfigError(f"policy:{source}: not a complete policy bundle (no bundle.json and COMPLETE)")
-    info = _read_json(path / "bundle.json", source)
+    info = read_json_file(path / "bundle.json", f"policy:{source}: bundle.json")
     if not isinstance(info, dict) or info.get("format_version") != BUNDLE_FORMAT:
         version = info.get("format_version") if isinstance(info, dict) else None
         raise ConfigError(
@@ -253,7 +246,7 @@ def load_bundle(bundle_dir: str | Path) -> Bundle:
     except (KeyError, TypeError, IndexError, ValueError, AttributeError) as exc:
         what = f"{type(exc).__name__}: {str(exc)[:80]}"
         raise ConfigError(f"policy:{source}: bundle.json or weights.npz is malformed ({what})") from None
-    normalisation = _read_json(path / "normalisation.json", source)
+    normalisation = read_json_file(path / "normalisation.json", f"policy:{source}: normalisation.json")
     check_normalisation(normalisation, n_observations, source)
     return Bundle(path, info, normalisation, weights, actor)
 

@@ -26,6 +26,7 @@ import numpy as np
 
 from agents.atomic_dir import newest_complete, settle, write_dir
 from agents.config import ConfigError
+from configs.schema import read_json_file
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -137,16 +138,9 @@ def _getattr_path(obj: object, dotted: str) -> Any:
     return obj
 
 
-def _read_json(path: Path) -> Any:
-    """A checkpoint's JSON file, or a one-line ConfigError naming it."""
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"checkpoint {path}: unreadable: {str(exc)[:120]}") from None
-
-
 def read_state(ckpt: Path) -> dict:
-    state = _read_json(ckpt / "state.json")
+    path = ckpt / "state.json"
+    state = read_json_file(path, f"checkpoint {path}")
     if not isinstance(state, dict):
         raise ConfigError(f"checkpoint {ckpt}/state.json: not a JSON object")
     return state
@@ -194,9 +188,10 @@ def load_checkpoint(model: BaseAlgorithm, ckpt: Path) -> dict:
             f"checkpoint {ckpt}: does not fit this training configuration: {str(exc)[:200]}"
         ) from None
     vecnorm = model.get_vec_normalize_env()
-    if vecnorm is not None and (ckpt / "vecnormalize.json").is_file():
+    stats = ckpt / "vecnormalize.json"
+    if vecnorm is not None and stats.is_file():
         try:
-            restore_vecnormalize(vecnorm, _read_json(ckpt / "vecnormalize.json"))
+            restore_vecnormalize(vecnorm, read_json_file(stats, f"checkpoint {stats}"))
         except ConfigError:
             raise
         except MALFORMED as exc:
