@@ -73,10 +73,15 @@ def read_log(log: Path) -> list[dict[str, str]]:
         for row in reader:
             _check_row(log, reader.line_num, row, header)
             rows.append(row)
-    cycles = sum(1 for r in rows if r["cycle"] != "")  # the stop's row, last, is not a cycle
+    cycles = sum(map(is_cycle, rows))
     if cycles < 2:
         raise ValueError(f"{log}: {cycles} cycles logged; a review needs at least 2")
     return rows
+
+
+def is_cycle(row: dict[str, str]) -> bool:
+    """Whether a log row is a control cycle: the stop's row, last, has no cycle number."""
+    return row["cycle"] != ""
 
 
 def event_counts(rows: list[dict[str, str]]) -> Counter:
@@ -215,7 +220,7 @@ def review(
     t = _column(rows, "time_s")
     rear, fore = _column(rows, "force_rear_N"), _column(rows, "force_fore_N")
     command, requested = _column(rows, "command_servo_deg"), _column(rows, "requested_servo_deg")
-    in_safe = np.where([r["cycle"] != "" for r in rows], _column(rows, "in_safe"), 0.0)  # cycles only
+    in_safe = np.where([is_cycle(r) for r in rows], _column(rows, "in_safe"), 0.0)
     events = event_counts(rows)
     out.mkdir(parents=True, exist_ok=True)
     fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
