@@ -37,6 +37,7 @@ from agents.scenarios import load_scenario, run_scenario
 from agents.train_config import TrainConfig
 
 EVAL_METRICS = ("rmse_10_55_deg", "rmse_stance_deg", "end_stop_hits", "servo_travel_deg")
+WATCHED_CSV = "watched.csv"
 NOT_TO_TEXT_LOGS = ("stdout", "log", "json", "csv")
 # Told (step, mean metrics) after every evaluation; returning False asks training to stop.
 EvaluationListener = Callable[[int, dict[str, float]], bool | None]
@@ -48,29 +49,38 @@ class Evaluation:
 
     metrics: dict[str, float]
     example: Trajectory
+    scenario: str  # the set's name
 
 
-def evaluate(cfg: ProjectConfig, tcfg: TrainConfig, controller: Controller) -> Evaluation:
-    scenario = load_scenario(tcfg.eval.scenario)
-    seeds = scenario.seed_list[: tcfg.eval.seeds]
+def evaluate(
+    cfg: ProjectConfig, tcfg: TrainConfig, controller: Controller, watched: str | None = None
+) -> Evaluation:
+    """The controller on the evaluation set's first `eval.seeds` seeds, or on every seed of
+    a `watched` set (one of `eval.watch`)."""
+    scenario = load_scenario(watched or tcfg.eval.scenario)
+    seeds = scenario.seed_list if watched else scenario.seed_list[: tcfg.eval.seeds]
     runs = run_scenario(cfg, scenario, controller, seeds)
     metrics = mean_metrics([m for run in runs for m in run.metrics])
-    return Evaluation(metrics, runs[0])
+    return Evaluation(metrics, runs[0], scenario.name)
 
 
-def append_evaluation(path: Path, step: int, result: Evaluation, baseline: Evaluation) -> None:
-    """One row of eval/evaluations.csv, flushed and fsynced as written."""
+def append_evaluation(
+    path: Path, step: int, result: Evaluation, baseline: Evaluation, scenario: str | None = None
+) -> None:
+    """One row of eval/evaluations.csv (or, with the watched `scenario` named in a column of
+    its own, of eval/watched.csv), flushed and fsynced as written."""
     path.parent.mkdir(parents=True, exist_ok=True)
     new = not path.exists()
+    named = [] if scenario is None else ["scenario"]
     with path.open("a", newline="") as f:
         writer = csv.writer(f)
         if new:
-            writer.writerow(
-                ["step", *(f"policy_{k}" for k in EVAL_METRICS), *(f"baseline_{k}" for k in EVAL_METRICS)]
-            )
+            metrics = [f"{who}_{k}" for who in ("policy", "baseline") for k in EVAL_METRICS]
+            writer.writerow(["step", *named, *metrics])
         writer.writerow(
             [
                 step,
+                *([] if scenario is None else [scenario]),
                 *(f"{result.metrics[k]:.6g}" for k in EVAL_METRICS),
                 *(f"{baseline.metrics[k]:.6g}" for k in EVAL_METRICS),
             ]
@@ -95,9 +105,10 @@ class DuringTraining(EveryNTimesteps):
 
 class EvaluationCallback(DuringTraining):
     """Every `eval.every_steps`, at the first step of a fresh run and at the final step: the
-    policy (the numpy actor a bundle of it would run) on the evaluation scenarios.
-    Own code rather than SB3's EvalCallback, which runs Gym episodes: this runs the project's
-    scenario sets and judges against the baseline controller."""
+    policy (the numpy actor a bundle of it would run) on the evaluation scenarios, then on
+    each watched set (`eval.watch`: logged under watch/NAME/ and in eval/watched.csv, never
+    choosing `best/`). Own code rather than SB3's EvalCallback, which runs Gym episodes:
+    this runs the project's scenario sets and judges against the baseline controller."""
 
     def __init__(
         self,
@@ -107,11 +118,13 @@ class EvaluationCallback(DuringTraining):
         baseline: Evaluation,
         best_rmse: float,
         listeners: tuple[EvaluationListener, ...] = (),
+        watched_baselines: dict[str, Evaluation] | None = None,  # eval.watch set -> the baseline on it
     ) -> None:
         super().__init__(tcfg.eval.every_steps, tcfg.total_timesteps)
         self.run_dir, self.cfg, self.tcfg, self.baseline = run_dir, cfg, tcfg, baseline
         self.best_rmse = best_rmse
         self.listeners = list(listeners)
+        self.watched_baselines = watched_baselines or {}
         self.last_line = ""
         self.stop_requested = False
 
@@ -134,10 +147,16 @@ class EvaluationCallback(DuringTraining):
         vecnorm = self.model.get_vec_normalize_env()
         policy = PolicyController.from_model(self.model, vecnorm, self.cfg, self.tcfg.algorithm)
         result = evaluate(self.cfg, self.tcfg, policy)
+        watched = [  # (the policy, the baseline) on each watched set
+            (evaluate(self.cfg, self.tcfg, policy, ref), base) for ref, base in self.watched_baselines.items()
+        ]
         n = self.model.num_timesteps
         for key in EVAL_METRICS:
             self.logger.record(f"eval/policy_{key}", result.metrics[key])
             self.logger.record(f"eval/baseline_{key}", self.baseline.metrics[key])
+            for seen, base in watched:
+                self.logger.record(f"watch/{seen.scenario}/policy_{key}", seen.metrics[key])
+                self.logger.record(f"watch/{seen.scenario}/baseline_{key}", base.metrics[key])
         from agents.plots import trajectory_figure
 
         fig = trajectory_figure(
@@ -151,6 +170,8 @@ class EvaluationCallback(DuringTraining):
             self.best_rmse = rmse
             save_bundle(self.model, vecnorm, self.cfg, self.tcfg.algorithm, self.run_dir / "best")
         append_evaluation(self.run_dir / "eval" / "evaluations.csv", n, result, self.baseline)
+        for seen, base in watched:
+            append_evaluation(self.run_dir / "eval" / WATCHED_CSV, n, seen, base, seen.scenario)
         self.last_line = (
             f"step {n:,}: RMSE 10-55 % policy {rmse:.2f} deg, "
             f"{self.tcfg.eval.baseline} {self.baseline.metrics['rmse_10_55_deg']:.2f}, "

@@ -91,13 +91,19 @@ def rmse_figure(bars_by_scenario: dict[str, dict[str, tuple[float, float, float,
 
 
 def training_figure(evaluations: dict[str, list[float]], rewards: list[tuple[float, float]],
-                    baseline: str) -> Figure:
-    """Evaluation RMSE of the policy against the baseline over training steps, and the mean
-    episode reward beneath (from the run's TensorBoard events)."""
+                    baseline: str, watched: dict[str, dict[str, list[float]]] | None = None) -> Figure:
+    """Evaluation RMSE of the policy against the baseline over training steps (and on each
+    watched set, thinner), and the mean episode reward beneath (from the run's TensorBoard
+    events)."""
     fig, (ax_rmse, ax_reward) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
     steps = evaluations["step"]
     ax_rmse.plot(steps, evaluations["policy_rmse_10_55_deg"], "o-", ms=3, label="policy")
     ax_rmse.plot(steps, evaluations["baseline_rmse_10_55_deg"], "--", label=baseline)
+    for name, columns in (watched or {}).items():
+        at = columns["step"]
+        (line,) = ax_rmse.plot(at, columns["policy_rmse_10_55_deg"], lw=1, label=f"policy on {name}")
+        ax_rmse.plot(at, columns["baseline_rmse_10_55_deg"], ":", lw=1, color=line.get_color(),
+                     label=f"{baseline} on {name}")
     ax_rmse.set_ylabel("RMSE 10-55 % [deg]\n(evaluation seeds)")
     ax_rmse.legend(fontsize=8)
     ax_rmse.grid(alpha=0.3)

@@ -33,6 +33,9 @@ class EvalConfig(StrictModel):
     seeds: int | None = Field(8, ge=1)  # the set's first seeds (None: all)
     every_steps: int = Field(200_000, ge=1)
     baseline: str = "feedforward:sensed"  # the prototype's phase source
+    # more sets to watch at every evaluation (all their seeds), logged beside the evaluation
+    # but never choosing `best/`: e.g. the paper's operating point, `validation-nominal`
+    watch: list[ConfigReference] = []
 
 
 class ExtraSubjects(StrictModel):
@@ -183,6 +186,7 @@ def load_train_config(path: Path | None, overrides: list[str] | None = None) -> 
     except ValueError as exc:
         raise ConfigError(f"{path}: {exc}") from None
     named = {"training_scenario": tcfg.training_scenario, "eval.scenario": tcfg.eval.scenario}
+    named |= {f"eval.watch[{i}]": watched for i, watched in enumerate(tcfg.eval.watch)}
     for field, scenario in named.items():
         if scenario is not None:
             try:

@@ -9,6 +9,7 @@ Run directory:
                               whole every `checkpoint_every_steps`
     best/, final/             policy bundles (agents/bundle.py); best by evaluation RMSE 10-55 %
     eval/evaluations.csv      one row per evaluation, flushed as written
+    eval/watched.csv          the same for each set of `eval.watch`, a row per set
 `--resume RUN_DIR` rebuilds the model from train.yaml, loads the newest complete checkpoint and
 continues the step count and the TensorBoard curves; at most one checkpoint interval of
 training is lost. `--seeds 0-4` trains one run per seed in RUN_DIR/seed-N/ (`train_seeds`).
@@ -37,6 +38,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 from agents.atomic_dir import write_file
 from agents.bundle import save_bundle
 from agents.callbacks import (
+    WATCHED_CSV,
     CheckpointCallback,
     CriticWarmupCallback,
     EvaluationCallback,
@@ -209,11 +211,14 @@ def train(
         state = load_checkpoint(model, ckpt)
         venv.seed(tcfg.seed + model.num_timesteps)  # new episodes, reproducibly
         best = state["best_rmse_10_55_deg"]
-        _drop_evaluations_after(run_dir / "eval" / "evaluations.csv", model.num_timesteps)
+        for logged in ("evaluations.csv", WATCHED_CSV):
+            _drop_evaluations_after(run_dir / "eval" / logged, model.num_timesteps)
         print(f"resuming {run_dir} at step {model.num_timesteps:,} (best RMSE so far {best:.2f} deg)")
-    baseline = evaluate(cfg, tcfg, make_controller(tcfg.eval.baseline, cfg))
+    baseline_controller = make_controller(tcfg.eval.baseline, cfg)
+    baseline = evaluate(cfg, tcfg, baseline_controller)
+    watched = {name: evaluate(cfg, tcfg, baseline_controller, name) for name in tcfg.eval.watch}
     listeners = (on_evaluation,) if callable(on_evaluation) else tuple(on_evaluation)
-    evaluation = EvaluationCallback(run_dir, cfg, tcfg, baseline, best, listeners)
+    evaluation = EvaluationCallback(run_dir, cfg, tcfg, baseline, best, listeners, watched)
     checkpoint = CheckpointCallback(
         run_dir, tcfg.checkpoint_every_steps, tcfg.total_timesteps, lambda: evaluation.best_rmse
     )
@@ -342,8 +347,15 @@ def write_training_figure(run_dir: Path, baseline: str) -> Path:
     with (run_dir / "eval" / "evaluations.csv").open() as f:
         rows = list(csv.DictReader(f))
     columns = {k: [float(r[k]) for r in rows] for k in rows[0]}
+    watched: dict[str, dict[str, list[float]]] = {}
+    if (run_dir / "eval" / WATCHED_CSV).is_file():
+        with (run_dir / "eval" / WATCHED_CSV).open() as f:
+            for row in csv.DictReader(f):
+                name = row.pop("scenario")
+                for k, v in row.items():
+                    watched.setdefault(name, {}).setdefault(k, []).append(float(v))
     rewards = [tuple(p) for p in episode_rewards(run_dir).tolist()]
-    return save(training_figure(columns, rewards, baseline), run_dir / "training_curves.png")
+    return save(training_figure(columns, rewards, baseline, watched), run_dir / "training_curves.png")
 
 
 def episode_rewards(run_dir: Path) -> np.ndarray:

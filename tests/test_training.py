@@ -5,6 +5,7 @@ errors for bad hyperparameters, seed lists and mismatched bundles."""
 from __future__ import annotations
 
 import contextlib
+import csv
 import io
 import json
 import shutil
@@ -49,14 +50,15 @@ def set_args(overrides: list[str]) -> list[str]:
 
 @pytest.fixture(scope="module")
 def tiny_cli_run(tmp_path_factory) -> tuple[Path, str, str]:
-    """`ankle train` through the CLI with a total (3000) that is not a whole number of rollouts:
-    the run directory, what the command printed and its progress bar (stderr)."""
+    """`ankle train` through the CLI with a total (3000) that is not a whole number of rollouts,
+    watching `nominal`: the run directory, what the command printed and its progress bar
+    (stderr)."""
     run = tmp_path_factory.mktemp("train") / "run"
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         code = main(
             ["train", "--config", str(PPO_YAML), "--out", str(run), *set_args(TINY)]
-            + ["--set", "total_timesteps=3000"]
+            + ["--set", "total_timesteps=3000", "--set", "eval.watch=[nominal]"]
         )
     assert code == 0
     return run, out.getvalue(), err.getvalue()
@@ -104,6 +106,26 @@ def test_run_writes_tensorboard_events_that_tensorboard_reads(tiny_run: Path):
         info = json.loads((tiny_run / bundle / "bundle.json").read_text())
         assert info["observation"]["names"][0] == "force_rear_kN" and info["algorithm"] == "ppo"
         assert len(info["commit"]) in (40, 7) or info["commit"] == "unknown"
+
+
+@pytest.mark.slow
+def test_a_watched_set_is_logged_at_every_evaluation_and_never_chooses_best(tiny_run: Path):
+    """`eval.watch`: the policy on every seed of the watched set at each evaluation, beside the
+    baseline on it, in TensorBoard and eval/watched.csv; `best/` follows the evaluation set."""
+    acc = EventAccumulator(str(next((tiny_run / "tb").glob("run_*"))))
+    acc.Reload()
+    watched = [e.value for e in acc.Scalars("watch/nominal/policy_rmse_10_55_deg")]
+    evaluated = [e.value for e in acc.Scalars("eval/policy_rmse_10_55_deg")]
+    assert [e.step for e in acc.Scalars("watch/nominal/policy_rmse_10_55_deg")] == [8, 1032, 2056, 3072]
+    baseline = [e.value for e in acc.Scalars("watch/nominal/baseline_rmse_10_55_deg")]
+    assert baseline == pytest.approx([2.47] * 4, abs=0.01)  # feedforward:sensed on the paper's conditions
+    with (tiny_run / "eval" / "watched.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [r["scenario"] for r in rows] == ["nominal"] * 4
+    assert [float(r["policy_rmse_10_55_deg"]) for r in rows] == pytest.approx(watched, rel=1e-5)
+    assert watched != pytest.approx(evaluated)  # another set, not a copy of the evaluation
+    best_step = int(json.loads((tiny_run / "best" / MARKER).read_text())["step"])
+    assert evaluated[[8, 1032, 2056, 3072].index(best_step)] == min(evaluated)
 
 
 @pytest.mark.slow
@@ -186,9 +208,7 @@ def start_long_run(run: Path, **popen: object) -> subprocess.Popen:
         str(PPO_YAML),
         "--out",
         str(run),
-        *set_args(TINY),
-        "--set",
-        "total_timesteps=400000",
+        *set_args([*TINY, "total_timesteps=400000", "eval.watch=[nominal]"]),
     ]
     return subprocess.Popen(args, cwd=run.parent, **popen)
 
@@ -215,8 +235,9 @@ def test_killed_run_resumes_with_the_step_count_continuing(tmp_path: Path):
     acc.Reload()
     steps = [e.step for e in acc.Scalars("eval/policy_rmse_10_55_deg")]
     assert steps[-1] == result.steps and len(list((run / "tb").glob("run_*"))) == 1
-    rows = [int(r.split(",")[0]) for r in (run / "eval" / "evaluations.csv").read_text().splitlines()[1:]]
-    assert rows == sorted(set(rows))  # evaluations after the checkpoint were redone, not repeated
+    for logged in ("evaluations.csv", "watched.csv"):  # a watched set's rows as its evaluation's
+        rows = [int(r.split(",")[0]) for r in (run / "eval" / logged).read_text().splitlines()[1:]]
+        assert rows == sorted(set(rows)) and rows[-1] == result.steps  # redone, not repeated
 
 
 @pytest.mark.slow
