@@ -569,3 +569,5 @@ def test_an_unknown_scenario_set_is_refused_when_the_training_yaml_loads():
         load_train_config(ppo, ["training_scenario=randomized"])
     with pytest.raises(ConfigError, match="eval.scenario: unknown scenario set 'nope'"):
         load_train_config(ppo, ["eval.scenario=nope"])
+    with pytest.raises(ConfigError, match=r"eval.watch\[1\]: unknown scenario set 'nominl'"):
+        load_train_config(ppo, ["eval.watch=[nominal, nominl]"])
