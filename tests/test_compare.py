@@ -15,7 +15,7 @@ from agents.cli import main
 from agents.compare import RESULT_COLUMNS, Comparison, expand_specs, summary_markdown, write_outputs
 from agents.seed_stats import iqm, mean_score, stratified_bootstrap_ci, summarise_seeds
 from envs.metrics import METRIC_NAMES
-from tests.conftest import PAPER_YAML
+from tests.conftest import PAPER_YAML, ROOT
 
 
 def tiny_scenario(tmp_path):
@@ -285,3 +285,22 @@ def test_compare_refuses_an_empty_list_naming_the_option(tmp_path, capsys, optio
     err = capsys.readouterr().err
     assert f"argument {option}: {value!r}: expected at least one comma-separated name" in err.splitlines()[-1]
     assert "Traceback" not in err and not (tmp_path / "results.csv").exists()
+
+
+SINGLE_FACTOR = ROOT / "docs" / "examples" / "single-factor"
+SENSOR_ERROR = {"force_noise_N", "force_offset_N", "force_drift_N_per_s"}
+
+
+@pytest.mark.parametrize("name", ["damp", "lat", "mass", "sensor", "slew", "speed", "var"])
+def test_each_single_factor_set_moves_one_condition_of_nominal_to_its_training_range(name):
+    """docs/headline_summary.md's single-factor sets: the paper's conditions with one condition
+    (the sensor's three errors as one) drawn as the training distribution draws it."""
+    from agents.scenarios import load_scenario
+
+    base = load_scenario(SINGLE_FACTOR / "base.yaml").randomisation
+    assert base == load_scenario("nominal").randomisation
+    training = load_scenario("randomised").randomisation
+    varied = load_scenario(SINGLE_FACTOR / f"{name}.yaml").randomisation
+    moved = {k for k in type(base).model_fields if getattr(varied, k) != getattr(base, k)}
+    assert moved and (moved == SENSOR_ERROR or len(moved) == 1), moved
+    assert all(getattr(varied, k) == getattr(training, k) for k in moved)
