@@ -129,6 +129,21 @@ def test_a_watched_set_is_logged_at_every_evaluation_and_never_chooses_best(tiny
 
 
 @pytest.mark.slow
+def test_watching_a_set_does_not_change_what_training_learns(tmp_path: Path):
+    """A watched set is only looked at: the same seed trains the same weights with it and
+    without it (so a run that watches is the run that does not)."""
+    weights = []
+    for watch in ("[]", "[validation-nominal]"):
+        tcfg = load_train_config(PPO_YAML, [*TINY, "total_timesteps=2048", f"eval.watch={watch}"])
+        run = tmp_path / f"watch-{len(watch)}"
+        train(run, tcfg, progress=False)
+        with np.load(run / "final" / "weights.npz", allow_pickle=False) as npz:
+            weights.append({k: npz[k].copy() for k in npz.files})
+    assert weights[0].keys() == weights[1].keys()
+    assert all(np.array_equal(weights[0][k], weights[1][k]) for k in weights[0])
+
+
+@pytest.mark.slow
 def test_the_cli_notes_the_rounding_and_prints_each_evaluation_once(tiny_cli_run):
     run, out, bar = tiny_cli_run
     assert "total_timesteps=3,000 rounds up to 3,072 steps" in out
