@@ -37,7 +37,7 @@ from agents.scenarios import load_scenario, run_scenario
 from agents.train_config import TrainConfig
 
 EVAL_METRICS = ("rmse_10_55_deg", "rmse_stance_deg", "end_stop_hits", "servo_travel_deg")
-WATCHED_CSV = "watched.csv"
+EVALUATIONS_CSV, WATCHED_CSV = "evaluations.csv", "watched.csv"  # in the run's eval/
 NOT_TO_TEXT_LOGS = ("stdout", "log", "json", "csv")
 # Told (step, mean metrics) after every evaluation; returning False asks training to stop.
 EvaluationListener = Callable[[int, dict[str, float]], bool | None]
@@ -71,16 +71,16 @@ def append_evaluation(
     its own, of eval/watched.csv), flushed and fsynced as written."""
     path.parent.mkdir(parents=True, exist_ok=True)
     new = not path.exists()
-    named = [] if scenario is None else ["scenario"]
+    label = [] if scenario is None else [scenario]
     with path.open("a", newline="") as f:
         writer = csv.writer(f)
         if new:
             metrics = [f"{who}_{k}" for who in ("policy", "baseline") for k in EVAL_METRICS]
-            writer.writerow(["step", *named, *metrics])
+            writer.writerow(["step", *(["scenario"] * len(label)), *metrics])
         writer.writerow(
             [
                 step,
-                *([] if scenario is None else [scenario]),
+                *label,
                 *(f"{result.metrics[k]:.6g}" for k in EVAL_METRICS),
                 *(f"{baseline.metrics[k]:.6g}" for k in EVAL_METRICS),
             ]
@@ -169,7 +169,7 @@ class EvaluationCallback(DuringTraining):
         if rmse < self.best_rmse:
             self.best_rmse = rmse
             save_bundle(self.model, vecnorm, self.cfg, self.tcfg.algorithm, self.run_dir / "best")
-        append_evaluation(self.run_dir / "eval" / "evaluations.csv", n, result, self.baseline)
+        append_evaluation(self.run_dir / "eval" / EVALUATIONS_CSV, n, result, self.baseline)
         for seen, base in watched:
             append_evaluation(self.run_dir / "eval" / WATCHED_CSV, n, seen, base, seen.scenario)
         self.last_line = (

@@ -38,6 +38,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 from agents.atomic_dir import write_file
 from agents.bundle import save_bundle
 from agents.callbacks import (
+    EVALUATIONS_CSV,
     WATCHED_CSV,
     CheckpointCallback,
     CriticWarmupCallback,
@@ -211,7 +212,7 @@ def train(
         state = load_checkpoint(model, ckpt)
         venv.seed(tcfg.seed + model.num_timesteps)  # new episodes, reproducibly
         best = state["best_rmse_10_55_deg"]
-        for logged in ("evaluations.csv", WATCHED_CSV):
+        for logged in (EVALUATIONS_CSV, WATCHED_CSV):
             _drop_evaluations_after(run_dir / "eval" / logged, model.num_timesteps)
         print(f"resuming {run_dir} at step {model.num_timesteps:,} (best RMSE so far {best:.2f} deg)")
     baseline_controller = make_controller(tcfg.eval.baseline, cfg)
@@ -344,7 +345,7 @@ def write_training_figure(run_dir: Path, baseline: str) -> Path:
     """RUN_DIR/training_curves.png from evaluations.csv and the TensorBoard reward curve."""
     from agents.plots import save, training_figure
 
-    with (run_dir / "eval" / "evaluations.csv").open() as f:
+    with (run_dir / "eval" / EVALUATIONS_CSV).open() as f:
         rows = list(csv.DictReader(f))
     columns = {k: [float(r[k]) for r in rows] for k in rows[0]}
     watched: dict[str, dict[str, list[float]]] = {}
