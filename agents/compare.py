@@ -5,10 +5,11 @@ parallel processes; each unit builds the scenario's simulator, runs the controll
 set's strides and returns one row per seed and stride. Several policy bundles of one training
 method (a glob such as `policy:runs/x/seed-*/best`, or bundles whose paths differ only in a
 `seed-N` folder) form a group: besides each bundle's own row, the summary gives the mean and
-the interquartile mean over training seeds with 95 % stratified-bootstrap intervals
-(`agents/seed_stats.py`). Outputs (see `write_outputs`): results.csv, summary.md, the
-trajectory plots and rmse.png, and optionally the same to TensorBoard. A controller that beats
-the oracle by more than its restart spread is reported loudly: the oracle is then no limit.
+the interquartile mean over training seeds with 95 % intervals over the seeds, and the gap
+closed with the subjects resampled as well (`agents/seed_stats.py`). Outputs (see
+`write_outputs`): results.csv, summary.md, the trajectory plots and rmse.png, and optionally
+the same to TensorBoard. A controller that beats the oracle on a seed by more than its
+restart spread is reported loudly: the oracle is then no limit there.
 """
 
 from __future__ import annotations
@@ -28,7 +29,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy import stats
 from tqdm import tqdm
 
 from agents.atomic_dir import write_file
@@ -42,11 +42,11 @@ from agents.digest import (
     simulation_content,
     tree_digest,
 )
-from agents.oracle_gap import gap_closed, share_of_gap
+from agents.oracle_gap import MIN_GAP_TO_ORACLE_DEG, gap_closed, share_of_gap
 from agents.registry import make_controller
 from agents.rollout import Trajectory
 from agents.scenarios import ScenarioSet, run_scenario, scenario_batch
-from agents.seed_stats import SeedSummary, summarise_seeds
+from agents.seed_stats import SeedSummary, summarise_seeds, t_interval, two_way_ci
 from envs.metrics import METRIC_NAMES
 
 RESULT_COLUMNS = ("controller", "scenario", "seed", "stride", *METRIC_NAMES)
@@ -54,7 +54,7 @@ HEADLINE = "rmse_10_55_deg"
 TABLE_METRICS = (HEADLINE, "rmse_stance_deg", "end_stop_hits", "servo_travel_deg")
 # Oracle units are heavy (an optimisation per stride): they get one seed each.
 CHUNK_SEEDS = {"oracle": 1}
-SEED_FOLDER = re.compile(r"seed-\d+")
+SEED_FOLDER = re.compile(r"(?<=/)seed-\d+(?=/|$)")  # a whole folder name: not reseed-1
 # Below this, a controller "beating" the oracle is rounding, not a failure of the optimiser.
 ORACLE_TOLERANCE_DEG = 1e-6
 
@@ -98,14 +98,15 @@ def expand_specs(specs: list[str]) -> tuple[list[str], dict[str, list[str]]]:
             expanded += members
         else:
             expanded.append(spec)
+    expanded = list(dict.fromkeys(expanded))  # a bundle named twice is one seed, not two
     by_label: dict[str, list[str]] = {}
     for spec in expanded:
         if spec.startswith("policy:") and SEED_FOLDER.search(spec) and not any(
             spec in m for m in groups.values()
         ):
             by_label.setdefault(SEED_FOLDER.sub("seed-*", spec), []).append(spec)
-    groups.update({label: members for label, members in by_label.items() if len(members) > 1})
-    return list(dict.fromkeys(expanded)), groups
+    groups.update({label: sorted(m, key=_natural) for label, m in by_label.items() if len(m) > 1})
+    return expanded, groups
 
 
 def _natural(text: str) -> list:
@@ -261,14 +262,11 @@ def compare(
 
 
 def interval95(values: np.ndarray) -> tuple[float, float]:
-    """Mean and half-width of its 95 % t-interval (0 for a single value or no spread)."""
+    """Mean and half-width of its 95 % t-interval (0 for a single value: the seeds column says so)."""
     values = np.asarray(values, dtype=float)
     mean = float(values.mean())
-    sem = float(stats.sem(values)) if values.size > 1 else 0.0
-    if sem == 0.0:
-        return mean, 0.0
-    lo, _ = stats.t.interval(0.95, values.size - 1, loc=mean, scale=sem)
-    return mean, mean - float(lo)
+    lo, _ = t_interval(values)
+    return mean, (mean - lo) if np.isfinite(lo) else 0.0
 
 
 def per_seed(rows: list[dict], controller: str, scenario: str, metric: str) -> dict[int, float]:
@@ -287,8 +285,9 @@ def baseline_of(specs: list[str]) -> str:
 
 def oracle_warnings(rows: list[dict], specs: list[str], scenario_names: list[str],
                     spreads: dict[str, list[float]]) -> list[str]:
-    """One line per controller and scenario set whose mean RMSE beats the oracle's by more
-    than the oracle's largest restart spread there."""
+    """One line per controller and scenario set that beats the oracle on some seed by more
+    than the oracle's largest restart spread there: the oracle is meant as a limit seed by
+    seed (the gap closed divides by it), so a mean that hides such seeds is no excuse."""
     if "oracle" not in specs:
         return []
     lines = []
@@ -296,18 +295,19 @@ def oracle_warnings(rows: list[dict], specs: list[str], scenario_names: list[str
         oracle = per_seed(rows, "oracle", name, HEADLINE)
         if not oracle:
             continue
-        limit = float(np.mean(list(oracle.values())))
         allowance = max(spreads.get(name) or [0.0]) + ORACLE_TOLERANCE_DEG
         for spec in specs:
             mine = per_seed(rows, spec, name, HEADLINE)
             if spec == "oracle" or not mine:
                 continue
-            mean = float(np.mean(list(mine.values())))
-            if mean < limit - allowance:
+            beaten = {s: mine[s] - oracle[s] for s in mine if s in oracle and mine[s] < oracle[s] - allowance}
+            if beaten:
+                worst = min(beaten, key=beaten.__getitem__)
                 lines.append(
-                    f"WARNING: {spec} beats the oracle on {name} ({mean:.3f} against {limit:.3f} deg, "
-                    f"more than its restart spread {allowance:.3f}): the oracle is no limit here; "
-                    "raise controllers.oracle.generations or restarts, or refine its knots"
+                    f"WARNING: {spec} beats the oracle on {name} on {len(beaten)} of {len(mine)} seeds "
+                    f"(by up to {-beaten[worst]:.3f} deg, seed {worst}; its restart spread is "
+                    f"{allowance:.3f}): the oracle is no limit there; raise "
+                    "controllers.oracle.generations or restarts, or refine its knots"
                 )
     return lines
 
@@ -317,33 +317,77 @@ def group_scores(rows: list[dict], members: list[str], scenario: str, metric: st
     return np.array([list(per_seed(rows, m, scenario, metric).values()) for m in members])
 
 
+def group_summary(rows: list[dict], members: list[str], scenario: str, metric: str) -> SeedSummary | None:
+    """The group's aggregates over its training seeds, each seed's score its mean over the
+    scenario seeds (None where the group did not run on this set)."""
+    scores = group_scores(rows, members, scenario, metric)
+    return summarise_seeds(scores.mean(axis=1)) if scores.size else None
+
+
+def two_way_lines(rows: list[dict], members: list[str], scenario: str, baseline: str) -> list[str]:
+    """What the gap closed and the improvement on the baseline would be on subjects drawn
+    again: training seeds and subjects resampled, the baseline and oracle on the same draw."""
+    scores = group_scores(rows, members, scenario, HEADLINE)
+    base, oracle = (per_seed(rows, c, scenario, HEADLINE) for c in (baseline, "oracle"))
+    seeds = list(per_seed(rows, members[0], scenario, HEADLINE))
+    if len(members) < 2 or list(base) != seeds:
+        return []
+    reference = {"base": np.array(list(base.values()))}
+    lo, hi = two_way_ci(scores, reference, lambda p, r: r["base"].mean(axis=1) - p.mean(axis=(1, 2)))
+    improvement = float(reference["base"].mean() - scores.mean())
+    lines = [f"- {baseline}'s RMSE 10-55 % minus the policy's: {improvement:.2f} [{lo:.2f}, {hi:.2f}] deg"]
+    if list(oracle) == seeds:
+        reference["oracle"] = np.array(list(oracle.values()))
+
+        def closed(p: np.ndarray, r: dict[str, np.ndarray]) -> np.ndarray:
+            b, o = r["base"].mean(axis=1), r["oracle"].mean(axis=1)
+            gap = np.where(b - o > MIN_GAP_TO_ORACLE_DEG, b - o, np.nan)  # as share_of_gap: no share
+            return 100.0 * (b - p.mean(axis=(1, 2))) / gap
+
+        lo, hi = two_way_ci(scores, reference, closed)
+        share = closed(scores[None], {k: v[None] for k, v in reference.items()})[0]
+        if np.isfinite(lo) and np.isfinite(share):
+            lines.append(f"- gap to the oracle closed: {share:.0f} [{lo:.0f}, {hi:.0f}] %")
+    return [
+        f"If the {len(seeds)} subjects were drawn again (training seeds and subjects resampled, "
+        f"{baseline} and the oracle on the same subjects; 95 % bootstrap):",
+        "",
+        *lines,
+        "",
+    ]
+
+
 def group_section(
     rows: list[dict], label: str, members: list[str], scenario: str, specs: list[str]
 ) -> list[str]:
     """summary.md's lines for one policy group on one scenario set."""
     baseline = baseline_of(specs)
-    scores = group_scores(rows, members, scenario, HEADLINE)
-    if scores.size == 0:
+    rmse = group_summary(rows, members, scenario, HEADLINE)
+    travel = group_summary(rows, members, scenario, "servo_travel_deg")
+    if rmse is None or travel is None:
         return []
-    rmse = summarise_seeds(scores)
-    travel = summarise_seeds(group_scores(rows, members, scenario, "servo_travel_deg"))
     seeds_label = ", ".join(m.removeprefix("policy:") for m in members)
 
     def ci(s: SeedSummary, scale: float = 1.0, fmt: str = "{:.2f}") -> list[str]:
-        lo, hi = sorted((s.mean_ci[0] * scale, s.mean_ci[1] * scale))
-        ilo, ihi = sorted((s.iqm_ci[0] * scale, s.iqm_ci[1] * scale))
+        def bounds(interval: tuple[float, float]) -> str:
+            if not np.all(np.isfinite(interval)):
+                return ""
+            lo, hi = sorted((interval[0] * scale, interval[1] * scale))
+            return f" [{fmt.format(lo)}, {fmt.format(hi)}]"
+
         return [
             " / ".join(fmt.format(v * scale) for v in s.per_seed),
-            f"{fmt.format(s.mean * scale)} [{fmt.format(lo)}, {fmt.format(hi)}]",
-            f"{fmt.format(s.iqm * scale)} [{fmt.format(ilo)}, {fmt.format(ihi)}]",
+            fmt.format(s.mean * scale) + bounds(s.mean_ci),
+            fmt.format(s.iqm * scale) + bounds(s.iqm_ci),
         ]
 
     lines = [
         f"### {label}: {len(members)} training seeds",
         "",
-        f"Seeds: {seeds_label}. Mean and interquartile mean (IQM) over all (training seed, "
-        "scenario seed) scores, 95 % stratified-bootstrap intervals (training seeds resampled "
-        "within each scenario seed).",
+        f"Seeds: {seeds_label}. Each training seed's score is its mean over the set's "
+        f"{len(per_seed(rows, members[0], scenario, HEADLINE))} scenario seeds; the mean over "
+        "training seeds with its 95 % t-interval, and their interquartile mean (IQM) with a 95 % "
+        "bootstrap over whole training seeds. Both intervals hold these subjects fixed.",
         "",
         "| measure | per training seed | mean [95 % CI] | IQM [95 % CI] |",
         "|---|---|---|---|",
@@ -360,14 +404,12 @@ def group_section(
         lines.append(f"| seeds better than {baseline} ({base_mean:.2f}) | {better} of {len(members)} | | |")
         oracle = per_seed(rows, "oracle", scenario, HEADLINE)
         if oracle:
-            o_mean = float(np.mean(list(oracle.values())))
-            shares = gap_closed(scores, base_mean, o_mean)
+            shares = gap_closed(np.array(rmse.per_seed), base_mean, float(np.mean(list(oracle.values()))))
             if shares is not None:
-                # gap closed is linear in the mean RMSE, so its interval maps from the mean's
                 closed = summarise_seeds(100.0 * shares)
                 lines.append("| gap to oracle closed [%] | " + " | ".join(ci(closed, fmt="{:.0f}")) + " |")
     lines.append("")
-    return lines
+    return lines + (two_way_lines(rows, members, scenario, baseline) if base else [])
 
 
 def summary_markdown(
@@ -460,10 +502,10 @@ def bar_stats(
             mean, half = interval95(np.array(values))
             bars[spec] = (mean, mean - half, mean + half, [])
     for label, members in groups.items():
-        scores = group_scores(rows, members, name, HEADLINE)
-        if scores.size:
-            s = summarise_seeds(scores)
-            bars[label] = (s.mean, *sorted(s.mean_ci), s.per_seed)
+        s = group_summary(rows, members, name, HEADLINE)
+        if s is not None:
+            lo, hi = s.mean_ci if np.all(np.isfinite(s.mean_ci)) else (s.mean, s.mean)
+            bars[label] = (s.mean, lo, hi, s.per_seed)
     return bars
 
 
@@ -546,10 +588,9 @@ def write_tensorboard(
                 writer.add_scalar(f"compare/{name}/{spec}/{HEADLINE}", mean, 0)
                 writer.add_scalar(f"compare/{name}/{spec}/{HEADLINE}_ci95", half, 0)
         for label, members in groups.items():
-            scores = group_scores(rows, members, name, HEADLINE)
-            if not scores.size:
+            s = group_summary(rows, members, name, HEADLINE)
+            if s is None:
                 continue
-            s = summarise_seeds(scores)
             for k, v in enumerate(s.per_seed):
                 writer.add_scalar(f"compare/{name}/{label}/{HEADLINE}_per_seed", v, k)
             for key, v in (("mean", s.mean), ("mean_ci_low", s.mean_ci[0]), ("mean_ci_high", s.mean_ci[1]),

@@ -1,14 +1,25 @@
 """Statistics over training seeds: a claim about a training method is a claim over its seeds.
 
-Following Agarwal et al., "Deep reinforcement learning at the edge of the statistical
-precipice" (NeurIPS 2021) and their `rliable` library: scores form a (runs x tasks) matrix (here
-runs = training seeds, tasks = the scenario set's subjects); the aggregates are the mean and the
-interquartile mean (IQM: the mean of the middle 50 % of all scores, robust to one outlying
-seed yet less noisy than the median); their 95 % confidence intervals come from the
-stratified percentile bootstrap, which resamples runs with replacement independently within
-each task. `rliable` itself would bring arch, statsmodels, pandas and seaborn into the
-environment for these few lines, so the same method is written here in numpy (and checked in
-the tests against a case whose answer is known).
+A group's scores form a (training seeds x scenario seeds) matrix. In rliable (Agarwal et al.,
+"Deep reinforcement learning at the edge of the statistical precipice", NeurIPS 2021) each
+cell of such a matrix is a training run of its own, so its stratified bootstrap resamples runs
+independently within each task. Here a row is one trained policy scored on every subject of
+the set: the cells of a row share that training, and resampling them independently treats
+them as independent (on the headline's data its "95 %" interval covered about 74 %; on
+`nominal`, whose ten seeds are one subject, it was three times too narrow). The independent
+units are the training seeds, so every aggregate is taken over each seed's own score (its mean
+over the set's subjects):
+
+- the mean over seeds, with its 95 % t-interval (R - 1 degrees of freedom; with 5 seeds a
+  percentile bootstrap of 5 values covers about 82 %);
+- the interquartile mean over seeds (25 % trimmed from each end: with 5 seeds, the mean of
+  the middle 3), robust to one outlying seed, with a 95 % percentile bootstrap that resamples
+  whole seeds (rliable's bootstrap with the seeds as its units).
+
+Both hold the set's subjects fixed: they say how another five training seeds would do on these
+subjects. `two_way_ci` resamples the subjects too (the baseline and oracle on the same draw),
+for claims about subjects beyond these ones. In numpy and scipy: `rliable` would bring arch,
+statsmodels, pandas and seaborn into the environment for these few lines.
 """
 
 from __future__ import annotations
@@ -20,48 +31,79 @@ import numpy as np
 from scipy import stats
 
 BOOTSTRAP_REPS = 5000
+CONFIDENCE = 0.95
+NO_INTERVAL = (float("nan"), float("nan"))  # fewer than two seeds: nothing to say
 
 
-def mean_score(scores: np.ndarray) -> np.ndarray:
-    """Mean of a (runs, tasks) matrix, or of each matrix in a stack (..., runs, tasks)."""
-    return np.mean(scores, axis=(-2, -1))
+def iqm(values: np.ndarray) -> np.ndarray:
+    """Interquartile mean along the last axis: 25 % trimmed from each end (scipy's trim_mean)."""
+    return stats.trim_mean(np.asarray(values, dtype=float), 0.25, axis=-1)
 
 
-def iqm(scores: np.ndarray) -> np.ndarray:
-    """Interquartile mean of all scores of a (runs, tasks) matrix (or of each in a stack): 25 %
-    trimmed from each end (scipy's trim_mean)."""
-    scores = np.asarray(scores, dtype=float)
-    return stats.trim_mean(scores.reshape(*scores.shape[:-2], -1), 0.25, axis=-1)
+def t_interval(values: np.ndarray) -> tuple[float, float]:
+    """95 % t-interval of the mean of independent values (NO_INTERVAL for fewer than two)."""
+    values = np.asarray(values, dtype=float)
+    if values.size < 2:
+        return NO_INTERVAL
+    sem = float(stats.sem(values))
+    if sem == 0.0:
+        return float(values.mean()), float(values.mean())
+    lo, hi = stats.t.interval(CONFIDENCE, values.size - 1, loc=float(values.mean()), scale=sem)
+    return float(lo), float(hi)
 
 
-def stratified_bootstrap_ci(
-    scores: np.ndarray,
-    statistic: Callable[[np.ndarray], np.ndarray],
-    reps: int = BOOTSTRAP_REPS,
-    confidence: float = 0.95,
-    seed: int = 0,
-) -> tuple[float, float]:
-    """Percentile interval of `statistic` over bootstrap resamples of a (runs, tasks) score
-    matrix, runs resampled with replacement within each task (rliable's StratifiedBootstrap);
-    `statistic` maps a stack of matrices (reps, runs, tasks) to one value each."""
-    scores = np.asarray(scores, dtype=float)
-    runs, tasks = scores.shape
-    if runs < 2:
-        value = float(statistic(scores))
-        return value, value
-    rng = np.random.default_rng(seed)
-    picks = rng.integers(0, runs, size=(reps, runs, tasks))
-    resampled = np.take_along_axis(scores[None, :, :], picks, axis=1)
-    values = statistic(resampled)
-    tail = 100.0 * (1.0 - confidence) / 2.0
+def percentile_interval(values: np.ndarray) -> tuple[float, float]:
+    """The central 95 % of bootstrap replicates (NaN replicates, e.g. undefined shares, dropped)."""
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return NO_INTERVAL
+    tail = 100.0 * (1.0 - CONFIDENCE) / 2.0
     lo, hi = np.percentile(values, [tail, 100.0 - tail])
     return float(lo), float(hi)
 
 
+def seed_bootstrap_ci(
+    per_seed: np.ndarray, statistic: Callable[[np.ndarray], np.ndarray], reps: int = BOOTSTRAP_REPS,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """Percentile interval of `statistic` (mapping (reps, seeds) to one value each) over
+    resamples of whole training seeds, with replacement."""
+    per_seed = np.asarray(per_seed, dtype=float)
+    if per_seed.size < 2:
+        return NO_INTERVAL
+    picks = np.random.default_rng(seed).integers(0, per_seed.size, size=(reps, per_seed.size))
+    return percentile_interval(statistic(per_seed[picks]))
+
+
+def two_way_ci(
+    scores: np.ndarray,
+    reference: dict[str, np.ndarray],
+    statistic: Callable[[np.ndarray, dict[str, np.ndarray]], np.ndarray],
+    reps: int = BOOTSTRAP_REPS,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """Percentile interval of `statistic(scores, reference)` when both the training seeds (rows
+    of `scores`) and the subjects (its columns) are resampled; each `reference` row (a
+    baseline's or the oracle's score per subject) is resampled with the same subjects, so paired
+    comparisons stay paired. `statistic` maps (reps, seeds, subjects) scores and (reps,
+    subjects) references to one value each."""
+    scores = np.asarray(scores, dtype=float)
+    runs, subjects = scores.shape
+    if runs < 2:
+        return NO_INTERVAL
+    rng = np.random.default_rng(seed)
+    rows = rng.integers(0, runs, size=(reps, runs))
+    cols = rng.integers(0, subjects, size=(reps, subjects))
+    resampled = scores[rows[:, :, None], cols[:, None, :]]
+    drawn = {k: np.asarray(v, dtype=float)[cols] for k, v in reference.items()}
+    return percentile_interval(statistic(resampled, drawn))
+
+
 @dataclass
 class SeedSummary:
-    """One method's scores over training seeds: each seed's mean, the mean and IQM over all
-    scores, and their 95 % stratified-bootstrap intervals."""
+    """One method's score over training seeds: each seed's own, their mean with its t-interval
+    and their IQM with its seed-bootstrap interval (NaN bounds with fewer than two seeds)."""
 
     per_seed: list[float]
     mean: float
@@ -70,13 +112,13 @@ class SeedSummary:
     iqm_ci: tuple[float, float]
 
 
-def summarise_seeds(scores: np.ndarray) -> SeedSummary:
-    """Aggregates of a (training seeds, tasks) score matrix."""
-    scores = np.asarray(scores, dtype=float)
+def summarise_seeds(per_seed: np.ndarray) -> SeedSummary:
+    """Aggregates of the training seeds' scores (one each: its mean over the set's subjects)."""
+    per_seed = np.asarray(per_seed, dtype=float)
     return SeedSummary(
-        per_seed=[float(v) for v in scores.mean(axis=1)],
-        mean=float(mean_score(scores)),
-        mean_ci=stratified_bootstrap_ci(scores, mean_score),
-        iqm=float(iqm(scores)),
-        iqm_ci=stratified_bootstrap_ci(scores, iqm),
+        per_seed=[float(v) for v in per_seed],
+        mean=float(per_seed.mean()),
+        mean_ci=t_interval(per_seed),
+        iqm=float(iqm(per_seed)),
+        iqm_ci=seed_bootstrap_ci(per_seed, iqm),
     )

@@ -9,11 +9,12 @@ import json
 import numpy as np
 import pytest
 import yaml
+from scipy import stats
 
 from agents.bench import bench_env
 from agents.cli import main
 from agents.compare import RESULT_COLUMNS, Comparison, expand_specs, summary_markdown, write_outputs
-from agents.seed_stats import iqm, mean_score, stratified_bootstrap_ci, summarise_seeds
+from agents.seed_stats import iqm, seed_bootstrap_ci, summarise_seeds, two_way_ci
 from envs.metrics import METRIC_NAMES
 from tests.conftest import PAPER_YAML, ROOT
 
@@ -88,28 +89,75 @@ def test_compare_refuses_a_worker_count_below_one(tmp_path, capsys, jobs):
     assert "Traceback" not in err and not (tmp_path / "results.csv").exists()
 
 
-def test_stratified_bootstrap_matches_the_exact_bootstrap_distribution():
-    """One task, five runs: all 5^5 resamples enumerated give the bootstrap distribution of the
+def test_the_seed_bootstrap_matches_the_exact_bootstrap_distribution():
+    """Five training seeds: all 5^5 resamples enumerated give the bootstrap distribution of the
     mean exactly; the sampled percentile interval must agree with its percentiles."""
-    scores = np.array([[1.0], [2.0], [4.0], [7.0], [11.0]])
-    exact = np.array([np.mean(c) for c in itertools.product(scores[:, 0], repeat=5)])
-    lo, hi = stratified_bootstrap_ci(scores, mean_score, reps=20_000)
+    per_seed = np.array([1.0, 2.0, 4.0, 7.0, 11.0])
+    exact = np.array([np.mean(c) for c in itertools.product(per_seed, repeat=5)])
+    lo, hi = seed_bootstrap_ci(per_seed, lambda x: x.mean(axis=-1), reps=20_000)
     assert lo == pytest.approx(np.percentile(exact, 2.5), abs=0.15)
     assert hi == pytest.approx(np.percentile(exact, 97.5), abs=0.15)
 
 
-def test_bootstrap_resamples_within_each_task_only():
-    """Runs that agree within each task leave nothing to resample: the interval collapses,
-    although the tasks differ widely (an unstratified bootstrap over all cells would not)."""
-    scores = np.array([[1.0, 10.0, 100.0]] * 4)
-    assert stratified_bootstrap_ci(scores, mean_score) == pytest.approx((37.0, 37.0))
-    s = summarise_seeds(scores)
-    assert s.per_seed == [37.0] * 4 and s.mean == pytest.approx(37.0)
+def test_a_subject_listed_ten_times_does_not_narrow_the_interval_over_seeds():
+    """A row is one trained policy on every subject: its cells share that training. Scoring the
+    same five policies on one subject, or on that subject ten times (as `nominal`'s seeds are),
+    says the same about the seeds, so the interval is the same (a per-cell bootstrap of the
+    (seeds, subjects) matrix narrowed it by sqrt(10))."""
+    from agents.compare import group_summary
+
+    per_seed = np.array([3.05, 2.80, 2.71, 3.09, 2.92])
+    members = [f"policy:r/seed-{k}/best" for k in range(5)]
+
+    def summary(times: int):
+        values = {m: [v] * times for m, v in zip(members, per_seed)}
+        rows = synthetic_rows(values, dict.fromkeys(members, 1.0))
+        return group_summary(rows, members, "s", "rmse_10_55_deg")
+
+    once, tenfold = summary(1), summary(10)
+    assert once.mean_ci == pytest.approx(tenfold.mean_ci) and once.iqm_ci == pytest.approx(tenfold.iqm_ci)
+    lo, hi = once.mean_ci
+    half = stats.t.ppf(0.975, 4) * per_seed.std(ddof=1) / np.sqrt(5)
+    assert (lo, hi) == pytest.approx((per_seed.mean() - half, per_seed.mean() + half))
 
 
-def test_iqm_is_the_mean_of_the_middle_half():
-    scores = np.array([[0.0, 1.0, 2.0, 3.0], [4.0, 5.0, 6.0, 100.0]])
-    assert iqm(scores) == pytest.approx(np.mean([2.0, 3.0, 4.0, 5.0]))
+def test_the_interval_over_seeds_covers_the_method_mean_95_percent_of_the_time():
+    """Simulated experiments shaped like the headline's (5 training seeds, 20 subjects: a seed
+    effect, a seed x subject effect and subjects that differ 60 times more): the mean's
+    interval covers the method's true mean on these subjects in about 95 % of them."""
+    rng = np.random.default_rng(1)
+    subjects = rng.normal(6.0, 3.0, 20)
+    covered = 0
+    for _ in range(400):
+        scores = subjects + rng.normal(0, 0.042, (5, 1)) + rng.normal(0, 0.145, (5, 20))
+        lo, hi = summarise_seeds(scores.mean(axis=1)).mean_ci
+        covered += lo <= subjects.mean() <= hi
+    assert 0.91 <= covered / 400 <= 0.99
+
+
+def test_the_two_way_interval_resamples_subjects_and_keeps_comparisons_paired():
+    """Training seeds that agree leave nothing to resample over seeds, but subjects that differ
+    widely do; a policy exactly 1 deg better than the baseline on every subject is 1 deg better
+    on every draw of subjects (paired), however much the subjects differ."""
+    subjects = np.array([1.0, 5.0, 9.0, 20.0])
+    scores = np.tile(subjects, (4, 1))
+    assert summarise_seeds(scores.mean(axis=1)).mean_ci == pytest.approx((8.75, 8.75))
+    lo, hi = two_way_ci(scores, {}, lambda p, r: p.mean(axis=(1, 2)))
+    assert hi - lo > 5.0
+    def improvement(p: np.ndarray, r: dict[str, np.ndarray]) -> np.ndarray:
+        return r["base"].mean(axis=1) - p.mean(axis=(1, 2))
+
+    assert two_way_ci(scores - 1.0, {"base": subjects}, improvement) == pytest.approx((1.0, 1.0))
+
+
+def test_iqm_is_the_mean_of_the_middle_half_of_the_seeds():
+    assert iqm(np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 100.0])) == pytest.approx(3.5)
+    assert iqm(np.array([2.71, 2.80, 2.92, 3.05, 9.0])) == pytest.approx(np.mean([2.80, 2.92, 3.05]))
+
+
+def test_one_seed_has_no_interval():
+    s = summarise_seeds(np.array([6.45]))
+    assert s.mean == 6.45 and np.isnan(s.mean_ci).all() and np.isnan(s.iqm_ci).all()
 
 
 def fake_bundles(tmp_path, n):
@@ -131,6 +179,15 @@ def test_a_policy_glob_becomes_one_group_in_seed_order(tmp_path):
     assert by_list == {"policy:r/seed-*/best": listed}
     with pytest.raises(ValueError, match="no policy bundle matches"):
         expand_specs([f"policy:{tmp_path}/none-*"])
+
+
+def test_a_group_is_whole_seed_folders_each_named_once_in_seed_order():
+    twice, groups = expand_specs(["policy:r/seed-1/best", "policy:r/seed-1/best"])
+    assert twice == ["policy:r/seed-1/best"] and groups == {}  # one bundle is not two seeds
+    _, groups = expand_specs(["policy:runs/reseed-1/best", "policy:runs/reseed-2/best"])
+    assert groups == {}  # reseed-N is not a seed folder
+    _, groups = expand_specs([f"policy:r/seed-{k}/best" for k in (10, 2, 1)])
+    assert groups["policy:r/seed-*/best"] == [f"policy:r/seed-{k}/best" for k in (1, 2, 10)]
 
 
 def synthetic_rows(values: dict[str, list[float]], travel: dict[str, float]) -> list[dict]:
@@ -163,6 +220,12 @@ def test_summary_gives_per_seed_mean_iqm_gap_closed_and_travel_ratio():
     assert "| seeds better than feedforward:sensed (11.00) | 3 of 3 |" in section
     ratio = next(line for line in section.splitlines() if line.startswith("| travel / "))
     assert "1.10 / 1.00 / 0.90" in ratio
+    assert "If the 2 subjects were drawn again" in section
+    better = next(x for x in section.splitlines() if x.startswith("- feedforward:sensed's RMSE"))
+    assert "minus the policy's: 2.00 [" in better
+    lo, hi = (float(v) for v in better.split("[")[1].split("]")[0].split(","))
+    assert 1.0 <= lo <= 2.0 <= hi <= 3.0  # every seed is 1-3 deg better on each subject
+    assert "- gap to the oracle closed: 50 [" in section
 
 
 def test_no_gap_closed_where_the_baseline_is_at_the_oracle_already():
@@ -180,13 +243,17 @@ def test_no_gap_closed_where_the_baseline_is_at_the_oracle_already():
 
 
 def test_a_controller_beating_the_oracle_is_reported_loudly(tmp_path, capsys):
-    values = {"feedforward": [5.0, 5.0], "oracle": [6.0, 6.0], "fixed:135": [9.0, 9.0]}
+    """On any seed, by more than the restart spread: `rule-based` loses on average (6.5
+    against 6.0) but beats the oracle by 1 deg on one seed, which a check of means missed."""
+    values = {"feedforward": [5.0, 5.0], "oracle": [6.0, 6.0], "rule-based": [5.0, 8.0],
+              "fixed:135": [9.0, 5.7]}
     travel = dict.fromkeys(values, 100.0)
     comparison = Comparison(synthetic_rows(values, travel), {}, {"s": [0.2, 0.5]})
     summary = write_outputs(comparison, list(values), ["s"], tmp_path / "cmp")
     err = capsys.readouterr().err
-    assert "WARNING: feedforward beats the oracle on s (5.000 against 6.000 deg" in err
-    assert "fixed:135 beats" not in err
+    assert "WARNING: feedforward beats the oracle on s on 2 of 2 seeds (by up to 1.000 deg, seed 0" in err
+    assert "WARNING: rule-based beats the oracle on s on 1 of 2 seeds (by up to 1.000 deg, seed 0" in err
+    assert "fixed:135 beats" not in err  # 0.3 deg: within the restart spread (0.5)
     assert "> **WARNING: feedforward beats the oracle on s" in summary
     assert (tmp_path / "cmp" / "summary.md").read_text() == summary
     assert (tmp_path / "cmp" / "rmse.png").stat().st_size > 10_000
