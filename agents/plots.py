@@ -51,7 +51,8 @@ def trajectory_figure(runs: dict[str, Trajectory], stride: int = 0, title: str =
 
 RMSE_CAPTION = (
     "Bars: mean RMSE 10-55 % over the scenario seeds; whiskers: 95 % t-interval over them. "
-    "Policy groups: mean over training seeds, whiskers the 95 % stratified-bootstrap interval, "
+    "Policy groups: mean over training seeds, whiskers its 95 % t-interval over the seeds (these "
+    "subjects fixed, so not comparable with the baselines' whiskers, which span subjects), "
     "dots each training seed."
 )
 
