@@ -59,7 +59,15 @@ class OracleConfig(StrictModel):
     evolution with restarts (their agreement is reported)."""
 
     knot_spacing_pct: float = Field(5.0, gt=0.5, le=50.0)
-    last_knot_pct: float = Field(70.0, gt=0.0, le=100.0)  # the command holds after it
+    last_knot_pct: float = Field(70.0, gt=0.0, le=100.0)  # after it: see `tail`
+    # after the last knot the command holds it (the limit in `ankle compare`), or follows the
+    # schedule (`feedforward:sensed`'s commands), as a residual policy's does where it adds
+    # nothing: the plan a warm start clones, whose late swing is then the one a policy meets
+    tail: Literal["hold", "schedule"] = "hold"
+    # a tie-break: this many deg of RMSE per deg of mean distance from the schedule's command
+    # over the stride, so that knots the 10-55 % window cannot feel settle at the schedule
+    # instead of wherever the search left them (0: the oracle minimises the RMSE alone)
+    schedule_weight: float = Field(0.0, ge=0.0, le=1.0)
     population_per_knot: int = Field(6, ge=2)
     generations: int = Field(150, ge=1)
     restarts: int = Field(2, ge=1)

@@ -16,6 +16,11 @@ the rule-based map, fixed settings) is first run on a copy of the ankle: its com
 sequence for each stride, projected onto the knots (least squares), seeds each restart's
 initial population, and the sequence itself stands as a candidate beside the optimiser's
 answer. A stride's plan is thus never worse than any baseline's commands from the same state.
+
+For a warm start (`agents/pretrain.py`) the plan is made under the constraints a residual
+policy has: after the last knot the command follows the schedule (`tail: schedule`), and a
+small tie-break toward the schedule (`schedule_weight`) settles the knots the window cannot
+feel, which would otherwise keep whatever the search left there.
 """
 
 from __future__ import annotations
@@ -85,6 +90,11 @@ def project_to_knots(
     return np.clip(knots, low, high)
 
 
+def with_tail(commands_deg: np.ndarray, tail: np.ndarray, schedule_deg: np.ndarray | None) -> np.ndarray:
+    """Commands (one sequence or a row per candidate) that follow the schedule where `tail`."""
+    return np.where(tail, schedule_deg, commands_deg) if tail.any() else commands_deg
+
+
 def baseline_commands(
     start: AnkleBatch, baselines: list[Controller], n_strides: int
 ) -> list[list[np.ndarray]]:
@@ -112,7 +122,7 @@ def initial_population(
 
 def plan_ankle(
     start: AnkleBatch, n_strides: int, cfg: OracleConfig, report: PlanReport,
-    baselines: list[Controller] | None = None,
+    baselines: list[Controller] | None = None, schedule: Controller | None = None,
 ) -> np.ndarray:
     """Optimal commands (deg) for every control step of n_strides strides of the single ankle
     in `start` (advanced through them as it goes), stride by stride; never worse over the run
@@ -122,21 +132,37 @@ def plan_ankle(
     better from the same state. Greedy strides can still leave the next stride a worse start
     than a baseline's run does (the command after the stance window shapes the next heel
     strike), so at the end each baseline's whole run stands against the plan, judged by the
-    mean over strides as `ankle compare` judges a seed."""
+    mean over strides as `ankle compare` judges a seed. `schedule` (feedforward:sensed) is
+    needed for `cfg.tail == "schedule"` and `cfg.schedule_weight`; every candidate, a
+    baseline's too, then follows it after the last knot."""
     servo = start.cfg.servo
     origin = start.clone_ankle(0, 1)
     knot_pct = np.arange(0.0, cfg.last_knot_pct + 1e-9, cfg.knot_spacing_pct)
     bounds = np.array([(servo.min_deg, servo.max_deg)] * len(knot_pct))
     references = baseline_commands(start, baselines or [], n_strides)
-    planned, best_rmse, spread = [], [], []
+    if (cfg.tail == "schedule" or cfg.schedule_weight) and schedule is None:
+        raise ValueError("controllers.oracle: tail 'schedule' and schedule_weight need the schedule")
+    scheduled = [s[0] for s in baseline_commands(start, [schedule], n_strides)] if schedule else []
+    planned, best_rmse, spread, tails = [], [], [], []
     for k in range(n_strides):
         steps = int(start.steps_in_stride[0])
         pct = start.gait_pct[0, :steps]
+        tail = pct > knot_pct[-1] if cfg.tail == "schedule" else np.zeros(steps, dtype=bool)
+        tails.append((tail, scheduled[k] if scheduled else None))
+
+        def constrained(commands: np.ndarray, k: int = k) -> np.ndarray:  # (candidates, steps)
+            return with_tail(commands, *tails[k])
+
+        def penalised(commands: np.ndarray, k: int = k) -> np.ndarray:
+            costs = stride_costs(start, commands)
+            if cfg.schedule_weight:
+                costs = costs + cfg.schedule_weight * np.abs(commands - scheduled[k]).mean(axis=-1)
+            return costs
 
         def cost(x: np.ndarray, pct: np.ndarray = pct) -> np.ndarray:  # x: (knots, candidates)
-            return stride_costs(start, knots_to_commands(np.atleast_2d(x.T), knot_pct, pct))
+            return penalised(constrained(knots_to_commands(np.atleast_2d(x.T), knot_pct, pct)))
 
-        exact = references[k]
+        exact = [constrained(np.asarray(c, dtype=float)[None])[0] for c in references[k]]
         seeds = np.array([project_to_knots(c, knot_pct, pct, servo.min_deg, servo.max_deg) for c in exact])
         size = cfg.population_per_knot * len(knot_pct)
         results = [
@@ -148,20 +174,23 @@ def plan_ankle(
             for restart in range(cfg.restarts)
         ]
         best = min(results, key=lambda r: r.fun)
-        commands, rmse = knots_to_commands(best.x[None, :], knot_pct, pct)[0], float(best.fun)
+        commands, score = constrained(knots_to_commands(best.x[None, :], knot_pct, pct))[0], best.fun
         if exact:  # a baseline's own sequence, when no knot sequence beats it
-            exact_costs = stride_costs(start, np.stack(exact))
+            exact_costs = penalised(np.stack(exact))
             j = int(np.argmin(exact_costs))
-            if exact_costs[j] < rmse:
-                commands, rmse = np.asarray(exact[j], dtype=float), float(exact_costs[j])
-        best_rmse.append(rmse)
+            if exact_costs[j] < score:
+                commands = exact[j]
+        best_rmse.append(float(stride_costs(start, commands[None])[0]))
         spread.append(float(max(r.fun for r in results) - min(r.fun for r in results)))
         planned.append(commands)
         for t in range(steps):
             start.step(commands[t : t + 1])
     plan = np.concatenate(planned)
     if baselines:
-        whole = [np.concatenate([stride[j] for stride in references]) for j in range(len(baselines))]
+        whole = [
+            np.concatenate([with_tail(stride[j], *tail) for stride, tail in zip(references, tails)])
+            for j in range(len(baselines))
+        ]
         runs = [plan, *whole]
         costs = plan_costs(origin, runs, n_strides)
         j = int(np.argmin(costs.mean(axis=1)))
@@ -177,16 +206,21 @@ class OracleController(Controller):
 
     name = "oracle"
 
-    def __init__(self, cfg: OracleConfig, baselines: list[Controller] | None = None) -> None:
+    def __init__(
+        self, cfg: OracleConfig, baselines: list[Controller] | None = None, schedule: Controller | None = None
+    ) -> None:
         self.cfg = cfg
         self.baselines = baselines or []
+        self.schedule = schedule
         self.report = PlanReport()
         self.plans: list[np.ndarray] = []
 
     def plan(self, batch: AnkleBatch, n_strides: int) -> None:
         self.report = PlanReport()
         self.plans = [
-            plan_ankle(batch.clone_ankle(i, 1), n_strides, self.cfg, self.report, self.baselines)
+            plan_ankle(
+                batch.clone_ankle(i, 1), n_strides, self.cfg, self.report, self.baselines, self.schedule
+            )
             for i in range(batch.n_envs)
         ]
         self.step = 0

@@ -190,6 +190,7 @@ class PlanRecorder(Controller):
         self.pending = np.zeros(0)  # this step's expert action, per ankle
         self.replay_correction_deg = np.zeros(0)  # the replay's residual-filter memory, per ankle
         self.clipped = 0
+        self.saturated = 0  # requests past the servo's travel, brought back into it
 
     def expert_action(self, obs: np.ndarray) -> np.ndarray:
         return self.pending[:, None]
@@ -222,7 +223,12 @@ class PlanRecorder(Controller):
             else:
                 last = np.asarray(reading.last_command_deg, dtype=float)
                 planned = last + (planned - last) / action.filter_alpha
-        self.pending, clipped = target_actions(self.cfg, planned, baseline)
+        # a request through the filter past the travel is clamped by the env (before the
+        # filter) to the end anyway: the end itself asks for the same command with less action
+        servo = self.cfg.servo
+        in_travel = np.clip(planned, servo.min_deg, servo.max_deg)
+        self.saturated += int(np.count_nonzero((in_travel != planned) & planned_step))
+        self.pending, clipped = target_actions(self.cfg, in_travel, baseline)
         self.clipped += int(np.count_nonzero(clipped & planned_step))
         command = self.observer.act(reading)
         if self.replay_params is not None:  # the oracle drives late swing too (module docstring)
@@ -239,11 +245,13 @@ class PlanRecorder(Controller):
 
 @dataclass
 class Dataset:
-    """Observations (steps, d) and target actions (steps, 1); how many targets were clipped."""
+    """Observations (steps, d) and target actions (steps, 1); how many targets were clipped
+    into [-1, 1], and how many requests were brought back into the servo's travel."""
 
     observations: np.ndarray
     actions: np.ndarray
     clipped: int
+    saturated: int = 0
 
 
 def target_actions(
@@ -274,7 +282,8 @@ def build_dataset(
         recorder = PlanRecorder(cfg, plans, info, learner)
         run_strides(scenario_batch(cfg, scenario), recorder, scenario.strides)
         observations = np.concatenate(recorder.observations)
-        parts.append(Dataset(observations, np.concatenate(recorder.actions)[:, None], recorder.clipped))
+        actions = np.concatenate(recorder.actions)[:, None]
+        parts.append(Dataset(observations, actions, recorder.clipped, recorder.saturated))
     return merged(*parts)
 
 
@@ -285,6 +294,7 @@ def merged(*parts: Dataset) -> Dataset:
         np.concatenate([p.observations for p in parts]),
         np.concatenate([p.actions for p in parts]),
         sum(p.clipped for p in parts),
+        sum(p.saturated for p in parts),
     )
 
 
@@ -296,6 +306,7 @@ class CloneReport:
 
     samples: int
     clipped_targets: int
+    saturated_targets: int  # requests past the servo's travel, brought back into it
     train_mse: float
     validation_mse: float
     zero_action_validation_mse: float
@@ -342,9 +353,12 @@ def behaviour_clone(
             loss.backward()
             optimiser.step()
     policy.set_training_mode(False)
+    if hasattr(model, "actor_target"):  # TD3: its target actor starts as the clone, not as the random init
+        model.actor_target.load_state_dict(model.actor.state_dict())
     check = val if n_val else train
     return CloneReport(
-        samples=len(obs), clipped_targets=data.clipped, train_mse=mse(train), validation_mse=mse(check),
+        samples=len(obs), clipped_targets=data.clipped, saturated_targets=data.saturated,
+        train_mse=mse(train), validation_mse=mse(check),
         zero_action_validation_mse=float(torch.mean(y[check] ** 2)), epochs=pcfg.epochs,
         seconds=time.perf_counter() - start,
     )
@@ -370,7 +384,8 @@ def pretrain(
         seconds += report.seconds
         print(
             f"pretrain: {'behaviour cloning' if not iteration else f'DAgger round {iteration}'} on "
-            f"{report.samples:,} steps ({report.clipped_targets} targets clipped), {report.epochs} epochs "
+            f"{report.samples:,} steps ({report.clipped_targets} targets clipped, {report.saturated_targets} "
+            f"requests past the servo's travel), {report.epochs} epochs "
             f"in {report.seconds:.0f} s: validation MSE {report.validation_mse:.4f} "
             f"(always 0: {report.zero_action_validation_mse:.4f})",
             flush=True,

@@ -40,7 +40,10 @@ def make_controller(spec: str, cfg: ProjectConfig) -> Controller:
     if name == "oracle" and not arg:
         from agents.oracle import OracleController
 
-        return OracleController(c.oracle, [make_controller(s, cfg) for s in c.oracle.seed_controllers])
+        needs_schedule = c.oracle.tail == "schedule" or c.oracle.schedule_weight > 0
+        schedule = make_controller("feedforward:sensed", cfg) if needs_schedule else None
+        baselines = [make_controller(s, cfg) for s in c.oracle.seed_controllers]
+        return OracleController(c.oracle, baselines, schedule)
     if name == "policy" and arg:
         from agents.policy import PolicyController
 

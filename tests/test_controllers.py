@@ -141,3 +141,31 @@ def test_oracle_is_never_worse_than_the_baselines_that_seed_it(paper_cfg: Projec
         for mine, theirs in zip(oracle_runs, runs):
             mean = [np.mean([m["rmse_10_55_deg"] for m in r.metrics]) for r in (mine, theirs)]
             assert mean[0] <= mean[1] + 1e-9, spec
+
+
+@pytest.mark.slow
+def test_a_warm_start_plan_follows_the_schedule_where_the_window_cannot_feel_it(paper_cfg: ProjectConfig):
+    """`tail: schedule` and `schedule_weight`: after the last knot the plan is the schedule's
+    command, and the knots the 10-55 % window cannot feel settle near it, where the plain
+    oracle leaves them anywhere; the window's RMSE stays within a little of the plain plan's."""
+    from agents.scenarios import load_scenario, scenario_batch
+
+    sc = load_scenario("randomised").model_copy(update={"strides": 1})
+    plans, rmse = {}, {}
+    for name, tail, weight in (("plain", "hold", 0.0), ("warm", "schedule", 0.02)):
+        cfg = paper_cfg.model_copy(deep=True)
+        o = cfg.controllers.oracle
+        o.knot_spacing_pct, o.last_knot_pct, o.generations, o.population_per_knot = 10.0, 60.0, 30, 4
+        o.restarts, o.polish, o.tail, o.schedule_weight = 1, False, tail, weight
+        oracle = make_controller("oracle", cfg)
+        batch = scenario_batch(cfg, sc, [sc.seed_list[3]])
+        pct = batch.gait_pct[0, : int(batch.steps_in_stride[0])].copy()
+        oracle.plan(batch, 1)
+        plans[name], rmse[name] = oracle.plans[0], oracle.report.best_rmse_deg[0][0]
+    batch = scenario_batch(cfg, sc, [sc.seed_list[3]])
+    sched = run_strides(batch, make_controller("feedforward:sensed", cfg), 1)[0].column("servo_cmd_deg")
+    np.testing.assert_allclose(plans["warm"][pct > 60.0], sched[pct > 60.0])
+    late = (pct > 50.0) & (pct <= 60.0)
+    distance = {k: np.abs(plans[k][late] - sched[late]).mean() for k in plans}
+    assert distance["warm"] < 0.5 * distance["plain"], distance
+    assert rmse["warm"] <= rmse["plain"] + 0.2

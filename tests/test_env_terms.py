@@ -588,3 +588,26 @@ def test_a_schedule_alone_window_in_absolute_mode_tracks_the_phase_and_needs_the
         else:
             assert core.batch.last_command_deg[0] == paper_cfg.servo.max_deg
     assert late > 30
+
+
+def test_the_replay_counts_requests_past_the_servos_travel(paper_cfg):
+    """Through the 50 ms command filter, a plan that jumps across the travel asks for a request
+    beyond its end, which the env clamps anyway: the target asks for the end and is counted
+    (`saturated`); without the filter the same plan asks for nothing past the travel."""
+    from agents.pretrain import PlanRecorder
+    from agents.scenarios import load_scenario, scenario_batch
+
+    counts = {}
+    for filter_s in (0.0, 0.05):
+        cfg = paper_cfg.model_copy(deep=True)
+        cfg.env.observation = cfg.env.observation.model_validate({"gait_phase": True})
+        cfg.env.action = cfg.env.action.model_validate(
+            {"mode": "residual", "residual_range_deg": 60.0, "filter_time_constant_s": filter_s}
+        )
+        servo = cfg.servo
+        plan = np.where((np.arange(300) // 40) % 2, servo.max_deg, servo.min_deg)
+        recorder = PlanRecorder(cfg, [plan.astype(float)], policy_interface(cfg))
+        run_strides(scenario_batch(cfg, load_scenario("nominal"), [0]), recorder, 1)
+        assert np.all(np.abs(np.concatenate(recorder.actions)) <= 1.0)
+        counts[filter_s] = recorder.saturated
+    assert counts[0.0] == 0 and counts[0.05] > 5, counts

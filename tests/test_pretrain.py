@@ -268,3 +268,26 @@ def test_the_clone_learns_the_mean_or_the_median_of_the_targets_at_one_state(
     behaviour_clone(model, venv, Dataset(obs, targets, clipped=0), pcfg, seed=0)
     action, _ = model.policy.predict(obs[:1], deterministic=True)
     assert float(action[0, 0]) == pytest.approx(expected, abs=0.05)
+
+
+@pytest.mark.slow
+def test_td3s_target_actor_starts_as_the_clone(paper_cfg, tmp_path):
+    """TD3 bootstraps its critic through the target actor: cloned, it must be the clone, not
+    the random initialisation the clone replaced."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.pretrain import pretrain
+    from agents.train_config import TrainConfig
+    from agents.training import build_model, make_training_env
+
+    pcfg = PretrainConfig(subjects=2, strides=1, jobs=1, epochs=5, batch_size=64, cache_dir=tmp_path)
+    pcfg.oracle.generations, pcfg.oracle.population_per_knot, pcfg.oracle.knot_spacing_pct = 3, 2, 10.0
+    tcfg = TrainConfig(algorithm="td3", n_envs=2, hyperparameters={"learning_starts": 10},
+                       policy_kwargs={"net_arch": [16, 16]})
+    venv = VecNormalize(make_training_env(paper_cfg, tcfg))
+    model = build_model(tcfg, venv, tmp_path)
+    before = {k: v.clone() for k, v in model.actor.state_dict().items()}
+    pretrain(model, venv, paper_cfg, pcfg, "td3", 0, tmp_path)
+    cloned, target = model.actor.state_dict(), model.actor_target.state_dict()
+    assert any(not (cloned[k] == before[k]).all() for k in cloned)  # the clone moved the actor
+    assert all((cloned[k] == target[k]).all() for k in cloned)
