@@ -34,11 +34,11 @@ from tqdm import tqdm
 from agents.atomic_dir import write_file
 from agents.config import ProjectConfig
 from agents.digest import (
-    ORACLE_SOURCES,
     POLICY_SOURCES,
     behaviour_digest,
     config_content,
     json_digest,
+    oracle_content,
     simulation_content,
     tree_digest,
 )
@@ -142,7 +142,7 @@ def unit_key(cfg: ProjectConfig, spec: str, scenario: ScenarioSet, seeds: list[i
         "scenario": scenario.model_dump(mode="json"), "seeds": seeds, "simulation": simulation,
     }
     if name == "oracle":
-        content["oracle_source"] = tree_digest(ORACLE_SOURCES)
+        content["oracle"] = oracle_content()
     if name == "policy":
         content["bundle"] = tree_digest((".",), root=Path(arg))
         content["policy_source"] = tree_digest(POLICY_SOURCES)

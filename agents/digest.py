@@ -20,7 +20,13 @@ if TYPE_CHECKING:
     from envs.scenario_sets import ScenarioSet
 
 ROOT = Path(__file__).resolve().parent.parent
-ORACLE_SOURCES = ("agents/oracle.py",)
+# what the oracle's plans depend on beyond the simulation's behaviour: its optimiser, the
+# stride loop and controllers it seeds from and runs on copies (the probes run neither the
+# clock schedule nor fixed settings, nor copies), and the window its cost reads
+ORACLE_SOURCES = (
+    "agents/oracle.py", "agents/rollout.py", "agents/controllers.py", "agents/registry.py",
+    "envs/metrics.py",
+)
 # what a policy's results depend on beyond its bundle: its loading, its actor, what it
 # observes and what its actions command (the behaviour probes run neither of the last two)
 POLICY_SOURCES = (
@@ -43,6 +49,15 @@ def tree_digest(entries: tuple[str, ...], root: Path = ROOT) -> str:
             h.update(f.relative_to(root).as_posix().encode())
             h.update(f.read_bytes())
     return h.hexdigest()
+
+
+def oracle_content() -> dict:
+    """The oracle's part of a cache key: its sources, and the numerical libraries whose
+    optimiser and sampling it runs (scipy's differential evolution changes between releases)."""
+    import numpy
+    import scipy
+
+    return {"source": tree_digest(ORACLE_SOURCES), "numpy": numpy.__version__, "scipy": scipy.__version__}
 
 
 def config_content(cfg: ProjectConfig) -> dict:

@@ -48,7 +48,7 @@ import numpy as np
 
 from agents.config import ConfigError, ProjectConfig
 from agents.controllers import Controller, ControllerInput
-from agents.digest import ORACLE_SOURCES, behaviour_digest, json_digest, simulation_content, tree_digest
+from agents.digest import behaviour_digest, json_digest, oracle_content, simulation_content
 from agents.oracle import OracleController
 from agents.registry import make_controller
 from agents.rollout import run_strides
@@ -112,7 +112,7 @@ def plans_key(cfg: ProjectConfig, scenario: ScenarioSet, pcfg: PretrainConfig) -
         "scenario": scenario.model_dump(mode="json", exclude={"seeds"}),  # plans are kept per seed
         "oracle": pcfg.oracle.model_dump(mode="json"),
         "simulation": behaviour_digest(cfg, scenario),
-        "oracle_source": tree_digest(ORACLE_SOURCES),
+        "oracle_code": oracle_content(),
     }
     return json_digest(content)
 
