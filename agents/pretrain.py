@@ -223,12 +223,15 @@ class PlanRecorder(Controller):
             else:
                 last = np.asarray(reading.last_command_deg, dtype=float)
                 planned = last + (planned - last) / action.filter_alpha
-        # a request through the filter past the travel is clamped by the env (before the
-        # filter) to the end anyway: the end itself asks for the same command with less action
-        servo = self.cfg.servo
-        in_travel = np.clip(planned, servo.min_deg, servo.max_deg)
-        self.saturated += int(np.count_nonzero((in_travel != planned) & planned_step))
-        self.pending, clipped = target_actions(self.cfg, in_travel, baseline)
+        if not (action.filter_alpha < 1.0 and action.filter_residual):
+            # a request past the travel is clamped by the env (before a command filter) to the
+            # end anyway: the end itself asks for the same command with less action. (A filter
+            # on the correction clamps after it: a request past the travel can be right there.)
+            servo = self.cfg.servo
+            in_travel = np.clip(planned, servo.min_deg, servo.max_deg)
+            self.saturated += int(np.count_nonzero((in_travel != planned) & planned_step))
+            planned = in_travel
+        self.pending, clipped = target_actions(self.cfg, planned, baseline)
         self.clipped += int(np.count_nonzero(clipped & planned_step))
         command = self.observer.act(reading)
         if self.replay_params is not None:  # the oracle drives late swing too (module docstring)

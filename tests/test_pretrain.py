@@ -229,6 +229,12 @@ def test_with_a_filter_the_targets_ask_for_what_makes_the_filtered_command_the_p
     (run,) = run_strides(scenario_batch(cfg, scenario, [0]), recorder, 1)
     realised = run.column("servo_cmd_deg")
     unclipped = np.abs(np.concatenate(recorder.actions)) < 1.0
+    if filter_input == "command":  # a request past the travel is the travel's end: not the plan
+        dt = cfg.dynamics().integrator.control_dt_s
+        alpha = dt / (0.02 + dt)
+        last = np.concatenate([[cfg.servo.min_deg], realised[:-1]])
+        request = last + (plan[: len(realised)] - last) / alpha
+        unclipped &= np.abs(request) <= cfg.servo.max_deg
     assert unclipped.mean() > 0.6  # the schedule's own switches ask for more than the range
     np.testing.assert_allclose(realised[unclipped], plan[: len(realised)][unclipped], atol=1e-6)
 
