@@ -38,6 +38,8 @@ def test_the_dataset_meets_no_subject_of_any_scenario_set(paper_cfg):
         pretrain_scenarios(paper_cfg, overlapping)
     with pytest.raises(ConfigError, match="conditions='nominl': not a scenario set"):
         pretrain_scenarios(paper_cfg, PretrainConfig(extra_subjects=[{**extra, "conditions": "nominl"}]))
+    with pytest.raises(ConfigError, match="conditions='held-out': a set for reporting only"):
+        pretrain_scenarios(paper_cfg, PretrainConfig(extra_subjects=[{**extra, "conditions": "held-out"}]))
 
 
 def test_oracle_plans_are_cached_and_reused(paper_cfg, tmp_path, monkeypatch):

@@ -586,3 +586,6 @@ def test_an_unknown_scenario_set_is_refused_when_the_training_yaml_loads():
         load_train_config(ppo, ["eval.scenario=nope"])
     with pytest.raises(ConfigError, match=r"eval.watch\[1\]: unknown scenario set 'nominl'"):
         load_train_config(ppo, ["eval.watch=[nominal, nominl]"])
+    for field in ("training_scenario", "eval.scenario"):  # held-out reports; it never chooses
+        with pytest.raises(ConfigError, match=f"{field}='held-out': a set for reporting only"):
+            load_train_config(ppo, [f"{field}=held-out"])
