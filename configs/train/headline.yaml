@@ -44,11 +44,9 @@ pretrain:
   strides: 2
   seeds_start: 500000
   mean_strides: true                # plans that do not foresee each stride's deviations
-  # plans made under the residual policy's constraints: after 60 % the schedule (the policy adds
-  # nothing there, and from 75 % the schedule commands alone), and knots the 10-55 % window
-  # cannot feel settle at the schedule (a tie-break of 0.002 deg per deg), not anywhere
-  oracle: {knot_spacing_pct: 5.0, last_knot_pct: 60.0, tail: schedule, schedule_weight: 0.002,
-           population_per_knot: 4, generations: 40, restarts: 1, polish: false}
+  # the plans' knots to 70 %, held after (`tail: schedule` with `schedule_weight` plans under the
+  # residual policy's constraints: a far better clone, 0.1 deg worse after PPO; docs)
+  oracle: {knot_spacing_pct: 5.0, last_knot_pct: 70.0, population_per_knot: 4, generations: 40, restarts: 1, polish: false}
   jobs: 2
   cache_dir: ../../runs/pretrain-cache
   epochs: 200
