@@ -175,11 +175,12 @@ class PlanRecorder(Controller):
     name = "oracle-replay"
 
     def __init__(
-        self, cfg: ProjectConfig, plans: list[np.ndarray], info: dict, learner: PolicyController | None = None
+        self, cfg: ProjectConfig, plans: list[np.ndarray], info: dict,
+        learner: PolicyController | None = None, within_travel: bool = False,
     ) -> None:
         from agents.policy import PolicyController
 
-        self.cfg, self.plans = cfg, plans
+        self.cfg, self.plans, self.within_travel = cfg, plans, within_travel
         self.observer = learner or PolicyController(self.expert_action, info, None, cfg, name=self.name)
         # without a learner, the policy's action mapping with the schedule never alone (a
         # learner drives as the policy would: DAgger labels the states the policy visits)
@@ -190,7 +191,7 @@ class PlanRecorder(Controller):
         self.pending = np.zeros(0)  # this step's expert action, per ankle
         self.replay_correction_deg = np.zeros(0)  # the replay's residual-filter memory, per ankle
         self.clipped = 0
-        self.saturated = 0  # requests past the servo's travel, brought back into it
+        self.saturated = 0  # requests past the servo's travel (brought back to it: within_travel)
 
     def expert_action(self, obs: np.ndarray) -> np.ndarray:
         return self.pending[:, None]
@@ -225,12 +226,12 @@ class PlanRecorder(Controller):
                 planned = last + (planned - last) / action.filter_alpha
         if not (action.filter_alpha < 1.0 and action.filter_residual):
             # a request past the travel is clamped by the env (before a command filter) to the
-            # end anyway: the end itself asks for the same command with less action. (A filter
-            # on the correction clamps after it: a request past the travel can be right there.)
+            # end anyway (`PretrainConfig.targets_within_travel`). A filter on the correction
+            # clamps after it: a request past the travel can be right there.
             servo = self.cfg.servo
             in_travel = np.clip(planned, servo.min_deg, servo.max_deg)
             self.saturated += int(np.count_nonzero((in_travel != planned) & planned_step))
-            planned = in_travel
+            planned = in_travel if self.within_travel else planned
         self.pending, clipped = target_actions(self.cfg, planned, baseline)
         self.clipped += int(np.count_nonzero(clipped & planned_step))
         command = self.observer.act(reading)
@@ -282,7 +283,7 @@ def build_dataset(
     parts = []
     for scenario in pretrain_scenarios(cfg, pcfg):
         plans = oracle_plans(cfg, pcfg, scenario, cache_dir)
-        recorder = PlanRecorder(cfg, plans, info, learner)
+        recorder = PlanRecorder(cfg, plans, info, learner, pcfg.targets_within_travel)
         run_strides(scenario_batch(cfg, scenario), recorder, scenario.strides)
         observations = np.concatenate(recorder.observations)
         actions = np.concatenate(recorder.actions)[:, None]
@@ -309,7 +310,7 @@ class CloneReport:
 
     samples: int
     clipped_targets: int
-    saturated_targets: int  # requests past the servo's travel, brought back into it
+    saturated_targets: int  # requests past the servo's travel (`targets_within_travel`)
     train_mse: float
     validation_mse: float
     zero_action_validation_mse: float

@@ -79,6 +79,11 @@ class PretrainConfig(StrictModel):
     # each stride's deviations, which no policy can, so cloning its answers to them teaches
     # their average; on mean strides a plan depends on the subject alone
     mean_strides: bool = False
+    # where the command filter would need a request past the servo's travel (the env clamps it
+    # to the end, before the filter), ask for the end itself: the smallest action that gives the
+    # same command. Off, the request is asked for, clipped only into the action range; both are
+    # counted (`saturated_targets`). Off validates better (docs/headline_summary.md)
+    targets_within_travel: bool = False
 
 
 class TrainConfig(StrictModel):

@@ -592,13 +592,14 @@ def test_a_schedule_alone_window_in_absolute_mode_tracks_the_phase_and_needs_the
 
 def test_the_replay_counts_requests_past_the_servos_travel(paper_cfg):
     """Through the 50 ms command filter, a plan that jumps across the travel asks for a request
-    beyond its end, which the env clamps anyway: the target asks for the end and is counted
-    (`saturated`); without the filter the same plan asks for nothing past the travel."""
+    beyond its end, which the env clamps anyway: counted (`saturated`), and asking for the end
+    itself instead (`within_travel`) takes smaller actions to the same commands; without the
+    filter the same plan asks for nothing past the travel."""
     from agents.pretrain import PlanRecorder
     from agents.scenarios import load_scenario, scenario_batch
 
-    counts = {}
-    for filter_s in (0.0, 0.05):
+    counts, commands, actions = {}, {}, {}
+    for filter_s, within in ((0.0, False), (0.05, False), (0.05, True)):
         cfg = paper_cfg.model_copy(deep=True)
         cfg.env.observation = cfg.env.observation.model_validate({"gait_phase": True})
         cfg.env.action = cfg.env.action.model_validate(
@@ -606,8 +607,12 @@ def test_the_replay_counts_requests_past_the_servos_travel(paper_cfg):
         )
         servo = cfg.servo
         plan = np.where((np.arange(300) // 40) % 2, servo.max_deg, servo.min_deg)
-        recorder = PlanRecorder(cfg, [plan.astype(float)], policy_interface(cfg))
-        run_strides(scenario_batch(cfg, load_scenario("nominal"), [0]), recorder, 1)
-        assert np.all(np.abs(np.concatenate(recorder.actions)) <= 1.0)
-        counts[filter_s] = recorder.saturated
-    assert counts[0.0] == 0 and counts[0.05] > 5, counts
+        recorder = PlanRecorder(cfg, [plan.astype(float)], policy_interface(cfg), within_travel=within)
+        (run,) = run_strides(scenario_batch(cfg, load_scenario("nominal"), [0]), recorder, 1)
+        actions[filter_s, within] = np.concatenate(recorder.actions)
+        assert np.all(np.abs(actions[filter_s, within]) <= 1.0)
+        counts[filter_s, within], commands[filter_s, within] = recorder.saturated, run.column("servo_cmd_deg")
+    assert counts[0.0, False] == 0 and counts[0.05, False] == counts[0.05, True] > 5, counts
+    np.testing.assert_allclose(commands[0.05, True], commands[0.05, False], atol=1e-9)
+    smaller = np.abs(actions[0.05, True]) < np.abs(actions[0.05, False]) - 1e-6
+    assert smaller.any() and not (np.abs(actions[0.05, True]) > np.abs(actions[0.05, False]) + 1e-6).any()
