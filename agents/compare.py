@@ -24,6 +24,7 @@ import os
 import re
 import sys
 import zipfile
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -333,21 +334,27 @@ def two_way_lines(rows: list[dict], members: list[str], scenario: str, baseline:
     if len(members) < 2 or list(base) != seeds:
         return []
     reference = {"base": np.array(list(base.values()))}
-    lo, hi = two_way_ci(scores, reference, lambda p, r: r["base"].mean(axis=1) - p.mean(axis=(1, 2)))
-    improvement = float(reference["base"].mean() - scores.mean())
-    lines = [f"- {baseline}'s RMSE 10-55 % minus the policy's: {improvement:.2f} [{lo:.2f}, {hi:.2f}] deg"]
     if list(oracle) == seeds:
         reference["oracle"] = np.array(list(oracle.values()))
 
-        def closed(p: np.ndarray, r: dict[str, np.ndarray]) -> np.ndarray:
-            b, o = r["base"].mean(axis=1), r["oracle"].mean(axis=1)
-            gap = np.where(b - o > MIN_GAP_TO_ORACLE_DEG, b - o, np.nan)  # as share_of_gap: no share
-            return 100.0 * (b - p.mean(axis=(1, 2))) / gap
+    def improvement(p: np.ndarray, r: dict[str, np.ndarray]) -> np.ndarray:  # (reps, seeds, subjects)
+        return r["base"].mean(axis=1) - p.mean(axis=(1, 2))
 
-        lo, hi = two_way_ci(scores, reference, closed)
-        share = closed(scores[None], {k: v[None] for k, v in reference.items()})[0]
-        if np.isfinite(lo) and np.isfinite(share):
-            lines.append(f"- gap to the oracle closed: {share:.0f} [{lo:.0f}, {hi:.0f}] %")
+    def closed(p: np.ndarray, r: dict[str, np.ndarray]) -> np.ndarray:
+        b, o = r["base"].mean(axis=1), r["oracle"].mean(axis=1)
+        gap = np.where(b - o > MIN_GAP_TO_ORACLE_DEG, b - o, np.nan)  # as share_of_gap: no share
+        return 100.0 * (b - p.mean(axis=(1, 2))) / gap
+
+    def estimate(statistic: Callable) -> tuple[float, float, float]:  # these subjects, then redrawn
+        value = float(statistic(scores[None], {k: v[None] for k, v in reference.items()})[0])
+        return (value, *two_way_ci(scores, reference, statistic))
+
+    value, lo, hi = estimate(improvement)
+    lines = [f"- {baseline}'s RMSE 10-55 % minus the policy's: {value:.2f} [{lo:.2f}, {hi:.2f}] deg"]
+    if "oracle" in reference:
+        value, lo, hi = estimate(closed)
+        if np.isfinite(value) and np.isfinite(lo):
+            lines.append(f"- gap to the oracle closed: {value:.0f} [{lo:.0f}, {hi:.0f}] %")
     return [
         f"If the {len(seeds)} subjects were drawn again (training seeds and subjects resampled, "
         f"{baseline} and the oracle on the same subjects; 95 % bootstrap):",
