@@ -68,11 +68,14 @@ if TYPE_CHECKING:
 PLANS_FORMAT = 1
 
 
-def pretrain_scenarios(cfg: ProjectConfig, pcfg: PretrainConfig) -> list[ScenarioSet]:
+def pretrain_scenarios(
+    cfg: ProjectConfig, pcfg: PretrainConfig, other_sets: tuple[str, ...] = ()
+) -> list[ScenarioSet]:
     """The dataset's subjects: the training distribution's main ranges (env.randomisation; a
     training mixture's components are not drawn here, name them in `extra_subjects`), then each
     of `extra_subjects` (the conditions of the scenario set it names), all on seeds of no
-    scenario set; with `mean_strides`, all on their mean strides."""
+    shipped scenario set nor of `other_sets` (the run's own evaluation and watched sets, which
+    may be YAML paths); with `mean_strides`, all on their mean strides."""
 
     def walked(conditions: RandomisationConfig) -> RandomisationConfig:
         if not pcfg.mean_strides:
@@ -91,6 +94,7 @@ def pretrain_scenarios(cfg: ProjectConfig, pcfg: PretrainConfig) -> list[Scenari
             randomisation=walked(conditions),
         ))
     sets = {name: set(load_scenario(name).seed_list) for name in scenario_names()}
+    sets |= {load_scenario(ref).name: set(load_scenario(ref).seed_list) for ref in other_sets}
     for scenario in scenarios:
         where = "pretrain.seeds_start" if scenario.name == "pretrain" else "pretrain.extra_subjects"
         for name, seeds in sets.items():

@@ -199,6 +199,10 @@ def train(
         venv, norm_obs=tcfg.normalize_observations, norm_reward=tcfg.normalize_rewards, gamma=gamma
     )
     model = build_model(tcfg, venv, run_dir)  # bad hyperparameters refused before any output
+    if not resume and tcfg.pretrain is not None:  # cloning subjects apart from the run's own sets too
+        from agents.pretrain import pretrain_scenarios
+
+        pretrain_scenarios(cfg, tcfg.pretrain, (tcfg.eval.scenario, *tcfg.eval.watch))
     run_dir.mkdir(parents=True, exist_ok=True)
     if not resume:
         _write_train_yaml(tcfg, run_dir / "train.yaml")

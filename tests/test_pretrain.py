@@ -42,6 +42,24 @@ def test_the_dataset_meets_no_subject_of_any_scenario_set(paper_cfg):
         pretrain_scenarios(paper_cfg, PretrainConfig(extra_subjects=[{**extra, "conditions": "held-out"}]))
 
 
+def test_the_dataset_meets_no_subject_of_the_runs_own_sets_given_as_paths(paper_cfg, tmp_path):
+    """An evaluation or watched set given as a YAML path is not a shipped set: its seeds are
+    checked too, and `ankle train` refuses before it makes the run directory."""
+    from agents.train_config import load_train_config
+    from agents.training import train
+    from tests.conftest import ROOT
+
+    mine = tmp_path / "mine.yaml"
+    mine.write_text("seeds: {start: 500010, count: 5}\nstrides: 1\n")
+    pretrain_scenarios(paper_cfg, PretrainConfig(subjects=8))  # apart from every shipped set
+    with pytest.raises(ConfigError, match="belong to the scenario set 'mine'"):
+        pretrain_scenarios(paper_cfg, PretrainConfig(subjects=16), (str(mine),))
+    tcfg = load_train_config(ROOT / "configs" / "train" / "headline.yaml", [f"eval.watch=[{mine}]"])
+    with pytest.raises(ConfigError, match="belong to the scenario set 'mine'"):
+        train(tmp_path / "run", tcfg, progress=False)
+    assert not (tmp_path / "run").exists()
+
+
 def test_oracle_plans_are_cached_and_reused(paper_cfg, tmp_path, monkeypatch):
     import agents.pretrain as pre
 
