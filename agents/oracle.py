@@ -179,8 +179,9 @@ def plan_ankle(
             exact_costs = penalised(np.stack(exact))
             j = int(np.argmin(exact_costs))
             if exact_costs[j] < score:
-                commands = exact[j]
-        best_rmse.append(float(stride_costs(start, commands[None])[0]))
+                commands, score = exact[j], exact_costs[j]
+        # the score is the RMSE itself unless the tie-break added to it
+        best_rmse.append(float(stride_costs(start, commands[None])[0] if cfg.schedule_weight else score))
         spread.append(float(max(r.fun for r in results) - min(r.fun for r in results)))
         planned.append(commands)
         for t in range(steps):
