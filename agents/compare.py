@@ -43,7 +43,7 @@ from agents.digest import (
     simulation_content,
     tree_digest,
 )
-from agents.oracle_gap import MIN_GAP_TO_ORACLE_DEG, gap_closed, share_of_gap
+from agents.oracle_gap import gap_closed, gap_closed_where_defined, share_of_gap
 from agents.registry import make_controller
 from agents.rollout import Trajectory
 from agents.scenarios import ScenarioSet, run_scenario, scenario_batch
@@ -341,9 +341,8 @@ def two_way_lines(rows: list[dict], members: list[str], scenario: str, baseline:
         return r["base"].mean(axis=1) - p.mean(axis=(1, 2))
 
     def closed(p: np.ndarray, r: dict[str, np.ndarray]) -> np.ndarray:
-        b, o = r["base"].mean(axis=1), r["oracle"].mean(axis=1)
-        gap = np.where(b - o > MIN_GAP_TO_ORACLE_DEG, b - o, np.nan)  # as share_of_gap: no share
-        return 100.0 * (b - p.mean(axis=(1, 2))) / gap
+        base, oracle = r["base"].mean(axis=1), r["oracle"].mean(axis=1)
+        return 100.0 * gap_closed_where_defined(p.mean(axis=(1, 2)), base, oracle)
 
     def estimate(statistic: Callable) -> tuple[float, float, float]:  # these subjects, then redrawn
         value = float(statistic(scores[None], {k: v[None] for k, v in reference.items()})[0])

@@ -24,3 +24,13 @@ def gap_closed(
     """`share_of_gap` from RMSEs: (baseline - policy) / (baseline - oracle). `policy_rmse` may
     be an array of scores."""
     return share_of_gap(policy_rmse - oracle_rmse, baseline_rmse - oracle_rmse)
+
+
+def gap_closed_where_defined(
+    policy_rmse: np.ndarray, baseline_rmse: np.ndarray, oracle_rmse: np.ndarray
+) -> np.ndarray:
+    """`gap_closed` element by element (e.g. over bootstrap draws of the subjects): NaN where
+    the baseline's gap is below MIN_GAP_TO_ORACLE_DEG."""
+    baseline_gap = np.asarray(baseline_rmse) - np.asarray(oracle_rmse)
+    defined = np.where(baseline_gap > MIN_GAP_TO_ORACLE_DEG, baseline_gap, np.nan)
+    return 1.0 - (np.asarray(policy_rmse) - np.asarray(oracle_rmse)) / defined
