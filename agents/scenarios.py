@@ -19,16 +19,23 @@ from envs.simulator import AnkleBatch
 REPORTING_ONLY = ("held-out",)  # sets that report results and must never shape training
 
 
+def refuse_reporting_only(name: str | None, where: str) -> None:
+    """A one-line ConfigError where a set for reporting only would shape training (what is
+    learnt, or which bundle is kept); `where` names the field."""
+    if name in REPORTING_ONLY:
+        allowed = [n for n in scenario_names() if n not in REPORTING_ONLY]
+        raise ConfigError(
+            f"{where}={name!r}: a set for reporting only, never for training or choosing; "
+            f"choose one of {allowed}"
+        )
+
+
 def scenario_conditions(name: str, where: str) -> RandomisationConfig:
     """The randomisation of the shipped scenario set `name` (for cloning subjects and training
     mixtures drawn from another set's conditions); `where` names the field in the error."""
     if name not in scenario_names():
         raise ConfigError(f"{where}={name!r}: not a scenario set; choose one of {scenario_names()}")
-    if name in REPORTING_ONLY:
-        allowed = [n for n in scenario_names() if n not in REPORTING_ONLY]
-        raise ConfigError(
-            f"{where}={name!r}: a set for reporting only, never for training; choose one of {allowed}"
-        )
+    refuse_reporting_only(name, where)
     return load_scenario(name).randomisation
 
 

@@ -182,7 +182,7 @@ def check_hyperparameters(algorithm: str, hyperparameters: dict[str, Any]) -> No
 def load_train_config(path: Path | None, overrides: list[str] | None = None) -> TrainConfig:
     """The training YAML, validated, with its scenario sets looked up (an unknown name is
     refused here, before a run says it starts)."""
-    from agents.scenarios import REPORTING_ONLY, load_scenario
+    from agents.scenarios import load_scenario, refuse_reporting_only
 
     try:
         tcfg = load_config(path, overrides, model=TrainConfig)
@@ -192,10 +192,7 @@ def load_train_config(path: Path | None, overrides: list[str] | None = None) -> 
         raise ConfigError(f"{path}: {exc}") from None
     shaping = {"training_scenario": tcfg.training_scenario, "eval.scenario": tcfg.eval.scenario}
     for field, scenario in shaping.items():  # these choose what is learnt and which bundle is kept
-        if scenario in REPORTING_ONLY:
-            raise ConfigError(
-                f"{field}={scenario!r}: a set for reporting only, never for training or choosing"
-            )
+        refuse_reporting_only(scenario, field)
     named = shaping | {f"eval.watch[{i}]": watched for i, watched in enumerate(tcfg.eval.watch)}
     for field, scenario in named.items():
         if scenario is not None:
