@@ -174,9 +174,12 @@ def test_framed_only_new_sequence_numbers_are_fresh(seqs):
 @SETTINGS
 @given(st.data())
 def test_framed_loses_no_intact_packet(data):
-    """Whatever damage lies between and inside packets, every intact one comes out."""
+    """Whatever damage lies between and inside packets, every intact one comes out. A last
+    intact packet closes the stream: a packet whose own last bytes could begin another header
+    is held until the bytes after it tell (`_inner_packet`), as the next frame does live."""
     stream, intact, truncated = bytearray(), [], []
-    for seq in range(data.draw(st.integers(1, 12), label="packets")):
+    n_packets = data.draw(st.integers(1, 12), label="packets")
+    for seq in range(n_packets):
         p = bytearray(encode(PacketType.SERVO, seq, data.draw(st.binary(min_size=6, max_size=6))))
         damage = data.draw(st.sampled_from(["none", "truncate", "flip", "garbage"]))
         if damage == "truncate":
@@ -189,6 +192,8 @@ def test_framed_loses_no_intact_packet(data):
         if damage == "garbage":
             p = bytearray(data.draw(st.sampled_from([b"\xa5", b"\xa5\x5a", b"\xa5\x5a\x02\x00"]))) + p
         stream += p
+    stream += encode(PacketType.SERVO, n_packets, bytes(6))
+    intact.append(n_packets)
     # not damage at all: the next bytes complete the cut packet (it is intact, the next is not)
     assume(all(stream[at : at + len(whole)] != whole for at, whole in truncated))
     got = FramedReader().feed(bytes(stream))
