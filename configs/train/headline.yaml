@@ -28,7 +28,7 @@ checkpoint_every_steps: 524288
 eval: {scenario: validation, seeds: 20, every_steps: 262144, baseline: "feedforward:sensed"}  # all 20: 8 let a lucky early bundle win
 torch_threads: 1
 hyperparameters:
-  learning_rate: 0.00005            # small: fine-tune the cloned actor, do not overwrite it
+  learning_rate: 0.0003             # 5e-5 kept the clone's bias on the paper's subject (seed 0, validation / val-nominal: 4.93 / 2.84 against 4.94 / 2.63; docs)
   n_steps: 256
   batch_size: 2048
   n_epochs: 5
