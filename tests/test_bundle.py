@@ -24,6 +24,10 @@ from tests.conftest import ROOT
 
 ALGORITHMS = {"ppo": PPO, "sac": SAC, "td3": TD3}
 MARKER_FILE = "pwned"
+# numpy and torch both compute in float32 but sum a layer's products in different orders (the
+# BLAS build decides), and the scrambled weights below give pre-activations of tens: the two
+# agree to about 1e-7 of those, a few 1e-6 at the output (3.6e-6 seen with numpy 2.4).
+FLOAT32_AGREEMENT = 1e-5
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +62,7 @@ def test_numpy_actor_of_a_bundle_equals_sb3_predict(tmp_path: Path, cfg, algorit
     expected, _ = model.predict(obs, deterministic=True)
     got = bundle.actor(obs)
     assert np.abs(expected).max() > 0.5 and np.ptp(expected) > 0.5  # not a constant output
-    np.testing.assert_allclose(got, expected, atol=2e-6, rtol=0)
+    np.testing.assert_allclose(got, expected, atol=FLOAT32_AGREEMENT, rtol=0)
     rebuilt = load_sb3_policy(tmp_path / "b")
     np.testing.assert_array_equal(rebuilt.predict(obs, deterministic=True)[0], expected)
 
@@ -76,7 +80,8 @@ def test_other_activations_layouts_and_gsde_match(tmp_path: Path, cfg):
         model = model_with_random_weights(algorithm, **kwargs)
         bundle = load_bundle(save_bundle(model, None, cfg, algorithm, tmp_path / f"{algorithm}{i}"))
         obs = observations(100)
-        np.testing.assert_allclose(bundle.actor(obs), model.predict(obs, deterministic=True)[0], atol=2e-6)
+        expected = model.predict(obs, deterministic=True)[0]
+        np.testing.assert_allclose(bundle.actor(obs), expected, atol=FLOAT32_AGREEMENT)
 
 
 def test_a_bundle_records_its_architecture_as_plain_json(tmp_path: Path, cfg):

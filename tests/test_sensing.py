@@ -202,24 +202,37 @@ def test_paper_protocol_on_simulated_data():
     assert cyclic["rmse_pct_full_scale"] < 4.59 * 1.5  # the paper: 4.59 % FS
 
 
-@pytest.mark.slow
-def test_cross_session_on_real_eflesh_data():
-    """Both directions; the tared paper recipe and the named cross-session recipe are never
-    worse than the paper's without tare (README's table)."""
+def held_out_pct_by_recipe(train_index: int) -> dict[str, float]:
+    """One direction of leave-one-session-out (train on recording `train_index`, test on the
+    other): % FS RMSE of the paper recipe, tared, and the named cross-session recipe."""
     from sensing.config import NAMED_RECIPES
 
     sessions = [read_eflesh(p) for p in eflesh_recordings()]
+    train, test = sessions[train_index], sessions[1 - train_index]
     recipes = {
         "paper": ForceModelRecipe(),
         "paper + tare": ForceModelRecipe(tare=True),
         "cross-session": NAMED_RECIPES["cross-session"],
     }
-    for train, test in (sessions, sessions[::-1]):
-        pct = {}
-        for name, recipe in recipes.items():
-            model, _, _ = train_force_model(train, recipe)
-            figures = error_figures(predict(model, test), test.force_N, test.force_N.max())
-            pct[name] = figures["rmse_pct_full_scale"]
+    pct = {}
+    for name, recipe in recipes.items():
+        model, _, _ = train_force_model(train, recipe)
+        figures = error_figures(predict(model, test), test.force_N, test.force_N.max())
+        pct[name] = figures["rmse_pct_full_scale"]
+    return pct
+
+
+@pytest.mark.slow
+def test_cross_session_on_real_eflesh_data():
+    """Both directions; the tared paper recipe and the named cross-session recipe are never
+    worse than the paper's without tare (README's table). The two directions train in two
+    processes (each network trains on one thread), which halves the test's minute and a half."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        directions = list(pool.map(held_out_pct_by_recipe, [0, 1]))
+    for pct in directions:
         assert pct["paper"] < 3.0  # measured 2.15 and 2.62 % (README)
         assert pct["paper + tare"] <= pct["paper"]
         assert pct["cross-session"] <= pct["paper"]

@@ -43,7 +43,8 @@ def rows(ds: Dataset, keep: np.ndarray) -> Dataset:
 
 
 def main(seed: int) -> None:
-    recipe = load_config("configs/paper.yaml").sensing.recipes["cross-session"].model_copy(update={"seed": seed})
+    recipes = load_config("configs/paper.yaml").sensing.recipes
+    recipe = recipes["cross-session"].model_copy(update={"seed": seed})
     sessions = {path.name.split("_")[1]: load(path) for path in eflesh_recordings()}
     held, other = sessions["014340"], sessions["015037"]
     press = press_index(held.force_N)
