@@ -7,8 +7,8 @@ wall-clock budget, then both judged on `validation` and `validation-nominal`.
     python docs/experiments/recurrent_ppo.py mlp n671808 runs/exp/mlp-steps  # a step budget
 
 The LSTM sees one observation at a time (`history_length: 1`: its memory replaces the
-stack); the MLP sees the headline's last 4. Both: learning rate 3e-4, the headline's other PPO
-settings. Prints and writes result.json (steps, wall time, RMSE 10-55 % on both sets). Not an
+stack); the MLP sees the headline's last 4. Both: the headline's PPO settings (learning rate
+3e-4). Prints and writes result.json (steps, wall time, RMSE 10-55 % on both sets). Not an
 `ankle train` algorithm: a bundle has no numpy form of an LSTM (docs/headline_summary.md, ninth
 round, says why it was not made one). Needs sb3-contrib (installed with the `[zoo]` extra).
 """
@@ -86,11 +86,10 @@ def main(kind: str, budget: str, out: Path) -> dict:
         overrides = [o for o in overrides if "history_length" not in o] + ["env.observation.history_length=1"]
     tcfg = tcfg.model_copy(update={"overrides": overrides, "pretrain": None})
     cfg = project_config(tcfg)
-    venv = VecNormalize(make_training_env(cfg, tcfg), norm_obs=True, norm_reward=True, gamma=0.98)
-    ppo = dict(
-        n_steps=256, batch_size=2048, n_epochs=5, gamma=0.98, gae_lambda=0.95, clip_range=0.1,
-        ent_coef=0.0, learning_rate=3e-4, seed=0, device="cpu", verbose=0, tensorboard_log=str(out / "tb"),
-    )
+    # the headline's PPO settings (learning rate 3e-4 since the ninth round), read from its YAML
+    run = {"seed": 0, "device": "cpu", "verbose": 0, "tensorboard_log": str(out / "tb")}
+    ppo = {**tcfg.hyperparameters, **run}
+    venv = VecNormalize(make_training_env(cfg, tcfg), norm_obs=True, norm_reward=True, gamma=ppo["gamma"])
     if kind == "lstm":
         from sb3_contrib import RecurrentPPO
 
