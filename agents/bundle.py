@@ -38,11 +38,11 @@ import numpy as np
 from pydantic import ValidationError
 
 from agents.atomic_dir import newest_complete, write_dir
-from agents.config import ConfigError, ProjectConfig, dump_config
 from agents.numpy_policy import NumpyActor, actor_ops
-from configs.loader import format_validation_error
-from configs.schema import read_json_file, short_repr
-from envs.config import ActionConfig, ObservationConfig, PhaseEstimateConfig
+from agents.project_config import ProjectConfig
+from configs.loader import dump_config, format_validation_error
+from configs.schema import ConfigError, read_json_file, short_repr
+from envs.env_config import ActionConfig, ObservationConfig, PhaseEstimateConfig
 from envs.observation import observation_names
 
 if TYPE_CHECKING:

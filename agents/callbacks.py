@@ -29,11 +29,11 @@ from tqdm import tqdm
 
 from agents.bundle import save_bundle
 from agents.checkpoint import save_checkpoint
-from agents.config import ProjectConfig
 from agents.controllers import Controller
 from agents.policy import PolicyController
+from agents.project_config import ProjectConfig
 from agents.rollout import Trajectory, mean_metrics
-from agents.scenarios import load_scenario, run_scenario
+from agents.scenario_runs import load_scenario, run_scenario
 from agents.train_config import TrainConfig
 
 EVAL_METRICS = ("rmse_10_55_deg", "rmse_stance_deg", "end_stop_hits", "servo_travel_deg")

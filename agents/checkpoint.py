@@ -25,8 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from agents.atomic_dir import newest_complete, settle, write_dir
-from agents.config import ConfigError
-from configs.schema import read_json_file
+from configs.schema import ConfigError, read_json_file
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm

@@ -20,11 +20,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from agents.config import FeedforwardConfig, PhaseEstimateConfig, RuleBasedConfig
 from agents.phase import PhaseEstimator
+from agents.project_config import FeedforwardConfig, PhaseEstimateConfig, RuleBasedConfig
 from envs.damper import Damper
 from envs.schedule import schedule_servo_rows
-from sensing.config import StanceConfig
+from sensing.sensing_config import StanceConfig
 from sensing.stance import Stance, StanceTracker
 
 if TYPE_CHECKING:

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from agents.config import ProjectConfig
+    from agents.project_config import ProjectConfig
     from envs.scenario_sets import ScenarioSet
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -94,7 +94,7 @@ def behaviour_digest(cfg: ProjectConfig, scenario: ScenarioSet, subjects: int = 
     """Hash of the trajectories of the PROBES controllers on the scenario's first subjects
     over all its strides (see the module docstring)."""
     from agents.registry import make_controller
-    from agents.scenarios import run_scenario
+    from agents.scenario_runs import run_scenario
 
     h = hashlib.sha256()
     for spec in PROBES:

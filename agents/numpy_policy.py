@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from agents.config import ConfigError
+from configs.schema import ConfigError
 
 if TYPE_CHECKING:
     import torch

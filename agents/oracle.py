@@ -29,8 +29,8 @@ import numpy as np
 from scipy.optimize import differential_evolution
 from scipy.stats import qmc
 
-from agents.config import OracleConfig
 from agents.controllers import Controller, ControllerInput, PlanReport
+from agents.project_config import OracleConfig
 from agents.rollout import run_strides
 from envs.metrics import EARLY_MID_STANCE_PCT
 from envs.simulator import S_THETA, AnkleBatch

@@ -17,7 +17,7 @@ from agents.rollout import Trajectory  # noqa: E402
 
 if TYPE_CHECKING:
     from envs.damper_fit import DamperFit
-    from sensing.config import FootSensingConfig
+    from sensing.sensing_config import FootSensingConfig
 
 
 def trajectory_figure(runs: dict[str, Trajectory], stride: int = 0, title: str = "") -> Figure:

@@ -13,11 +13,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from agents.bundle import bundle_info, load_bundle, normalisation_of
-from agents.config import ConfigError, ProjectConfig
 from agents.controllers import Controller, ControllerInput
 from agents.numpy_policy import NumpyActor, actor_of, microseconds_per_call
-from configs.schema import short_repr
-from envs.config import ActionConfig, ObservationConfig, PhaseEstimateConfig
+from agents.project_config import ProjectConfig
+from configs.schema import ConfigError, short_repr
+from envs.env_config import ActionConfig, ObservationConfig, PhaseEstimateConfig
 from envs.kernel_args import BoundKernel
 from envs.observation import ObservationBuilder, observation_names
 from envs.schedule import action_params, commands_from_actions

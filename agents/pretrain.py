@@ -46,15 +46,22 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from agents.config import ConfigError, ProjectConfig
 from agents.controllers import Controller, ControllerInput
 from agents.digest import behaviour_digest, json_digest, oracle_content, simulation_content
 from agents.oracle import OracleController
+from agents.project_config import ProjectConfig
 from agents.registry import make_controller
 from agents.rollout import run_strides
-from agents.scenarios import ScenarioSet, load_scenario, scenario_batch, scenario_conditions, scenario_names
+from agents.scenario_runs import (
+    ScenarioSet,
+    load_scenario,
+    scenario_batch,
+    scenario_conditions,
+    scenario_names,
+)
 from agents.train_config import PretrainConfig
-from envs.config import RandomisationConfig
+from configs.schema import ConfigError
+from envs.env_config import RandomisationConfig
 from envs.scenario_sets import SeedRange
 from envs.schedule import commands_from_actions
 from envs.servo import action_from_servo_deg

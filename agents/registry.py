@@ -8,13 +8,13 @@ which themselves build on them.
 
 from __future__ import annotations
 
-from agents.config import ProjectConfig
 from agents.controllers import (
     Controller,
     FeedforwardController,
     FixedController,
     RuleBasedController,
 )
+from agents.project_config import ProjectConfig
 from envs.damper import Damper
 
 CONTROLLER_NAMES = (

@@ -9,9 +9,9 @@ from typing import Any, Literal
 
 from pydantic import Field, model_validator
 
-from agents.config import ConfigError, OracleConfig, load_config
+from agents.project_config import OracleConfig, load_config
 from configs import packaged
-from configs.schema import ConfigReference, RelPath, StrictModel, short_repr
+from configs.schema import ConfigError, ConfigReference, RelPath, StrictModel, short_repr
 
 # Constructor arguments the trainer sets itself (not hyperparameters).
 MANAGED_ARGUMENTS = {"self", "policy", "env", "tensorboard_log", "policy_kwargs", "verbose", "seed",
@@ -182,7 +182,7 @@ def check_hyperparameters(algorithm: str, hyperparameters: dict[str, Any]) -> No
 def load_train_config(path: Path | None, overrides: list[str] | None = None) -> TrainConfig:
     """The training YAML, validated, with its scenario sets looked up (an unknown name is
     refused here, before a run says it starts)."""
-    from agents.scenarios import load_scenario, refuse_reporting_only
+    from agents.scenario_runs import load_scenario, refuse_reporting_only
 
     try:
         tcfg = load_config(path, overrides, model=TrainConfig)

@@ -48,9 +48,10 @@ from agents.callbacks import (
     evaluate,
 )
 from agents.checkpoint import find_checkpoint, load_checkpoint, prepare_resume
-from agents.config import ConfigError, ProjectConfig, dump_config, load_config
+from agents.project_config import ProjectConfig, load_config
 from agents.registry import make_controller
-from agents.scenarios import load_scenario, scenario_conditions
+from agents.sb3_vec_env import SB3VecEnv, SeededDummyVecEnv
+from agents.scenario_runs import load_scenario, scenario_conditions
 from agents.train_config import (
     TrainConfig,
     algorithm_class,
@@ -58,10 +59,10 @@ from agents.train_config import (
     planned_steps,
     steps_per_rollout,
 )
-from agents.vec_env import SB3VecEnv, SeededDummyVecEnv
-from configs.schema import short_repr
+from configs.loader import dump_config
+from configs.schema import ConfigError, short_repr
 from envs.ankle_env import SemiActiveAnkleEnv
-from envs.config import EnvConfig, MixtureComponent
+from envs.env_config import EnvConfig, MixtureComponent
 from envs.vector_env import AnkleVectorEnv
 
 

@@ -1,4 +1,4 @@
-# The prototype's boards, links and safety limits (hardware/config.py documents each field).
+# The prototype's boards, links and safety limits (hardware/hardware_config.py documents each field).
 sensor:
   protocol: framed          # framed: the project's firmware (hardware/PROTOCOL.md); anyskin: stock boards
   chips_per_module: 5       # AnySkin / ReSkin module: five MLX90393

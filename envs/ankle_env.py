@@ -25,7 +25,7 @@ import gymnasium as gym
 import numpy as np
 
 from configs.schema import ConfigError
-from envs.config import DynamicsConfig, EnvConfig, FeedforwardConfig, PhaseEstimateConfig
+from envs.env_config import DynamicsConfig, EnvConfig, FeedforwardConfig, PhaseEstimateConfig
 from envs.env_core import configured_core
 from envs.env_options import env_configs
 from envs.simulator import S_DAMPER_DEG, S_THETA

@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from envs.config import DamperConfig, ServoConfig
+from envs.env_config import DamperConfig, ServoConfig
 from envs.servo import servo_deg_for_valve, valve_deg_from_servo
 
 

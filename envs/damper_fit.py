@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import curve_fit
 
-from envs.config import VALVE_RANGE_DEG
 from envs.damper import damping_law_Ns_per_m
+from envs.env_config import VALVE_RANGE_DEG
 from sensing.tables import read_numeric_csv
 
 COLUMNS = ["adjustment_deg", "displacement_m", "velocity_m_s", "force_N"]

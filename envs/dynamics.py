@@ -30,7 +30,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from envs.config import AnkleConfig
+from envs.env_config import AnkleConfig
 
 # Floating-point licences for the integrator: reordering and fused multiply-add, but NaN and
 # infinity keep their meaning (the kernels test for them).

@@ -24,7 +24,8 @@ import numpy as np
 from gymnasium.utils import seeding
 from numba import get_num_threads, njit, prange
 
-from envs.config import (
+from envs.dynamics import AnkleParams
+from envs.env_config import (
     DynamicsConfig,
     EnvConfig,
     FeedforwardConfig,
@@ -32,7 +33,6 @@ from envs.config import (
     PhaseEstimateConfig,
     RandomisationConfig,
 )
-from envs.dynamics import AnkleParams
 from envs.force_sensing import ForceSensing
 from envs.kernel_args import BoundKernel, reuse_record
 from envs.metrics import EARLY_MID_STANCE_PCT

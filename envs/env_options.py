@@ -18,7 +18,7 @@ from typing import Any, NamedTuple
 
 from configs.loader import load_model
 from configs.schema import ConfigError, StrictModel
-from envs.config import DynamicsConfig, EnvConfig, FeedforwardConfig, PhaseEstimateConfig
+from envs.env_config import DynamicsConfig, EnvConfig, FeedforwardConfig, PhaseEstimateConfig
 
 
 class EnvControllers(StrictModel):

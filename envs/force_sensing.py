@@ -21,12 +21,12 @@ from typing import Protocol
 
 import numpy as np
 
-from envs.config import DynamicsConfig, ObservationConfig
-from sensing.config import FootSensingConfig, ForceModelRecipe, StanceConfig, TareConfig
+from envs.env_config import DynamicsConfig, ObservationConfig
 from sensing.datasets import Dataset, instron_force_profile, synthesize
 from sensing.force_model import save_model, train_force_model
 from sensing.magnetometer import FootSensor, SensorSession
 from sensing.pipeline import SensingPipeline
+from sensing.sensing_config import FootSensingConfig, ForceModelRecipe, StanceConfig, TareConfig
 
 DEFAULT_CACHE_DIR = Path.home() / ".cache" / "semi-active-ankle" / "force-models"
 

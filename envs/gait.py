@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from envs.config import GaitConfig
+from envs.env_config import GaitConfig
 from envs.gait_dataset import (
     BOVI_DIR,
     GRAVITY_M_S2,

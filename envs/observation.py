@@ -36,8 +36,8 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 from numba import njit
 
-from envs.config import DynamicsConfig, ObservationConfig, PhaseEstimateConfig
 from envs.encoder import quantise_angle, velocity_alpha, velocity_update
+from envs.env_config import DynamicsConfig, ObservationConfig, PhaseEstimateConfig
 from envs.kernel_args import BoundKernel
 from envs.metrics import EARLY_MID_STANCE_PCT
 from envs.phase import (

@@ -9,8 +9,8 @@ value until one is seen). The phase is the time since the last strike over that 
 % of the gait cycle, held below 100 % until the next strike, and NaN before the first strike.
 
 One compiled home for the estimator: the observation builder (env, compare, deploy) and the
-`feedforward:sensed` controller (`agents.phase.PhaseEstimator`) call `phase_update` on one
-ankle's state row, laid out as PH_* (then `strides_averaged` intervals, newest first).
+`feedforward:sensed` controller (`PhaseEstimator` below, n ankles' rows stepped together) call
+`phase_update` on one ankle's state row, laid out as PH_* (then `strides_averaged` intervals, newest first).
 """
 
 from __future__ import annotations
@@ -21,7 +21,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from envs.config import PhaseEstimateConfig
+from envs.env_config import PhaseEstimateConfig
+from envs.kernel_args import BoundKernel
 from sensing.stance import foot_loaded
 
 # Layout of one ankle's estimator state row; the intervals (s, NaN: not yet seen) follow.
@@ -113,3 +114,56 @@ def phase_update(
     stride_s = stride_time_estimate_s(row, p)
     phase = 100.0 * (time_s - row[PH_LAST_STRIKE_S]) / stride_s
     return (min(phase, MAX_PHASE_PCT) if math.isfinite(phase) else np.nan), stride_s
+
+
+@njit(cache=True)
+def _update_rows(
+    time_s: np.ndarray, rear_N: np.ndarray, fore_N: np.ndarray, state: np.ndarray, p: PhaseParams,
+    phase_pct: np.ndarray, stride_s: np.ndarray,
+) -> None:
+    for i in range(state.shape[0]):
+        phase_pct[i], stride_s[i] = phase_update(state[i], time_s[i], rear_N[i], fore_N[i], p)
+
+
+class PhaseEstimator:
+    """Phase (% gait cycle) of n ankles from their sensed forces, one control step at a time."""
+
+    def __init__(self, cfg: PhaseEstimateConfig) -> None:
+        self.cfg = cfg
+        self.params = phase_params(cfg)
+        self._kernel = BoundKernel(_update_rows)
+        self.reset(1)
+
+    def reset(self, n_envs: int) -> None:
+        """Forget every ankle's strikes (before each run)."""
+        self.state = np.zeros((n_envs, phase_state_width(self.cfg)))
+        for row in self.state:
+            phase_reset(row)
+        self.phase_pct = np.full(n_envs, np.nan)
+        self.stride_s = np.full(n_envs, self.cfg.initial_stride_time_s)
+        self._kernel.bind(self.state, self.params, self.phase_pct, self.stride_s)
+
+    @property
+    def stride_time_s(self) -> np.ndarray:
+        """The running stride-time estimate (the configured initial value until one interval)."""
+        return self.stride_s.copy()
+
+    @property
+    def last_strike_s(self) -> np.ndarray:
+        return self.state[:, PH_LAST_STRIKE_S].copy()
+
+    @property
+    def strikes(self) -> np.ndarray:
+        return self.state[:, PH_STRIKES].astype(np.int64)
+
+    @property
+    def intervals_s(self) -> np.ndarray:
+        return self.state[:, PH_INTERVALS:].copy()
+
+    def update(self, time_s: np.ndarray, rear_N: np.ndarray, fore_N: np.ndarray) -> np.ndarray:
+        """Feed one step's sensed forces; returns the phase in % (NaN before the first strike)."""
+        self._kernel(
+            np.ascontiguousarray(time_s, dtype=float), np.ascontiguousarray(rear_N, dtype=float),
+            np.ascontiguousarray(fore_N, dtype=float),
+        )
+        return self.phase_pct.copy()

@@ -19,7 +19,7 @@ from pydantic import Field, ValidationError, model_validator
 from configs import packaged, packaged_names
 from configs.loader import load_model
 from configs.schema import ConfigError, RelPath, StrictModel
-from envs.config import GaitConfig, RandomisationConfig
+from envs.env_config import GaitConfig, RandomisationConfig
 
 
 class SeedRange(StrictModel):

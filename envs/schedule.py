@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from envs.config import ActionConfig, FeedforwardConfig, ServoConfig
+from envs.env_config import ActionConfig, FeedforwardConfig, ServoConfig
 from envs.servo import servo_deg_for_valve, servo_deg_from_action
 
 

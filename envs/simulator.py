@@ -19,9 +19,9 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from envs.config import DynamicsConfig, RandomisationConfig
 from envs.damper import Damper, damping_law_Ns_per_m
 from envs.dynamics import AnkleParams, integrate_interval, pack_ankle_params
+from envs.env_config import DynamicsConfig, RandomisationConfig
 from envs.force_sensing import ForceSensing, GaussianForceSensing
 from envs.gait import PACKED_SLICES, GaitModel
 from envs.kernel_args import BoundKernel, reuse_record

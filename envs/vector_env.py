@@ -5,7 +5,7 @@ returned observation is already its next episode's first one, and the last one i
 `infos["final_obs"]` (masked by `infos["_final_obs"]`), as in `SyncVectorEnv(...,
 autoreset_mode=SAME_STEP)`. `reset(seed=s)` seeds environment i with s + i, so environment i
 walks exactly what `SemiActiveAnkleEnv` seeded with s + i walks. For SB3, wrap it with
-`agents.vec_env.SB3VecEnv`.
+`agents.sb3_vec_env.SB3VecEnv`.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from envs.config import DynamicsConfig, EnvConfig, FeedforwardConfig, PhaseEstimateConfig
+from envs.env_config import DynamicsConfig, EnvConfig, FeedforwardConfig, PhaseEstimateConfig
 from envs.env_core import configured_core
 from envs.env_options import env_configs
 

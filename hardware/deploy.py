@@ -37,14 +37,14 @@ import numpy as np
 
 from agents.atomic_dir import write_file
 from agents.bundle import bundle_dir_of
-from agents.config import ProjectConfig
 from agents.controllers import Controller, ControllerInput
+from agents.project_config import ProjectConfig
 from configs.schema import ConfigError
 from envs.damper import Damper
 from envs.observation import reads_ankle_angle
-from hardware.config import HardwareConfig
 from hardware.force_models import SIMULATED_FOOT, force_model_dir
 from hardware.framed import FramedReader, PacketType, SensorFrame, encode, servo_payload
+from hardware.hardware_config import HardwareConfig
 from hardware.link import SerialLink, is_board_device
 from hardware.loop import ControlLoop, LoopStats, cpu_wakeup_latency, realtime
 from hardware.safety import SafetyGuard, safe_servo_deg

@@ -41,12 +41,12 @@ from pathlib import Path
 import numpy as np
 
 from agents.atomic_dir import write_file
-from agents.config import ProjectConfig
+from agents.project_config import ProjectConfig
 from envs.damper import Damper
 from envs.simulator import S_THETA, AnkleBatch
 from hardware.anyskin import encode_anyskin
-from hardware.config import HardwareConfig
 from hardware.framed import FramedReader, PacketType, ack_payload, encode, parse_servo, sensor_payload
+from hardware.hardware_config import HardwareConfig
 from hardware.loop import steady_heap
 from hardware.safety import safe_servo_deg
 from hardware.web_view import RateMeter, SnapshotSink, ViewSnapshot
@@ -465,7 +465,7 @@ def spawn_emulator(
         [
             sys.executable,
             "-m",
-            "hardware.cli",
+            "ankle.cli",
             "emulate",
             "--duration",
             str(duration_s),

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from agents.config import ProjectConfig
+from agents.project_config import ProjectConfig
 from configs.schema import ConfigError
 
 MAKE_HINT = (

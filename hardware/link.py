@@ -25,7 +25,7 @@ from urllib.parse import urlsplit
 
 import serial
 
-from hardware.config import LinkConfig
+from hardware.hardware_config import LinkConfig
 
 _PORT_ERRORS = (serial.SerialException, OSError, ValueError, TypeError)
 

@@ -16,10 +16,10 @@ from typing import TYPE_CHECKING
 
 from configs.schema import ConfigError
 from envs.servo import servo_deg_for_valve, valve_deg_from_servo
-from hardware.config import HardwareConfig, SafetyConfig
+from hardware.hardware_config import HardwareConfig, SafetyConfig
 
 if TYPE_CHECKING:
-    from agents.config import ProjectConfig
+    from agents.project_config import ProjectConfig
 
 
 @dataclass

@@ -17,8 +17,8 @@ import dataclasses
 import numpy as np
 
 from hardware.anyskin import AnySkinReader, plausible
-from hardware.config import SensorStreamConfig
 from hardware.framed import FramedReader, PacketType, SensorFrame, parse_sensor
+from hardware.hardware_config import SensorStreamConfig
 from hardware.link import SerialLink
 
 # Reader counters that are not drops.

@@ -24,7 +24,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib.resources import files
 from typing import Protocol
 
-from hardware.config import ViewConfig
+from hardware.hardware_config import ViewConfig
 
 PAGE = "web_view.html"
 

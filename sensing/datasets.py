@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sensing.config import MAX_HISTORY, FootSensingConfig
 from sensing.magnetometer import CHANNEL_NAMES, CHANNELS_PER_MODULE, FootSensor
+from sensing.sensing_config import MAX_HISTORY, FootSensingConfig
 from sensing.tables import CsvFormatError, read_numeric_csv
 
 HEADER = ["time_s", "force_N", *CHANNEL_NAMES]

@@ -27,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sensing.config import ForceModelRecipe
 from sensing.datasets import Dataset
 from sensing.magnetometer import CHANNEL_NAMES
+from sensing.sensing_config import ForceModelRecipe
 from sensing.tare import TareError, session_references
 
 FORMAT_VERSION = 3  # 3: the recipe may carry a history window (older readers refuse it)

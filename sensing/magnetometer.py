@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sensing.config import FootSensingConfig, LatticeConfig, MagnetometerConfig
+from sensing.sensing_config import FootSensingConfig, LatticeConfig, MagnetometerConfig
 
 MU0_OVER_4PI = 1e-7
 N_SENSORS = 5

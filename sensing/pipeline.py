@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from sensing.config import StanceConfig, TareConfig
 from sensing.datasets import previous_frames
 from sensing.force_model import NumpyMLP, window_inputs
 from sensing.magnetometer import CHANNELS_PER_MODULE
+from sensing.sensing_config import StanceConfig, TareConfig
 from sensing.stance import Stance, StanceTracker
 from sensing.tare import ReferenceField, RelativeSwing, TareError, TareReport
 

@@ -16,7 +16,7 @@ from enum import IntEnum
 import numpy as np
 from numba import njit
 
-from sensing.config import StanceConfig
+from sensing.sensing_config import StanceConfig
 
 
 class Stance(IntEnum):

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from sensing.config import TareConfig
+from sensing.sensing_config import TareConfig
 
 
 @njit(cache=True)

@@ -12,7 +12,7 @@ from typing import Any
 
 import pytest
 
-from agents.config import ProjectConfig, load_config
+from agents.project_config import ProjectConfig, load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_YAML = ROOT / "configs" / "paper.yaml"

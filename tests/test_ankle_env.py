@@ -12,7 +12,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import envs  # noqa: F401 - registers SemiActiveAnkle-v0
 from envs.ankle_env import SemiActiveAnkleEnv
-from envs.config import EnvConfig
+from envs.env_config import EnvConfig
 
 
 def test_passes_gymnasium_and_sb3_checkers_without_warnings():
@@ -63,7 +63,7 @@ def test_episode_is_n_strides_and_terms_are_switchable():
 
 @pytest.mark.slow  # trains a force model unless one is cached (~10-40 s)
 def test_magnetometer_variant_senses_forces_through_the_simulator_and_mlp():
-    from agents.config import load_config
+    from agents.project_config import load_config
     from envs.force_sensing import MagnetometerForceSensing, default_force_models
     from tests.conftest import PAPER_YAML
 
@@ -88,7 +88,7 @@ def test_magnetometer_variant_senses_forces_through_the_simulator_and_mlp():
 def test_the_reward_weighs_each_error_by_the_phase_it_is_measured_at():
     """A step's tracking term is the error of the state after it, so its stance window is
     read at that state's gait phase (k + 1), as the reported RMSE 10-55 % reads it."""
-    from envs.config import EnvConfig, RewardConfig
+    from envs.env_config import EnvConfig, RewardConfig
 
     reward = RewardConfig(effort_weight_per_deg=0.0, end_stop_penalty=0.0, other_stance_weight=0.0)
     env = SemiActiveAnkleEnv(env=EnvConfig(reward=reward, strides_per_episode=1))

@@ -17,8 +17,9 @@ from stable_baselines3 import PPO, SAC, TD3
 
 from agents.atomic_dir import MARKER, newest_complete, settle, siblings, swap_in, write_dir
 from agents.bundle import load_bundle, load_sb3_policy, save_bundle
-from agents.config import ConfigError, load_config
 from agents.policy import PolicyController, inference_microseconds
+from agents.project_config import load_config
+from configs.schema import ConfigError
 from envs.ankle_env import SemiActiveAnkleEnv
 from tests.conftest import ROOT
 
@@ -261,7 +262,7 @@ def test_a_malformed_normalisation_is_refused_at_load_naming_the_field(tmp_path:
 def test_running_a_bundle_imports_neither_torch_nor_sb3(tmp_path: Path, cfg):
     bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "b")
     code = (
-        "import sys; import numpy as np; from agents.config import load_config; "
+        "import sys; import numpy as np; from agents.project_config import load_config; "
         "from agents.registry import make_controller; "
         f"c = make_controller('policy:{bundle}', load_config({str(ROOT / 'configs' / 'paper.yaml')!r})); "
         "c.act_on_observation(np.zeros((1, 6), np.float32)); "

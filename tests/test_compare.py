@@ -11,10 +11,10 @@ import pytest
 import yaml
 from scipy import stats
 
-from agents.bench import bench_env
-from agents.cli import main
-from agents.compare import RESULT_COLUMNS, Comparison, expand_specs, summary_markdown, write_outputs
-from agents.seed_stats import iqm, seed_bootstrap_ci, summarise_seeds, two_way_ci
+from ankle.bench_sim import bench_env
+from ankle.cli import main
+from ankle.compare import RESULT_COLUMNS, Comparison, expand_specs, summary_markdown, write_outputs
+from ankle.seed_stats import iqm, seed_bootstrap_ci, summarise_seeds, two_way_ci
 from envs.metrics import METRIC_NAMES
 from tests.conftest import PAPER_YAML, ROOT
 
@@ -104,7 +104,7 @@ def test_a_subject_listed_ten_times_does_not_narrow_the_interval_over_seeds():
     same five policies on one subject, or on that subject ten times (as `nominal`'s seeds are),
     says the same about the seeds, so the interval is the same (a per-cell bootstrap of the
     (seeds, subjects) matrix narrowed it by sqrt(10))."""
-    from agents.compare import group_summary
+    from ankle.compare import group_summary
 
     per_seed = np.array([3.05, 2.80, 2.71, 3.09, 2.92])
     members = [f"policy:r/seed-{k}/best" for k in range(5)]
@@ -260,8 +260,8 @@ def test_a_controller_beating_the_oracle_is_reported_loudly(tmp_path, capsys):
 
 
 def test_trajectory_titles_name_the_subject(tmp_path, paper_cfg):
-    from agents.compare import describe_subject
-    from agents.scenarios import load_scenario
+    from agents.scenario_runs import load_scenario
+    from ankle.compare import describe_subject
 
     nominal = load_scenario("nominal")
     assert describe_subject(paper_cfg, nominal, 0) == (
@@ -274,8 +274,8 @@ def test_trajectory_titles_name_the_subject(tmp_path, paper_cfg):
 
 
 def test_cached_units_are_reused_until_something_they_depend_on_changes(tmp_path, paper_cfg, monkeypatch):
-    import agents.compare as cmp
-    from agents.scenarios import load_scenario
+    import ankle.compare as cmp
+    from agents.scenario_runs import load_scenario
 
     path = tmp_path / "one.yaml"
     path.write_text(yaml.safe_dump({"seeds": {"start": 0, "count": 2}, "strides": 1}))
@@ -307,8 +307,8 @@ def test_cached_units_are_reused_until_something_they_depend_on_changes(tmp_path
 
 
 def test_a_damaged_cache_entry_is_recomputed_and_replaced(tmp_path, paper_cfg, capsys):
-    import agents.compare as cmp
-    from agents.scenarios import load_scenario
+    import ankle.compare as cmp
+    from agents.scenario_runs import load_scenario
 
     path = tmp_path / "one.yaml"
     path.write_text(yaml.safe_dump({"seeds": {"start": 0, "count": 2}, "strides": 1}))
@@ -325,7 +325,7 @@ def test_a_damaged_cache_entry_is_recomputed_and_replaced(tmp_path, paper_cfg, c
 def test_a_new_comparison_removes_only_what_the_last_one_wrote(tmp_path, capsys):
     """A folder holds one comparison: a plot the last comparison wrote and this one does not is
     removed; a file it did not write, or a manifest entry outside the folder, is left alone."""
-    from agents.compare import OUTPUTS_MANIFEST, replace_manifest
+    from ankle.compare import OUTPUTS_MANIFEST, replace_manifest
 
     out = tmp_path / "cmp"
     out.mkdir()
@@ -362,7 +362,7 @@ SENSOR_ERROR = {"force_noise_N", "force_offset_N", "force_drift_N_per_s"}
 def test_each_single_factor_set_moves_one_condition_of_nominal_to_its_training_range(name):
     """docs/headline_summary.md's single-factor sets: the paper's conditions with one condition
     (the sensor's three errors as one) drawn as the training distribution draws it."""
-    from agents.scenarios import load_scenario
+    from agents.scenario_runs import load_scenario
 
     base = load_scenario(SINGLE_FACTOR / "base.yaml").randomisation
     assert base == load_scenario("nominal").randomisation

@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.cli import main
-from agents.config import ConfigError, ProjectConfig, load_config
+from agents.project_config import ProjectConfig, load_config
 from agents.train_config import TrainConfig
-from configs.schema import MAX_REPR_CHARS
-from envs.config import GaitConfig
+from ankle.cli import main
+from configs.schema import MAX_REPR_CHARS, ConfigError
+from envs.env_config import GaitConfig
 from envs.gait import GaitModel
 from envs.scenario_sets import ScenarioSet
-from hardware.config import HardwareConfig
+from hardware.hardware_config import HardwareConfig
 from sensing.tables import CsvFormatError, read_numeric_csv
 from tests.conftest import PAPER_YAML, ROOT
 

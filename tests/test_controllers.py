@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from agents.phase import PhaseEstimator
 
-from agents.config import ProjectConfig
 from agents.controllers import ControllerInput, FeedforwardController
 from agents.oracle import OracleController
-from agents.phase import PhaseEstimator
+from agents.project_config import ProjectConfig
 from agents.registry import make_controller
 from agents.rollout import mean_metrics, reading_of, run_strides
-from agents.scenarios import load_scenario, run_scenario, scenario_batch
-from envs.config import PhaseEstimateConfig
+from agents.scenario_runs import load_scenario, run_scenario, scenario_batch
 from envs.damper import Damper
+from envs.env_config import PhaseEstimateConfig
 from envs.simulator import AnkleBatch
 
 
@@ -128,7 +128,7 @@ def test_knot_projection_recovers_a_piecewise_linear_command():
 def test_oracle_is_never_worse_than_the_baselines_that_seed_it(paper_cfg: ProjectConfig, scenario):
     """The oracle is a limit: on no seed does a baseline beat it (mean over strides, as compare
     judges), even on an optimiser budget far too small to find the schedule's quality alone."""
-    from agents.scenarios import load_scenario, run_scenario
+    from agents.scenario_runs import load_scenario, run_scenario
 
     cfg = paper_cfg.model_copy(deep=True)
     o = cfg.controllers.oracle
@@ -148,7 +148,7 @@ def test_a_warm_start_plan_follows_the_schedule_where_the_window_cannot_feel_it(
     """`tail: schedule` and `schedule_weight`: after the last knot the plan is the schedule's
     command, and the knots the 10-55 % window cannot feel settle near it, where the plain
     oracle leaves them anywhere; the window's RMSE stays within a little of the plain plan's."""
-    from agents.scenarios import load_scenario, scenario_batch
+    from agents.scenario_runs import load_scenario, scenario_batch
 
     sc = load_scenario("randomised").model_copy(update={"strides": 1})
     plans, rmse = {}, {}

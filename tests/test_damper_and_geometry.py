@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from agents.cli import main
-from envs.config import DamperConfig, ServoConfig
+from ankle.cli import main
 from envs.damper import Damper
 from envs.damper_fit import fit_damper, synthetic_bench_data
 from envs.dynamics import geometry, pack_ankle_params, spring_torque, substep
+from envs.env_config import DamperConfig, ServoConfig
 
 
 def test_paper_damping_range_and_inverse():

@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.config import ProjectConfig
 from agents.controllers import Controller, ControllerInput
+from agents.project_config import ProjectConfig
 from configs.schema import ConfigError
-from hardware.config import HardwareConfig
 from hardware.deploy import CycleLog, Deployer, check_servo_matches, tare_record_path
 from hardware.force_models import force_model_dir
 from hardware.framed import PacketType, encode, sensor_payload
+from hardware.hardware_config import HardwareConfig
 from hardware.safety import safe_servo_deg
 from sensing.pipeline import SensingPipeline
 

@@ -18,11 +18,11 @@ import numpy as np
 import pytest
 import serial
 
-from agents.config import load_config
-from hardware.bench import latencies_ms
-from hardware.config import HardwareConfig
+from agents.project_config import load_config
+from ankle.bench_deploy import latencies_ms
 from hardware.emulator import Emulator, PseudoTerminal
 from hardware.framed import FramedReader, PacketType, encode, sensor_payload
+from hardware.hardware_config import HardwareConfig
 from hardware.link import SerialLink, direct_fd
 from hardware.loop import ControlLoop, cpu_wakeup_latency
 from tests.conftest import PAPER_YAML, pty_deployer

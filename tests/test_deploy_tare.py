@@ -12,11 +12,11 @@ import time
 import numpy as np
 import pytest
 
-from hardware.config import HardwareConfig
 from hardware.emulator import PseudoTerminal
 from hardware.framed import PacketType, encode, sensor_payload
-from sensing.config import FootSensingConfig
+from hardware.hardware_config import HardwareConfig
 from sensing.magnetometer import FootSensor, SensorSession
+from sensing.sensing_config import FootSensingConfig
 from sensing.tare import TareError
 from tests.conftest import pty_deployer
 
@@ -105,7 +105,7 @@ def test_no_frames_in_the_tare_names_the_port(quick_cfg, tmp_path):
 def test_a_tared_deploy_against_the_emulators_rest_then_walk(quick_cfg, tmp_path):
     """End to end: the emulator's foot rests unloaded (`--rest-s`) while the deployer tares on
     it, then walks; the tare is taken and saved, and the forces track the truth."""
-    from hardware.bench import deploy_on_emulator
+    from ankle.bench_deploy import deploy_on_emulator
     from hardware.review import force_error_by_stride
     from tests.conftest import QUICK_FORCE_MODEL
     from tests.test_hardware import read_rows

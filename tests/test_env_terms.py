@@ -15,9 +15,9 @@ from agents.bundle import policy_interface
 from agents.policy import PolicyController
 from agents.registry import make_controller
 from agents.rollout import run_strides
-from agents.scenarios import load_scenario, run_scenario, scenario_batch
-from envs.config import ActionConfig, EnvConfig, PhaseEstimateConfig
+from agents.scenario_runs import load_scenario, run_scenario, scenario_batch
 from envs.encoder import VelocityEstimator
+from envs.env_config import ActionConfig, EnvConfig, PhaseEstimateConfig
 from envs.metrics import stride_metrics
 from envs.observation import ObservationBuilder, observation_names
 from envs.phase import PH_STRIKES, phase_params, phase_reset, phase_state_width, phase_update
@@ -380,7 +380,7 @@ def test_builder_resets_one_ankle_and_keeps_the_others(paper_cfg):
 def test_a_bundle_trained_on_another_encoder_model_is_refused():
     from agents.policy import check_observation
     from configs.schema import ConfigError
-    from envs.config import ObservationConfig
+    from envs.env_config import ObservationConfig
 
     trained = ObservationConfig(encoder={"resolution_deg": 0.1, "velocity": "estimated"})
     info = {"observation": {"names": observation_names(trained), "config": trained.model_dump(mode="json")}}
@@ -413,7 +413,7 @@ def test_checkers_pass_with_every_new_option_on():
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
     from envs.ankle_env import SemiActiveAnkleEnv
-    from envs.config import FeedforwardConfig
+    from envs.env_config import FeedforwardConfig
 
     cfg = EnvConfig(
         observation=ALL_TERMS, reward={"servo_travel_weight_per_deg": 0.005},
@@ -431,7 +431,7 @@ def test_last_stride_summary_holds_the_previous_whole_strides_peak_and_error():
     """`last_stride`: from each sensed heel strike on, the stride that it closed (strike to
     strike): its peak total force, and the mean and RMS of the tracking error where its sensed
     phase lay in 10-55 %; zeros until the first whole stride."""
-    from agents.config import load_config
+    from agents.project_config import load_config
     from envs.metrics import EARLY_MID_STANCE_PCT
 
     cfg = load_config(None)
@@ -477,7 +477,7 @@ def test_last_stride_summary_holds_the_previous_whole_strides_peak_and_error():
 def test_every_term_made_from_the_ankle_angle_is_known_to_need_it():
     """The deployer refuses a policy that needs the angle when the stream carries none; every
     term computed from the angle must say so, history included."""
-    from envs.config import ObservationConfig
+    from envs.env_config import ObservationConfig
     from envs.observation import reads_ankle_angle
 
     no_angle = {"ankle_angle": False, "ankle_velocity": False}
@@ -538,7 +538,7 @@ def test_the_replay_realises_the_oracles_plan_where_the_schedule_commands_alone(
     late swing with the plan even where the policy's command is the schedule's; the targets
     there are the plan's too."""
     from agents.pretrain import PlanRecorder
-    from agents.scenarios import load_scenario, scenario_batch
+    from agents.scenario_runs import load_scenario, scenario_batch
 
     cfg = paper_cfg.model_copy(deep=True)
     cfg.env.observation = cfg.env.observation.model_validate({"gait_phase": True})
@@ -596,7 +596,7 @@ def test_the_replay_counts_requests_past_the_servos_travel(paper_cfg):
     itself instead (`within_travel`) takes smaller actions to the same commands; without the
     filter the same plan asks for nothing past the travel."""
     from agents.pretrain import PlanRecorder
-    from agents.scenarios import load_scenario, scenario_batch
+    from agents.scenario_runs import load_scenario, scenario_batch
 
     counts, commands, actions = {}, {}, {}
     for filter_s, within in ((0.0, False), (0.05, False), (0.05, True)):

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 import yaml
 
-from agents.cli import main
-from agents.config import ConfigError, load_config
-from envs.config import DynamicsConfig, GaitConfig
+from agents.project_config import load_config
+from ankle.cli import main
+from configs.schema import ConfigError
+from envs.env_config import DynamicsConfig, GaitConfig
 from envs.gait import GaitModel
 from envs.gait_dataset import BOVI_DIR, GRAVITY_M_S2, PCT_GRID, load_dataset
 from envs.simulator import AnkleBatch

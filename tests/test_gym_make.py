@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 import envs  # noqa: F401 - registers the ids
-from agents.config import ConfigError, load_config
+from agents.project_config import load_config
 from agents.train_config import load_train_config
 from agents.training import project_config
+from configs.schema import ConfigError
 from envs.scenario_sets import load_scenario
 from tests.conftest import PAPER_YAML
 

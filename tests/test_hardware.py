@@ -16,14 +16,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.config import load_config
+from agents.project_config import load_config
+from ankle.bench_deploy import deploy_on_emulator, latencies_ms
+from ankle.cli import main
 from configs.schema import ConfigError
-from hardware.bench import deploy_on_emulator, latencies_ms
-from hardware.cli import main
-from hardware.config import HardwareConfig, LinkConfig, SafetyConfig, load_hardware
 from hardware.deploy import build_deployer
 from hardware.emulator import PseudoTerminal
 from hardware.framed import FramedReader, PacketType, encode, parse_servo, sensor_payload
+from hardware.hardware_config import HardwareConfig, LinkConfig, SafetyConfig, load_hardware
 from hardware.link import LinkError, SerialLink, check_url, is_board_device
 from hardware.loop import ControlLoop
 from hardware.review import TRUTH_COLUMNS, event_counts, force_error_by_stride, read_truth, review
@@ -329,7 +329,7 @@ def test_a_policy_deploys_on_its_bundles_own_configuration_unless_one_is_given(t
     """The observation, action and sensing a policy was trained with live in its bundle's
     config.yaml; a deploy that was not given --config uses that one, not the paper's."""
     from agents.atomic_dir import MARKER
-    from hardware.cli import deploy_config_path
+    from ankle.hardware_commands import deploy_config_path
 
     bundle = tmp_path / "best"
     bundle.mkdir()
@@ -743,7 +743,7 @@ def test_ctrl_c_stops_a_deploy_cleanly_at_the_safe_setting(quick_cfg, tmp_path):
         [
             sys.executable,
             "-m",
-            "hardware.cli",
+            "ankle.cli",
             "deploy",
             "--quiet",
             "--sensor-port",
@@ -827,7 +827,7 @@ def test_emulate_checks_its_output_paths_before_it_runs(capsys, tmp_path, monkey
 def test_emulate_refuses_a_truth_in_a_folder_it_cannot_write(capsys, tmp_path, monkeypatch):
     monkeypatch.setattr("hardware.emulator.Emulator", _emulation_must_not_start)
     # as root every folder is writable: the check's answer is faked instead
-    monkeypatch.setattr("hardware.cli.os.access", lambda path, mode: Path(path) != tmp_path)
+    monkeypatch.setattr("ankle.hardware_commands.os.access", lambda path, mode: Path(path) != tmp_path)
     truth = tmp_path / "t.csv"
     err = _one_line_error(capsys, ["emulate", "--duration", "1", "--truth", str(truth)])
     assert err == f"ankle: config error: --truth {truth}: folder {tmp_path} is not writable"

@@ -1,6 +1,6 @@
 """The layering rule of docs/architecture.md: configs (the shared foundation) imports nothing
-of ours, sensing only configs, envs sensing, agents envs, hardware agents; nothing imports
-hardware. Checked on the source's import statements."""
+of ours, sensing only configs, envs sensing, agents envs, hardware agents, and the command
+layer (ankle) any of them; nothing imports ankle. Checked on the source's import statements."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ ALLOWED = {
     "envs": {"configs", "sensing"},
     "agents": {"configs", "envs", "sensing"},
     "hardware": {"configs", "envs", "sensing", "agents"},
+    "ankle": {"configs", "envs", "sensing", "agents", "hardware"},
 }
 
 

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from agents.bundle import policy_interface
-from agents.config import ConfigError
 from agents.pretrain import oracle_plans, pretrain_scenarios, target_actions
 from agents.train_config import PretrainConfig
+from configs.schema import ConfigError
 
 
 def test_targets_are_the_actions_that_ask_for_the_oracles_commands(paper_cfg):
@@ -167,7 +167,7 @@ def test_residual_filter_targets_realise_the_plan_through_the_policys_own_mappin
     from agents.policy import PolicyController
     from agents.pretrain import PlanRecorder
     from agents.rollout import run_strides
-    from agents.scenarios import load_scenario, scenario_batch
+    from agents.scenario_runs import load_scenario, scenario_batch
 
     cfg = paper_cfg.model_copy(deep=True)
     cfg.env.action = cfg.env.action.model_validate(
@@ -207,7 +207,7 @@ def test_the_replay_records_only_the_steps_each_plan_labels(paper_cfg):
     from agents.pretrain import PlanRecorder
     from agents.registry import make_controller
     from agents.rollout import run_strides
-    from agents.scenarios import load_scenario, scenario_batch
+    from agents.scenario_runs import load_scenario, scenario_batch
 
     cfg = paper_cfg.model_copy(deep=True)
     cfg.env.action = cfg.env.action.model_validate({"mode": "residual", "residual_range_deg": 60.0})
@@ -234,7 +234,7 @@ def test_with_a_filter_the_targets_ask_for_what_makes_the_filtered_command_the_p
     range."""
     from agents.pretrain import PlanRecorder
     from agents.rollout import run_strides
-    from agents.scenarios import load_scenario, scenario_batch
+    from agents.scenario_runs import load_scenario, scenario_batch
 
     cfg = paper_cfg.model_copy(deep=True)
     cfg.env.action = cfg.env.action.model_validate(

@@ -7,7 +7,6 @@ import json
 import numpy as np
 import pytest
 
-from sensing.config import FootSensingConfig, ForceModelRecipe, LatticeConfig, StanceConfig
 from sensing.datasets import (
     Dataset,
     DatasetError,
@@ -29,6 +28,7 @@ from sensing.force_model import (
 )
 from sensing.magnetometer import CHANNEL_NAMES, FootSensor, Lattice
 from sensing.pipeline import SensingPipeline
+from sensing.sensing_config import FootSensingConfig, ForceModelRecipe, LatticeConfig, StanceConfig
 from sensing.stance import Stance, StanceTracker, classify
 
 # ---- magnetometer simulator -------------------------------------------------------------
@@ -205,7 +205,7 @@ def test_paper_protocol_on_simulated_data():
 def held_out_pct_by_recipe(train_index: int) -> dict[str, float]:
     """One direction of leave-one-session-out (train on recording `train_index`, test on the
     other): % FS RMSE of the paper recipe, tared, and the named cross-session recipe."""
-    from sensing.config import NAMED_RECIPES
+    from sensing.sensing_config import NAMED_RECIPES
 
     sessions = [read_eflesh(p) for p in eflesh_recordings()]
     train, test = sessions[train_index], sessions[1 - train_index]
@@ -344,7 +344,7 @@ def test_session_references_are_the_median_of_unloaded_samples():
 
 def test_rezero_filter_is_the_documented_low_pass():
     """After settle_s of no-contact, ref_n = x + (ref_0 - x) (1 - a)^n, a = dt / (tau + dt)."""
-    from sensing.config import TareConfig
+    from sensing.sensing_config import TareConfig
     from sensing.tare import ReferenceField
 
     cfg = TareConfig(settle_s=0.05, tau_s=0.5)
@@ -383,7 +383,7 @@ def test_pipeline_fused_frames_equal_the_two_models_and_the_batch_path():
 
 
 def test_tare_removes_a_session_offset_and_refuses_a_loaded_or_moving_foot():
-    from sensing.config import TareConfig
+    from sensing.sensing_config import TareConfig
     from sensing.tare import TareError
 
     rest = np.full(15, 9000.0)
@@ -439,8 +439,8 @@ def test_gait_protocol_walk_rezeroing_bounds_the_error_that_drift_grows():
     re-zeroing in swing the last 20 strides' force RMSE stays within 1.2x of the first 20's
     and the stance labels agree with the true forces' on >= 98 % of steps; with the tare alone
     the error grows many times over."""
-    from agents.config import load_config
-    from agents.sensing_protocols import walk, walk_foot
+    from agents.project_config import load_config
+    from ankle.sensing_protocols import walk, walk_foot
     from envs.force_sensing import default_force_models
     from tests.conftest import PAPER_YAML
 
@@ -454,7 +454,7 @@ def test_gait_protocol_walk_rezeroing_bounds_the_error_that_drift_grows():
 
 
 def test_one_foot_loaded_setting_fills_the_phase_and_observation_thresholds():
-    from agents.config import load_config
+    from agents.project_config import load_config
     from configs.schema import ConfigError
     from tests.conftest import PAPER_YAML
 
@@ -531,7 +531,7 @@ def test_pipeline_keeps_the_history_window_itself(tmp_path):  # noqa: ANN001
     expected = np.column_stack(
         [rear(window[:, :, :15].reshape(40, -1)), fore(window[:, :, 15:].reshape(40, -1))]
     )
-    from sensing.config import TareConfig
+    from sensing.sensing_config import TareConfig
 
     still = TareConfig(rezero=False)  # the reference holds: forces depend on the window only
     pipe = SensingPipeline(rear, fore, StanceConfig(), still)
@@ -578,7 +578,7 @@ def test_relative_swing_finds_a_lifted_swing_and_not_stance_or_standing():
     """An offset of +200 N lifts the swing reading above the 50 N contact threshold: swing is
     still found near the stride's own minimum (after the window fills), never in stance, and
     never on a foot standing still; with a band of 0 (the default) the gate is off."""
-    from sensing.config import TareConfig
+    from sensing.sensing_config import TareConfig
     from sensing.tare import RelativeSwing
 
     dt = 0.01
@@ -607,8 +607,8 @@ def test_rezeroing_takes_over_from_an_offset_that_lifts_the_swing_above_contact(
     """No tare and a session offset several times the usual (the models read the raw field
     against the training rest): the classifier's no-contact alone may never come, and with it
     no re-zeroing; swing read against the stride's own minimum re-zeroes within a few strides."""
-    from agents.config import load_config
-    from agents.sensing_protocols import gait_forces
+    from agents.project_config import load_config
+    from ankle.sensing_protocols import gait_forces
     from envs.force_sensing import default_force_models
     from sensing.magnetometer import FootSensor, SensorSession
     from sensing.pipeline import SensingPipeline

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from agents.cli import main
-from sensing.config import NAMED_RECIPES
+from ankle.cli import main
+from sensing.sensing_config import NAMED_RECIPES
 from tests.conftest import PAPER_YAML, ROOT
 
 CFG = ["--config", str(PAPER_YAML)]
@@ -125,7 +125,7 @@ def test_bad_dataset_exits_2_with_file_and_line(tmp_path, capsys):
 def test_every_sensing_option_has_help():
     import argparse
 
-    from agents.cli import build_parser
+    from ankle.cli import build_parser
 
     parser = build_parser()
     sensing = next(a for a in parser._subparsers._group_actions[0].choices["sensing"]._actions
@@ -147,7 +147,7 @@ def test_sensing_imports_nothing_else_of_the_project():
 
 
 def test_a_setting_given_for_a_named_recipe_goes_over_its_own():
-    from agents.config import load_config
+    from agents.project_config import load_config
 
     overrides = ["sensing.recipes.cross-session.epochs=400", "sensing.recipes.mine.history=3"]
     cfg = load_config(PAPER_YAML, overrides)

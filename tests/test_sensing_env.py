@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 
 from envs.force_sensing import MagnetometerForceSensing
-from sensing.config import FootSensingConfig, StanceConfig, TareConfig
 from sensing.force_model import NumpyMLP
 from sensing.magnetometer import FootSensor
 from sensing.pipeline import SensingPipeline
+from sensing.sensing_config import FootSensingConfig, StanceConfig, TareConfig
 
 
 def _pipeline(foot: FootSensingConfig) -> SensingPipeline:

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from hardware.config import LinkConfig
 from hardware.framed import FramedReader, PacketType, encode, servo_payload
+from hardware.hardware_config import LinkConfig
 from hardware.link import SerialLink
 from hardware.vectors import streams
 from tests.conftest import ROOT
@@ -208,7 +208,7 @@ def test_deploy_end_to_end_on_the_simulated_board(build, tmp_path):
     from hardware.emulator import spawn_emulator
 
     quick = ["--set", "sensing.force_model.epochs=50"]  # ~10 s to train once, then cached
-    cli = [sys.executable, "-m", "hardware.cli"]
+    cli = [sys.executable, "-m", "ankle.cli"]
     subprocess.run(
         [*cli, "emulate", "--make-force-models", *quick], check=True, capture_output=True, cwd=ROOT
     )
@@ -222,7 +222,7 @@ def test_deploy_end_to_end_on_the_simulated_board(build, tmp_path):
             [
                 sys.executable,
                 "-m",
-                "hardware.cli",
+                "ankle.cli",
                 "deploy",
                 "--controller",
                 "feedforward:sensed",

@@ -8,9 +8,9 @@ import json
 import numpy as np
 import pytest
 
-from agents.cli import main
-from agents.config import load_config
+from agents.project_config import load_config
 from agents.rollout import TRAJECTORY_COLUMNS
+from ankle.cli import main
 from tests.conftest import PAPER_YAML
 
 
@@ -84,9 +84,9 @@ def test_bad_strides_and_out_are_one_line(tmp_path, capsys, args, words):
 
 
 def test_several_strides_are_all_plotted_and_labelled():
-    from agents.config import load_config as load
     from agents.plots import trajectory_figure
-    from agents.simulate import per_stride, simulate
+    from agents.project_config import load_config as load
+    from ankle.simulate import per_stride, simulate
 
     run = simulate(load(PAPER_YAML, ["gait.stride_variability=1.0"]), "feedforward", 3)
     fig = trajectory_figure(per_stride("feedforward", run))
@@ -107,16 +107,15 @@ def test_an_unforeseen_exception_is_one_line_not_a_traceback(capsys, monkeypatch
     """The last line of defence: whatever no check foresaw reaches the user as one line and
     exit 1 (ANKLE_DEBUG=1 re-raises it for a developer)."""
 
-    def register(sub) -> None:  # noqa: ANN001
-        def boom(_args) -> int:  # noqa: ANN001
-            raise KeyError("a bug")
+    def boom(_args) -> int:  # noqa: ANN001
+        raise KeyError("a bug")
 
-        sub.add_parser("boom").set_defaults(func=boom)
-
+    monkeypatch.setattr("ankle.cli.cmd_simulate", boom)
+    monkeypatch.setattr("ankle.cli._add_simulate", lambda sub: sub.add_parser("boom").set_defaults(func=boom))
     monkeypatch.delenv("ANKLE_DEBUG", raising=False)
-    assert main(["boom"], register=register) == 1
+    assert main(["boom"]) == 1
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "internal error: KeyError" in err and "Traceback" not in err
     monkeypatch.setenv("ANKLE_DEBUG", "1")
     with pytest.raises(KeyError):
-        main(["boom"], register=register)
+        main(["boom"])

@@ -20,9 +20,10 @@ optuna = pytest.importorskip("optuna", reason="the [sweep] extra (optuna) is not
 from optuna.storages import fail_stale_trials  # noqa: E402
 from optuna.trial import TrialState  # noqa: E402
 
-from agents.cli import main  # noqa: E402
-from agents.oracle_gap import gap_closed  # noqa: E402
-from agents.sweep import (  # noqa: E402
+from agents.training import project_config  # noqa: E402
+from ankle.cli import main  # noqa: E402
+from ankle.oracle_gap import gap_closed  # noqa: E402
+from ankle.sweep import (  # noqa: E402
     ATTR_SWEEP,
     ATTR_TRIALS,
     _enqueue,
@@ -31,9 +32,8 @@ from agents.sweep import (  # noqa: E402
     root_number,
     tally,
 )
-from agents.sweep_config import ParamSpec, SweepConfig, trial_train_config  # noqa: E402
-from agents.sweep_storage import enable_heartbeat, open_storage  # noqa: E402
-from agents.training import project_config  # noqa: E402
+from ankle.sweep_config import ParamSpec, SweepConfig, trial_train_config  # noqa: E402
+from ankle.sweep_storage import enable_heartbeat, open_storage  # noqa: E402
 from tests.pg_server import PostgresServer, postgres_bindir  # noqa: E402
 
 ANKLE = str(Path(sys.executable).with_name("ankle"))
@@ -399,8 +399,8 @@ def test_a_worker_killed_during_a_trial_loses_and_doubles_nothing(tmp_path, stor
 
 
 def test_joining_with_another_sweep_or_size_is_one_line_and_exit_2(tmp_path, capsys):
-    from agents.sweep import open_study
-    from agents.sweep_config import load_sweep_config
+    from ankle.sweep import open_study
+    from ankle.sweep_config import load_sweep_config
 
     url = f"sqlite:///{tmp_path / 's.db'}"
     first = write_sweep(tmp_path, trials=4)
@@ -420,7 +420,7 @@ def test_joining_with_another_sweep_or_size_is_one_line_and_exit_2(tmp_path, cap
 def test_reference_scores_are_evaluated_once_and_kept_in_the_study(tmp_path):
     from agents.callbacks import evaluate
     from agents.registry import make_controller
-    from agents.sweep import reference_rmse
+    from ankle.sweep import reference_rmse
 
     sweep = SweepConfig.model_validate(yaml.safe_load(write_sweep(tmp_path).read_text()))
     tcfg = trial_train_config(tmp_path / "tiny-train.yaml", sweep, {})
@@ -484,7 +484,7 @@ def test_ctrl_c_saves_the_run_and_queues_its_trial_again(tmp_path):
 @pytest.mark.slow
 @pytest.mark.timeout(900)
 def test_bench_measures_trials_per_hour_on_fresh_studies(tmp_path):
-    from agents.sweep_bench import bench_workers, format_rows
+    from ankle.sweep_bench import bench_workers, format_rows
 
     url = f"sqlite:///{tmp_path / 'bench.db'}"
     start = time.monotonic()
@@ -499,7 +499,7 @@ def test_bench_measures_trials_per_hour_on_fresh_studies(tmp_path):
 
 
 def test_pruning_spares_the_first_evaluation_and_the_last(tmp_path):
-    from agents.sweep import TrialReporter, make_pruner
+    from ankle.sweep import TrialReporter, make_pruner
 
     sweep = SweepConfig(trials=3, pruner={"kind": "median", "startup_trials": 1, "warmup_evaluations": 1})
     study = optuna.create_study(pruner=make_pruner(sweep))

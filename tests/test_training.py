@@ -22,13 +22,14 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from agents.atomic_dir import MARKER
 from agents.checkpoint import find_checkpoint, load_checkpoint, read_state
-from agents.cli import main
-from agents.config import ConfigError, load_config
 from agents.policy import PolicyController
+from agents.project_config import load_config
 from agents.rollout import run_strides
-from agents.scenarios import load_scenario, scenario_batch
+from agents.scenario_runs import load_scenario, scenario_batch
 from agents.train_config import load_train_config
 from agents.training import build_model, make_training_env, parse_seeds, train, train_seeds
+from ankle.cli import main
+from configs.schema import ConfigError
 from tests.conftest import ROOT
 
 TINY = [
@@ -217,7 +218,7 @@ def start_long_run(run: Path, **popen: object) -> subprocess.Popen:
     args = [
         sys.executable,
         "-m",
-        "hardware.cli",
+        "ankle.cli",
         "train",
         "--config",
         str(PPO_YAML),

@@ -9,9 +9,9 @@ from pydantic import ValidationError
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecNormalize
 
-from agents.vec_env import SB3VecEnv, training_env_seeds
+from agents.sb3_vec_env import SB3VecEnv, training_env_seeds
 from envs.ankle_env import SemiActiveAnkleEnv
-from envs.config import EnvConfig, MixtureComponent, RandomisationConfig
+from envs.env_config import EnvConfig, MixtureComponent, RandomisationConfig
 from envs.env_core import PARALLEL_MIN_ENVS, _env_step_parallel, _env_step_serial
 from envs.kernel_args import BoundKernel
 from envs.vector_env import AnkleVectorEnv

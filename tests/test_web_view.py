@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from hardware.config import ViewConfig
+from hardware.hardware_config import ViewConfig
 from hardware.web_view import ViewSnapshot, WebView
 from tests.conftest import ROOT
 
@@ -95,7 +95,7 @@ def _browser():
 
 def _ankle(*args: str) -> subprocess.Popen:
     """`ankle ARGS` in its own process, stdout and stderr piped."""
-    cmd = [sys.executable, "-m", "hardware.cli", *args]
+    cmd = [sys.executable, "-m", "ankle.cli", *args]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
 
 
@@ -151,7 +151,7 @@ def test_deploy_view_in_headless_chromium(tmp_path):
     from hardware.emulator import spawn_emulator
 
     subprocess.run(
-        [sys.executable, "-m", "hardware.cli", "emulate", "--make-force-models", *QUICK],
+        [sys.executable, "-m", "ankle.cli", "emulate", "--make-force-models", *QUICK],
         check=True,
         capture_output=True,
         cwd=ROOT,

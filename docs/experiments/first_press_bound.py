@@ -16,7 +16,7 @@ import sys
 
 import numpy as np
 
-from agents.config import load_config
+from agents.project_config import load_config
 from sensing.datasets import Dataset, eflesh_recordings, load
 from sensing.force_model import predict, train_force_model
 

@@ -28,8 +28,8 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from agents.bundle import normalisation_of
 from agents.callbacks import evaluate
-from agents.config import ProjectConfig
 from agents.policy import PolicyController
+from agents.project_config import ProjectConfig
 from agents.registry import make_controller
 from agents.train_config import load_train_config
 from agents.training import make_training_env, project_config

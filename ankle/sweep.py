@@ -1,5 +1,5 @@
 """`ankle sweep`: Optuna studies over training runs, worked on by any number of workers on any
-number of machines that share one storage (agents/sweep_storage.py).
+number of machines that share one storage (ankle/sweep_storage.py).
 
 The worker that creates a study queues all its trials at once (each grid cell in turn, the
 sampled dimensions left to the sampler); every worker then only takes queued trials, so a
@@ -30,10 +30,10 @@ import optuna
 from optuna.storages import BaseStorage, fail_stale_trials
 from optuna.trial import FrozenTrial, TrialState
 
-from agents.oracle_gap import MIN_GAP_TO_ORACLE_DEG, gap_closed
-from agents.sweep_config import SweepConfig, check_space, train_base_path, trial_train_config
-from agents.sweep_storage import enable_heartbeat, load_study, open_storage
 from agents.train_config import TrainConfig, load_train_config
+from ankle.oracle_gap import MIN_GAP_TO_ORACLE_DEG, gap_closed
+from ankle.sweep_config import SweepConfig, check_space, train_base_path, trial_train_config
+from ankle.sweep_storage import enable_heartbeat, load_study, open_storage
 
 if TYPE_CHECKING:
     from agents.training import TrainResult

@@ -1,8 +1,5 @@
-"""The `ankle` entry point: agents' command line plus the hardware subcommands (deploy,
-emulate, review, `ankle bench deploy`). Argument parsing only: the work lives in
-hardware/deploy.py, emulator.py, review.py and bench.py. Living here keeps the dependency one
-way: hardware/ imports agents/, nothing imports hardware/.
-"""
+"""The prototype's commands (deploy, emulate, review): argument parsing and checks only; the
+work lives in hardware/deploy.py, emulator.py and review.py."""
 
 from __future__ import annotations
 
@@ -14,10 +11,10 @@ import sys
 import tempfile
 from pathlib import Path
 
-from agents.cli_types import DEFAULTS, non_negative_int
-from agents.config import DEFAULT_PROJECT_YAML, ProjectConfig, load_config
+from agents.project_config import DEFAULT_PROJECT_YAML, load_config
+from ankle.arguments import DEFAULTS, add_config_args, non_negative_int
 from configs.schema import ConfigError
-from hardware.config import DEFAULT_HARDWARE_YAML, load_hardware
+from hardware.hardware_config import DEFAULT_HARDWARE_YAML, load_hardware
 
 
 def _check(option: str, value: float | None, low: float, high: float = math.inf, above: bool = False) -> None:
@@ -192,8 +189,6 @@ def _hardware_args(
     config_help: str = "YAML file (default: %(default)s)",
 ) -> None:
     """The project configuration's arguments (as every command has) plus the hardware's."""
-    from agents.cli import add_config_args
-
     add_config_args(p, config_default, config_help)
     p.add_argument("--hardware-config", default=DEFAULT_HARDWARE_YAML, help="hardware YAML")
     p.add_argument(
@@ -213,7 +208,14 @@ def _hardware_args(
     p.add_argument("--view-port", type=int, default=None, help="port of the web view (0: any free one)")
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    """The prototype's commands: deploy, emulate, review."""
+    _add_deploy(sub)
+    _add_emulate(sub)
+    _add_review(sub)
+
+
+def _add_deploy(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "deploy", help="run a controller on the prototype (or the emulator)", formatter_class=DEFAULTS
     )
@@ -254,6 +256,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.set_defaults(func=cmd_deploy)
 
+
+def _add_emulate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("emulate", help="emulate the prototype on pseudo-terminals", formatter_class=DEFAULTS)
     _hardware_args(p)
     p.add_argument("--duration", type=float, default=3600.0, help="seconds")
@@ -305,6 +309,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.set_defaults(func=cmd_emulate)
 
+
+def _add_review(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "review", help="plots and TensorBoard scalars from a deploy log", formatter_class=DEFAULTS
     )
@@ -326,19 +332,3 @@ def register(sub: argparse._SubParsersAction) -> None:
         "stride (first and last 20 strides), and force_error_by_stride.png",
     )
     p.set_defaults(func=cmd_review)
-
-
-def bench_deploy(cfg: ProjectConfig) -> str:
-    from hardware.bench import bench_deploy as run
-
-    return run(cfg)
-
-
-def main(argv: list[str] | None = None) -> int:
-    from agents.cli import main as agents_main
-
-    return agents_main(argv, register=register, benches={"deploy": bench_deploy})
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -8,9 +8,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from agents.config import ProjectConfig
 from agents.controllers import FeedforwardController
 from agents.numpy_policy import microseconds_per_call
+from agents.project_config import ProjectConfig
 from agents.rollout import run_strides
 from envs.simulator import AnkleBatch
 
@@ -61,9 +61,9 @@ def bench_sensing(repeats: int = 2000) -> str:
     eager inference of the same network, measured side by side."""
     import torch
 
-    from sensing.config import ForceModelRecipe
     from sensing.datasets import Dataset
     from sensing.force_model import train_force_model
+    from sensing.sensing_config import ForceModelRecipe
 
     rng = np.random.default_rng(0)
     x = rng.normal(0.0, 1.0, (2000, 15)) * 100.0 + 5000.0
@@ -85,8 +85,8 @@ def bench_sensing(repeats: int = 2000) -> str:
 
     single_np = min(per_call_us(model, frame, repeats) for _ in range(3))
     single_torch = min(per_call_us(torch_eval, frame[None], repeats) for _ in range(3))
-    from sensing.config import StanceConfig
     from sensing.pipeline import SensingPipeline
+    from sensing.sensing_config import StanceConfig
 
     pipeline = SensingPipeline(model, model, StanceConfig())  # both modules: 30 channels a frame
     frames = np.hstack([x, x[::-1]])
@@ -127,10 +127,10 @@ def bench_sensing(repeats: int = 2000) -> str:
 def _cross_session_pipeline(rest_uT: np.ndarray) -> SensingPipeline:
     """A pipeline whose two models have the shape of the named cross-session recipe (seeded
     random weights: the cost does not depend on them), tared at `rest_uT` (30,)."""
-    from sensing.config import NAMED_RECIPES, StanceConfig
     from sensing.force_model import FORMAT_VERSION, NumpyMLP
     from sensing.magnetometer import CHANNEL_NAMES
     from sensing.pipeline import SensingPipeline
+    from sensing.sensing_config import NAMED_RECIPES, StanceConfig
 
     recipe = NAMED_RECIPES["cross-session"]
     rng = np.random.default_rng(1)
@@ -213,7 +213,7 @@ def bench_train(total_steps: int = 65_536, n_envs: int = 64) -> str:
     from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
     from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
-    from agents.vec_env import SB3VecEnv
+    from agents.sb3_vec_env import SB3VecEnv
     from envs.ankle_env import SemiActiveAnkleEnv
     from envs.vector_env import AnkleVectorEnv
 

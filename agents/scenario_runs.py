@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.config import ConfigError, ProjectConfig
 from agents.controllers import Controller
+from agents.project_config import ProjectConfig
 from agents.rollout import Trajectory, run_strides
-from envs.config import RandomisationConfig
+from configs.schema import ConfigError
+from envs.env_config import RandomisationConfig
 from envs.env_core import episode_generator, reset_episodes
 from envs.force_sensing import make_force_sensing
 from envs.scenario_sets import ScenarioSet as ScenarioSet

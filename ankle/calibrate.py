@@ -11,10 +11,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import OptimizeResult, differential_evolution
 
-from agents.config import ProjectConfig
 from agents.controllers import FeedforwardController
+from agents.project_config import ProjectConfig
 from agents.rollout import run_strides
-from envs.config import FeedforwardConfig, FeedforwardPoint
+from envs.env_config import FeedforwardConfig, FeedforwardPoint
 from envs.simulator import AnkleBatch
 
 # Search box: gait % of points 2..4 (point 1 sits at heel strike); the four damper angles span

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.cli_types import (
+from agents.project_config import ProjectConfig
+from ankle.arguments import (
     DEFAULTS,
     hidden_widths,
     integer,
@@ -18,14 +19,13 @@ from agents.cli_types import (
     positive,
     positive_int,
 )
-from agents.config import ProjectConfig
-from agents.sensing_protocols import PROTOCOLS
-from sensing.config import ForceModelRecipe
+from ankle.sensing_protocols import PROTOCOLS
 from sensing.datasets import Dataset
+from sensing.sensing_config import ForceModelRecipe
 
 
 def cmd_synth(args: argparse.Namespace, cfg: ProjectConfig) -> int:
-    from agents.sensing_protocols import synth_dataset
+    from ankle.sensing_protocols import synth_dataset
     from sensing.datasets import write_csv
 
     ds = synth_dataset(cfg, args.protocol, args.module, args.strides, args.seed)
@@ -109,7 +109,7 @@ def cmd_eval(args: argparse.Namespace, cfg: ProjectConfig) -> int:
 
 
 def cmd_loso(args: argparse.Namespace, cfg: ProjectConfig) -> int:
-    from agents.sensing_protocols import leave_one_session_out
+    from ankle.sensing_protocols import leave_one_session_out
     from sensing.datasets import eflesh_recordings, load
 
     paths = args.data or eflesh_recordings()
@@ -138,7 +138,7 @@ def cmd_loso(args: argparse.Namespace, cfg: ProjectConfig) -> int:
 
 def cmd_walk(args: argparse.Namespace, cfg: ProjectConfig) -> int:
     from agents.plots import save, walk_figure
-    from agents.sensing_protocols import walk, walk_foot
+    from ankle.sensing_protocols import walk, walk_foot
     from envs.force_sensing import default_force_models
 
     model_dir = args.models or default_force_models(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
@@ -171,7 +171,7 @@ def cmd_classify(args: argparse.Namespace, cfg: ProjectConfig) -> int:
 
 def history_frames(text: str) -> int:
     """An integer 0..MAX_HISTORY: previous frames a model reads beside the present one."""
-    from sensing.config import MAX_HISTORY
+    from sensing.sensing_config import MAX_HISTORY
 
     value = integer(text)
     if not 0 <= value <= MAX_HISTORY:

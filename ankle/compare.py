@@ -6,7 +6,7 @@ set's strides and returns one row per seed and stride. Several policy bundles of
 method (a glob such as `policy:runs/x/seed-*/best`, or bundles whose paths differ only in a
 `seed-N` folder) form a group: besides each bundle's own row, the summary gives the mean and
 the interquartile mean over training seeds with 95 % intervals over the seeds, and the gap
-closed with the subjects resampled as well (`agents/seed_stats.py`). Outputs (see
+closed with the subjects resampled as well (`ankle/seed_stats.py`). Outputs (see
 `write_outputs`): results.csv, summary.md, the trajectory plots and rmse.png, and optionally
 the same to TensorBoard. A controller that beats the oracle on a seed by more than its
 restart spread is reported loudly: the oracle is then no limit there.
@@ -33,7 +33,6 @@ import numpy as np
 from tqdm import tqdm
 
 from agents.atomic_dir import write_file
-from agents.config import ProjectConfig
 from agents.digest import (
     POLICY_SOURCES,
     behaviour_digest,
@@ -43,11 +42,12 @@ from agents.digest import (
     simulation_content,
     tree_digest,
 )
-from agents.oracle_gap import gap_closed, gap_closed_where_defined, share_of_gap
+from agents.project_config import ProjectConfig
 from agents.registry import make_controller
 from agents.rollout import Trajectory
-from agents.scenarios import ScenarioSet, run_scenario, scenario_batch
-from agents.seed_stats import SeedSummary, summarise_seeds, t_interval, two_way_ci
+from agents.scenario_runs import ScenarioSet, run_scenario, scenario_batch
+from ankle.oracle_gap import gap_closed, gap_closed_where_defined, share_of_gap
+from ankle.seed_stats import SeedSummary, summarise_seeds, t_interval, two_way_ci
 from envs.metrics import METRIC_NAMES
 
 RESULT_COLUMNS = ("controller", "scenario", "seed", "stride", *METRIC_NAMES)

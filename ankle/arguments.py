@@ -6,6 +6,9 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+from pathlib import Path
+
+from agents.project_config import DEFAULT_PROJECT_YAML
 
 
 class DEFAULTS(argparse.ArgumentDefaultsHelpFormatter):
@@ -101,3 +104,19 @@ def positive(text: str) -> float:
     if not math.isfinite(value) or value <= 0.0:
         raise argparse.ArgumentTypeError(f"{text}: must be a finite number > 0")
     return value
+
+
+def add_config_args(
+    p: argparse.ArgumentParser,
+    default: str | None = DEFAULT_PROJECT_YAML,
+    config_help: str = "YAML file (default: %(default)s)",
+) -> None:
+    p.add_argument("--config", type=Path, default=default, help=config_help)
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one value, e.g. --set ankle.inertia_kg_m2=0.02 (repeatable)",
+    )

@@ -1,4 +1,6 @@
-"""`ankle`: the single command-line entry point of every workflow (see README.md)."""
+"""`ankle`: the single command-line entry point of every workflow (docs/index.md lists them).
+
+Argument parsing and dispatch only; the work lives in the modules each command names."""
 
 from __future__ import annotations
 
@@ -9,27 +11,13 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from agents.cli_types import name_list, non_negative, non_negative_int, positive, positive_int
-from agents.config import DEFAULT_PROJECT_YAML, ConfigError, ProjectConfig, load_config
+from agents.project_config import ProjectConfig, load_config
+from ankle import hardware_commands, sensing_commands, sweep_commands
+from ankle.arguments import add_config_args, name_list, non_negative, non_negative_int, positive, positive_int
+from configs.schema import ConfigError
 
 USAGE_ERROR = 2
 INTERNAL_ERROR = 1  # an exception no check foresaw: one line, and a bug to report
-
-
-def add_config_args(
-    p: argparse.ArgumentParser,
-    default: str | None = DEFAULT_PROJECT_YAML,
-    config_help: str = "YAML file (default: %(default)s)",
-) -> None:
-    p.add_argument("--config", type=Path, default=default, help=config_help)
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override one value, e.g. --set ankle.inertia_kg_m2=0.02 (repeatable)",
-    )
 
 
 def _config(args: argparse.Namespace) -> ProjectConfig:
@@ -37,7 +25,7 @@ def _config(args: argparse.Namespace) -> ProjectConfig:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from agents.simulate import format_summary, simulate, write_outputs
+    from ankle.simulate import format_summary, simulate, write_outputs
 
     cfg = _config(args)
     run = simulate(cfg, args.controller, args.strides)
@@ -89,8 +77,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from agents.compare import compare, write_outputs
-    from agents.scenarios import load_scenario
+    from agents.scenario_runs import load_scenario
+    from ankle.compare import compare, write_outputs
 
     cfg = _config(args)
     # a set over several gait conditions is reported per condition (NAME:CONDITION)
@@ -107,9 +95,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from agents.calibrate import calibrate_schedule
-    from agents.config import dump_config
-    from agents.simulate import format_summary, prepare_out_dir, simulate, write_outputs
+    from ankle.calibrate import calibrate_schedule
+    from ankle.simulate import format_summary, prepare_out_dir, simulate, write_outputs
+    from configs.loader import dump_config
 
     cfg = _config(args)
     print(f"calibrating the feedforward schedule of {args.config} (differential evolution)")
@@ -185,36 +173,46 @@ def cmd_damper_example(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from agents import bench
+    from ankle import bench_sim
 
     cfg = _config(args)
     if args.target == "dynamics":
-        print(bench.bench_dynamics(cfg))
+        print(bench_sim.bench_dynamics(cfg))
     elif args.target == "sensing":
-        print(bench.bench_sensing())
+        print(bench_sim.bench_sensing())
     elif args.target == "env":
-        print(bench.bench_env())
+        print(bench_sim.bench_env())
     elif args.target == "train":
-        print(bench.bench_train())
+        print(bench_sim.bench_train())
     else:
-        print(args.extra_benches[args.target](cfg))
+        from ankle.bench_deploy import bench_deploy
+
+        print(bench_deploy(cfg))
     return 0
 
 
-Register = Callable[[argparse._SubParsersAction], None]
 
-
-def build_parser(
-    register: Register | None = None, benches: dict[str, Callable[[ProjectConfig], str]] | None = None
-) -> argparse.ArgumentParser:
-    """The `ankle` parser; `register` and `benches` let hardware/ add its subcommands
-    (nothing imports hardware/: its own entry point extends this one)."""
+def build_parser() -> argparse.ArgumentParser:
+    """The `ankle` parser: every command of the testbed, one builder each."""
     parser = argparse.ArgumentParser(
         prog="ankle",
         description="Semi-active prosthetic ankle testbed: simulate, calibrate, sense, train, deploy.",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_simulate(sub)
+    _add_train(sub)
+    _add_compare(sub)
+    _add_calibrate(sub)
+    _add_gait(sub)
+    _add_damper(sub)
+    sensing_commands.add_parser(sub, add_config_args)
+    sweep_commands.add_parser(sub)
+    hardware_commands.add_parsers(sub)
+    _add_bench(sub)
+    return parser
 
+
+def _add_simulate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="run a controller over N strides; write CSV, JSON, PNG")
     add_config_args(p)
     p.add_argument(
@@ -226,6 +224,8 @@ def build_parser(
     p.add_argument("--out", type=Path, default=Path("runs/simulate"), help="output directory")
     p.set_defaults(func=cmd_simulate)
 
+
+def _add_train(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train a damping policy with Stable-Baselines3 (resumable)")
     p.add_argument(
         "--config",
@@ -254,6 +254,8 @@ def build_parser(
     )
     p.set_defaults(func=cmd_train)
 
+
+def _add_compare(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("compare", help="run controllers on scenario sets; CSV, summary, plots")
     add_config_args(p)
     p.add_argument(
@@ -280,6 +282,8 @@ def build_parser(
     )
     p.set_defaults(func=cmd_compare)
 
+
+def _add_calibrate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("calibrate", help="fit the feedforward schedule to the reference (scipy)")
     add_config_args(p)
     p.add_argument("--iterations", type=positive_int, default=40, help="evolution generations, >= 1")
@@ -287,6 +291,8 @@ def build_parser(
     p.add_argument("--out", type=Path, default=Path("runs/calibrate"), help="output directory")
     p.set_defaults(func=cmd_calibrate)
 
+
+def _add_gait(sub: argparse._SubParsersAction) -> None:
     gait = sub.add_parser("gait", help="gait datasets (docs/gait-datasets.md)").add_subparsers(
         dest="gait_command", required=True, metavar="TOOL"
     )
@@ -316,6 +322,8 @@ def build_parser(
     p.add_argument("--out", type=Path, required=True, help="dataset folder to write (new or empty)")
     p.set_defaults(func=cmd_gait_import)
 
+
+def _add_damper(sub: argparse._SubParsersAction) -> None:
     damper = sub.add_parser("damper", help="damper characterisation tools").add_subparsers(
         dest="damper_command", required=True, metavar="TOOL"
     )
@@ -338,33 +346,20 @@ def build_parser(
     p.add_argument("--seed", type=non_negative_int, default=0)
     p.set_defaults(func=cmd_damper_example)
 
-    from agents import cli_sensing
 
-    cli_sensing.add_parser(sub, add_config_args)
-
-    from agents import cli_sweep
-
-    cli_sweep.add_parser(sub)
-
-    if register is not None:
-        register(sub)
-
-    benches = benches or {}
+def _add_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="speed benchmarks")
     p.add_argument(
-        "target", choices=["dynamics", "sensing", "env", "train", *benches], help="what to measure"
+        "target", choices=["dynamics", "sensing", "env", "train", "deploy"], help="what to measure"
     )
     add_config_args(p)
-    p.set_defaults(func=cmd_bench, extra_benches=benches)
-    return parser
+    p.set_defaults(func=cmd_bench)
 
 
-def main(
-    argv: list[str] | None = None,
-    register: Register | None = None,
-    benches: dict[str, Callable[[ProjectConfig], str]] | None = None,
-) -> int:
-    parser = build_parser(register, benches)
+def main(argv: list[str] | None = None) -> int:
+    """The `ankle` entry point: one line and exit 2 for a usage or config error, never a
+    traceback (ANKLE_DEBUG=1 shows one)."""
+    parser = build_parser()
     args = parser.parse_args(argv)
     func: Callable[..., int] = args.func
     try:

@@ -59,7 +59,7 @@ class DamperConfig(StrictModel):
 
 class ServoGeometry(StrictModel):
     """A servo's travel (servo degrees, centred on 0) and the gear to the valve: what maps a
-    command onto the damper, in the model and on the prototype (hardware.config)."""
+    command onto the damper, in the model and on the prototype (hardware.hardware_config)."""
 
     travel_deg: float = Field(120.0, gt=0.0, le=180.0)
     gear_ratio: float = Field(2.25, gt=0.0)  # valve degrees per servo degree

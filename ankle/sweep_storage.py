@@ -22,7 +22,7 @@ from optuna.storages._heartbeat import BaseHeartbeat  # the interface fail_stale
 from optuna.storages.journal import JournalFileBackend, JournalFileOpenLock
 from optuna.trial import FrozenTrial, TrialState
 
-from agents.sweep_config import HeartbeatConfig
+from ankle.sweep_config import HeartbeatConfig
 from configs.schema import ConfigError
 
 HEARTBEAT_ATTR = "sweep:heartbeat_unix_s"

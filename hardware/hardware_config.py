@@ -12,7 +12,7 @@ from typing import Literal
 from pydantic import Field, model_validator
 
 from configs.schema import Range, StrictModel
-from envs.config import ServoGeometry
+from envs.env_config import ServoGeometry
 
 DEFAULT_HARDWARE_YAML = "configs/hardware.yaml"  # found as configs.find_config says
 
@@ -100,7 +100,7 @@ def load_hardware(
     path: Path | str | None = DEFAULT_HARDWARE_YAML, overrides: list[str] | None = None
 ) -> HardwareConfig:
     """The hardware configuration (`--hardware-config`, `--hw-set` overrides)."""
-    from agents.config import load_config
+    from agents.project_config import load_config
 
     return load_config(
         path, overrides, model=HardwareConfig, option="--hardware-config", override_option="--hw-set"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from agents.cli_types import positive_int, positive_int_list
+from ankle.arguments import positive_int, positive_int_list
 from configs.schema import ConfigError
 
 NEEDS_EXTRA = "ankle sweep needs Optuna: pip install '.[sweep]' (psycopg too, for PostgreSQL)"
@@ -32,8 +32,8 @@ def _optuna() -> None:
 def cmd_sweep(args: argparse.Namespace) -> int:
     _needs(args, "storage", "study")
     _optuna()
-    from agents.sweep import Worker, open_study, progress_line
-    from agents.sweep_config import load_sweep_config
+    from ankle.sweep import Worker, open_study, progress_line
+    from ankle.sweep_config import load_sweep_config
 
     given = load_sweep_config(args.config) if args.config is not None else None
     storage, study, sweep = open_study(args.storage, args.study, given, args.trials)
@@ -53,8 +53,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     _needs(args, "storage", "study")
     _optuna()
-    from agents.sweep_report import write_report
-    from agents.sweep_storage import load_study, open_storage
+    from ankle.sweep_report import write_report
+    from ankle.sweep_storage import load_study, open_storage
 
     study = load_study(open_storage(args.storage, existing=True), args.study, args.storage)
     print(write_report(study, args.out, args.tensorboard))
@@ -64,7 +64,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     _needs(args, "storage")
     _optuna()
-    from agents.sweep_bench import bench_workers, format_rows
+    from ankle.sweep_bench import bench_workers, format_rows
 
     rows = bench_workers(args.storage, args.config, args.workers, args.trials, args.out)
     print(format_rows(rows, args.storage))

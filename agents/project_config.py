@@ -13,19 +13,22 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field, field_validator, model_validator
 
-# ConfigError and dump_config are re-exported: the commands import them with the project config.
-from configs.loader import dump_config as dump_config
 from configs.loader import load_model
-from configs.schema import ConfigError as ConfigError
 from configs.schema import StrictModel
-from envs.config import (  # the schedule and phase settings live with the env, which uses them
+from envs.env_config import (  # the schedule and phase settings live with the env, which uses them
     VALVE_RANGE_DEG,
     DynamicsConfig,
     EnvConfig,
     FeedforwardConfig,
     PhaseEstimateConfig,
 )
-from sensing.config import NAMED_RECIPES, FootSensingConfig, ForceModelRecipe, StanceConfig, TareConfig
+from sensing.sensing_config import (
+    NAMED_RECIPES,
+    FootSensingConfig,
+    ForceModelRecipe,
+    StanceConfig,
+    TareConfig,
+)
 from sensing.stance import Stance
 
 STANCE_LABELS = tuple(s.label for s in Stance)

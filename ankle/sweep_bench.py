@@ -14,8 +14,8 @@ from pathlib import Path
 
 from optuna.trial import TrialState
 
-from agents.sweep import open_study
-from agents.sweep_config import load_sweep_config
+from ankle.sweep import open_study
+from ankle.sweep_config import load_sweep_config
 
 
 @dataclass

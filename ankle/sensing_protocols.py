@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.config import ProjectConfig
-from sensing.config import FootSensingConfig, ForceModelRecipe
+from agents.project_config import ProjectConfig
 from sensing.datasets import Dataset
+from sensing.sensing_config import FootSensingConfig, ForceModelRecipe
 
 PROTOCOLS = ("instron", "cyclic", "gait")
 

@@ -18,12 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.config import ProjectConfig
-from hardware.config import HardwareConfig
+from agents.project_config import ProjectConfig
 from hardware.deploy import Deployer, DeploySummary, build_deployer
 from hardware.emulator import spawn_emulator
 from hardware.force_models import make_simulated_force_models
 from hardware.framed import unwrap_seq
+from hardware.hardware_config import HardwareConfig
 
 FRAME_RATES_HZ = (100.0, 1000.0)
 # (heading, hardware.yaml realtime_priority, cpu_wakeup_latency_us): the deployer's request

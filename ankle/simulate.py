@@ -8,10 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.config import ProjectConfig, dump_config
 from agents.plots import save, trajectory_figure
+from agents.project_config import ProjectConfig
 from agents.registry import make_controller
 from agents.rollout import TRAJECTORY_COLUMNS, Trajectory, mean_metrics, run_strides
+from configs.loader import dump_config
 from envs.simulator import AnkleBatch
 
 

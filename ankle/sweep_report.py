@@ -16,8 +16,8 @@ from typing import Any
 import optuna
 from optuna.trial import FrozenTrial, TrialState
 
-from agents.sweep import ATTR_SWEEP, retried_numbers, root_number, tally
-from agents.sweep_config import SweepConfig
+from ankle.sweep import ATTR_SWEEP, retried_numbers, root_number, tally
+from ankle.sweep_config import SweepConfig
 from configs.schema import ConfigError
 
 TOP = 10
