@@ -20,9 +20,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from agents.phase import PhaseEstimator
 from agents.project_config import FeedforwardConfig, PhaseEstimateConfig, RuleBasedConfig
 from envs.damper import Damper
+from envs.phase import PhaseEstimator
 from envs.schedule import schedule_servo_rows
 from sensing.sensing_config import StanceConfig
 from sensing.stance import Stance, StanceTracker

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from agents.phase import PhaseEstimator
 
 from agents.controllers import ControllerInput, FeedforwardController
 from agents.oracle import OracleController
@@ -14,6 +13,7 @@ from agents.rollout import mean_metrics, reading_of, run_strides
 from agents.scenario_runs import load_scenario, run_scenario, scenario_batch
 from envs.damper import Damper
 from envs.env_config import PhaseEstimateConfig
+from envs.phase import PhaseEstimator
 from envs.simulator import AnkleBatch
 
 
