@@ -9,13 +9,16 @@ once when the stride is drawn, in numpy, and the environment only reads a table 
   turns the two modules' forces into 30 raw channels, and the sensing pipeline (force MLPs,
   tare, re-zeroing in swing) turns them back into forces. Each episode is one sensor session
   (its own offset, temperature path, drift and creep), read stride after stride.
+
+A session is an object the simulator holds, one per ankle: `open_session(rng)` makes one when
+an episode starts (the ankle's sensor generator is new), and it lives as long as the ankle
+keeps it, with no table keyed by generator identity behind it.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import sys
 from pathlib import Path
 from typing import Protocol
 
@@ -31,37 +34,38 @@ from sensing.sensing_config import FootSensingConfig, ForceModelRecipe, StanceCo
 DEFAULT_CACHE_DIR = Path.home() / ".cache" / "semi-active-ankle" / "force-models"
 
 
-class ForceSensing(Protocol):
-    """How the env turns a stride's true plantar forces into the forces a controller senses."""
+class ForceSession(Protocol):
+    """One sensor session (an episode of one ankle): senses that ankle's strides in order."""
+
+    rng: np.random.Generator  # where the session draws its randomness (a clone copies it)
 
     def sense(
-        self,
-        true_N: np.ndarray,
-        t0_s: float,
-        dt_s: float,
-        rng: np.random.Generator,
-        noise_N: float,
-        offset_N: float,
+        self, true_N: np.ndarray, t0_s: float, dt_s: float, noise_N: float, offset_N: float,
         drift_N_per_s: float,
     ) -> np.ndarray:
         """Sensed (steps, 2) [rear, fore] forces for true forces (steps, 2) starting at t0_s."""
         ...
 
 
-class GaussianForceSensing:
+class ForceSensing(Protocol):
+    """How the env turns a stride's true plantar forces into the forces a controller senses."""
+
+    def open_session(self, rng: np.random.Generator) -> ForceSession:
+        """A new session drawing from `rng` (opening draws nothing: the first stride does)."""
+        ...
+
+
+class GaussianSession:
     """Additive sensor error with the subject's noise SD, offset and drift (see module doc)."""
 
+    def __init__(self, rng: np.random.Generator) -> None:
+        self.rng = rng
+
     def sense(
-        self,
-        true_N: np.ndarray,
-        t0_s: float,
-        dt_s: float,
-        rng: np.random.Generator,
-        noise_N: float,
-        offset_N: float,
+        self, true_N: np.ndarray, t0_s: float, dt_s: float, noise_N: float, offset_N: float,
         drift_N_per_s: float,
     ) -> np.ndarray:
-        sensed = rng.standard_normal(true_N.shape)
+        sensed = self.rng.standard_normal(true_N.shape)
         sensed *= noise_N
         sensed += true_N
         if offset_N or drift_N_per_s:
@@ -69,16 +73,54 @@ class GaussianForceSensing:
         return sensed
 
 
-class MagnetometerForceSensing:
-    """Forces through the magnetometer simulator and the sensing pipeline (see module doc).
+class GaussianForceSensing:
+    """Sessions of additive Gaussian error (`GaussianSession`)."""
 
-    Each episode is one sensor session: it starts with the start-up tare (`TareConfig.tare_s`
-    of simulated rest, as `ankle deploy --tare-s` does), then its strides are read in order
-    through the same `SensingPipeline.process` as the deployer, so the reference re-zeroes in
-    swing. An episode is known by its sensor generator (the simulator draws a new one per
-    episode); a cloned ankle's copy starts a session of its own. The subject's Gaussian terms
-    are not added: the sensor's imperfections are in the simulator's configuration.
+    def open_session(self, rng: np.random.Generator) -> GaussianSession:
+        return GaussianSession(rng)
+
+
+class MagnetometerSession:
+    """One episode's sensor session through the magnetometer simulator and the pipeline.
+
+    Its first stride starts the session: a seed drawn from `rng` gives the chips' offsets,
+    temperature path and noise, and the start-up tare reads `TareConfig.tare_s` of simulated
+    rest (as `ankle deploy --tare-s` does); then the strides are read in order through the same
+    `SensingPipeline.process` as the deployer, so the reference re-zeroes in swing. The
+    subject's Gaussian terms are not added: the sensor's imperfections are in the simulator's
+    configuration.
     """
+
+    def __init__(self, owner: MagnetometerForceSensing, rng: np.random.Generator) -> None:
+        self.owner, self.rng = owner, rng
+        self.sensor_session: SensorSession | None = None
+        self.pipeline: SensingPipeline | None = None
+
+    def _start(self) -> tuple[SensorSession, SensingPipeline]:
+        o = self.owner
+        session = SensorSession(o.sensor, o.rate_hz, np.random.default_rng(int(self.rng.integers(2**63))))
+        pipeline = o.pipeline.fresh()
+        rest = int(round(o.tare.tare_s * o.rate_hz))
+        if rest >= 2:
+            pipeline.tare(session.read(np.zeros((rest, 2))), check_unloaded=False)  # zero load
+        self.sensor_session, self.pipeline = session, pipeline
+        return session, pipeline
+
+    def sense(
+        self, true_N: np.ndarray, t0_s: float, dt_s: float, noise_N: float, offset_N: float,
+        drift_N_per_s: float,
+    ) -> np.ndarray:
+        if self.sensor_session is None or self.pipeline is None:
+            session, pipeline = self._start()
+        else:
+            session, pipeline = self.sensor_session, self.pipeline
+        temperature = session.temperature_degC(true_N.shape[0])  # the frames carry it, as on the prototype
+        forces, _ = pipeline.stream(session.read(true_N, temperature_degC=temperature), temperature)
+        return forces
+
+
+class MagnetometerForceSensing:
+    """Sessions through the magnetometer simulator and one set of force models (module doc)."""
 
     def __init__(
         self,
@@ -92,39 +134,9 @@ class MagnetometerForceSensing:
         self.rate_hz = rate_hz
         self.tare = tare or TareConfig()
         self.sensor = FootSensor(foot)
-        self._sessions: dict[int, tuple[np.random.Generator, SensorSession, SensingPipeline]] = {}
 
-    def _session(self, rng: np.random.Generator) -> tuple[SensorSession, SensingPipeline]:
-        entry = self._sessions.get(id(rng))
-        if entry is None or entry[0] is not rng:
-            # sessions whose generator only this table still holds belong to finished episodes
-            for key in [k for k, (g, _, _) in self._sessions.items() if sys.getrefcount(g) <= 3]:
-                del self._sessions[key]
-            session = SensorSession(
-                self.sensor, self.rate_hz, np.random.default_rng(int(rng.integers(2**63)))
-            )
-            pipeline = self.pipeline.fresh()
-            rest = int(round(self.tare.tare_s * self.rate_hz))
-            if rest >= 2:
-                pipeline.tare(session.read(np.zeros((rest, 2))), check_unloaded=False)  # zero load
-            entry = (rng, session, pipeline)
-            self._sessions[id(rng)] = entry
-        return entry[1], entry[2]
-
-    def sense(
-        self,
-        true_N: np.ndarray,
-        t0_s: float,
-        dt_s: float,
-        rng: np.random.Generator,
-        noise_N: float,
-        offset_N: float,
-        drift_N_per_s: float,
-    ) -> np.ndarray:
-        session, pipeline = self._session(rng)
-        temperature = session.temperature_degC(true_N.shape[0])  # the frames carry it, as on the prototype
-        forces, _ = pipeline.stream(session.read(true_N, temperature_degC=temperature), temperature)
-        return forces
+    def open_session(self, rng: np.random.Generator) -> MagnetometerSession:
+        return MagnetometerSession(self, rng)
 
 
 def default_force_model_dir(

@@ -22,7 +22,7 @@ from numba import njit
 from envs.damper import Damper, damping_law_Ns_per_m
 from envs.dynamics import AnkleParams, integrate_interval, pack_ankle_params
 from envs.env_config import DynamicsConfig, RandomisationConfig
-from envs.force_sensing import ForceSensing, GaussianForceSensing
+from envs.force_sensing import ForceSensing, ForceSession, GaussianForceSensing
 from envs.gait import PACKED_SLICES, GaitModel
 from envs.kernel_args import BoundKernel, reuse_record
 from envs.servo import servo_advance, valve_deg_from_servo
@@ -268,7 +268,10 @@ class AnkleBatch:
         self._none_done = np.zeros(n_envs, dtype=bool)
         self._none_done.flags.writeable = False  # returned by step() when no stride ended
         self.rngs = [np.random.default_rng(i) for i in range(n_envs)]
-        self.sensor_rngs = [np.random.default_rng([i, SENSOR_STREAM]) for i in range(n_envs)]
+        # one sensor session per ankle, opened anew whenever its episode starts from a seed
+        self.sensor_sessions: list[ForceSession] = [
+            self.force_sensing.open_session(np.random.default_rng([i, SENSOR_STREAM])) for i in range(n_envs)
+        ]
         self.subjects = SubjectParameters.nominal(cfg, n_envs)
         self._packed_curves = np.zeros((n_envs, PACKED_SIZE))
         self.latency_steps = np.zeros(n_envs, dtype=np.int64)
@@ -336,7 +339,9 @@ class AnkleBatch:
         for k, i in enumerate(ids):
             if seeds is not None and seeds[k] is not None:
                 self.rngs[i] = np.random.default_rng(seeds[k])
-                self.sensor_rngs[i] = np.random.default_rng([seeds[k], SENSOR_STREAM])
+                self.sensor_sessions[i] = self.force_sensing.open_session(
+                    np.random.default_rng([seeds[k], SENSOR_STREAM])
+                )
             self.state[i] = 0.0
             self.state[i, S_THETA] = theta0
             self.state[i, S_SERVO] = servo0
@@ -371,8 +376,8 @@ class AnkleBatch:
         true_N = np.stack([self.force_rear_N[ids], self.force_fore_N[ids]], axis=-1)
         for k, i in enumerate(ids):
             n = n_steps[k] + 1
-            sensed = self.force_sensing.sense(
-                true_N[k, :n], float(self.time_s[i]), self.control_dt_s, self.sensor_rngs[i],
+            sensed = self.sensor_sessions[i].sense(
+                true_N[k, :n], float(self.time_s[i]), self.control_dt_s,
                 float(s.force_noise_N[i]), float(s.force_offset_N[i]), float(s.force_drift_N_per_s[i]),
             )
             self.sensed_rear_N[i, :n] = sensed[:, 0]
@@ -395,7 +400,10 @@ class AnkleBatch:
         for name in PER_ANKLE_ARRAYS:
             getattr(twin, name)[:] = getattr(self, name)[i]
         twin.rngs = [copy.deepcopy(self.rngs[i]) for _ in range(n)]
-        twin.sensor_rngs = [copy.deepcopy(self.sensor_rngs[i]) for _ in range(n)]
+        # a copy of the sensor's generator, and a session of the copy's own (the twin re-tares)
+        twin.sensor_sessions = [
+            self.force_sensing.open_session(copy.deepcopy(self.sensor_sessions[i].rng)) for _ in range(n)
+        ]
         return twin
 
     def current(self, table: np.ndarray) -> np.ndarray:
