@@ -8,6 +8,12 @@ its own threads.
 The control loop never waits on the view: `publish()` only replaces the latest snapshot (one
 reference assignment, no lock, no queue to fill). The event stream sends the newest snapshot
 at `view.update_hz`; snapshots replaced before any client saw them are counted as `skipped`.
+
+Binding to a loopback address keeps other machines out, but not a page in the user's own
+browser: DNS rebinding points a hostile name at 127.0.0.1, and that page could then read
+`/state`. So every request must name, in its Host header, an address the view listens on (the
+bound address or the configured name, with the bound port); any other is refused (403) and
+counted (`refused_hosts`).
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import socket
 import sys
 import threading
 import time
@@ -94,6 +101,12 @@ class SnapshotSink(Protocol):
     def publish(self, snapshot: ViewSnapshot) -> None: ...
 
 
+class _IPv6Server(ThreadingHTTPServer):
+    """The server on an IPv6 address (`view.host: "::1"`)."""
+
+    address_family = socket.AF_INET6
+
+
 class WebView:
     """The server and the latest-value handoff (see module docstring)."""
 
@@ -103,6 +116,7 @@ class WebView:
         self.published = 0
         self.sent = 0  # snapshots sent to at least one client
         self._last_sent_seq = 0
+        self.refused_hosts = 0  # requests whose Host header named another address (DNS rebinding)
         self.stopping = threading.Event()
         page = files("hardware").joinpath(PAGE).read_text(encoding="utf-8")
         self.page = page.replace("__HISTORY_S__", repr(cfg.history_s)).encode()
@@ -113,7 +127,10 @@ class WebView:
 
             def do_GET(self) -> None:  # noqa: N802 - the stdlib's name
                 path = self.path.split("?")[0]
-                if path == "/":
+                if not view.host_allowed(self.headers.get("Host")):
+                    view.refused_hosts += 1
+                    self._reply(403, "text/plain", b"refused: the Host header names another address")
+                elif path == "/":
                     self._reply(200, "text/html; charset=utf-8", view.page)
                 elif path == "/state":
                     latest = view._latest
@@ -135,15 +152,27 @@ class WebView:
             def log_message(self, format: str, *args: object) -> None:  # noqa: A002 - the stdlib's name
                 pass  # the terminal belongs to the live line
 
-        self.server = ThreadingHTTPServer((cfg.host, cfg.port), Handler)
+        server_class = _IPv6Server if ":" in cfg.host else ThreadingHTTPServer
+        self.server = server_class((cfg.host, cfg.port), Handler)
         self.server.daemon_threads = True
         self.thread = threading.Thread(target=self.server.serve_forever, name="web-view", daemon=True)
         self.thread.start()
 
+    def allowed_hosts(self) -> set[str]:
+        """The Host header values a request may carry: the bound address and the configured
+        name (`localhost`), each with the bound port (IPv6 in brackets, as RFC 3986 writes it)."""
+        address, port = self.server.server_address[:2]
+        names = {address, self.cfg.host}
+        return {f"[{n}]:{port}" if ":" in n else f"{n}:{port}" for n in names}
+
+    def host_allowed(self, host: str | None) -> bool:
+        """Whether a request's Host header names this view (a missing header is refused)."""
+        return host is not None and host.strip().lower() in self.allowed_hosts()
+
     @property
     def url(self) -> str:
         host, port = self.server.server_address[:2]
-        return f"http://{host}:{port}/"
+        return f"http://[{host}]:{port}/" if ":" in host else f"http://{host}:{port}/"
 
     @property
     def skipped(self) -> int:

@@ -60,6 +60,45 @@ def test_publishing_never_waits_and_the_stream_carries_the_newest_snapshot():
         view.close()
 
 
+def _get(view: WebView, path: str, host: str | None) -> tuple[int, bytes]:
+    """A GET on the view with this Host header (None: none sent), as a rebinding page sends it."""
+    import http.client
+
+    address, port = view.server.server_address[:2]
+    conn = http.client.HTTPConnection(address, port, timeout=5)
+    try:
+        conn.putrequest("GET", path, skip_host=True)
+        if host is not None:
+            conn.putheader("Host", host)
+        conn.endheaders()
+        reply = conn.getresponse()
+        return reply.status, reply.read()
+    finally:
+        conn.close()
+
+
+@pytest.mark.parametrize("bind", ["127.0.0.1", "localhost", "::1"])
+def test_a_request_naming_another_host_is_refused(bind):
+    """DNS rebinding: a hostile name resolved to the loopback address reaches the port, but its
+    Host header names the hostile name; only the addresses the view listens on are served."""
+    view = WebView(ViewConfig(host=bind, port=0))
+    try:
+        view.publish(snapshot(1))
+        port = view.server.server_address[1]
+        good = {"127.0.0.1": [f"127.0.0.1:{port}"], "localhost": [f"localhost:{port}", f"127.0.0.1:{port}"]}
+        for host in good.get(bind, [f"[::1]:{port}"]):
+            status, body = _get(view, "/state", host)
+            assert status == 200 and json.loads(body)["force_rear_N"] == 101.0, host
+        bad = ["evil.example:80", f"evil.example:{port}", f"127.0.0.1:{port + 1}", "127.0.0.1", "", None]
+        for host in bad:
+            for path in ("/", "/state", "/events"):
+                status, body = _get(view, path, host)
+                assert status == 403 and b"force_rear_N" not in body, (host, path)
+        assert view.refused_hosts == 3 * len(bad)
+    finally:
+        view.close()
+
+
 def test_a_busy_port_is_named_in_one_line():
     from hardware.web_view import web_view
 
