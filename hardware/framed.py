@@ -12,7 +12,10 @@ every byte and packet it refused. It loses nothing: a header with an unknown typ
 the type cannot have, or a candidate whose CRC fails, costs one byte, and the search resumes at
 the next byte, so an intact packet inside a refused candidate is still found. Each type has
 its own payload length (SERVO and ACK 6 bytes, SENSOR 8 + 16 per chip), so a false header
-holds back at most one real packet. Each packet says whether its sequence number is new
+holds back at most one real packet. A packet's last byte, when it is 0xA5, is kept for the
+search as the possible first sync byte of the next packet: a packet cut by its last byte
+(0xA5, 1 in 256) is completed by the next packet's first byte, and both are returned.
+Each packet says whether its sequence number is new
 (`fresh`); duplicates and older numbers (replayed, reordered) are counted and must not count
 as a sign of life.
 """
@@ -120,6 +123,7 @@ class FramedReader:
     def __init__(self, sensor_chips: int | None = None) -> None:
         self.sensor_chips = sensor_chips
         self.buffer = bytearray()
+        self._shared = 0  # 1: the buffer starts with the last byte of the packet returned before
         self.counters = FramedCounters()
 
     def forget_sequence(self) -> None:
@@ -168,7 +172,11 @@ class FramedReader:
                 self._skip(1)
                 continue
             body = bytes(self.buffer[2 : HEADER.size + length])
-            del self.buffer[:total]
+            # a last byte 0xA5 may also be the next packet's first sync byte (this packet was
+            # cut by one byte, which that byte happened to replace): it stays for the search
+            shared = int(self.buffer[total - 1] == SYNC[0])
+            del self.buffer[: total - shared]
+            self._shared = shared
             packets.append(Packet(PacketType(kind), seq, body[HEADER.size - 2 :], self._count(kind, seq)))
 
     def _crc_ok(self, start: int, length: int) -> bool:
@@ -195,7 +203,8 @@ class FramedReader:
 
     def _skip(self, n: int) -> None:
         if n > 0:
-            self.counters.skipped_bytes += n
+            self.counters.skipped_bytes += n - self._shared  # a packet's shared last byte: no loss
+            self._shared = 0
             del self.buffer[:n]
 
     def _count(self, kind: int, seq: int) -> bool:

@@ -1,7 +1,7 @@
 """`make soak` (python -m hardware.soak): a seeded soak of the serial decoders.
 
-Framed protocol: a stream of intact SENSOR and SERVO packets with damage mixed in (cut,
-bit-flipped, false headers, garbage with sync bytes, duplicated and replayed packets) goes
+Framed protocol: a stream of intact SENSOR and SERVO packets with damage mixed in (cut at any
+byte, bit-flipped, false headers, garbage with sync bytes, duplicated and replayed packets) goes
 through `FramedReader` in random chunks and through the firmware's decoder (protocol.h, via
 the g++ host test); every intact packet must come out, duplicates and replays marked not
 fresh, nothing else accepted, and both decoders must agree packet for packet.
@@ -39,7 +39,7 @@ class FramedStream:
     data: bytes
     expected: list[tuple[bytes, bool]]
     kinds: dict[str, int] = field(default_factory=dict)
-    recut: int = 0  # cuts whose missing bytes the next segment happened to supply, cut further
+    completed: int = 0  # cut packets whose missing bytes what follows supplies (returned whole)
 
 
 def _values(rng: np.random.Generator, chips: int) -> np.ndarray:
@@ -100,13 +100,31 @@ def framed_stream(segments: int, rng: np.random.Generator) -> FramedStream:
             sent.append(packet)
             expected.append((len(parts), packet, True))
             parts.append(packet)
-    recut = 0
-    for index, whole in cuts:  # a cut is damage only if what follows does not complete it
-        following = b"".join(parts[index + 1 : index + 3])
-        while len(parts[index]) > 1 and (parts[index] + following).startswith(whole):
-            parts[index] = parts[index][:-1]
-            recut += 1
-    return FramedStream(b"".join(parts), [(p, f) for _, p, f in expected], kinds, recut)
+    completed = _completed_cuts(parts, cuts, {index for index, _, _ in expected})
+    expected += [(index, whole, True) for index, whole in completed]
+    expected.sort(key=lambda e: e[0])
+    return FramedStream(b"".join(parts), [(p, f) for _, p, f in expected], kinds, len(completed))
+
+
+def _completed_cuts(
+    parts: list[bytes], cuts: list[tuple[int, bytes]], genuine: set[int]
+) -> list[tuple[int, bytes]]:
+    """The cuts (part index, whole packet) that a lossless decoder returns whole: those whose
+    missing bytes the following bytes happen to supply, unless a genuine packet (a part sent
+    whole, with a good CRC) starts with both its sync bytes among them (that one wins; only
+    its first sync byte there is shared by both)."""
+    completed = []
+    for index, whole in cuts:
+        missing = len(whole) - len(parts[index])
+        following, starts, at = b"", [], index + 1
+        while len(following) < missing and at < len(parts):
+            if at in genuine:
+                starts.append(len(following))
+            following += parts[at]
+            at += 1
+        if (parts[index] + following).startswith(whole) and not any(o + 2 <= missing for o in starts):
+            completed.append((index, whole))
+    return completed
 
 
 def chunks(data: bytes, rng: np.random.Generator, largest: int = 4096) -> list[bytes]:
@@ -155,7 +173,8 @@ def soak_framed(segments: int, seed: int) -> dict[str, int | str]:
         "bytes": len(stream.data),
         "intact": sum(f for _, f in stream.expected),
         "repeats": sum(not f for _, f in stream.expected),
-        "recut": stream.recut,
+        "cuts": stream.kinds["cut"],
+        "completed_cuts": stream.completed,
         **match(decoded, stream.expected),
     }
     with tempfile.TemporaryDirectory() as work:

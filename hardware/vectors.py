@@ -97,6 +97,11 @@ def _false_header_passing_crc() -> bytes:
     raise RuntimeError("no false header found")  # pragma: no cover - the search always finds one
 
 
+def _ending_in_sync_byte() -> int:
+    """The first seq whose servo packet's last byte (its CRC's high byte) is 0xA5."""
+    return next(seq for seq in range(1, SEQ_MODULUS) if servo(seq)[-1] == 0xA5)
+
+
 def streams() -> list[StreamCase]:
     """The damaged streams of the shared vectors (the issue's cases first)."""
     rng = np.random.default_rng(13)
@@ -188,6 +193,12 @@ def streams() -> list[StreamCase]:
             None,
             _false_header_passing_crc() + b"".join(servo(k) for k in (2, 3)),
             _servo_run([1, 2, 3]),
+        ),
+        StreamCase(  # the next packet's first sync byte completes the cut one: both kept
+            "cut_by_its_last_byte_0xa5",
+            None,
+            servo(a5 := _ending_in_sync_byte())[:-1] + servo(a5 + 1) + servo(a5 + 2),
+            _servo_run([a5, a5 + 1, a5 + 2]),
         ),
         _mixed(rng),
     ]

@@ -83,10 +83,13 @@ struct Counters {
 // A refused candidate (unknown type, a length its type cannot have, a failed CRC) costs one
 // byte: the search resumes at the next buffered byte, so a packet inside it is still found.
 // A candidate with a good CRC is refused too when a packet with a good CRC starts inside it.
+// A returned packet's last byte, when it is 0xA5, stays as the next packet's possible first
+// sync byte (framed.py: a packet cut by that byte is completed by the next packet's first).
 template <uint16_t CAPACITY>
 struct Decoder {
   uint8_t buf[2 * CAPACITY];
   uint16_t have = 0, frame = 0;  // frame: bytes of the packet the last poll() returned
+  bool kept = false, shared = false;  // its last byte stays (0xA5); the buffer starts with one
   uint8_t sensor_chips;          // the one SENSOR length accepted (0: any)
   uint8_t type = 0; uint16_t seq = 0, length = 0; bool fresh = false;
   uint16_t last_seq[4] = {0, 0, 0, 0};
@@ -122,7 +125,10 @@ struct Decoder {
       int8_t inner = inner_packet(total);
       if (inner < 0) return false;  // need more bytes to know
       if (inner) { ++counters.overlapped; drop(1, true); continue; }
-      type = buf[2]; seq = get_u16(buf + 3); length = n; frame = total;
+      // a last byte 0xA5 may also be the next packet's first sync byte (this one was cut by
+      // a byte that byte replaced): it stays in the buffer for the search
+      kept = buf[total - 1] == SYNC0;
+      type = buf[2]; seq = get_u16(buf + 3); length = n; frame = (uint16_t)(total - kept);
       fresh = count();
       return true;
     }
@@ -156,10 +162,12 @@ struct Decoder {
     return 0;
   }
 
+  // skipped: refused bytes (counted, less a packet's shared last byte); else the packet poll()
+  // returned, whose shared last byte (kept) starts the buffer
   void drop(uint16_t n, bool skipped) {
     memmove(buf, buf + n, have - n);
     have = (uint16_t)(have - n);
-    if (skipped) counters.skipped += n; else frame = 0;
+    if (skipped) { counters.skipped += n - shared; shared = 0; } else { frame = 0; shared = kept; }
   }
 
   bool count() {
