@@ -20,6 +20,15 @@ from envs.damper import Damper
 CONTROLLER_NAMES = (
     "feedforward", "feedforward:sensed", "rule-based", "fixed:DEG", "oracle", "policy:BUNDLE_DIR",
 )
+# Not deployable: the oracle knows every stride in advance, and the clock schedule reads the
+# simulator's true gait clock, which the prototype does not have.
+NOT_DEPLOYABLE = ("oracle", "feedforward", "feedforward:clock")
+
+
+def is_deployable_baseline(spec: str) -> bool:
+    """Whether a controller is a baseline the prototype can run (no policy, no knowledge it
+    lacks): what `ankle compare` picks its best deployable baseline among."""
+    return spec not in NOT_DEPLOYABLE and spec.partition(":")[0] != "policy"
 
 
 def make_controller(spec: str, cfg: ProjectConfig) -> Controller:

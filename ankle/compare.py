@@ -43,7 +43,7 @@ from agents.digest import (
     tree_digest,
 )
 from agents.project_config import ProjectConfig
-from agents.registry import make_controller
+from agents.registry import is_deployable_baseline, make_controller
 from agents.rollout import Trajectory
 from agents.scenario_runs import ScenarioSet, run_scenario, scenario_batch
 from ankle.oracle_gap import gap_closed, gap_closed_where_defined, share_of_gap
@@ -58,6 +58,8 @@ CHUNK_SEEDS = {"oracle": 1}
 SEED_FOLDER = re.compile(r"(?<=/)seed-\d+(?=/|$)")  # a whole folder name: not reseed-1
 # Below this, a controller "beating" the oracle is rounding, not a failure of the optimiser.
 ORACLE_TOLERANCE_DEG = 1e-6
+# "No harm": a controller worse on a seed than the best deployable baseline by more than this.
+NO_HARM_MARGIN_DEG = 0.2
 
 
 @dataclass
@@ -325,42 +327,66 @@ def group_summary(rows: list[dict], members: list[str], scenario: str, metric: s
     return summarise_seeds(scores.mean(axis=1)) if scores.size else None
 
 
-def two_way_lines(rows: list[dict], members: list[str], scenario: str, baseline: str) -> list[str]:
-    """What the gap closed and the improvement on the baseline would be on subjects drawn
-    again: training seeds and subjects resampled, the baseline and oracle on the same draw."""
+def two_way_lines(rows: list[dict], members: list[str], scenario: str, baselines: list[str]) -> list[str]:
+    """What the gap closed and the improvement on each baseline would be on subjects drawn
+    again: training seeds and subjects resampled, the baselines and oracle on the same draw."""
     scores = group_scores(rows, members, scenario, HEADLINE)
-    base, oracle = (per_seed(rows, c, scenario, HEADLINE) for c in (baseline, "oracle"))
     seeds = list(per_seed(rows, members[0], scenario, HEADLINE))
-    if len(members) < 2 or list(base) != seeds:
+    base = {b: per_seed(rows, b, scenario, HEADLINE) for b in baselines}
+    base = {b: v for b, v in base.items() if list(v) == seeds}
+    if len(members) < 2 or not base:
         return []
-    reference = {"base": np.array(list(base.values()))}
-    if list(oracle) == seeds:
+    reference = {b: np.array(list(v.values())) for b, v in base.items()}
+    oracle = per_seed(rows, "oracle", scenario, HEADLINE)
+    has_oracle = list(oracle) == seeds
+    if has_oracle:
         reference["oracle"] = np.array(list(oracle.values()))
-
-    def improvement(p: np.ndarray, r: dict[str, np.ndarray]) -> np.ndarray:  # (reps, seeds, subjects)
-        return r["base"].mean(axis=1) - p.mean(axis=(1, 2))
-
-    def closed(p: np.ndarray, r: dict[str, np.ndarray]) -> np.ndarray:
-        base, oracle = r["base"].mean(axis=1), r["oracle"].mean(axis=1)
-        return 100.0 * gap_closed_where_defined(p.mean(axis=(1, 2)), base, oracle)
 
     def estimate(statistic: Callable) -> tuple[float, float, float]:  # these subjects, then redrawn
         value = float(statistic(scores[None], {k: v[None] for k, v in reference.items()})[0])
         return (value, *two_way_ci(scores, reference, statistic))
 
-    value, lo, hi = estimate(improvement)
-    lines = [f"- {baseline}'s RMSE 10-55 % minus the policy's: {value:.2f} [{lo:.2f}, {hi:.2f}] deg"]
-    if "oracle" in reference:
-        value, lo, hi = estimate(closed)
-        if np.isfinite(value) and np.isfinite(lo):
-            lines.append(f"- gap to the oracle closed: {value:.0f} [{lo:.0f}, {hi:.0f}] %")
+    lines = []
+    for name in base:
+        def improvement(p: np.ndarray, r: dict[str, np.ndarray], name: str = name) -> np.ndarray:
+            return r[name].mean(axis=1) - p.mean(axis=(1, 2))  # p: (reps, seeds, subjects)
+
+        def closed(p: np.ndarray, r: dict[str, np.ndarray], name: str = name) -> np.ndarray:
+            return 100.0 * gap_closed_where_defined(
+                p.mean(axis=(1, 2)), r[name].mean(axis=1), r["oracle"].mean(axis=1)
+            )
+
+        value, lo, hi = estimate(improvement)
+        lines.append(f"- {name}'s RMSE 10-55 % minus the policy's: {value:.2f} [{lo:.2f}, {hi:.2f}] deg")
+        if has_oracle:
+            value, lo, hi = estimate(closed)
+            if np.isfinite(value) and np.isfinite(lo):
+                lines.append(f"- gap to the oracle closed from {name}: {value:.0f} [{lo:.0f}, {hi:.0f}] %")
     return [
         f"If the {len(seeds)} subjects were drawn again (training seeds and subjects resampled, "
-        f"{baseline} and the oracle on the same subjects; 95 % bootstrap):",
+        f"{' and '.join(base)} and the oracle on the same subjects; 95 % bootstrap):",
         "",
         *lines,
         "",
     ]
+
+
+def best_baseline(rows: list[dict], specs: list[str], scenario: str) -> str | None:
+    """The deployable baseline (`is_deployable_baseline`) with the lowest mean RMSE 10-55 %
+    over this set's seeds: what could be fitted instead of a policy (None if none ran)."""
+    means = {}
+    for spec in specs:
+        scores = per_seed(rows, spec, scenario, HEADLINE) if is_deployable_baseline(spec) else {}
+        if scores:
+            means[spec] = float(np.mean(list(scores.values())))
+    return min(means, key=means.__getitem__) if means else None
+
+
+def harmed_seeds(mine: dict[int, float], best: dict[int, float]) -> tuple[int, int]:
+    """Of the seeds both ran, how many a controller is worse on than the best baseline by more
+    than NO_HARM_MARGIN_DEG, and how many both ran."""
+    shared = [s for s in mine if s in best]
+    return sum(mine[s] > best[s] + NO_HARM_MARGIN_DEG for s in shared), len(shared)
 
 
 def group_section(
@@ -368,6 +394,7 @@ def group_section(
 ) -> list[str]:
     """summary.md's lines for one policy group on one scenario set."""
     baseline = baseline_of(specs)
+    best = best_baseline(rows, specs, scenario)
     rmse = group_summary(rows, members, scenario, HEADLINE)
     travel = group_summary(rows, members, scenario, "servo_travel_deg")
     if rmse is None or travel is None:
@@ -400,22 +427,41 @@ def group_section(
         "| RMSE 10-55 % [deg] | " + " | ".join(ci(rmse)) + " |",
         "| servo travel / stride [deg] | " + " | ".join(ci(travel, fmt="{:.0f}")) + " |",
     ]
-    base = per_seed(rows, baseline, scenario, HEADLINE)
     base_travel = per_seed(rows, baseline, scenario, "servo_travel_deg")
-    if base:
-        base_mean = float(np.mean(list(base.values())))
+    if base_travel:
         ratio_scale = 1.0 / float(np.mean(list(base_travel.values())))
         lines.append(f"| travel / {baseline}'s | " + " | ".join(ci(travel, ratio_scale)) + " |")
+    oracle = per_seed(rows, "oracle", scenario, HEADLINE)
+    compared = [b for b in dict.fromkeys([baseline, best]) if b and per_seed(rows, b, scenario, HEADLINE)]
+    for name in compared:
+        base = per_seed(rows, name, scenario, HEADLINE)
+        base_mean = float(np.mean(list(base.values())))
         better = sum(v < base_mean for v in rmse.per_seed)
-        lines.append(f"| seeds better than {baseline} ({base_mean:.2f}) | {better} of {len(members)} | | |")
-        oracle = per_seed(rows, "oracle", scenario, HEADLINE)
+        lines.append(f"| seeds better than {name} ({base_mean:.2f}) | {better} of {len(members)} | | |")
         if oracle:
             shares = gap_closed(np.array(rmse.per_seed), base_mean, float(np.mean(list(oracle.values()))))
             if shares is not None:
                 closed = summarise_seeds(100.0 * shares)
-                lines.append("| gap to oracle closed [%] | " + " | ".join(ci(closed, fmt="{:.0f}")) + " |")
-    lines.append("")
-    return lines + (two_way_lines(rows, members, scenario, baseline) if base else [])
+                cells = " | ".join(ci(closed, fmt="{:.0f}"))
+                lines.append(f"| gap to oracle closed from {name} [%] | {cells} |")
+    harm_line = []
+    if best is not None:
+        best_scores = per_seed(rows, best, scenario, HEADLINE)
+        harmed = [harmed_seeds(per_seed(rows, m, scenario, HEADLINE), best_scores) for m in members]
+        shares = summarise_seeds([100.0 * worse / max(n, 1) for worse, n in harmed])
+        lines.append(
+            f"| scenario seeds worse than {best} by > {NO_HARM_MARGIN_DEG:g} deg [%] | "
+            + " | ".join(ci(shares, fmt="{:.0f}")) + " |"
+        )
+        worse, n = (sum(v) for v in zip(*harmed))
+        harm_line = [
+            "",
+            f"No harm: worse than {best} (the best deployable baseline here) by more than "
+            f"{NO_HARM_MARGIN_DEG:g} deg on {worse} of {n} (training seed, scenario seed) pairs "
+            f"({100.0 * worse / max(n, 1):.0f} %).",
+        ]
+    lines += [*harm_line, ""]
+    return lines + two_way_lines(rows, members, scenario, compared)
 
 
 def summary_markdown(
@@ -432,47 +478,18 @@ def summary_markdown(
         "",
         "Mean over seeds (each seed averaged over its strides) with the 95 % t-interval. "
         "Gap to oracle: the paired difference in RMSE 10-55 % to the oracle on the same "
-        f"seeds; gap closed: the share of {baseline}'s gap that a controller closes; travel "
-        f"ratio: servo travel per stride over {baseline}'s.",
+        f"seeds; gap closed: the share of a baseline's gap that a controller closes, from {baseline} "
+        "and from the set's best deployable baseline (the lowest mean RMSE among the baselines the "
+        "prototype can run: never the oracle, a policy or the clock schedule, which reads the "
+        f"simulator's gait clock); harm: the seeds on which a controller is worse than that best "
+        f"baseline by more than {NO_HARM_MARGIN_DEG:g} deg; travel ratio: servo travel per stride "
+        f"over {baseline}'s.",
         "",
     ]
     for warning in warnings or []:
         lines += [f"> **{warning}**", ""]
     for name in scenario_names:
-        oracle = per_seed(rows, "oracle", name, HEADLINE) if "oracle" in specs else {}
-        lines += [
-            f"## {name}",
-            "",
-            "| controller | seeds | RMSE 10-55 % [deg] | RMSE stance [deg] | end-stop hits "
-            "| servo travel [deg] | travel ratio | gap to oracle [deg] | gap closed |",
-            "|---|---|---|---|---|---|---|---|---|",
-        ]
-        base = per_seed(rows, baseline, name, HEADLINE)
-        base_travel = per_seed(rows, baseline, name, "servo_travel_deg")
-        for spec in specs:
-            head = per_seed(rows, spec, name, HEADLINE)
-            if not head:
-                continue
-            cells = []
-            for metric in TABLE_METRICS:
-                mean, half = interval95(np.array(list(per_seed(rows, spec, name, metric).values())))
-                cells.append(f"{mean:.2f} ± {half:.2f}")
-            ratio = "-"
-            if base_travel:
-                travel = np.mean(list(per_seed(rows, spec, name, "servo_travel_deg").values()))
-                ratio = f"{travel / np.mean(list(base_travel.values())):.2f}"
-            gap, closed = "-", "-"
-            if oracle and spec != "oracle":
-                mean, half = interval95(np.array([head[s] - oracle[s] for s in head]))
-                gap = f"{mean:.2f} ± {half:.2f}"
-                if base and spec != baseline:
-                    # paired gaps: the controller's on its seeds, the baseline's on its own
-                    share = share_of_gap(mean, float(np.mean([base[s] - oracle[s] for s in base])))
-                    if share is not None:
-                        closed = f"{100.0 * share:.0f} %"
-            lines.append(
-                f"| {spec} | {len(head)} | " + " | ".join(cells) + f" | {ratio} | {gap} | {closed} |"
-            )
+        lines += [f"## {name}", "", *scenario_table(rows, specs, name, baseline)]
         spread = (spreads or {}).get(name)
         if spread:
             lines += [
@@ -484,6 +501,60 @@ def summary_markdown(
         for label, members in (groups or {}).items():
             lines += group_section(rows, label, members, name, specs)
     return "\n".join(lines)
+
+
+def scenario_table(rows: list[dict], specs: list[str], name: str, baseline: str) -> list[str]:
+    """One scenario set's table in summary.md: a row per controller, and which baseline is the
+    best deployable one there."""
+    oracle = per_seed(rows, "oracle", name, HEADLINE) if "oracle" in specs else {}
+    best = best_baseline(rows, specs, name)
+    best_scores = per_seed(rows, best, name, HEADLINE) if best else {}
+    best_label = best or "best baseline"
+    lines = []
+    if best:
+        lines += [
+            f"Best deployable baseline: {best} ({np.mean(list(best_scores.values())):.2f} deg).",
+            "",
+        ]
+    lines += [
+        "| controller | seeds | RMSE 10-55 % [deg] | RMSE stance [deg] | end-stop hits "
+        f"| servo travel [deg] | travel ratio | gap to oracle [deg] | gap closed from {baseline} "
+        f"| gap closed from {best_label} | seeds worse than {best_label} by > {NO_HARM_MARGIN_DEG:g} deg |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    base_travel = per_seed(rows, baseline, name, "servo_travel_deg")
+    for spec in specs:
+        head = per_seed(rows, spec, name, HEADLINE)
+        if not head:
+            continue
+        cells = []
+        for metric in TABLE_METRICS:
+            mean, half = interval95(np.array(list(per_seed(rows, spec, name, metric).values())))
+            cells.append(f"{mean:.2f} ± {half:.2f}")
+        ratio = "-"
+        if base_travel:
+            travel = np.mean(list(per_seed(rows, spec, name, "servo_travel_deg").values()))
+            ratio = f"{travel / np.mean(list(base_travel.values())):.2f}"
+        gap, closed = "-", ["-", "-"]
+        if oracle and spec != "oracle":
+            mean, half = interval95(np.array([head[s] - oracle[s] for s in head]))
+            gap = f"{mean:.2f} ± {half:.2f}"
+            for k, reference in enumerate((baseline, best)):
+                base = per_seed(rows, reference, name, HEADLINE) if reference else {}
+                if base and spec != reference:
+                    # paired gaps: the controller's on its seeds, the baseline's on its own
+                    share = share_of_gap(mean, float(np.mean([base[s] - oracle[s] for s in base])))
+                    if share is not None:
+                        closed[k] = f"{100.0 * share:.0f} %"
+        harm = "-"
+        if best_scores and spec not in (best, "oracle"):
+            worse, n = harmed_seeds(head, best_scores)
+            harm = f"{worse} of {n}"
+        lines.append(
+            f"| {spec} | {len(head)} | " + " | ".join(cells)
+            + f" | {ratio} | {gap} | {' | '.join(closed)} | {harm} |"
+        )
+    return lines
 
 
 def write_results_csv(rows: list[dict], path: Path) -> None:

@@ -225,7 +225,7 @@ def test_summary_gives_per_seed_mean_iqm_gap_closed_and_travel_ratio():
     assert "minus the policy's: 2.00 [" in better
     lo, hi = (float(v) for v in better.split("[")[1].split("]")[0].split(","))
     assert 1.0 <= lo <= 2.0 <= hi <= 3.0  # every seed is 1-3 deg better on each subject
-    assert "- gap to the oracle closed: 50 [" in section
+    assert "- gap to the oracle closed from feedforward:sensed: 50 [" in section
 
 
 def test_no_gap_closed_where_the_baseline_is_at_the_oracle_already():
@@ -371,3 +371,42 @@ def test_each_single_factor_set_moves_one_condition_of_nominal_to_its_training_r
     moved = {k for k in type(base).model_fields if getattr(varied, k) != getattr(base, k)}
     assert moved and (moved == SENSOR_ERROR or len(moved) == 1), moved
     assert all(getattr(varied, k) == getattr(training, k) for k in moved)
+
+
+def test_gaps_are_measured_from_the_best_deployable_baseline_beside_the_sensed_schedule():
+    """The best deployable baseline is the lowest mean among those the prototype can run: here
+    rule-based (8.5), not the clock schedule (7.0, it reads the simulator's gait clock) nor the
+    oracle or a policy. Gap closed from each, and the seeds a policy harms by > 0.2 deg."""
+    members = [f"policy:r/seed-{k}/best" for k in range(2)]
+    values = {"feedforward": [7.0, 7.0], "feedforward:sensed": [10.0, 12.0], "rule-based": [8.0, 9.0],
+              "oracle": [5.0, 6.0], members[0]: [8.3, 9.1], members[1]: [6.0, 7.0]}
+    text = summary_markdown(synthetic_rows(values, dict.fromkeys(values, 100.0)), list(values), ["s"],
+                            {"s": [0.0]}, {"policy:r/seed-*/best": members})
+    assert "Best deployable baseline: rule-based (8.50 deg)." in text
+    header = next(line for line in text.splitlines() if line.startswith("| controller |"))
+    assert header.split("|")[9:12] == [" gap closed from feedforward:sensed ", " gap closed from rule-based ",
+                                       " seeds worse than rule-based by > 0.2 deg "]
+    row = next(line for line in text.splitlines() if line.startswith(f"| {members[1]} |"))
+    cells = [c.strip() for c in row.split("|")]
+    assert cells[9:12] == ["82 %", "67 %", "0 of 2"]  # gap 1 of 5.5 deg, 1 of 3 deg left
+    row = next(line for line in text.splitlines() if line.startswith(f"| {members[0]} |"))
+    assert row.split("|")[11].strip() == "1 of 2"  # 8.3 > 8.0 + 0.2 on seed 0; 9.1 within 0.2
+    assert next(line for line in text.splitlines() if line.startswith("| rule-based |")).endswith("| - | - |")
+    section = text[text.index("### policy:r/seed-*/best"):]
+    assert "| seeds better than rule-based (8.50) | 1 of 2 |" in section
+    assert "| gap to oracle closed from rule-based [%] | -7 / 67 | 30 [" in section
+    assert "| scenario seeds worse than rule-based by > 0.2 deg [%] | 50 / 0 | 25 [" in section
+    assert "No harm: worse than rule-based (the best deployable baseline here) by more than 0.2 deg " \
+           "on 1 of 4 (training seed, scenario seed) pairs (25 %)." in section
+    assert "- gap to the oracle closed from rule-based: 30 [" in section
+    assert "- gap to the oracle closed from feedforward:sensed: " in section
+
+
+def test_the_best_baseline_is_never_the_oracle_a_policy_or_the_clock_schedule():
+    from agents.compare import best_baseline
+
+    values = {"oracle": [1.0], "feedforward": [2.0], "policy:p": [1.5], "fixed:135": [9.0],
+              "rule-based": [8.0]}
+    rows = synthetic_rows(values, dict.fromkeys(values, 1.0))
+    assert best_baseline(rows, list(values), "s") == "rule-based"
+    assert best_baseline(rows, ["oracle", "policy:p"], "s") is None
