@@ -4,6 +4,7 @@ and classify plantar-force data."""
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -101,9 +102,11 @@ def cmd_eval(args: argparse.Namespace, cfg: ProjectConfig) -> int:
     out = args.out or Path(args.model) / f"eval_{Path(args.data).stem}.png"
     out.parent.mkdir(parents=True, exist_ok=True)
     save(force_estimate_figure(ds.time_s, ds.force_N, estimate, fig, ds.force_unit), out)
+    scale_from = "--full-scale" if args.full_scale else "the data's peak"
     print(
         f"RMSE {fig['rmse']:.2f} {ds.force_unit}, MAE {fig['mae']:.2f} {ds.force_unit}, "
-        f"{fig['rmse_pct_full_scale']:.2f} % of full scale ({full_scale:.0f}); plot {out}"
+        f"{fig['rmse_pct_full_scale']:.2f} % of full scale ({full_scale:.0f} {ds.force_unit}, "
+        f"{scale_from}); plot {out}"
     )
     return 0
 
@@ -162,10 +165,33 @@ def cmd_walk(args: argparse.Namespace, cfg: ProjectConfig) -> int:
     return 0
 
 
+# A plantar force per module above this is no reading of a person: about five body weights
+# of a 120 kg wearer (running peaks are 2.5-3).
+PLAUSIBLE_MAX_FORCE_N = 6000.0
+
+
+def plantar_force_N(text: str) -> float:
+    """A finite force >= 0 in newtons, within PLAUSIBLE_MAX_FORCE_N."""
+    value = non_negative(text)
+    if value > PLAUSIBLE_MAX_FORCE_N:
+        raise argparse.ArgumentTypeError(
+            f"{text} N: above {PLAUSIBLE_MAX_FORCE_N:g} N, more than any foot module carries; forces are in N"
+        )
+    return value
+
+
 def cmd_classify(args: argparse.Namespace, cfg: ProjectConfig) -> int:
     from sensing.stance import Stance, classify
 
-    print(Stance(int(classify(args.rear, args.fore, cfg.sensing.stance))).label)
+    stance = Stance(int(classify(args.rear, args.fore, cfg.sensing.stance)))
+    print(stance.label)
+    total, contact = args.rear + args.fore, cfg.sensing.stance.contact_N
+    if stance == Stance.NO_CONTACT and total > 0.0:
+        print(
+            f"classify: the total {total:g} N is below sensing.stance.contact_N ({contact:g} N), so no "
+            f"contact; the forces are in N (were they in kN? {total:g} kN is {1e3 * total:g} N)",
+            file=sys.stderr,
+        )
     return 0
 
 
@@ -293,6 +319,7 @@ def add_parser(sub: argparse._SubParsersAction, add_config: Callable) -> None:
         "classify", help="stance label of a rearfoot/forefoot force pair", formatter_class=DEFAULTS
     )
     add_config(p)
-    p.add_argument("--rear", type=non_negative, required=True, help="rearfoot force, N (finite, >= 0)")
-    p.add_argument("--fore", type=non_negative, required=True, help="forefoot force, N (finite, >= 0)")
+    help_n = f"force, N (finite, 0..{PLAUSIBLE_MAX_FORCE_N:g})"
+    p.add_argument("--rear", type=plantar_force_N, required=True, help=f"rearfoot {help_n}")
+    p.add_argument("--fore", type=plantar_force_N, required=True, help=f"forefoot {help_n}")
     p.set_defaults(func=cmd_classify)

@@ -153,7 +153,6 @@ class DeploySummary:
 
     def text(self) -> str:
         loop = self.loop
-        drops = {k: v for k, v in self.drops.items() if v}
         return "\n".join(
             [
                 f"stopped: {self.stop_reason}",
@@ -161,11 +160,17 @@ class DeploySummary:
                 f"tick), missed ticks {loop['misses']}, work p50 {loop['work_p50_ms']:.2f} ms "
                 f"p99 {loop['work_p99_ms']:.2f} ms; frame to command written "
                 f"p50 {loop['response_p50_ms']:.3f} ms p99 {loop['response_p99_ms']:.3f} ms",
-                f"fresh sensor frames {self.frames}, drops during the run {drops or 0}, "
+                f"fresh sensor frames {self.frames}, drops during the run: {counts_in_words(self.drops)}; "
                 f"start-up backlog {self.backlog_frames} frames (stale, not acted on)",
-                f"safety {self.safety}, servo acks {self.acks}",
+                f"safety: {counts_in_words(self.safety)}; servo acks {self.acks}",
             ]
         )
+
+
+def counts_in_words(counts: dict[str, int]) -> str:
+    """Non-zero counts as "rate limited 12, watchdog trips 1" (or "none"): a summary line a
+    person reads, not a Python dict."""
+    return ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in counts.items() if v) or "none"
 
 
 class Deployer:

@@ -874,3 +874,17 @@ def test_review_refuses_a_truncated_row_or_a_bad_number_with_file_and_line(capsy
     garbled[2][header.index("command_servo_deg")] = "x"
     log, err = _review_of(capsys, tmp_path, garbled)
     assert err == f"ankle: error: {log}:3: 'x' in column command_servo_deg is not a number"
+
+
+def test_the_deploy_summary_reads_as_words_not_python_dicts():
+    from hardware.deploy import DeploySummary
+
+    loop = dict.fromkeys(("cycles", "frame_cycles", "tick_cycles", "misses"), 0) | dict.fromkeys(
+        ("work_p50_ms", "work_p99_ms", "response_p50_ms", "response_p99_ms"), 0.5)
+    summary = DeploySummary(loop, 100, {"crc": 0, "bad_payloads": 2}, 3,
+                            {"clamped": 0, "rate_limited": 12, "watchdog_trips": 1}, 90, "duration").text()
+    assert "{" not in summary and "'" not in summary
+    assert "drops during the run: bad payloads 2;" in summary
+    assert "safety: rate limited 12, watchdog trips 1; servo acks 90" in summary
+    quiet = DeploySummary(loop, 100, {"crc": 0}, 0, {"clamped": 0}, 90, "duration").text()
+    assert "drops during the run: none;" in quiet and "safety: none;" in quiet

@@ -29,7 +29,8 @@ def gait_model(tmp_path_factory):
 def test_synth_train_eval_classify(gait_model, capsys):
     data, model = gait_model
     assert main(["sensing", "eval", *CFG, "--model", str(model), "--data", str(data)]) == 0
-    assert "% of full scale" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "% of full scale (" in out and " N, the data's peak); plot" in out  # the scale has its unit
     assert (model / "eval_gait.png").stat().st_size > 5000  # named after the data, not eval.png
     assert not (model / "eval.png").exists()
     assert main(["sensing", "classify", *CFG, "--rear", "0", "--fore", "626.78"]) == 0
@@ -87,6 +88,7 @@ def test_loso_and_walk_report_per_session_and_per_stride(gait_model, tmp_path, c
         (["classify", "--fore", "nan", "--rear", "100"], "--fore"),
         (["classify", "--fore", "10", "--rear", "-5"], "--rear"),
         (["classify", "--fore", "inf", "--rear", "5"], "--fore"),
+        (["classify", "--fore", "6500", "--rear", "5"], "--fore"),  # grams, or a typo: no foot's force
         (["walk", "--drift-uT-per-s", "-1"], "--drift-uT-per-s"),
         (["loso", "--history", "9"], "--history"),
         (["loso", "--history", "-1"], "--history"),
@@ -166,3 +168,15 @@ def test_sweep_bench_refuses_bad_worker_counts_naming_the_option(workers, capsys
     err = capsys.readouterr().err
     assert f"argument --workers: {workers!r}: expected comma-separated worker counts >= 1" in err
     assert "Traceback" not in err
+
+
+def test_classify_says_why_a_small_force_is_no_contact(capsys):
+    """Forces given in kN (0.4 and 0.3) are below the contact threshold: the label says
+    no-contact, and a line on stderr says why and that the unit is N."""
+    assert main(["sensing", "classify", "--rear", "0.4", "--fore", "0.3"]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.strip() == "no-contact"
+    assert "the total 0.7 N is below sensing.stance.contact_N (50 N)" in captured.err
+    assert "0.7 kN is 700 N" in captured.err
+    assert main(["sensing", "classify", "--rear", "0", "--fore", "0"]) == 0
+    assert capsys.readouterr().err == ""  # an unloaded foot needs no word
