@@ -586,6 +586,12 @@ def bar_stats(
     return bars
 
 
+def file_safe(name: str) -> str:
+    """A scenario set's name as part of a file name: a per-condition set `my_subjects:S01`
+    becomes `my_subjects-S01` (a colon is no file name on Windows, nor after scp host:)."""
+    return re.sub(r"[^\w.-]", "-", name)
+
+
 def write_outputs(
     comparison: Comparison,
     specs: list[str],
@@ -608,7 +614,7 @@ def write_outputs(
     write_file(out / "summary.md", summary)
     later_seeds = {m for members in groups.values() for m in members[1:]}  # one run per group
     figures = {
-        f"trajectories_{name}": trajectory_figure(
+        f"trajectories_{file_safe(name)}": trajectory_figure(
             {k: v for k, v in comparison.examples[name].items() if k not in later_seeds},
             title=f"{name}, first stride of {comparison.subjects.get(name, 'the first seed')}",
         )

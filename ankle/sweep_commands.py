@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import shlex
 from pathlib import Path
 
 from ankle.arguments import positive_int, positive_int_list
@@ -29,6 +30,18 @@ def _optuna() -> None:
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
 
 
+def report_hint(storage: str, study: str, out: Path) -> str:
+    """The closing line: the report command for this very study, ready to paste (the password,
+    if the URL holds one, left out)."""
+    from agents.sweep_storage import redacted
+
+    shown = redacted(storage)
+    command = shlex.join(["ankle", "sweep", "report", "--storage", shown, "--study", study,
+                          "--out", str(out / "report")])
+    secret = " (put the password back in place of ***)" if shown != storage else ""
+    return f"run directories in {out}; report: {command}{secret}"
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     _needs(args, "storage", "study")
     _optuna()
@@ -44,9 +57,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     final = progress_line(study, sweep)
     if final != worker.last_progress_line:  # the study moved on since this worker last said
         print(final)
-    print(
-        f"run directories in {out}; report: ankle sweep report --storage URL --study {args.study} --out DIR"
-    )
+    print(report_hint(args.storage, args.study, out))
     return 0
 
 

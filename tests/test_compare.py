@@ -410,3 +410,18 @@ def test_the_best_baseline_is_never_the_oracle_a_policy_or_the_clock_schedule():
     rows = synthetic_rows(values, dict.fromkeys(values, 1.0))
     assert best_baseline(rows, list(values), "s") == "rule-based"
     assert best_baseline(rows, ["oracle", "policy:p"], "s") is None
+
+
+def test_output_file_names_hold_no_colon(tmp_path, paper_cfg, capsys):
+    """A per-condition set is named `NAME:CONDITION`; its plot is trajectories_NAME-CONDITION.png."""
+    import agents.compare as cmp
+    from agents.scenarios import load_scenario
+
+    path = tmp_path / "one.yaml"
+    path.write_text(yaml.safe_dump({"seeds": {"start": 0, "count": 1}, "strides": 1}))
+    scenario = load_scenario(str(path)).model_copy(update={"name": "my_subjects:S01"})
+    comparison = cmp.compare(paper_cfg, ["fixed:135"], [scenario], jobs=1, progress=False)
+    cmp.write_outputs(comparison, ["fixed:135"], [scenario.name], tmp_path / "cmp")
+    names = sorted(p.name for p in (tmp_path / "cmp").iterdir())
+    assert "trajectories_my_subjects-S01.png" in names and not any(":" in n for n in names)
+    assert "## my_subjects:S01" in (tmp_path / "cmp" / "summary.md").read_text()  # the set keeps its name

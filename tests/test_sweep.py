@@ -514,3 +514,14 @@ def test_pruning_spares_the_first_evaluation_and_the_last(tmp_path):
     assert late(10, {"rmse_10_55_deg": 5.0}) is True
     assert late(200, {"rmse_10_55_deg": 5.0}) is True and not late.pruned  # at its end: complete
     assert late.objective() == 5.0 and early.objective() == 5.0
+
+
+def test_the_closing_hint_names_the_storage_used_and_hides_its_password():
+    from agents.cli_sweep import report_hint
+
+    hint = report_hint("sqlite:///runs/sweeps/demo.db", "demo", Path("runs/sweeps/demo"))
+    assert hint.endswith("ankle sweep report --storage sqlite:///runs/sweeps/demo.db --study demo "
+                         "--out runs/sweeps/demo/report")
+    hint = report_hint("postgresql://ankle:s3cret@db:5432/ankle", "seeds", Path("out dir"))
+    assert "s3cret" not in hint and "--storage 'postgresql://ankle:***@db:5432/ankle'" in hint
+    assert "--out 'out dir/report'" in hint and "put the password back" in hint
