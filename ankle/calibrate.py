@@ -43,13 +43,14 @@ def calibrate_schedule(
 ) -> tuple[FeedforwardConfig, float]:
     """The best schedule found and its 10-55 % RMSE (deg)."""
     batch = AnkleBatch(cfg.dynamics(), n_envs=1)
-    generation = [0]
+    generation, last = [0], [np.inf]
 
     def objective(x: np.ndarray) -> float:
         return schedule_rmse(batch, cfg, schedule_from_vector(x))
 
     def report(intermediate_result: OptimizeResult) -> None:
         generation[0] += 1
+        last[0] = float(intermediate_result.fun)
         if progress:
             print(f"  generation {generation[0]:3d}: best RMSE 10-55 % = "
                   f"{intermediate_result.fun:.3f} deg", flush=True)
@@ -59,4 +60,7 @@ def calibrate_schedule(
         objective, PCT_BOUNDS + damper_bounds, maxiter=max_iterations, popsize=12, seed=seed,
         tol=1e-6, polish=True, callback=report,
     )
+    if progress and result.fun != last[0]:  # the local polish moved the best candidate
+        print(f"  polish (L-BFGS-B from the best candidate): best RMSE 10-55 % = {result.fun:.3f} deg",
+              flush=True)
     return schedule_from_vector(result.x), float(result.fun)

@@ -119,3 +119,16 @@ def test_an_unforeseen_exception_is_one_line_not_a_traceback(capsys, monkeypatch
     monkeypatch.setenv("ANKLE_DEBUG", "1")
     with pytest.raises(KeyError):
         main(["boom"])
+
+
+def test_calibrate_says_why_its_result_differs_from_its_last_generation(capsys):
+    """Differential evolution's last generation and its result differ by the local polish
+    (2.498 against 2.491 once): the polish gets its own line, which the result matches."""
+    from ankle.calibrate import calibrate_schedule
+
+    _, rmse = calibrate_schedule(load_config(PAPER_YAML), max_iterations=1, seed=0)
+    lines = capsys.readouterr().out.rstrip().splitlines()
+    assert lines[0].startswith("  generation   1: best RMSE 10-55 % = ")
+    assert lines[-1].endswith(f"= {rmse:.3f} deg")
+    if len(lines) > 1:
+        assert lines[-1].startswith("  polish (L-BFGS-B from the best candidate)")
