@@ -33,7 +33,7 @@ def _optuna() -> None:
 def report_hint(storage: str, study: str, out: Path) -> str:
     """The closing line: the report command for this very study, ready to paste (the password,
     if the URL holds one, left out)."""
-    from agents.sweep_storage import redacted
+    from ankle.sweep_storage import redacted
 
     shown = redacted(storage)
     command = shlex.join(["ankle", "sweep", "report", "--storage", shown, "--study", study,

@@ -403,7 +403,7 @@ def test_gaps_are_measured_from_the_best_deployable_baseline_beside_the_sensed_s
 
 
 def test_the_best_baseline_is_never_the_oracle_a_policy_or_the_clock_schedule():
-    from agents.compare import best_baseline
+    from ankle.compare import best_baseline
 
     values = {"oracle": [1.0], "feedforward": [2.0], "policy:p": [1.5], "fixed:135": [9.0],
               "rule-based": [8.0]}
@@ -414,8 +414,8 @@ def test_the_best_baseline_is_never_the_oracle_a_policy_or_the_clock_schedule():
 
 def test_output_file_names_hold_no_colon(tmp_path, paper_cfg, capsys):
     """A per-condition set is named `NAME:CONDITION`; its plot is trajectories_NAME-CONDITION.png."""
-    import agents.compare as cmp
-    from agents.scenarios import load_scenario
+    import ankle.compare as cmp
+    from agents.scenario_runs import load_scenario
 
     path = tmp_path / "one.yaml"
     path.write_text(yaml.safe_dump({"seeds": {"start": 0, "count": 1}, "strides": 1}))

@@ -517,7 +517,7 @@ def test_pruning_spares_the_first_evaluation_and_the_last(tmp_path):
 
 
 def test_the_closing_hint_names_the_storage_used_and_hides_its_password():
-    from agents.cli_sweep import report_hint
+    from ankle.sweep_commands import report_hint
 
     hint = report_hint("sqlite:///runs/sweeps/demo.db", "demo", Path("runs/sweeps/demo"))
     assert hint.endswith("ankle sweep report --storage sqlite:///runs/sweeps/demo.db --study demo "
