@@ -151,7 +151,7 @@ def default_force_model_dir(
     key = json.dumps(
         [
             dynamics.gait.model_dump(mode="json"),
-            foot.model_dump(mode="json"),
+            foot.model_dump(mode="json", exclude={"perturbation"}),  # trained without them
             recipe.model_dump(mode="json"),
             rate_hz,
         ],
@@ -189,7 +189,7 @@ def default_force_models(
     bench = instron_force_profile(max_N=float(np.concatenate(parts).max()) + 50.0, rate_hz=rate_hz)
     parts.append(np.column_stack([bench, bench[::-1]]))
     forces = np.concatenate(parts)
-    channels = synthesize(forces, foot, rate_hz, recipe.seed)
+    channels = synthesize(forces, foot.unperturbed(), rate_hz, recipe.seed)
     t = np.arange(len(forces)) / rate_hz
     for k, module in enumerate(("rear", "fore")):
         print(

@@ -10,7 +10,10 @@ B = mu0 / (4 pi) (3 (m.r) r / |r|^5 - m / |r|^3) of all magnets (and, with cross
 other module's), then the read-out adds the chip's effects: temperature scaling of the magnets'
 remanence along a temperature sine (amplitude and period settable), a per-session offset, a
 steady drift and a random-walk drift per channel, white noise, quantisation to the LSB and
-saturation at full scale. Loading/unloading hysteresis comes from a rate-independent state
+saturation at full scale. Before the lattices, optional load perturbations
+(`LoadPerturbationConfig`, off by default) add white noise to each module's load, carry a
+share of it to the other module, and add a tangential load (fore-aft shear, off-axis).
+Loading/unloading hysteresis comes from a rate-independent state
 z in [-1, 1] (Bouc-Wen-like) that makes the lattice lag on unloading; creep adds a compression
 c that follows `creep_fraction` of the elastic one with time constant `creep_tau_s`, under load
 and back (so the lattice is still recovering early in swing).
@@ -22,7 +25,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sensing.sensing_config import FootSensingConfig, LatticeConfig, MagnetometerConfig
+from sensing.sensing_config import (
+    FootSensingConfig,
+    LatticeConfig,
+    LoadPerturbationConfig,
+    MagnetometerConfig,
+)
 
 MU0_OVER_4PI = 1e-7
 N_SENSORS = 5
@@ -133,6 +141,32 @@ class SensingModule:
         return pos
 
 
+# Fore-aft direction of the shear under each module (rearfoot brakes, forefoot propels).
+SHEAR_AP_SIGN = np.array([-1.0, 1.0])
+
+
+def perturbed_loads(
+    forces_N: np.ndarray, shear_N: np.ndarray | None, p: LoadPerturbationConfig, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The normal loads (T, n_modules) and tangential loads (T, n_modules, 2) the lattices feel
+    under the perturbations; with every perturbation off, the inputs themselves (and `rng`
+    draws nothing), so a default session reads as it always did."""
+    forces = forces_N
+    n_mod = forces.shape[1]
+    if p.module_cross_talk_fraction and n_mod == 2:
+        c = p.module_cross_talk_fraction
+        forces = (1.0 - c) * forces + c * forces[:, ::-1]
+    if p.force_noise_N:
+        forces = forces + rng.normal(0.0, p.force_noise_N, forces.shape)
+    if p.shear_ap_N_per_N or p.shear_ml_N_per_N:
+        normal = np.maximum(forces, 0.0)
+        added = np.stack(
+            [p.shear_ap_N_per_N * SHEAR_AP_SIGN[:n_mod] * normal, p.shear_ml_N_per_N * normal], axis=-1
+        )
+        shear_N = added if shear_N is None else np.asarray(shear_N, dtype=float) + added
+    return forces, shear_N
+
+
 class FootSensor:
     """Two modules (rearfoot, forefoot) with their magnetometer read-out: 30 channels in uT."""
 
@@ -227,7 +261,10 @@ class SensorSession:
         """The next samples of the session for forces (T, n_modules): (T, n_modules * 15) uT."""
         m: MagnetometerConfig = self.sensor.cfg.magnetometer
         rng = self.rng
-        field = self.sensor.true_field_uT(forces_N, shear_N, dt_s=1.0 / self.rate_hz, states=self.states)
+        forces, shear = perturbed_loads(
+            np.atleast_2d(np.asarray(forces_N, dtype=float)), shear_N, self.sensor.cfg.perturbation, rng
+        )
+        field = self.sensor.true_field_uT(forces, shear, dt_s=1.0 / self.rate_hz, states=self.states)
         t, n_ch = field.shape
         if temperature_degC is None:
             temperature_degC = self.temperature_degC(t)

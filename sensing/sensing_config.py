@@ -44,13 +44,36 @@ class LatticeConfig(StrictModel):
     creep_tau_s: float = Field(2.0, gt=0.0)  # time constant of creep and of its recovery
 
 
+class LoadPerturbationConfig(StrictModel):
+    """What reaches the lattices besides the two module forces a stride prescribes: the
+    sensing benchmark's perturbations (docs/gait-events.md), all off by default. The force
+    models are trained without them (they are what a model has not seen). Field drift is the
+    magnetometer's own setting (`magnetometer.drift_uT_per_s`)."""
+
+    force_noise_N: float = Field(0.0, ge=0.0, le=500.0)  # white noise on each module's load, SD
+    # share of each module's load the plate carries over to the other module's lattice (the
+    # total is kept); the magnetic cross-talk between the modules is `cross_talk`
+    module_cross_talk_fraction: float = Field(0.0, ge=0.0, le=0.5)
+    # tangential load per N of normal load along the foot: braking (-x) under the rearfoot,
+    # propulsion (+x) under the forefoot, as the ground reaction's fore-aft component in stance
+    shear_ap_N_per_N: float = Field(0.0, ge=0.0, le=1.0)
+    # off-axis (mediolateral) load per N of normal load, one direction under both modules
+    shear_ml_N_per_N: float = Field(0.0, ge=-1.0, le=1.0)
+
+
 class FootSensingConfig(StrictModel):
-    """Two modules (rearfoot, forefoot) and the cross-talk between them."""
+    """Two modules (rearfoot, forefoot), the magnetic cross-talk between them, and the load
+    perturbations the benchmark adds (off by default)."""
 
     magnetometer: MagnetometerConfig = MagnetometerConfig()
     lattice: LatticeConfig = LatticeConfig()
     module_spacing_mm: float = Field(110.0, gt=20.0)
     cross_talk: bool = True
+    perturbation: LoadPerturbationConfig = LoadPerturbationConfig()
+
+    def unperturbed(self) -> FootSensingConfig:
+        """This foot without the load perturbations: what the force models are trained on."""
+        return self.model_copy(update={"perturbation": LoadPerturbationConfig()})
 
 
 MAX_HISTORY = 8  # the longest history window: previous frames a dataset keeps per sample
