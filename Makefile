@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench headline clean-venv firmware soak
+.PHONY: demo test lint docs bench headline clean-venv firmware soak
 
 $(STAMP): pyproject.toml scripts/install.sh
 	PYTHON=$(PYTHON) VENV=$(VENV) bash scripts/install.sh
@@ -38,6 +38,12 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+
+# The documentation site (mkdocs.yml, docs/) into build/site; --strict: a broken link or a page
+# missing from disk fails. The result tables must match their results files first.
+docs: $(STAMP)
+	$(BIN)/python scripts/results_tables.py --check
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
 
 bench: $(STAMP)
 	$(BIN)/ankle bench dynamics

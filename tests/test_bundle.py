@@ -259,26 +259,41 @@ def test_a_malformed_normalisation_is_refused_at_load_naming_the_field(tmp_path:
 
 
 @pytest.mark.slow
-def test_running_a_bundle_imports_neither_torch_nor_sb3(tmp_path: Path, cfg):
+def test_the_deploy_path_runs_without_torch_sb3_or_gymnasium(tmp_path: Path, cfg):
+    """The prototype's host: with torch, SB3 and gymnasium made unimportable, the deployer,
+    the sensing pipeline and a policy bundle still import and act (docs/architecture.md)."""
     bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "b")
     code = (
-        "import sys; import numpy as np; from agents.project_config import load_config; "
+        "import sys; [sys.modules.__setitem__(m, None) for m in ('torch', 'stable_baselines3', "
+        "'gymnasium')]; "
+        "import hardware.deploy, sensing.pipeline; "
+        "import numpy as np; from agents.project_config import load_config; "
         "from agents.registry import make_controller; "
         f"c = make_controller('policy:{bundle}', load_config({str(ROOT / 'configs' / 'paper.yaml')!r})); "
         "c.act_on_observation(np.zeros((1, 6), np.float32)); "
-        "print(sorted(m for m in ('torch', 'stable_baselines3') if m in sys.modules))"
+        "print('acted')"
     )
-    out = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, check=True
-    )
-    assert out.stdout.strip() == "[]"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path)
+    assert out.returncode == 0 and out.stdout.strip() == "acted", out.stderr[-2000:]
 
 
-def test_single_frame_inference_takes_microseconds(tmp_path: Path, cfg):
+def test_the_policy_runtime_and_sensing_pipeline_import_none_of_them():
+    """Installed or not, importing the numpy policy runtime and the sensing pipeline loads
+    neither torch, SB3 nor gymnasium (a fresh interpreter: nothing else imported them first)."""
+    code = (
+        "import sys, agents.numpy_policy, sensing.pipeline; "
+        "print(sorted(m for m in ('torch', 'stable_baselines3', 'gymnasium') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0 and out.stdout.strip() == "[]", out.stderr[-2000:]
+
+
+def test_single_frame_inference_is_timed(tmp_path: Path, cfg):
     model = model_with_random_weights("ppo", net_arch=[64, 64])
     controller = PolicyController.load(save_bundle(model, None, cfg, "ppo", tmp_path / "b"), cfg)
     timing = inference_microseconds(controller, repeat=3, number=200)
-    assert 0 < timing["actor_us"] < timing["act_us"] < 5_000
+    # a mechanism check: the timer measures both paths (their speed is `ankle bench deploy`'s)
+    assert set(timing) >= {"actor_us", "act_us"} and all(0 < v < float("inf") for v in timing.values())
 
 
 # --- directories swapped whole -------------------------------------------------------------

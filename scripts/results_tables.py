@@ -1,0 +1,106 @@
+"""Result tables for README and the docs site, rendered from committed results files, never
+typed by hand.
+
+A results folder `docs/results/NAME/` holds `results.csv` as `ankle compare` wrote it and
+`command.txt`, the command that made it. A page asks for a table with a pair of markers:
+
+    <!-- results:NAME -->
+    ...(replaced)...
+    <!-- /results:NAME -->
+
+and this script writes, between them, each controller's RMSE 10-55 % [deg] per scenario set
+(the mean over the set's scenario seeds of each seed's mean over its strides), followed by the
+command. `--check` changes nothing and exits 1 when a page is stale (`make docs` runs it).
+`--collect DIR NAME` copies a compare run's results.csv into docs/results/NAME/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import shutil
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "docs" / "results"
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+METRIC = "rmse_10_55_deg"
+
+
+def rmse_by_set(results_csv: Path) -> tuple[list[str], list[str], dict[tuple[str, str], float]]:
+    """(controllers, scenario sets, {(controller, set): mean over seeds of the seed's mean})."""
+    strides: dict[tuple[str, str, str], list[float]] = defaultdict(list)
+    with results_csv.open(newline="") as f:
+        for row in csv.DictReader(f):
+            strides[row["controller"], row["scenario"], row["seed"]].append(float(row[METRIC]))
+    seed_means: dict[tuple[str, str], list[float]] = defaultdict(list)
+    for (controller, scenario, _seed), values in strides.items():
+        seed_means[controller, scenario].append(sum(values) / len(values))
+    controllers = list(dict.fromkeys(c for c, _ in seed_means))
+    sets = list(dict.fromkeys(s for _, s in seed_means))
+    return controllers, sets, {k: sum(v) / len(v) for k, v in seed_means.items()}
+
+
+def render(name: str) -> str:
+    folder = RESULTS / name
+    controllers, sets, mean = rmse_by_set(folder / "results.csv")
+    command = (folder / "command.txt").read_text().strip()
+    best = {s: min(mean[c, s] for c in controllers if (c, s) in mean) for s in sets}
+    lines = [
+        "| set | " + " | ".join(f"`{c}`" for c in controllers) + " |",
+        "|---|" + "---|" * len(controllers),
+    ]
+    for s in sets:
+        cells = []
+        for c in controllers:
+            v = mean.get((c, s))
+            cells.append("-" if v is None else (f"**{v:.2f}**" if v == best[s] else f"{v:.2f}"))
+        lines.append(f"| {s} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        f"RMSE 10-55 % [deg], mean over each set's scenario seeds; bold: the set's best. Made by "
+        f"`{command}` (docs/results/{name}/results.csv; `python scripts/results_tables.py` renders it).",
+    ]
+    return "\n".join(lines)
+
+
+def refresh(text: str) -> str:
+    out, rest = [], text
+    while (start := rest.find("<!-- results:")) >= 0:
+        head_end = rest.index("-->", start) + 3
+        name = rest[start + len("<!-- results:") : head_end - 3].strip()
+        close = f"<!-- /results:{name} -->"
+        end = rest.index(close, head_end)
+        out.append(rest[:head_end] + "\n" + render(name) + "\n")
+        rest = rest[end:]
+    return "".join(out) + rest
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true", help="exit 1 if a page is stale")
+    parser.add_argument("--collect", nargs=2, metavar=("COMPARE_DIR", "NAME"), default=None)
+    args = parser.parse_args(argv)
+    if args.collect:
+        src, name = Path(args.collect[0]), args.collect[1]
+        (RESULTS / name).mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src / "results.csv", RESULTS / name / "results.csv")
+    stale = []
+    for page in PAGES:
+        text = page.read_text()
+        new = refresh(text)
+        if new != text:
+            stale.append(page.relative_to(ROOT))
+            if not args.check:
+                page.write_text(new)
+    if args.check and stale:
+        print(f"results_tables: stale tables in {', '.join(map(str, stale))}: run "
+              "`python scripts/results_tables.py`", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
