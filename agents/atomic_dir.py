@@ -1,11 +1,13 @@
 """Directories replaced whole: checkpoints and policy bundles survive a kill at any instant.
 
 A directory is written as NAME.tmp/, every file and the directory are fsynced, and a
-completion marker (COMPLETE, holding the step it was written at) is written last. Only then is
-it swapped in for NAME/: in one atomic exchange where the kernel offers renameat2
-(RENAME_EXCHANGE), else by two renames (NAME -> NAME.old, NAME.tmp -> NAME). A kill between
-those leaves NAME.old and NAME.tmp, both complete; `newest_complete` picks the one with the
-higher step, so a reader never sees "nothing" and never sees half a directory.
+completion marker (COMPLETE, holding the step it was written at and the swap's id) is written
+last. Only then is it swapped in for NAME/: in one atomic exchange where the kernel offers
+renameat2 (RENAME_EXCHANGE), else by two renames (NAME -> NAME.old, NAME.tmp -> NAME), the
+swap's id first written into NAME as SWAPPING. A kill between the renames leaves no NAME but
+NAME.old and NAME.tmp carrying the same id; `complete_dir` then reads NAME.tmp, so a reader
+never sees "nothing" and never sees half a directory. A sibling without that proof (a
+hand-made backup NAME.old, a copy) never stands in for NAME, whatever step it claims.
 """
 
 from __future__ import annotations
@@ -15,11 +17,17 @@ import ctypes.util
 import json
 import os
 import shutil
+import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from configs.schema import ConfigError
+from configs.untrusted import read_json_file
+
 MARKER = "COMPLETE"
+SWAPPING = "SWAPPING"  # in NAME during a two-rename swap: the id of the swap moving it to NAME.old
+MAX_MARKER_BYTES = 4096
 _RENAME_EXCHANGE = 2
 _AT_FDCWD = -100
 
@@ -61,37 +69,58 @@ def siblings(final: Path) -> tuple[Path, Path, Path]:
     return final, final.with_name(final.name + ".tmp"), final.with_name(final.name + ".old")
 
 
+def _marker(path: Path) -> dict | None:
+    """A complete directory's marker ({"step", "swap"}); None for a missing or partial one."""
+    try:
+        marker = read_json_file(path / MARKER, str(path / MARKER), MAX_MARKER_BYTES)
+        int(marker["step"])
+    except (ConfigError, KeyError, TypeError, ValueError, OverflowError):
+        return None
+    return marker
+
+
 def marker_step(path: Path) -> int | None:
     """The step a complete directory was written at; None for a missing or partial one."""
-    marker = path / MARKER
-    try:
-        return int(json.loads(marker.read_text())["step"])
-    except (OSError, ValueError, KeyError, TypeError):
+    marker = _marker(path)
+    return None if marker is None else int(marker["step"])
+
+
+def swap_survivor(final: Path) -> Path | None:
+    """After a kill between the two renames of a swap of `final`: NAME.tmp, the new directory,
+    when NAME is gone and NAME.old holds the SWAPPING id that NAME.tmp's marker carries; else None."""
+    _, tmp, old = siblings(final)
+    if final.exists():
         return None
+    marker = _marker(tmp)
+    try:
+        moving = (old / SWAPPING).read_text(encoding="ascii", errors="replace")[:64].strip()
+    except OSError:
+        return None
+    return tmp if marker is not None and moving and marker.get("swap") == moving else None
 
 
-def newest_complete(final: Path) -> Path | None:
-    """Of NAME, NAME.tmp and NAME.old, the complete one written at the highest step (NAME
-    first among equals); None when there is none. Reads only."""
-    best: tuple[int, Path] | None = None
-    for candidate in siblings(final):
-        step = marker_step(candidate)
-        if step is not None and (best is None or step > best[0]):
-            best = (step, candidate)
-    return None if best is None else best[1]
+def complete_dir(final: Path) -> Path | None:
+    """NAME if it is complete, else the new half of an interrupted swap of NAME (see
+    `swap_survivor`), else None. Reads only."""
+    if _marker(final) is not None:
+        return final
+    return swap_survivor(final)
 
 
 def settle(final: Path) -> Path | None:
-    """Before writing again: move the newest complete directory to NAME and remove the rest
-    (after a kill mid-swap); returns NAME, or None when nothing complete exists."""
-    newest = newest_complete(final)
-    if newest is not None and newest != final:
-        shutil.rmtree(final, ignore_errors=True)
-        newest.rename(final)
+    """Before writing again: finish an interrupted swap (its new half becomes NAME) and remove
+    our leftovers (NAME.tmp, a NAME.old of ours); returns NAME, or None when nothing complete
+    exists. A NAME.old that no swap of ours made (a hand-made backup) is left alone."""
+    survivor = swap_survivor(final)
+    _, tmp, old = siblings(final)
+    if survivor is not None:
+        survivor.rename(final)
         _fsync_path(final.parent)
-    for other in siblings(final)[1:]:
-        shutil.rmtree(other, ignore_errors=True)
-    return final if newest is not None else None
+    shutil.rmtree(tmp, ignore_errors=True)
+    if (old / SWAPPING).is_file():
+        shutil.rmtree(old, ignore_errors=True)
+    (final / SWAPPING).unlink(missing_ok=True)
+    return final if _marker(final) is not None else None
 
 
 def _exchange(a: Path, b: Path) -> bool:
@@ -121,6 +150,8 @@ def swap_in(
         return
     shutil.rmtree(old, ignore_errors=True)
     if final.exists():
+        swap_id = str((_marker(tmp) or {}).get("swap", ""))
+        write_file(final / SWAPPING, swap_id)  # NAME.old will prove it is this swap's
         rename(final, old)
         _fsync_path(final.parent)
     rename(tmp, final)
@@ -141,7 +172,7 @@ def write_dir(final: Path, step: int) -> Iterator[Path]:
         yield tmp
         fsync_tree(tmp)
         marker = tmp / MARKER
-        marker.write_text(json.dumps({"step": int(step)}))
+        marker.write_text(json.dumps({"step": int(step), "swap": uuid.uuid4().hex}))
         _fsync_path(marker)
         _fsync_path(tmp)
         swap_in(tmp, final)

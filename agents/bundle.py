@@ -28,7 +28,7 @@ import json
 import math
 import shutil
 import subprocess
-import zipfile
+import sys
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -37,11 +37,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from pydantic import ValidationError
 
-from agents.atomic_dir import newest_complete, write_dir
+from agents.atomic_dir import complete_dir, marker_step, siblings, swap_survivor, write_dir
 from agents.numpy_policy import NumpyActor, actor_ops
 from agents.project_config import ProjectConfig
 from configs.loader import dump_config, format_validation_error
-from configs.schema import ConfigError, read_json_file, short_repr
+from configs.schema import ConfigError, short_repr
+from configs.untrusted import MiB, check_tree, read_json_file, read_npz
 from envs.env_config import ActionConfig, ObservationConfig, PhaseEstimateConfig
 from envs.observation import observation_names
 
@@ -51,6 +52,8 @@ if TYPE_CHECKING:
     from stable_baselines3.common.vec_env import VecNormalize
 
 BUNDLE_FORMAT = 2
+MAX_WEIGHTS_BYTES = 64 * MiB  # an MLP policy's state dict is a few MB
+N_PROBES = 16  # random observations the actor must answer finitely at load, beside 0 and +-clip
 # Classes a bundle's architecture may name, by constructor argument (nothing else is built).
 ALLOWED_CLASSES = {
     "activation_fn": ("torch.nn", {"Tanh", "ReLU", "ELU", "LeakyReLU", "Hardtanh"}),
@@ -197,57 +200,119 @@ class Bundle:
     actor: NumpyActor
 
 
-def read_weights(path: Path, source: str) -> dict[str, np.ndarray]:
-    """weights.npz as arrays; anything needing pickle (object arrays) is refused unread."""
+def read_weights(path: Path, source: str, names: list[str] | None = None) -> dict[str, np.ndarray]:
+    """The arrays `names` of weights.npz (all when None), bounded (MAX_WEIGHTS_BYTES on disk and
+    as declared by the arrays' headers); anything needing pickle (object arrays) is refused unread."""
     try:
-        with np.load(path, allow_pickle=False) as npz:
-            return {k: npz[k] for k in npz.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise ConfigError(f"policy:{source}: weights.npz refused (arrays only): {str(exc)[:120]}") from None
+        weights = read_npz(path, f"policy:{source}: weights.npz", MAX_WEIGHTS_BYTES, names)
+    except ConfigError as exc:
+        raise ConfigError(f"{exc} (arrays only)") from None
+    for name, array in weights.items():
+        if array.dtype.kind in "fc" and not np.isfinite(array).all():
+            raise ConfigError(f"policy:{source}: weights.npz: {name[:80]} holds NaN or infinite values")
+    return weights
 
 
 def bundle_dir_of(spec_arg: str) -> Path:
-    """The directory a `policy:DIR` names, as `load_bundle` reads it: the newest complete of
-    DIR, DIR.tmp and DIR.old (after a kill mid-swap), else DIR itself; an empty DIR is refused."""
+    """The directory a `policy:DIR` names, as `load_bundle` reads it: DIR, or after a kill in
+    the middle of a swap of DIR, that swap's new DIR.tmp; an empty DIR is refused."""
     if not spec_arg.strip():
         raise ConfigError("controller policy: names no bundle directory; use policy:DIR")
-    return newest_complete(Path(spec_arg)) or Path(spec_arg)
+    return complete_dir(Path(spec_arg)) or Path(spec_arg)
 
 
-def load_bundle(bundle_dir: str | Path) -> Bundle:
-    """Read a bundle (the newest complete copy, also after a kill mid-swap) with no pickle."""
-    source = str(bundle_dir)[:200]
-    path = newest_complete(Path(bundle_dir))
-    if path is None:
-        if (Path(bundle_dir) / "model.zip").is_file():
+def _bundle_path(bundle_dir: Path, source: str) -> Path:
+    """The complete bundle `policy:DIR` names: DIR itself, or the new half of an interrupted
+    swap of DIR (said in one line on stderr); a sibling that no swap of DIR left is never read."""
+    path = complete_dir(bundle_dir)
+    if path is not None and path != bundle_dir:
+        print(
+            f"ankle: policy:{source}: {bundle_dir.name} is missing after an interrupted swap; "
+            f"reading that swap's new {path.name} (step {marker_step(path)})",
+            file=sys.stderr,
+        )
+    if path is not None:
+        return path
+    if (bundle_dir / "model.zip").is_file():
+        raise ConfigError(
+            f"policy:{source}: a bundle of format 1 (model.zip, which loads by unpickling); "
+            f"this version reads format {BUNDLE_FORMAT}: retrain or re-export it"
+        )
+    others = [p.name for p in siblings(bundle_dir)[1:] if marker_step(p) is not None]
+    if others and swap_survivor(bundle_dir) is None:
+        raise ConfigError(
+            f"policy:{source}: not a complete policy bundle; {', '.join(others)} beside it is no "
+            "interrupted swap of it (a copy?): name that directory itself to load it"
+        )
+    raise ConfigError(f"policy:{source}: not a complete policy bundle (no bundle.json and COMPLETE)")
+
+
+def actor_weight_names(ops: Any) -> list[str]:
+    """The arrays the actor's operations name: only these are read from weights.npz."""
+    if not isinstance(ops, list) or not all(isinstance(op, list) and op for op in ops):
+        raise ConfigError(
+            f"bundle.json:architecture.actor_ops={short_repr(ops)}: must be a list of operations"
+        )
+    return [f"{op[1]}.{part}" for op in ops if op[0] == "linear" for part in ("weight", "bias")]
+
+
+def probe_observations(n_observations: int, normalisation: dict | None) -> dict[str, np.ndarray]:
+    """Observations the actor must answer with finite actions at load: zeros, every entry at
+    +-clip (the normalised range; 1000 without normalisation) and seeded random draws in it."""
+    clip = float(normalisation["clip_obs"]) if normalisation is not None else 1000.0
+    ones = np.ones((1, n_observations), dtype=np.float32)
+    draws = np.random.default_rng(0).uniform(-clip, clip, (N_PROBES, n_observations)).astype(np.float32)
+    return {"zeros": 0.0 * ones, "all +clip": clip * ones, "all -clip": -clip * ones, "random": draws}
+
+
+def check_finite_actions(
+    actor: NumpyActor, n_observations: int, normalisation: dict | None, source: str
+) -> None:
+    """A bundle whose actor answers a probe observation with NaN or inf is refused at load."""
+    for name, obs in probe_observations(n_observations, normalisation).items():
+        out = actor(obs)
+        if out.shape != (obs.shape[0], actor.low.size):
             raise ConfigError(
-                f"policy:{source}: a bundle of format 1 (model.zip, which loads by unpickling); "
-                f"this version reads format {BUNDLE_FORMAT}: retrain or re-export it"
+                f"policy:{source}: bundle.json or weights.npz is malformed "
+                f"({out.shape[-1]} actions out, the action space has {actor.low.size})"
             )
-        raise ConfigError(f"policy:{source}: not a complete policy bundle (no bundle.json and COMPLETE)")
+        if not np.isfinite(out).all():
+            bad = out[~np.isfinite(out)]
+            raise ConfigError(
+                f"policy:{source}: the actor gives {bad.size} non-finite action(s) (e.g. {bad[0]}) "
+                f"on probe observations '{name}'; refused"
+            )
+
+
+def load_bundle(bundle_dir: str | Path, all_weights: bool = False) -> Bundle:
+    """Read a bundle (also after a kill mid-swap) with no pickle, no file out of the bundle
+    and bounded sizes; only the actor's arrays unless `all_weights` (load_sb3_policy)."""
+    source = str(bundle_dir)[:200]
+    path = _bundle_path(Path(bundle_dir), source)
+    check_tree(path, f"policy:{source}")
     info = read_json_file(path / "bundle.json", f"policy:{source}: bundle.json")
     if not isinstance(info, dict) or info.get("format_version") != BUNDLE_FORMAT:
         version = info.get("format_version") if isinstance(info, dict) else None
         raise ConfigError(
             f"policy:{source}: bundle format {str(version)[:20]}, this version reads {BUNDLE_FORMAT}"
         )
-    weights = read_weights(path / "weights.npz", source)
     check_interface(info, source)
     n_observations = len(info["observation"]["names"])
+    normalisation = read_json_file(path / "normalisation.json", f"policy:{source}: normalisation.json")
+    check_normalisation(normalisation, n_observations, source)
     try:
         arch = info["architecture"]
+        names = None if all_weights else actor_weight_names(arch["actor_ops"])
+        weights = read_weights(path / "weights.npz", source, names)
         action = arch["constructor"]["action_space"]
         actor = NumpyActor(arch["actor_ops"], weights, bool(arch["squash"]), action["low"], action["high"])
-        out = actor(np.zeros((1, n_observations), dtype=np.float32))  # the layers chain, or say so here
-        if out.shape != (1, actor.low.size):
-            raise ValueError(f"{out.shape[-1]} actions out, the action space has {actor.low.size}")
-    except ConfigError:
-        raise
+        check_finite_actions(actor, n_observations, normalisation, source)  # the layers chain, or say so here
+    except ConfigError as exc:
+        text = str(exc)
+        raise ConfigError(text if text.startswith("policy:") else f"policy:{source}: {text}") from None
     except (KeyError, TypeError, IndexError, ValueError, AttributeError) as exc:
         what = f"{type(exc).__name__}: {str(exc)[:80]}"
         raise ConfigError(f"policy:{source}: bundle.json or weights.npz is malformed ({what})") from None
-    normalisation = read_json_file(path / "normalisation.json", f"policy:{source}: normalisation.json")
-    check_normalisation(normalisation, n_observations, source)
     return Bundle(path, info, normalisation, weights, actor)
 
 
@@ -323,7 +388,7 @@ def load_sb3_policy(bundle_dir: str | Path) -> BasePolicy:
     from stable_baselines3.sac.policies import SACPolicy
     from stable_baselines3.td3.policies import TD3Policy
 
-    bundle = load_bundle(bundle_dir)
+    bundle = load_bundle(bundle_dir, all_weights=True)
     arch = bundle.info["architecture"]
     classes = {"ActorCriticPolicy": ActorCriticPolicy, "SACPolicy": SACPolicy, "TD3Policy": TD3Policy}
     if arch["policy_class"] not in classes:

@@ -24,8 +24,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from agents.atomic_dir import newest_complete, settle, write_dir
-from configs.schema import ConfigError, read_json_file
+from agents.atomic_dir import complete_dir, settle, write_dir
+from configs.schema import ConfigError
+from configs.untrusted import read_json_file
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -41,7 +42,7 @@ def latest_dir(run_dir: Path) -> Path:
 
 def find_checkpoint(run_dir: Path) -> Path | None:
     """The newest complete checkpoint of a run (also after a kill mid-swap), or None."""
-    return newest_complete(latest_dir(run_dir))
+    return complete_dir(latest_dir(run_dir))
 
 
 def vecnormalize_state(vecnorm: VecNormalize) -> dict:
@@ -216,7 +217,7 @@ def load_checkpoint(model: BaseAlgorithm, ckpt: Path) -> dict:
 
 def prepare_resume(run_dir: Path) -> Path:
     """The checkpoint to resume from, moved into checkpoints/latest/ after a kill mid-swap."""
-    if newest_complete(latest_dir(run_dir)) is None and (latest_dir(run_dir) / "model.zip").is_file():
+    if complete_dir(latest_dir(run_dir)) is None and (latest_dir(run_dir) / "model.zip").is_file():
         raise ConfigError(
             f"--resume {run_dir}: a checkpoint of an earlier version (pickled model.zip), which "
             "this version does not unpickle; start a new run"

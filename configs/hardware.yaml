@@ -10,14 +10,15 @@ sensor:
 servo:                      # the prototype's servo as built: the guard clamps to it, and a deploy
   travel_deg: 120.0         # under a config (or bundle) that assumes another servo is refused
   gear_ratio: 2.25          # valve degrees per servo degree (0..270 valve over -60..60 servo)
+  slew_deg_per_s: 400.0     # the servo's own speed (servo deg/s): safety.max_rate_deg_per_s may not exceed it
 safety:                     # angles: valve degrees 0..270 here; the servo is sent -60..60 (the gear maps them)
   safe_damper_deg: 135.0    # mid damping: the ankle neither collapses nor locks (servo 0 deg)
-  watchdog_s: 0.05          # no fresh frame this long: safe setting (the loop wakes at the expiry); finite
+  watchdog_s: 0.05          # seconds (at most 0.5): no fresh frame this long: safe setting (the loop wakes at the expiry)
   healthy_frames_to_recover: 5
-  max_rate_deg_per_s: 400.0 # servo deg/s, the servo's own speed: faster commands only strain the gear; finite
+  max_rate_deg_per_s: 400.0 # servo deg/s, at most servo.slew_deg_per_s: faster commands only strain the gear
 link:
   read_timeout_s: 0.001
-  write_timeout_s: 0.01
+  write_timeout_s: 0.01     # seconds; read and write timeouts at most safety.watchdog_s
   reconnect_interval_s: 0.5 # reopening a lost port runs on a helper thread, never in the loop
   connect_timeout_s: 10.0   # a port not there by then at start-up: the deploy stops, naming it
 view:                       # --view web

@@ -48,6 +48,41 @@ def _allowed_keys(model: type[BaseModel], loc: tuple) -> list[str]:
     return sorted(model.model_fields)
 
 
+_BOUND_ERRORS = ("greater_than", "greater_than_equal", "less_than", "less_than_equal")
+
+
+def _field_at(model: type[BaseModel], loc: tuple) -> Any:
+    """The FieldInfo at a validation error's location (list indices stay at the list's
+    section), or None."""
+    field = None
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        if model is None or str(part) not in model.model_fields:
+            return None
+        field = model.model_fields[str(part)]
+        model = _section_model(field.annotation)
+    return field
+
+
+def allowed_range(model: type[BaseModel], loc: tuple) -> str | None:
+    """A bounded field's whole range as `low < x <= high` (both bounds, not only the one the
+    value crossed), so that an error line says what is allowed."""
+    field = _field_at(model, loc)
+    if field is None:
+        return None
+    low = high = ""
+    for bound in field.metadata:
+        for attr, text in (("gt", "{} <"), ("ge", "{} <="), ("lt", "< {}"), ("le", "<= {}")):
+            value = getattr(bound, attr, None)
+            if value is not None:
+                if attr in ("gt", "ge"):
+                    low = text.format(f"{value:g}") + " "
+                else:
+                    high = " " + text.format(f"{value:g}")
+    return f"allowed: {low}{loc[-1]}{high}" if low or high else None
+
+
 def format_validation_error(err: ValidationError, model: type[BaseModel], source: str) -> str:
     """One line: where, which key, which value (bounded), what is allowed."""
     first = err.errors()[0]
@@ -63,6 +98,8 @@ def format_validation_error(err: ValidationError, model: type[BaseModel], source
     if first["type"] == "value_error" and isinstance(value, dict):  # a section's own check
         return f"{source}: {msg}" if msg.startswith(str(loc[0])) else f"{source}: {key}.{msg}"
     more = f" (and {len(err.errors()) - 1} more)" if len(err.errors()) > 1 else ""
+    if first["type"] in _BOUND_ERRORS:
+        msg = allowed_range(model, loc) or msg
     return f"{source}: {key}={short_repr(value)}: {msg}{more}"
 
 

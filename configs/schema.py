@@ -7,7 +7,6 @@ nothing of the project (see docs/architecture.md).
 
 from __future__ import annotations
 
-import json
 import math
 import reprlib
 import types
@@ -100,15 +99,6 @@ def _too_deep_line(text: str) -> int | None:
             depth = max(0, depth - 1)
         previous = ch
     return None
-
-
-def read_json_file(path: Path, source: str) -> Any:
-    """A JSON file a user gives (a bundle's, a checkpoint's); unreadable or not JSON is a
-    one-line ConfigError starting with `source`."""
-    try:
-        return json.loads(Path(path).read_text())
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"{source}: unreadable: {str(exc)[:120]}") from None
 
 
 def safe_load_yaml(text: str, source: str) -> Any:

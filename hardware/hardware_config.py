@@ -1,7 +1,10 @@
 """Typed configuration of the hardware (`configs/hardware.yaml`) and its loader.
 
 Every float is finite (the foundation's StrictModel refuses inf and NaN, so neither the
-watchdog nor the rate limit can be switched off by `.inf`) and every range ordered.
+watchdog nor the rate limit can be switched off by `.inf`) and every range ordered. Every
+safety field also has a physically sensible range, so that a unit slip is refused, not obeyed:
+`watchdog_s=50` (50 ms meant) would hold the last command through a 50 s stall, and a rate
+limit above the servo's own slew, or a write timeout longer than the watchdog, limits nothing.
 """
 
 from __future__ import annotations
@@ -15,6 +18,9 @@ from configs.schema import Range, StrictModel
 from envs.env_config import ServoGeometry
 
 DEFAULT_HARDWARE_YAML = "configs/hardware.yaml"  # found as configs.find_config says
+MLX90393_FULL_SCALE_UT = 50_000.0
+CHIP_TEMPERATURE_DEGC = (-40.0, 125.0)
+MAX_WATCHDOG_S = 0.5  # half a stride: the foot has landed and left again by then
 
 
 class SensorStreamConfig(StrictModel):
@@ -25,9 +31,20 @@ class SensorStreamConfig(StrictModel):
     modules: int = Field(2, ge=1, le=2)
     # Position of each chip of the board's stream in the pipeline's order (rear m1..m5, fore m1..m5).
     chip_order: list[int] | None = None
-    max_field_uT: float = Field(50_000.0, gt=0.0)  # MLX90393's largest field
-    temperature_range_degC: Range = (-40.0, 125.0)  # the chip's operating range
-    baud: int = Field(115_200, gt=0)
+    # MLX90393's largest field: a limit above it would pass values no chip can read
+    max_field_uT: float = Field(50_000.0, gt=0.0, le=MLX90393_FULL_SCALE_UT)
+    temperature_range_degC: Range = (-40.0, 125.0)  # within the chip's operating range
+    baud: int = Field(115_200, ge=300, le=12_000_000)  # up to USB full speed
+
+    @model_validator(mode="after")
+    def _temperature_within_the_chip(self) -> SensorStreamConfig:
+        low, high = self.temperature_range_degC
+        if low < CHIP_TEMPERATURE_DEGC[0] or high > CHIP_TEMPERATURE_DEGC[1]:
+            raise ValueError(
+                f"sensor.temperature_range_degC={[low, high]}: allowed within {list(CHIP_TEMPERATURE_DEGC)} "
+                "degC (the MLX90393's operating range; a reading outside it is corrupt)"
+            )
+        return self
 
     @property
     def chips(self) -> int:
@@ -45,10 +62,14 @@ class SafetyConfig(StrictModel):
 
     # valve degrees (0..damper.adjustment_max_deg, checked when the deployer is built): mid
     # damping, the ankle neither collapses nor locks
-    safe_damper_deg: float = Field(135.0, ge=0.0)
-    watchdog_s: float = Field(0.05, gt=0.0)  # no valid sensor frame for this long: safe setting
-    healthy_frames_to_recover: int = Field(5, ge=1)  # valid frames in a row before control resumes
-    max_rate_deg_per_s: float = Field(400.0, gt=0.0)  # servo-side rate limit of commands
+    safe_damper_deg: float = Field(135.0, ge=0.0, le=360.0)
+    # no valid sensor frame for this long: safe setting
+    watchdog_s: float = Field(0.05, gt=0.0, le=MAX_WATCHDOG_S)
+    # valid frames in a row before control resumes (at 100 Hz: 10 ms to 1 s)
+    healthy_frames_to_recover: int = Field(5, ge=1, le=100)
+    # servo-side rate limit of commands, servo deg/s; at most servo.slew_deg_per_s (checked
+    # by HardwareConfig)
+    max_rate_deg_per_s: float = Field(400.0, gt=0.0, le=10_000.0)
 
 
 class ServoHardwareConfig(ServoGeometry):
@@ -57,14 +78,18 @@ class ServoHardwareConfig(ServoGeometry):
     another servo: the limits that protect the hardware must not come from a file a policy
     brings."""
 
+    # the servo's own no-load speed (servo deg/s): the rate limit may not exceed it
+    slew_deg_per_s: float = Field(400.0, gt=0.0, le=10_000.0)
+
 
 class LinkConfig(StrictModel):
     """Serial link timing: nothing on a link may hold the control loop."""
 
-    read_timeout_s: float = Field(0.001, ge=0.0)
-    write_timeout_s: float = Field(0.01, gt=0.0)
-    reconnect_interval_s: float = Field(0.5, gt=0.0)
-    connect_timeout_s: float = Field(10.0, ge=0.0)  # a port not there by then: the deploy stops
+    # a blocked read or write holds the loop: each at most the watchdog (HardwareConfig checks)
+    read_timeout_s: float = Field(0.001, ge=0.0, le=MAX_WATCHDOG_S)
+    write_timeout_s: float = Field(0.01, gt=0.0, le=MAX_WATCHDOG_S)
+    reconnect_interval_s: float = Field(0.5, gt=0.0, le=60.0)
+    connect_timeout_s: float = Field(10.0, ge=0.0, le=600.0)  # a port not there by then: the deploy stops
 
 
 class ViewConfig(StrictModel):
@@ -92,8 +117,28 @@ class HardwareConfig(StrictModel):
     # in an idle state slower than this to wake (None: no request); 0 keeps idle CPUs polling, so
     # a frame's wake-up skips the halt and, in a VM, the host's wake-up; idle CPUs then burn power
     cpu_wakeup_latency_us: int | None = Field(None, ge=0, le=2_000_000_000)
-    log_flush_every: int = Field(10, ge=1)  # cycles between log flushes
+    log_flush_every: int = Field(10, ge=1, le=1000)  # cycles between log flushes
     ankle_angle_in_frames: bool = True  # the framed sensor frame carries the ankle encoder
+
+    @model_validator(mode="after")
+    def _limits_that_limit(self) -> HardwareConfig:
+        """The bounds that depend on another section: a rate limit above the servo's own slew
+        limits nothing, and a link timeout past the watchdog delays the safe setting past it."""
+        rate, slew = self.safety.max_rate_deg_per_s, self.servo.slew_deg_per_s
+        if rate > slew:
+            raise ValueError(
+                f"safety.max_rate_deg_per_s={rate:g}: allowed 0 < max_rate_deg_per_s <= {slew:g} "
+                "(servo.slew_deg_per_s, the servo's own speed)"
+            )
+        watchdog = self.safety.watchdog_s
+        for name in ("read_timeout_s", "write_timeout_s"):
+            value = getattr(self.link, name)
+            if value > watchdog:
+                raise ValueError(
+                    f"link.{name}={value:g}: allowed at most safety.watchdog_s={watchdog:g} s "
+                    "(a blocked link would hold the loop past the watchdog)"
+                )
+        return self
 
 
 def load_hardware(

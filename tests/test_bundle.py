@@ -15,7 +15,7 @@ import pytest
 import torch
 from stable_baselines3 import PPO, SAC, TD3
 
-from agents.atomic_dir import MARKER, newest_complete, settle, siblings, swap_in, write_dir
+from agents.atomic_dir import MARKER, SWAPPING, complete_dir, settle, siblings, swap_in, write_dir
 from agents.bundle import load_bundle, load_sb3_policy, save_bundle
 from agents.policy import PolicyController, inference_microseconds
 from agents.project_config import load_config
@@ -149,20 +149,26 @@ def test_a_bundle_records_the_observation_terms_history_and_residual_action(tmp_
 def test_malicious_pickles_in_a_bundle_are_never_run(tmp_path: Path, cfg):
     bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "b")
     proof = tmp_path / MARKER_FILE
-    # a pickled object array planted in weights.npz
+    # a pickled object array planted in weights.npz: beside the actor's arrays it is never
+    # read (only the arrays the architecture names are); in place of one it is refused
     weights = dict(np.load(bundle / "weights.npz"))
     evil = np.empty(1, dtype=object)
     evil[0] = Payload(proof)
     np.savez(bundle / "weights.npz", **weights, evil=evil)
-    with pytest.raises(ConfigError, match="weights.npz refused"):
+    PolicyController.load(bundle, cfg)
+    with pytest.raises(ConfigError, match="weights.npz: array evil holds objects .*refused"):
+        load_sb3_policy(bundle)
+    first = next(k for k in weights if k.endswith(".weight") and "action_net" not in k)
+    np.savez(bundle / "weights.npz", **(weights | {first: evil}))
+    with pytest.raises(ConfigError, match="weights.npz: array .* holds objects .*refused"):
         PolicyController.load(bundle, cfg)
     assert not proof.exists()
     # a whole pickle in place of weights.npz, and an SB3 model.zip next to it
     (bundle / "weights.npz").write_bytes(pickle.dumps(Payload(proof)))
     (bundle / "model.zip").write_bytes(pickle.dumps(Payload(proof)))
-    with pytest.raises(ConfigError, match="weights.npz refused"):
+    with pytest.raises(ConfigError, match="weights.npz: refused"):
         PolicyController.load(bundle, cfg)
-    with pytest.raises(ConfigError, match="weights.npz refused"):
+    with pytest.raises(ConfigError, match="weights.npz: refused"):
         load_sb3_policy(bundle)
     assert not proof.exists()
 
@@ -299,10 +305,10 @@ def test_single_frame_inference_is_timed(tmp_path: Path, cfg):
 # --- directories swapped whole -------------------------------------------------------------
 
 
-def write_complete(path: Path, step: int, content: str) -> None:
+def write_complete(path: Path, step: int, content: str, swap: str = "") -> None:
     path.mkdir(parents=True)
     (path / "data.txt").write_text(content)
-    (path / MARKER).write_text(json.dumps({"step": step}))
+    (path / MARKER).write_text(json.dumps({"step": step, "swap": swap}))
 
 
 def test_a_kill_between_the_two_renames_leaves_the_newest_readable(tmp_path: Path):
@@ -310,7 +316,7 @@ def test_a_kill_between_the_two_renames_leaves_the_newest_readable(tmp_path: Pat
     with write_dir(final, 1) as tmp:
         (tmp / "data.txt").write_text("one")
     _, tmp, old = siblings(final)
-    write_complete(tmp, 2, "two")
+    write_complete(tmp, 2, "two", swap="1234abcd")
 
     calls = []
 
@@ -323,7 +329,8 @@ def test_a_kill_between_the_two_renames_leaves_the_newest_readable(tmp_path: Pat
     with pytest.raises(KeyboardInterrupt):
         swap_in(tmp, final, rename=rename_then_die, exchange=lambda a, b: False)
     assert not final.exists() and old.is_dir() and tmp.is_dir()  # the state the issue found
-    assert newest_complete(final) == tmp
+    assert (old / SWAPPING).read_text() == "1234abcd"  # the swap's id, proof that old is its half
+    assert complete_dir(final) == tmp
     assert settle(final) == final and (final / "data.txt").read_text() == "two"
     assert not tmp.exists() and not old.exists()
 
@@ -333,20 +340,52 @@ def test_a_kill_between_the_two_renames_leaves_the_newest_readable(tmp_path: Pat
     [
         ({"latest": 5, "latest.tmp": None}, "latest"),  # killed while writing the new one
         ({"latest": 5, "latest.tmp": 3}, "latest"),  # killed after an exchange, before cleanup
-        ({"latest.old": 5, "latest.tmp": 6}, "latest.tmp"),  # killed between the renames
-        ({"latest.old": 5, "latest.tmp": None}, "latest.old"),
+        ({"latest": 5, "latest.tmp": 6}, "latest"),  # killed before the swap began
+        ({"latest.old": (5, "s1"), "latest.tmp": 6}, "latest.tmp"),  # killed between the renames
+        ({"latest": 5, "latest.old": 9}, "latest"),  # a hand-made backup never replaces it
+        ({"latest.old": 9}, None),  # nor stands in for it
+        ({"latest.old": (5, "other"), "latest.tmp": 6}, None),  # another swap's halves
+        ({"latest.old": 5, "latest.tmp": 6}, None),  # no swap id: a copy, not a swap
         ({"latest.tmp": None}, None),
     ],
 )
-def test_the_newest_complete_directory_is_chosen(tmp_path: Path, present: dict, expected: str | None):
+def test_only_an_interrupted_swap_of_the_same_directory_falls_back(
+    tmp_path: Path, present: dict, expected: str | None
+):
     for name, step in present.items():
         if step is None:
             (tmp_path / name).mkdir()
             (tmp_path / name / "data.txt").write_text("partial")
-        else:
-            write_complete(tmp_path / name, step, name)
-    found = newest_complete(tmp_path / "latest")
+            continue
+        step, moving = step if isinstance(step, tuple) else (step, None)
+        write_complete(tmp_path / name, step, name, swap="s1" if name == "latest.tmp" else "")
+        if moving is not None:
+            (tmp_path / name / SWAPPING).write_text(moving)
+    found = complete_dir(tmp_path / "latest")
     assert (found.name if found else None) == expected
+    settled = settle(tmp_path / "latest")
+    assert (settled is not None) == (expected is not None)
+    if "latest.old" in present and not isinstance(present["latest.old"], tuple):
+        assert (tmp_path / "latest.old" / "data.txt").read_text() == "latest.old"  # left alone
+
+
+def test_a_hand_made_backup_beside_a_bundle_is_not_loaded_for_it(tmp_path: Path, cfg, capsys):
+    best = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "best")
+    backup = tmp_path / "best.old"
+    save_bundle(model_with_random_weights("sac"), None, cfg, "sac", backup)
+    (backup / MARKER).write_text(json.dumps({"step": 10**9, "swap": "x"}))
+    assert load_bundle(best).info["algorithm"] == "ppo"
+    os.rename(best, tmp_path / "elsewhere")
+    with pytest.raises(ConfigError, match=r"best.old beside it is no interrupted swap of it"):
+        load_bundle(best)
+    # an interrupted swap of best itself: its new half is read, and said so in one line
+    (tmp_path / "elsewhere").rename(tmp_path / "best.tmp")
+    (tmp_path / "best.tmp" / MARKER).write_text(json.dumps({"step": 7, "swap": "abc"}))
+    (backup / SWAPPING).write_text("abc")
+    capsys.readouterr()
+    assert load_bundle(best).info["algorithm"] == "ppo"
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "interrupted swap" in err and "best.tmp (step 7)" in err
 
 
 def test_the_atomic_exchange_swaps_in_one_step(tmp_path: Path):
