@@ -98,8 +98,9 @@ def format_validation_error(err: ValidationError, model: type[BaseModel], source
     if first["type"] == "value_error" and isinstance(value, dict):  # a section's own check
         return f"{source}: {msg}" if msg.startswith(str(loc[0])) else f"{source}: {key}.{msg}"
     more = f" (and {len(err.errors()) - 1} more)" if len(err.errors()) > 1 else ""
-    if first["type"] in _BOUND_ERRORS:
-        msg = allowed_range(model, loc) or msg
+    allowed = allowed_range(model, loc) if first["type"] in _BOUND_ERRORS else None
+    if allowed:
+        msg = f"{msg}; {allowed}"
     return f"{source}: {key}={short_repr(value)}: {msg}{more}"
 
 

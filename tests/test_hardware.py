@@ -92,6 +92,39 @@ def test_infinite_watchdog_or_rate_limit_is_refused():
         load_hardware(overrides=["sensor.temperature_range_degC=[200,-200]"])
 
 
+@pytest.mark.parametrize(
+    ("override", "words"),
+    [
+        # 50 ms meant: a 50 s watchdog would hold the last command through any stall
+        ("safety.watchdog_s=50", ["safety.watchdog_s=50", "0 < watchdog_s <= 0.5"]),
+        ("safety.max_rate_deg_per_s=1e300", ["max_rate_deg_per_s", "<= 10000"]),
+        ("safety.max_rate_deg_per_s=900", ["max_rate_deg_per_s=900", "<= 400", "servo.slew_deg_per_s"]),
+        ("link.write_timeout_s=1e300", ["link.write_timeout_s", "0 < write_timeout_s <= 0.5"]),
+        ("link.write_timeout_s=0.2", ["link.write_timeout_s=0.2", "at most safety.watchdog_s=0.05"]),
+        ("link.read_timeout_s=0.3", ["link.read_timeout_s=0.3", "at most safety.watchdog_s"]),
+        ("safety.healthy_frames_to_recover=0", ["1 <= healthy_frames_to_recover <= 100"]),
+        ("safety.safe_damper_deg=1e6", ["safety.safe_damper_deg", "<= 360"]),
+        ("sensor.max_field_uT=5e6", ["sensor.max_field_uT", "<= 50000"]),
+        ("sensor.temperature_range_degC=[-60,130]", ["temperature_range_degC", "[-40.0, 125.0]"]),
+        ("link.reconnect_interval_s=1e9", ["link.reconnect_interval_s", "<= 60"]),
+        ("log_flush_every=1000000", ["log_flush_every", "<= 1000"]),
+    ],
+)
+def test_a_safety_field_out_of_its_physical_range_is_refused_naming_field_value_and_range(override, words):
+    with pytest.raises(ConfigError) as err:
+        load_hardware(overrides=[override])
+    message = str(err.value)
+    assert "\n" not in message
+    for w in words:
+        assert w in message, message
+
+
+def test_a_unit_slip_in_the_watchdog_stops_a_deploy_with_exit_2(capsys):
+    ports = ["--sensor-port", "loop://", "--servo-port", "loop://"]
+    err = _one_line_error(capsys, ["deploy", "--hw-set", "safety.watchdog_s=50", *ports])
+    assert "safety.watchdog_s=50" in err and "<= 0.5" in err
+
+
 # ---- the loop -------------------------------------------------------------------------------
 
 
@@ -324,7 +357,7 @@ def _one_line_error(capsys, argv: list[str]) -> str:
 def test_a_policy_deploys_on_its_bundles_own_configuration_unless_one_is_given(tmp_path):
     """The observation, action and sensing a policy was trained with live in its bundle's
     config.yaml; a deploy that was not given --config uses that one, not the paper's."""
-    from agents.atomic_dir import MARKER
+    from agents.atomic_dir import MARKER, SWAPPING
     from ankle.hardware_commands import deploy_config_path
 
     bundle = tmp_path / "best"
@@ -334,11 +367,14 @@ def test_a_policy_deploys_on_its_bundles_own_configuration_unless_one_is_given(t
     assert deploy_config_path(None, f"policy:{bundle}") == bundle / "config.yaml"
     assert deploy_config_path(tmp_path / "mine.yaml", f"policy:{bundle}") == tmp_path / "mine.yaml"
     assert deploy_config_path(None, "feedforward:sensed") == Path("configs/paper.yaml")
-    (bundle / MARKER).write_text('{"step": 100}')  # a kill mid-swap left a newer complete copy
+    (bundle / MARKER).write_text('{"step": 100}')
     newer = tmp_path / "best.tmp"
     newer.mkdir()
-    (newer / MARKER).write_text('{"step": 200}')
+    (newer / MARKER).write_text('{"step": 200, "swap": "s1"}')
     (newer / "config.yaml").write_text("{}\n")
+    assert deploy_config_path(None, f"policy:{bundle}") == bundle / "config.yaml"  # the swap never began
+    (bundle / SWAPPING).write_text("s1")  # a kill between the swap's two renames
+    bundle.rename(tmp_path / "best.old")
     assert deploy_config_path(None, f"policy:{bundle}") == newer / "config.yaml"  # as load_bundle reads
     with pytest.raises(ConfigError, match="names no bundle directory"):
         deploy_config_path(None, "policy:")

@@ -70,7 +70,7 @@ class SimBoard:
         self.inputs: list[tuple[float, int]] = []  # (s, bytes) handed to the UART
         threading.Thread(target=self._read, daemon=True).start()
         # a generous write timeout: pyserial checks it after writing, which a loaded machine can miss
-        self.link = SerialLink(self.port, 115200, LinkConfig(write_timeout_s=1.0), role="servo")
+        self.link = SerialLink(self.port, 115200, LinkConfig(write_timeout_s=0.5), role="servo")
         self.link.connect(5.0)
         self.acks = FramedReader()
 
