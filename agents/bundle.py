@@ -270,7 +270,8 @@ def check_finite_actions(
 ) -> None:
     """A bundle whose actor answers a probe observation with NaN or inf is refused at load."""
     for name, obs in probe_observations(n_observations, normalisation).items():
-        out = actor(obs)
+        with np.errstate(over="ignore", invalid="ignore"):  # reported below, not warned
+            out = actor(obs)
         if out.shape != (obs.shape[0], actor.low.size):
             raise ConfigError(
                 f"policy:{source}: bundle.json or weights.npz is malformed "

@@ -31,6 +31,22 @@ TRAJECTORY_COLUMNS = (
 )
 
 
+class NonFiniteCommandError(ValueError):
+    """A controller commanded NaN or inf: its results would be `nan`, so the run stops."""
+
+
+def check_finite_commands(command: np.ndarray, controller: Controller, time_s: np.ndarray) -> None:
+    """Count this step's non-finite commands (one per ankle) and stop the run at the first:
+    a broken policy must not print `nan +- 0.00` and exit 0."""
+    bad = ~np.isfinite(command)
+    if bad.any():
+        first = int(np.flatnonzero(bad)[0])
+        raise NonFiniteCommandError(
+            f"{controller.name}: {int(bad.sum())} of {command.size} actions were NaN or infinite "
+            f"at t={float(time_s[first]):.3f} s (first in ankle {first}); stopped, nothing written"
+        )
+
+
 @dataclass
 class Trajectory:
     """One ankle's run: `rows` (steps x TRAJECTORY_COLUMNS), stride index of each row, and the
@@ -77,6 +93,7 @@ def run_strides(batch: AnkleBatch, controller: Controller, n_strides: int) -> li
         true_rear, true_fore = batch.current(batch.force_rear_N), batch.current(batch.force_fore_N)
         stride_now = batch.stride_count.copy()
         command = np.asarray(controller.act(reading), dtype=float)
+        check_finite_commands(command, controller, reading.time_s)
         done = batch.step(command)
         s = batch.state
         rows.append(np.column_stack([

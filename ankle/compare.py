@@ -240,19 +240,25 @@ def compare(
             save_unit(result, paths[k])
         bar.update()
 
-    if jobs == 1:
-        for k in todo:
-            finished(k, run_unit(cfg, *units[k]))
-    else:
-        # spawn, not fork: a forked child of a process that has run torch can deadlock. Not
-        # tqdm's process_map: it hands the workers tqdm's lock, made in the default (fork)
-        # context, which a spawn pool refuses with a RuntimeError.
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
-            futures = {pool.submit(run_unit, cfg, *units[k]): k for k in todo}
-            for future in as_completed(futures):  # the bar moves as units finish, in any order
-                finished(futures[future], future.result())
-    bar.close()
+    try:
+        if jobs == 1:
+            for k in todo:
+                finished(k, run_unit(cfg, *units[k]))
+        else:
+            # spawn, not fork: a forked child of a process that has run torch can deadlock. Not
+            # tqdm's process_map: it hands the workers tqdm's lock, made in the default (fork)
+            # context, which a spawn pool refuses with a RuntimeError.
+            context = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+                futures = {pool.submit(run_unit, cfg, *units[k]): k for k in todo}
+                try:
+                    for future in as_completed(futures):  # the bar moves as units finish, in any order
+                        finished(futures[future], future.result())
+                except BaseException:  # a unit failed (a policy's NaN): stop now, not after the rest
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    raise
+    finally:
+        bar.close()  # before any error line, not after it
     results = [done[k] for k in range(len(units))]
     comparison = Comparison([row for r in results for row in r.rows], {}, {}, groups)
     for r in results:

@@ -426,3 +426,68 @@ def test_a_failed_file_replacement_leaves_no_temporary_file(tmp_path: Path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
     write_file(tmp_path / "ok.txt", "text")
     assert (tmp_path / "ok.txt").read_text() == "text" and not (tmp_path / "ok.txt.tmp").exists()
+
+
+# ---- NaN policies (issue 29, item 4) ---------------------------------------------------------
+
+
+def test_a_bundle_whose_actor_gives_nan_is_refused_at_load(tmp_path: Path, cfg):
+    bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "b")
+    with np.load(bundle / "weights.npz") as npz:
+        weights = dict(npz)
+    first = next(k for k in weights if k.endswith(".weight"))
+    nan = weights[first].copy()
+    nan[0, 0] = np.nan
+    np.savez(bundle / "weights.npz", **(weights | {first: nan}))
+    with pytest.raises(ConfigError, match=rf"weights.npz: {first} holds NaN"):
+        load_bundle(bundle)
+    # finite weights that overflow float32 on a probe observation: two ReLU units go to inf
+    # together, and the next layer takes their difference (inf - inf)
+    bundle = save_bundle(
+        model_with_random_weights("ppo", activation_fn=torch.nn.ReLU), None, cfg, "ppo", tmp_path / "r"
+    )
+    with np.load(bundle / "weights.npz") as npz:
+        weights = dict(npz)
+    w1, b1 = weights["mlp_extractor.policy_net.0.weight"].copy(), weights["mlp_extractor.policy_net.0.bias"]
+    w2 = weights["mlp_extractor.policy_net.2.weight"].copy()
+    w1[:2] = 0.0
+    w1[:2, 0] = 3e38
+    w2[:, :2] = [1.0, -1.0]
+    changed = {"mlp_extractor.policy_net.0.weight": w1, "mlp_extractor.policy_net.2.weight": w2,
+               "mlp_extractor.policy_net.0.bias": np.where(np.arange(b1.size) < 2, 0.0, b1).astype(b1.dtype)}
+    np.savez(bundle / "weights.npz", **(weights | changed))
+    with pytest.raises(ConfigError, match="non-finite action.* on probe observations 'all \\+clip'") as err:
+        load_bundle(bundle)
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("command", ["simulate", "compare"])
+def test_simulate_and_compare_stop_at_a_non_finite_action_with_one_line(
+    tmp_path: Path, cfg, command: str, capsys, monkeypatch
+):
+    from agents.cli import main
+    from tests.test_compare import tiny_scenario
+
+    bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "b")
+
+    def nan_from_the_second_step(self, obs):  # noqa: ANN001
+        calls.append(len(obs))
+        return np.full((len(obs), 1), np.nan if len(calls) > 1 else 0.0)
+
+    calls: list[int] = []
+    monkeypatch.setattr(PolicyController, "act_on_observation", nan_from_the_second_step)
+    out = tmp_path / "out"
+    args = {
+        "simulate": ["simulate", "--controller", f"policy:{bundle}", "--strides", "1"],
+        "compare": ["compare", "--controllers", f"policy:{bundle}", "--jobs", "1",
+                    "--scenarios", str(tiny_scenario(tmp_path))],
+    }[command]
+    capsys.readouterr()
+    assert main([*args, "--config", str(ROOT / "configs" / "paper.yaml"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err
+    err = err.splitlines()[-1]  # after compare's progress bar
+    n = 3 if command == "compare" else 1  # the tiny set runs its three subjects together
+    assert f"{n} of {n} actions were NaN or infinite at t=0.010 s" in err, err
+    assert len(calls) == 2  # stopped at the first
+    assert not (out / "results.csv").exists() and not (out / "trajectory.csv").exists()
