@@ -25,7 +25,6 @@ Stable-Baselines3 policy itself for users who want torch:
 from __future__ import annotations
 
 import json
-import math
 import shutil
 import subprocess
 import sys
@@ -41,7 +40,7 @@ from agents.atomic_dir import complete_dir, marker_step, siblings, swap_survivor
 from agents.numpy_policy import NumpyActor, actor_ops
 from agents.project_config import ProjectConfig
 from configs.loader import dump_config, format_validation_error
-from configs.schema import ConfigError, short_repr
+from configs.schema import ConfigError, positive_number, short_repr
 from configs.untrusted import MiB, check_tree, read_json_file, read_npz
 from envs.env_config import ActionConfig, ObservationConfig, PhaseEstimateConfig
 from envs.observation import observation_names
@@ -366,8 +365,7 @@ def check_normalisation(norm: Any, n_observations: int, source: str) -> None:
             raise ConfigError(f"{where}:var: variances must be >= 0")
     for key in ("clip_obs", "epsilon"):  # epsilon > 0: a variance of 0 must not divide by 0
         value = norm.get(key)
-        number = isinstance(value, int | float) and not isinstance(value, bool)
-        if not number or not math.isfinite(value) or value <= 0:
+        if not positive_number(value):
             raise ConfigError(f"{where}:{key}={str(value)[:40]}: must be a finite number > 0")
 
 

@@ -17,6 +17,7 @@ are loaded into it.
 from __future__ import annotations
 
 import json
+import math
 import time
 import zipfile
 from pathlib import Path
@@ -25,8 +26,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from agents.atomic_dir import complete_dir, settle, write_dir
-from configs.schema import ConfigError
-from configs.untrusted import read_json_file
+from configs.schema import ConfigError, positive_number, short_repr
+from configs.untrusted import read_json_file, read_npz
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -66,22 +67,45 @@ def vecnormalize_state(vecnorm: VecNormalize) -> dict:
     }
 
 
-def restore_vecnormalize(vecnorm: VecNormalize, state: dict) -> None:
-    for key in ("obs_rms", "ret_rms"):
+def _statistics(state: dict, key: str, shape: tuple, where: str) -> tuple[np.ndarray, np.ndarray, float]:
+    """One running mean/variance/count of vecnormalize.json: the env's shape, finite, variances
+    >= 0 and a count > 0 (a NaN variance would turn every observation into NaN)."""
+    mean = np.asarray(state[key]["mean"], dtype=np.float64)
+    var = np.asarray(state[key]["var"], dtype=np.float64)
+    count = float(state[key]["count"])
+    if mean.shape != shape or var.shape != shape:
+        raise ConfigError(f"{where}: {key} has shape {mean.shape}/{var.shape}, the env {shape}")
+    if not (np.isfinite(mean).all() and np.isfinite(var).all()) or (var < 0).any():
+        raise ConfigError(f"{where}: {key}.mean/var must be finite, variances >= 0 (NaN or inf found)")
+    if not (math.isfinite(count) and count > 0):
+        raise ConfigError(f"{where}: {key}.count={count:g}: must be a finite number > 0")
+    return mean, var, count
+
+
+VECNORMALIZE_SETTINGS = ("clip_obs", "clip_reward", "gamma", "epsilon", "norm_obs", "norm_reward")
+
+
+def restore_vecnormalize(vecnorm: VecNormalize, state: dict, where: str = "vecnormalize.json") -> None:
+    """VecNormalize's statistics and settings from vecnormalize.json, each checked first."""
+    restored = {
+        key: _statistics(state, key, np.shape(getattr(vecnorm, key).mean), where)
+        for key in ("obs_rms", "ret_rms")
+    }
+    settings = {key: state[key] for key in VECNORMALIZE_SETTINGS}
+    for key in ("clip_obs", "clip_reward", "gamma", "epsilon"):
+        if not positive_number(settings[key]):
+            raise ConfigError(f"{where}: {key}={str(settings[key])[:40]}: must be a finite number > 0")
+    for key in ("norm_obs", "norm_reward"):
+        if not isinstance(settings[key], bool):
+            raise ConfigError(f"{where}: {key}={str(settings[key])[:40]}: must be true or false")
+    for key, (mean, var, count) in restored.items():
         target = getattr(vecnorm, key)
-        mean = np.asarray(state[key]["mean"], dtype=np.float64)
-        if mean.shape != np.shape(target.mean):
-            raise ConfigError(
-                f"checkpoint: vecnormalize {key} has shape {mean.shape}, the env {np.shape(target.mean)}"
-            )
-        target.mean = mean
-        target.var = np.asarray(state[key]["var"], dtype=np.float64)
-        target.count = float(state[key]["count"])
+        target.mean, target.var, target.count = mean, var, count
     returns = np.asarray(state["returns"], dtype=np.float64)
-    if returns.shape == vecnorm.returns.shape:
+    if returns.shape == vecnorm.returns.shape and np.isfinite(returns).all():
         vecnorm.returns = returns
-    for key in ("clip_obs", "clip_reward", "gamma", "epsilon", "norm_obs", "norm_reward"):
-        setattr(vecnorm, key, state[key])
+    for key, value in settings.items():
+        setattr(vecnorm, key, value)
 
 
 def _rng_state() -> dict:
@@ -138,11 +162,29 @@ def _getattr_path(obj: object, dotted: str) -> Any:
     return obj
 
 
+MAX_STEPS = 10**12  # a million times the longest run here; 10^40 is a damaged file
+
+
 def read_state(ckpt: Path) -> dict:
+    """state.json, its counters whole numbers in [0, MAX_STEPS] and its best score a number
+    >= 0 (inf before the first evaluation), never NaN."""
     path = ckpt / "state.json"
     state = read_json_file(path, f"checkpoint {path}")
     if not isinstance(state, dict):
         raise ConfigError(f"checkpoint {ckpt}/state.json: not a JSON object")
+    for key in ("num_timesteps", "n_updates", "episode_num"):
+        value = state.get(key)
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_STEPS:
+            raise ConfigError(
+                f"checkpoint {path}: {key}={short_repr(value)}: allowed a whole number "
+                f"0 <= {key} <= {MAX_STEPS:g}"
+            )
+    best = state.get("best_rmse_10_55_deg")
+    if isinstance(best, bool) or not isinstance(best, int | float) or math.isnan(best) or best < 0:
+        raise ConfigError(
+            f"checkpoint {path}: best_rmse_10_55_deg={short_repr(best)}: allowed a number >= 0 "
+            "(Infinity before the first evaluation), not NaN"
+        )
     return state
 
 
@@ -155,18 +197,19 @@ def _what(exc: Exception) -> str:
 
 
 def _restore_replay_buffer(buffer: Any, ckpt: Path) -> None:
-    """The off-policy replay buffer's arrays, each shape checked against the model's."""
-    with np.load(ckpt / "replay_buffer.npz", allow_pickle=False) as npz:
-        for field in REPLAY_FIELDS:
-            if field in npz.files:
-                target = getattr(buffer, field)
-                if target.shape != npz[field].shape:
-                    raise ConfigError(
-                        f"checkpoint {ckpt}: replay buffer {field} {npz[field].shape}, "
-                        f"the model {target.shape}"
-                    )
-                target[...] = npz[field]
-        buffer.pos, buffer.full = int(npz["pos"]), bool(npz["full"])
+    """The off-policy replay buffer's arrays, each shape checked against the model's; the file
+    may hold no more than the model's buffer (read bounded by its size)."""
+    targets = {f: getattr(buffer, f) for f in REPLAY_FIELDS if getattr(buffer, f, None) is not None}
+    budget = sum(t.nbytes for t in targets.values()) + 64 * 1024  # beside pos and full
+    npz = read_npz(ckpt / "replay_buffer.npz", f"checkpoint {ckpt}/replay_buffer.npz", budget)
+    for field, target in targets.items():
+        if field in npz:
+            if target.shape != npz[field].shape:
+                raise ConfigError(
+                    f"checkpoint {ckpt}: replay buffer {field} {npz[field].shape}, the model {target.shape}"
+                )
+            target[...] = npz[field]
+    buffer.pos, buffer.full = int(npz["pos"]), bool(npz["full"])
 
 
 def load_checkpoint(model: BaseAlgorithm, ckpt: Path) -> dict:
@@ -174,6 +217,7 @@ def load_checkpoint(model: BaseAlgorithm, ckpt: Path) -> dict:
     state.json. Refuses (ConfigError) anything torch's weights-only reader does not accept."""
     import torch
 
+    state = read_state(ckpt)  # checked before anything is loaded into the model
     try:
         payload = torch.load(ckpt / "params.pt", map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - whatever torch's weights-only reader cannot read is refused
@@ -191,7 +235,7 @@ def load_checkpoint(model: BaseAlgorithm, ckpt: Path) -> dict:
     stats = ckpt / "vecnormalize.json"
     if vecnorm is not None and stats.is_file():
         try:
-            restore_vecnormalize(vecnorm, read_json_file(stats, f"checkpoint {stats}"))
+            restore_vecnormalize(vecnorm, read_json_file(stats, f"checkpoint {stats}"), f"checkpoint {stats}")
         except ConfigError:
             raise
         except MALFORMED as exc:
@@ -204,7 +248,6 @@ def load_checkpoint(model: BaseAlgorithm, ckpt: Path) -> dict:
             raise
         except (*MALFORMED, zipfile.BadZipFile, EOFError, OSError) as exc:
             raise ConfigError(f"checkpoint {ckpt}/replay_buffer.npz: malformed ({_what(exc)})") from None
-    state = read_state(ckpt)
     try:
         model.num_timesteps = int(state["num_timesteps"])
         model._n_updates = int(state["n_updates"])

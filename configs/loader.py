@@ -18,6 +18,7 @@ from pydantic import BaseModel, ValidationError
 
 from configs import find_config
 from configs.schema import ConfigError, safe_load_yaml, short_repr
+from configs.untrusted import MAX_YAML_BYTES, read_text
 
 __all__ = ["ConfigError", "dump_config", "format_validation_error", "load_model", "parse_override"]
 
@@ -137,7 +138,7 @@ def parse_override(text: str) -> tuple[str, Any]:
 
 def load_tree(path: Path) -> dict:
     """The mapping in a YAML file, read safely (see `configs.schema.safe_load_yaml`)."""
-    tree = safe_load_yaml(path.read_text(), str(path))
+    tree = safe_load_yaml(read_text(path, str(path), MAX_YAML_BYTES), str(path))
     if tree is None:  # an empty file is a mistake, not "all defaults" (write {} for that)
         raise ConfigError(f"{path}: empty file; a configuration needs its sections ({{}}: all defaults)")
     if not isinstance(tree, dict):

@@ -101,6 +101,12 @@ def _too_deep_line(text: str) -> int | None:
     return None
 
 
+def positive_number(value: Any) -> bool:
+    """True for a finite int or float > 0 read from a file (not a bool, a string, NaN or inf)."""
+    number = isinstance(value, int | float) and not isinstance(value, bool)
+    return number and math.isfinite(value) and value > 0
+
+
 def safe_load_yaml(text: str, source: str) -> Any:
     """Parse YAML text; any problem is a one-line ConfigError starting with `source`."""
     deep = _too_deep_line(text)

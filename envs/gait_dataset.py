@@ -219,8 +219,9 @@ def _read_meta(path: Path, stamp_ns: int) -> DatasetMeta:
     from pydantic import ValidationError
 
     from configs.schema import safe_load_yaml, short_repr
+    from configs.untrusted import MAX_YAML_BYTES, read_text
 
-    tree = safe_load_yaml(path.read_text(), str(path))
+    tree = safe_load_yaml(read_text(path, str(path), MAX_YAML_BYTES), str(path))
     try:
         meta = DatasetMeta.model_validate(tree)
     except ValidationError as err:

@@ -21,12 +21,13 @@ from __future__ import annotations
 import json
 import os
 import time
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from configs.schema import ConfigError
+from configs.untrusted import MiB, read_json_file, read_npz
 from sensing.datasets import Dataset
 from sensing.magnetometer import CHANNEL_NAMES
 from sensing.sensing_config import ForceModelRecipe
@@ -34,6 +35,9 @@ from sensing.tare import TareError, session_references
 
 FORMAT_VERSION = 3  # 3: the recipe may carry a history window (older readers refuse it)
 READABLE_VERSIONS = (1, 2, 3)  # version 1 has no unloaded_uT: no re-zeroing for those models
+
+
+MAX_FORCE_MODEL_BYTES = 16 * MiB  # a force MLP is tens of kB
 
 
 class ModelFormatError(ValueError):
@@ -87,9 +91,9 @@ class NumpyMLP:
         if not meta_path.is_file() or not weights_path.is_file():
             raise ModelFormatError(f"{model_dir}: not a force model (needs metadata.json and weights.npz)")
         try:
-            meta = json.loads(meta_path.read_text())
-        except (OSError, ValueError) as exc:
-            raise ModelFormatError(f"{meta_path}: unreadable ({str(exc)[:100]})") from None
+            meta = read_json_file(meta_path, str(meta_path))
+        except ConfigError as exc:
+            raise ModelFormatError(str(exc)) from None
         if not isinstance(meta, dict):
             raise ModelFormatError(f"{meta_path}: not a JSON object")
         if meta.get("format_version") not in READABLE_VERSIONS:
@@ -102,16 +106,13 @@ class NumpyMLP:
                 f"{model_dir}: channel layout {meta.get('channels')} differs from {CHANNEL_NAMES}"
             )
         try:
-            with np.load(weights_path, allow_pickle=False) as npz:  # a model directory runs no code
-                n = int(npz["n_layers"])
-                model = cls(
-                    [npz[f"w{k}"] for k in range(n)],
-                    [npz[f"b{k}"] for k in range(n)],
-                    npz["mean"],
-                    npz["scale"],
-                    meta,
-                )
-        except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile) as exc:
+            npz = read_npz(weights_path, str(weights_path), MAX_FORCE_MODEL_BYTES)  # runs no code
+            n = int(npz["n_layers"])
+            layers = [npz[f"w{k}"] for k in range(n)], [npz[f"b{k}"] for k in range(n)]
+            model = cls(*layers, npz["mean"], npz["scale"], meta)
+        except ConfigError as exc:
+            raise ModelFormatError(str(exc)) from None
+        except (ValueError, KeyError, TypeError) as exc:
             what = f"{type(exc).__name__}: {str(exc)[:100]}"
             raise ModelFormatError(f"{weights_path}: not the arrays of a force model ({what})") from None
         inputs = len(CHANNEL_NAMES) * (model.history + 1)

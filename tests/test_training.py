@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from agents.atomic_dir import MARKER
+from agents.atomic_dir import MARKER, SWAPPING
 from agents.checkpoint import find_checkpoint, load_checkpoint, read_state
 from agents.policy import PolicyController
 from agents.project_config import load_config
@@ -264,6 +265,8 @@ def test_resume_after_a_kill_between_the_renames_takes_the_newest(tiny_run: Path
     (ckpt / "latest").rename(ckpt / "latest.tmp")  # the new one, complete, not yet renamed
     shutil.copytree(ckpt / "latest.tmp", ckpt / "latest.old")  # the previous one, complete
     (ckpt / "latest.old" / MARKER).write_text(json.dumps({"step": 2048}))
+    swap = json.loads((ckpt / "latest.tmp" / MARKER).read_text())["swap"]
+    (ckpt / "latest.old" / SWAPPING).write_text(swap)  # what the swap writes before its renames
     result = train(run, resume=True, progress=False, overrides=["total_timesteps=4096"])
     assert result.steps == 4096
     assert sorted(p.name for p in ckpt.iterdir()) == ["latest"]
@@ -292,20 +295,30 @@ def _shorten_obs_rms(ckpt: Path) -> None:
     (ckpt / "vecnormalize.json").write_text(json.dumps(state))
 
 
-def _drop_n_updates(ckpt: Path) -> None:
-    state = json.loads((ckpt / "state.json").read_text())
-    del state["n_updates"]
-    (ckpt / "state.json").write_text(json.dumps(state))
+def _edit_json(name: str, edit: Callable[[dict], object]) -> Callable[[Path], None]:
+    def damage(ckpt: Path) -> None:
+        state = json.loads((ckpt / name).read_text())
+        edit(state)
+        (ckpt / name).write_text(json.dumps(state))
+
+    return damage
 
 
 @pytest.mark.parametrize(
     "damage, words",
     [
         (lambda c: (c / "params.pt").write_bytes(b"junk"), "params.pt: refused"),
-        (_drop_n_updates, r"state.json: malformed \(KeyError: 'n_updates'\)"),
+        (_edit_json("state.json", lambda s: s.pop("n_updates")), "n_updates=None: allowed a whole"),
+        (_edit_json("state.json", lambda s: s.update(num_timesteps=10**40)),
+         r"num_timesteps=<integer of about 41 digits>: allowed a whole number 0 <= num_timesteps <= 1e\+12"),
+        (_edit_json("state.json", lambda s: s.update(best_rmse_10_55_deg=float("nan"))),
+         r"state.json: best_rmse_10_55_deg=nan: allowed a number >= 0 .*not NaN"),
+        (_edit_json("vecnormalize.json", lambda s: s["obs_rms"]["var"].__setitem__(0, float("nan"))),
+         r"vecnormalize.json: obs_rms.mean/var must be finite"),
+        (_edit_json("vecnormalize.json", lambda s: s.update(epsilon=-1)), "vecnormalize.json: epsilon=-1"),
         (lambda c: (c / "state.json").write_text('{"num'), "state.json: unreadable"),
         (lambda c: (c / "vecnormalize.json").write_text("{}"), "vecnormalize.json: malformed"),
-        (_shorten_obs_rms, r"vecnormalize obs_rms has shape \(2,\), the env \(\d+,\)"),  # its words, whole
+        (_shorten_obs_rms, r"vecnormalize.json: obs_rms has shape \(2,\)/\(\d+,\), the env \(\d+,\)"),
     ],
 )
 def test_a_damaged_checkpoint_is_refused_in_one_line_naming_the_file(tiny_run: Path, tmp_path, damage, words):
