@@ -465,7 +465,7 @@ def test_a_bundle_whose_actor_gives_nan_is_refused_at_load(tmp_path: Path, cfg):
 def test_simulate_and_compare_stop_at_a_non_finite_action_with_one_line(
     tmp_path: Path, cfg, command: str, capsys, monkeypatch
 ):
-    from agents.cli import main
+    from ankle.cli import main
     from tests.test_compare import tiny_scenario
 
     bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "b")
