@@ -23,6 +23,7 @@ from envs.simulator import (
     S_TRAVEL,
     AnkleBatch,
 )
+from envs.walks import NOT_A_WALK
 
 TRAJECTORY_COLUMNS = (
     "time_s", "gait_pct", "theta_deg", "theta_dot_deg_s", "theta_ref_deg", "tau_ext_Nm",
@@ -49,12 +50,20 @@ def check_finite_commands(command: np.ndarray, controller: Controller, time_s: n
 
 @dataclass
 class Trajectory:
-    """One ankle's run: `rows` (steps x TRAJECTORY_COLUMNS), stride index of each row, and the
-    stride metrics."""
+    """One ankle's run: `rows` (steps x TRAJECTORY_COLUMNS), stride index of each row, the
+    stride metrics and the label of each row (envs.walks.STRIDE_LABELS: the mode or transition
+    its stride belongs to; NOT_A_WALK outside walks), the simulator's truth."""
 
     rows: np.ndarray
     stride: np.ndarray
     metrics: list[dict[str, float]]
+    label: np.ndarray | None = None
+
+    def stride_labels(self) -> list[int]:
+        """The label of each stride (NOT_A_WALK for all when the run kept none)."""
+        if self.label is None:
+            return [NOT_A_WALK] * len(self.metrics)
+        return [int(self.label[self.stride == k][0]) for k in range(len(self.metrics))]
 
     def column(self, name: str) -> np.ndarray:
         """One TRAJECTORY_COLUMNS column over the run."""
@@ -82,6 +91,7 @@ def run_strides(batch: AnkleBatch, controller: Controller, n_strides: int) -> li
     controller.plan(batch, n_strides)
     rows: list[np.ndarray] = []
     stride_of_row: list[np.ndarray] = []
+    label_of_row: list[np.ndarray] = []
     bookkeeping: list[np.ndarray] = []
     stance_pct: list[list[float]] = [[] for _ in range(n)]
     for i in range(n):
@@ -92,6 +102,7 @@ def run_strides(batch: AnkleBatch, controller: Controller, n_strides: int) -> li
         tau = batch.current(batch.tau_ext_Nm)
         true_rear, true_fore = batch.current(batch.force_rear_N), batch.current(batch.force_fore_N)
         stride_now = batch.stride_count.copy()
+        label_now = batch.stride_label.copy()
         command = np.asarray(controller.act(reading), dtype=float)
         check_finite_commands(command, controller, reading.time_s)
         done = batch.step(command)
@@ -101,22 +112,25 @@ def run_strides(batch: AnkleBatch, controller: Controller, n_strides: int) -> li
             tau, command, s[:, S_SERVO], s[:, S_DAMPER_DEG], s[:, S_DAMPING], true_rear, true_fore,
         ]))
         stride_of_row.append(stride_now)
+        label_of_row.append(label_now)
         bookkeeping.append(s[:, [S_HITS, S_TRAVEL, S_ENERGY]].copy())
         for i in np.flatnonzero(done):
             stance_pct[i].append(batch.current_stance_pct[i])
     table = np.stack(rows, axis=1)  # (n, steps, columns)
     strides = np.stack(stride_of_row, axis=1)
+    labels = np.stack(label_of_row, axis=1)
     totals = np.stack(bookkeeping, axis=1)
     return [
-        _trajectory(table[i], strides[i], totals[i], stance_pct[i], n_strides) for i in range(n)
+        _trajectory(table[i], strides[i], labels[i], totals[i], stance_pct[i], n_strides) for i in range(n)
     ]
 
 
 def _trajectory(
-    rows: np.ndarray, strides: np.ndarray, totals: np.ndarray, stance: list[float], n: int
+    rows: np.ndarray, strides: np.ndarray, labels: np.ndarray, totals: np.ndarray, stance: list[float],
+    n: int,
 ) -> Trajectory:
     keep = strides < n
-    rows, strides, totals = rows[keep], strides[keep], totals[keep]
+    rows, strides, labels, totals = rows[keep], strides[keep], labels[keep], totals[keep]
     metrics = []
     previous = np.zeros(3)
     col = TRAJECTORY_COLUMNS.index
@@ -128,9 +142,9 @@ def _trajectory(
         r = rows[sel]
         metrics.append(stride_metrics(
             r[:, col("gait_pct")], r[:, col("theta_deg")], r[:, col("theta_ref_deg")],
-            stance[k], hits, travel, energy,
+            stance[k], hits, travel, energy, r[:, col("theta_dot_deg_s")], int(labels[sel][0]),
         ))
-    return Trajectory(rows=rows, stride=strides, metrics=metrics)
+    return Trajectory(rows=rows, stride=strides, metrics=metrics, label=labels)
 
 
 def mean_metrics(metrics: list[dict[str, float]]) -> dict[str, float]:

@@ -17,7 +17,7 @@ from envs.scenario_sets import load_scenario as load_scenario
 from envs.scenario_sets import scenario_names as scenario_names
 from envs.simulator import AnkleBatch
 
-REPORTING_ONLY = ("held-out",)  # sets that report results and must never shape training
+REPORTING_ONLY = ("held-out", "walks-held-out")  # sets that report results and must never shape training
 
 
 def refuse_reporting_only(name: str | None, where: str) -> None:
@@ -59,5 +59,5 @@ def scenario_batch(cfg: ProjectConfig, scenario: ScenarioSet, seeds: list[int] |
     )
     batch = AnkleBatch(dynamics, len(seeds), force_sensing=sensing)
     rngs = [episode_generator(s) for s in seeds]
-    reset_episodes(batch, scenario.randomisation, rngs, np.arange(len(seeds)))
+    reset_episodes(batch, scenario.randomisation, rngs, np.arange(len(seeds)), walk=scenario.walk_config)
     return batch

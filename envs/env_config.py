@@ -319,6 +319,90 @@ class MixtureComponent(StrictModel):
     randomisation: RandomisationConfig
 
 
+# The modes a walk can hold (envs/walks.py says where each one's strides come from).
+WalkMode = Literal[
+    "level", "ramp_ascent", "ramp_descent", "stairs_ascent", "stairs_descent", "stand",
+    "toe_walking", "heel_walking",
+]
+
+
+class WalkSegment(StrictModel):
+    """One segment of a walk: a mode for some strides (standing: for some seconds), level
+    walking at a speed (None: the subject's own pace)."""
+
+    mode: WalkMode
+    speed_m_s: float | None = Field(None, gt=0.0, le=5.0)
+    strides: int | None = Field(None, ge=1, le=1000)
+    seconds: float | None = Field(None, gt=0.0, le=60.0)
+
+    @model_validator(mode="after")
+    def _one_length(self) -> WalkSegment:
+        if self.mode == "stand":
+            if self.seconds is None or self.strides is not None:
+                raise ValueError(f"mode=stand: a standing segment lasts seconds (seconds: 3), not strides "
+                                 f"(got strides={self.strides}, seconds={self.seconds})")
+        elif self.strides is None or self.seconds is not None:
+            raise ValueError(f"mode={self.mode}: a walking segment lasts strides (strides: 4), not seconds "
+                             f"(got strides={self.strides}, seconds={self.seconds})")
+        if self.speed_m_s is not None and self.mode != "level":
+            raise ValueError(f"speed_m_s={self.speed_m_s}: only level walking takes a speed; "
+                             f"{self.mode} walks at its data's own pace")
+        return self
+
+
+class WalkChain(StrictModel):
+    """A random walk: a Markov chain over modes. From `start`, each segment lasts a number of
+    strides drawn from `dwell_strides[mode]` (standing: `stand_seconds`), then the next mode is
+    drawn with the weights `next[mode]` (level to level: a change of speed, each level segment
+    at a speed drawn from `level_speed_m_s`), until the walk holds `strides` strides (transition
+    strides and a standing segment count one each)."""
+
+    strides: int = Field(40, ge=1, le=1000)
+    start: WalkMode = "level"
+    next: dict[WalkMode, dict[WalkMode, float]]
+    dwell_strides: dict[WalkMode, tuple[int, int]] = {}
+    stand_seconds: Range = (1.0, 4.0)
+    level_speed_m_s: Range = (0.9, 1.8)
+
+    @model_validator(mode="after")
+    def _closed(self) -> WalkChain:
+        for mode, weights in self.next.items():
+            bad = {k: w for k, w in weights.items() if not w > 0.0}
+            if not weights or bad:
+                raise ValueError(f"next.{mode}={short_repr(weights)}: give at least one weight, each > 0")
+        reached = {self.start} | {m for w in self.next.values() for m in w}
+        stuck = sorted(m for m in reached if m not in self.next)
+        if stuck:
+            raise ValueError(f"next: modes {stuck} are reached but have no next modes; give next.{stuck[0]}")
+        undwelt = sorted(m for m in reached if m != "stand" and m not in self.dwell_strides)
+        if undwelt:
+            raise ValueError(f"dwell_strides: modes {undwelt} have no [fewest, most] strides")
+        for mode, (lo, hi) in self.dwell_strides.items():
+            if not 1 <= lo <= hi:
+                raise ValueError(f"dwell_strides.{mode}=[{lo}, {hi}]: need 1 <= fewest <= most")
+        return self
+
+
+class WalkConfig(StrictModel):
+    """A walk per episode: the same `segments` for every subject, or a new walk drawn from
+    `chain` for each."""
+
+    segments: list[WalkSegment] | None = Field(None, min_length=1)
+    chain: WalkChain | None = None
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> WalkConfig:
+        from envs.walks import check_chain, check_segments
+
+        if (self.segments is None) == (self.chain is None):
+            raise ValueError("walk: give either segments (a fixed walk) or chain (random walks), one of them")
+        if self.segments is not None:
+            check_segments(self.segments)
+        else:
+            check_chain(self.chain)
+        return self
+
+
 class EnvConfig(StrictModel):
     """The Gymnasium environment: episode length, observation, reward, randomisation (and the
     components mixed into it, drawn first when there are any)."""
@@ -329,6 +413,7 @@ class EnvConfig(StrictModel):
     reward: RewardConfig = RewardConfig()
     randomisation: RandomisationConfig = RandomisationConfig()
     randomisation_mixture: list[MixtureComponent] = []
+    walk: WalkConfig | None = None  # episodes are walks (envs/walks.py), as long as the walk
 
     @model_validator(mode="after")
     def _residual_cost_needs_residual_actions(self) -> EnvConfig:

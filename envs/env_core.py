@@ -32,6 +32,7 @@ from envs.env_config import (
     MixtureComponent,
     PhaseEstimateConfig,
     RandomisationConfig,
+    WalkConfig,
 )
 from envs.force_sensing import ForceSensing
 from envs.kernel_args import BoundKernel, reuse_record
@@ -61,6 +62,7 @@ from envs.simulator import (
     SubjectParameters,
     advance_ankle,
 )
+from envs.walks import draw_plan
 
 
 class EnvParams(NamedTuple):
@@ -240,22 +242,23 @@ def episode_randomisation(
 
 def reset_episodes(
     batch: AnkleBatch, randomisation: RandomisationConfig, rngs: list[np.random.Generator],
-    ids: np.ndarray, mixture: list[MixtureComponent] | None = None,
+    ids: np.ndarray, mixture: list[MixtureComponent] | None = None, walk: WalkConfig | None = None,
 ) -> None:
     """Reset ankles `ids` of a batch to new episodes: each draws its subject from the
-    randomisation ranges (or a `mixture` component), then its stride seed, from its own
-    episode generator (what the environments and the scenario sets share, so both meet the
-    same subjects)."""
-    subjects, seeds = [], []
+    randomisation ranges (or a `mixture` component), then its stride seed, then (a `walk`
+    with a chain) its walk, from its own episode generator (what the environments and the
+    scenario sets share, so both meet the same subjects and walks)."""
+    subjects, seeds, plans = [], [], []
     for rng in rngs:
         conditions = episode_randomisation(randomisation, mixture or [], rng)
-        subjects.append(
-            SubjectParameters.draw(
-                batch.cfg, conditions, rng, batch.gait.speed_range_m_s, batch.gait.conditions
-            )
+        subject = SubjectParameters.draw(
+            batch.cfg, conditions, rng, batch.gait.speed_range_m_s, batch.gait.conditions
         )
+        subjects.append(subject)
         seeds.append(int(rng.integers(2**31)))
-    batch.reset(seeds, SubjectParameters.stack(subjects), ids)
+        if walk is not None:
+            plans.append(draw_plan(batch.walk_library, walk, rng, float(subject.walking_speed_m_s[0])))
+    batch.reset(seeds, SubjectParameters.stack(subjects), ids, plans if walk is not None else None)
 
 
 class AnkleEnvCore:
@@ -358,7 +361,7 @@ class AnkleEnvCore:
         ids = np.ascontiguousarray(ids, dtype=np.int64)
         reset_episodes(
             self.batch, self.cfg.randomisation, [self.np_randoms[i] for i in ids], ids,
-            self.cfg.randomisation_mixture,
+            self.cfg.randomisation_mixture, self.cfg.walk,
         )
         self._reset_kernel(ids)
         self._bind()
@@ -380,7 +383,8 @@ class AnkleEnvCore:
         b.next_strides(done)
         self._bind()
         self._observe(done)
-        over = done[b.stride_count[done] >= self.cfg.strides_per_episode]
+        length = b.walk_strides[done] if self.cfg.walk is not None else self.cfg.strides_per_episode
+        over = done[b.stride_count[done] >= length]
         return over if over.size else None
 
 

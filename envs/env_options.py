@@ -75,6 +75,6 @@ def env_configs(
         from envs.scenario_sets import load_scenario
 
         chosen = load_scenario(scenario)
-        env = env.model_copy(update={"randomisation": chosen.randomisation})
+        env = env.model_copy(update={"randomisation": chosen.randomisation, "walk": chosen.walk_config})
         dynamics = dynamics.model_copy(update={"gait": chosen.gait_config(dynamics.gait)})
     return EnvSetup(dynamics, env, file.controllers.feedforward, file.controllers.phase_estimate)

@@ -148,8 +148,11 @@ class GaitModel:
     def _packed_curves(self, speed_m_s: float | None, condition: str | None = None) -> np.ndarray:
         """The curves at a speed (or of a condition) plus the rearfoot share, packed in one
         row (PACKED_FIELDS) so that a batch of strides stacks them in one call."""
-        c = self.curves_at(speed_m_s, condition)
-        values = [getattr(c, f) for f in PACKED_FIELDS[:-1]] + [self.rear_share(c)]
+        return self.pack(self.curves_at(speed_m_s, condition))
+
+    def pack(self, curves: TaskCurves) -> np.ndarray:
+        """One condition's curves (of any dataset) and its rearfoot share in one PACKED_FIELDS row."""
+        values = [getattr(curves, f) for f in PACKED_FIELDS[:-1]] + [self.rear_share(curves)]
         return np.concatenate([np.atleast_1d(v) for v in values])
 
     def packed_curves(self, speed_m_s: np.ndarray, condition: np.ndarray | None = None) -> np.ndarray:

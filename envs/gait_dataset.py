@@ -33,7 +33,8 @@ from sensing.tables import CsvFormatError, open_csv, read_numeric_csv
 GRAVITY_M_S2 = 9.81
 PCT_GRID = np.arange(101, dtype=float)
 META_FILE = "dataset.yaml"
-BOVI_DIR = Path(__file__).resolve().parent / "data" / "gait" / "bovi2011"
+GAIT_DATA_DIR = Path(__file__).resolve().parent / "data" / "gait"
+BOVI_DIR = GAIT_DATA_DIR / "bovi2011"
 ALTERNATIVES = {
     "moment": ("ankle_moment_Nm_per_kg", "ankle_moment_Nm"),
     "grf": ("grf_vertical_bw", "grf_vertical_N"),
@@ -161,10 +162,19 @@ def derive_forces(
     in_stance = stance_pct > PCT_GRID
     fz = np.where(in_stance, np.interp(source_pct, PCT_GRID, template), 0.0)
     fz_sd = np.where(in_stance, np.interp(source_pct, PCT_GRID, template_sd), 0.0)
+    return fz, fz_sd, cop_from_moment(moment_Nm_per_kg, fz, foot_length_m, ankle_fraction)
+
+
+def cop_from_moment(
+    moment_Nm_per_kg: np.ndarray, fz_bw: np.ndarray, foot_length_m: float, ankle_fraction: float
+) -> np.ndarray:
+    """The CoP (fraction of the foot from the heel) that balances the moment about the ankle,
+    M = Fz g (x_cop - x_ankle) L_foot per kg; clipped to the foot, NaN where Fz < 0.1 body
+    weight (the gait.cop progression model takes over there)."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        lever_m = moment_Nm_per_kg / (fz * GRAVITY_M_S2)
+        lever_m = moment_Nm_per_kg / (fz_bw * GRAVITY_M_S2)
     cop = np.clip(ankle_fraction + lever_m / foot_length_m, 0.0, 1.0)
-    return fz, fz_sd, np.where(fz >= 0.1, cop, np.nan)
+    return np.where(fz_bw >= 0.1, cop, np.nan)
 
 
 def _condition_curves(

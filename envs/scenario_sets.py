@@ -19,7 +19,8 @@ from pydantic import Field, ValidationError, model_validator
 from configs import packaged, packaged_names
 from configs.loader import load_model
 from configs.schema import ConfigError, RelPath, StrictModel
-from envs.env_config import GaitConfig, RandomisationConfig
+from envs.env_config import GaitConfig, RandomisationConfig, WalkChain, WalkConfig, WalkSegment
+from envs.walks import walk_length
 
 
 class SeedRange(StrictModel):
@@ -47,6 +48,34 @@ class ScenarioSet(StrictModel):
     randomisation: RandomisationConfig = RandomisationConfig()
     gait: ScenarioGait = ScenarioGait()
     condition: str | None = None  # set by `per_condition`: the one condition this set walks
+    # a walk (envs/walks.py): the same segments for every seed, or a random walk per seed
+    walk: list[WalkSegment] | None = Field(None, min_length=1)
+    walk_chain: WalkChain | None = None
+
+    @model_validator(mode="after")
+    def _walk_sets_its_length(self) -> ScenarioSet:
+        """A walk is as long as its strides: `strides` is then the walk's, not a setting."""
+        if self.walk is not None and self.walk_chain is not None:
+            raise ValueError("walk and walk_chain: give one (fixed segments, or a chain of random walks)")
+        config = self.walk_config
+        if config is None:
+            return self
+        if "strides" in self.model_fields_set and self.strides != walk_length(config):
+            raise ValueError(
+                f"strides={self.strides}: a walk's length is its own ({walk_length(config)} strides); "
+                "remove strides (a walk_chain's length is walk_chain.strides)"
+            )
+        if self.gait.conditions:
+            raise ValueError("gait.conditions: a walk draws its strides from its modes; remove them")
+        self.__dict__["strides"] = walk_length(config)  # not self.strides =: that validates again
+        return self
+
+    @property
+    def walk_config(self) -> WalkConfig | None:
+        """The set's walk as the environment reads it (None: steady strides)."""
+        if self.walk is None and self.walk_chain is None:
+            return None
+        return WalkConfig(segments=self.walk, chain=self.walk_chain)
 
     @model_validator(mode="after")
     def _conditions_are_drawn(self) -> ScenarioSet:

@@ -26,6 +26,7 @@ from envs.force_sensing import ForceSensing, ForceSession, GaussianForceSensing
 from envs.gait import PACKED_SLICES, GaitModel
 from envs.kernel_args import BoundKernel, reuse_record
 from envs.servo import servo_advance, valve_deg_from_servo
+from envs.walks import NOT_A_WALK, WalkLibrary, WalkPlan
 
 # Columns of AnkleBatch.state.
 S_THETA, S_OMEGA, S_SERVO, S_DAMPER_DEG, S_DAMPING, S_CONTACT, S_ENERGY, S_HITS, S_TRAVEL = range(9)
@@ -34,7 +35,7 @@ N_STATE = 9
 PER_ANKLE_ARRAYS = (
     "state", "delay_line", "step_index", "steps_in_stride", "stride_count", "current_stance_pct",
     "time_s", "last_command_deg", "gait_pct", "theta_ref_deg", "force_rear_N", "force_fore_N",
-    "tau_ext_Nm", "sensed_rear_N", "sensed_fore_N", "tau_ext_sub_Nm",
+    "tau_ext_Nm", "sensed_rear_N", "sensed_fore_N", "tau_ext_sub_Nm", "stride_label",
 )
 PACKED_SIZE = max(stop for _, stop in PACKED_SLICES.values())  # one row of GaitModel.packed_curves
 # Second seed word of each ankle's sensor-noise generator (independent of its gait draws).
@@ -273,6 +274,12 @@ class AnkleBatch:
             self.force_sensing.open_session(np.random.default_rng([i, SENSOR_STREAM])) for i in range(n_envs)
         ]
         self.subjects = SubjectParameters.nominal(cfg, n_envs)
+        # walks (envs/walks.py): each ankle's plan (None: it walks its subject's strides), the
+        # label of its current stride (the truth of every control step) and the walk's length
+        self.walk_plans: list[WalkPlan | None] = [None] * n_envs
+        self.stride_label = np.full(n_envs, NOT_A_WALK, dtype=np.int64)
+        self.walk_strides = np.zeros(n_envs, dtype=np.int64)
+        self._walk_library: WalkLibrary | None = None
         self._packed_curves = np.zeros((n_envs, PACKED_SIZE))
         self.latency_steps = np.zeros(n_envs, dtype=np.int64)
         self.max_servo_step_deg = np.zeros(n_envs)
@@ -282,6 +289,13 @@ class AnkleBatch:
         self._step = BoundKernel(_step_kernel)
         self._capacity = 0
         self._allocate_tables(int(math.ceil(2.0 / self.control_dt_s)))
+
+    @property
+    def walk_library(self) -> WalkLibrary:
+        """The stride rows of walks under this batch's gait model (made when first needed)."""
+        if self._walk_library is None:
+            self._walk_library = WalkLibrary(self.gait)
+        return self._walk_library
 
     @property
     def integrator_dt_s(self) -> float:
@@ -325,10 +339,16 @@ class AnkleBatch:
         seeds: list[int | None] | None = None,
         subjects: SubjectParameters | None = None,
         env_ids: np.ndarray | None = None,
+        walks: list[WalkPlan | None] | None = None,
     ) -> None:
         """Reset the chosen ankles (all by default): state at rest on the plantarflexion
-        stop (or 0 deg without stops), servo at minimum damping, a new stride drawn."""
+        stop (or 0 deg without stops), servo at minimum damping, a new stride drawn (with
+        `walks`, one plan per chosen ankle: its strides come from the plan)."""
         ids = np.arange(self.n_envs) if env_ids is None else np.asarray(env_ids)
+        for k, i in enumerate(ids):
+            plan = None if walks is None else walks[k]
+            self.walk_plans[i] = plan
+            self.walk_strides[i] = 0 if plan is None else plan.strides
         if subjects is not None:
             for field in SubjectParameters.__dataclass_fields__:
                 getattr(self.subjects, field)[ids] = getattr(subjects, field)
@@ -358,9 +378,18 @@ class AnkleBatch:
         """Draw the next stride of each chosen ankle and tabulate its inputs and sensed forces
         (in one go: at the scale of thousands of ankles this is a visible share of a step)."""
         s = self.subjects
+        packed = self._packed_curves[ids]
+        for k, i in enumerate(ids):
+            plan = self.walk_plans[i]
+            if plan is not None:  # past its end, a walk repeats its last stride
+                j = min(int(self.stride_count[i]), plan.strides - 1)
+                packed[k] = plan.rows[j]
+                self.stride_label[i] = plan.labels[j]
+            else:
+                self.stride_label[i] = NOT_A_WALK
         stride = self.gait.sample_strides(
             [self.rngs[i] for i in ids], s.body_mass_kg[ids], s.walking_speed_m_s[ids],
-            s.stride_variability[ids], packed=self._packed_curves[ids],
+            s.stride_variability[ids], packed=packed,
         )
         n_steps = np.maximum(2, np.rint(stride.duration_s / self.control_dt_s)).astype(np.int64)
         if n_steps.max() > self._capacity:
@@ -399,6 +428,9 @@ class AnkleBatch:
         twin._allocate_tables(self._capacity)
         for name in PER_ANKLE_ARRAYS:
             getattr(twin, name)[:] = getattr(self, name)[i]
+        twin.walk_plans = [self.walk_plans[i]] * n
+        twin.walk_strides[:] = self.walk_strides[i]
+        twin._walk_library = self._walk_library
         twin.rngs = [copy.deepcopy(self.rngs[i]) for _ in range(n)]
         # a copy of the sensor's generator, and a session of the copy's own (the twin re-tares)
         twin.sensor_sessions = [
