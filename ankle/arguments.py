@@ -108,9 +108,11 @@ def positive(text: str) -> float:
 
 def add_config_args(
     p: argparse.ArgumentParser,
-    default: str | None = DEFAULT_PROJECT_YAML,
+    default: str | Path | None = DEFAULT_PROJECT_YAML,
     config_help: str = "YAML file (default: %(default)s)",
+    example: str = "ankle.inertia_kg_m2=0.02",
 ) -> None:
+    """--config FILE and the repeatable --set KEY=VALUE every configured command takes."""
     p.add_argument("--config", type=Path, default=default, help=config_help)
     p.add_argument(
         "--set",
@@ -118,5 +120,5 @@ def add_config_args(
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override one value, e.g. --set ankle.inertia_kg_m2=0.02 (repeatable)",
+        help=f"override one value, e.g. --set {example} (repeatable)",
     )

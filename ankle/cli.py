@@ -227,19 +227,8 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
 
 def _add_train(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train a damping policy with Stable-Baselines3 (resumable)")
-    p.add_argument(
-        "--config",
-        type=Path,
-        default=Path("configs/train/ppo.yaml"),
-        help="training YAML (default: %(default)s)",
-    )
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a training value, e.g. --set total_timesteps=100000",
+    add_config_args(
+        p, Path("configs/train/ppo.yaml"), "training YAML (default: %(default)s)", "total_timesteps=100000"
     )
     p.add_argument("--out", type=Path, default=None, help="run directory (default runs/train/ALGO-TIME)")
     p.add_argument(
