@@ -62,9 +62,10 @@ $(BUILD)/%.hex: $(BUILD)/%.elf
 	avr-objcopy -O ihex -R .eeprom $< $@
 	avr-size $<
 
-$(BUILD)/ankle-simavr: simavr/ankle_simavr.c
+$(BUILD)/ankle-simavr: simavr/ankle_simavr.c simavr/sensor_bus.c simavr/sensor_bus.h
 	@mkdir -p $(dir $@)
-	gcc -O2 -Wall -Wextra -Werror -I/usr/include/simavr -o $@ $< -lsimavr -lutil -lpthread
+	gcc -O2 -Wall -Wextra -Werror -I/usr/include/simavr -o $@ simavr/ankle_simavr.c simavr/sensor_bus.c \
+		-lsimavr -lutil -lpthread -lm
 
 clean:
 	rm -rf $(BUILD)

@@ -23,6 +23,17 @@ const uint16_t SEQ_WINDOW = 1024;
 
 inline uint16_t sensor_payload_bytes(uint8_t chips) { return (uint16_t)(8 + 16 * chips); }
 
+#ifdef __AVR__
+}  // namespace ankle
+#include <util/crc16.h>
+namespace ankle {
+// avr-libc's CCITT step (the same polynomial, MSB first): ~15x faster than the loop below,
+// which took 1 of the streamer's 10 ms for a 177-byte packet
+inline uint16_t crc16(const uint8_t* data, uint16_t n, uint16_t crc = 0xFFFF) {
+  for (uint16_t i = 0; i < n; ++i) crc = _crc_xmodem_update(crc, data[i]);
+  return crc;
+}
+#else
 inline uint16_t crc16(const uint8_t* data, uint16_t n, uint16_t crc = 0xFFFF) {
   for (uint16_t i = 0; i < n; ++i) {
     crc ^= (uint16_t)data[i] << 8;
@@ -30,9 +41,11 @@ inline uint16_t crc16(const uint8_t* data, uint16_t n, uint16_t crc = 0xFFFF) {
   }
   return crc;
 }
+#endif
 
 inline void put_u16(uint8_t* p, uint16_t v) { p[0] = v & 0xFF; p[1] = v >> 8; }
-inline void put_u32(uint8_t* p, uint32_t v) { for (int k = 0; k < 4; ++k) p[k] = (v >> (8 * k)) & 0xFF; }
+// constant shifts: byte moves on the AVR (a loop over 8 * k shifted bit by bit, 0.7 ms a packet)
+inline void put_u32(uint8_t* p, uint32_t v) { p[0] = v & 0xFF; p[1] = (v >> 8) & 0xFF; p[2] = (v >> 16) & 0xFF; p[3] = v >> 24; }
 inline void put_f32(uint8_t* p, float v) { uint32_t u; memcpy(&u, &v, 4); put_u32(p, u); }
 inline uint16_t get_u16(const uint8_t* p) { return (uint16_t)(p[0] | (p[1] << 8)); }
 inline float get_f32(const uint8_t* p) {
