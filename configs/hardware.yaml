@@ -6,11 +6,12 @@ sensor:
   chip_order: null          # stream position -> pipeline position, if the board orders chips otherwise
   max_field_uT: 50000.0     # MLX90393 full scale: larger values are corrupt
   temperature_range_degC: [-40.0, 125.0]
-  baud: 115200              # nominal: native USB ignores it; a real UART caps 82-byte frames near 140 Hz
+  baud: 500000              # the streamer's UART (native USB ignores it): 177-byte 10-chip packets take 3.5 ms
 servo:                      # the prototype's servo as built: the guard clamps to it, and a deploy
   travel_deg: 120.0         # under a config (or bundle) that assumes another servo is refused
   gear_ratio: 2.25          # valve degrees per servo degree (0..270 valve over -60..60 servo)
   slew_deg_per_s: 400.0     # the servo's own speed (servo deg/s): safety.max_rate_deg_per_s may not exceed it
+  baud: 115200              # the servo board's UART (15-byte commands: 1.3 ms)
 safety:                     # angles: valve degrees 0..270 here; the servo is sent -60..60 (the gear maps them)
   safe_damper_deg: 135.0    # mid damping: the ankle neither collapses nor locks (servo 0 deg)
   watchdog_s: 0.05          # seconds (at most 0.5): no fresh frame this long: safe setting (the loop wakes at the expiry)

@@ -629,7 +629,7 @@ def build_deployer(
             f"--tare-s {tare_s:g}: the force models in {model_dir} are tared; they need a tare > 0 s"
         )
     sensor = SerialLink(sensor_url, hw.sensor.baud, hw.link, "--sensor-port")
-    servo = SerialLink(servo_url, hw.sensor.baud, hw.link, "--servo-port")
+    servo = SerialLink(servo_url, hw.servo.baud, hw.link, "--servo-port")
     try:
         sensor.connect()
         servo.connect()

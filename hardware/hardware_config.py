@@ -34,7 +34,8 @@ class SensorStreamConfig(StrictModel):
     # MLX90393's largest field: a limit above it would pass values no chip can read
     max_field_uT: float = Field(50_000.0, gt=0.0, le=MLX90393_FULL_SCALE_UT)
     temperature_range_degC: Range = (-40.0, 125.0)  # within the chip's operating range
-    baud: int = Field(115_200, ge=300, le=12_000_000)  # up to USB full speed
+    # the streamer's UART, up to USB full speed: a 177-byte 10-chip packet takes 3.5 ms at 500000
+    baud: int = Field(500_000, ge=300, le=12_000_000)
 
     @model_validator(mode="after")
     def _temperature_within_the_chip(self) -> SensorStreamConfig:
@@ -80,6 +81,7 @@ class ServoHardwareConfig(ServoGeometry):
 
     # the servo's own no-load speed (servo deg/s): the rate limit may not exceed it
     slew_deg_per_s: float = Field(400.0, gt=0.0, le=10_000.0)
+    baud: int = Field(115_200, ge=300, le=12_000_000)  # the servo board's UART (its firmware's Serial.begin)
 
 
 class LinkConfig(StrictModel):

@@ -4,20 +4,24 @@ Python link and encoder open, its servo pulse measured on the simulated pin 9.""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
+import os
 import shutil
 import struct
 import subprocess
 import sys
 import threading
 import time
+import tty
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from hardware.framed import FramedReader, PacketType, encode, servo_payload
+from hardware.framed import FramedReader, PacketType, SensorFrame, encode, parse_sensor, servo_payload
 from hardware.hardware_config import LinkConfig
 from hardware.link import SerialLink
 from hardware.vectors import streams
@@ -260,3 +264,150 @@ def test_deploy_end_to_end_on_the_simulated_board(build, tmp_path):
     assert len(moving) > 20  # the controller moved the servo
     assert all(min(abs(w - c) for c in commands_us) <= 0.01 * w for w in moving)
     assert abs(widths[-1] - 1500.0) <= 15.0  # the safe setting on exit
+
+
+# ---- the sensing board: the streamer with ten simulated MLX90393 behind a TCA9548A ----
+GAIN_LSB_XY_UT, GAIN_LSB_Z_UT = 2.403, 3.872  # datasheet, GAIN_SEL 1, RES 2 (as the streamer sets)
+ENCODER_LSB_DEG = 180.0 / 1024.0
+
+
+class SensorBoard:
+    """The harness with the streamer alone, in lockstep with this test as its plant: a field
+    per chip (a slow ramp and a +-3 uT dither drawn per sample, as sensor noise, so reads
+    differ: six alike in a row are a stuck ADC to the streamer), 31 degC, a 12 deg
+    ankle; `send(line)` queues a fault command for the next step. Decodes the pty's frames."""
+
+    def __init__(self, build: Path) -> None:
+        self.proc = subprocess.Popen(
+            [str(build / "ankle-simavr"), "--sensor", str(build / "sensor_streamer.elf"), "--plant"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        line = ""
+        while not line.startswith("{"):
+            line = self.proc.stdout.readline()
+            assert line, self.proc.stderr.read()
+        self.fd = os.open(json.loads(line)["sensor_port"], os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        tty.setraw(self.fd)
+        self.reader = FramedReader(10)
+        self.frames: list[tuple[int, SensorFrame]] = []  # (seq, frame)
+        self.sim_s = 0.0
+        self.commands: list[str] = []
+        self.lock = threading.Lock()
+        self._write(self.sample(0.0))
+        threading.Thread(target=self._plant, daemon=True).start()
+
+    @staticmethod
+    def base_uT(t_s: float) -> np.ndarray:
+        return np.array([150.0 * (k - 14) + 10.0 * t_s for k in range(30)])
+
+    def sample(self, t_s: float) -> str:
+        dither = np.random.default_rng(int(round(t_s * 1e4))).uniform(-3.0, 3.0, 30)
+        field = self.base_uT(t_s) + dither
+        return f"sample {t_s:.6f} 12.0 31.0 " + " ".join(f"{v:.3f}" for v in field) + "\n"
+
+    def _write(self, text: str) -> None:
+        self.proc.stdin.write(text)
+        self.proc.stdin.flush()
+
+    def _plant(self) -> None:
+        for line in self.proc.stdout:
+            if line.startswith("step"):
+                t = float(line.split()[1])
+                with self.lock:
+                    queued, self.commands = self.commands, []
+                with contextlib.suppress(ValueError, BrokenPipeError):  # closed: the test ended
+                    self._write("".join(queued) + self.sample(t + 0.01))
+                self.sim_s = t
+
+    def send(self, command: str) -> None:
+        with self.lock:
+            self.commands.append(command + "\n")
+
+    def poll(self) -> None:
+        with contextlib.suppress(BlockingIOError):
+            for p in self.reader.feed(os.read(self.fd, 65536)):
+                if p.type == PacketType.SENSOR:
+                    self.frames.append((p.seq, parse_sensor(p.payload, 10)))
+
+    def run_for(self, sim_s: float) -> list[SensorFrame]:
+        """The frames of the next sim_s seconds of simulated time."""
+        n0, end_sim = len(self.frames), self.sim_s + sim_s
+        deadline = time.monotonic() + 20 * sim_s + 5
+        while self.sim_s < end_sim:
+            assert time.monotonic() < deadline, "the harness fell behind"
+            self.poll()
+            time.sleep(0.005)
+        self.poll()
+        return [f for _, f in self.frames[n0:]]
+
+    def close(self) -> str:
+        os.close(self.fd)
+        self.proc.stdin.close()
+        assert self.proc.wait(timeout=5) == 0
+        return self.proc.stderr.read()
+
+
+@pytest.fixture()
+def sensor_board(build: Path):
+    b = SensorBoard(build)
+    yield b
+    b.close()
+
+
+def test_the_streamer_reads_ten_chips_through_the_mux_at_100_hz(sensor_board):
+    """The values are the field the plant gave at the conversion's end, quantised at the
+    datasheet's LSB for the gain and resolution the streamer wrote; the temperature and the
+    ankle encoder likewise; one 177-byte packet per 10 ms at 500000 baud."""
+    frames = sensor_board.run_for(1.0)[5:]
+    assert 95 <= len(frames) + 5 <= 101
+    times = np.array([f.time_ms for f in frames], dtype=float)
+    assert np.all(np.abs(np.diff(times) - 10.0) <= 1.0)
+    for f in frames:
+        assert f.values.shape == (10, 4) and np.isfinite(f.values).all()
+        xyz = f.values[:, 1:].reshape(-1)
+        lsb = np.tile([GAIN_LSB_XY_UT, GAIN_LSB_XY_UT, GAIN_LSB_Z_UT], 10)
+        expected = SensorBoard.base_uT(f.time_ms / 1e3)
+        # the dither (3 uT), half an LSB, and the ramp's 10 uT/s over the conversion's age
+        assert np.all(np.abs(xyz - expected) <= 3.0 + 0.5 * lsb + 0.2), f.time_ms
+        assert np.all(np.abs(np.round(xyz / lsb) * lsb - xyz) < 1e-3)  # whole LSBs
+        assert np.all(np.abs(f.values[:, 0] - 31.0) <= 0.5 / 45.2 + 1e-4)
+        assert abs(f.ankle_deg - 12.0) <= ENCODER_LSB_DEG
+
+
+def test_board_faults_are_flagged_in_the_packet_not_sent_as_stale_values(sensor_board):
+    """NACK, ERROR status: that chip NaN in the next frame; a stuck ADC: NaN within six reads;
+    a hung bus: the whole frame NaN (the I2C timeout keeps the 100 Hz); a brown-out: the
+    streamer restarts counting from 0 and reads again."""
+    board = sensor_board
+    assert np.isfinite(board.run_for(0.3)[-1].values).all()
+    for chip, kind in ((3, "nack"), (5, "error")):
+        board.send(f"fault chip {chip} {kind}")
+        frames = board.run_for(0.2)
+        flagged = [np.isnan(f.values).any(axis=1) for f in frames]
+        assert all(flags[chip] for flags in flagged[2:]), kind  # applied at the next step
+        assert not any(flags[np.arange(10) != chip].any() for flags in flagged), kind
+        board.send(f"fault chip {chip} none")
+        assert np.isfinite(board.run_for(0.1)[-1].values).all(), kind
+    board.send("fault chip 7 stuck")
+    frames = board.run_for(0.2)
+    stuck = [bool(np.isnan(f.values[7]).any()) for f in frames]
+    first = stuck.index(True)
+    assert first <= 7 and all(stuck[first:])
+    board.send("fault chip 7 none")
+    board.run_for(0.1)
+    board.send("fault bus hang")
+    frames = board.run_for(0.3)
+    hung = [bool(np.isnan(f.values).all()) for f in frames]
+    assert all(hung[2:]) and len(frames) >= 25  # flagged, and still at ~100 Hz
+    board.send("fault bus none")
+    assert np.isfinite(board.run_for(0.1)[-1].values).all()
+    seq_before = board.frames[-1][0]
+    board.send("reset sensor")
+    board.run_for(0.2)
+    seqs = [s for s, _ in board.frames]
+    restart = seqs.index(0, seqs.index(seq_before))
+    assert restart > 0 and seqs[restart:] == list(range(len(seqs) - restart))
+    assert np.isfinite(board.frames[-1][1].values).all()

@@ -95,6 +95,7 @@ static uint8_t status(mlx_chip_t* c, uint8_t bits) {
 static void execute(sensor_bus_t* bus, int k) {
   mlx_chip_t* c = &bus->chips[k];
   if (c->rx_len == 0) return;  // an address probe
+  sensor_bus_update(bus);
   uint8_t cmd = c->rx[0], zyxt = cmd & 0x0F;
   c->tx_len = 1;
   c->tx_pos = 0;
@@ -181,7 +182,6 @@ static void on_twi(struct avr_irq_t* irq, uint32_t value, void* param) {
     }
     bus->reading = any && (addr & 1);
     bus->writing = any && !(addr & 1);
-    if (bus->reading) sensor_bus_update(bus);
     if (any) reply(bus, TWI_COND_ACK, addr, 1);
     return;
   }
