@@ -29,6 +29,8 @@ MAX_DIR_ENTRIES = 10_000  # a bundle holds about ten files
 
 
 def _mib(n_bytes: int) -> str:
+    if n_bytes >= 1024 * MiB:
+        return f"{n_bytes / (1024 * MiB):.3g} GiB"
     return f"{n_bytes / MiB:.3g} MiB"
 
 

@@ -491,3 +491,95 @@ def test_simulate_and_compare_stop_at_a_non_finite_action_with_one_line(
     assert f"{n} of {n} actions were NaN or infinite at t=0.010 s" in err, err
     assert len(calls) == 2  # stopped at the first
     assert not (out / "results.csv").exists() and not (out / "trajectory.csv").exists()
+
+
+# ---- untrusted files in a bundle (issue 29, item 6) ------------------------------------------
+
+
+def _npy_member(shape: tuple, payload: bytes = b"") -> bytes:
+    """An .npy whose header declares `shape` of float32, followed by `payload` only."""
+    import io
+
+    buffer = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        buffer, {"descr": "<f4", "fortran_order": False, "shape": shape}
+    )
+    return buffer.getvalue() + payload
+
+
+def test_an_array_header_declaring_40_gb_is_refused_before_allocating(tmp_path: Path, cfg):
+    import time
+    import zipfile
+
+    bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "b")
+    with np.load(bundle / "weights.npz") as npz:
+        weights = dict(npz)
+    first = next(k for k in weights if k.endswith(".weight"))
+    np.savez(bundle / "weights.npz", **{k: v for k, v in weights.items() if k != first})
+    with zipfile.ZipFile(bundle / "weights.npz", "a") as archive:
+        archive.writestr(f"{first}.npy", _npy_member((100_000, 100_000)))  # 40 GB declared
+        # a zip bomb beside the actor's arrays: 20 MB of zeros compress to 20 kB; never read
+        archive.writestr("bomb.npy", _npy_member((5_000_000,), bytes(20_000_000)), zipfile.ZIP_DEFLATED)
+    start = time.perf_counter()
+    declared = rf"array {first} declares \(100000, 100000\) of float32 .*refused"
+    with pytest.raises(ConfigError, match=declared) as err:
+        load_bundle(bundle)
+    assert time.perf_counter() - start < 2.0 and "\n" not in str(err.value)
+
+
+def test_an_inflating_array_is_read_no_further_than_the_limit(tmp_path: Path):
+    import zipfile
+
+    from configs.untrusted import read_npz
+
+    path = tmp_path / "w.npz"
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as archive:  # 2 MB on disk, 4 GB inflated
+        archive.writestr("a.npy", _npy_member((2**30,), bytes(2**21)))
+    with pytest.raises(ConfigError, match="array a declares .*more than the 64 MiB allowed"):
+        read_npz(path, "w.npz", 64 << 20)
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as archive:  # a header that lies short
+        archive.writestr("a.npy", _npy_member((1000,), bytes(100)))
+    with pytest.raises(ConfigError, match="array a is truncated"):
+        read_npz(path, "w.npz", 64 << 20)
+
+
+@pytest.mark.parametrize("plant", ["dev_zero", "fifo", "outside", "huge", "deep"])
+def test_a_bundle_file_that_would_hang_or_exhaust_memory_is_refused_in_one_line(
+    tmp_path: Path, cfg, plant: str
+):
+    bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "b")
+    target = bundle / "bundle.json"
+    target.unlink()
+    if plant == "dev_zero":
+        target.symlink_to("/dev/zero")
+        words = "bundle.json is a symlink out of the directory"
+    elif plant == "fifo":
+        os.mkfifo(target)
+        words = "bundle.json is not a regular file or directory"
+    elif plant == "outside":
+        (tmp_path / "elsewhere.json").write_text("{}")
+        (bundle / "config.yaml").unlink()
+        (bundle / "config.yaml").symlink_to(tmp_path / "elsewhere.json")
+        target.write_text("{}")
+        words = "config.yaml is a symlink out of the directory"
+    elif plant == "huge":
+        with target.open("wb") as f:
+            f.truncate(40 << 30)  # sparse: 40 GB claimed, nothing on disk
+        words = "bundle.json: 40 GiB, more than the 16 MiB allowed; refused unread"
+    else:
+        target.write_text("[" * 200_000 + "]" * 200_000)
+        words = "bundle.json: JSON nested too deeply"
+    with pytest.raises(ConfigError, match=words) as err:
+        load_bundle(bundle)
+    assert "\n" not in str(err.value)
+
+
+def test_a_fifo_or_device_given_as_a_json_file_is_refused_without_blocking(tmp_path: Path):
+    from configs.untrusted import read_json_file
+
+    fifo = tmp_path / "state.json"
+    os.mkfifo(fifo)
+    with pytest.raises(ConfigError, match="not a regular file"):
+        read_json_file(fifo, "state.json")  # no writer: a blocking open would never return
+    with pytest.raises(ConfigError, match="not a regular file"):
+        read_json_file(Path("/dev/zero"), "/dev/zero")
