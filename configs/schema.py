@@ -62,7 +62,22 @@ class _SafeLoader(yaml.SafeLoader):
         finally:
             self._depth -= 1
 
+    @staticmethod
+    def _refuse_sexagesimal(node: yaml.ScalarNode) -> None:
+        """YAML 1.1 reads `1:40` as 100 (base 60): a time or ratio typed unquoted would become
+        a number nobody meant."""
+        if ":" in str(node.value):
+            raise ConfigError(
+                f"line {node.start_mark.line + 1}: {str(node.value)[:40]} is a base-60 number in YAML 1.1 "
+                "(1:40 reads as 100); write the number itself, or quote it as text"
+            )
+
+    def construct_yaml_float(self, node: yaml.ScalarNode) -> float:
+        self._refuse_sexagesimal(node)
+        return super().construct_yaml_float(node)
+
     def construct_yaml_int(self, node: yaml.ScalarNode) -> int:
+        self._refuse_sexagesimal(node)
         digits = sum(ch.isdigit() for ch in str(node.value))
         if digits > MAX_INT_DIGITS:
             raise ConfigError(
@@ -72,6 +87,7 @@ class _SafeLoader(yaml.SafeLoader):
 
 
 _SafeLoader.add_constructor("tag:yaml.org,2002:int", _SafeLoader.construct_yaml_int)
+_SafeLoader.add_constructor("tag:yaml.org,2002:float", _SafeLoader.construct_yaml_float)
 
 
 def _too_deep_line(text: str) -> int | None:

@@ -22,10 +22,10 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath, PureWindowsPath
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from configs.schema import ConfigError, StrictModel
 from sensing.tables import CsvFormatError, open_csv, read_numeric_csv
@@ -44,13 +44,21 @@ ALTERNATIVES = {
 class ConditionMeta(StrictModel):
     """One condition of a dataset: its CSV (in the dataset folder) and its timing."""
 
-    file: str
+    file: str  # a path inside the dataset folder (no absolute path, no ..)
     stride_time_s: float = Field(gt=0.2, le=5.0)
     stride_time_sd_s: float = Field(0.0, ge=0.0)
     stance_pct: float = Field(gt=20.0, lt=95.0)  # the stance fraction, in % of the cycle
     walking_speed_m_s: float | None = Field(None, gt=0.0, le=5.0)
     body_mass_kg: float | None = Field(None, gt=20.0, le=250.0)  # None: the dataset's
     description: str = ""
+
+    @field_validator("file")
+    @classmethod
+    def _inside_the_folder(cls, file: str) -> str:
+        path = PurePosixPath(file.replace("\\", "/"))
+        if not file or path.is_absolute() or ".." in path.parts or PureWindowsPath(file).drive:
+            raise ValueError("must name a CSV inside the dataset folder (a relative path without ..)")
+        return file
 
 
 class DatasetMeta(StrictModel):
@@ -181,6 +189,11 @@ def _condition_curves(
     folder: Path, name: str, cond: ConditionMeta, mass_kg: float
 ) -> tuple[TaskCurves, bool]:
     path = folder / cond.file
+    if not path.resolve().is_relative_to(Path(folder).resolve()):
+        raise ConfigError(
+            f"{folder / META_FILE}: conditions.{name}.file={cond.file[:80]!r} leads out of the dataset "
+            f"folder (to {str(path.resolve())[:80]}); a dataset reads only its own files"
+        )
     header = _header(path)
     moment_col = _pick(path, header, "moment", True)
     grf_col = _pick(path, header, "grf", False)

@@ -24,7 +24,7 @@ import yaml
 from pydantic import ValidationError
 
 from envs.gait_dataset import META_FILE, ConditionMeta, DatasetMeta, check_gait_pct, read_meta
-from sensing.tables import CsvFormatError, check_row_length, open_csv
+from sensing.tables import CsvFormatError, check_row_length, csv_dict_rows, csv_rows, open_csv
 
 ROWS = 101
 # quantity: (column written, {unit: factor to the written unit})
@@ -42,6 +42,13 @@ WRITTEN = {
     ("grf", "pct_bw"): "grf_vertical_bw",
 }
 META_REQUIRED = ("condition", "body_mass_kg", "stride_time_s")
+MAX_CONDITIONS = 2000  # subjects or trials of one import: each becomes a CSV of the dataset
+
+
+def _shown(names: list[str], shown: int = 12) -> str:
+    """A header for a one-line message: its first names and how many more."""
+    more = f" (+{len(names) - shown} more)" if len(names) > shown else ""
+    return ", ".join(n[:40] for n in names[:shown]) + more
 
 
 def _unit_error(path: Path, line: int, column: str, unit: str, quantity: str) -> CsvFormatError:
@@ -67,7 +74,7 @@ def _check_meta_ranges(path: Path, line: int, row: dict[str, str], entry: dict[s
     """The dataset format's limits (ConditionMeta), checked here so that a value out of range is
     reported against the user's metadata CSV, not the dataset.yaml written from it."""
     try:
-        ConditionMeta(file="", **entry)
+        ConditionMeta(file="condition.csv", **entry)  # its ranges; the file comes later
     except ValidationError as err:
         first = err.errors()[0]
         column = str(first["loc"][0])
@@ -104,12 +111,19 @@ def read_quantity_csv(
         known = ", ".join(QUANTITIES[quantity][1])
         raise CsvFormatError(f"--{quantity}-unit {unit!r} (for {path}): unknown unit; known: {known}")
     with open_csv(path) as f:
-        rows = [r for r in csv.reader(f) if r and any(c.strip() for c in r)]
-    if not rows:
-        raise CsvFormatError(f"{path}:1: empty file, expected a header gait_pct,<subject>,...")
-    header = [h.strip() for h in rows[0]]
+        rows = (r for r in csv_rows(path, f) if r and any(c.strip() for c in r))
+        first = next(rows, None)
+        if first is None:
+            raise CsvFormatError(f"{path}:1: empty file, expected a header gait_pct,<subject>,...")
+        header = [h.strip() for h in first]
+        if len(header) - 1 > MAX_CONDITIONS:  # checked before the body is read
+            raise CsvFormatError(
+                f"{path}:1: {len(header) - 1} subject or trial columns; at most {MAX_CONDITIONS} "
+                "(each becomes a file of the dataset)"
+            )
+        rows = [first, *rows]
     if "gait_pct" not in header:
-        raise CsvFormatError(f"{path}:1: missing column gait_pct; header has {', '.join(header)}")
+        raise CsvFormatError(f"{path}:1: missing column gait_pct; header has {_shown(header)}")
     _check_unique(path, header)
     columns = [h for h in header if h != "gait_pct"]
     if not columns:
@@ -141,9 +155,10 @@ def read_quantity_csv(
                 ) from None
             if not math.isfinite(values[k, j]):
                 raise CsvFormatError(f"{path}:{line}: column {c}: NaN or infinite value {cell.strip()!r}")
-    pct = values[:, header.index("gait_pct")]
+    index = {c: j for j, c in enumerate(header)}  # one pass: 100 k columns stay linear
+    pct = values[:, index["gait_pct"]]
     check_gait_pct(path, pct, first_data_line=first_data + 1)
-    return pct, {c: (units[c], values[:, header.index(c)]) for c in columns}
+    return pct, {c: (units[c], values[:, index[c]]) for c in columns}
 
 
 def read_meta_csv(
@@ -155,7 +170,7 @@ def read_meta_csv(
     path = Path(path)
     curves = str(reference) if reference else "the curve files"
     with open_csv(path) as f:
-        reader = csv.DictReader(f)
+        reader = csv_dict_rows(path, f)
         header = [h.strip() for h in reader.fieldnames or []]
         _check_unique(path, header)
         missing = [c for c in META_REQUIRED if c not in header]
@@ -163,7 +178,7 @@ def read_meta_csv(
             missing.append("stance_pct or stance_fraction")
         if missing:
             raise CsvFormatError(
-                f"{path}:1: missing column(s) {', '.join(missing)}; header has {', '.join(header)}"
+                f"{path}:1: missing column(s) {', '.join(missing)}; header has {_shown(header)}"
             )
         table: dict[str, dict[str, float]] = {}
         first_line: dict[str, int] = {}
@@ -212,17 +227,18 @@ def read_meta_csv(
             entry.pop("stance_fraction", None)
             _check_meta_ranges(path, line, row, entry)
             table[condition] = entry
-    unknown = [c for c in table if c not in conditions]
+    known = set(conditions)
+    unknown = [c for c in table if c not in known]
     if unknown:
         also = "".join(f"; also {c!r} on line {first_line[c]}" for c in unknown[1:])
         raise CsvFormatError(
             f"{path}:{first_line[unknown[0]]}: column condition: {unknown[0]!r} is not a column of "
-            f"{curves} (columns: {', '.join(conditions)}){also}; give rows only to those"
+            f"{curves} (columns: {_shown(conditions)}){also}; give rows only to those"
         )
     absent = [c for c in conditions if c not in table]
     if absent:
         raise CsvFormatError(
-            f"{path}: column condition: no row for {', '.join(absent)} (columns of the curve files)"
+            f"{path}: column condition: no row for {_shown(absent)} (columns of the curve files)"
         )
     return table
 
@@ -241,15 +257,16 @@ def import_dataset(
     read = {q: read_quantity_csv(path, q, units[q]) for q, path in files.items()}
     reference = files["angle"]
     conditions = list(read["angle"][1])
+    known = set(conditions)
     for q, (_, cols) in read.items():
         for c in conditions:
             if c not in cols:
                 raise CsvFormatError(f"{files[q]}:1: missing column {c} (a column of {reference})")
-        extra = [c for c in cols if c not in conditions]
+        extra = [c for c in cols if c not in known]
         if extra:
             raise CsvFormatError(
-                f"{files[q]}:1: column(s) {', '.join(extra)} not in {reference}, whose columns name the "
-                f"subjects or trials ({', '.join(conditions)}); add them there or remove them here"
+                f"{files[q]}:1: column(s) {_shown(extra)} not in {reference}, whose columns name the "
+                f"subjects or trials ({_shown(conditions)}); add them there or remove them here"
             )
     meta_rows = read_meta_csv(meta_csv, conditions, reference)
     names = _file_names(conditions, reference)

@@ -4,7 +4,6 @@ TensorBoard scalars, with the numbers printed beside them; given the emulator's 
 
 from __future__ import annotations
 
-import csv
 from collections import Counter
 from pathlib import Path
 
@@ -13,6 +12,7 @@ import numpy as np
 from hardware.deploy import LOG_COLUMNS
 from hardware.framed import SEQ_MODULUS, unwrap_seq
 from sensing.stance import Stance
+from sensing.tables import csv_dict_rows
 
 NEEDED = (
     "time_s",
@@ -61,7 +61,7 @@ def read_log(log: Path) -> list[dict[str, str]]:
     if not path.is_file():
         raise ValueError(f"{log}: no such deploy log")
     with path.open(newline="") as f:
-        reader = csv.DictReader(f)
+        reader = csv_dict_rows(path, f)
         header = list(reader.fieldnames or [])
         missing = [c for c in NEEDED if c not in header]
         if missing:

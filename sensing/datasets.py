@@ -22,7 +22,7 @@ import numpy as np
 
 from sensing.magnetometer import CHANNEL_NAMES, CHANNELS_PER_MODULE, FootSensor
 from sensing.sensing_config import MAX_HISTORY, FootSensingConfig
-from sensing.tables import CsvFormatError, read_numeric_csv
+from sensing.tables import CsvFormatError, csv_rows, read_numeric_csv
 
 HEADER = ["time_s", "force_N", *CHANNEL_NAMES]
 EFLESH_DIR = Path(__file__).resolve().parent / "data" / "eflesh" / "normal_force"
@@ -132,7 +132,7 @@ def read_csv(path: Path) -> Dataset:
     if not path.is_file():
         raise DatasetError(f"{path}: file not found")
     with path.open(newline="") as f:
-        reader = csv.reader(f)
+        reader = csv_rows(path, f)
         header = next(reader, None)
         if header is None:
             raise DatasetError(f"{path}:1: empty file")
@@ -181,7 +181,7 @@ def _read_headerless(path: Path, n_cols: int, min_rows: int) -> np.ndarray:
         raise DatasetError(f"{path}: file not found")
     rows = []
     with path.open(newline="") as f:
-        for line_no, row in enumerate(csv.reader(f), start=1):
+        for line_no, row in enumerate(csv_rows(path, f), start=1):
             if len(row) != n_cols:
                 raise DatasetError(f"{path}:{line_no}: {len(row)} cells, expected {n_cols}")
             try:

@@ -30,6 +30,40 @@ def _not_utf8(path: Path) -> CsvFormatError:
     return CsvFormatError(f"{path}: not UTF-8 text; the file must be UTF-8 text")  # rewritten since
 
 
+class CheckedReader:
+    """A csv reader whose malformed rows fail naming the file and the line: a cell past csv's
+    field limit (131,072 characters; a 50 MB cell), a NUL byte. csv's own error names neither."""
+
+    def __init__(self, path: Path, reader: Iterator[list[str]]) -> None:
+        self.path = path
+        self.reader = reader
+
+    def __iter__(self) -> CheckedReader:
+        return self
+
+    def __next__(self) -> list[str]:
+        try:
+            return next(self.reader)
+        except csv.Error as exc:
+            raise CsvFormatError(f"{self.path}:{self.line_num}: not a CSV row ({str(exc)[:80]})") from None
+
+    @property
+    def line_num(self) -> int:
+        return self.reader.line_num
+
+
+def csv_rows(path: Path, f: TextIO) -> CheckedReader:
+    """csv.reader(f), failing with file and line (see CheckedReader)."""
+    return CheckedReader(Path(path), csv.reader(f))
+
+
+def csv_dict_rows(path: Path, f: TextIO) -> csv.DictReader:
+    """csv.DictReader(f), failing with file and line (see CheckedReader)."""
+    reader = csv.DictReader(f)
+    reader.reader = CheckedReader(Path(path), reader.reader)
+    return reader
+
+
 @contextmanager
 def open_csv(path: Path) -> Iterator[TextIO]:
     """`path` opened for csv.reader as UTF-8 (a spreadsheet's byte-order mark is skipped); a
@@ -65,7 +99,7 @@ def read_numeric_csv(
     CsvFormatError with file and line."""
     path = Path(path)
     with open_csv(path) as f:
-        reader = csv.reader(f)
+        reader = csv_rows(path, f)
         try:
             header = [h.strip() for h in next(reader)]
         except StopIteration:

@@ -103,6 +103,18 @@ def test_hostile_inputs_fail_in_well_under_a_second_and_quotes_are_not_nesting(t
         safe_load_yaml(block, "x")
 
 
+@pytest.mark.parametrize("text", ["x: 1:40", "x: 1:40.5", "x: [0, 12:30:00]"])
+def test_a_yaml_base_60_number_is_refused_not_read_as_a_number(text):
+    """YAML 1.1 reads an unquoted 1:40 as 100 (base 60)."""
+    from configs.schema import safe_load_yaml
+
+    with pytest.raises(ConfigError, match=r"line 1: .*is a base-60 number in YAML 1.1 \(1:40 reads as 100"):
+        safe_load_yaml(text, "x")
+    assert safe_load_yaml("x: '1:40'", "x") == {"x": "1:40"}
+    with pytest.raises(ConfigError, match="base-60"):
+        load_config(None, ["ankle.inertia_kg_m2=1:40"])
+
+
 @pytest.mark.parametrize(
     "model, text, words",
     [

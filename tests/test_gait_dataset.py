@@ -469,3 +469,74 @@ def test_the_readmes_worked_import_example_imports_and_walks(tmp_path, capsys):
     assert rmse_deg == pytest.approx(2.47, abs=0.01)
     scenario = yaml.safe_load((example / "my_subjects.yaml").read_text())
     assert (example / scenario["gait"]["dataset"]).resolve() == (ROOT / "runs" / "gait" / "my-lab").resolve()
+
+
+# ---- smaller gaps of issue 29 (item 12) ------------------------------------------------------
+
+
+@pytest.mark.parametrize("file", ["../elsewhere.csv", "/etc/passwd", "sub/../../x.csv", "C:\\\\x.csv"])
+def test_a_dataset_yaml_naming_a_file_outside_its_folder_is_refused(tmp_path, file):
+    write_dataset(tmp_path / "ds")
+    meta = yaml.safe_load((tmp_path / "ds" / "dataset.yaml").read_text())
+    meta["conditions"]["A"]["file"] = file
+    (tmp_path / "ds" / "dataset.yaml").write_text(yaml.safe_dump(meta))
+    with pytest.raises(ConfigError, match=r"conditions.A.file=.*inside the dataset folder") as err:
+        load_dataset(tmp_path / "ds")
+    assert "\n" not in str(err.value)
+
+
+def test_a_symlink_out_of_the_dataset_folder_is_refused(tmp_path):
+    write_dataset(tmp_path / "ds")
+    (tmp_path / "ds" / "A.csv").rename(tmp_path / "outside.csv")
+    (tmp_path / "ds" / "A.csv").symlink_to(tmp_path / "outside.csv")
+    with pytest.raises(ConfigError, match=r"conditions.A.file='A.csv' leads out of the dataset folder"):
+        load_dataset(tmp_path / "ds")
+
+
+def test_a_50_mb_csv_cell_is_refused_naming_the_file_and_line(tmp_path, capsys):
+    """5 MB here: past csv's 131,072-character field limit as 50 MB is, at a tenth of the time."""
+    write_dataset(tmp_path / "ds")
+    csv_path = tmp_path / "ds" / "A.csv"
+    lines = csv_path.read_text().splitlines()
+    lines[3] = "1" * 5_000_000 + lines[3]
+    csv_path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(CsvFormatError, match=rf"{csv_path}:4: not a CSV row \(field larger than field limit"):
+        load_dataset(tmp_path / "ds")
+    base = importer_inputs(tmp_path)
+    angle = tmp_path / "angle.csv"
+    rows = angle.read_text().splitlines()
+    rows[5] = rows[5] + "x" * 5_000_000
+    angle.write_text("\n".join(rows) + "\n")
+    assert main([*base, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and f"{angle}:6: not a CSV row" in err
+
+
+def test_an_import_of_100k_subject_columns_is_refused_at_the_header(tmp_path, capsys):
+    import time
+
+    base = importer_inputs(tmp_path)
+    names = [f"S{k}" for k in range(100_000)]
+    quantity_csv(tmp_path / "angle.csv", names, rows=3, fn=lambda j, p: 0.0)
+    start = time.perf_counter()
+    assert main([*base, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "100000 subject or trial columns; at most 2000" in err
+    assert time.perf_counter() - start < 2.0
+
+
+def test_an_import_at_the_column_limit_runs_in_linear_time(tmp_path):
+    """2000 subjects (the limit): the consistency checks are sets and dicts, not list scans."""
+    import time
+
+    from envs.gait_import import MAX_CONDITIONS, read_meta_csv, read_quantity_csv
+
+    names = [f"S{k}" for k in range(MAX_CONDITIONS)]
+    quantity_csv(tmp_path / "angle.csv", names, fn=lambda j, p: 0.1 * j + p / 1000)
+    rows = "".join(f"{n},70,1.1,0.6\n" for n in names)
+    (tmp_path / "meta.csv").write_text("condition,body_mass_kg,stride_time_s,stance_fraction\n" + rows)
+    start = time.perf_counter()
+    _, columns = read_quantity_csv(tmp_path / "angle.csv", "angle", "deg")
+    table = read_meta_csv(tmp_path / "meta.csv", list(columns))
+    assert len(table) == MAX_CONDITIONS
+    assert time.perf_counter() - start < 3.0
