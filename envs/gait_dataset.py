@@ -50,6 +50,8 @@ class ConditionMeta(StrictModel):
     stance_pct: float = Field(gt=20.0, lt=95.0)  # the stance fraction, in % of the cycle
     walking_speed_m_s: float | None = Field(None, gt=0.0, le=5.0)
     body_mass_kg: float | None = Field(None, gt=20.0, le=250.0)  # None: the dataset's
+    subject: str | None = None  # whose walk it is (a scenario set may group conditions by it)
+    trial: str | None = None
     description: str = ""
 
     @field_validator("file")

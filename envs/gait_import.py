@@ -269,7 +269,28 @@ def import_dataset(
                 f"subjects or trials ({_shown(conditions)}); add them there or remove them here"
             )
     meta_rows = read_meta_csv(meta_csv, conditions, reference)
-    names = _file_names(conditions, reference)
+    tables = {}
+    for c in conditions:
+        tables[c] = {"gait_pct": read["angle"][0]}
+        for q, (_, cols) in read.items():
+            unit, values = cols[c]
+            tables[c][QUANTITIES[q][0] or WRITTEN[(q, unit)]] = values * QUANTITIES[q][1][unit]
+    return write_dataset(out, name, source, licence, tables, meta_rows, reference)
+
+
+def write_dataset(
+    out: Path,
+    name: str,
+    source: str,
+    licence: str,
+    tables: dict[str, dict[str, np.ndarray]],
+    entries: dict[str, dict],
+    reference: Path,
+) -> DatasetMeta:
+    """A dataset folder `out` (new or empty), written whole or not at all: per condition its
+    columns (`tables`, gait_pct first) and its metadata (`entries`: ConditionMeta's fields but
+    the file); `reference` is the input named when two conditions would share a file name."""
+    names = _file_names(list(tables), reference)
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise FileExistsError(f"--out {out}: exists and is not empty; choose a new folder")
@@ -277,25 +298,20 @@ def import_dataset(
     tmp = out.with_name(f".{out.name}.{uuid.uuid4().hex[:8]}.tmp")  # ours alone, so ours to remove
     tmp.mkdir()
     try:
-        entries = {}
-        for c in conditions:
-            header, columns = ["gait_pct"], [read["angle"][0]]
-            for q, (_, cols) in read.items():
-                unit, values = cols[c]
-                header.append(QUANTITIES[q][0] or WRITTEN[(q, unit)])
-                columns.append(values * QUANTITIES[q][1][unit])
+        written = {}
+        for c, table in tables.items():
             with (tmp / names[c]).open("w", newline="") as f:
                 writer = csv.writer(f, lineterminator="\n")
-                writer.writerow(header)
-                writer.writerows([f"{v:.6g}" for v in row] for row in np.stack(columns, axis=1))
-            entries[c] = {"file": names[c], **meta_rows[c]}
-        masses = [e["body_mass_kg"] for e in entries.values()]
+                writer.writerow(list(table))
+                writer.writerows([f"{v:.6g}" for v in row] for row in np.stack(list(table.values()), axis=1))
+            written[c] = {"file": names[c], **entries[c]}
+        masses = [e["body_mass_kg"] for e in written.values()]
         meta = {
             "name": name,
             "source": source,
             "licence": licence,
             "body_mass_kg": round(float(np.mean(masses)), 3),
-            "conditions": entries,
+            "conditions": written,
         }
         (tmp / META_FILE).write_text(
             "# Written by `ankle gait import` (format: docs/gait-datasets.md).\n"

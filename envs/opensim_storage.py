@@ -1,0 +1,170 @@
+"""OpenSim Storage files (`.mot`, `.sto`) and the body mass of an OpenSim model (`.osim`).
+
+A Storage file is a header (a name line, `key=value` lines such as `version`, `nRows`,
+`nColumns`, `inDegrees`, free text) closed by `endheader`, then a line of column labels (tab
+separated; the first is `time`) and one whitespace-separated row of numbers per time. The old
+SIMM motion header (`datacolumns N`, `datarows N`, `range a b`) is read too. Inverse
+kinematics writes angles in degrees when `inDegrees=yes`; inverse dynamics writes each
+coordinate's generalised force (`<coordinate>_moment`, N m) in the coordinate's positive
+direction. Every problem is one line naming the file, the line and the column.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+MAX_FILE_BYTES = 200 * 1024 * 1024  # a trial of many minutes at 1 kHz; more is not a trial
+MAX_COLUMNS = 10_000
+MAX_MODEL_BYTES = 50 * 1024 * 1024
+
+
+class LabFileError(ValueError):
+    """A lab file (Storage, model, C3D, events) is malformed or contradicts a convention; the
+    message names the file and what is wrong in one line."""
+
+
+@dataclass(frozen=True)
+class Storage:
+    """One Storage file: its header's name and `inDegrees` (None where it says nothing), and
+    its columns by label (`time` among them, strictly increasing)."""
+
+    path: Path
+    name: str
+    in_degrees: bool | None
+    columns: dict[str, np.ndarray]
+
+    @property
+    def time_s(self) -> np.ndarray:
+        return self.columns["time"]
+
+    def column(self, label: str, what: str) -> np.ndarray:
+        """The column `label`, or one line naming it, `what` it is for, and the labels there are."""
+        if label not in self.columns:
+            near = [c for c in self.columns if c.split("_")[0] == label.split("_")[0]] or list(self.columns)
+            raise LabFileError(
+                f"{self.path}: no column {label!r} ({what}); columns include {', '.join(near[:12])}"
+            )
+        return self.columns[label]
+
+
+def _size_checked(path: Path, limit: int) -> Path:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    size = path.stat().st_size
+    if size > limit:
+        raise LabFileError(f"{path}: {size / 2**20:.0f} MiB, more than the {limit / 2**20:.0f} MiB allowed")
+    return path
+
+
+def _header_flag(path: Path, line: int, value: str) -> bool:
+    flag = value.strip().lower()
+    if flag not in ("yes", "no", "true", "false"):
+        raise LabFileError(f"{path}:{line}: inDegrees={value.strip()!r}; allowed: yes, no")
+    return flag in ("yes", "true")
+
+
+def read_storage(path: Path) -> Storage:
+    """A `.mot` / `.sto` file, checked line by line (see module doc)."""
+    path = _size_checked(path, MAX_FILE_BYTES)
+    try:
+        lines = path.read_text(encoding="utf-8-sig").splitlines()
+    except UnicodeDecodeError as err:
+        raise LabFileError(f"{path}: not a text file (byte {err.start} is not UTF-8)") from None
+    try:
+        end = next(k for k, line in enumerate(lines) if line.strip().lower() == "endheader")
+    except StopIteration:
+        raise LabFileError(f"{path}: no 'endheader' line; not an OpenSim Storage file") from None
+    name = lines[0].strip() if end > 0 else path.stem
+    in_degrees, declared = None, {}
+    for k, line in enumerate(lines[:end], start=1):
+        key, sep, value = line.strip().partition("=")
+        words = line.split()
+        if sep and key.strip() == "inDegrees":
+            in_degrees = _header_flag(path, k, value)
+        elif sep and key.strip() in ("nRows", "nColumns"):
+            declared[key.strip()] = (k, value.strip())
+        elif len(words) == 2 and words[0] in ("datarows", "datacolumns"):
+            declared["nRows" if words[0] == "datarows" else "nColumns"] = (k, words[1])
+    label_line = end + 1
+    while label_line < len(lines) and not lines[label_line].strip():
+        label_line += 1
+    if label_line >= len(lines):
+        raise LabFileError(f"{path}: no column labels after 'endheader'")
+    raw = lines[label_line].strip()
+    labels = [c.strip() for c in (raw.split("\t") if "\t" in raw else raw.split())]
+    if len(labels) > MAX_COLUMNS:
+        raise LabFileError(f"{path}:{label_line + 1}: {len(labels)} columns, more than {MAX_COLUMNS}")
+    if labels[0].lower() != "time":
+        raise LabFileError(f"{path}:{label_line + 1}: first column {labels[0]!r}, expected 'time'")
+    labels[0] = "time"
+    seen: dict[str, int] = {}
+    for j, label in enumerate(labels, start=1):
+        if label in seen:
+            raise LabFileError(f"{path}:{label_line + 1}: column {label!r} is both column {seen[label]} and {j}")
+        seen[label] = j
+    rows = []
+    for k in range(label_line + 1, len(lines)):
+        cells = lines[k].split()
+        if not cells:
+            continue
+        if len(cells) != len(labels):
+            raise LabFileError(f"{path}:{k + 1}: {len(cells)} values, the labels name {len(labels)} columns")
+        row = []
+        for label, cell in zip(labels, cells):
+            try:
+                value = float(cell)
+            except ValueError:
+                raise LabFileError(f"{path}:{k + 1}: column {label}: {cell[:40]!r} is not a number") from None
+            if not math.isfinite(value):
+                raise LabFileError(f"{path}:{k + 1}: column {label}: {cell!r} is not finite")
+            row.append(value)
+        rows.append(row)
+    if len(rows) < 2:
+        raise LabFileError(f"{path}: {len(rows)} data rows; a trial needs at least 2")
+    data = np.array(rows)
+    for key, count in (("nRows", len(rows)), ("nColumns", len(labels))):
+        if key in declared and declared[key][1] != str(count):
+            line, value = declared[key]
+            raise LabFileError(f"{path}:{line}: {key}={value} but the file has {count}")
+    time = data[:, 0]
+    back = np.flatnonzero(np.diff(time) <= 0)
+    if back.size:
+        k = int(back[0]) + 1
+        raise LabFileError(
+            f"{path}: column time: {time[k]:g} s after {time[k - 1]:g} s (data row {k + 1}); "
+            "time must increase strictly"
+        )
+    return Storage(path, name, in_degrees, {label: data[:, j] for j, label in enumerate(labels)})
+
+
+def model_mass_kg(path: Path) -> float:
+    """The body mass of an OpenSim model: the sum of its bodies' `<mass>`. A file declaring a
+    DOCTYPE or entities is refused (nothing a user loads may expand without bound)."""
+    path = _size_checked(path, MAX_MODEL_BYTES)
+    text = path.read_text(encoding="utf-8-sig", errors="replace")
+    if re.search(r"<!(DOCTYPE|ENTITY)", text):
+        raise LabFileError(f"{path}: declares a DOCTYPE or ENTITY; an OpenSim model has none")
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as err:
+        raise LabFileError(f"{path}: not valid XML ({err})") from None
+    masses = []
+    for body in root.iter("Body"):
+        cell = body.find("mass")
+        if cell is None:
+            continue
+        try:
+            masses.append(float(cell.text or ""))
+        except ValueError:
+            raise LabFileError(f"{path}: body {body.get('name')!r}: mass {cell.text!r} is not a number") from None
+    total = float(np.sum(masses))
+    if not masses or not math.isfinite(total) or total <= 0.0:
+        raise LabFileError(f"{path}: no <Body> with a positive <mass>; give --body-mass-kg")
+    return total
