@@ -10,11 +10,15 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from agents.project_config import ProjectConfig, load_config
 from ankle import hardware_commands, sensing_commands, sweep_commands
 from ankle.arguments import add_config_args, name_list, non_negative, non_negative_int, positive, positive_int
 from configs.schema import ConfigError
+
+if TYPE_CHECKING:
+    from envs.gait_dataset import DatasetMeta
 
 USAGE_ERROR = 2
 INTERNAL_ERROR = 1  # an exception no check foresaw: one line, and a bug to report
@@ -116,12 +120,17 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 def cmd_gait_import(args: argparse.Namespace) -> int:
     from envs.gait_dataset import load_dataset
-    from envs.gait_import import import_dataset
 
-    files = {"angle": args.angle, "moment": args.moment}
-    files |= {q: getattr(args, q) for q in ("grf", "cop") if getattr(args, q) is not None}
-    units = {"angle": args.angle_unit, "moment": args.moment_unit, "grf": args.grf_unit, "cop": args.cop_unit}
-    meta = import_dataset(files, units, args.meta, args.out, args.name, args.source, args.licence)
+    modes = [m for m in ("angle", "opensim_ik", "c3d", "trials") if getattr(args, m) is not None]
+    if len(modes) != 1:
+        raise ConfigError("gait import: give one of --angle (CSV curves), --opensim-ik, --c3d, --trials")
+    if modes[0] == "angle":
+        meta = _import_csv_curves(args)
+    else:
+        stray = [f"--{o}" for o in ("moment", "meta", "cop") if getattr(args, o) is not None]
+        if stray:
+            raise ConfigError(f"gait import: {', '.join(stray)} go with --angle (CSV curves), not lab files")
+        meta = _import_lab_files(args)
     dataset = load_dataset(args.out)
     n_derived = len(dataset.derived_forces)
     derived = ""
@@ -131,6 +140,45 @@ def cmd_gait_import(args: argparse.Namespace) -> int:
           f"{', ...' if len(meta.conditions) > 6 else ''}){derived}")
     print(f"use it with --set gait.dataset={args.out} --set gait.task={next(iter(meta.conditions))}")
     return 0
+
+
+def _import_csv_curves(args: argparse.Namespace) -> DatasetMeta:
+    from envs.gait_import import import_dataset
+
+    if args.moment is None or args.meta is None:
+        raise ConfigError("gait import --angle: --moment and --meta are required too")
+    files = {"angle": args.angle, "moment": args.moment}
+    files |= {q: getattr(args, q) for q in ("grf", "cop") if getattr(args, q) is not None}
+    units = {"angle": args.angle_unit or "deg", "moment": args.moment_unit or "Nm_per_kg",
+             "grf": args.grf_unit, "cop": args.cop_unit}
+    return import_dataset(files, units, args.meta, args.out, args.name, args.source, args.licence)
+
+
+def _import_lab_files(args: argparse.Namespace) -> DatasetMeta:
+    from envs.gait_conventions import Conventions
+    from envs.lab_import import ReaderOptions, TrialSpec, build_trial, import_trials, trials_from_csv
+
+    conventions = Conventions(
+        args.angle_unit, args.angle_positive, args.moment_unit, args.moment_positive, args.moment_frame
+    )
+    options = ReaderOptions(
+        conventions, args.grf_threshold_n, args.c3d_angle, args.c3d_moment, args.c3d_component
+    )
+    if args.trials is not None:
+        trials = trials_from_csv(args.trials, options)
+    else:
+        spec = TrialSpec(
+            args.subject, args.trial, args.side, args.opensim_ik, args.opensim_id, args.grf, args.grf_column,
+            args.c3d, args.c3d_events, args.model, args.body_mass_kg, args.events, args.foot_strikes,
+            args.foot_offs,
+        )
+        trials = [build_trial(spec, options)]
+    meta, results = import_trials(trials, args.strides, args.out, args.name, args.source, args.licence)
+    for r in results:
+        refused = f"; {r.cut.refusal_summary()}" if r.cut.refused else ""
+        print(f"{r.trial.label} side {r.trial.side} ({r.trial.subject}, {r.trial.body_mass_kg:g} kg): "
+              f"{len(r.strides)} stride(s) from {r.trial.events.source}{refused}; {'; '.join(r.notes)}")
+    return meta
 
 
 def cmd_damper_fit(args: argparse.Namespace) -> int:
@@ -286,25 +334,50 @@ def _add_gait(sub: argparse._SubParsersAction) -> None:
         dest="gait_command", required=True, metavar="TOOL"
     )
     p = gait.add_parser(
-        "import", help="curves published one CSV per quantity (101 rows, a column per subject) -> a dataset"
+        "import", help="gait curves -> a dataset: CSVs one per quantity, OpenSim IK/ID results, or C3D "
+        "(docs/gait-datasets.md, docs/lab-files.md)"
     )
-    p.add_argument(
-        "--angle", type=Path, required=True, help="ankle angle CSV: gait_pct, one column per subject"
-    )
-    p.add_argument("--moment", type=Path, required=True, help="ankle moment CSV, same columns")
-    p.add_argument("--grf", type=Path, default=None, help="vertical force CSV (optional: derived if absent)")
+    p.add_argument("--angle", type=Path, default=None, help="ankle angle CSV: gait_pct, a column per subject")
+    p.add_argument("--moment", type=Path, default=None, help="ankle moment CSV, same columns")
+    p.add_argument("--grf", type=Path, default=None,
+                   help="vertical force: a CSV beside --angle (derived if absent), an OpenSim GRF .mot "
+                   "beside --opensim-ik (its contacts give the events)")
     p.add_argument("--cop", type=Path, default=None, help="CoP along the foot CSV (optional)")
-    p.add_argument("--meta", type=Path, required=True,
+    p.add_argument("--meta", type=Path, default=None,
                    help="CSV: condition, body_mass_kg, stride_time_s, stance_pct or stance_fraction "
                    "[, walking_speed_m_s, stride_time_sd_s]")
-    p.add_argument(
-        "--angle-unit", default="deg", help="deg | rad (default %(default)s; a `unit` row overrides)"
-    )
-    p.add_argument("--moment-unit", default="Nm_per_kg", help="Nm_per_kg | Nm (default %(default)s)")
+    p.add_argument("--angle-unit", default=None,
+                   help="deg | rad (CSV: default deg, a `unit` row overrides; lab files: file's or found)")
+    p.add_argument("--moment-unit", default=None,
+                   help="Nm_per_kg | Nm (CSV: default Nm_per_kg); lab files also Nmm, Nmm_per_kg (detected)")
     p.add_argument("--grf-unit", default="N", help="N | bw | pct_bw (default %(default)s)")
     p.add_argument(
         "--cop-unit", default="fraction", help="fraction | pct of foot length (default %(default)s)"
     )
+    lab = p.add_argument_group("lab files (docs/lab-files.md)")
+    lab.add_argument("--opensim-ik", type=Path, default=None, help="OpenSim inverse kinematics .mot")
+    lab.add_argument("--opensim-id", type=Path, default=None, help="OpenSim inverse dynamics .sto")
+    lab.add_argument("--c3d", type=Path, default=None, help="C3D with the lab model's outputs (extra: c3d)")
+    lab.add_argument("--trials", type=Path, default=None,
+                     help="CSV of trials: subject, trial, side, ik, id, grf | c3d, model | body_mass_kg, ...")
+    lab.add_argument("--side", default="r", help="r | l (default %(default)s)")
+    lab.add_argument("--subject", default="S01", help="subject name of the trial (default %(default)s)")
+    lab.add_argument("--trial", default=None, help="trial name (default: the file's stem)")
+    lab.add_argument("--model", type=Path, default=None, help="OpenSim .osim whose bodies give the body mass")
+    lab.add_argument("--body-mass-kg", type=positive, default=None, help="body mass, kg")
+    lab.add_argument("--events", type=Path, default=None, help="events CSV: time_s, event [, side]")
+    lab.add_argument("--foot-strikes", default=None, help="foot strike times, s, comma-separated")
+    lab.add_argument("--foot-offs", default=None, help="foot off times, s, comma-separated")
+    lab.add_argument("--grf-column", default=None, help="this foot's vertical force in --grf (default found)")
+    lab.add_argument("--grf-threshold-n", type=positive, default=20.0, help="contact at, N (default 20)")
+    lab.add_argument("--c3d-events", default="c3d", help="c3d (EVENT section) | force-plates (default c3d)")
+    lab.add_argument("--c3d-angle", default=None, help="angle point (default RAnkleAngles / LAnkleAngles)")
+    lab.add_argument("--c3d-moment", default=None, help="moment point (default RAnkleMoment / LAnkleMoment)")
+    lab.add_argument("--c3d-component", type=int, default=0, help="sagittal component 0 | 1 | 2 (default 0)")
+    lab.add_argument("--angle-positive", default=None, help="dorsiflexion | plantarflexion (default: found)")
+    lab.add_argument("--moment-positive", default=None, help="plantarflexor | dorsiflexor (default: found)")
+    lab.add_argument("--moment-frame", default=None, help="internal | external (with --moment-positive)")
+    lab.add_argument("--strides", default="mean", help="each (a condition per stride) | mean (default mean)")
     p.add_argument("--name", required=True, help="dataset name")
     p.add_argument("--source", required=True, help="where the data come from (citation)")
     p.add_argument("--licence", required=True, help="the data's licence")

@@ -33,7 +33,12 @@ from envs.opensim_storage import LabFileError
 ANGLE_UNITS = {"deg": 1.0, "rad": 180.0 / math.pi}
 ANGLE_RANGE_DEG = (8.0, 90.0)
 # unit: (factor to N m, per kg already)
-MOMENT_UNITS = {"Nm": (1.0, False), "Nm_per_kg": (1.0, True), "Nmm": (1e-3, False), "Nmm_per_kg": (1e-3, True)}
+MOMENT_UNITS = {
+    "Nm": (1.0, False),
+    "Nm_per_kg": (1.0, True),
+    "Nmm": (1e-3, False),
+    "Nmm_per_kg": (1e-3, True),
+}
 PEAK_MOMENT_NM_PER_KG = (0.4, 4.0)
 ANGLE_POSITIVE = ("dorsiflexion", "plantarflexion")
 MOMENT_POSITIVE = ("plantarflexor", "dorsiflexor")
@@ -86,7 +91,9 @@ def _decide(option: str, stated: str | None, fits: list[tuple[Stride, list[str]]
     if len(common) != 1:
         stride = fits[0][0]
         found = " or ".join(sorted(common)) if common else "none"
-        raise LabFileError(f"{option}: cannot be detected ({what} at {_stride_at(stride)} fits {found}); state it")
+        raise LabFileError(
+            f"{option}: cannot be detected ({what} at {_stride_at(stride)} fits {found}); state it"
+        )
     return common.pop()
 
 
@@ -100,21 +107,36 @@ def resolve(conv: Conventions, strides: list[Stride], mass_kg: float) -> Resolve
     _check_choice(conv.moment_frame, MOMENT_FRAMES, "--moment-frame")
     notes = []
     lo, hi = ANGLE_RANGE_DEG
-    fits = [(s, [u for u, f in ANGLE_UNITS.items() if lo <= float(np.ptp(s.curves["angle"])) * f <= hi])
-            for s in strides]
-    angle_unit = _decide("--angle-unit", conv.angle_unit, fits,
-                         f"the angle spans {float(np.ptp(strides[0].curves['angle'])):.3g} over a stride")
+    fits = [
+        (s, [u for u, f in ANGLE_UNITS.items() if lo <= float(np.ptp(s.curves["angle"])) * f <= hi])
+        for s in strides
+    ]
+    angle_unit = _decide(
+        "--angle-unit",
+        conv.angle_unit,
+        fits,
+        f"the angle spans {float(np.ptp(strides[0].curves['angle'])):.3g} over a stride",
+    )
     notes.append(f"angle unit {angle_unit} ({'stated' if conv.angle_unit else 'detected'})")
     allowed = conv.moment_units_declared or tuple(MOMENT_UNITS)
     lo, hi = PEAK_MOMENT_NM_PER_KG
     fits = []
     for s in strides:
         peak = float(np.max(np.abs(s.curves["moment"])))
-        fits.append((s, [u for u in allowed
-                         if lo <= peak * MOMENT_UNITS[u][0] / (1.0 if MOMENT_UNITS[u][1] else mass_kg) <= hi]))
+        fits.append(
+            (
+                s,
+                [
+                    u
+                    for u in allowed
+                    if lo <= peak * MOMENT_UNITS[u][0] / (1.0 if MOMENT_UNITS[u][1] else mass_kg) <= hi
+                ],
+            )
+        )
     peak0 = float(np.max(np.abs(strides[0].curves["moment"])))
-    moment_unit = _decide("--moment-unit", conv.moment_unit, fits,
-                          f"the peak moment {peak0:.3g} for {mass_kg:g} kg")
+    moment_unit = _decide(
+        "--moment-unit", conv.moment_unit, fits, f"the peak moment {peak0:.3g} for {mass_kg:g} kg"
+    )
     factor, per_kg = MOMENT_UNITS[moment_unit]
     magnitude = factor / (1.0 if per_kg else mass_kg)
     notes.append(f"moment unit {moment_unit} ({'stated' if conv.moment_unit else 'detected'})")
@@ -122,18 +144,21 @@ def resolve(conv: Conventions, strides: list[Stride], mass_kg: float) -> Resolve
     # moment sign: the push-off (second half of stance) is plantarflexor
     signs = []
     for s in strides:
-        late = (PCT_GRID >= s.stance_pct / 2) & (PCT_GRID <= s.stance_pct)
+        late = (s.stance_pct / 2 <= PCT_GRID) & (s.stance_pct >= PCT_GRID)
         push = float(np.mean(s.curves["moment"][late])) * magnitude
         if abs(push) < MIN_PUSH_OFF_NM_PER_KG:
             raise LabFileError(
-                f"moment sign: the push-off moment at {_stride_at(s)} is {push:+.2f} N m/kg, too small to tell "
+                f"moment sign: the push-off moment at {_stride_at(s)} is {push:+.2f} N m/kg, too small "
+                "to tell "
                 "plantarflexor from dorsiflexor; is this walking, and the moment of this ankle?"
             )
         signs.append((s, 1.0 if push > 0 else -1.0, push))
     detected = {sign for _, sign, _ in signs}
     if len(detected) > 1:
         (s1, _, p1), (s2, _, p2) = signs[0], next(x for x in signs if x[1] != signs[0][1])
-        raise LabFileError(f"moment sign: push-off {p1:+.2f} at {_stride_at(s1)} but {p2:+.2f} at {_stride_at(s2)}")
+        raise LabFileError(
+            f"moment sign: push-off {p1:+.2f} at {_stride_at(s1)} but {p2:+.2f} at {_stride_at(s2)}"
+        )
     sign = detected.pop()
     if conv.moment_positive is not None or conv.moment_frame is not None:
         positive = conv.moment_positive or "plantarflexor"
@@ -142,28 +167,32 @@ def resolve(conv: Conventions, strides: list[Stride], mass_kg: float) -> Resolve
         if stated != sign:
             s, _, push = signs[0]
             raise LabFileError(
-                f"--moment-positive {positive} --moment-frame {frame}: the file contradicts it: the push-off moment "
+                f"--moment-positive {positive} --moment-frame {frame}: the file contradicts it: "
+                f"the push-off moment "
                 f"at {_stride_at(s)} is {push:+.2f} N m/kg, so its internal plantarflexor moment is "
                 f"{'positive' if sign > 0 else 'negative'}"
             )
         notes.append(f"moment {frame}, {positive} positive (stated, checked at push-off)")
     else:
-        notes.append(f"internal plantarflexor moment {'positive' if sign > 0 else 'negative'} in the file "
-                     "(detected at push-off)")
+        notes.append(
+            f"internal plantarflexor moment {'positive' if sign > 0 else 'negative'} in the file "
+            "(detected at push-off)"
+        )
     moment_factor = sign * magnitude
 
     # dorsiflexion sign: from the moment's push-off peak to foot off the ankle plantarflexes
     unit = ANGLE_UNITS[angle_unit]
     found = []
     for s in strides:
-        stance = PCT_GRID <= s.stance_pct
+        stance = s.stance_pct >= PCT_GRID
         peak = int(np.argmax(np.where(stance, s.curves["moment"] * moment_factor, -np.inf)))
         off = int(np.clip(round(s.stance_pct), 0, PCT_GRID.size - 1))
         change = float(s.curves["angle"][off] - s.curves["angle"][peak]) * unit
         if abs(change) < MIN_PUSH_OFF_DEG:
             if conv.angle_positive is None:
                 raise LabFileError(
-                    f"--angle-positive: cannot be detected: the ankle moves {change:+.1f} deg from the push-off "
+                    f"--angle-positive: cannot be detected: the ankle moves {change:+.1f} deg "
+                    "from the push-off "
                     f"peak to foot off at {_stride_at(s)}; state it"
                 )
             continue
@@ -172,11 +201,14 @@ def resolve(conv: Conventions, strides: list[Stride], mass_kg: float) -> Resolve
         if positive != found[0][1] or (conv.angle_positive and positive != conv.angle_positive):
             expected = conv.angle_positive or found[0][1]
             raise LabFileError(
-                f"--angle-positive {expected}: the file contradicts it: the ankle moves {change:+.1f} deg from "
+                f"--angle-positive {expected}: the file contradicts it: "
+                f"the ankle moves {change:+.1f} deg from "
                 f"the push-off peak to foot off at {_stride_at(s)} (push-off plantarflexes)"
             )
     angle_positive = conv.angle_positive or found[0][1]
-    notes.append(f"{angle_positive} positive ({'stated' if conv.angle_positive else 'detected'}, checked at push-off)")
+    notes.append(
+        f"{angle_positive} positive ({'stated' if conv.angle_positive else 'detected'}, checked at push-off)"
+    )
     return Resolved(unit * (1.0 if angle_positive == "dorsiflexion" else -1.0), moment_factor, tuple(notes))
 
 
@@ -184,7 +216,7 @@ def check_side(strides: list[Stride], side: str, events_source: str) -> None:
     """The moment is this foot's and the events are too: small in swing, large in stance."""
     for s in strides:
         moment = s.curves["moment"]
-        stance = PCT_GRID < s.stance_pct
+        stance = s.stance_pct > PCT_GRID
         share = float(np.mean(np.abs(moment[~stance])) / max(np.mean(np.abs(moment[stance])), 1e-12))
         if share > MAX_SWING_SHARE:
             raise LabFileError(

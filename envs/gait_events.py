@@ -26,8 +26,15 @@ CONTACT_THRESHOLD_N = 20.0
 MIN_CONTACT_S = 0.05
 MIN_SAMPLES_PER_STRIDE = 20  # fewer and 101 points would only repeat a coarse curve
 EVENT_NAMES = {
-    "foot_strike": "foot_strike", "foot strike": "foot_strike", "heel_strike": "foot_strike", "hs": "foot_strike",
-    "fs": "foot_strike", "foot_off": "foot_off", "foot off": "foot_off", "toe_off": "foot_off", "to": "foot_off",
+    "foot_strike": "foot_strike",
+    "foot strike": "foot_strike",
+    "heel_strike": "foot_strike",
+    "hs": "foot_strike",
+    "fs": "foot_strike",
+    "foot_off": "foot_off",
+    "foot off": "foot_off",
+    "toe_off": "foot_off",
+    "to": "foot_off",
     "fo": "foot_off",
 }
 
@@ -65,8 +72,12 @@ class StrideCut:
         return f"{len(self.refused)} stride(s) refused ({reasons}{more})"
 
 
-def contacts_from_force(time_s: np.ndarray, force_N: np.ndarray, threshold_N: float = CONTACT_THRESHOLD_N,
-                        min_contact_s: float = MIN_CONTACT_S) -> list[tuple[float | None, float | None]]:
+def contacts_from_force(
+    time_s: np.ndarray,
+    force_N: np.ndarray,
+    threshold_N: float = CONTACT_THRESHOLD_N,
+    min_contact_s: float = MIN_CONTACT_S,
+) -> list[tuple[float | None, float | None]]:
     """(strike, off) of each contact; None where the trial starts or ends loaded."""
     loaded = np.asarray(force_N) >= threshold_N
     edges = np.flatnonzero(np.diff(loaded.astype(np.int8)))
@@ -88,8 +99,9 @@ def contacts_from_force(time_s: np.ndarray, force_N: np.ndarray, threshold_N: fl
     return [(a, b) for a, b in contacts if a is None or b is None or b - a >= min_contact_s]
 
 
-def events_from_force(time_s: np.ndarray, force_N: np.ndarray, label: str,
-                      threshold_N: float = CONTACT_THRESHOLD_N) -> GaitEvents:
+def events_from_force(
+    time_s: np.ndarray, force_N: np.ndarray, label: str, threshold_N: float = CONTACT_THRESHOLD_N
+) -> GaitEvents:
     """A foot's events from its vertical force (`label` names the signal for messages)."""
     contacts = contacts_from_force(time_s, force_N, threshold_N)
     strikes = [a for a, _ in contacts if a is not None]
@@ -126,7 +138,9 @@ def events_from_csv(path: Path, side: str) -> GaitEvents:
         header = [h.strip() for h in reader.fieldnames or []]
         missing = [c for c in ("time_s", "event") if c not in header]
         if missing:
-            raise LabFileError(f"{path}:1: missing column(s) {', '.join(missing)}; header has {', '.join(header)}")
+            raise LabFileError(
+                f"{path}:1: missing column(s) {', '.join(missing)}; header has {', '.join(header)}"
+            )
         for raw in reader:
             row = {k.strip(): (v or "").strip() for k, v in raw.items() if k}
             line = reader.line_num
@@ -136,11 +150,15 @@ def events_from_csv(path: Path, side: str) -> GaitEvents:
                 continue
             kind = EVENT_NAMES.get(row["event"].lower())
             if kind is None:
-                raise LabFileError(f"{path}:{line}: column event: {row['event'][:40]!r}; allowed: foot_strike, foot_off")
+                raise LabFileError(
+                    f"{path}:{line}: column event: {row['event'][:40]!r}; allowed: foot_strike, foot_off"
+                )
             try:
                 t = float(row["time_s"])
             except ValueError:
-                raise LabFileError(f"{path}:{line}: column time_s: {row['time_s'][:40]!r} is not a number") from None
+                raise LabFileError(
+                    f"{path}:{line}: column time_s: {row['time_s'][:40]!r} is not a number"
+                ) from None
             if not np.isfinite(t):
                 raise LabFileError(f"{path}:{line}: column time_s: {row['time_s']!r} is not finite")
             (strikes if kind == "foot_strike" else offs).append(t)
@@ -180,7 +198,9 @@ def cut_strides(
         elif a < t0 or b > t1:
             cut.refused.append((a, f"{a:.3f}..{b:.3f} s is not inside the recordings' {t0:.3f}..{t1:.3f} s"))
         elif np.count_nonzero((time_s >= a) & (time_s <= b)) < MIN_SAMPLES_PER_STRIDE:
-            cut.refused.append((a, f"fewer than {MIN_SAMPLES_PER_STRIDE} samples between {a:.3f} and {b:.3f} s"))
+            cut.refused.append(
+                (a, f"fewer than {MIN_SAMPLES_PER_STRIDE} samples between {a:.3f} and {b:.3f} s")
+            )
         else:
             duration = b - a
             stance = 100.0 * (float(inside[0]) - a) / duration
@@ -189,6 +209,11 @@ def cut_strides(
                 cut.refused.append((a, refusal))
                 continue
             at = a + PCT_GRID / 100.0 * duration
+            span = (time_s >= a) & (time_s <= b)
+            gaps = [k for k, v in signals.items() if not np.all(np.isfinite(v[span]))]
+            if gaps:
+                cut.refused.append((a, f"{gaps[0]} has invalid (NaN) samples between {a:.3f} and {b:.3f} s"))
+                continue
             curves = {k: np.interp(at, time_s, v) for k, v in signals.items()}
             cut.strides.append(Stride(a, duration, stance, curves))
     return cut

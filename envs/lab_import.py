@@ -69,7 +69,13 @@ def body_mass(model: Path | None, mass_kg: float | None) -> float:
     """The subject's mass from `--body-mass-kg` or from the model's bodies (one of them)."""
     if (model is None) == (mass_kg is None):
         raise LabFileError("body mass: give one of --model (an OpenSim .osim) and --body-mass-kg")
-    return float(mass_kg) if mass_kg is not None else model_mass_kg(model)
+    mass = float(mass_kg) if mass_kg is not None else model_mass_kg(model)
+    if not 20.0 < mass <= 250.0:
+        source = (
+            f"--body-mass-kg {mass_kg:g}" if mass_kg is not None else f"{model}: its bodies' mass {mass:g} kg"
+        )
+        raise LabFileError(f"{source}: allowed 20..250 kg")
+    return mass
 
 
 def vertical_force_columns(grf: Storage) -> list[str]:
@@ -124,7 +130,9 @@ def opensim_trial(
     t, angle = t[keep], angle[keep]
     moment = np.interp(t, dyn.time_s, moment_raw)
     if kin.in_degrees is not None and conventions.angle_unit is None:
-        conventions = Conventions(**{**conventions.__dict__, "angle_unit": "deg" if kin.in_degrees else "rad"})
+        conventions = Conventions(
+            **{**conventions.__dict__, "angle_unit": "deg" if kin.in_degrees else "rad"}
+        )
     elif kin.in_degrees is not None and conventions.angle_unit != ("deg" if kin.in_degrees else "rad"):
         raise LabFileError(
             f"--angle-unit {conventions.angle_unit}: {ik} says inDegrees={'yes' if kin.in_degrees else 'no'}"
@@ -163,9 +171,67 @@ def opensim_trial(
     if events is None:
         raise LabFileError("events: give --grf (the vertical force), --events or --foot-strikes/--foot-offs")
     return LabTrial(
-        label=str(ik), side=side, time_s=t, angle=angle, moment=moment, events=events,
-        body_mass_kg=body_mass_kg, conventions=conventions, force=force, subject=subject,
+        label=str(ik),
+        side=side,
+        time_s=t,
+        angle=angle,
+        moment=moment,
+        events=events,
+        body_mass_kg=body_mass_kg,
+        conventions=conventions,
+        force=force,
+        subject=subject,
         trial=trial or Path(ik).stem,
+    )
+
+
+def c3d_lab_trial(
+    path: Path,
+    side: str,
+    body_mass_kg: float,
+    conventions: Conventions,
+    events_from: str = "c3d",
+    events: GaitEvents | None = None,
+    angle_label: str | None = None,
+    moment_label: str | None = None,
+    component: int = 0,
+    threshold_N: float = CONTACT_THRESHOLD_N,
+    subject: str = "S01",
+    trial: str | None = None,
+) -> LabTrial:
+    """One side of a C3D trial: the model's angle and moment points (Plug-in Gait's names by
+    default), events given, from the EVENT section or from the force plates."""
+    from envs import c3d_trial as c3d_io
+
+    if side not in SIDES:
+        raise LabFileError(f"--side {side!r}: allowed: r, l")
+    if events_from not in c3d_io.EVENT_SOURCES:
+        raise LabFileError(f"--c3d-events {events_from!r}: allowed: {', '.join(c3d_io.EVENT_SOURCES)}")
+    if component not in (0, 1, 2):
+        raise LabFileError(f"--c3d-component {component}: allowed: 0, 1, 2 (X, Y, Z)")
+    path = Path(path)
+    c3d = c3d_io.load_c3d(path, force_plates=events is None and events_from == "force-plates")
+    letter = c3d_io.SIDE_NAMES[side][1]
+    t = c3d_io.point_time_s(c3d)
+    angle = c3d_io.point(c3d, path, angle_label or f"{letter}AnkleAngles", component)
+    moment = c3d_io.point(c3d, path, moment_label or f"{letter}AnkleMoment", component)
+    if events is None:
+        events = (
+            c3d_io.section_events(c3d, path, side)
+            if events_from == "c3d"
+            else c3d_io.plate_events(c3d, path, t, moment, threshold_N)
+        )
+    return LabTrial(
+        label=str(path),
+        side=side,
+        time_s=t,
+        angle=angle,
+        moment=moment,
+        events=events,
+        body_mass_kg=body_mass_kg,
+        conventions=c3d_io.declared_conventions(c3d, conventions),
+        subject=subject,
+        trial=trial or path.stem,
     )
 
 
@@ -215,8 +281,12 @@ def conditions(result: TrialResult, keep: str) -> tuple[dict[str, dict[str, np.n
         for k, s in enumerate(result.strides, start=1):
             name = f"{base}_stride{k}"
             tables[name] = {"gait_pct": PCT_GRID, **s.curves}
-            entries[name] = {"stride_time_s": round(s.duration_s, 4), "stance_pct": round(s.stance_pct, 2), **who,
-                             "description": f"{t.label} side {t.side}, stride from {s.start_s:.3f} s"}
+            entries[name] = {
+                "stride_time_s": round(s.duration_s, 4),
+                "stance_pct": round(s.stance_pct, 2),
+                **who,
+                "description": f"{t.label} side {t.side}, stride from {s.start_s:.3f} s",
+            }
         return tables, entries
     stack = {c: np.stack([s.curves[c] for s in result.strides]) for c in result.strides[0].curves}
     table = {"gait_pct": PCT_GRID}
@@ -246,8 +316,164 @@ def import_trials(
         t, e = conditions(r, keep)
         clash = sorted(set(t) & set(tables))
         if clash:
-            raise LabFileError(f"{r.trial.label}: condition {clash[0]} again; give each trial its own subject/trial")
+            raise LabFileError(
+                f"{r.trial.label}: condition {clash[0]} again; give each trial its own subject/trial"
+            )
         tables |= t
         entries |= e
     meta = write_dataset(out, name, source, licence, tables, entries, Path(trials[0].label))
     return meta, results
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """Where one trial's files are and whose it is: OpenSim (`ik`, `id`, optional `grf`) or a
+    `c3d`; the mass from `model` or `body_mass_kg`; events from a CSV or two lists, else from
+    the force (OpenSim) or the C3D (`c3d_events`)."""
+
+    subject: str = "S01"
+    trial: str | None = None
+    side: str = "r"
+    ik: Path | None = None
+    id: Path | None = None
+    grf: Path | None = None
+    grf_column: str | None = None
+    c3d: Path | None = None
+    c3d_events: str = "c3d"
+    model: Path | None = None
+    body_mass_kg: float | None = None
+    events: Path | None = None
+    foot_strikes: str | None = None
+    foot_offs: str | None = None
+
+
+@dataclass(frozen=True)
+class ReaderOptions:
+    """Options every trial of an import shares."""
+
+    conventions: Conventions = Conventions()
+    threshold_N: float = CONTACT_THRESHOLD_N
+    angle_label: str | None = None
+    moment_label: str | None = None
+    component: int = 0
+
+
+def build_trial(spec: TrialSpec, options: ReaderOptions) -> LabTrial:
+    """The LabTrial a TrialSpec names (one line if its files do not make one)."""
+    opensim = spec.ik is not None or spec.id is not None
+    if opensim == (spec.c3d is not None):
+        raise LabFileError("trial: give --opensim-ik and --opensim-id, or --c3d (one of them)")
+    if opensim and (spec.ik is None or spec.id is None):
+        raise LabFileError("trial: --opensim-ik and --opensim-id go together")
+    if spec.c3d is not None and (spec.grf is not None or spec.grf_column is not None):
+        raise LabFileError("trial: --grf and --grf-column are for OpenSim trials; a C3D has its force plates")
+    mass = body_mass(spec.model, spec.body_mass_kg)
+    events = choose_events(spec.side, spec.events, spec.foot_strikes, spec.foot_offs)
+    if opensim:
+        return opensim_trial(
+            spec.ik,
+            spec.id,
+            spec.side,
+            mass,
+            options.conventions,
+            grf=spec.grf,
+            grf_column=spec.grf_column,
+            events=events,
+            threshold_N=options.threshold_N,
+            subject=spec.subject,
+            trial=spec.trial,
+        )
+    return c3d_lab_trial(
+        spec.c3d,
+        spec.side,
+        mass,
+        options.conventions,
+        spec.c3d_events,
+        events,
+        options.angle_label,
+        options.moment_label,
+        options.component,
+        options.threshold_N,
+        spec.subject,
+        spec.trial,
+    )
+
+
+TRIAL_COLUMNS = (
+    "subject",
+    "trial",
+    "side",
+    "ik",
+    "id",
+    "grf",
+    "grf_column",
+    "c3d",
+    "c3d_events",
+    "model",
+    "body_mass_kg",
+    "events",
+)
+
+
+def read_trials_csv(path: Path) -> list[tuple[int, TrialSpec]]:
+    """A list of trials, one row each: subject, trial, side and the TrialSpec's files (paths
+    relative to this CSV's folder), e.g. `subject,trial,side,ik,id,grf,model`."""
+    import csv
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    specs = []
+    with path.open(newline="", encoding="utf-8-sig") as f:
+        reader = csv.DictReader(f)
+        header = [h.strip() for h in reader.fieldnames or []]
+        unknown = [h for h in header if h not in TRIAL_COLUMNS]
+        if unknown or "subject" not in header:
+            raise LabFileError(
+                f"{path}:1: columns {', '.join(unknown) or '(no subject)'}: "
+                f"allowed {', '.join(TRIAL_COLUMNS)}; "
+                "subject is required"
+            )
+        for raw in reader:
+            row = {k.strip(): (v or "").strip() for k, v in raw.items() if k}
+            line = reader.line_num
+            if not row["subject"]:
+                raise LabFileError(f"{path}:{line}: column subject: empty")
+            files = {
+                c: path.parent / row[c] for c in ("ik", "id", "grf", "c3d", "model", "events") if row.get(c)
+            }
+            mass = None
+            if row.get("body_mass_kg"):
+                try:
+                    mass = float(row["body_mass_kg"])
+                except ValueError:
+                    raise LabFileError(
+                        f"{path}:{line}: column body_mass_kg: {row['body_mass_kg'][:40]!r} is not a number"
+                    ) from None
+            try:
+                spec = TrialSpec(
+                    subject=row["subject"],
+                    trial=row.get("trial") or None,
+                    side=row.get("side") or "r",
+                    grf_column=row.get("grf_column") or None,
+                    c3d_events=row.get("c3d_events") or "c3d",
+                    body_mass_kg=mass,
+                    **files,
+                )
+            except TypeError as err:
+                raise LabFileError(f"{path}:{line}: {err}") from None
+            specs.append((line, spec))
+    if not specs:
+        raise LabFileError(f"{path}: no trials")
+    return specs
+
+
+def trials_from_csv(path: Path, options: ReaderOptions) -> list[LabTrial]:
+    """Every trial of a trials CSV, an error naming the row it comes from."""
+    trials = []
+    for line, spec in read_trials_csv(path):
+        try:
+            trials.append(build_trial(spec, options))
+        except (LabFileError, FileNotFoundError) as err:
+            raise LabFileError(f"{path}:{line}: {err}") from None
+    return trials

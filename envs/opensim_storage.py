@@ -107,7 +107,9 @@ def read_storage(path: Path) -> Storage:
     seen: dict[str, int] = {}
     for j, label in enumerate(labels, start=1):
         if label in seen:
-            raise LabFileError(f"{path}:{label_line + 1}: column {label!r} is both column {seen[label]} and {j}")
+            raise LabFileError(
+                f"{path}:{label_line + 1}: column {label!r} is both column {seen[label]} and {j}"
+            )
         seen[label] = j
     rows = []
     for k in range(label_line + 1, len(lines)):
@@ -163,7 +165,9 @@ def model_mass_kg(path: Path) -> float:
         try:
             masses.append(float(cell.text or ""))
         except ValueError:
-            raise LabFileError(f"{path}: body {body.get('name')!r}: mass {cell.text!r} is not a number") from None
+            raise LabFileError(
+                f"{path}: body {body.get('name')!r}: mass {cell.text!r} is not a number"
+            ) from None
     total = float(np.sum(masses))
     if not masses or not math.isfinite(total) or total <= 0.0:
         raise LabFileError(f"{path}: no <Body> with a positive <mass>; give --body-mass-kg")
