@@ -86,7 +86,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     cfg = _config(args)
     # a set over several gait conditions is reported per condition (NAME:CONDITION)
-    scenarios = [sub for name in args.scenarios for sub in load_scenario(name).per_condition()]
+    scenarios = [sub for name in args.scenarios for sub in load_scenario(name).split(args.group_by)]
     comparison = compare(cfg, args.controllers, scenarios, jobs=args.jobs, cache_dir=args.cache)
     names = [s.name for s in scenarios]
     summary = write_outputs(comparison, args.controllers, names, args.out, args.tensorboard)
@@ -308,6 +308,11 @@ def _add_compare(sub: argparse._SubParsersAction) -> None:
         type=name_list,
         default="nominal",
         help="comma-separated scenario sets in configs/scenarios/ or YAML paths (default: %(default)s)",
+    )
+    p.add_argument(
+        "--group-by", default="condition",
+        help="report a set's gait.conditions one by one (condition, default) or per subject (subject: "
+        "each subject's conditions drawn per episode; docs/lab-files.md)",
     )
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--out", type=Path, default=Path("runs/compare"), help="output directory")

@@ -4,10 +4,13 @@ A set lives in `configs/scenarios/NAME.yaml` (shipped) or any YAML file: a descr
 seeds, strides per seed and the ranges subjects are drawn from (the environment's
 `randomisation` section), optionally over a gait dataset (`gait.dataset`) and some of its
 conditions (`gait.conditions`: each condition becomes its own set, `NAME:CONDITION`, with the
-same seeds). Seed s gives exactly the first episode of the environment reset with seed s under
-those ranges, so a policy evaluated in the environment and in `ankle compare` meets the same
-subjects. The training environment (`gym.make(..., scenario=NAME)`) and `ankle compare` read
-sets here.
+same seeds), or the conditions of some of its subjects (`gait.subjects`, `gait.exclude_subjects`:
+a dataset imported from lab files records each condition's subject), reported one set per
+subject with `split("subject")` (a leave-one-subject-out comparison evaluates each subject's set
+against policies trained on a set that excludes that subject). Seed s gives exactly the first
+episode of the environment reset with seed s under those ranges, so a policy evaluated in the
+environment and in `ankle compare` meets the same subjects. The training environment
+(`gym.make(..., scenario=NAME)`) and `ankle compare` read sets here.
 """
 
 from __future__ import annotations
@@ -36,6 +39,8 @@ class ScenarioGait(StrictModel):
 
     dataset: RelPath | None = None
     conditions: list[str] | None = Field(None, min_length=1)
+    subjects: list[str] | None = Field(None, min_length=1)  # their conditions (None: every subject's)
+    exclude_subjects: list[str] = []
 
 
 class ScenarioSet(StrictModel):
@@ -48,6 +53,7 @@ class ScenarioSet(StrictModel):
     randomisation: RandomisationConfig = RandomisationConfig()
     gait: ScenarioGait = ScenarioGait()
     condition: str | None = None  # set by `per_condition`: the one condition this set walks
+    subject: str | None = None  # set by `split("subject")`: the one subject this set walks
     # a walk (envs/walks.py): the same segments for every seed, or a random walk per seed
     walk: list[WalkSegment] | None = Field(None, min_length=1)
     walk_chain: WalkChain | None = None
@@ -110,6 +116,33 @@ class ScenarioSet(StrictModel):
             msg = err.errors()[0]["msg"].removeprefix("Value error, ")
             raise ConfigError(f"scenario set {self.name}: {msg} (list them in gait.conditions)") from None
 
+    def split(self, by: str) -> list[ScenarioSet]:
+        """One set per condition (`per_condition`) or per subject of the set's conditions (each
+        drawing that subject's conditions per episode, named NAME:SUBJECT)."""
+        if by == "condition":
+            return self.per_condition()
+        if by != "subject":
+            raise ConfigError(f"--group-by {by!r}: allowed: condition, subject")
+        from envs.gait_dataset import BOVI_DIR, read_meta
+
+        meta = read_meta(self.gait.dataset or BOVI_DIR)
+        conditions = self.gait.conditions or list(meta.conditions)
+        nameless = [c for c in conditions if meta.conditions[c].subject is None]
+        if nameless:
+            raise ConfigError(
+                f"scenario set {self.name}: --group-by subject: condition {nameless[0]!r} of gait dataset "
+                f"{meta.name} names no subject (lab-file imports do: docs/lab-files.md)"
+            )
+        by_subject: dict[str, list[str]] = {}
+        for c in conditions:
+            by_subject.setdefault(str(meta.conditions[c].subject), []).append(c)
+        return [
+            self.model_copy(
+                update={"name": f"{self.name}:{subject}", "subject": subject, **_drawing(self, members)}
+            )
+            for subject, members in by_subject.items()
+        ]
+
     def per_condition(self) -> list[ScenarioSet]:
         """One set per listed condition (named NAME:CONDITION), or this set alone."""
         if not self.gait.conditions:
@@ -139,6 +172,8 @@ def load_scenario(name_or_path: str | Path) -> ScenarioSet:
         path = packaged(f"scenarios/{name_or_path}.yaml")
     scenario = load_model(path, None, ScenarioSet, option="scenario set")
     scenario.name = scenario.name or path.stem
+    if scenario.gait.subjects or scenario.gait.exclude_subjects:
+        scenario = _subjects_conditions(scenario, path)
     if scenario.gait.conditions:
         from envs.gait_dataset import BOVI_DIR, read_meta
 
@@ -150,3 +185,32 @@ def load_scenario(name_or_path: str | Path) -> ScenarioSet:
                 f"valid: {', '.join(meta.conditions)}"
             )
     return scenario
+
+
+def _subjects_conditions(scenario: ScenarioSet, path: Path) -> ScenarioSet:
+    """The set with `gait.conditions` those of its subjects (drawn per episode)."""
+    from envs.gait_dataset import BOVI_DIR, read_meta
+
+    if scenario.gait.conditions:
+        raise ConfigError(f"{path}: gait.conditions or gait.subjects / exclude_subjects, not both")
+    meta = read_meta(scenario.gait.dataset or BOVI_DIR)
+    known = {c.subject for c in meta.conditions.values() if c.subject is not None}
+    unknown = [s for s in (scenario.gait.subjects or []) + scenario.gait.exclude_subjects if s not in known]
+    if unknown:
+        raise ConfigError(
+            f"{path}: subjects {unknown} are not subjects of gait dataset {meta.name}; "
+            f"valid: {', '.join(sorted(known)) or 'none (its conditions name no subject)'}"
+        )
+    wanted = set(scenario.gait.subjects or known) - set(scenario.gait.exclude_subjects)
+    members = [c for c, m in meta.conditions.items() if m.subject in wanted]
+    if not members:
+        raise ConfigError(f"{path}: gait.exclude_subjects leaves no subject to walk")
+    return scenario.model_copy(update=_drawing(scenario, members))
+
+
+def _drawing(scenario: ScenarioSet, conditions: list[str]) -> dict:
+    """The updates that make a set walk `conditions`, drawn per episode."""
+    return {
+        "gait": scenario.gait.model_copy(update={"conditions": conditions}),
+        "randomisation": scenario.randomisation.model_copy(update={"conditions": conditions}),
+    }
