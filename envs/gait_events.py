@@ -168,10 +168,10 @@ def events_from_csv(path: Path, side: str) -> GaitEvents:
 def _timing_refusal(duration_s: float, stance_pct: float) -> str | None:
     """Why the dataset format (ConditionMeta) cannot hold this timing, or None."""
     try:
-        ConditionMeta(file="", stride_time_s=duration_s, stance_pct=stance_pct)
+        ConditionMeta(file="stride.csv", stride_time_s=duration_s, stance_pct=stance_pct)
     except ValidationError as err:
         first = err.errors()[0]
-        return f"{first['loc'][0]} {first['input']:.3g}: {first['msg']}"
+        return f"{first['loc'][0]} {float(first['input']):.3g}: {first['msg']}"
     return None
 
 

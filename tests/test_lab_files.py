@@ -246,6 +246,13 @@ def test_events_from_a_list_or_a_file_and_out_of_order_ones_are_refused_and_coun
     assert len(cut.strides) == 1 and len(cut.refused) == 2
     assert "2 foot offs between the foot strikes at 1.852 and 2.400 s" in cut.refusal_summary()
     assert "0.200 s: no foot off between the foot strikes at 0.200 and 0.618 s" in cut.refusal_summary()
+    # a stance the format cannot hold (20..95 %) is refused, not clipped
+    late = cut_strides(
+        GaitEvents(np.array([0.6182, 1.8522]), np.array([1.82]), "test"),
+        read_storage(IK).time_s,
+        {"angle": read_storage(IK).columns["ankle_angle_r"]},
+    )
+    assert not late.strides and late.refused == [(0.6182, "stance_pct 97.4: Input should be less than 95")]
     bad = tmp_path / "bad.csv"
     bad.write_text("time_s,event\n0.6,Foot Strike\n0.9,landing\n")
     assert main(opensim_args(tmp_path / "bad", "--events", str(bad), grf=None)) == 2
