@@ -49,6 +49,50 @@ def trajectory_figure(runs: dict[str, Trajectory], stride: int = 0, title: str =
     return fig
 
 
+def walk_run_figure(runs: dict[str, Trajectory], title: str = "") -> Figure:
+    """A whole walk as one figure: each run's ankle angle against the reference and its valve
+    angle over time, the strides' modes as coloured bands behind both, and beside them each
+    run's RMSE over its strides' mode windows, per mode."""
+    from envs.walks import STRIDE_LABELS
+
+    fig, (ax_angle, ax_valve) = plt.subplots(
+        2, 1, figsize=(13, 5.5), sharex=True, gridspec_kw={"height_ratios": [2.0, 1]}
+    )
+    first = next(iter(runs.values()))
+    t = first.column("time_s")
+    colours = plt.get_cmap("tab10")
+    drawn: set[int] = set()
+    edges = np.flatnonzero(np.diff(first.label)) + 1
+    for start, stop in zip(np.r_[0, edges], np.r_[edges, len(t)]):
+        label = int(first.label[start])
+        for ax in (ax_angle, ax_valve):
+            ax.axvspan(t[start], t[stop - 1], color=colours(label % 10), alpha=0.13, lw=0,
+                       label=STRIDE_LABELS[label] if ax is ax_angle and label not in drawn else None)
+        drawn.add(label)
+    ax_angle.plot(t, first.column("theta_ref_deg"), "k--", lw=1.0, label="reference")
+    notes = []
+    for name, run in runs.items():
+        ax_angle.plot(run.column("time_s"), run.column("theta_deg"), lw=1.0, label=name)
+        ax_valve.plot(run.column("time_s"), run.column("damper_deg"), lw=0.9, label=name)
+        per_mode: dict[str, list[float]] = {}
+        for m, label in zip(run.metrics, run.stride_labels()):
+            per_mode.setdefault(STRIDE_LABELS[label], []).append(m["rmse_mode_deg"])
+        notes.append(name + "\n" + "\n".join(f"  {k}: {np.nanmean(v):.2f}" for k, v in per_mode.items()))
+    fig.text(0.835, 0.95, "RMSE over the mode\nwindow [deg]\n\n" + "\n\n".join(notes), fontsize=7,
+             va="top", family="monospace")
+    ax_angle.set_ylabel("ankle angle [deg]\n(dorsiflexion +)")
+    ax_angle.legend(fontsize=7, loc="upper left", ncol=4)
+    ax_angle.grid(alpha=0.3)
+    ax_valve.set_ylabel("valve angle [deg]")
+    ax_valve.set_xlabel("time [s]")
+    ax_valve.set_ylim(-10, 280)
+    ax_valve.grid(alpha=0.3)
+    if title:
+        ax_angle.set_title(title.replace("\n", " "), fontsize=9)
+    fig.tight_layout(rect=(0, 0, 0.83, 1))
+    return fig
+
+
 RMSE_CAPTION = (
     "Bars: mean RMSE 10-55 % over the scenario seeds; whiskers: 95 % t-interval over them. "
     "Policy groups: mean over training seeds, whiskers its 95 % t-interval over the seeds (these "

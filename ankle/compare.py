@@ -49,8 +49,10 @@ from agents.scenario_runs import ScenarioSet, run_scenario, scenario_batch
 from ankle.oracle_gap import gap_closed, gap_closed_where_defined, share_of_gap
 from ankle.seed_stats import SeedSummary, summarise_seeds, t_interval, two_way_ci
 from envs.metrics import METRIC_NAMES
+from envs.walks import NOT_A_WALK, STRIDE_LABELS
 
-RESULT_COLUMNS = ("controller", "scenario", "seed", "stride", *METRIC_NAMES)
+# mode: the stride's label in a walk (envs.walks.STRIDE_LABELS), empty outside walks
+RESULT_COLUMNS = ("controller", "scenario", "seed", "stride", "mode", *METRIC_NAMES)
 HEADLINE = "rmse_10_55_deg"
 TABLE_METRICS = (HEADLINE, "rmse_stance_deg", "end_stop_hits", "servo_travel_deg")
 # Oracle units are heavy (an optimisation per stride): they get one seed each.
@@ -121,9 +123,10 @@ def run_unit(cfg: ProjectConfig, spec: str, scenario: ScenarioSet, seeds: list[i
     controller = make_controller(spec, cfg)
     runs = run_scenario(cfg, scenario, controller, seeds)
     rows = [
-        {"controller": spec, "scenario": scenario.name, "seed": seed, "stride": k, **metrics}
+        {"controller": spec, "scenario": scenario.name, "seed": seed, "stride": k, "mode": label_name(label),
+         **metrics}
         for seed, run in zip(seeds, runs)
-        for k, metrics in enumerate(run.metrics)
+        for k, (metrics, label) in enumerate(zip(run.metrics, run.stride_labels()))
     ]
     first = scenario.seed_list[0]
     report = controller.report
@@ -131,7 +134,7 @@ def run_unit(cfg: ProjectConfig, spec: str, scenario: ScenarioSet, seeds: list[i
     return UnitResult(spec, scenario.name, rows, runs[0] if seeds[0] == first else None, spread)
 
 
-UNIT_FORMAT = 1
+UNIT_FORMAT = 2  # 2: rows carry the stride's mode, examples their labels
 
 
 def unit_key(cfg: ProjectConfig, spec: str, scenario: ScenarioSet, seeds: list[int], simulation: str) -> str:
@@ -163,6 +166,8 @@ def save_unit(result: UnitResult, path: Path) -> None:
     }
     if result.example is not None:
         arrays["example_rows"], arrays["example_stride"] = result.example.rows, result.example.stride
+        if result.example.label is not None:
+            arrays["example_label"] = result.example.label
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez(tmp, **arrays)
@@ -177,12 +182,47 @@ def load_unit(path: Path) -> UnitResult | None:
             meta = json.loads(str(data["meta"]))
             example = None
             if meta["metrics"] is not None:
-                example = Trajectory(data["example_rows"], data["example_stride"], meta["metrics"])
+                label = data.get("example_label", None)
+                example = Trajectory(data["example_rows"], data["example_stride"], meta["metrics"], label)
             spread = data["spread"].tolist()
             return UnitResult(meta["controller"], meta["scenario"], meta["rows"], example, spread)
     except (OSError, EOFError, zipfile.BadZipFile, KeyError, TypeError, ValueError) as exc:
         print(f"compare: cache entry {path} unreadable ({type(exc).__name__}); recomputing it", flush=True)
         return None
+
+
+def label_name(label: int) -> str:
+    """A stride's mode in results.csv: its walk label's name, empty outside walks."""
+    return "" if label == NOT_A_WALK else STRIDE_LABELS[label]
+
+
+MODE_METRICS = ("rmse_mode_deg", HEADLINE, "foot_slap_deg_s", "damper_energy_J", "servo_travel_deg")
+
+
+def mode_lines(rows: list[dict], specs: list[str], scenario: str) -> list[str]:
+    """summary.md's table per mode of a walk set (none for steady sets): each controller's
+    mean over all strides of that mode or kind of transition, on every seed."""
+    mine = [r for r in rows if r["scenario"] == scenario and r.get("mode")]
+    modes = [m for m in STRIDE_LABELS if any(r["mode"] == m for r in mine)]
+    if not modes:
+        return []
+    lines = [
+        "Per mode (mean over every stride of the mode on all seeds; RMSE mode window: 10-55 % for "
+        "level walking and speed changes, the same share of the stride's own stance for the other "
+        "modes, standing and transition strides; docs/walks.md):",
+        "",
+        "| controller | mode | strides | RMSE mode window [deg] | RMSE 10-55 % [deg] | foot slap [deg/s] "
+        "| damper energy [J] | servo travel [deg] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for spec in specs:
+        for mode in modes:
+            sel = [r for r in mine if r["controller"] == spec and r["mode"] == mode]
+            if sel:
+                means = [np.nanmean([float(r[m]) for r in sel]) for m in MODE_METRICS]
+                cells = " | ".join(f"{v:.2f}" if k < 2 else f"{v:.1f}" for k, v in enumerate(means))
+                lines.append(f"| {spec} | {mode} | {len(sel)} | {cells} |")
+    return [*lines, ""]
 
 
 def plan_units(specs: list[str], scenarios: list[ScenarioSet]) -> list[tuple[str, ScenarioSet, list[int]]]:
@@ -504,6 +544,7 @@ def summary_markdown(
                 f"differ by {np.mean(spread):.3f} deg on average, {np.max(spread):.3f} deg at most.",
             ]
         lines.append("")
+        lines += mode_lines(rows, specs, name)
         for label, members in (groups or {}).items():
             lines += group_section(rows, label, members, name, specs)
     return "\n".join(lines)
@@ -607,7 +648,7 @@ def write_outputs(
 ) -> str:
     """results.csv, summary.md, trajectories_SCENARIO.png, rmse.png (+ TensorBoard); warnings
     that a controller beats the oracle also go to stderr."""
-    from agents.plots import rmse_figure, save, trajectory_figure
+    from agents.plots import rmse_figure, save, trajectory_figure, walk_run_figure
 
     rows, groups = comparison.rows, comparison.groups
     specs, _ = expand_specs(specs)
@@ -627,6 +668,11 @@ def write_outputs(
         for name in scenario_names
         if name in comparison.examples
     }
+    for name in scenario_names:  # a walk's first seed, whole, as one figure
+        walked = {k: v for k, v in comparison.examples.get(name, {}).items()
+                  if k not in later_seeds and v.label is not None and np.any(v.label != NOT_A_WALK)}
+        if walked:
+            figures[f"walk_{name}"] = walk_run_figure(walked, f"{name}, {comparison.subjects.get(name, '')}")
     bars = {name: bar_stats(rows, specs, name, groups) for name in scenario_names}
     figures["rmse"] = rmse_figure(bars)
     if tensorboard is not None:

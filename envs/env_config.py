@@ -337,6 +337,9 @@ class WalkSegment(StrictModel):
 
     @model_validator(mode="after")
     def _one_length(self) -> WalkSegment:
+        if self.strides is None and self.seconds is None:
+            unit = "seconds: 3" if self.mode == "stand" else "strides: 4"
+            raise ValueError(f"mode={self.mode}: the segment has no length; give {unit}")
         if self.mode == "stand":
             if self.seconds is None or self.strides is not None:
                 raise ValueError(f"mode=stand: a standing segment lasts seconds (seconds: 3), not strides "

@@ -158,7 +158,8 @@ def test_single_and_batched_environments_walk_alike_bit_for_bit(tmp_path) -> Non
 def test_bad_walks_get_one_line_naming_the_problem(tmp_path) -> None:
     cases = {
         "[{mode: skip, strides: 3}]": "walk.0.mode",
-        "[{mode: level}]": "a walking segment lasts strides",
+        "[{mode: level}]": "mode=level: the segment has no length; give strides: 4",
+        "[{mode: level, seconds: 2}]": "a walking segment lasts strides",
         "[{mode: stand, strides: 2}]": "a standing segment lasts seconds",
         "[{mode: ramp_ascent, strides: 2}, {mode: ramp_descent, strides: 2}]":
             "no data covers a transition from ramp_ascent to ramp_descent",
@@ -190,3 +191,28 @@ def test_a_walk_of_one_steady_segment_walks_the_steady_strides() -> None:
     for x, y in zip(a, b):
         assert np.array_equal(x.rows, y.rows)
     assert np.degrees(scenario_batch(cfg, walk, [0]).state[0, S_THETA]) == 0.0
+
+
+@pytest.mark.slow
+def test_cli_refuses_bad_walks_with_exit_2_and_compares_walks_per_mode(tmp_path, capsys) -> None:
+    from ankle.cli import main
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("walk: [{mode: stairs_ascent, strides: 2}, {mode: stairs_descent, strides: 2}]\n")
+    good = tmp_path / "tiny.yaml"
+    good.write_text(
+        "seeds: {start: 0, count: 1}\nwalk: [{mode: level, strides: 1}, {mode: stairs_ascent, strides: 1}, "
+        "{mode: stand, seconds: 1}]\n"
+    )
+    cli = ["compare", "--controllers", "feedforward", "--jobs", "1"]
+    assert main([*cli, "--scenarios", str(bad), "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err
+    assert "no data covers a transition from stairs_ascent to stairs_descent" in err
+    assert len(err.strip().splitlines()) == 1
+    assert main([*cli, "--scenarios", str(good), "--out", str(tmp_path / "b")]) == 0
+    summary = (tmp_path / "b" / "summary.md").read_text()
+    for mode in ("level", "transition", "stairs_ascent", "stand"):
+        assert f"| feedforward | {mode} | 1 |" in summary
+    assert (tmp_path / "b" / "walk_tiny.png").is_file()
+    header = (tmp_path / "b" / "results.csv").read_text().splitlines()[:2]
+    assert "mode" in header[0].split(",") and ",level," in header[1]
