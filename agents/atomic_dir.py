@@ -23,7 +23,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from configs.schema import ConfigError
-from configs.untrusted import read_json_file
+from configs.untrusted import open_for_writing, read_json_file
 
 MARKER = "COMPLETE"
 SWAPPING = "SWAPPING"  # in NAME during a two-rename swap: the id of the swap moving it to NAME.old
@@ -53,7 +53,7 @@ def write_file(path: Path, text: str) -> None:
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     try:
-        with tmp.open("w") as f:
+        with open_for_writing(tmp) as f:  # a link planted at NAME.tmp is not written through
             f.write(text)
             f.flush()
             os.fsync(f.fileno())

@@ -35,6 +35,7 @@ from agents.project_config import ProjectConfig
 from agents.rollout import Trajectory, mean_metrics
 from agents.scenario_runs import load_scenario, run_scenario
 from agents.train_config import TrainConfig
+from configs.untrusted import open_for_writing
 
 EVAL_METRICS = ("rmse_10_55_deg", "rmse_stance_deg", "end_stop_hits", "servo_travel_deg")
 EVALUATIONS_CSV, WATCHED_CSV = "evaluations.csv", "watched.csv"  # in the run's eval/
@@ -72,7 +73,7 @@ def append_evaluation(
     path.parent.mkdir(parents=True, exist_ok=True)
     new = not path.exists()
     label = [] if scenario is None else [scenario]
-    with path.open("a", newline="") as f:
+    with open_for_writing(path, append=True) as f:
         writer = csv.writer(f)
         if new:
             metrics = [f"{who}_{k}" for who in ("policy", "baseline") for k in EVAL_METRICS]

@@ -61,6 +61,7 @@ from agents.train_config import (
 )
 from configs.loader import dump_config
 from configs.schema import ConfigError, short_repr
+from configs.untrusted import check_tree
 from envs.ankle_env import SemiActiveAnkleEnv
 from envs.env_config import EnvConfig, MixtureComponent
 from envs.vector_env import AnkleVectorEnv
@@ -184,6 +185,7 @@ def train(
 
     run_dir = Path(out_dir)
     if resume:
+        check_tree(run_dir, f"--resume {run_dir}")  # no symlink planted there leads writes out
         ckpt = prepare_resume(run_dir)
         tcfg = train_cfg or load_train_config(run_dir / "train.yaml", list(overrides))
         _write_train_yaml(tcfg, run_dir / "train.yaml")

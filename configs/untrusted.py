@@ -15,7 +15,7 @@ import stat
 import zipfile
 from collections.abc import Collection
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, TextIO
 
 import numpy as np
 
@@ -154,3 +154,24 @@ def check_tree(root: Path, source: str) -> None:
                 raise ConfigError(
                     f"{source}: {entry.relative_to(top)} is not a regular file or directory; refused"
                 )
+
+
+def open_for_writing(path: Path, append: bool = False) -> TextIO:
+    """`path` opened for writing text with O_NOFOLLOW: a symlink planted at it (in a run
+    directory: eval/evaluations.csv -> ~/.bashrc) is refused, not written through. Without
+    `append` the file must not exist (a temporary name: removed first if left over)."""
+    path = Path(path)
+    flags = os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC
+    if append:
+        flags |= os.O_APPEND
+    else:
+        path.unlink(missing_ok=True)  # removes a leftover (or a planted link), never its target
+        flags |= os.O_EXCL
+    try:
+        fd = os.open(path, flags, 0o644)
+    except OSError:
+        if path.is_symlink():
+            target = str(path.resolve())[:80]
+            raise ConfigError(f"{path}: a symlink (to {target}); refused, not written through") from None
+        raise
+    return os.fdopen(fd, "a" if append else "w", newline="")

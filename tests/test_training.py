@@ -603,3 +603,37 @@ def test_an_unknown_scenario_set_is_refused_when_the_training_yaml_loads():
     for field in ("training_scenario", "eval.scenario"):  # held-out reports; it never chooses
         with pytest.raises(ConfigError, match=f"{field}='held-out': a set for reporting only"):
             load_train_config(ppo, [f"{field}=held-out"])
+
+
+# ---- symlinks planted in a run directory (issue 29, item 8) ----------------------------------
+
+
+@pytest.mark.parametrize("planted", ["eval/evaluations.csv", "tb"])
+def test_resume_refuses_a_symlink_planted_in_the_run_directory(tiny_run: Path, tmp_path: Path, planted: str):
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    victim = tmp_path / "victim"
+    victim.mkdir() if planted == "tb" else victim.write_text("precious\n")
+    shutil.rmtree(run / planted) if planted == "tb" else (run / planted).unlink()
+    (run / planted).symlink_to(victim)
+    with pytest.raises(ConfigError, match=rf"--resume {run}: {planted} is a symlink out of the directory"):
+        train(run, resume=True, progress=False, overrides=["total_timesteps=4096"])
+    if planted == "tb":
+        assert not any(victim.iterdir())
+    else:
+        assert victim.read_text() == "precious\n"
+
+
+def test_run_directory_writes_do_not_follow_a_planted_symlink(tmp_path: Path):
+    from agents.atomic_dir import write_file
+    from configs.untrusted import open_for_writing
+
+    victim = tmp_path / "victim"
+    victim.write_text("precious\n")
+    log = tmp_path / "evaluations.csv"
+    log.symlink_to(victim)
+    with pytest.raises(ConfigError, match="evaluations.csv: a symlink .*refused, not written through"):
+        open_for_writing(log, append=True)
+    (tmp_path / "train.yaml.tmp").symlink_to(victim)  # the atomic replacement's temporary name
+    write_file(tmp_path / "train.yaml", "a: 1\n")
+    assert (tmp_path / "train.yaml").read_text() == "a: 1\n" and victim.read_text() == "precious\n"
