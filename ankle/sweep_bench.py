@@ -16,6 +16,7 @@ from optuna.trial import TrialState
 
 from ankle.sweep import open_study
 from ankle.sweep_config import load_sweep_config
+from ankle.sweep_storage import worker_environment
 
 
 @dataclass
@@ -46,10 +47,11 @@ def bench_workers(url: str, config: str, counts: list[int], trials: int | None, 
         logs.mkdir(parents=True, exist_ok=True)
         start = time.monotonic()
         procs = []
+        bare, env = worker_environment(url)  # a password goes by PGPASSWORD, not the command line
         for i in range(n):
             with (logs / f"worker-{i}.log").open("w") as f:
-                cmd = [_ankle(), "sweep", "--storage", url, "--study", name, "--out", str(logs / "runs")]
-                procs.append(subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=dict(os.environ)))
+                cmd = [_ankle(), "sweep", "--storage", bare, "--study", name, "--out", str(logs / "runs")]
+                procs.append(subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=env))
         codes = [p.wait() for p in procs]
         wall = time.monotonic() - start
         if any(codes):

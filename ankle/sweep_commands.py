@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import shlex
+import sys
 from pathlib import Path
 
 from ankle.arguments import positive_int, positive_int_list
@@ -16,6 +17,19 @@ def _needs(args: argparse.Namespace, *names: str) -> None:
     for name in names:
         if getattr(args, name) is None:
             raise ConfigError(f"--{name} is needed (see ankle sweep --help)")
+
+
+def _warn_if_password(url: str) -> None:
+    """One line once the storage is open (an error stays the only line): a password on the
+    command line is readable by every user of the machine."""
+    from ankle.sweep_storage import split_password
+
+    if split_password(url)[1] is not None:
+        print(
+            "ankle: --storage carries a password, which every user of this machine can read on "
+            "the command line; use PGPASSWORD or ~/.pgpass instead (docs/sweeps.md)",
+            file=sys.stderr,
+        )
 
 
 def _optuna() -> None:
@@ -50,6 +64,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     given = load_sweep_config(args.config) if args.config is not None else None
     storage, study, sweep = open_study(args.storage, args.study, given, args.trials)
+    _warn_if_password(args.storage)
     out = args.out or Path("runs/sweeps") / args.study
     worker = Worker(storage, study, sweep, out, last_progress_line=progress_line(study, sweep))
     print(worker.last_progress_line)
@@ -68,6 +83,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     from ankle.sweep_storage import load_study, open_storage
 
     study = load_study(open_storage(args.storage, existing=True), args.study, args.storage)
+    _warn_if_password(args.storage)
     print(write_report(study, args.out, args.tensorboard))
     return 0
 
@@ -78,6 +94,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from ankle.sweep_bench import bench_workers, format_rows
 
     rows = bench_workers(args.storage, args.config, args.workers, args.trials, args.out)
+    _warn_if_password(args.storage)
     print(format_rows(rows, args.storage))
     return 0
 

@@ -1,9 +1,15 @@
 """Where a sweep's study lives: a storage URL opened as an Optuna storage whose running trials
 send heartbeats, so that a trial whose worker died is failed and queued again.
 
-    postgresql://USER[:PASSWORD]@HOST[:PORT]/DB   many machines (Optuna's RDB storage)
-    sqlite:///PATH.db                              one machine
-    journal:PATH                                   one machine, a journal file (no server)
+    postgresql://USER@HOST[:PORT]/DB   many machines (Optuna's RDB storage)
+    sqlite:///PATH.db                   one machine
+    journal:PATH                        one machine, a journal file (no server)
+
+A PostgreSQL password is read as PostgreSQL's own tools read it: from PGPASSWORD or from a
+~/.pgpass (PGPASSFILE) line `HOST:PORT:DB:USER:PASSWORD` (libpq does this). A password written
+into the URL (`USER:PASSWORD@` or `?password=`) still works but is taken out of it at once:
+every message shows the URL with *** in its place, and workers started here get it through
+PGPASSWORD, never on their command line (which any user of the machine can read).
 
 Optuna's RDB storage has heartbeats; its journal storage has none, so `JournalHeartbeatStorage`
 adds them the same way (a timestamp attribute on the trial, judged against the grace period).
@@ -11,10 +17,13 @@ adds them the same way (a timestamp attribute on the trial, judged against the g
 
 from __future__ import annotations
 
+import os
+import re
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+from urllib.parse import unquote
 
 import optuna
 from optuna.storages import BaseStorage, JournalStorage, RDBStorage, RetryHeartbeatStaleTrialCallback
@@ -77,13 +86,43 @@ def _rdb_url(url: str) -> str:
     return url
 
 
-def redacted(url: str) -> str:
-    """The URL without its password, for messages."""
+_QUERY_PASSWORD = re.compile(r"([?&]password=)([^&#]*)", re.IGNORECASE)
+
+
+def split_password(url: str) -> tuple[str, str | None]:
+    """The URL without its password (`USER:PASSWORD@` or `?password=`), and the password
+    (percent-decoded), or None when it has none."""
+    password = None
     if "://" in url and "@" in url.split("://", 1)[1]:
         scheme, rest = url.split("://", 1)
         auth, host = rest.rsplit("@", 1)
-        return f"{scheme}://{auth.split(':', 1)[0]}:***@{host}" if ":" in auth else url
-    return url
+        user, colon, secret = auth.partition(":")
+        if colon:
+            password, url = unquote(secret), f"{scheme}://{user}@{host}"
+    found = _QUERY_PASSWORD.search(url)
+    if found:
+        password = unquote(found.group(2))
+        url = _QUERY_PASSWORD.sub(lambda m: m.group(1)[0], url).replace("?&", "?").rstrip("?&")
+    return url, password
+
+
+def redacted(url: str) -> str:
+    """The URL with *** in place of its password, for anything printed."""
+    if "://" in url and "@" in url.split("://", 1)[1]:
+        scheme, rest = url.split("://", 1)
+        auth, host = rest.rsplit("@", 1)
+        url = f"{scheme}://{auth.split(':', 1)[0]}:***@{host}" if ":" in auth else url
+    return _QUERY_PASSWORD.sub(lambda m: m.group(1) + "***", url)
+
+
+def worker_environment(url: str) -> tuple[str, dict[str, str]]:
+    """The URL a worker started here is given and its environment: a password travels in
+    PGPASSWORD, never on the command line."""
+    bare, password = split_password(url)
+    env = dict(os.environ)
+    if password is not None:
+        env["PGPASSWORD"] = password
+    return bare, env
 
 
 def journal_path(url: str) -> Path | None:
@@ -115,7 +154,9 @@ def open_storage(url: str, existing: bool = False) -> BaseStorage:
             raise ConfigError(f"--storage {shown}: the database's directory {sqlite.parent} does not exist")
         kwargs: dict[str, Any] = {"connect_args": {"timeout": 60}}
     elif url.startswith(("postgresql://", "postgres://", "postgresql+")):
-        kwargs = {"connect_args": {"connect_timeout": 10}, "pool_pre_ping": True}
+        url, password = split_password(url)  # no error of SQLAlchemy's or libpq's can print it
+        connect = {"connect_timeout": 10} | ({"password": password} if password is not None else {})
+        kwargs = {"connect_args": connect, "pool_pre_ping": True}
     else:
         raise ConfigError(f"--storage {shown}: not a storage URL; use {FORMS}")
     import sqlalchemy.exc

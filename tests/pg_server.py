@@ -1,5 +1,6 @@
 """A throwaway PostgreSQL server for tests: `initdb` and `pg_ctl` from Debian's `postgresql`
-package in a fresh temporary directory, listening on 127.0.0.1 at a free port, trust auth.
+package in a fresh temporary directory, listening on 127.0.0.1 at a free port, trust auth (or
+a password, if one is given).
 
 initdb refuses to run as root, so under root (CI) the server runs as the `postgres` user (or
 `nobody`) that owns the directory. The directory comes from tempfile, not pytest's tmp_path,
@@ -38,7 +39,9 @@ def free_port() -> int:
 class PostgresServer:
     """Start with `with PostgresServer() as pg:`; `pg.url` is the database URL."""
 
-    def __init__(self) -> None:
+    def __init__(self, password: str | None = None) -> None:
+        """`password`: the user needs it (scram-sha-256), else trust authentication."""
+        self.password = password
         bindir = postgres_bindir()
         if bindir is None:
             raise FileNotFoundError("PostgreSQL's initdb is not installed (Debian package postgresql)")
@@ -63,7 +66,14 @@ class PostgresServer:
 
     def start(self) -> PostgresServer:
         data = self.dir / "data"
-        self._run("initdb", "-D", str(data), "-U", USER, "--auth=trust", "-E", "UTF8", "--no-sync")
+        auth = ["--auth=trust"]
+        if self.password is not None:
+            pwfile = self.dir / "pwfile"
+            pwfile.write_text(self.password + "\n")
+            if self.run_as:
+                os.chown(pwfile, self.run_as["user"], self.run_as["group"])
+            auth = ["--auth=scram-sha-256", f"--pwfile={pwfile}"]
+        self._run("initdb", "-D", str(data), "-U", USER, *auth, "-E", "UTF8", "--no-sync")
         options = f"-p {self.port} -k {self.dir} -c listen_addresses=127.0.0.1 -c fsync=off"
         self._run("pg_ctl", "-D", str(data), "-o", options, "-l", str(self.dir / "server.log"), "-w", "start")
         return self

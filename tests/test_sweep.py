@@ -525,3 +525,67 @@ def test_the_closing_hint_names_the_storage_used_and_hides_its_password():
     hint = report_hint("postgresql://ankle:s3cret@db:5432/ankle", "seeds", Path("out dir"))
     assert "s3cret" not in hint and "--storage 'postgresql://ankle:***@db:5432/ankle'" in hint
     assert "--out 'out dir/report'" in hint and "put the password back" in hint
+
+
+# --- the storage password (issue 29, item 10) ----------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("url", "bare", "password", "shown"),
+    [
+        ("postgresql://u:s%40cret@h:5/db", "postgresql://u@h:5/db", "s@cret", "postgresql://u:***@h:5/db"),
+        ("postgresql://u@h/db?password=s3cret&sslmode=require", "postgresql://u@h/db?sslmode=require",
+         "s3cret", "postgresql://u@h/db?password=***&sslmode=require"),
+        ("postgresql://u@h/db?sslmode=require&password=s3cret", "postgresql://u@h/db?sslmode=require",
+         "s3cret", "postgresql://u@h/db?sslmode=require&password=***"),
+        ("postgresql://u@h/db", "postgresql://u@h/db", None, "postgresql://u@h/db"),
+        ("sqlite:///x.db", "sqlite:///x.db", None, "sqlite:///x.db"),
+    ],
+)
+def test_a_password_in_either_url_form_is_split_off_and_redacted(url, bare, password, shown):
+    from ankle.sweep_storage import redacted, split_password, worker_environment
+
+    assert split_password(url) == (bare, password)
+    assert redacted(url) == shown
+    command_url, env = worker_environment(url)
+    assert command_url == bare and env.get("PGPASSWORD") == (password or os.environ.get("PGPASSWORD"))
+
+
+@pytest.mark.parametrize(
+    "url",
+    [
+        "postgresql://u:s3cret@127.0.0.1:1/db",  # nothing listens: libpq's error
+        "postgresql://u@127.0.0.1:1/db?password=s3cret",
+        "postgresql://u:s3cret@127.0.0.1:notaport/db",  # SQLAlchemy's parse error quotes the URL
+    ],
+)
+def test_no_error_line_prints_the_storage_password(tmp_path, capsys, url):
+    sweep = str(write_sweep(tmp_path))
+    _one_line_exit_2(capsys, ["sweep", "--config", sweep, "--storage", url, "--study", "s"], "--storage")
+    assert main(["sweep", "report", "--storage", url, "--study", "s", "--out", str(tmp_path / "r")]) == 2
+    assert "s3cret" not in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_password_is_read_from_pgpassword_or_pgpass_as_postgresqls_tools_do(tmp_path, monkeypatch):
+    if postgres_bindir() is None:
+        pytest.skip("PostgreSQL's initdb/pg_ctl are not installed (Debian package postgresql)")
+    from configs.schema import ConfigError
+
+    monkeypatch.delenv("PGPASSWORD", raising=False)
+    monkeypatch.setenv("PGPASSFILE", str(tmp_path / "none"))
+    with PostgresServer(password="pw:with@odd/chars") as pg:
+        with pytest.raises(ConfigError, match="cannot open") as err:
+            open_storage(pg.url)  # no password anywhere: refused in one line
+        assert "\n" not in str(err.value)
+        monkeypatch.setenv("PGPASSWORD", "pw:with@odd/chars")
+        open_storage(pg.url).get_all_studies()
+        monkeypatch.delenv("PGPASSWORD")
+        pgpass = tmp_path / "pgpass"
+        pgpass.write_text(f"127.0.0.1:{pg.port}:postgres:sweep:pw\\:with@odd/chars\n")
+        pgpass.chmod(0o600)
+        monkeypatch.setenv("PGPASSFILE", str(pgpass))
+        open_storage(pg.url).get_all_studies()
+        monkeypatch.setenv("PGPASSFILE", str(tmp_path / "none"))
+        with_password = pg.url.replace("sweep@", "sweep:pw%3Awith%40odd%2Fchars@")
+        open_storage(with_password).get_all_studies()  # in the URL still works
