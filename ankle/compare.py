@@ -240,6 +240,8 @@ def describe_subject(cfg: ProjectConfig, scenario: ScenarioSet, seed: int) -> st
     s = scenario_batch(cfg, scenario, [seed]).subjects
     speed = float(s.walking_speed_m_s[0])
     pace = f"{speed:.2f} m/s" if np.isfinite(speed) else f"{cfg.gait.task} pace"
+    if scenario.walk_config is not None:
+        pace = f"a walk of {scenario.strides} strides"
     return (
         f"seed {seed}:\n{s.body_mass_kg[0]:.0f} kg, {pace}, servo latency "
         f"{1e3 * s.servo_latency_s[0]:.0f} ms, damping x{s.damping_scale[0]:.2f}"

@@ -114,6 +114,7 @@ def cmd_deploy(args: argparse.Namespace) -> int:
 
 
 def cmd_emulate(args: argparse.Namespace) -> int:
+    from agents.scenario_runs import load_scenario
     from hardware.emulator import Emulator, Faults
     from hardware.loop import realtime
     from hardware.web_view import web_view
@@ -151,6 +152,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
             frame_rate_hz=args.frame_rate_hz,
             view=view,
             rest_s=args.rest_s,
+            scenario=load_scenario(args.scenario) if args.scenario else None,
         )
 
         def ready() -> None:
@@ -301,6 +303,12 @@ def _add_emulate(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--truth", type=Path, default=None, help="write true forces (CSV) and commands (.commands.csv)"
+    )
+    p.add_argument(
+        "--scenario",
+        default=None,
+        help="walk this scenario set's subject for --seed (e.g. walk-example, walks-held-out: a "
+        "walk of ramps, stairs, standing and speed changes); default: the configuration's steady gait",
     )
     p.add_argument(
         "--make-force-models",

@@ -17,8 +17,13 @@ servo command, so `ankle deploy --tare-s` can take its tare, then walks.
 Faults on request: stalls, garbage bytes, dropped frames, unplug and replug (the sensor
 pseudo-terminal closes and a new one opens under the same link name).
 
-It records, per frame, the true forces and when the frame left, and per command when it came
-back, so tests and `ankle bench deploy` can check tracking and latency end to end.
+With a scenario set (`--scenario`, e.g. a walk: envs/walks.py) the ankle walks that set's
+first subject and walk for the seed, as `ankle compare` would, so `ankle deploy` meets ramps,
+stairs, standing and speed changes.
+
+It records, per frame, the true forces, the ankle angle, the label of the stride walked
+(envs.walks.STRIDE_LABELS, -1 outside walks) and when the frame left, and per command when it
+came back, so tests and `ankle bench deploy` can check tracking and latency end to end.
 """
 
 from __future__ import annotations
@@ -43,6 +48,8 @@ import numpy as np
 from agents.atomic_dir import write_file
 from agents.project_config import ProjectConfig
 from envs.damper import Damper
+from envs.env_core import episode_generator, reset_episodes
+from envs.scenario_sets import ScenarioSet
 from envs.simulator import S_THETA, AnkleBatch
 from hardware.anyskin import encode_anyskin
 from hardware.framed import FramedReader, PacketType, ack_payload, encode, parse_servo, sensor_payload
@@ -194,6 +201,7 @@ class Emulator:
         frame_rate_hz: float | None = None,
         view: SnapshotSink | None = None,
         rest_s: float = 0.0,
+        scenario: ScenarioSet | None = None,
     ) -> None:
         self.cfg, self.hw = cfg, hw
         self.frame_rate_hz = frame_rate_hz or cfg.integrator.control_rate_hz
@@ -202,8 +210,14 @@ class Emulator:
         self.damper = Damper(cfg.damper, cfg.servo)
         self.faults = faults or Faults()
         self.rng = np.random.default_rng(seed)
-        self.batch = AnkleBatch(cfg.dynamics(), 1)
-        self.batch.reset(seeds=[seed])
+        if scenario is None:
+            self.batch = AnkleBatch(cfg.dynamics(), 1)
+            self.batch.reset(seeds=[seed])
+        else:  # the set's subject and walk for this seed
+            dynamics = cfg.dynamics().model_copy(update={"gait": scenario.gait_config(cfg.gait)})
+            self.batch = AnkleBatch(dynamics, 1)
+            reset_episodes(self.batch, scenario.randomisation, [episode_generator(seed)], np.arange(1),
+                           walk=scenario.walk_config)
         self.transport = transport
         endpoint = SocketEndpoint if transport == "socket" else PseudoTerminal
         self.sensor: PseudoTerminal | SocketEndpoint = endpoint()
@@ -216,7 +230,8 @@ class Emulator:
         self.command_deg = self.safe_deg
         self.refused_commands = 0  # duplicated or old seqs: not applied, not acknowledged
         self.seq = 0
-        self.truth: list[tuple[int, float, float, float, float]] = []  # seq, t_sent, rear, fore, ankle
+        # seq, t_sent, rear, fore, ankle, stride label (envs.walks.STRIDE_LABELS; -1: no walk)
+        self.truth: list[tuple[int, float, float, float, float, int]] = []
         self.command_log: list[tuple[float, float, int]] = []  # t_received, angle, sensor seq
         self.last_command_s = -np.inf
         self.timed_out = True
@@ -285,10 +300,10 @@ class Emulator:
         if self.batch.step_index[0] == 0:  # a new stride began
             self._samples = self._stride_samples()
 
-    def _frame(self, t_s: float, fraction: float) -> tuple[bytes, tuple[float, float, float]]:
+    def _frame(self, t_s: float, fraction: float) -> tuple[bytes, tuple[float, float, float, int]]:
         """The sensor frame at `fraction` (0..1) of the way from this control step to the next,
-        and its truth (rear force N, fore force N, ankle deg), which `run` records with the time
-        the frame leaves."""
+        and its truth (rear force N, fore force N, ankle deg, stride label), which `run` records
+        with the time the frame leaves."""
         k = 0 if self.resting else int(self.batch.step_index[0])
         x = self._samples
 
@@ -301,7 +316,7 @@ class Emulator:
         ankle_deg = (1 - fraction) * self._previous_ankle_deg + fraction * ankle_now
         rear, fore = at(x.forces_N)
         self.seq += 1
-        truth = (float(rear), float(fore), ankle_deg)
+        truth = (float(rear), float(fore), ankle_deg, int(self.batch.stride_label[0]))
         if self.hw.sensor.protocol == "anyskin":
             return encode_anyskin(values), truth
         angle = ankle_deg if self.hw.ankle_angle_in_frames else float("nan")
@@ -445,9 +460,9 @@ class Emulator:
             np.savetxt(text, rows, delimiter=",", comments="", header=header, fmt=fmt)
             write_file(target, text.getvalue())
 
-        truth = np.array(self.truth).reshape(-1, 5)
-        header = "seq,t_sent_s,force_rear_N,force_fore_N,ankle_deg"
-        write_csv(Path(path), truth, header, ["%d", "%.6f", "%.3f", "%.3f", "%.4f"])
+        truth = np.array(self.truth).reshape(-1, 6)
+        header = "seq,t_sent_s,force_rear_N,force_fore_N,ankle_deg,stride_label"
+        write_csv(Path(path), truth, header, ["%d", "%.6f", "%.3f", "%.3f", "%.4f", "%d"])
         commands = Path(path).with_suffix(".commands.csv")
         write_csv(
             commands, np.array(self.command_log).reshape(-1, 3), "t_received_s,servo_deg,sensor_seq",

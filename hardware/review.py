@@ -98,28 +98,31 @@ def _column(rows: list[dict], name: str) -> np.ndarray:
     return np.array([float(r[name]) if r[name] else np.nan for r in rows])
 
 
-TRUTH_COLUMNS = ("seq", "t_sent_s", "force_rear_N", "force_fore_N", "ankle_deg")
+# stride_label: envs.walks.STRIDE_LABELS (-1 outside walks); truths written before it are read too
+TRUTH_COLUMNS = ("seq", "t_sent_s", "force_rear_N", "force_fore_N", "ankle_deg", "stride_label")
 STRIDES_COMPARED = 20  # the first and the last this many strides
 TRUTH_CLOCK_TOLERANCE_MS = 50.0  # a frame's own time against when the emulator recorded it
 
 
 def read_truth(path: Path) -> np.ndarray:
-    """The emulator's truth CSV (`ankle emulate --truth`) as (frames, 5); a ValueError (one
-    line) if it is not one."""
+    """The emulator's truth CSV (`ankle emulate --truth`) as (frames, 6), a truth of before
+    stride labels with -1 for them; a ValueError (one line) if it is not one."""
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"--truth {path}: no such file")
     with path.open() as f:
         header = f.readline().strip()
-    if header != ",".join(TRUTH_COLUMNS):
+    legacy = header == ",".join(TRUTH_COLUMNS[:-1])
+    if header != ",".join(TRUTH_COLUMNS) and not legacy:
         raise ValueError(f"--truth {path}: header {header[:80]!r}, expected {','.join(TRUTH_COLUMNS)}")
     try:
         truth = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     except ValueError as exc:
         raise ValueError(f"--truth {path}: {exc}") from None
-    if truth.shape[1] != len(TRUTH_COLUMNS) or not np.isfinite(truth).all():
-        raise ValueError(f"--truth {path}: rows must hold {len(TRUTH_COLUMNS)} finite numbers")
-    return truth
+    width = len(TRUTH_COLUMNS) - legacy
+    if truth.shape[1] != width or not np.isfinite(truth).all():
+        raise ValueError(f"--truth {path}: rows must hold {width} finite numbers")
+    return np.column_stack([truth, np.full(len(truth), -1.0)]) if legacy else truth
 
 
 def force_error_by_stride(rows: list[dict[str, str]], truth: np.ndarray) -> dict[str, np.ndarray]:

@@ -529,7 +529,7 @@ def test_emulate_creates_its_link_dir_and_writes_plain_truth_csvs(tmp_path, caps
     text = truth.read_text()
     assert "e+" not in text and "e-" not in text
     first = text.splitlines()[1].split(",")
-    assert first[0] == "1" and len(first) == 5
+    assert first[0] == "1" and len(first) == 6 and first[5] == "-1"
 
 
 def test_the_emulators_walk_is_one_sensor_session(paper_cfg):

@@ -216,3 +216,33 @@ def test_cli_refuses_bad_walks_with_exit_2_and_compares_walks_per_mode(tmp_path,
     assert (tmp_path / "b" / "walk_tiny.png").is_file()
     header = (tmp_path / "b" / "results.csv").read_text().splitlines()[:2]
     assert "mode" in header[0].split(",") and ",level," in header[1]
+
+
+def test_the_emulator_walks_a_scenario_sets_walk_and_records_each_frames_label(paper_cfg, tmp_path) -> None:
+    from hardware.emulator import Emulator
+    from hardware.hardware_config import HardwareConfig
+    from hardware.review import read_truth
+
+    scenario = load_scenario("walk-example")
+    emulator = Emulator(paper_cfg, HardwareConfig(), seed=0, scenario=scenario)
+    try:
+        labels = []
+        for k in range(800):  # 8 s: level, the transition stride, the ramp
+            emulator._model_step(0.01 * k)
+            _, truth = emulator._frame(0.01 * k, 0.0)
+            emulator.truth.append((k + 1, 0.01 * k, *truth))
+            labels.append(truth[3])
+        names = [STRIDE_LABELS[label] for label in dict.fromkeys(labels)]
+        assert names == ["level", "transition", "ramp_ascent"]
+        expected = run_scenario(paper_cfg, scenario, make_controller("fixed:0", paper_cfg), [0])[0]
+        first = [t[2] + t[3] for t in emulator.truth[:100]]  # the same subject and walk as compare's
+        total = expected.column("force_rear_N") + expected.column("force_fore_N")
+        assert np.allclose(first, total[1:101])  # each frame follows its model step
+        path = tmp_path / "truth.csv"
+        emulator.write_truth(path)
+        assert np.array_equal(read_truth(path)[:, 5], labels)
+    finally:
+        emulator.close()
+    legacy = tmp_path / "old.csv"
+    legacy.write_text("seq,t_sent_s,force_rear_N,force_fore_N,ankle_deg\n1,0.0,1.0,2.0,0.0\n")
+    assert read_truth(legacy).tolist() == [[1.0, 0.0, 1.0, 2.0, 0.0, -1.0]]
