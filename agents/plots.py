@@ -223,3 +223,43 @@ def force_estimate_figure(
     ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def event_error_figure(results: dict[str, dict[str, dict]]) -> Figure:
+    """Gait-event timing per group: median |error| bars to the 95th percentile (whiskers) of
+    each event without perturbation (top, numbers on the bars), and the heel strike's under
+    every perturbation (bottom); the tables are in events.csv and summary.md."""
+    from envs.sensed_events import EVENTS
+
+    first = next(iter(results))
+    groups = list(results[first])
+    fig, axes = plt.subplots(2, 1, figsize=(max(7.0, 1.3 * len(groups) + 2), 7.5))
+    x = np.arange(len(groups))
+
+    def bars(ax: plt.Axes, series: dict[str, list[dict]], title: str) -> None:
+        width = 0.8 / len(series)
+        for k, (name, stats) in enumerate(series.items()):
+            med = np.array([s["median_abs_ms"] for s in stats], dtype=float)
+            p95 = np.array([s["p95_abs_ms"] for s in stats], dtype=float)
+            pos = x - 0.4 + width * (k + 0.5)
+            ax.bar(pos, med, width, label=name)
+            ax.errorbar(pos, med, yerr=[np.zeros_like(med), np.nan_to_num(p95 - med)], fmt="none",
+                        ecolor="0.3", capsize=2, lw=0.8)
+            for xp, m, top in zip(pos, med, np.fmax(p95, med)):
+                if np.isfinite(m):
+                    ax.text(xp, top, f"{m:.0f}", ha="center", va="bottom", fontsize=6)
+        ax.set_xticks(x, groups, rotation=20, ha="right", fontsize=8)
+        ax.set_ylabel("|timing error| [ms]\nbar: median, whisker: p95")
+        ax.set_title(title, fontsize=9)
+        ax.legend(fontsize=7, ncol=4)
+        ax.grid(axis="y", alpha=0.3)
+
+    bars(axes[0], {e.replace("_", " "): [results[first][g][e] for g in groups] for e in EVENTS},
+         f"gait events against the simulator's truth ({first})")
+    bars(axes[1], {name: [r[g]["heel_strike"] if g in r else {"median_abs_ms": np.nan, "p95_abs_ms": np.nan}
+                          for g in groups] for name, r in results.items()},
+         "heel strike under each sensing perturbation")
+    axes[1].axhline(20.0, color="k", lw=0.8, ls="--")
+    axes[1].axhline(40.0, color="k", lw=0.8, ls=":")
+    fig.tight_layout()
+    return fig

@@ -180,6 +180,36 @@ def plantar_force_N(text: str) -> float:
     return value
 
 
+def cmd_events(args: argparse.Namespace, cfg: ProjectConfig) -> int:
+    from agents.scenario_runs import load_scenario
+    from ankle.gait_events_bench import event_benchmark, level_verdict, perturbed_feet, write_results
+
+    scenario = load_scenario(args.scenario)
+    feet = perturbed_feet(cfg.sensing.foot, args.perturbations)
+    if args.only:
+        unknown = [n for n in args.only if n not in feet]
+        if unknown:
+            raise ValueError(f"--only {unknown[0]!r}: no such perturbation; allowed: {', '.join(feet)}")
+        feet = {n: feet[n] for n in args.only}
+    seeds = scenario.seed_list[: args.seeds] if args.seeds else None
+    results = event_benchmark(cfg, scenario.per_condition(), feet, seeds, args.strides or scenario.strides)
+    for name, groups in results.items():
+        print(f"{name}: {level_verdict(groups, args.level)}")
+        for group, s in groups.items():
+            hs, ff, ho, to = (s[e] for e in ("heel_strike", "foot_flat", "heel_off", "toe_off"))
+            print(
+                f"  {group:>20}: heel strike {hs['median_abs_ms']:5.1f} / {hs['p95_abs_ms']:5.1f} ms, "
+                f"foot-flat {ff['median_abs_ms']:5.1f}, heel-off {ho['median_abs_ms']:5.1f}, "
+                f"toe-off {to['median_abs_ms']:5.1f} (median / p95 |error|); phase "
+                f"{s['phase_median_abs_pct']:.2f} %; stance agree {s['stance_agreement_pct']:.1f} %; "
+                f"false strikes {s['false_strikes']}"
+            )
+    if args.out:
+        write_results(args.out, results, " ".join(["ankle", *sys.argv[1:]]), args.level)
+        print(f"wrote {args.out}/events.csv, summary.md, events.png")
+    return 0
+
+
 def cmd_classify(args: argparse.Namespace, cfg: ProjectConfig) -> int:
     from sensing.stance import Stance, classify
 
@@ -229,7 +259,7 @@ def _recipe_args(p: argparse.ArgumentParser) -> None:
 
 def add_parser(sub: argparse._SubParsersAction, add_config: Callable) -> None:
     sensing = sub.add_parser(
-        "sensing", help="plantar-force sensing: synth, train, eval, loso, walk, classify"
+        "sensing", help="plantar-force sensing: synth, train, eval, loso, walk, events, classify"
     )
     tools = sensing.add_subparsers(dest="sensing_command", required=True, metavar="TOOL")
 
@@ -314,6 +344,26 @@ def add_parser(sub: argparse._SubParsersAction, add_config: Callable) -> None:
     )
     p.add_argument("--out", type=Path, default=None, help="PNG of the per-stride force RMSE")
     p.set_defaults(func=cmd_walk)
+
+    p = tools.add_parser(
+        "events",
+        help="gait-event and phase benchmark per mode under sensing perturbations",
+        formatter_class=DEFAULTS,
+    )
+    add_config(p)
+    p.add_argument(
+        "--scenario", default="events", help="scenario set (name or YAML); its modes are the groups"
+    )
+    p.add_argument("--seeds", type=positive_int, default=None, help="the set's first N seeds (default: all)")
+    p.add_argument("--strides", type=positive_int, default=None, help="strides per seed (default: the set's)")
+    p.add_argument(
+        "--perturbations", type=Path, default=None,
+        help="YAML of named sensing.foot patches (default: the shipped sensing_perturbations.yaml)",
+    )
+    p.add_argument("--only", nargs="+", default=None, help="run only these perturbations")
+    p.add_argument("--level", default="level", help="the group the heel-strike target is checked on")
+    p.add_argument("--out", type=Path, default=None, help="directory for events.csv, summary.md, events.png")
+    p.set_defaults(func=cmd_events)
 
     p = tools.add_parser(
         "classify", help="stance label of a rearfoot/forefoot force pair", formatter_class=DEFAULTS
