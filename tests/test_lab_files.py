@@ -18,7 +18,7 @@ from ankle.simulate import simulate
 from envs.c3d_trial import load_c3d, plate_contacts, section_events
 from envs.gait_conventions import Conventions
 from envs.gait_dataset import GRAVITY_M_S2, PCT_GRID, load_dataset
-from envs.sensed_events import GaitEvents, cut_strides, events_from_force
+from envs.gait_events import GaitEvents, cut_strides, events_from_force
 from envs.lab_import import LabTrial, conditions, trial_strides
 from envs.opensim_storage import LabFileError, model_mass_kg, read_storage
 from envs.scenario_sets import load_scenario
