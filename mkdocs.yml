@@ -51,4 +51,5 @@ nav:
   - Reference:
       - Benchmarks: benchmarks.md
       - Architecture: architecture.md
+      - Reliability: reliability.md
       - Data and licences: data-licences.md
