@@ -28,11 +28,13 @@ from envs.sensed_events import (
     true_events,
 )
 from envs.simulator import AnkleBatch
+from envs.walks import NOT_A_WALK, STRIDE_LABELS
 from sensing.sensing_config import StanceConfig
 from sensing.stance import classify
 
 STANDING = "stand"  # the stride label of a standing segment
 AROUND = "around transitions"  # the group of strides either side of a change of label
+AFTER_STANDING = "after standing"  # the group of the first stride after each standing segment
 STRIDES_AROUND = 2  # strides either side of each change that join that group
 
 
@@ -51,6 +53,11 @@ class EventRecord:
     code: np.ndarray
     stance_pct: np.ndarray
     detected_s: np.ndarray
+    walk_label: np.ndarray  # per stride: its index in envs.walks.STRIDE_LABELS (NOT_A_WALK outside walks)
+
+    def labels(self, otherwise: str) -> list[str]:
+        """Each stride's label's name; `otherwise` for strides outside a walk."""
+        return [otherwise if k == NOT_A_WALK else STRIDE_LABELS[k] for k in self.walk_label]
 
 
 def record_events(
@@ -70,7 +77,7 @@ def record_events(
         pct = detector.update(r.time_s, r.force_rear_N, r.force_fore_N, r.theta_deg)
         columns.append(np.column_stack([
             r.time_s, batch.stride_count, r.gait_pct, *true, r.force_rear_N, r.force_fore_N, pct,
-            detector.codes,
+            detector.codes, batch.stride_label,
         ]))
         for i in np.flatnonzero(batch.step(command)):
             stance_pct[i].append(float(batch.current_stance_pct[i]))
@@ -84,6 +91,7 @@ def record_events(
             time_s=t[:, 0], stride=t[:, 1].astype(np.int64), gait_pct=t[:, 2], true_N=t[:, 3:5],
             sensed_N=t[:, 5:7], phase_pct=t[:, 7], code=t[:, 8].astype(np.int64),
             stance_pct=np.array(stance_pct[i][:n_strides]), detected_s=detected,
+            walk_label=t[np.searchsorted(t[:, 1], np.arange(n_strides)), 9].astype(np.int64),
         ))
     return records
 
@@ -119,10 +127,12 @@ def score_strides(record: EventRecord, labels: list[str]) -> StrideScores:
 
 
 def groups_of(labels: list[str]) -> list[list[str]]:
-    """The groups each stride belongs to: its label, and AROUND for the STRIDES_AROUND strides
-    either side of each change of label."""
+    """The groups each stride belongs to: its label, AROUND for the STRIDES_AROUND strides
+    either side of each change of label, AFTER_STANDING for the first stride after standing."""
     out = [[label] for label in labels]
     for k in range(1, len(labels)):
+        if labels[k - 1] == STANDING and labels[k] != STANDING:
+            out[k].append(AFTER_STANDING)
         if labels[k] != labels[k - 1]:
             for j in range(max(0, k - STRIDES_AROUND), min(len(labels), k + STRIDES_AROUND)):
                 if AROUND not in out[j]:

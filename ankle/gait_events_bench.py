@@ -17,7 +17,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from agents.atomic_dir import write_file
-from agents.event_runs import AROUND, STANDING, STRIDES_AROUND, record_events, summarise
+from agents.event_runs import AFTER_STANDING, AROUND, STANDING, STRIDES_AROUND, record_events, summarise
 from agents.project_config import ProjectConfig
 from agents.scenario_runs import ScenarioSet, scenario_batch
 from configs import packaged
@@ -25,6 +25,7 @@ from configs.loader import load_tree
 from configs.schema import ConfigError
 from envs.force_sensing import resolve_force_model_dir
 from envs.sensed_events import EVENTS
+from envs.walks import STRIDE_LABELS
 from sensing.sensing_config import FootSensingConfig
 
 PERTURBATIONS = "sensing_perturbations.yaml"
@@ -58,12 +59,6 @@ def perturbed_feet(base: FootSensingConfig, path: Path | None = None) -> dict[st
     return feet
 
 
-def stride_labels(scenario: ScenarioSet, n_ankles: int, strides: int) -> list[list[str]]:
-    """The label of every ankle's every stride: the set's one condition (or its name)."""
-    label = scenario.condition or scenario.name
-    return [[label] * strides for _ in range(n_ankles)]
-
-
 def event_benchmark(
     cfg: ProjectConfig, scenarios: list[ScenarioSet], feet: dict[str, FootSensingConfig],
     seeds: list[int] | None, strides: int,
@@ -81,12 +76,20 @@ def event_benchmark(
         records, labels = [], []
         for scenario in scenarios:
             batch = scenario_batch(run, scenario, seeds)
-            records += record_events(
+            walked = record_events(
                 batch, strides, run.sensing.stance, run.controllers.phase_estimate, COMMAND_DEG
             )
-            labels += stride_labels(scenario, batch.n_envs, strides)
-        results[name] = summarise(records, labels, run.sensing.stance)
+            records += walked
+            labels += [r.labels(scenario.condition or scenario.name) for r in walked]
+        groups = summarise(records, labels, run.sensing.stance)
+        results[name] = {g: groups[g] for g in sorted(groups, key=group_order)}
     return results
+
+
+def group_order(group: str) -> tuple[int, str]:
+    """Modes in the walks' order, then the transition groups, then anything else by name."""
+    order = [*STRIDE_LABELS, AFTER_STANDING, AROUND]
+    return (order.index(group), "") if group in order else (len(order), group)
 
 
 CSV_FIELDS = [
@@ -147,7 +150,10 @@ def summary_markdown(results: dict[str, dict[str, dict[str, Any]]], command: str
                 f"{_fmt(s['phase_p95_abs_pct'], 2)} | {_fmt(s['stance_agreement_pct'])} | {false} |"
             )
         lines.append("")
-    lines.append(f"`{AROUND}`: the {STRIDES_AROUND} strides either side of each change of stride label.")
+    lines.append(
+        f"`{AROUND}`: the {STRIDES_AROUND} strides either side of each change of stride label; "
+        f"`{AFTER_STANDING}`: the first stride after each standing segment."
+    )
     return "\n".join(lines) + "\n"
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.event_runs import AROUND, groups_of, record_events, summarise
+from agents.event_runs import AFTER_STANDING, AROUND, groups_of, record_events, summarise
 from envs.env_config import PhaseEstimateConfig
 from envs.sensed_events import (
     FF,
@@ -91,10 +91,11 @@ def test_phase_errors_wrap_around_the_cycle_and_summaries_count_the_missed():
 
 
 def test_the_strides_either_side_of_a_change_form_their_own_group():
-    labels = ["level"] * 5 + ["ramp_ascent"] * 4
+    labels = ["level"] * 5 + ["ramp_ascent"] * 4 + ["stand"] + ["level"] * 3
     groups = groups_of(labels)
-    assert [k for k, g in enumerate(groups) if AROUND in g] == [3, 4, 5, 6]
+    assert [k for k, g in enumerate(groups) if AROUND in g] == [3, 4, 5, 6, 7, 8, 9, 10, 11]
     assert groups[0] == ["level"] and groups[5] == ["ramp_ascent", AROUND]
+    assert [k for k, g in enumerate(groups) if AFTER_STANDING in g] == [10]
 
 
 def test_noise_free_sensing_in_the_simulator_times_heel_strikes_within_a_step():
@@ -141,14 +142,15 @@ def test_the_command_writes_every_perturbation_and_group(linear_models, tmp_path
 
     out = tmp_path / "events"
     args = ["sensing", "events", "--config", str(PAPER_YAML), "--set",
-            f"env.observation.force_model_dir={linear_models}", "--seeds", "1", "--strides", "3",
-            "--only", "none", "shear", "--level", "Natural", "--out", str(out)]
+            f"env.observation.force_model_dir={linear_models}", "--seeds", "1", "--strides", "12",
+            "--only", "none", "shear", "--out", str(out)]
     assert main(args) == 0
     text = capsys.readouterr().out
-    assert "none: heel strike on Natural: median |error|" in text
-    rows = (out / "events.csv").read_text().splitlines()
-    groups = {"Natural", "XS", "L", "Ascending", "Descending", "Toe", "Heel", AROUND}
-    assert len(rows) == 1 + 2 * len(groups - {AROUND}) * 4  # one condition each: no change of label
+    assert "none: heel strike on level: median |error|" in text
+    rows = [r.split(",") for r in (out / "events.csv").read_text().splitlines()[1:]]
+    groups = {r[1] for r in rows}
+    assert {"level", AROUND} <= groups and {r[0] for r in rows} == {"none", "shear"}
+    assert len(rows) == 2 * len(groups) * 4  # every perturbation, group and event
     assert (out / "events.png").stat().st_size > 10_000
     assert "## shear" in (out / "summary.md").read_text()
 
