@@ -36,6 +36,12 @@ from hardware.hardware_config import ViewConfig
 PAGE = "web_view.html"
 
 
+def no_minus_zero(value: float, digits: int = 0) -> float:
+    """The value as it will print with `digits` decimals, without a "-0" (an estimate of -0.3 N
+    reads 0 N, not -0 N)."""
+    return round(value, digits) + 0.0
+
+
 @dataclass(frozen=True)
 class ViewSnapshot:
     """What the live views show at one moment (the terminal line and the page).
@@ -62,7 +68,8 @@ class ViewSnapshot:
         """The terminal's live line."""
         state = "SAFE" if self.in_safe else "ctrl"
         forces = (
-            f"rear {self.force_rear_N:6.0f} N  fore {self.force_fore_N:6.0f} N  {self.stance:12s}"
+            f"rear {no_minus_zero(self.force_rear_N):6.0f} N  "
+            f"fore {no_minus_zero(self.force_fore_N):6.0f} N  {self.stance:12s}"
             if math.isfinite(self.force_rear_N)
             else f"{'waiting for sensor frames':40s}"
         )
@@ -119,7 +126,10 @@ class WebView:
         self.refused_hosts = 0  # requests whose Host header named another address (DNS rebinding)
         self.stopping = threading.Event()
         page = files("hardware").joinpath(PAGE).read_text(encoding="utf-8")
-        self.page = page.replace("__HISTORY_S__", repr(cfg.history_s)).encode()
+        filled = {"__HISTORY_S__": repr(cfg.history_s), "__UPDATE_HZ__": f"{cfg.update_hz:g}"}
+        for placeholder, value in filled.items():
+            page = page.replace(placeholder, value)
+        self.page = page.encode()
         view = self
 
         class Handler(BaseHTTPRequestHandler):
@@ -138,6 +148,8 @@ class WebView:
                     self._reply(200, "application/json", body)
                 elif path == "/events":
                     view._stream(self)
+                elif path == "/favicon.ico":  # the page declares none; a browser asks anyway
+                    self._reply(204, "image/x-icon", b"")
                 else:
                     self._reply(404, "text/plain", b"not found")
 

@@ -260,3 +260,56 @@ def test_emulator_view_in_headless_chromium(tmp_path):
     )
     assert seen["state"][1] == "SAFE setting"  # no deployer: the servo board's command timeout
     assert 90 < float(seen["rate"][1]) < 110  # frames per second
+
+
+def test_the_page_names_its_rows_in_words_and_the_favicon_is_no_404():
+    view = WebView(ViewConfig(port=0, update_hz=20.0))
+    try:
+        page = urllib.request.urlopen(view.url, timeout=5).read().decode()
+        assert "snapshots skipped" not in page and "states between redraws (not drawn)" in page
+        assert "the page redraws at 20 Hz" in page and "__UPDATE_HZ__" not in page
+        assert '<link rel="icon" href="data:,">' in page  # no request for /favicon.ico
+        with urllib.request.urlopen(view.url + "favicon.ico", timeout=5) as reply:
+            assert reply.status == 204  # a browser that asks anyway gets no error
+    finally:
+        view.close()
+
+
+def test_the_terminal_line_never_shows_minus_zero():
+    line = ViewSnapshot("deploy", 0.0, -0.3, -0.49, "no-contact", 0.0, 0.0, False, 100.0, 0, 0, 0, 0).line()
+    assert "-0" not in line and "rear      0 N  fore      0 N" in line
+
+
+@pytest.mark.slow
+@needs_chromium
+def test_the_emulator_page_in_chromium_fills_its_chart_and_shows_only_its_rows(tmp_path):
+    """The page as served (no deploy or emulator process): an emulator snapshot with -0.3 N
+    shows 0 N, relabels the loop rows for the emulator and hides the deployer's start-up
+    backlog; the force chart spans its card."""
+    from selenium import webdriver
+
+    view = WebView(ViewConfig(port=0, update_hz=20.0))
+    options, service = _browser()
+    options.add_argument(f"--user-data-dir={tmp_path / 'chromium-profile'}")
+    driver = webdriver.Chrome(options=options, service=service)
+    try:
+        for k in range(3):
+            view.publish(ViewSnapshot("emulate", 0.1 * k, -0.3, 400.0 + k, "toe-off", -0.02, 0.0, False,
+                                      100.0, 0, 0, 0, 0))
+            time.sleep(0.1)
+        driver.get(view.url)
+        deadline = time.monotonic() + 20
+        while driver.find_element("id", "updates").text in ("0", "") and time.monotonic() < deadline:
+            time.sleep(0.1)
+        view.publish(ViewSnapshot("emulate", 1.0, -0.3, 410.0, "toe-off", -0.02, 0.0, False, 100.0, *[0] * 4))
+        time.sleep(0.5)
+        shown = ("rear-text", "force-rear", "servo", "misses-label")
+        text = {i: driver.find_element("id", i).text for i in shown}
+        assert text == dict(zip(shown, ("0 N", "0", "+0.0", "frames sent late")))
+        assert not driver.find_element("id", "backlog-row").is_displayed()
+        card = driver.execute_script("return $('plot').parentElement.clientWidth")
+        chart = driver.execute_script("return $('plot').width")
+        assert chart > 0.85 * card  # not a fixed 600 px in a wide card
+    finally:
+        driver.quit()
+        view.close()
