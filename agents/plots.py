@@ -11,7 +11,9 @@ import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.axis import Axis  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
 
 from agents.rollout import Trajectory  # noqa: E402
 
@@ -107,7 +109,8 @@ def rmse_figure(bars_by_scenario: dict[str, dict[str, tuple[float, float, float,
     bars and whiskers are."""
     scenarios = list(bars_by_scenario)
     controllers = list(dict.fromkeys(c for bars in bars_by_scenario.values() for c in bars))
-    fig, ax = plt.subplots(figsize=(min(14.0, max(6.0, 0.8 * len(controllers) * len(scenarios))), 4.6))
+    # the legend sits right of the axes: inside, it covered the value labels of the tallest bars
+    fig, ax = plt.subplots(figsize=(min(16.0, max(6.0, 0.8 * len(controllers) * len(scenarios)) + 3.0), 4.6))
     width = 0.8 / len(controllers)
     top = 0.0
     for k, spec in enumerate(controllers):
@@ -128,10 +131,10 @@ def rmse_figure(bars_by_scenario: dict[str, dict[str, tuple[float, float, float,
     ax.set_ylim(0, top * 1.15 + 1e-9)
     ax.set_xticks(range(len(scenarios)), scenarios)
     ax.set_ylabel("RMSE 10-55 % stance [deg]")
-    ax.legend(fontsize=8, ncol=2, loc="upper left")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     ax.grid(alpha=0.3, axis="y")
     fig.text(0.01, 0.01, RMSE_CAPTION, fontsize=7, wrap=True, ha="left", va="bottom")
-    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    fig.tight_layout(rect=(0, 0.09, 1, 1))
     return fig
 
 
@@ -172,6 +175,13 @@ def save(fig: Figure, path: Path) -> Path:
     return path
 
 
+def plain_log_axis(axis: Axis) -> None:
+    """Tick labels of a log axis as plain numbers (2, 5, 10, 20), not 1.2x10^1."""
+    axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    two_and_five = FuncFormatter(lambda v, _: f"{v:g}" if f"{v:g}".lstrip("0.")[:1] in "25" else "")
+    axis.set_minor_formatter(two_and_five)
+
+
 def walk_figure(rmse_rezero_N: np.ndarray, rmse_fixed_N: np.ndarray, foot: FootSensingConfig) -> Figure:
     """Per-stride force RMSE over a long walk, re-zeroing in swing against the tare alone."""
     fig, ax = plt.subplots(figsize=(7, 3.6))
@@ -183,7 +193,12 @@ def walk_figure(rmse_rezero_N: np.ndarray, rmse_fixed_N: np.ndarray, foot: FootS
                  f"over {m.temperature_period_s:g} s, creep {lat.creep_fraction:g}", fontsize=9)
     ax.set_xlabel("stride")
     ax.set_ylabel("force RMSE per stride [N] (rear and fore)")
-    ax.set_yscale("log")
+    both = np.concatenate([rmse_rezero_N, rmse_fixed_N])
+    both = both[np.isfinite(both) & (both > 0)]
+    if both.size and both.max() >= 10 * both.min():  # a log axis where the two differ by decades
+        ax.set_yscale("log")
+        plain_log_axis(ax.yaxis)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # strides are whole: no tick at 2.5
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     fig.tight_layout()

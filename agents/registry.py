@@ -20,9 +20,16 @@ from envs.damper import Damper
 CONTROLLER_NAMES = (
     "feedforward", "feedforward:sensed", "rule-based", "fixed:DEG", "oracle", "policy:BUNDLE_DIR",
 )
-# Not deployable: the oracle knows every stride in advance, and the clock schedule reads the
-# simulator's true gait clock, which the prototype does not have.
-NOT_DEPLOYABLE = ("oracle", "feedforward", "feedforward:clock")
+# Controllers that cannot run on the prototype, and why (`ankle deploy` refuses them with this).
+_CLOCK = (
+    "reads the simulator's true gait clock (the prototype has none); "
+    "deploy feedforward:sensed, which estimates the phase from the sensed forces"
+)
+NOT_DEPLOYABLE = {
+    "oracle": "plans each stride on the simulator's future, which the prototype does not have",
+    "feedforward": _CLOCK,
+    "feedforward:clock": _CLOCK,
+}
 
 
 def is_deployable_baseline(spec: str) -> bool:

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import optuna
+from matplotlib.ticker import MaxNLocator
 from optuna.trial import FrozenTrial, TrialState
 
 from ankle.sweep import ATTR_SWEEP, retried_numbers, root_number, tally
@@ -50,14 +51,18 @@ def importances(study: optuna.Study) -> dict[str, float]:
         return optuna.importance.get_param_importances(study, params=varying)
 
 
-def baseline_line(study: optuna.Study) -> str:
-    """What the runs' evaluation baseline scored on the evaluation set (from the runs)."""
-    scored = {
+def baseline_scores(study: optuna.Study) -> list[tuple[str, float]]:
+    """What the runs' evaluation baseline scored on the evaluation set (from the runs), each
+    distinct score once."""
+    return sorted({
         (t.user_attrs["baseline"], round(t.user_attrs["baseline_rmse_10_55_deg"], 3))
         for t in study.get_trials(deepcopy=False)
         if "baseline_rmse_10_55_deg" in t.user_attrs
-    }
-    parts = [f"`{name}` {value:.3f} deg" for name, value in sorted(scored)]
+    })
+
+
+def baseline_line(study: optuna.Study) -> str:
+    parts = [f"`{name}` {value:.3f} deg" for name, value in baseline_scores(study)]
     return f"The runs' baseline on this set, RMSE 10-55 %: {', '.join(parts)}." if parts else ""
 
 
@@ -105,8 +110,55 @@ def report_table(study: optuna.Study, sweep: SweepConfig) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_plots(study: optuna.Study, out: Path) -> list[Path]:
-    """Optuna's matplotlib plots of the study as PNGs (those its trials allow)."""
+def objective_label(sweep: SweepConfig) -> str:
+    """The objective in words and units, for the plots' axes (Optuna says "Objective Value")."""
+    o = sweep.objective
+    if o.metric == "gap_closed":
+        return f"gap to the oracle closed on {o.scenario}\n(share of feedforward:sensed's; 1 = the oracle)"
+    return f"RMSE 10-55 % on {o.scenario} [deg]\n({o.reduce} evaluation of each run)"
+
+
+def baseline_levels(study: optuna.Study, sweep: SweepConfig) -> dict[str, float]:
+    """Where the baseline sits on the objective's axis: its RMSE on the evaluation set (from
+    the runs), or 0 for the gap closed (the baseline closes none of its own gap)."""
+    if sweep.objective.metric == "gap_closed":
+        return {"feedforward:sensed (0)": 0.0}
+    return {f"{name} ({value:.2f} deg)": value for name, value in baseline_scores(study)}
+
+
+def label_objective(fig: object, name: str, study: optuna.Study, sweep: SweepConfig) -> None:
+    """Name the objective (metric, set, unit) where Optuna's plot says "Objective Value", and
+    draw the baseline's level on the plots whose y axis is the objective."""
+    label = objective_label(sweep)
+    for ax in fig.axes:
+        if ax.get_ylabel() == "Objective Value":
+            ax.set_ylabel(label)
+        if ax.get_ylabel() == "Intermediate Value":  # each run's evaluations over its training
+            ax.set_ylabel(label.split("\n")[0] + "\n(each evaluation of each run)")
+            ax.set_xlabel("environment steps")
+        if "Objective Value" in ax.get_xlabel():  # the importances: "Importance for Objective Value"
+            ax.set_xlabel(ax.get_xlabel().replace("Objective Value", sweep.objective.metric))
+        ticks = [t.get_text() for t in ax.get_xticklabels()]
+        if "Objective Value" in ticks:  # the parallel coordinates' first axis
+            named = [sweep.objective.metric if t == "Objective Value" else t for t in ticks]
+            ax.set_xticks(ax.get_xticks(), named)
+        for artist in [*ax.collections, *ax.lines]:
+            if artist.get_label() == "Objective Value":  # the history's dots
+                artist.set_label("each trial")
+        if name in ("optimization_history", "intermediate_values") and "\n" in ax.get_ylabel():
+            for text, level in baseline_levels(study, sweep).items():
+                ax.axhline(level, color="k", ls="--", lw=1.0, label=f"baseline: {text}")
+            if name == "optimization_history":
+                ax.legend(fontsize=8)
+                ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # trial numbers are whole
+            else:  # one line per trial: a legend would list them all
+                ax.text(0.01, 0.98, "dashed: baseline " + ", ".join(baseline_levels(study, sweep)),
+                        transform=ax.transAxes, va="top", fontsize=8)
+
+
+def write_plots(study: optuna.Study, out: Path, sweep: SweepConfig) -> list[Path]:
+    """Optuna's matplotlib plots of the study as PNGs (those its trials allow), the objective
+    named with its unit and the baseline drawn."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -130,6 +182,7 @@ def write_plots(study: optuna.Study, out: Path) -> list[Path]:
         for name, plot in plots.items():
             ax = plot()
             fig = ax.figure if hasattr(ax, "figure") else ax.flat[0].figure
+            label_objective(fig, name, study, sweep)
             fig.set_size_inches(9, 5.5)
             fig.tight_layout()
             path = out / f"{name}.png"
@@ -176,7 +229,7 @@ def write_report(study: optuna.Study, out: Path, tensorboard: Path | None) -> st
     tmp = out / "report.md.tmp"
     tmp.write_text(text)
     tmp.replace(out / "report.md")
-    plots = write_plots(study, out)
+    plots = write_plots(study, out, sweep)
     tail = f"wrote {out}/report.md and " + ", ".join(p.name for p in plots)
     if tensorboard is not None:
         runs = write_tensorboard(study, tensorboard)

@@ -35,6 +35,7 @@ class StrideView:
         self.ax_damper.set_xlabel("gait cycle [%]")
         for ax in (self.ax_angle, self.ax_damper):
             ax.grid(alpha=0.3)
+        self.ax_angle.set_title("stride 1, t = 0.00 s", fontsize=8)  # room for frame()'s titles
         self.fig.tight_layout()
         self.samples: list[tuple[float, float, float, float]] = []
 

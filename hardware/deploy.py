@@ -39,6 +39,7 @@ from agents.atomic_dir import write_file
 from agents.bundle import bundle_dir_of
 from agents.controllers import Controller, ControllerInput
 from agents.project_config import ProjectConfig
+from agents.registry import NOT_DEPLOYABLE
 from configs.schema import ConfigError
 from envs.damper import Damper
 from envs.observation import reads_ankle_angle
@@ -79,14 +80,6 @@ LOG_COLUMNS = (
     "events",
 )
 
-# Specs that cannot run on the prototype, and why.
-NOT_ON_HARDWARE = {
-    "oracle": "plans each stride on the simulator's future, which the prototype does not have",
-    "feedforward": "reads the simulator's true gait clock (the prototype has none); "
-    "deploy feedforward:sensed, which estimates the phase from the sensed forces",
-    "feedforward:clock": "reads the simulator's true gait clock (the prototype has none); "
-    "deploy feedforward:sensed, which estimates the phase from the sensed forces",
-}
 
 
 def keep_previous(path: Path) -> Path | None:
@@ -559,7 +552,7 @@ def check_servo_matches(cfg: ProjectConfig, hw: HardwareConfig) -> None:
 
 def check_deployable(controller_spec: str) -> None:
     """Refuse, in one line, a controller that needs what only the simulator has."""
-    why = NOT_ON_HARDWARE.get(controller_spec)
+    why = NOT_DEPLOYABLE.get(controller_spec)
     if why is not None:
         raise ConfigError(f"--controller {controller_spec}: cannot run on the prototype: it {why}")
 

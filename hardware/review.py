@@ -4,6 +4,7 @@ TensorBoard scalars, with the numbers printed beside them; given the emulator's 
 
 from __future__ import annotations
 
+import warnings
 from collections import Counter
 from pathlib import Path
 
@@ -210,6 +211,93 @@ def truth_lines(rows: list[dict[str, str]], truth_csv: Path, out: Path) -> list[
     return lines
 
 
+DETAIL_WINDOW_S = 5.0  # the stretch drawn in detail: five strides or so read, thirty overlap
+OVERVIEW_BIN_S = 1.0
+
+
+def _legend_outside(ax: object) -> None:
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+
+
+def review_figure(
+    t: np.ndarray, rear: np.ndarray, fore: np.ndarray, stance: list[str], command: np.ndarray,
+    requested: np.ndarray, in_safe: np.ndarray,
+) -> object:
+    """Forces, stance and servo over the last DETAIL_WINDOW_S of the log, and beneath them the
+    whole run at a glance: each second's peak forces and the cycles in the safe setting."""
+    from agents.plots import plt
+
+    start = max(t[0], t[-1] - DETAIL_WINDOW_S)
+    near = t >= start
+    fig, axes = plt.subplots(4, 1, figsize=(10, 8.5), gridspec_kw={"height_ratios": [1.2, 0.9, 1.2, 1.0]})
+    detail = axes[:3]
+    for ax in detail[1:]:
+        ax.sharex(detail[0])
+    detail[0].set_title(
+        f"the last {t[-1] - start:.1f} s of {t[-1] - t[0]:.1f} s in detail; the whole run beneath", fontsize=9
+    )
+    detail[0].plot(t[near], rear[near], label="rearfoot")
+    detail[0].plot(t[near], fore[near], label="forefoot")
+    detail[0].set_ylabel("estimated force [N]")
+    labels = [s.label for s in Stance]  # gait order, bottom to top
+    codes = np.array([labels.index(s) if s in labels else np.nan for s in stance])
+    detail[1].plot(t[near], codes[near], ".", ms=2)
+    detail[1].set_yticks(range(len(labels)), labels, fontsize=7)
+    detail[1].set_ylim(-0.5, len(labels) - 0.5)
+    detail[1].set_ylabel("stance")
+    detail[2].plot(t[near], command[near], label="sent")
+    detail[2].plot(t[near], requested[near], alpha=0.6, label="controller asked")
+    low, high = np.nanmin(command), np.nanmax(command)
+    detail[2].fill_between(t[near], low, high, where=in_safe[near] > 0, color="r", alpha=0.15,
+                           label="safe setting")
+    detail[2].set_ylabel("servo [deg, -60..60]")
+    detail[2].set_xlabel("time [s]")
+    whole = axes[3]
+    bins = np.floor((t - t[0]) / OVERVIEW_BIN_S).astype(int)
+    edges = t[0] + OVERVIEW_BIN_S * np.arange(bins.max() + 1)
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a second without frames: NaN, a gap
+        for series, name in ((rear, "rearfoot"), (fore, "forefoot")):
+            peaks = np.array([np.nanmax(series[bins == b]) for b in range(bins.max() + 1)])
+            whole.plot(edges, peaks, ".-", ms=3, label=f"{name}: peak per {OVERVIEW_BIN_S:g} s")
+    whole.fill_between(t, 0, 1, where=in_safe > 0, color="r", alpha=0.15, label="safe setting",
+                       transform=whole.get_xaxis_transform())
+    whole.axvspan(start, t[-1], color="0.85", zorder=0, label="drawn in detail above")
+    whole.set_ylabel("peak force [N]")
+    whole.set_xlabel("time [s] (the whole run)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    for ax in (detail[0], detail[2], whole):
+        _legend_outside(ax)
+    fig.tight_layout()
+    return fig
+
+
+def loop_timing_figure(dt_ms: np.ndarray, target_ms: float) -> object:
+    """Histogram of the time between cycles over the range the bulk of them spans (up to
+    twice the tick or the 99.9th percentile); longer gaps are counted in the legend, not drawn
+    as a lone bar that squeezes the rest into one column."""
+    from agents.plots import plt
+
+    top = max(2.0 * target_ms, float(np.percentile(dt_ms, 99.9)))
+    shown = dt_ms[dt_ms <= top]
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    ax.hist(shown, bins=60, range=(0.0, top))
+    ax.axvline(target_ms, color="r", ls="--",
+               label=f"target period {target_ms:g} ms (the tick: no frame this long, a cycle anyway)")
+    p50, p99 = np.percentile(dt_ms, [50, 99])
+    ax.plot([], [], " ", label=f"p50 {p50:.2f} ms, p99 {p99:.2f} ms, longest {dt_ms.max():.1f} ms")
+    if shown.size < dt_ms.size:
+        longer = dt_ms.size - shown.size
+        ax.plot([], [], " ", label=f"{longer} gap{'s' * (longer > 1)} longer than {top:.1f} ms not drawn")
+    ax.set_xlim(0.0, top)
+    ax.set_xlabel("time between cycles [ms]")
+    ax.set_ylabel("cycles")
+    ax.legend(fontsize=8, loc="lower left", bbox_to_anchor=(0.0, 1.02), borderaxespad=0.0)  # above the bars
+    fig.tight_layout()
+    return fig
+
+
 def review(
     log: Path,
     out: Path,
@@ -217,7 +305,7 @@ def review(
     loop_rate_hz: float = 100.0,
     truth_csv: Path | None = None,
 ) -> str:
-    from agents.plots import plt, save
+    from agents.plots import save
 
     rows = read_log(log)
     t = _column(rows, "time_s")
@@ -226,50 +314,11 @@ def review(
     in_safe = np.where([is_cycle(r) for r in rows], _column(rows, "in_safe"), 0.0)
     events = event_counts(rows)
     out.mkdir(parents=True, exist_ok=True)
-    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
-    axes[0].plot(t, rear, label="rearfoot")
-    axes[0].plot(t, fore, label="forefoot")
-    axes[0].set_ylabel("estimated force [N]")
-    axes[0].legend(fontsize=8)
-    labels = [s.label for s in Stance]  # gait order, bottom to top
-    codes = np.array([labels.index(r["stance"]) if r["stance"] in labels else np.nan for r in rows])
-    axes[1].plot(t, codes, ".", ms=2)
-    axes[1].set_yticks(range(len(labels)), labels, fontsize=7)
-    axes[1].set_ylim(-0.5, len(labels) - 0.5)
-    axes[1].set_ylabel("stance")
-    axes[2].plot(t, command, label="sent")
-    axes[2].plot(t, requested, alpha=0.6, label="controller asked")
-    axes[2].fill_between(
-        t,
-        np.nanmin(command),
-        np.nanmax(command),
-        where=in_safe > 0,
-        color="r",
-        alpha=0.15,
-        label="safe setting",
-    )
-    axes[2].set_ylabel("servo [deg, -60..60]")
-    axes[2].set_xlabel("time [s]")
-    axes[2].legend(fontsize=8)
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    save(fig, out / "deploy_review.png")
+    save(review_figure(t, rear, fore, [r["stance"] for r in rows], command, requested, in_safe),
+         out / "deploy_review.png")
     dt_ms = np.diff(t) * 1e3
     target_ms = 1e3 / loop_rate_hz
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.hist(dt_ms, bins=60)
-    ax.axvline(
-        target_ms,
-        color="r",
-        ls="--",
-        label=f"target period {target_ms:g} ms (the tick: no frame this long, a cycle anyway)",
-    )
-    ax.set_xlabel("time between cycles [ms]")
-    ax.set_ylabel("cycles")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    save(fig, out / "loop_timing.png")
+    save(loop_timing_figure(dt_ms, target_ms), out / "loop_timing.png")
     if tensorboard is not None:
         from torch.utils.tensorboard import SummaryWriter
 

@@ -589,3 +589,38 @@ def test_the_password_is_read_from_pgpassword_or_pgpass_as_postgresqls_tools_do(
         monkeypatch.setenv("PGPASSFILE", str(tmp_path / "none"))
         with_password = pg.url.replace("sweep@", "sweep:pw%3Awith%40odd%2Fchars@")
         open_storage(with_password).get_all_studies()  # in the URL still works
+
+
+def small_study(metric: str = "rmse_10_55_deg") -> tuple[optuna.Study, SweepConfig]:
+    """An in-memory study of three complete trials with a learning-rate parameter."""
+    sweep = SweepConfig(trials=3, space={"lr": ParamSpec(range=(1e-4, 1e-2), log=True)},
+                        objective={"metric": metric, "scenario": "validation"})
+    study = optuna.create_study(direction=sweep.objective.direction)
+    dist = {"lr": optuna.distributions.FloatDistribution(1e-4, 1e-2, log=True)}
+    for i, v in enumerate([5.0, 3.5, 4.2]):
+        study.add_trial(optuna.create_trial(
+            params={"lr": 1e-4 * 3**i}, distributions=dist, value=v, intermediate_values={0: v + 2, 100: v},
+            user_attrs={"baseline": "feedforward:sensed", "baseline_rmse_10_55_deg": 7.9},
+        ))
+    return study, sweep
+
+
+@pytest.mark.parametrize("metric", ["rmse_10_55_deg", "gap_closed"])
+def test_sweep_plots_name_the_metric_and_draw_the_baseline(metric):
+    """Optuna's plots say "Objective Value"; the report's name the metric, the set and the unit,
+    and draw the baseline's level (its RMSE, or 0 of the gap closed)."""
+    import matplotlib.pyplot as plt
+    from optuna.visualization import matplotlib as ovm
+
+    from ankle.sweep_report import label_objective
+
+    study, sweep = small_study(metric)
+    for name, plot in (("optimization_history", ovm.plot_optimization_history),
+                       ("intermediate_values", ovm.plot_intermediate_values)):
+        ax = plot(study)
+        label_objective(ax.figure, name, study, sweep)
+        assert "Objective Value" not in ax.get_ylabel() and "on validation" in ax.get_ylabel()
+        assert ("[deg]" in ax.get_ylabel()) == (metric == "rmse_10_55_deg")
+        levels = [line.get_ydata()[0] for line in ax.get_lines() if line.get_linestyle() == "--"]
+        assert levels == [7.9 if metric == "rmse_10_55_deg" else 0.0]
+        plt.close(ax.figure)
