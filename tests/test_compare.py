@@ -55,7 +55,8 @@ def test_unknown_names_list_the_valid_ones(tmp_path, capsys):
     assert main(["compare", "--controllers", "pid", "--out", str(tmp_path)]) == 2
     assert "valid: feedforward, feedforward:sensed" in capsys.readouterr().err
     assert main(["compare", "--scenarios", "mars", "--out", str(tmp_path)]) == 2
-    assert "valid: held-out, nominal, randomised" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "unknown scenario set 'mars'; valid: " in err and "held-out, nominal, randomised, " in err
 
 
 def test_bench_env_reports_every_subject_with_ratios():
