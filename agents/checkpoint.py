@@ -27,13 +27,14 @@ import numpy as np
 
 from agents.atomic_dir import complete_dir, settle, write_dir
 from configs.schema import ConfigError, positive_number, short_repr
-from configs.untrusted import read_json_file, read_npz
+from configs.untrusted import MiB, open_regular, read_json_file, read_npz
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
     from stable_baselines3.common.running_mean_std import RunningMeanStd
     from stable_baselines3.common.vec_env import VecNormalize
 
+MAX_PARAMS_BYTES = 1024 * MiB  # networks and optimiser states of an MLP policy: megabytes
 REPLAY_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
 
 
@@ -219,7 +220,10 @@ def load_checkpoint(model: BaseAlgorithm, ckpt: Path) -> dict:
 
     state = read_state(ckpt)  # checked before anything is loaded into the model
     try:
-        payload = torch.load(ckpt / "params.pt", map_location="cpu", weights_only=True)
+        with open_regular(ckpt / "params.pt", f"checkpoint {ckpt}/params.pt", MAX_PARAMS_BYTES) as f:
+            payload = torch.load(f, map_location="cpu", weights_only=True)
+    except ConfigError:
+        raise
     except Exception as exc:  # noqa: BLE001 - whatever torch's weights-only reader cannot read is refused
         first = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
         raise ConfigError(f"checkpoint {ckpt}/params.pt: refused (not plain tensors): {first}") from None

@@ -431,7 +431,7 @@ def test_a_failed_file_replacement_leaves_no_temporary_file(tmp_path: Path):
 # ---- NaN policies (issue 29, item 4) ---------------------------------------------------------
 
 
-def test_a_bundle_whose_actor_gives_nan_is_refused_at_load(tmp_path: Path, cfg):
+def test_a_bundle_whose_actor_gives_nan_is_refused_at_load(tmp_path: Path, cfg, capsys):
     bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "b")
     with np.load(bundle / "weights.npz") as npz:
         weights = dict(npz)
@@ -441,6 +441,14 @@ def test_a_bundle_whose_actor_gives_nan_is_refused_at_load(tmp_path: Path, cfg):
     np.savez(bundle / "weights.npz", **(weights | {first: nan}))
     with pytest.raises(ConfigError, match=rf"weights.npz: {first} holds NaN"):
         load_bundle(bundle)
+    # deploy held the safe setting and said nothing: now it stops at start-up, one line
+    from ankle.cli import main
+
+    ports = ["--sensor-port", "loop://", "--servo-port", "loop://"]
+    capsys.readouterr()
+    assert main(["deploy", "--controller", f"policy:{bundle}", *ports, "--duration", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and f"{first} holds NaN" in err, err
     # finite weights that overflow float32 on a probe observation: two ReLU units go to inf
     # together, and the next layer takes their difference (inf - inf)
     bundle = save_bundle(

@@ -8,6 +8,7 @@ import contextlib
 import csv
 import io
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -308,6 +309,7 @@ def _edit_json(name: str, edit: Callable[[dict], object]) -> Callable[[Path], No
     "damage, words",
     [
         (lambda c: (c / "params.pt").write_bytes(b"junk"), "params.pt: refused"),
+        (lambda c: ((c / "params.pt").unlink(), os.mkfifo(c / "params.pt")), "params.pt: not a regular file"),
         (_edit_json("state.json", lambda s: s.pop("n_updates")), "n_updates=None: allowed a whole"),
         (_edit_json("state.json", lambda s: s.update(num_timesteps=10**40)),
          r"num_timesteps=<integer of about 41 digits>: allowed a whole number 0 <= num_timesteps <= 1e\+12"),
