@@ -178,7 +178,9 @@ def _vector_rate(venv: Any, steps: int) -> float:  # an AnkleVectorEnv
 
 def bench_env(repeats: int = 3, single_steps: int = 20_000, batch_steps: int = 300) -> str:
     """Steps per second of Pendulum-v1, our single environment (both through gymnasium.make)
-    and the batched environment at 256 and 1024, interleaved in one run; best of `repeats`."""
+    and the batched environment at 256 and 1024, and both on level walking (the `randomised`
+    set) against walks (the `walks` set, same subject ranges), interleaved in one run; best of
+    `repeats`."""
     import gymnasium as gym
 
     import envs  # noqa: F401 - registers the environments
@@ -187,7 +189,14 @@ def bench_env(repeats: int = 3, single_steps: int = 20_000, batch_steps: int = 3
     subjects = {
         "Pendulum-v1 (gymnasium.make)": (gym.make("Pendulum-v1"), _env_rate, single_steps),
         "SemiActiveAnkle-v0 (gymnasium.make)": (gym.make("SemiActiveAnkle-v0"), _env_rate, single_steps),
+        "single, level (randomised)": (gym.make("SemiActiveAnkle-v0", scenario="randomised"), _env_rate,
+                                       single_steps),
+        "single, walks": (gym.make("SemiActiveAnkle-v0", scenario="walks"), _env_rate, single_steps),
         "AnkleVectorEnv, 256 envs": (AnkleVectorEnv(256), _vector_rate, batch_steps),
+        "256 envs, level (randomised)": (
+            AnkleVectorEnv(256, scenario="randomised"), _vector_rate, batch_steps
+        ),
+        "256 envs, walks": (AnkleVectorEnv(256, scenario="walks"), _vector_rate, batch_steps),
         "AnkleVectorEnv, 1024 envs": (AnkleVectorEnv(1024), _vector_rate, batch_steps),
     }
     for env, rate, _ in subjects.values():
@@ -200,7 +209,10 @@ def bench_env(repeats: int = 3, single_steps: int = 20_000, batch_steps: int = 3
     lines = [f"{'environment':40s} {'steps/s':>12s} {'vs Pendulum-v1':>15s}"]
     for name, value in best.items():
         lines.append(f"{name:40s} {value:12,.0f} {value / pendulum:14.1f}x")
-    lines.append(f"targets: single >= 1x, batched >= 20x (best of {repeats} interleaved runs)")
+    for kind in ("single", "256 envs"):
+        ratio = best[f"{kind}, walks"] / best[f"{kind}, level (randomised)"]
+        lines.append(f"{kind}: a walk's step costs {1.0 / ratio:.2f}x a level step (target <= 1.10x)")
+    lines.append(f"targets: single >= 1.4x, batched at 256 >= 25x (best of {repeats} interleaved runs)")
     return "\n".join(lines)
 
 

@@ -61,9 +61,11 @@ def test_unknown_names_list_the_valid_ones(tmp_path, capsys):
 
 def test_bench_env_reports_every_subject_with_ratios():
     text = bench_env(repeats=1, single_steps=300, batch_steps=3)
-    for name in ("Pendulum-v1", "SemiActiveAnkle-v0", "256 envs", "1024 envs"):
+    names = ("Pendulum-v1", "SemiActiveAnkle-v0", "256 envs", "1024 envs", "single, walks", "256 envs, walks")
+    for name in names:
         assert name in text
     assert text.count("x\n") >= 3
+    assert text.count("a walk's step costs") == 2
 
 
 def test_compare_reports_the_oracle_gap_and_its_restart_agreement(tmp_path, capsys):
