@@ -32,7 +32,7 @@ from scipy.stats import qmc
 from agents.controllers import Controller, ControllerInput, PlanReport
 from agents.project_config import OracleConfig
 from agents.rollout import run_strides
-from envs.metrics import EARLY_MID_STANCE_PCT
+from envs.metrics import mode_window_pct
 from envs.simulator import S_THETA, AnkleBatch
 
 
@@ -51,9 +51,9 @@ def stride_costs(start: AnkleBatch, commands_deg: np.ndarray) -> np.ndarray:
 def run_stride(trial: AnkleBatch, commands_deg: np.ndarray, whole: bool = True) -> np.ndarray:
     """Step the ankles of `trial` (copies of one ankle, so they share the stride's gait)
     through the current stride (or only up to the end of the window), one command row each;
-    their RMSE over 10-55 %."""
+    their RMSE over 10-55 % (a walk's stride: over its mode's window, envs.metrics)."""
     n, steps = commands_deg.shape
-    lo, hi = EARLY_MID_STANCE_PCT
+    lo, hi = mode_window_pct(int(trial.stride_label[0]), float(trial.current_stance_pct[0]))
     pct = trial.gait_pct[0, :steps]
     ref = trial.theta_ref_deg[0, :steps]
     window = (pct >= lo) & (pct <= hi)

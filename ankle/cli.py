@@ -87,6 +87,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     cfg = _config(args)
     # a set over several gait conditions is reported per condition (NAME:CONDITION)
     scenarios = [sub for name in args.scenarios for sub in load_scenario(name).split(args.group_by)]
+    if args.first_seeds is not None:  # a costly controller (the oracle) on part of a set
+        if args.first_seeds < 1:
+            raise ConfigError(f"--first-seeds {args.first_seeds}: must be a whole number >= 1")
+        scenarios = [s.first_seeds(args.first_seeds) for s in scenarios]
     comparison = compare(cfg, args.controllers, scenarios, jobs=args.jobs, cache_dir=args.cache)
     names = [s.name for s in scenarios]
     summary = write_outputs(comparison, args.controllers, names, args.out, args.tensorboard)
@@ -315,6 +319,10 @@ def _add_compare(sub: argparse._SubParsersAction) -> None:
         "each subject's conditions drawn per episode; docs/lab-files.md)",
     )
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument(
+        "--first-seeds", type=int, default=None,
+        help="run only the first N seeds of each set (summary.md says how many each row has)",
+    )
     p.add_argument("--out", type=Path, default=Path("runs/compare"), help="output directory")
     p.add_argument("--tensorboard", type=Path, default=None, help="also log to this TensorBoard dir")
     p.add_argument(

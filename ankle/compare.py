@@ -196,6 +196,8 @@ def label_name(label: int) -> str:
     return "" if label == NOT_A_WALK else STRIDE_LABELS[label]
 
 
+# What the oracle minimises on a walk's strides: the RMSE over each one's mode window.
+WALK_ORACLE_METRIC = "rmse_mode_deg"
 MODE_METRICS = ("rmse_mode_deg", HEADLINE, "foot_slap_deg_s", "damper_energy_J", "servo_travel_deg")
 
 
@@ -343,12 +345,14 @@ def oracle_warnings(rows: list[dict], specs: list[str], scenario_names: list[str
         return []
     lines = []
     for name in scenario_names:
-        oracle = per_seed(rows, "oracle", name, HEADLINE)
+        walked = any(r.get("mode") for r in rows if r["scenario"] == name)
+        metric = WALK_ORACLE_METRIC if walked else HEADLINE
+        oracle = per_seed(rows, "oracle", name, metric)
         if not oracle:
             continue
         allowance = max(spreads.get(name) or [0.0]) + ORACLE_TOLERANCE_DEG
         for spec in specs:
-            mine = per_seed(rows, spec, name, HEADLINE)
+            mine = per_seed(rows, spec, name, metric)
             if spec == "oracle" or not mine:
                 continue
             beaten = {s: mine[s] - oracle[s] for s in mine if s in oracle and mine[s] < oracle[s] - allowance}

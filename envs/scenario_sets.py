@@ -99,6 +99,11 @@ class ScenarioSet(StrictModel):
         """The set's seeds in order."""
         return list(range(self.seeds.start, self.seeds.start + self.seeds.count))
 
+    def first_seeds(self, n: int) -> ScenarioSet:
+        """The same set on only its first n seeds (all of them if it has fewer)."""
+        seeds = self.seeds.model_copy(update={"count": min(n, self.seeds.count)})
+        return self.model_copy(update={"seeds": seeds})
+
     def gait_config(self, gait: GaitConfig) -> GaitConfig:
         """The project's gait section under this set: its dataset and condition applied (a
         condition is walked at its own speed, so the walking speed is left to it)."""

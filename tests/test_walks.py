@@ -246,3 +246,26 @@ def test_the_emulator_walks_a_scenario_sets_walk_and_records_each_frames_label(p
     legacy = tmp_path / "old.csv"
     legacy.write_text("seq,t_sent_s,force_rear_N,force_fore_N,ankle_deg\n1,0.0,1.0,2.0,0.0\n")
     assert read_truth(legacy).tolist() == [[1.0, 0.0, 1.0, 2.0, 0.0, -1.0]]
+
+
+def test_the_oracle_scores_a_walks_stride_over_its_modes_window() -> None:
+    from agents.oracle import stride_costs
+    from agents.rollout import run_strides
+
+    cfg = ProjectConfig()
+    scenario = load_scenario("walk-example")
+    batch = scenario_batch(cfg, scenario, [0])
+    while STRIDE_LABELS[batch.stride_label[0]] != "ramp_ascent":
+        batch.step(np.zeros(1))
+    ramp = int(batch.stride_count[0])
+    cost = stride_costs(batch, np.zeros((1, int(batch.steps_in_stride[0]))))[0]  # servo 0 = valve 135
+    run = run_strides(scenario_batch(cfg, scenario, [0]), make_controller("fixed:135", cfg), ramp + 1)[0]
+    assert cost == pytest.approx(run.metrics[ramp]["rmse_mode_deg"], abs=1e-9)
+    assert cost != pytest.approx(run.metrics[ramp]["rmse_10_55_deg"], abs=1e-3)
+
+
+def test_first_seeds_keeps_a_sets_first_seeds() -> None:
+    held = load_scenario("walks-held-out")
+    two = held.first_seeds(2)
+    assert two.seed_list == held.seed_list[:2] and two.walk_chain == held.walk_chain
+    assert held.first_seeds(100).seed_list == held.seed_list
