@@ -3,12 +3,14 @@
 - `EvaluationCallback`: the policy against the baseline on the evaluation scenarios, to
   TensorBoard and eval/evaluations.csv; keeps the best bundle; tells subscribers each result
   and stops training when one asks (a sweep's pruner).
-- `CheckpointCallback`: a pickle-free checkpoint (agents/checkpoint.py) every n steps and at
-  the end.
+- `CheckpointCallback`: a pickle-free checkpoint (agents/checkpoint.py) at the first rollout
+  boundary past every n steps, at the start and at the end, and when a stop is asked for.
 - `ProgressCallback`: the progress bar over the planned steps and the run's description in
   TensorBoard (hyperparameters, the configuration as text).
 - `CriticWarmupCallback`: PPO's actor held fixed while the critic first learns (a warm start).
-The periodic two build on SB3's `EveryNTimesteps`.
+The periodic two keep fixed grids of steps counted from 0 (not from the last event, as SB3's
+`EveryNTimesteps` does), so that a resumed run meets its events at the steps the uninterrupted
+run met them (docs/training.md).
 """
 
 from __future__ import annotations
@@ -21,15 +23,16 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from stable_baselines3.common.callbacks import BaseCallback, EveryNTimesteps
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import Figure, HParam
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecNormalize
 from tqdm import tqdm
 
 from agents.bundle import save_bundle
-from agents.checkpoint import save_checkpoint
+from agents.checkpoint import rng_untouched, save_checkpoint
 from agents.controllers import Controller
+from agents.interrupt import Interrupted, StopRequest
 from agents.policy import PolicyController
 from agents.project_config import ProjectConfig
 from agents.rollout import Trajectory, mean_metrics
@@ -90,26 +93,19 @@ def append_evaluation(
         os.fsync(f.fileno())
 
 
-class DuringTraining(EveryNTimesteps):
-    """SB3's EveryNTimesteps, silent in the last rollout (from `total_timesteps` on): the
-    policy is updated once more after it, so that rollout's event belongs to training end."""
-
-    def __init__(self, n_steps: int, total_timesteps: int) -> None:
-        super().__init__(n_steps, callback=None)
-        self.total_timesteps = total_timesteps
-
-    def _on_step(self) -> bool:
-        if self.num_timesteps >= self.total_timesteps:
-            return True
-        return super()._on_step()
+def next_on_grid(step: int, every: int) -> int:
+    """The first multiple of `every` after `step`."""
+    return (step // every + 1) * every
 
 
-class EvaluationCallback(DuringTraining):
-    """Every `eval.every_steps`, at the first step of a fresh run and at the final step: the
-    policy (the numpy actor a bundle of it would run) on the evaluation scenarios, then on
-    each watched set (`eval.watch`: logged under watch/NAME/ and in eval/watched.csv, never
-    choosing `best/`). Own code rather than SB3's EvalCallback, which runs Gym episodes:
-    this runs the project's scenario sets and judges against the baseline controller."""
+class EvaluationCallback(BaseCallback):
+    """At the first step of a fresh run, at the first step past each multiple of
+    `eval.every_steps` before `total_timesteps`, and at the final step: the policy (the numpy
+    actor a bundle of it would run) on the evaluation scenarios, then on each watched set
+    (`eval.watch`: logged under watch/NAME/ and in eval/watched.csv, never choosing `best/`).
+    Own code rather than SB3's EvalCallback, which runs Gym episodes: this runs the project's
+    scenario sets and judges against the baseline controller. An evaluation leaves the RNGs
+    as it found them (`rng_untouched`), so it changes nothing in training."""
 
     def __init__(
         self,
@@ -120,24 +116,24 @@ class EvaluationCallback(DuringTraining):
         best_rmse: float,
         listeners: tuple[EvaluationListener, ...] = (),
         watched_baselines: dict[str, Evaluation] | None = None,  # eval.watch set -> the baseline on it
+        next_step: int = 0,  # the step the next evaluation is due at (a resumed run's checkpoint says)
     ) -> None:
-        super().__init__(tcfg.eval.every_steps, tcfg.total_timesteps)
+        super().__init__()
         self.run_dir, self.cfg, self.tcfg, self.baseline = run_dir, cfg, tcfg, baseline
         self.best_rmse = best_rmse
         self.listeners = list(listeners)
         self.watched_baselines = watched_baselines or {}
+        self.next_step = next_step
         self.last_line = ""
         self.stop_requested = False
 
     def subscribe(self, listener: EvaluationListener) -> None:
         self.listeners.append(listener)
 
-    def _on_training_start(self) -> None:
-        start = self.model.num_timesteps
-        self.last_time_trigger = start if start else -self.n_steps  # a fresh run: evaluate at once
-
-    def _on_event(self) -> bool:
-        self.run_evaluation()
+    def _on_step(self) -> bool:
+        n = self.model.num_timesteps
+        if self.next_step <= n < self.tcfg.total_timesteps:  # the last rollout's belongs to the end
+            self.run_evaluation()
         return not self.stop_requested
 
     def _on_training_end(self) -> None:
@@ -145,6 +141,11 @@ class EvaluationCallback(DuringTraining):
             self.run_evaluation()
 
     def run_evaluation(self) -> None:
+        with rng_untouched():
+            self._evaluate()
+        self.next_step = next_on_grid(self.model.num_timesteps, self.tcfg.eval.every_steps)
+
+    def _evaluate(self) -> None:
         vecnorm = self.model.get_vec_normalize_env()
         policy = PolicyController.from_model(self.model, vecnorm, self.cfg, self.tcfg.algorithm)
         result = evaluate(self.cfg, self.tcfg, policy)
@@ -183,30 +184,65 @@ class EvaluationCallback(DuringTraining):
                 self.stop_requested = True
 
 
-class CheckpointCallback(DuringTraining):
-    """Every `checkpoint_every_steps` and at the end of training, a checkpoint that loads
-    without pickle. Own saving rather than SB3's CheckpointCallback, which pickles model.zip,
-    the replay buffer and VecNormalize and counts calls rather than steps."""
+class CheckpointCallback(BaseCallback):
+    """A checkpoint that loads without pickle, always between two rollouts (where a rollout
+    starts, its predecessor's update done): at the start of a fresh run (after any cloning),
+    at the first boundary past each multiple of `checkpoint_every_steps`, at the end of
+    training, and at the next boundary after Ctrl-C or SIGTERM (`stop`), which then ends the
+    run (`Interrupted`). After each one every environment starts a new episode
+    (`restart_episodes`), in an uninterrupted run as in a resumed one, which cannot continue
+    the episodes that were in flight. Own saving rather than SB3's CheckpointCallback, which
+    pickles model.zip, the replay buffer and VecNormalize and counts calls rather than steps."""
 
     def __init__(
-        self, run_dir: Path, every_steps: int, total_timesteps: int, best_rmse: Callable[[], float]
+        self,
+        run_dir: Path,
+        tcfg: TrainConfig,
+        evaluation: EvaluationCallback,
+        stop: StopRequest,
+        restart_episodes: Callable[[int], None],
+        fresh: bool,
     ) -> None:
-        super().__init__(every_steps, total_timesteps)
-        self.run_dir = run_dir
-        self.best_rmse = best_rmse
+        super().__init__()
+        self.run_dir, self.tcfg, self.evaluation, self.stop = run_dir, tcfg, evaluation, stop
+        self.restart_episodes, self.fresh = restart_episodes, fresh
+        self.next_step = 0
+        self.saved_at: int | None = None
 
     def _on_training_start(self) -> None:
-        self.last_time_trigger = self.model.num_timesteps  # resumed: the next one is n steps on
+        n = self.model.num_timesteps
+        if self.fresh:
+            self.save()
+        else:
+            self.saved_at = n  # the checkpoint just loaded
+        self.restart_episodes(n)
+        self.next_step = next_on_grid(n, self.tcfg.checkpoint_every_steps)
 
-    def _on_event(self) -> bool:
-        self.save()
+    def _on_rollout_start(self) -> None:
+        n = self.model.num_timesteps
+        if self.stop.signum is not None:
+            if self.saved_at != n:
+                self.save()
+            raise Interrupted(self.stop.signum)
+        if n >= self.next_step:
+            self.save()
+            self.restart_episodes(n)
+            self.next_step = next_on_grid(n, self.tcfg.checkpoint_every_steps)
+
+    def _on_step(self) -> bool:
         return True
 
     def _on_training_end(self) -> None:
-        self.save()
+        if self.model.num_timesteps >= self.tcfg.total_timesteps:  # not mid-rollout (pruned)
+            self.save()
 
     def save(self) -> None:
-        save_checkpoint(self.model, self.run_dir, self.best_rmse())
+        progress = {
+            "best_rmse_10_55_deg": self.evaluation.best_rmse,
+            "next_evaluation_step": self.evaluation.next_step,
+        }
+        save_checkpoint(self.model, self.run_dir, progress)
+        self.saved_at = self.model.num_timesteps
 
 
 class _HeldRunningMeanStd(RunningMeanStd):

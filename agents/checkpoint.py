@@ -8,24 +8,35 @@ checkpoints/latest/ (written whole, agents/atomic_dir.py):
                         containers only
     vecnormalize.json   VecNormalize's running statistics and settings
     replay_buffer.npz   the off-policy replay buffer's arrays (SAC, TD3), read without pickle
-    state.json          step and update counters, best evaluation so far, torch and numpy RNG
+    state.json          step and update counters, best evaluation so far and the step of the
+                        next evaluation, the recent episodes' statistics, torch's, numpy's and
+                        the action space's RNG
+    best/               a copy of the run's best/ bundle as it stood, so that a resume can put
+                        back the one that evaluations after the checkpoint may have replaced
     COMPLETE            written last: the directory is whole
 The model itself is rebuilt from train.yaml (the same constructor as a fresh run), then these
-are loaded into it.
+are loaded into it. A checkpoint is written between two rollouts only (after an update), where
+nothing but these is in flight, so that a resumed run continues as the uninterrupted one does
+(docs/training.md).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import shutil
 import time
 import zipfile
+from collections import deque
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from agents.atomic_dir import complete_dir, settle, write_dir
+from agents.atomic_dir import MARKER, complete_dir, marker_step, settle, write_dir
 from configs.schema import ConfigError, positive_number, short_repr
 from configs.untrusted import MiB, open_regular, read_json_file, read_npz
 
@@ -109,26 +120,45 @@ def restore_vecnormalize(vecnorm: VecNormalize, state: dict, where: str = "vecno
         setattr(vecnorm, key, value)
 
 
-def _rng_state() -> dict:
+def _rng_state(model: BaseAlgorithm | None = None) -> dict:
+    """torch's and numpy's global generators, and the action space's (SAC's and TD3's random
+    actions before `learning_starts` are drawn from it)."""
     import torch
 
     bitgen, keys, pos, has_gauss, cached = np.random.get_state()
-    return {
+    state = {
         "torch": torch.get_rng_state().tolist(),
         "numpy": [bitgen, keys.tolist(), int(pos), int(has_gauss), float(cached)],
     }
+    if model is not None:
+        state["action_space"] = model.action_space.np_random.bit_generator.state
+    return state
 
 
-def _restore_rng(state: dict) -> None:
+def _restore_rng(state: dict, model: BaseAlgorithm | None = None) -> None:
     import torch
 
     torch.set_rng_state(torch.tensor(state["torch"], dtype=torch.uint8))
     bitgen, keys, pos, has_gauss, cached = state["numpy"]
     np.random.set_state((bitgen, np.asarray(keys, dtype=np.uint32), pos, has_gauss, cached))
+    if model is not None and "action_space" in state:
+        model.action_space.np_random.bit_generator.state = state["action_space"]
 
 
-def save_checkpoint(model: BaseAlgorithm, run_dir: Path, best_rmse: float) -> Path:
-    """Write checkpoints/latest/ whole (a kill at any point leaves a complete checkpoint)."""
+@contextmanager
+def rng_untouched() -> Iterator[None]:
+    """Whatever runs within leaves the global generators as it found them: an evaluation then
+    changes nothing in training, whether it runs, runs again after a resume, or not at all."""
+    state = _rng_state()
+    try:
+        yield
+    finally:
+        _restore_rng(state)
+
+
+def save_checkpoint(model: BaseAlgorithm, run_dir: Path, progress: dict[str, Any]) -> Path:
+    """Write checkpoints/latest/ whole (a kill at any point leaves a complete checkpoint);
+    `progress` (the best evaluation so far, the next evaluation's step) goes into state.json."""
     import torch
 
     names, variables = model._get_torch_save_params()
@@ -145,16 +175,51 @@ def save_checkpoint(model: BaseAlgorithm, run_dir: Path, best_rmse: float) -> Pa
         if buffer is not None:
             arrays = {f: getattr(buffer, f) for f in REPLAY_FIELDS if getattr(buffer, f, None) is not None}
             np.savez(tmp / "replay_buffer.npz", pos=buffer.pos, full=buffer.full, **arrays)
+        best = complete_dir(Path(run_dir) / "best")
+        if best is not None:
+            copy_plain_tree(best, tmp / "best")
+        episodes = [{k: float(v) for k, v in info.items()} for info in model.ep_info_buffer or ()]
         state = {
             "num_timesteps": model.num_timesteps,
             "n_updates": getattr(model, "_n_updates", 0),
             "episode_num": getattr(model, "_episode_num", 0),
-            "best_rmse_10_55_deg": best_rmse,
-            "rng": _rng_state(),
+            **progress,
+            "episode_infos": episodes,
+            "rng": _rng_state(model),
             "saved_at": time.time(),
         }
         (tmp / "state.json").write_text(json.dumps(state))
     return latest_dir(run_dir)
+
+
+def copy_plain_tree(source: Path, target: Path, skip: tuple[str, ...] = ()) -> None:
+    """Copy directories and regular files; a symlink, FIFO or device (planted in a run
+    directory: it could point anywhere, or never end) is refused in one line."""
+    target.mkdir(parents=True, exist_ok=True)
+    for entry in os.scandir(source):
+        if entry.name in skip:
+            continue
+        if entry.is_dir(follow_symlinks=False):
+            copy_plain_tree(Path(entry.path), target / entry.name)
+        elif entry.is_file(follow_symlinks=False):
+            shutil.copy2(entry.path, target / entry.name)
+        else:
+            raise ConfigError(f"{entry.path}: not a regular file or directory (a link, FIFO, device)")
+
+
+def restore_best(run_dir: Path, ckpt: Path) -> None:
+    """Put back best/ as the checkpoint saw it: a bundle kept by an evaluation after the
+    checkpoint belongs to the discarded steps (and that evaluation is redone)."""
+    kept, best = ckpt / "best", Path(run_dir) / "best"
+    current = complete_dir(best)
+    if kept.is_dir() and marker_step(kept) is not None:
+        if current is not None and marker_step(current) == marker_step(kept):
+            return
+        with write_dir(best, marker_step(kept) or 0) as tmp:
+            copy_plain_tree(kept, tmp, skip=(MARKER,))
+    elif current is not None:
+        settle(best)
+        shutil.rmtree(best)
 
 
 def _getattr_path(obj: object, dotted: str) -> Any:
@@ -256,20 +321,24 @@ def load_checkpoint(model: BaseAlgorithm, ckpt: Path) -> dict:
         model.num_timesteps = int(state["num_timesteps"])
         model._n_updates = int(state["n_updates"])
         model._episode_num = int(state["episode_num"])
-        _restore_rng(state["rng"])
+        state["best_rmse_10_55_deg"] = float(state["best_rmse_10_55_deg"])
+        # a checkpoint of an earlier version does not say: evaluate at once
+        state["next_evaluation_step"] = int(state.get("next_evaluation_step", model.num_timesteps))
+        _restore_rng(state["rng"], model)
+        infos = state.get("episode_infos", [])
+        model.ep_info_buffer = deque(infos, maxlen=model._stats_window_size)
+        model.ep_success_buffer = deque(maxlen=model._stats_window_size)
     except MALFORMED as exc:
         raise ConfigError(f"checkpoint {ckpt}/state.json: malformed ({_what(exc)})") from None
     return state
 
 
-def prepare_resume(run_dir: Path) -> Path:
-    """The checkpoint to resume from, moved into checkpoints/latest/ after a kill mid-swap."""
+def prepare_resume(run_dir: Path) -> Path | None:
+    """The checkpoint to resume from, moved into checkpoints/latest/ after a kill mid-swap;
+    None when the run stopped before its first."""
     if complete_dir(latest_dir(run_dir)) is None and (latest_dir(run_dir) / "model.zip").is_file():
         raise ConfigError(
             f"--resume {run_dir}: a checkpoint of an earlier version (pickled model.zip), which "
             "this version does not unpickle; start a new run"
         )
-    latest = settle(latest_dir(run_dir))
-    if latest is None:
-        raise ConfigError(f"--resume {run_dir}: no complete checkpoint in {latest_dir(run_dir)}")
-    return latest
+    return settle(latest_dir(run_dir))

@@ -47,7 +47,8 @@ from agents.callbacks import (
     ProgressCallback,
     evaluate,
 )
-from agents.checkpoint import find_checkpoint, load_checkpoint, prepare_resume
+from agents.checkpoint import find_checkpoint, load_checkpoint, prepare_resume, restore_best
+from agents.interrupt import Interrupted, StopRequest
 from agents.project_config import ProjectConfig, load_config
 from agents.registry import make_controller
 from agents.sb3_vec_env import SB3VecEnv, SeededDummyVecEnv
@@ -55,6 +56,7 @@ from agents.scenario_runs import load_scenario, scenario_conditions
 from agents.train_config import (
     TrainConfig,
     algorithm_class,
+    hyperparameter,
     load_train_config,
     planned_steps,
     steps_per_rollout,
@@ -167,6 +169,97 @@ class TrainResult:
     stopped_early: bool  # an evaluation listener asked to stop
 
 
+def _run_plan(
+    run_dir: Path, train_cfg: TrainConfig | None, resume: bool, overrides: Sequence[str]
+) -> tuple[TrainConfig, Path | None]:
+    """The training configuration and the checkpoint to continue from (None: start afresh,
+    also a run stopped before its first checkpoint, which has nothing to keep)."""
+    if not resume:
+        if train_cfg is None:
+            raise ValueError("train: a TrainConfig is needed unless resuming")
+        check_new_run_dir(run_dir)
+        return train_cfg, None
+    if not run_dir.is_dir():
+        raise ConfigError(f"--resume {run_dir}: no such run directory")
+    check_tree(run_dir, f"--resume {run_dir}")  # no symlink planted there leads writes out
+    ckpt = prepare_resume(run_dir)
+    if train_cfg is None:
+        if not (run_dir / "train.yaml").is_file():
+            raise ConfigError(f"--resume {run_dir}: no complete checkpoint and no train.yaml (not a training run)")
+        train_cfg = load_train_config(run_dir / "train.yaml", list(overrides))
+    if ckpt is None:
+        print(f"{run_dir}: stopped before its first checkpoint; starting it over", flush=True)
+    return train_cfg, ckpt
+
+
+def _clear_run_dir(run_dir: Path) -> None:
+    """A run stopped before its first checkpoint: its outputs go, before it starts over."""
+    for item in run_dir.iterdir():
+        shutil.rmtree(item) if item.is_dir() and not item.is_symlink() else item.unlink()
+
+
+def restart_episodes(model: BaseAlgorithm, run_seed: int, step: int) -> None:
+    """Every environment starts a new episode, seeded by the run's seed and `step` (the run's
+    seed itself at step 0): at the start and after each checkpoint, so that a resumed run
+    meets the episodes the uninterrupted run met. VecNormalize's statistics skip these
+    first observations (a resume could not feed them in the same order)."""
+    venv = model.get_env()
+    seed = run_seed if step == 0 else int(np.random.SeedSequence([run_seed, step]).generate_state(1)[0])
+    venv.seed(seed)
+    vecnorm = model.get_vec_normalize_env()
+    training = vecnorm is not None and vecnorm.training
+    if vecnorm is not None:
+        vecnorm.training = False
+    model._last_obs = venv.reset()
+    model._last_episode_starts = np.ones(venv.num_envs, dtype=bool)
+    if vecnorm is not None:
+        vecnorm.training = training
+        model._last_original_obs = vecnorm.get_original_obs()
+
+
+def _purge_tensorboard_after(run_dir: Path, step: int) -> None:
+    """TensorBoard drops what the discarded steps logged: a start marker at `step` + 1 in the
+    events directory SB3 goes on writing to (TensorBoard discards every earlier event at or
+    after a start marker's step)."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    runs = sorted((run_dir / "tb").glob("run_*"), key=lambda p: int(p.name.rsplit("_", 1)[1]))
+    if runs:
+        SummaryWriter(str(runs[-1]), purge_step=step + 1).close()
+
+
+def _resume_from(model: BaseAlgorithm, run_dir: Path, ckpt: Path) -> tuple[float, int]:
+    """Load the checkpoint and put the run directory back as it stood then: evaluations and
+    best/ after it belong to discarded steps (redone). Returns the best RMSE so far and the
+    step of the next evaluation."""
+    state = load_checkpoint(model, ckpt)
+    step = model.num_timesteps
+    restore_best(run_dir, ckpt)
+    for logged in (EVALUATIONS_CSV, WATCHED_CSV):
+        _drop_evaluations_after(run_dir / "eval" / logged, step)
+    _purge_tensorboard_after(run_dir, step)
+    best = state["best_rmse_10_55_deg"]
+    print(f"resuming {run_dir} at step {step:,} (best RMSE so far {best:.2f} deg)", flush=True)
+    return best, state["next_evaluation_step"]
+
+
+def _say_what_rounds(tcfg: TrainConfig, planned: int) -> None:
+    """One line each for a budget that SB3 rounds up and one that never trains."""
+    if planned != tcfg.total_timesteps:
+        _, why = steps_per_rollout(tcfg)
+        print(
+            f"note: total_timesteps={tcfg.total_timesteps:,} rounds up to {planned:,} steps "
+            f"(SB3 finishes each rollout; {why})"
+        )
+    if tcfg.algorithm != "ppo":
+        starts = int(hyperparameter(tcfg, "learning_starts"))
+        if starts >= planned:
+            print(
+                f"note: learning_starts={starts:,} >= the {planned:,} steps of the run: "
+                f"{tcfg.algorithm.upper()} makes no gradient step, and the policy stays as initialised"
+            )
+
+
 def train(
     out_dir: Path,
     train_cfg: TrainConfig | None = None,
@@ -178,22 +271,15 @@ def train(
 ) -> TrainResult:
     """Train a fresh run into `out_dir` (which must be empty or absent), or with `resume`
     continue the run there from its newest complete checkpoint (`train_cfg` None: the run's
-    train.yaml with `overrides`, e.g. a longer total_timesteps). `callbacks` are further SB3
-    callbacks; every `on_evaluation` listener is told (step, metrics) after each evaluation
-    and stops training by returning False."""
+    train.yaml with `overrides`, e.g. a longer total_timesteps; no checkpoint yet: start it
+    over). `callbacks` are further SB3 callbacks; every `on_evaluation` listener is told
+    (step, metrics) after each evaluation and stops training by returning False. The first
+    SIGINT or SIGTERM during training stops it at the next rollout boundary with a checkpoint
+    (`Interrupted`, a KeyboardInterrupt); a second one at once."""
     import torch
 
     run_dir = Path(out_dir)
-    if resume:
-        check_tree(run_dir, f"--resume {run_dir}")  # no symlink planted there leads writes out
-        ckpt = prepare_resume(run_dir)
-        tcfg = train_cfg or load_train_config(run_dir / "train.yaml", list(overrides))
-        _write_train_yaml(tcfg, run_dir / "train.yaml")
-    elif train_cfg is None:
-        raise ValueError("train: a TrainConfig is needed unless resuming")
-    else:
-        check_new_run_dir(run_dir)
-        tcfg = train_cfg
+    tcfg, ckpt = _run_plan(run_dir, train_cfg, resume, overrides)
     torch.set_num_threads(tcfg.torch_threads)
     cfg = project_config(tcfg)
     venv = make_training_env(cfg, tcfg)
@@ -202,33 +288,33 @@ def train(
         venv, norm_obs=tcfg.normalize_observations, norm_reward=tcfg.normalize_rewards, gamma=gamma
     )
     model = build_model(tcfg, venv, run_dir)  # bad hyperparameters refused before any output
-    if not resume and tcfg.pretrain is not None:  # cloning subjects apart from the run's own sets too
+    fresh = ckpt is None
+    if fresh and tcfg.pretrain is not None:  # cloning subjects apart from the run's own sets too
         from agents.pretrain import pretrain_scenarios
 
         pretrain_scenarios(cfg, tcfg.pretrain, (tcfg.eval.scenario, *tcfg.eval.watch))
+    if fresh and run_dir.is_dir():
+        _clear_run_dir(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    if not resume:
-        _write_train_yaml(tcfg, run_dir / "train.yaml")
+    _write_train_yaml(tcfg, run_dir / "train.yaml")
+    best, next_evaluation = float("inf"), 0
+    if fresh:
         dump_config(cfg, run_dir / "config.yaml")
-    best = float("inf")
-    if not resume and tcfg.pretrain is not None:  # a resumed run has its weights already
-        from agents.pretrain import pretrain
+        if tcfg.pretrain is not None:  # a resumed run has its weights already
+            from agents.pretrain import pretrain
 
-        pretrain(model, venv, cfg, tcfg.pretrain, tcfg.algorithm, tcfg.seed, run_dir)
-    if resume:
-        state = load_checkpoint(model, ckpt)
-        venv.seed(tcfg.seed + model.num_timesteps)  # new episodes, reproducibly
-        best = state["best_rmse_10_55_deg"]
-        for logged in (EVALUATIONS_CSV, WATCHED_CSV):
-            _drop_evaluations_after(run_dir / "eval" / logged, model.num_timesteps)
-        print(f"resuming {run_dir} at step {model.num_timesteps:,} (best RMSE so far {best:.2f} deg)")
+            pretrain(model, venv, cfg, tcfg.pretrain, tcfg.algorithm, tcfg.seed, run_dir)
+    else:
+        best, next_evaluation = _resume_from(model, run_dir, ckpt)
+    restart_episodes(model, tcfg.seed, model.num_timesteps)
     baseline_controller = make_controller(tcfg.eval.baseline, cfg)
     baseline = evaluate(cfg, tcfg, baseline_controller)
     watched = {name: evaluate(cfg, tcfg, baseline_controller, name) for name in tcfg.eval.watch}
     listeners = (on_evaluation,) if callable(on_evaluation) else tuple(on_evaluation)
-    evaluation = EvaluationCallback(run_dir, cfg, tcfg, baseline, best, listeners, watched)
+    evaluation = EvaluationCallback(run_dir, cfg, tcfg, baseline, best, listeners, watched, next_evaluation)
+    stop = StopRequest()
     checkpoint = CheckpointCallback(
-        run_dir, tcfg.checkpoint_every_steps, tcfg.total_timesteps, lambda: evaluation.best_rmse
+        run_dir, tcfg, evaluation, stop, lambda step: restart_episodes(model, tcfg.seed, step), fresh
     )
     planned = planned_steps(tcfg, model.num_timesteps)
     bar = ProgressCallback(tcfg, planned, progress)
@@ -238,29 +324,26 @@ def train(
     if remaining <= 0:
         print(f"{run_dir} has finished its {tcfg.total_timesteps:,} steps already")
     else:
-        if planned != tcfg.total_timesteps:
-            _, why = steps_per_rollout(tcfg)
-            print(
-                f"note: total_timesteps={tcfg.total_timesteps:,} rounds up to {planned:,} steps "
-                f"(SB3 finishes each rollout; {why})"
-            )
+        _say_what_rounds(tcfg, planned)
         try:
-            model.learn(
-                remaining,
-                callback=CallbackList([evaluation, checkpoint, bar, *warmup, *callbacks]),
-                tb_log_name="run",
-                reset_num_timesteps=not resume,
-            )
-        except KeyboardInterrupt:  # Ctrl-C: keep everything up to now, then stop
-            previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the save
-            checkpoint.save()
-            signal.signal(signal.SIGINT, previous)
+            with stop.installed(), stop.deferred():
+                model.learn(
+                    remaining,
+                    callback=CallbackList([*warmup, evaluation, checkpoint, bar, *callbacks]),
+                    tb_log_name="run",
+                    reset_num_timesteps=fresh,
+                )
+        except KeyboardInterrupt as exc:
             bar.close()
+            saved = checkpoint.saved_at
+            kept = f"checkpoint saved at step {saved:,}" if saved is not None else "no checkpoint yet"
             print(
-                f"\ninterrupted at step {model.num_timesteps:,}; checkpoint saved; "
+                f"\ninterrupted at step {model.num_timesteps:,}; {kept}; "
                 f"continue with: ankle train --resume {run_dir}"
             )
-            raise
+            if isinstance(exc, Interrupted):
+                raise
+            raise Interrupted(signal.SIGINT) from None
     save_bundle(model, venv, cfg, tcfg.algorithm, run_dir / "final")
     venv.close()
     write_training_figure(run_dir, tcfg.eval.baseline)
@@ -333,12 +416,10 @@ def train_seeds(
     for i, seed in enumerate(seeds):
         run = seed_dir(out_dir, seed)
         print(f"seed {seed} ({i + 1} of {len(seeds)}): {run}", flush=True)
-        if find_checkpoint(run) is not None:
-            result = train(run, resume=True, progress=progress, overrides=overrides)
-        else:
-            if run.exists():  # killed before its first checkpoint: nothing to keep
-                shutil.rmtree(run)
-            result = train(run, base.model_copy(update={"seed": seed}), progress=progress)
+        # a seed that made a checkpoint goes on from its train.yaml; one stopped before its
+        # first checkpoint (nothing to keep) or not yet begun starts from the base
+        seeded = None if find_checkpoint(run) is not None else base.model_copy(update={"seed": seed})
+        result = train(run, seeded, resume=run.exists(), progress=progress, overrides=overrides)
         print(
             f"seed {seed}: best RMSE 10-55 % {result.best_rmse:.2f} deg "
             f"(baseline {result.baseline_rmse:.2f}) after {result.steps:,} steps",

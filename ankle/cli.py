@@ -447,9 +447,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError, OSError) as exc:
         print(f"ankle: error: {exc}", file=sys.stderr)
         return USAGE_ERROR
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM where a command handles it (train)
         print("ankle: interrupted", file=sys.stderr)
-        return 130
+        return 128 + int(getattr(exc, "signum", 2))  # the shell's status for the signal
     except Exception as exc:  # noqa: BLE001 - a user sees one line, never a traceback
         if os.environ.get("ANKLE_DEBUG"):
             raise

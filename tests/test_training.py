@@ -102,7 +102,7 @@ def test_run_writes_tensorboard_events_that_tensorboard_reads(tiny_run: Path):
         assert tag in scalars, tag
     assert "eval/trajectory" in acc.Tags()["images"]
     steps = [e.step for e in acc.Scalars("eval/policy_rmse_10_55_deg")]
-    assert steps == [8, 1032, 2056, 3072]  # the first step, every 1024, the final step
+    assert steps == [8, 1024, 2048, 3072]  # the first step, every 1024, the final step
     rows = (tiny_run / "eval" / "evaluations.csv").read_text().splitlines()
     assert len(rows) == 1 + len(steps)
     for bundle in ("best", "final"):
@@ -119,7 +119,7 @@ def test_a_watched_set_is_logged_at_every_evaluation_and_never_chooses_best(tiny
     acc.Reload()
     watched = [e.value for e in acc.Scalars("watch/nominal/policy_rmse_10_55_deg")]
     evaluated = [e.value for e in acc.Scalars("eval/policy_rmse_10_55_deg")]
-    assert [e.step for e in acc.Scalars("watch/nominal/policy_rmse_10_55_deg")] == [8, 1032, 2056, 3072]
+    assert [e.step for e in acc.Scalars("watch/nominal/policy_rmse_10_55_deg")] == [8, 1024, 2048, 3072]
     baseline = [e.value for e in acc.Scalars("watch/nominal/baseline_rmse_10_55_deg")]
     assert baseline == pytest.approx([2.47] * 4, abs=0.01)  # feedforward:sensed on the paper's conditions
     with (tiny_run / "eval" / "watched.csv").open() as f:
@@ -128,7 +128,7 @@ def test_a_watched_set_is_logged_at_every_evaluation_and_never_chooses_best(tiny
     assert [float(r["policy_rmse_10_55_deg"]) for r in rows] == pytest.approx(watched, rel=1e-5)
     assert watched != pytest.approx(evaluated)  # another set, not a copy of the evaluation
     best_step = int(json.loads((tiny_run / "best" / MARKER).read_text())["step"])
-    assert evaluated[[8, 1032, 2056, 3072].index(best_step)] == min(evaluated)
+    assert evaluated[[8, 1024, 2048, 3072].index(best_step)] == min(evaluated)
 
 
 @pytest.mark.slow
@@ -170,7 +170,8 @@ def test_an_existing_out_is_refused_before_the_banner(tmp_path: Path, capsys):
 @pytest.mark.slow
 def test_checkpoints_hold_no_pickle(tiny_run: Path):
     ckpt = find_checkpoint(tiny_run)
-    assert sorted(p.name for p in ckpt.iterdir()) == [MARKER, "params.pt", "state.json", "vecnormalize.json"]
+    names = [MARKER, "best", "params.pt", "state.json", "vecnormalize.json"]  # best/: the bundle as it stood
+    assert sorted(p.name for p in ckpt.iterdir()) == names
     payload = torch.load(ckpt / "params.pt", weights_only=True)  # tensors and containers only
     assert set(payload["state_dicts"]) == {"policy", "policy.optimizer"}
     assert not list(tiny_run.rglob("*.pkl")) and not list(tiny_run.rglob("*.zip"))
@@ -341,10 +342,10 @@ def test_an_evaluation_listener_hears_every_evaluation_and_can_stop_the_run(tmp_
 
     tcfg = load_train_config(PPO_YAML, [*TINY, "total_timesteps=8192"])
     result = train(tmp_path / "run", tcfg, progress=False, on_evaluation=[prune_at_the_second])
-    assert [s for s, _ in heard] == [8, 1032] and result.stopped_early
-    assert result.steps == 1032  # stopped at the step of the second evaluation
+    assert [s for s, _ in heard] == [8, 1024] and result.stopped_early
+    assert result.steps == 1024  # stopped at the step of the second evaluation
     assert {"rmse_10_55_deg", "servo_travel_deg"} <= heard[0][1].keys()
-    assert checkpoint_steps(tmp_path / "run") == result.steps
+    assert checkpoint_steps(tmp_path / "run") == 0  # mid-rollout: no checkpoint (only at boundaries)
     assert result.best_rmse == min(m["rmse_10_55_deg"] for _, m in heard)
 
 
@@ -498,25 +499,21 @@ def test_bundle_of_a_magnetometer_policy_carries_its_force_models(tmp_path: Path
 
 
 @pytest.mark.slow
-def test_ctrl_c_saves_a_checkpoint_at_the_step_it_stops(tmp_path: Path):
+def test_sigterm_saves_a_checkpoint_at_the_step_it_stops(tmp_path: Path):
+    """A cluster scheduler's SIGTERM (Ctrl-C's handler is the same, agents/interrupt.py): a
+    checkpoint at the next rollout boundary, the step printed, exit status 128 + 15."""
     run = tmp_path / "interrupted"
-    proc = start_long_run(
-        run,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )
+    proc = start_long_run(run, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     deadline = time.time() + 120
     while time.time() < deadline and find_checkpoint(run) is None:
         time.sleep(0.2)
     time.sleep(1.0)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signal.SIGTERM)
     out, _ = proc.communicate(timeout=60)
-    assert proc.returncode != 0
+    assert proc.returncode == 143, out[-2000:]
     line = next(x for x in out.replace("\r", "\n").splitlines() if x.startswith("interrupted at step"))
     stopped = int(line.split()[3].rstrip(";").replace(",", ""))
-    assert checkpoint_steps(run) == stopped
+    assert f"checkpoint saved at step {stopped:,}" in line and checkpoint_steps(run) == stopped > 0
 
 
 def test_critic_warmup_holds_the_actor_and_trains_the_critic(tmp_path: Path):
