@@ -63,3 +63,21 @@ class StopRequest:
             yield
         finally:
             self._deferring = False
+
+
+@contextmanager
+def sigterm_as_ctrl_c() -> Iterator[None]:
+    """Within (the main thread): SIGTERM raises `Interrupted`, a KeyboardInterrupt, so that a
+    command stopped by `timeout` or a scheduler takes the path of Ctrl-C (its files written)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: FrameType | None) -> None:
+        raise Interrupted(signum)
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)

@@ -185,7 +185,9 @@ def _run_plan(
     ckpt = prepare_resume(run_dir)
     if train_cfg is None:
         if not (run_dir / "train.yaml").is_file():
-            raise ConfigError(f"--resume {run_dir}: no complete checkpoint and no train.yaml (not a training run)")
+            raise ConfigError(
+                f"--resume {run_dir}: no complete checkpoint and no train.yaml (not a training run)"
+            )
         train_cfg = load_train_config(run_dir / "train.yaml", list(overrides))
     if ckpt is None:
         print(f"{run_dir}: stopped before its first checkpoint; starting it over", flush=True)

@@ -114,6 +114,7 @@ def cmd_deploy(args: argparse.Namespace) -> int:
 
 
 def cmd_emulate(args: argparse.Namespace) -> int:
+    from agents.interrupt import sigterm_as_ctrl_c
     from agents.scenario_runs import load_scenario
     from hardware.emulator import Emulator, Faults
     from hardware.loop import realtime
@@ -160,11 +161,11 @@ def cmd_emulate(args: argparse.Namespace) -> int:
             print(json.dumps({**ports, "protocol": hw.sensor.protocol}), flush=True)
 
         try:
-            with realtime(hw.realtime_priority) as note:
+            with sigterm_as_ctrl_c(), realtime(hw.realtime_priority) as note:
                 if note:
                     print(note, file=sys.stderr, flush=True)
                 emulator.run(args.duration, on_ready=ready)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the truth so far is written all the same
             pass
         finally:
             emulator.close()

@@ -532,6 +532,19 @@ def test_emulate_creates_its_link_dir_and_writes_plain_truth_csvs(tmp_path, caps
     assert first[0] == "1" and len(first) == 6 and first[5] == "-1"
 
 
+@pytest.mark.slow
+def test_sigterm_stops_emulate_with_its_truth_written_as_ctrl_c_does(tmp_path):
+    from hardware.emulator import spawn_emulator
+
+    truth = tmp_path / "truth.csv"
+    proc, _ = spawn_emulator(60.0, tmp_path / "links", ["--truth", str(truth)])
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)  # as `timeout` and schedulers stop it
+    assert proc.wait(30) == 0
+    rows = truth.read_text().splitlines()
+    assert rows[0].startswith("seq,") and len(rows) > 10
+
+
 def test_the_emulators_walk_is_one_sensor_session(paper_cfg):
     """The emulator's offsets are drawn once: the unloaded field in swing stays put from stride
     to stride (drift 0.5 uT/sqrt(s) and noise only), and each stride starts on the sample the
