@@ -32,8 +32,9 @@ from ankle.sweep import (  # noqa: E402
     root_number,
     tally,
 )
-from ankle.sweep_config import ParamSpec, SweepConfig, trial_train_config  # noqa: E402
+from ankle.sweep_config import ParamSpec, SweepConfig, train_base_path, trial_train_config  # noqa: E402
 from ankle.sweep_storage import enable_heartbeat, open_storage  # noqa: E402
+from tests.conftest import ROOT  # noqa: E402
 from tests.pg_server import PostgresServer, postgres_bindir  # noqa: E402
 
 ANKLE = str(Path(sys.executable).with_name("ankle"))
@@ -114,6 +115,30 @@ def test_trial_config_routes_training_and_project_keys(tmp_path):
     assert tcfg.eval.seeds == 2  # the objective's evaluation set
     assert tcfg.overrides == ["env.reward.effort_weight_per_deg=0.004"]
     assert project_config(tcfg).env.reward.effort_weight_per_deg == 0.004
+
+
+def test_the_seed_grid_sweep_trains_what_make_headline_trains():
+    """configs/sweeps/seeds.yaml's trials are `make headline`'s runs: the training file and
+    seeds its recipe names, each trial's configuration equal to that seed's run."""
+    import re
+
+    from agents.train_config import load_train_config
+
+    recipe = (ROOT / "Makefile").read_text().split("\nheadline:", 1)[1].split("\n\n", 1)[0]
+    found = re.search(r"ankle train --config (\S+) --seeds (\d+)-(\d+)", recipe)
+    assert found, recipe
+    base = ROOT / found.group(1)
+    seeds = list(range(int(found.group(2)), int(found.group(3)) + 1))
+    sweep_file = ROOT / "configs" / "sweeps" / "seeds.yaml"
+    sweep = SweepConfig.model_validate(yaml.safe_load(sweep_file.read_text()))
+    assert train_base_path(sweep).resolve() == base.resolve()
+    cells = sweep.grid_cells()
+    assert [cell["seed"] for cell in cells] == seeds and sweep.trials == len(seeds)
+    assert sweep.pruner.kind == "none"  # every seed runs its whole budget, as make headline's
+    headline = load_train_config(base)
+    for cell in cells:
+        trial = trial_train_config(base, sweep, cell)
+        assert trial.model_dump() == headline.model_copy(update={"seed": cell["seed"]}).model_dump()
 
 
 def test_queued_trials_cycle_the_grid_and_none_is_created_beyond_them():

@@ -1,5 +1,6 @@
-# `make demo`: the main job on a short budget (75 s of training on 2 cores, README). The policy is
-# young at this budget; configs/train/ppo.yaml is the headline run (see README).
+# `make demo`: the main job on a short budget (PPO from scratch, 2 M steps; its time on 2 cores
+# is in README, beside the demo's figures). The policy is young at this budget; the headline's
+# method is configs/train/headline.yaml (`make headline`).
 project_config: ../paper.yaml   # relative to this file
 training_scenario: randomised
 algorithm: ppo

@@ -1,4 +1,6 @@
-# PPO on the batched environment, randomised subjects; the headline run (see README).
+# PPO from scratch on the batched environment, randomised subjects: `ankle train`'s default
+# configuration. The headline's method (a clone of the oracle, then a PPO fine-tune) is
+# configs/train/headline.yaml (`make headline`).
 project_config: ../paper.yaml   # relative to this file
 overrides: []
 training_scenario: randomised     # configs/scenarios/randomised.yaml: its ranges randomise the env
