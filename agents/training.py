@@ -262,6 +262,24 @@ def _say_what_rounds(tcfg: TrainConfig, planned: int) -> None:
             )
 
 
+EPISODES_BETWEEN_CHECKPOINTS = 10  # fewer: a note that many episodes are cut short
+
+
+def _note_episode_restarts(cfg: ProjectConfig, tcfg: TrainConfig) -> None:
+    """Every episode restarts after a checkpoint (`restart_episodes`): one line when the
+    checkpoints come so often that a good share of the episodes are cut short."""
+    stride_steps = cfg.controllers.phase_estimate.initial_stride_time_s * cfg.integrator.control_rate_hz
+    episode_steps = cfg.env.strides_per_episode * stride_steps  # about, at the typical stride
+    per_env = tcfg.checkpoint_every_steps / tcfg.n_envs
+    if per_env < EPISODES_BETWEEN_CHECKPOINTS * episode_steps:
+        print(
+            f"note: checkpoint_every_steps={tcfg.checkpoint_every_steps:,} restarts every env's "
+            f"episode after {per_env:,.0f} of its steps (an episode is about {episode_steps:,.0f}); "
+            f"a checkpoint every {EPISODES_BETWEEN_CHECKPOINTS * episode_steps * tcfg.n_envs:,.0f} "
+            "steps or more cuts few episodes short"
+        )
+
+
 def train(
     out_dir: Path,
     train_cfg: TrainConfig | None = None,
@@ -327,6 +345,7 @@ def train(
         print(f"{run_dir} has finished its {tcfg.total_timesteps:,} steps already")
     else:
         _say_what_rounds(tcfg, planned)
+        _note_episode_restarts(cfg, tcfg)
         try:
             with stop.installed(), stop.deferred():
                 model.learn(

@@ -62,6 +62,9 @@ def tiny_cli_run(tmp_path_factory) -> tuple[Path, str, str]:
         code = main(
             ["train", "--config", str(PPO_YAML), "--out", str(run), *set_args(TINY)]
             + ["--set", "total_timesteps=3000", "--set", "eval.watch=[nominal]"]
+            # checkpoints at the start and the end only: the episodes, restarted after each
+            # checkpoint, run whole (384 steps per env against about 330 for an episode)
+            + ["--set", "checkpoint_every_steps=4096"]
         )
     assert code == 0
     return run, out.getvalue(), err.getvalue()
