@@ -4,10 +4,11 @@ A directory is written as NAME.tmp/, every file and the directory are fsynced, a
 completion marker (COMPLETE, holding the step it was written at and the swap's id) is written
 last. Only then is it swapped in for NAME/: in one atomic exchange where the kernel offers
 renameat2 (RENAME_EXCHANGE), else by two renames (NAME -> NAME.old, NAME.tmp -> NAME), the
-swap's id first written into NAME as SWAPPING. A kill between the renames leaves no NAME but
-NAME.old and NAME.tmp carrying the same id; `complete_dir` then reads NAME.tmp, so a reader
-never sees "nothing" and never sees half a directory. A sibling without that proof (a
-hand-made backup NAME.old, a copy) never stands in for NAME, whatever step it claims.
+swap's id first written into NAME as SWAPPING (into an empty NAME.old when there is no NAME
+yet). A kill between the renames leaves no NAME but NAME.old and NAME.tmp carrying the same
+id; `complete_dir` then reads NAME.tmp, so a reader never sees "nothing" and never sees half a
+directory. A sibling without that proof (a hand-made backup NAME.old, a copy) never stands in
+for NAME, whatever step it claims.
 """
 
 from __future__ import annotations
@@ -149,11 +150,14 @@ def swap_in(
         shutil.rmtree(tmp)  # now the previous directory
         return
     shutil.rmtree(old, ignore_errors=True)
+    swap_id = str((_marker(tmp) or {}).get("swap", ""))
     if final.exists():
-        swap_id = str((_marker(tmp) or {}).get("swap", ""))
         write_file(final / SWAPPING, swap_id)  # NAME.old will prove it is this swap's
         rename(final, old)
-        _fsync_path(final.parent)
+    else:  # the first write: an empty NAME.old holds the proof alone
+        old.mkdir()
+        write_file(old / SWAPPING, swap_id)
+    _fsync_path(final.parent)
     rename(tmp, final)
     _fsync_path(final.parent)
     shutil.rmtree(old, ignore_errors=True)

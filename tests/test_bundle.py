@@ -335,6 +335,20 @@ def test_a_kill_between_the_two_renames_leaves_the_newest_readable(tmp_path: Pat
     assert not tmp.exists() and not old.exists()
 
 
+def test_a_kill_in_the_first_swap_of_a_directory_keeps_its_new_half(tmp_path: Path):
+    final = tmp_path / "latest"
+    _, tmp, old = siblings(final)
+    write_complete(tmp, 1, "one", swap="first")
+
+    def die(src: Path, dst: Path) -> None:
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        swap_in(tmp, final, rename=die, exchange=lambda a, b: False)
+    assert (old / SWAPPING).read_text() == "first" and complete_dir(final) == tmp
+    assert settle(final) == final and (final / "data.txt").read_text() == "one" and not old.exists()
+
+
 @pytest.mark.parametrize(
     ("present", "expected"),
     [
