@@ -19,6 +19,7 @@ from agents.rollout import Trajectory  # noqa: E402
 
 if TYPE_CHECKING:
     from envs.damper_fit import DamperFit
+    from envs.gait_dataset import GaitDataset
     from sensing.sensing_config import FootSensingConfig
 
 
@@ -277,4 +278,43 @@ def event_error_figure(results: dict[str, dict[str, dict]]) -> Figure:
     axes[1].axhline(20.0, color="k", lw=0.8, ls="--")
     axes[1].axhline(40.0, color="k", lw=0.8, ls=":")
     fig.tight_layout()
+
+
+def dataset_curves_figure(dataset: GaitDataset) -> Figure:
+    """Each condition's angle, moment and vertical force over the cycle (SD bands where the
+    dataset has them), its stride time, stance and peak moment written beside the curves."""
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.8))
+    pct = np.arange(101)
+    lines = []
+    for name, c in dataset.curves.items():
+        meta = dataset.meta.conditions[name]
+        for ax, mean, sd in (
+            (axes[0], c.angle_deg, c.angle_sd_deg),
+            (axes[1], c.moment_Nm_per_kg, c.moment_sd_Nm_per_kg),
+            (axes[2], c.grf_vertical_bw, c.grf_vertical_sd_bw),
+        ):
+            (line,) = ax.plot(pct, mean, label=name)
+            ax.fill_between(pct, mean - sd, mean + sd, color=line.get_color(), alpha=0.2, linewidth=0)
+            ax.axvline(c.stance_pct, color=line.get_color(), linestyle=":", linewidth=1)
+        peak = int(np.argmax(c.moment_Nm_per_kg))
+        lines.append(
+            f"{name}: stride {c.stride_time_s:.3f} s, stance {c.stance_pct:.1f} %, peak moment "
+            f"{c.moment_Nm_per_kg[peak]:.2f} N m/kg at {peak} %, "
+            f"{meta.body_mass_kg or dataset.meta.body_mass_kg:g} kg"
+        )
+    for ax, label in zip(
+        axes,
+        (
+            "ankle angle [deg], dorsiflexion +",
+            "plantarflexor moment [N m/kg]",
+            "vertical force [body weights]",
+        ),
+    ):
+        ax.set_xlabel("gait cycle [%] (dotted: foot off)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{dataset.meta.name} ({dataset.meta.source})", fontsize=9)
+    fig.text(0.01, 0.01, "\n".join(lines), fontsize=8, va="bottom")
+    fig.tight_layout(rect=(0, 0.04 + 0.03 * len(lines), 1, 0.95))
     return fig

@@ -90,7 +90,7 @@ def declared_conventions(c3d: Any, conventions: Conventions) -> Conventions:
     update = dict(conventions.__dict__)
     angle = (_parameter(c3d, "POINT", "ANGLE_UNITS") or [""])[0].strip().lower()
     if conventions.angle_unit is None and angle in ("deg", "rad"):
-        update["angle_unit"] = angle
+        update |= {"angle_unit": angle, "angle_unit_declared": True}
     moment = (_parameter(c3d, "POINT", "MOMENT_UNITS") or [""])[0].strip().lower().replace(".", "")
     if moment in MOMENT_UNIT_CHOICES:
         update["moment_units_declared"] = MOMENT_UNIT_CHOICES[moment]

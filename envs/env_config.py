@@ -238,9 +238,10 @@ class ObservationConfig(StrictModel):
 class RandomisationConfig(StrictModel):
     """Per-episode conditions, each drawn uniformly from [low, high] (low == high: fixed).
     null keeps the value of the gait or servo section (walking speed: the task's own; "all":
-    the whole range of the data's speed classes, XS..L)."""
+    the whole range of the data's speed classes, XS..L; body mass "condition": the mass the
+    drawn condition records, a lab subject's own)."""
 
-    body_mass_kg: Range | None = None
+    body_mass_kg: Range | Literal["condition"] | None = None  # condition: the drawn one's subject's
     walking_speed_m_s: Range | Literal["all"] | None = None
     stride_variability: Range | None = None
     force_noise_N: Range = (5.0, 5.0)  # sensed-force error SD (cf. paper test MAE 3.79 N)

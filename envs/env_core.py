@@ -252,7 +252,8 @@ def reset_episodes(
     for rng in rngs:
         conditions = episode_randomisation(randomisation, mixture or [], rng)
         subject = SubjectParameters.draw(
-            batch.cfg, conditions, rng, batch.gait.speed_range_m_s, batch.gait.conditions
+            batch.cfg, conditions, rng, batch.gait.speed_range_m_s, batch.gait.conditions,
+            batch.gait.condition_masses_kg,
         )
         subjects.append(subject)
         seeds.append(int(rng.integers(2**31)))

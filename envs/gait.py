@@ -111,6 +111,12 @@ class GaitModel:
         return self.dataset.conditions
 
     @property
+    def condition_masses_kg(self) -> list[float]:
+        """Each condition's subject's body mass (the dataset's where a condition gives none)."""
+        meta = self.dataset.meta
+        return [c.body_mass_kg or meta.body_mass_kg for c in meta.conditions.values()]
+
+    @property
     def speed_range_m_s(self) -> tuple[float, float]:
         """Slowest and fastest speed condition (NaN, NaN for a dataset without any)."""
         speeds = self.speed_classes_m_s.values()

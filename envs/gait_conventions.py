@@ -50,8 +50,8 @@ MAX_SWING_SHARE = 0.3
 
 @dataclass(frozen=True)
 class Conventions:
-    """What the user states (None: detect). `moment_units` lists the units the file's own
-    declaration allows (a C3D's "Nmm" may be per kg or not; None: any)."""
+    """What the user states (None: detect). `moment_units_declared` lists the units the file's
+    own declaration allows (a C3D's "Nmm" may be per kg or not; None: any)."""
 
     angle_unit: str | None = None
     angle_positive: str | None = None
@@ -59,6 +59,7 @@ class Conventions:
     moment_positive: str | None = None
     moment_frame: str | None = None
     moment_units_declared: tuple[str, ...] | None = None
+    angle_unit_declared: bool = False  # the unit is the file's own (inDegrees, ANGLE_UNITS)
 
 
 @dataclass(frozen=True)
@@ -117,7 +118,8 @@ def resolve(conv: Conventions, strides: list[Stride], mass_kg: float) -> Resolve
         fits,
         f"the angle spans {float(np.ptp(strides[0].curves['angle'])):.3g} over a stride",
     )
-    notes.append(f"angle unit {angle_unit} ({'stated' if conv.angle_unit else 'detected'})")
+    how = "the file's, checked" if conv.angle_unit_declared else "stated" if conv.angle_unit else "detected"
+    notes.append(f"angle unit {angle_unit} ({how})")
     allowed = conv.moment_units_declared or tuple(MOMENT_UNITS)
     lo, hi = PEAK_MOMENT_NM_PER_KG
     fits = []

@@ -13,6 +13,7 @@ with the count and the first reasons; refusals beside accepted strides are repor
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -130,9 +131,8 @@ def opensim_trial(
     t, angle = t[keep], angle[keep]
     moment = np.interp(t, dyn.time_s, moment_raw)
     if kin.in_degrees is not None and conventions.angle_unit is None:
-        conventions = Conventions(
-            **{**conventions.__dict__, "angle_unit": "deg" if kin.in_degrees else "rad"}
-        )
+        unit = "deg" if kin.in_degrees else "rad"
+        conventions = Conventions(**{**conventions.__dict__, "angle_unit": unit, "angle_unit_declared": True})
     elif kin.in_degrees is not None and conventions.angle_unit != ("deg" if kin.in_degrees else "rad"):
         raise LabFileError(
             f"--angle-unit {conventions.angle_unit}: {ik} says inDegrees={'yes' if kin.in_degrees else 'no'}"
@@ -440,7 +440,9 @@ def read_trials_csv(path: Path) -> list[tuple[int, TrialSpec]]:
             if not row["subject"]:
                 raise LabFileError(f"{path}:{line}: column subject: empty")
             files = {
-                c: path.parent / row[c] for c in ("ik", "id", "grf", "c3d", "model", "events") if row.get(c)
+                c: Path(os.path.normpath(path.parent / row[c]))
+                for c in ("ik", "id", "grf", "c3d", "model", "events")
+                if row.get(c)
             }
             mass = None
             if row.get("body_mass_kg"):

@@ -90,6 +90,12 @@ class ScenarioSet(StrictModel):
             raise ValueError(
                 "gait.conditions walk at their own speeds; remove randomisation.walking_speed_m_s"
             )
+        listed = self.gait.conditions or self.gait.subjects or self.gait.exclude_subjects
+        if self.randomisation.body_mass_kg == "condition" and not (listed or self.randomisation.conditions):
+            raise ValueError(
+                "randomisation.body_mass_kg=condition: the drawn condition's mass; list gait.conditions "
+                "or gait.subjects"
+            )
         if self.gait.conditions and self.condition is None and not self.randomisation.conditions:
             self.randomisation = self.randomisation.model_copy(update={"conditions": self.gait.conditions})
         return self
@@ -152,11 +158,13 @@ class ScenarioSet(StrictModel):
         """One set per listed condition (named NAME:CONDITION), or this set alone."""
         if not self.gait.conditions:
             return [self]
-        fixed = self.randomisation.model_copy(update={"conditions": None})
-        return [
-            self.model_copy(update={"name": f"{self.name}:{c}", "condition": c, "randomisation": fixed})
-            for c in self.gait.conditions
-        ]
+        own_mass = self.randomisation.body_mass_kg == "condition"  # drawn from [c]: c's subject's mass
+        sets = []
+        for c in self.gait.conditions:
+            fixed = self.randomisation.model_copy(update={"conditions": [c] if own_mass else None})
+            update = {"name": f"{self.name}:{c}", "condition": c, "randomisation": fixed}
+            sets.append(self.model_copy(update=update))
+        return sets
 
 
 def scenario_names() -> list[str]:

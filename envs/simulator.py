@@ -194,11 +194,13 @@ class SubjectParameters:
     def draw(
         cls, cfg: DynamicsConfig, randomisation: RandomisationConfig, rng: np.random.Generator,
         speed_range_m_s: tuple[float, float], conditions: list[str] | None = None,
+        condition_masses_kg: list[float] | None = None,
     ) -> SubjectParameters:
         """One subject drawn from the randomisation ranges (fields in declaration order, so a
         seed gives the same subject whatever the batch). `conditions`: the gait dataset's
         condition names, which `randomisation.conditions` draws from (last, so sets without
-        conditions draw exactly as before)."""
+        conditions draw exactly as before); `condition_masses_kg`, their subjects' masses, which
+        `randomisation.body_mass_kg: condition` gives the subject (no draw of its own)."""
         r = randomisation
         if r.walking_speed_m_s == "all" and np.isnan(speed_range_m_s[0]):
             raise ValueError(
@@ -214,8 +216,9 @@ class SubjectParameters:
             return np.array([lo if lo == hi else rng.uniform(lo, hi)])
 
         speed = cfg.gait.walking_speed_m_s
-        return cls(
-            body_mass_kg=draw(r.body_mass_kg, cfg.gait.body_mass_kg),
+        mass_span = None if r.body_mass_kg == "condition" else r.body_mass_kg
+        subject = cls(
+            body_mass_kg=draw(mass_span, cfg.gait.body_mass_kg),
             walking_speed_m_s=draw(speeds, np.nan if speed is None else speed),
             stride_variability=draw(r.stride_variability, cfg.gait.stride_variability),
             servo_slew_deg_per_s=draw(r.servo_slew_deg_per_s, cfg.servo.slew_deg_per_s),
@@ -226,6 +229,9 @@ class SubjectParameters:
             force_drift_N_per_s=draw(r.force_drift_N_per_s, 0.0),
             condition=draw_condition(r.conditions, conditions or [], rng),
         )
+        if r.body_mass_kg == "condition" and subject.condition[0] >= 0 and condition_masses_kg:
+            subject.body_mass_kg = np.array([condition_masses_kg[int(subject.condition[0])]])
+        return subject
 
     @staticmethod
     def stack(subjects: list[SubjectParameters]) -> SubjectParameters:

@@ -13,15 +13,18 @@ import pytest
 import yaml
 
 from agents.project_config import DEFAULT_PROJECT_YAML, load_config
+from agents.scenario_runs import scenario_batch
 from ankle.cli import main
 from ankle.simulate import simulate
 from envs.c3d_trial import load_c3d, plate_contacts, section_events
+from envs.gait import GaitModel
 from envs.gait_conventions import Conventions
 from envs.gait_dataset import GRAVITY_M_S2, PCT_GRID, load_dataset
 from envs.gait_events import GaitEvents, cut_strides, events_from_force
 from envs.lab_import import LabTrial, conditions, trial_strides
 from envs.opensim_storage import LabFileError, model_mass_kg, read_storage
 from envs.scenario_sets import load_scenario
+from envs.simulator import SubjectParameters
 from tests.conftest import ROOT
 
 DATA = ROOT / "tests" / "data"
@@ -452,6 +455,34 @@ def test_many_trials_give_one_condition_per_subject_and_trial_and_a_set_per_subj
     per_subject = load_scenario(sets / "lab.yaml").split("subject")
     assert [s.name for s in per_subject] == ["lab:S01", "lab:S02"]
     assert per_subject[0].randomisation.conditions == ["S01_walk1_r", "S01_walk1_l"]
+    # each subject walks at its own mass when the set says so, per subject and per condition
+    (sets / "own_mass.yaml").write_text(
+        yaml.safe_dump(
+            {
+                "seeds": {"count": 3},
+                "gait": {"dataset": "../lab", "subjects": ["S01", "S02"]},
+                "randomisation": {"body_mass_kg": "condition"},
+            }
+        )
+    )
+    own = load_scenario(sets / "own_mass.yaml")
+    cfg = load_config(DEFAULT_PROJECT_YAML, [])
+    s02 = own.split("subject")[1], own.split("condition")[2]  # S02's set, S02_walk7_r's set
+    assert [set(scenario_batch(cfg, s).subjects.body_mass_kg.tolist()) for s in s02] == [{81.5}, {81.5}]
+    gait = GaitModel(cfg.gait.model_copy(update={"dataset": out}))
+    for scenario, mass in (
+        (own.split("condition")[0], MASS_KG),
+        (per_subject[1], 75.0),
+    ):  # 75: the gait section's
+        subject = SubjectParameters.draw(
+            cfg.dynamics(),
+            scenario.randomisation,
+            np.random.default_rng(0),
+            gait.speed_range_m_s,
+            gait.conditions,
+            gait.condition_masses_kg,
+        )
+        assert subject.body_mass_kg.tolist() == [mass]
     # leave S01 out: the set draws S02's conditions only
     (sets / "without_s01.yaml").write_text(
         yaml.safe_dump({"gait": {"dataset": "../lab", "exclude_subjects": ["S01"]}})

@@ -1,0 +1,7 @@
+# OpenSim's subject01, both feet (docs/lab-files.md), once imported by
+# `ankle gait import --trials docs/examples/lab-files/trials.csv ... --out runs/gait/opensim-subject01`
+# from the repository's root.
+description: OpenSim's example walk (subject01), right and left strides
+seeds: {start: 0, count: 10}
+strides: 2
+gait: {dataset: ../../../runs/gait/opensim-subject01, subjects: [S01]}
