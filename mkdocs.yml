@@ -33,6 +33,7 @@ nav:
   - Gait data:
       - Gait datasets: gait-datasets.md
       - Your own gait data: gait-import.md
+      - Gait from a lab's own files: lab-files.md
   - Sensing:
       - Plantar-force sensing: sensing.md
       - Across sessions: sensing-cross-session.md

@@ -239,9 +239,11 @@ def plan_units(specs: list[str], scenarios: list[ScenarioSet]) -> list[tuple[str
 
 def describe_subject(cfg: ProjectConfig, scenario: ScenarioSet, seed: int) -> str:
     """The subject of one seed in words (two lines), for plot titles."""
-    s = scenario_batch(cfg, scenario, [seed]).subjects
+    batch = scenario_batch(cfg, scenario, [seed])
+    s = batch.subjects
     speed = float(s.walking_speed_m_s[0])
-    pace = f"{speed:.2f} m/s" if np.isfinite(speed) else f"{cfg.gait.task} pace"
+    task = batch.gait.conditions[s.condition[0]] if s.condition[0] >= 0 else batch.gait.cfg.task
+    pace = f"{speed:.2f} m/s" if np.isfinite(speed) else f"{task} pace"
     if scenario.walk_config is not None:
         pace = f"a walk of {scenario.strides} strides"
     return (
