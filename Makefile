@@ -13,11 +13,22 @@ $(STAMP): pyproject.toml scripts/install.sh
 
 # The main job on a short budget: train a small PPO policy, compare it with the feedforward
 # schedule on the held-out scenarios, print the table; TensorBoard logs in runs/demo/train/tb.
+# It needs 2 cores (torch_threads 2, compare --jobs 2): DEMO_IDLE_S on 2 idle cores, after the
+# install. On a shared machine it takes longer in proportion to the load, so it says what to
+# expect before it starts (from /proc/loadavg; 11.6 min was measured once with 8 other jobs on
+# 2 cores) and how long it took when it ends.
+DEMO_IDLE_S := 64
 demo: $(STAMP)
 	rm -rf runs/demo
+	@mkdir -p runs/demo && date +%s > runs/demo/started
+	@if [ -r /proc/loadavg ]; then awk -v idle=$(DEMO_IDLE_S) -v cores="$$(nproc)" '{ \
+		f = ($$1 + 2) / cores; if (f < 1) f = 1; \
+		printf "make demo: %d s on 2 idle cores; the load average is %.1f on %d cores now, so expect about %.0f s\n", \
+		idle, $$1, cores, idle * f }' /proc/loadavg; fi
 	$(BIN)/ankle train --config configs/train/demo.yaml --out runs/demo/train
 	$(BIN)/ankle compare --controllers feedforward,feedforward:sensed,rule-based,policy:runs/demo/train/best \
 		--scenarios held-out --out runs/demo/compare --tensorboard runs/demo/train/tb/compare
+	@echo "make demo: done in $$(( $$(date +%s) - $$(cat runs/demo/started) )) s (training and comparison)"
 
 # The headline result: five training seeds of configs/train/headline.yaml (behaviour cloning
 # of the oracle, critic warm-up, a PPO fine-tune of 12.6 M steps), then every baseline, the oracle and the five

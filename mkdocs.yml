@@ -51,6 +51,7 @@ nav:
       - Serial protocol: protocol.md
   - Reference:
       - Benchmarks: benchmarks.md
+      - Reading the plots: plots.md
       - Architecture: architecture.md
       - Reliability: reliability.md
       - Data and licences: data-licences.md
