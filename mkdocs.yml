@@ -34,6 +34,7 @@ nav:
       - Gait datasets: gait-datasets.md
       - Your own gait data: gait-import.md
       - Gait from a lab's own files: lab-files.md
+      - Walks (ramps, stairs, standing): walks.md
   - Sensing:
       - Plantar-force sensing: sensing.md
       - Across sessions: sensing-cross-session.md

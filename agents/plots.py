@@ -84,7 +84,8 @@ def walk_run_figure(runs: dict[str, Trajectory], title: str = "") -> Figure:
     fig.text(0.835, 0.95, "RMSE over the mode\nwindow [deg]\n\n" + "\n\n".join(notes), fontsize=7,
              va="top", family="monospace")
     ax_angle.set_ylabel("ankle angle [deg]\n(dorsiflexion +)")
-    ax_angle.legend(fontsize=7, loc="upper left", ncol=4)
+    handles, names = ax_angle.get_legend_handles_labels()  # beneath the axes: no curve hidden
+    fig.legend(handles, names, fontsize=7, loc="lower center", ncol=min(len(names), 8), frameon=False)
     ax_angle.grid(alpha=0.3)
     ax_valve.set_ylabel("valve angle [deg]")
     ax_valve.set_xlabel("time [s]")
@@ -92,7 +93,7 @@ def walk_run_figure(runs: dict[str, Trajectory], title: str = "") -> Figure:
     ax_valve.grid(alpha=0.3)
     if title:
         ax_angle.set_title(title.replace("\n", " "), fontsize=9)
-    fig.tight_layout(rect=(0, 0, 0.83, 1))
+    fig.tight_layout(rect=(0, 0.09, 0.83, 1))
     return fig
 
 

@@ -105,3 +105,22 @@ def test_a_long_deploy_review_draws_a_few_strides_and_keeps_legends_off_the_data
     assert "p99" in text
     for f in figures.values():
         plt.close(f)
+
+
+def test_the_whole_walk_plot_hides_no_curve_and_names_every_mode():
+    from agents.plots import walk_run_figure
+    from agents.project_config import ProjectConfig
+    from agents.registry import make_controller
+    from agents.scenario_runs import load_scenario, run_scenario
+
+    cfg = ProjectConfig()
+    scenario = load_scenario("walk-example")
+    run = run_scenario(cfg, scenario, make_controller("feedforward", cfg), [0])[0]
+    fig = walk_run_figure({"feedforward": run}, "walk-example")
+    fig.canvas.draw()
+    (legend,) = _boxes(fig, fig.legends)
+    assert not any(legend.overlaps(box) for box in _boxes(fig, fig.axes))
+    names = {t.get_text() for t in fig.legends[0].get_texts()}
+    assert {"level", "transition", "ramp_ascent", "stand", "stairs_descent", "reference"} <= names
+    assert "stairs_descent:" in fig.texts[0].get_text()  # the per-mode RMSE beside the axes
+    plt.close(fig)
