@@ -214,10 +214,14 @@ def read_weights(path: Path, source: str, names: list[str] | None = None) -> dic
 
 def bundle_dir_of(spec_arg: str) -> Path:
     """The directory a `policy:DIR` names, as `load_bundle` reads it: DIR, or after a kill in
-    the middle of a swap of DIR, that swap's new DIR.tmp; an empty DIR is refused."""
+    the middle of a swap of DIR, that swap's new DIR.tmp (no symlink in it leading out); an
+    empty DIR is refused."""
     if not spec_arg.strip():
         raise ConfigError("controller policy: names no bundle directory; use policy:DIR")
-    return complete_dir(Path(spec_arg)) or Path(spec_arg)
+    found = complete_dir(Path(spec_arg))
+    if found is not None:  # its config.yaml is read before the bundle is loaded
+        check_tree(found, f"policy:{spec_arg[:200]}")
+    return found or Path(spec_arg)
 
 
 def _bundle_path(bundle_dir: Path, source: str) -> Path:

@@ -594,6 +594,11 @@ def test_a_bundle_file_that_would_hang_or_exhaust_memory_is_refused_in_one_line(
     with pytest.raises(ConfigError, match=words) as err:
         load_bundle(bundle)
     assert "\n" not in str(err.value)
+    if plant in ("dev_zero", "fifo", "outside"):  # deploy reads the bundle's config.yaml first
+        from agents.bundle import bundle_dir_of
+
+        with pytest.raises(ConfigError, match=words):
+            bundle_dir_of(str(bundle))
 
 
 def test_a_fifo_or_device_given_as_a_json_file_is_refused_without_blocking(tmp_path: Path):
