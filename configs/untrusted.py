@@ -45,7 +45,7 @@ def open_regular(path: Path, source: str, max_bytes: int) -> IO[bytes]:
     info = os.fstat(fd)
     if not stat.S_ISREG(info.st_mode):
         f.close()
-        raise ConfigError(f"{source}: not a regular file (a FIFO, device or socket); refused unread")
+        raise ConfigError(f"{source}: not a regular file (a directory, FIFO, device, socket); refused")
     if info.st_size > max_bytes:
         f.close()
         raise ConfigError(
