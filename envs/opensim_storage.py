@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-MAX_FILE_BYTES = 200 * 1024 * 1024  # a trial of many minutes at 1 kHz; more is not a trial
+MAX_FILE_BYTES = 100 * 1024 * 1024  # 10 minutes of 19 columns at 1 kHz; more is not one trial
 MAX_COLUMNS = 10_000
 MAX_MODEL_BYTES = 50 * 1024 * 1024
 
@@ -111,27 +111,27 @@ def read_storage(path: Path) -> Storage:
                 f"{path}:{label_line + 1}: column {label!r} is both column {seen[label]} and {j}"
             )
         seen[label] = j
-    rows = []
+    data = np.empty((len(lines) - label_line - 1, len(labels)))  # filled row by row: no lists of floats
+    n = 0
     for k in range(label_line + 1, len(lines)):
         cells = lines[k].split()
         if not cells:
             continue
         if len(cells) != len(labels):
             raise LabFileError(f"{path}:{k + 1}: {len(cells)} values, the labels name {len(labels)} columns")
-        row = []
-        for label, cell in zip(labels, cells):
+        for j, (label, cell) in enumerate(zip(labels, cells)):
             try:
                 value = float(cell)
             except ValueError:
                 raise LabFileError(f"{path}:{k + 1}: column {label}: {cell[:40]!r} is not a number") from None
             if not math.isfinite(value):
                 raise LabFileError(f"{path}:{k + 1}: column {label}: {cell!r} is not finite")
-            row.append(value)
-        rows.append(row)
-    if len(rows) < 2:
-        raise LabFileError(f"{path}: {len(rows)} data rows; a trial needs at least 2")
-    data = np.array(rows)
-    for key, count in (("nRows", len(rows)), ("nColumns", len(labels))):
+            data[n, j] = value
+        n += 1
+    data = data[:n]
+    if n < 2:
+        raise LabFileError(f"{path}: {n} data rows; a trial needs at least 2")
+    for key, count in (("nRows", n), ("nColumns", len(labels))):
         if key in declared and declared[key][1] != str(count):
             line, value = declared[key]
             raise LabFileError(f"{path}:{line}: {key}={value} but the file has {count}")

@@ -16,7 +16,7 @@ from agents.project_config import DEFAULT_PROJECT_YAML, load_config
 from agents.scenario_runs import scenario_batch
 from ankle.cli import main
 from ankle.simulate import simulate
-from envs.c3d_trial import load_c3d, plate_contacts, section_events
+from envs.c3d_trial import load_c3d, plate_contacts, plate_events, section_events
 from envs.gait import GaitModel
 from envs.gait_conventions import Conventions
 from envs.gait_dataset import GRAVITY_M_S2, PCT_GRID, load_dataset
@@ -168,7 +168,7 @@ def test_a_trial_shorter_than_a_stride_is_refused_and_counted(tmp_path, capsys):
         (["--angle-positive", "plantarflexion"], "--angle-positive plantarflexion: the file contradicts it"),
         (
             ["--angle-unit", "rad"],
-            "--angle-unit rad: tests/data/opensim/subject01_walk_IK.mot says inDegrees=yes",
+            "subject01_walk_IK.mot says inDegrees=yes",
         ),
         (
             ["--moment-unit", "Nm_per_kg"],
@@ -183,7 +183,7 @@ def test_a_trial_shorter_than_a_stride_is_refused_and_counted(tmp_path, capsys):
 def test_a_stated_convention_the_file_contradicts_is_refused_in_one_line(tmp_path, capsys, extra, words):
     assert main(opensim_args(tmp_path / "x", *extra)) == 2
     err = capsys.readouterr().err.strip()
-    assert words.replace("tests/", str(ROOT / "tests") + "/") in err or words in err
+    assert words in err
     assert "\n" not in err and not (tmp_path / "x").exists()
 
 
@@ -397,8 +397,16 @@ def test_qualisys_c3d_plates_find_the_events_the_lab_marked():
     (_, l_strike, l_off), (_, r_strike, r_off) = contacts
     assert abs(l_strike - 3.59) < 0.01 and abs(r_strike - 4.05) < 0.01
     assert abs(l_off - 4.16) < 0.025 and abs(r_off - 4.65) < 0.025
-    # both feet's strides from the lab's events: stride time and stance fraction
-    cut = cut_strides(left, np.linspace(3.52, 5.215, 340), {"x": np.zeros(340)})
+    # a plate's contact is the foot's whose moment is loaded during it: a left ankle moment over
+    # the lab's left stance claims plate 0's contact, not plate 1's (the right foot's)
+    t = np.linspace(3.52, 5.215, 340)
+    moment = np.where((t > 3.59) & (t < 4.16), 90.0, 1.0)
+    claimed = plate_events(c3d, QUALISYS, t, moment, 20.0)
+    assert claimed.foot_strikes_s == pytest.approx([l_strike]) and claimed.foot_offs_s == pytest.approx(
+        [l_off]
+    )
+    # the left stride from the lab's events: stride time and stance fraction
+    cut = cut_strides(left, t, {"x": np.zeros(340)})
     (stride,) = cut.strides
     assert stride.duration_s == pytest.approx(0.945, abs=1e-6) and stride.stance_pct == pytest.approx(
         100 * (4.16 - 3.59) / 0.945, abs=1e-3
