@@ -12,7 +12,6 @@ and the refusal is counted with its reason.
 
 from __future__ import annotations
 
-import csv
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,6 +20,7 @@ from pydantic import ValidationError
 
 from envs.gait_dataset import PCT_GRID, ConditionMeta
 from envs.opensim_storage import LabFileError
+from sensing.tables import csv_dict_rows
 
 CONTACT_THRESHOLD_N = 20.0
 MIN_CONTACT_S = 0.05
@@ -134,7 +134,7 @@ def events_from_csv(path: Path, side: str) -> GaitEvents:
         raise FileNotFoundError(f"{path}: no such file")
     strikes, offs = [], []
     with path.open(newline="", encoding="utf-8-sig") as f:
-        reader = csv.DictReader(f)
+        reader = csv_dict_rows(path, f)  # a malformed row names the file and line
         header = [h.strip() for h in reader.fieldnames or []]
         missing = [c for c in ("time_s", "event") if c not in header]
         if missing:

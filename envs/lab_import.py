@@ -418,14 +418,14 @@ TRIAL_COLUMNS = (
 def read_trials_csv(path: Path) -> list[tuple[int, TrialSpec]]:
     """A list of trials, one row each: subject, trial, side and the TrialSpec's files (paths
     relative to this CSV's folder), e.g. `subject,trial,side,ik,id,grf,model`."""
-    import csv
+    from sensing.tables import csv_dict_rows
 
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
     specs = []
     with path.open(newline="", encoding="utf-8-sig") as f:
-        reader = csv.DictReader(f)
+        reader = csv_dict_rows(path, f)  # a malformed row names the file and line
         header = [h.strip() for h in reader.fieldnames or []]
         unknown = [h for h in header if h not in TRIAL_COLUMNS]
         if unknown or "subject" not in header:
