@@ -104,7 +104,8 @@ def _storage_args(p: argparse.ArgumentParser, study: bool = True) -> None:
         "--storage",
         default=None,
         metavar="URL",
-        help="postgresql://USER@HOST:PORT/DB (many machines), sqlite:///PATH.db or journal:PATH",
+        help="postgresql://USER@HOST:PORT/DB (many machines; the password from PGPASSWORD or ~/.pgpass), "
+        "sqlite:///PATH.db or journal:PATH",
     )
     if study:
         p.add_argument("--study", default=None, metavar="NAME", help="the study's name")
