@@ -23,6 +23,16 @@ if TYPE_CHECKING:
     from sensing.sensing_config import FootSensingConfig
 
 
+def _angle_and_valve_axes(ax_angle: plt.Axes, ax_valve: plt.Axes, xlabel: str, valve_label: str) -> None:
+    """The labels, grid and valve range shared by the stride and the whole-walk figures."""
+    ax_angle.set_ylabel("ankle angle [deg]\n(dorsiflexion +)")
+    ax_angle.grid(alpha=0.3)
+    ax_valve.set_ylabel(valve_label)
+    ax_valve.set_xlabel(xlabel)
+    ax_valve.set_ylim(-10, 280)
+    ax_valve.grid(alpha=0.3)
+
+
 def trajectory_figure(runs: dict[str, Trajectory], stride: int = 0, title: str = "") -> Figure:
     """Ankle angle of each run against the reference over one stride's gait cycle, with the
     damper setting beneath (the paper's Simulation 1 figure; Fig. 7 style for several runs)."""
@@ -39,13 +49,8 @@ def trajectory_figure(runs: dict[str, Trajectory], stride: int = 0, title: str =
             reference_drawn = True
         ax_angle.plot(pct, run.column("theta_deg")[sel], lw=1.8, label=name)
         ax_damper.plot(pct, run.column("damper_deg")[sel], lw=1.4, label=name)
-    ax_angle.set_ylabel("ankle angle [deg]\n(dorsiflexion +)")
     ax_angle.legend(fontsize=8, loc="lower left")
-    ax_angle.grid(alpha=0.3)
-    ax_damper.set_ylabel("damper angle [deg]")
-    ax_damper.set_xlabel("gait cycle [%]")
-    ax_damper.set_ylim(-10, 280)
-    ax_damper.grid(alpha=0.3)
+    _angle_and_valve_axes(ax_angle, ax_damper, "gait cycle [%]", "damper angle [deg]")
     if title:
         ax_angle.set_title(title, fontsize=10)
     fig.tight_layout()
@@ -83,14 +88,9 @@ def walk_run_figure(runs: dict[str, Trajectory], title: str = "") -> Figure:
         notes.append(name + "\n" + "\n".join(f"  {k}: {np.nanmean(v):.2f}" for k, v in per_mode.items()))
     fig.text(0.835, 0.95, "RMSE over the mode\nwindow [deg]\n\n" + "\n\n".join(notes), fontsize=7,
              va="top", family="monospace")
-    ax_angle.set_ylabel("ankle angle [deg]\n(dorsiflexion +)")
     handles, names = ax_angle.get_legend_handles_labels()  # beneath the axes: no curve hidden
     fig.legend(handles, names, fontsize=7, loc="lower center", ncol=min(len(names), 8), frameon=False)
-    ax_angle.grid(alpha=0.3)
-    ax_valve.set_ylabel("valve angle [deg]")
-    ax_valve.set_xlabel("time [s]")
-    ax_valve.set_ylim(-10, 280)
-    ax_valve.grid(alpha=0.3)
+    _angle_and_valve_axes(ax_angle, ax_valve, "time [s]", "valve angle [deg]")
     if title:
         ax_angle.set_title(title.replace("\n", " "), fontsize=9)
     fig.tight_layout(rect=(0, 0.09, 0.83, 1))
