@@ -75,6 +75,7 @@ def project_config(tcfg: TrainConfig) -> ProjectConfig:
     if tcfg.training_scenario:
         scenario = load_scenario(tcfg.training_scenario)
         cfg.env.randomisation = scenario.randomisation
+        cfg.env.walk = scenario.walk_config  # a walk set's episodes are its walks
         cfg.gait = scenario.gait_config(cfg.gait)  # its gait dataset, if it names one
     mixture = [
         MixtureComponent(

@@ -269,3 +269,12 @@ def test_first_seeds_keeps_a_sets_first_seeds() -> None:
     two = held.first_seeds(2)
     assert two.seed_list == held.seed_list[:2] and two.walk_chain == held.walk_chain
     assert held.first_seeds(100).seed_list == held.seed_list
+
+
+def test_training_on_walks_walks_them() -> None:
+    from agents.train_config import TrainConfig
+    from agents.training import project_config
+
+    cfg = project_config(TrainConfig(training_scenario="walks"))
+    assert cfg.env.walk == load_scenario("walks").walk_config
+    assert project_config(TrainConfig(training_scenario="randomised")).env.walk is None
