@@ -201,7 +201,9 @@ WALK_ORACLE_METRIC = "rmse_mode_deg"
 MODE_METRICS = ("rmse_mode_deg", HEADLINE, "foot_slap_deg_s", "damper_energy_J", "servo_travel_deg")
 
 
-def mode_lines(rows: list[dict], specs: list[str], scenario: str) -> list[str]:
+def mode_lines(
+    rows: list[dict], specs: list[str], scenario: str, groups: dict[str, list[str]] | None = None
+) -> list[str]:
     """summary.md's table per mode of a walk set (none for steady sets): each controller's
     mean over all strides of that mode or kind of transition, on every seed."""
     mine = [r for r in rows if r["scenario"] == scenario and r.get("mode")]
@@ -224,6 +226,52 @@ def mode_lines(rows: list[dict], specs: list[str], scenario: str) -> list[str]:
                 means = [np.nanmean([float(r[m]) for r in sel]) for m in MODE_METRICS]
                 cells = " | ".join(f"{v:.2f}" if k < 2 else f"{v:.1f}" for k, v in enumerate(means))
                 lines.append(f"| {spec} | {mode} | {len(sel)} | {cells} |")
+    return [*lines, "", *mode_judgement(rows, specs, scenario, modes, groups or {})]
+
+
+def mode_judgement(
+    rows: list[dict], specs: list[str], scenario: str, modes: list[str], groups: dict[str, list[str]]
+) -> list[str]:
+    """Per mode of a walk, each policy (a group as one: its seeds pooled) against the mode's
+    best deployable baseline by the RMSE over the mode window (what the oracle minimises on a
+    walk): the gap closed from it and from feedforward:sensed, and the no-harm count."""
+    grouped = {m for members in groups.values() for m in members}
+    judged = {**groups, **{s: [s] for s in specs if s.startswith("policy:") and s not in grouped}}
+    if not judged:
+        return []
+    metric, baseline = WALK_ORACLE_METRIC, baseline_of(specs)
+    lines = [
+        f"Per mode against the mode's best deployable baseline (RMSE mode window; a group's seeds "
+        f"pooled; harm: scenario seeds worse than that baseline by more than {NO_HARM_MARGIN_DEG:g} deg):",
+        "",
+        f"| policy | mode | best deployable baseline [deg] | oracle [deg] | policy [deg] "
+        f"| gap closed from {baseline} | gap closed from the best | seeds worse than the best |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+
+    def mean(scores: dict[int, float]) -> float:
+        return float(np.mean(list(scores.values())))
+
+    for label, members in judged.items():
+        for mode in modes:
+            best = best_baseline(rows, specs, scenario, metric, mode)
+            runs = [per_seed(rows, m, scenario, metric, mode) for m in members]
+            if best is None or not all(runs):
+                continue
+            best_scores = per_seed(rows, best, scenario, metric, mode)
+            oracle = per_seed(rows, "oracle", scenario, metric, mode)
+            policy = float(np.mean([mean(r) for r in runs]))
+            closed = []
+            for reference in (baseline, best):
+                base = per_seed(rows, reference, scenario, metric, mode)
+                share = gap_closed(policy, mean(base), mean(oracle)) if base and oracle else None
+                closed.append("-" if share is None else f"{100.0 * share:.0f} %")
+            worse, n = (sum(v) for v in zip(*(harmed_seeds(r, best_scores) for r in runs)))
+            lines.append(
+                f"| {label} | {mode} | {best} {mean(best_scores):.2f} | "
+                f"{f'{mean(oracle):.2f}' if oracle else '-'} | {policy:.2f} | {' | '.join(closed)} | "
+                f"{worse} of {n} |"
+            )
     return [*lines, ""]
 
 
@@ -324,11 +372,14 @@ def interval95(values: np.ndarray) -> tuple[float, float]:
     return mean, (mean - lo) if np.isfinite(lo) else 0.0
 
 
-def per_seed(rows: list[dict], controller: str, scenario: str, metric: str) -> dict[int, float]:
-    """Each seed's mean over its strides (the seeds are the independent samples)."""
+def per_seed(
+    rows: list[dict], controller: str, scenario: str, metric: str, mode: str | None = None
+) -> dict[int, float]:
+    """Each seed's mean over its strides (the seeds are the independent samples); with `mode`,
+    over its strides of that mode of a walk only (seeds without one are left out)."""
     by_seed: dict[int, list[float]] = {}
     for r in rows:
-        if r["controller"] == controller and r["scenario"] == scenario:
+        if r["controller"] == controller and r["scenario"] == scenario and mode in (None, r.get("mode")):
             by_seed.setdefault(int(r["seed"]), []).append(float(r[metric]))
     return {s: float(np.mean(v)) for s, v in sorted(by_seed.items())}
 
@@ -425,12 +476,15 @@ def two_way_lines(rows: list[dict], members: list[str], scenario: str, baselines
     ]
 
 
-def best_baseline(rows: list[dict], specs: list[str], scenario: str) -> str | None:
+def best_baseline(
+    rows: list[dict], specs: list[str], scenario: str, metric: str = HEADLINE, mode: str | None = None
+) -> str | None:
     """The deployable baseline (`is_deployable_baseline`) with the lowest mean RMSE 10-55 %
-    over this set's seeds: what could be fitted instead of a policy (None if none ran)."""
+    (or `metric`, on one `mode`'s strides) over this set's seeds: what could be fitted instead
+    of a policy (None if none ran)."""
     means = {}
     for spec in specs:
-        scores = per_seed(rows, spec, scenario, HEADLINE) if is_deployable_baseline(spec) else {}
+        scores = per_seed(rows, spec, scenario, metric, mode) if is_deployable_baseline(spec) else {}
         if scores:
             means[spec] = float(np.mean(list(scores.values())))
     return min(means, key=means.__getitem__) if means else None
@@ -552,7 +606,7 @@ def summary_markdown(
                 f"differ by {np.mean(spread):.3f} deg on average, {np.max(spread):.3f} deg at most.",
             ]
         lines.append("")
-        lines += mode_lines(rows, specs, name)
+        lines += mode_lines(rows, specs, name, groups)
         for label, members in (groups or {}).items():
             lines += group_section(rows, label, members, name, specs)
     return "\n".join(lines)

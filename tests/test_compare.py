@@ -428,3 +428,29 @@ def test_output_file_names_hold_no_colon(tmp_path, paper_cfg, capsys):
     names = sorted(p.name for p in (tmp_path / "cmp").iterdir())
     assert "trajectories_my_subjects-S01.png" in names and not any(":" in n for n in names)
     assert "## my_subjects:S01" in (tmp_path / "cmp" / "summary.md").read_text()  # the set keeps its name
+
+
+def test_a_walk_set_judges_each_mode_against_its_own_best_deployable_baseline():
+    """Level strides: feedforward:sensed is the best baseline (2.0); stairs: rule-based (5.0).
+    The policy is judged against each by the mode window's RMSE, and harms one stairs seed."""
+    members = [f"policy:r/seed-{k}/best" for k in range(2)]
+    scores = {  # per controller, (level, stairs) on seeds 0 and 1
+        "feedforward:sensed": [(2.0, 8.0), (2.0, 8.0)], "rule-based": [(4.0, 5.0), (4.0, 5.0)],
+        "oracle": [(1.0, 3.0), (1.0, 3.0)], members[0]: [(1.5, 5.5), (1.5, 4.0)],
+        members[1]: [(1.5, 4.0), (1.5, 4.0)],
+    }
+    rows = [
+        {"controller": spec, "scenario": "w", "seed": seed, "stride": k, "mode": mode,
+         "rmse_mode_deg": value[k], "rmse_10_55_deg": value[k], "foot_slap_deg_s": 0.0,
+         "damper_energy_J": 0.0, "servo_travel_deg": 100.0, "rmse_stance_deg": 0.0, "end_stop_hits": 0.0}
+        for spec, per_seed in scores.items() for seed, value in enumerate(per_seed)
+        for k, mode in enumerate(("level", "stairs_ascent"))
+    ]
+    text = summary_markdown(rows, list(scores), ["w"], {"w": [0.0]}, {"policy:r/seed-*/best": members})
+    level = next(x for x in text.splitlines() if x.startswith("| policy:r/seed-*/best | level |"))
+    stairs = next(x for x in text.splitlines() if x.startswith("| policy:r/seed-*/best | stairs_ascent |"))
+    assert [c.strip() for c in level.split("|")[3:9]] == [
+        "feedforward:sensed 2.00", "1.00", "1.50", "50 %", "50 %", "0 of 4"]
+    # stairs: the policy's mean 4.375; from rule-based's gap of 2: 31 %; seed 0 of seed-0 harms
+    assert [c.strip() for c in stairs.split("|")[3:9]] == [
+        "rule-based 5.00", "3.00", "4.38", "72 %", "31 %", "1 of 4"]
