@@ -11,10 +11,10 @@ import sys
 import tempfile
 from pathlib import Path
 
-from agents.project_config import DEFAULT_PROJECT_YAML, load_config
+from agents.project_config import DEFAULT_PROJECT_YAML, ProjectConfig, load_config
 from ankle.arguments import DEFAULTS, add_config_args, non_negative_int
 from configs.schema import ConfigError
-from hardware.hardware_config import DEFAULT_HARDWARE_YAML, load_hardware
+from hardware.hardware_config import DEFAULT_HARDWARE_YAML, HardwareConfig, load_hardware
 
 
 def _check(option: str, value: float | None, low: float, high: float = math.inf, above: bool = False) -> None:
@@ -113,6 +113,40 @@ def cmd_deploy(args: argparse.Namespace) -> int:
     return 0
 
 
+def _emulate_simavr(args: argparse.Namespace, cfg: ProjectConfig, hw: HardwareConfig) -> int:
+    """`ankle emulate --board simavr`: both firmwares in simavr, the walk as their plant."""
+    from hardware.simavr_plant import SimavrPlant, parse_board_fault
+
+    python_only = {
+        "--stall": args.stall, "--unplug": args.unplug, "--garbage-per-s": args.garbage_per_s,
+        "--drop-fraction": args.drop_fraction, "--frame-rate-hz": args.frame_rate_hz,
+        "--link-dir": args.link_dir, "--view web": args.view == "web",
+    }
+    given = [name for name, value in python_only.items() if value]
+    given += ["--transport"] if args.transport != "pty" else []
+    if given:
+        raise ConfigError(f"{', '.join(given)}: not with --board simavr (its faults: --board-fault)")
+    faults = [parse_board_fault(spec) for spec in args.board_fault]
+    plant = SimavrPlant(cfg, hw, args.firmware_dir, seed=args.seed, rest_s=args.rest_s, faults=faults)
+    ports = plant.start()
+    print(json.dumps({**ports, "protocol": "framed", "board": "simavr"}), flush=True)
+    try:
+        plant.run(args.duration, from_first_command=args.clock_from_first_command)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        plant.close()
+    if args.truth:
+        plant.write_truth(args.truth)
+    r = plant.record
+    print(
+        f"simavr boards stopped after {len(r.frames)} frames, {len(r.commands)} commands, "
+        f"{len(r.pulses)} servo pulses; {plant.harness_note}",
+        file=sys.stderr,
+    )
+    return 0
+
+
 def cmd_emulate(args: argparse.Namespace) -> int:
     from agents.interrupt import sigterm_as_ctrl_c
     from agents.scenario_runs import load_scenario
@@ -141,6 +175,10 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         parse_windows("--unplug", args.unplug),
         from_first_command=args.clock_from_first_command,
     )
+    if args.board == "simavr":
+        return _emulate_simavr(args, cfg, hw)
+    if args.board_fault:
+        raise ConfigError("--board-fault: needs --board simavr (the Python boards: --stall, --unplug, ...)")
     link_dir = str(args.link_dir) if args.link_dir else tempfile.mkdtemp(prefix="ankle-emulator-")
     with web_view(hw.view, args.view, args.view_port) as view:
         emulator = Emulator(
@@ -315,6 +353,26 @@ def _add_emulate(sub: argparse._SubParsersAction) -> None:
         "--make-force-models",
         action="store_true",
         help="train the simulated foot's force models that `ankle deploy` uses on this stream, then exit",
+    )
+    p.add_argument(
+        "--board",
+        choices=["python", "simavr"],
+        default="python",
+        help="the boards: emulated in Python, or both firmwares in simavr with ten simulated "
+        "MLX90393 (docs/hardware-in-the-loop.md; `make firmware` first)",
+    )
+    p.add_argument(
+        "--firmware-dir",
+        type=Path,
+        default=Path("build/firmware"),
+        help="--board simavr: where `make firmware` put them",
+    )
+    p.add_argument(
+        "--board-fault",
+        action="append",
+        default=[],
+        help="--board simavr: chipK-nack|stuck|error, bus-hang, sensor-noise=P, servo-noise=P @START+LENGTH, "
+        "or sensor-reset@START (s, on the run's clock); repeatable",
     )
     p.set_defaults(func=cmd_emulate)
 

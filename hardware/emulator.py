@@ -50,14 +50,14 @@ from agents.project_config import ProjectConfig
 from envs.damper import Damper
 from envs.env_core import episode_generator, reset_episodes
 from envs.scenario_sets import ScenarioSet
-from envs.simulator import S_THETA, AnkleBatch
+from envs.simulator import AnkleBatch
 from hardware.anyskin import encode_anyskin
 from hardware.framed import FramedReader, PacketType, ack_payload, encode, parse_servo, sensor_payload
 from hardware.hardware_config import HardwareConfig
 from hardware.loop import steady_heap
 from hardware.safety import safe_servo_deg
+from hardware.walk_model import StrideSamples, WalkModel
 from hardware.web_view import RateMeter, SnapshotSink, ViewSnapshot
-from sensing.magnetometer import FootSensor, SensorSession
 from sensing.stance import Stance, classify
 
 COMMAND_TIMEOUT_S = 0.1  # the servo firmware's: no command this long, the safe angle
@@ -164,28 +164,6 @@ class SocketEndpoint:
         self.server.close()
 
 
-@dataclass
-class StrideSamples:
-    """What the frames of one stride are interpolated from, one row per control step plus the
-    stride's end (which is the next stride's start): true forces (rows, 2) N [rear, fore], the
-    session's raw channels (rows, 30) uT and the chips' temperature (rows,) degC."""
-
-    forces_N: np.ndarray
-    channels_uT: np.ndarray
-    temperature_degC: np.ndarray
-
-    def last(self) -> StrideSamples:
-        return StrideSamples(self.forces_N[-1:], self.channels_uT[-1:], self.temperature_degC[-1:])
-
-    def then(self, later: StrideSamples) -> StrideSamples:
-        """These rows followed by `later`'s."""
-        return StrideSamples(
-            np.vstack([self.forces_N, later.forces_N]),
-            np.vstack([self.channels_uT, later.channels_uT]),
-            np.concatenate([self.temperature_degC, later.temperature_degC]),
-        )
-
-
 class Emulator:
     """The prototype (both boards, the ankle, the foot's sensors) on two links; see the
     module docstring. `run()` plays it in real time; `truth` and `command_log` record it."""
@@ -239,17 +217,8 @@ class Emulator:
         self.dropped_frames = 0
         self.late_frames = 0
         self.rate = RateMeter()
-        rate_hz = cfg.integrator.control_rate_hz
-        self.sensor_session = SensorSession(
-            FootSensor(cfg.sensing.foot), rate_hz, np.random.default_rng(int(self.rng.integers(2**63)))
-        )
-        # the stride boundary's sample, read once: the end of one stride's last interval and
-        # the start of the next stride (the same instant)
-        self._boundary = self._read_session(self._stride_forces_N()[:1])
-        self.rest_s = rest_s  # the unloaded rest before the walk, after the first command
-        self.resting = rest_s > 0.0
-        self._samples = self._boundary.then(self._boundary) if self.resting else self._stride_samples()
-        self._previous_ankle_deg = float(np.degrees(self.batch.state[0, S_THETA]))
+        session_rng = np.random.default_rng(int(self.rng.integers(2**63)))
+        self.walk = WalkModel(cfg, self.batch, session_rng, rest_s)
         self.unplugged = False
 
     def _link(self, kind: str, name: str) -> str:
@@ -263,63 +232,30 @@ class Emulator:
         os.symlink(name, path)
         return path
 
-    def _stride_forces_N(self) -> np.ndarray:
-        """True forces (steps + 1, 2) of the current stride, its end sample included."""
-        b = self.batch
-        n = int(b.steps_in_stride[0]) + 1
-        return np.column_stack([b.force_rear_N[0, :n], b.force_fore_N[0, :n]])
+    @property
+    def _samples(self) -> StrideSamples:
+        return self.walk.samples
 
-    def _read_session(self, forces_N: np.ndarray) -> StrideSamples:
-        """The session's next samples for true forces (T, 2)."""
-        temperature = self.sensor_session.temperature_degC(forces_N.shape[0])
-        channels = self.sensor_session.read(forces_N, temperature_degC=temperature)
-        return StrideSamples(forces_N, channels, temperature)
-
-    def _stride_samples(self) -> StrideSamples:
-        """The current stride's samples: the boundary sample the last stride (or the rest)
-        ended on, then this stride's own; its last row becomes the next boundary."""
-        samples = self._boundary.then(self._read_session(self._stride_forces_N()[1:]))
-        self._boundary = samples.last()
-        return samples
+    @property
+    def resting(self) -> bool:
+        return self.walk.resting
 
     def _model_step(self, t_s: float) -> None:
-        """One control step of the prototype: the servo board's watchdog, then the rest (the
-        session read at zero force, the ankle still) until `rest_s` after the first command,
-        or the ankle model's step, with a new stride's samples when one begins."""
-        self._previous_ankle_deg = float(np.degrees(self.batch.state[0, S_THETA]))
+        """One control step of the prototype: the servo board's watchdog, then the walk's step
+        under the applied command (or its rest until `rest_s` after the first command)."""
         self._check_command_timeout(t_s)
-        if self.resting:
-            if not self.command_log or t_s - self.command_log[0][0] < self.rest_s:
-                self._boundary = self._read_session(np.zeros((1, 2)))
-                self._samples = self._boundary.then(self._boundary)
-                return
-            self.resting = False  # the first stride starts on the rest's last sample
-            self._samples = self._stride_samples()
-            return
-        self.batch.step(np.array([self.command_deg]))
-        if self.batch.step_index[0] == 0:  # a new stride began
-            self._samples = self._stride_samples()
+        since_first = t_s - self.command_log[0][0] if self.command_log else -np.inf
+        self.walk.step(self.command_deg, since_first, t_s)
 
     def _frame(self, t_s: float, fraction: float) -> tuple[bytes, tuple[float, float, float, int]]:
         """The sensor frame at `fraction` (0..1) of the way from this control step to the next,
         and its truth (rear force N, fore force N, ankle deg, stride label), which `run` records
         with the time the frame leaves."""
-        k = 0 if self.resting else int(self.batch.step_index[0])
-        x = self._samples
-
-        def at(rows: np.ndarray) -> np.ndarray:
-            return (1 - fraction) * rows[k] + fraction * rows[k + 1]
-
-        channels = at(x.channels_uT).reshape(-1, 3)
-        values = np.hstack([np.full((channels.shape[0], 1), at(x.temperature_degC)), channels])
-        ankle_now = float(np.degrees(self.batch.state[0, S_THETA]))
-        ankle_deg = (1 - fraction) * self._previous_ankle_deg + fraction * ankle_now
-        rear, fore = at(x.forces_N)
+        values, truth = self.walk.at(fraction)
         self.seq += 1
-        truth = (float(rear), float(fore), ankle_deg, int(self.batch.stride_label[0]))
         if self.hw.sensor.protocol == "anyskin":
             return encode_anyskin(values), truth
-        angle = ankle_deg if self.hw.ankle_angle_in_frames else float("nan")
+        angle = truth[2] if self.hw.ankle_angle_in_frames else float("nan")
         return encode(PacketType.SENSOR, self.seq, sensor_payload(values, angle, int(t_s * 1e3) + 1)), truth
 
     def _read_commands(self, now_s: float) -> None:
@@ -452,8 +388,9 @@ class Emulator:
         self.servo.close()
 
     def write_truth(self, path: Path) -> Path:
-        """The record as CSVs, each replaced atomically: the true forces per frame (`path`)
-        and each command as it came back (`path` with suffix .commands.csv, returned)."""
+        """The record as CSVs, each replaced atomically: the true forces per frame (`path`),
+        each command as it came back (`path` with suffix .commands.csv, returned) and the
+        walk's control steps (.steps.csv)."""
 
         def write_csv(target: Path, rows: np.ndarray, header: str, fmt: list[str]) -> None:
             text = io.StringIO()
@@ -463,6 +400,7 @@ class Emulator:
         truth = np.array(self.truth).reshape(-1, 6)
         header = "seq,t_sent_s,force_rear_N,force_fore_N,ankle_deg,stride_label"
         write_csv(Path(path), truth, header, ["%d", "%.6f", "%.3f", "%.3f", "%.4f", "%d"])
+        self.walk.write_steps(Path(path).with_suffix(".steps.csv"))
         commands = Path(path).with_suffix(".commands.csv")
         write_csv(
             commands, np.array(self.command_log).reshape(-1, 3), "t_received_s,servo_deg,sensor_seq",

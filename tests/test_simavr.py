@@ -411,3 +411,53 @@ def test_board_faults_are_flagged_in_the_packet_not_sent_as_stale_values(sensor_
     restart = seqs.index(0, seqs.index(seq_before))
     assert restart > 0 and seqs[restart:] == list(range(len(seqs) - restart))
     assert np.isfinite(board.frames[-1][1].values).all()
+
+
+def test_the_whole_prototype_in_the_loop_and_faults_at_the_board_drive_the_safe_setting(build, tmp_path):
+    """`ankle emulate --board simavr` (both firmwares, ten simulated chips, the walk as their
+    plant) under the unchanged `ankle deploy`: the walk's frames reach the host at ~100 Hz and
+    its commands move the servo; a chip's NACK, a hung bus, a noisy streamer UART and a
+    brown-out of the streamer each put the servo pulse at the safe 1500 us within 0.3 s, and
+    the deployer takes control back after each (its log's recoveries)."""
+    quick = ["--set", "sensing.force_model.epochs=50"]  # the force models cached by the deploy test
+    cli = [sys.executable, "-m", "ankle.cli"]
+    make = [*cli, "emulate", "--make-force-models", *quick]
+    subprocess.run(make, check=True, capture_output=True, cwd=ROOT)
+    faults = {"chip3-nack": 0.8, "bus-hang": 1.8, "sensor-noise=0.05": 2.8, "sensor-reset": 3.8}
+    truth = tmp_path / "truth.csv"
+    emulate = subprocess.Popen(
+        [*cli, "emulate", "--board", "simavr", "--firmware-dir", str(build), "--duration", "4.5",
+         "--clock-from-first-command", "--truth", str(truth), *quick,
+         *(a for kind, t in faults.items() for a in ("--board-fault", f"{kind}@{t}+0.4"))],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+    )
+    try:
+        ports = json.loads(emulate.stdout.readline())
+        deploy = subprocess.run(
+            [*cli, "deploy", "--controller", "feedforward:sensed", "--sensor-port", ports["sensor_port"],
+             "--servo-port", ports["servo_port"], "--duration", "5", "--log", str(tmp_path / "log.csv"),
+             "--quiet", *quick],
+            capture_output=True, text=True, timeout=120, cwd=ROOT,
+        )
+        assert deploy.returncode == 0, deploy.stderr
+        assert emulate.wait(timeout=30) == 0, emulate.stderr.read()
+    finally:
+        emulate.kill()
+    chain = json.loads(truth.with_suffix(".chain.json").read_text())
+    t0 = chain["commands"][0][0]  # the faults' clock: from the first command
+    pulses = np.array(chain["pulses"])
+    rise, width = pulses[:, 0] - t0, pulses[:, 1]
+    frames = np.array([f[0] for f in chain["frames"]]) - t0
+    assert np.count_nonzero((frames > 0.1) & (frames < 0.8)) >= 60  # ~100 Hz to the host
+    safe = np.abs(width - 1500.0) <= 15.0
+    assert (~safe[(rise > 0.1) & (rise < 0.8)]).sum() >= 10  # the controller moves the servo
+    for kind, t in faults.items():
+        if kind == "sensor-reset":  # a restart: the watchdog, then the new count is heard
+            assert safe[(rise > t) & (rise < t + 0.3)].any(), kind
+            continue
+        during = (rise > t + 0.3) & (rise < t + 0.4)
+        assert during.any() and safe[during].all(), kind  # safe within 0.3 s, while it lasts
+    rows = list(csv.DictReader((tmp_path / "log.csv").open()))
+    first = next(k for k, r in enumerate(rows) if r["sent"] == "1")
+    recovered = [r for r in rows[first:] if "recovered" in r["events"]]
+    assert len(recovered) >= len(faults)  # and control came back after each

@@ -8,7 +8,8 @@
 // has ten simulated MLX90393 behind a TCA9548A on its TWI (sensor_bus.c) and an ankle encoder
 // on A0 (0..5 V over -90..+90 deg). Both boards run in lockstep with each other, in slices of
 // 100 us of simulated time, and never ahead of real time (the host's deployer runs on the wall
-// clock), so simulated time tracks the host's; the most it fell behind is printed at exit.
+// clock), so simulated time tracks the host's; up to 20 ms behind they catch up, beyond that
+// (the machine busy) they do not rush: the stall is counted and printed at exit.
 //
 // With --plant the harness also runs in lockstep with a plant (the Python ankle and sensor
 // simulators) over stdin/stdout: every --step seconds of simulated time (default 0.01, the
@@ -29,7 +30,7 @@
 //   in TIME_S BYTES         bytes handed to the servo board's UART
 // and with --sensor:
 //   frame TIME_S SEQ        the last byte of SENSOR packet SEQ left the streamer's UART
-//   command TIME_S SENSOR_SEQ  the servo board's UART got a SERVO packet answering SENSOR_SEQ
+//   command TIME_S SENSOR_SEQ DEG  the servo board's UART got a SERVO packet (answering SENSOR_SEQ)
 //   conv TIME_S             chip 0 (rear m1) finished a conversion
 // The ptys' slaves stay open here, so a client may close and reopen them (as after a replug).
 // SIGINT/SIGTERM, the end of stdin (with --plant) or of the parent process end it (exit 0);
@@ -115,7 +116,11 @@ static void watch_byte(board_t* b, uint8_t byte, double t) {
     if (at >= 0 && at < 6) w->payload[at] = byte;
     if (--w->remaining == 0) {
       if (w->type == 1 && b == sensor) printf("frame %.6f %u\n", t, w->seq);
-      if (w->type == 2 && b == servo) printf("command %.6f %u\n", t, (unsigned)(w->payload[4] | w->payload[5] << 8));
+      if (w->type == 2 && b == servo) {
+        float angle;
+        memcpy(&angle, w->payload, 4);  // little-endian, as the host
+        printf("command %.6f %u %.4f\n", t, (unsigned)(w->payload[4] | w->payload[5] << 8), angle);
+      }
       w->have = 0;
     }
     return;
@@ -342,8 +347,14 @@ int main(int argc, char** argv) {
     while (boards[i].avr->cycle < boot) avr_run(boards[i].avr);  // Serial.begin and the timer set-up
   const avr_cycle_count_t step_cycles = (avr_cycle_count_t)(step * boards[0].avr->frequency + 0.5);
   avr_cycle_count_t next_step = boot + step_cycles;
-  double behind_max = 0.0;
-  const double t0 = wall_s(), sim0 = sim_s(&boards[0]);
+  // A little behind the wall clock, the boards run flat out to catch up; more than CATCH_UP_S
+  // behind (a stall: the machine busy), they do not (the host would see simulated time rush
+  // by): the stall is counted and time slips.
+  const double CATCH_UP_S = 0.02;
+  double behind_max = 0.0, slipped_s = 0.0;
+  unsigned slips = 0;
+  double t0 = wall_s();
+  const double sim0 = sim_s(&boards[0]);
   while (!stopping && state != cpu_Done && state != cpu_Crashed) {
     avr_cycle_count_t until = boards[0].avr->cycle + slice;
     for (int i = 0; i < n_boards && state != cpu_Done && state != cpu_Crashed; ++i)
@@ -360,18 +371,23 @@ int main(int argc, char** argv) {
     }
     fflush(stdout);
     double ahead = (sim_s(&boards[0]) - sim0) - (wall_s() - t0);  // real time: never run ahead
-    if (ahead > 0) {
+    if (ahead > 0.001) {  // a sleep shorter than the scheduler's tick would overshoot
       struct timespec d = {0, (long)(ahead * 1e9)};
       nanosleep(&d, NULL);
-    } else if (-ahead > behind_max) {
-      behind_max = -ahead;
+    } else if (-ahead > CATCH_UP_S) {  // a stall (the machine busy): slip, not a rush to catch up
+      t0 -= ahead;
+      slips++;
+      slipped_s -= ahead;
+      if (-ahead > behind_max) behind_max = -ahead;
     }
     if (duration >= 0 && sim_s(&boards[0]) - sim0 >= duration) break;
   }
   for (int i = 0; i < n_boards; ++i) { close(boards[i].master); close(boards[i].slave); }
   if (sensor)
-    fprintf(stderr, "ankle-simavr: %.3f s simulated, at most %.1f ms behind real time; %llu conversions, %llu STARTs refused by the hung bus\n",
-            sim_s(&boards[0]) - sim0, 1e3 * behind_max, (unsigned long long)bus.conversions, (unsigned long long)bus.refused_starts);
+    fprintf(stderr, "ankle-simavr: %.3f s simulated; %u stalls behind real time (longest %.1f ms, %.1f ms in all); "
+            "%llu conversions, %llu STARTs refused by the hung bus\n",
+            sim_s(&boards[0]) - sim0, slips, 1e3 * behind_max, 1e3 * slipped_s,
+            (unsigned long long)bus.conversions, (unsigned long long)bus.refused_starts);
   if (state == cpu_Crashed) { fprintf(stderr, "ankle-simavr: the firmware crashed\n"); return 1; }
   return 0;
 }

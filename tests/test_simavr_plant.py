@@ -1,0 +1,57 @@
+"""The simavr plant's pieces that need no simulator: the board faults' grammar, the pulse map,
+and the chain's latency and RMSE arithmetic on hand-made events (tests/test_simavr.py runs
+the real thing)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ankle.hil_report import chain_latency_s, stride_rmse_10_55
+from configs.schema import ConfigError
+from hardware.simavr_plant import parse_board_fault
+from hardware.walk_model import STEP_COLUMNS
+
+
+def test_board_faults_parse_into_the_harness_lines_and_bad_ones_name_the_spec():
+    f = parse_board_fault("chip3-nack@1.5+0.25")
+    assert (f.start_s, f.length_s, f.on, f.off) == (1.5, 0.25, "fault chip 3 nack", "fault chip 3 none")
+    assert parse_board_fault("bus-hang@2+1").on == "fault bus hang"
+    assert parse_board_fault("sensor-noise=0.01@0+2").on == "noise sensor 0.01"
+    reset = parse_board_fault("sensor-reset@4")
+    assert (reset.on, reset.off) == ("reset sensor", None)
+    for bad in ("chip10-nack@1+1", "chip3-melt@1+1", "bus-hang", "bus-hang@-1+1", "servo-noise=2@1+1", "x@1"):
+        with pytest.raises(ConfigError, match="--board-fault"):
+            parse_board_fault(bad)
+
+
+def test_chain_latency_splits_each_pulse_into_its_hops():
+    """A frame converted at 0 s, its last byte out at 8.7 ms, its command at the servo board at
+    10 ms; the pulse rises at 20 ms with the command's width (30 deg: 1750 us)."""
+    chain = {
+        "frames": [(0.0087, 5, 0.0)],
+        "commands": [(0.010, 5, 30.0)],
+        "pulses": [(0.000, 1500.0), (0.020, 1750.0), (0.040, 1750.0)],
+    }
+    hops = chain_latency_s(chain, 120.0)
+    assert hops["total"].size == 1  # the second 1750 us pulse carries no new command
+    uart = 15 * 10 / 115_200
+    assert hops["i2c_uart"][0] == pytest.approx(0.0087)
+    assert hops["host"][0] == pytest.approx(0.0013)
+    assert hops["servo_frame"][0] == pytest.approx(0.020 - 0.010 - uart)
+    assert hops["total"][0] == pytest.approx(0.020 + 1750e-6)
+    wrong = {**chain, "pulses": [(0.020, 1600.0)]}  # not the command's width: not counted
+    assert chain_latency_s(wrong, 120.0)["total"].size == 0
+
+
+def test_stride_rmse_is_over_10_to_55_percent_of_whole_strides():
+    rows = []
+    for stride in range(3):
+        for pct in np.linspace(0, 100, 101):
+            row = dict.fromkeys(STEP_COLUMNS, 0.0)
+            error = 2.0 if 10 <= pct <= 55 else 50.0  # outside the window: not counted
+            row.update(stride=stride, gait_pct=pct, ankle_deg=error * (stride + 1), theta_ref_deg=0.0)
+            rows.append([row[c] for c in STEP_COLUMNS])
+    rest = [dict.fromkeys(STEP_COLUMNS, 0.0) | {"stride": -1, "ankle_deg": 99.0}]
+    steps = np.array([[r[c] for c in STEP_COLUMNS] for r in rest] + rows)
+    assert stride_rmse_10_55(steps) == pytest.approx([2.0, 4.0])  # the last stride may be cut short
