@@ -38,7 +38,6 @@ import json
 import multiprocessing
 import os
 import time
-import zipfile
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -61,6 +60,7 @@ from agents.scenario_runs import (
 )
 from agents.train_config import PretrainConfig
 from configs.schema import ConfigError
+from configs.untrusted import MiB, read_npz
 from envs.env_config import RandomisationConfig
 from envs.scenario_sets import SeedRange
 from envs.schedule import commands_from_actions
@@ -73,6 +73,7 @@ if TYPE_CHECKING:
     from agents.policy import PolicyController
 
 PLANS_FORMAT = 1
+MAX_PLANS_CACHE_BYTES = 1024 * MiB  # servo plans per seed: a few kB each
 
 
 def pretrain_scenarios(
@@ -147,9 +148,8 @@ def oracle_plans(
     cached: dict[str, np.ndarray] = {}
     if path.is_file():
         try:
-            with np.load(path, allow_pickle=False) as data:
-                cached = {name: data[name] for name in data.files}
-        except (OSError, EOFError, zipfile.BadZipFile, ValueError) as exc:  # a miss: planned again
+            cached = read_npz(path, f"the plans cache {path}", MAX_PLANS_CACHE_BYTES)  # bounded
+        except (OSError, ValueError) as exc:  # a miss: planned again
             why = type(exc).__name__
             print(f"pretrain: the plans cache {path} is unreadable ({why}); planning anew", flush=True)
     seeds = scenario.seed_list

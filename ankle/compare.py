@@ -23,7 +23,6 @@ import multiprocessing
 import os
 import re
 import sys
-import zipfile
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -48,6 +47,8 @@ from agents.rollout import Trajectory
 from agents.scenario_runs import ScenarioSet, run_scenario, scenario_batch
 from ankle.oracle_gap import gap_closed, gap_closed_where_defined, share_of_gap
 from ankle.seed_stats import SeedSummary, summarise_seeds, t_interval, two_way_ci
+from configs.schema import ConfigError
+from configs.untrusted import MiB, read_npz
 from envs.metrics import METRIC_NAMES
 from envs.walks import NOT_A_WALK, STRIDE_LABELS
 
@@ -57,6 +58,7 @@ HEADLINE = "rmse_10_55_deg"
 TABLE_METRICS = (HEADLINE, "rmse_stance_deg", "end_stop_hits", "servo_travel_deg")
 # Oracle units are heavy (an optimisation per stride): they get one seed each.
 CHUNK_SEEDS = {"oracle": 1}
+MAX_CACHE_ENTRY_BYTES = 256 * MiB  # a unit's rows and one example trajectory: megabytes
 SEED_FOLDER = re.compile(r"(?<=/)seed-\d+(?=/|$)")  # a whole folder name: not reseed-1
 # Below this, a controller "beating" the oracle is rounding, not a failure of the optimiser.
 ORACLE_TOLERANCE_DEG = 1e-6
@@ -178,16 +180,18 @@ def load_unit(path: Path) -> UnitResult | None:
     """A cached unit, or None (said in one line) when the file is damaged: a cache entry that
     cannot be read is a miss, recomputed and replaced, not the end of the comparison."""
     try:
-        with np.load(path, allow_pickle=False) as data:
-            meta = json.loads(str(data["meta"]))
-            example = None
-            if meta["metrics"] is not None:
-                label = data.get("example_label", None)
-                example = Trajectory(data["example_rows"], data["example_stride"], meta["metrics"], label)
-            spread = data["spread"].tolist()
-            return UnitResult(meta["controller"], meta["scenario"], meta["rows"], example, spread)
-    except (OSError, EOFError, zipfile.BadZipFile, KeyError, TypeError, ValueError) as exc:
-        print(f"compare: cache entry {path} unreadable ({type(exc).__name__}); recomputing it", flush=True)
+        data = read_npz(path, f"cache entry {path}", MAX_CACHE_ENTRY_BYTES)  # bounded, no pickle
+        meta = json.loads(str(data["meta"]))
+        example = None
+        if meta["metrics"] is not None:
+            label = data.get("example_label", None)
+            example = Trajectory(data["example_rows"], data["example_stride"], meta["metrics"], label)
+        spread = data["spread"].tolist()
+        return UnitResult(meta["controller"], meta["scenario"], meta["rows"], example, spread)
+    except (OSError, KeyError, TypeError, ValueError, RecursionError) as exc:
+        why = str(exc).removeprefix(f"cache entry {path}: ") if isinstance(exc, ConfigError) else ""
+        why = why or type(exc).__name__
+        print(f"compare: cache entry {path} unreadable ({why}); recomputing it", flush=True)
         return None
 
 

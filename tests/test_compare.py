@@ -321,7 +321,9 @@ def test_a_damaged_cache_entry_is_recomputed_and_replaced(tmp_path, paper_cfg, c
     (entry,) = cache.glob("unit-*.npz")
     entry.write_bytes(entry.read_bytes()[:100])  # a copy cut short (a full disk, a kill mid-copy)
     again = cmp.compare(paper_cfg, ["fixed:135"], [scenario], jobs=1, progress=False, cache_dir=cache)
-    assert again.rows == first.rows and "unreadable (BadZipFile); recomputing it" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert again.rows == first.rows and "unreadable (refused, not an arrays-only .npz" in out
+    assert "recomputing it" in out
     assert cmp.load_unit(entry) is not None  # replaced whole
 
 
