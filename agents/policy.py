@@ -20,7 +20,7 @@ from configs.schema import ConfigError, short_repr
 from envs.env_config import ActionConfig, ObservationConfig, PhaseEstimateConfig
 from envs.kernel_args import BoundKernel
 from envs.observation import ObservationBuilder, observation_names
-from envs.schedule import action_params, commands_from_actions
+from envs.schedule import action_params, authorities, commands_from_actions
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -46,7 +46,7 @@ class PolicyController(Controller):
         # schedule and servo: `command_from_action`, as in the environment's kernel
         self.action_cfg = ActionConfig(**info["action"].get("config", {}))
         phase = cfg.controllers.phase_estimate
-        self.builder = ObservationBuilder(self.obs_cfg, cfg.dynamics(), phase, self.action_cfg.reads_schedule)
+        self.builder = ObservationBuilder(self.obs_cfg, cfg.dynamics(), phase, self.action_cfg)
         control_dt_s = cfg.integrator.control_dt_s
         self.action = action_params(self.action_cfg, cfg.servo, cfg.controllers.feedforward, control_dt_s)
         self._command = BoundKernel(commands_from_actions)
@@ -138,8 +138,9 @@ class PolicyController(Controller):
             overridden = last_command != self.asked_deg
             applied = np.where(np.isnan(self.base_deg), 0.0, last_command - self.base_deg)
             self.last_correction_deg = np.where(overridden, applied, self.last_correction_deg)
+        authority = authorities(self.builder.state, self.action)
         command, self.last_correction_deg = self._command(
-            action, phase, last_command, self.last_correction_deg
+            action, phase, last_command, self.last_correction_deg, authority
         )
         if self.action.filter_residual:
             self.asked_deg = command

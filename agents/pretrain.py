@@ -249,8 +249,9 @@ class PlanRecorder(Controller):
         if self.replay_params is not None:  # the oracle drives late swing too (module docstring)
             last = np.ascontiguousarray(reading.last_command_deg, dtype=float)
             phase = self.observer.builder.phase_pct
+            # the oracle's plan is replayed whole: the correction at full authority
             command, self.replay_correction_deg = commands_from_actions(
-                self.pending, phase, last, last_correction, self.replay_params
+                self.pending, phase, last, last_correction, np.ones_like(last), self.replay_params
             )
         observed = self.observer.last_observation
         self.observations.append(np.array(observed[planned_step], dtype=np.float32))

@@ -276,6 +276,29 @@ class RewardConfig(StrictModel):
     residual_weight_per_deg: float = Field(0.0, ge=0.0)
 
 
+class AuthorityConfig(StrictModel):
+    """Earned authority, the residual's guard against doing harm where the schedule fits
+    (docs/no-harm.md): the correction a residual action asks for is scaled by
+        authority = clip((E - from_error_deg) / (full_error_deg - from_error_deg), 0, 1),
+    E the RMS tracking error of the last whole sensed stride over its sensed 10-55 % (the
+    measured angle against the reference at the sensed phase: what the prototype knows). A
+    wearer the schedule tracks within `from_error_deg` gets the schedule and nothing else; the
+    correction earns full weight from `full_error_deg`. Until a whole stride has been seen the
+    authority is `before_first_stride`."""
+
+    from_error_deg: float = Field(ge=0.0, le=30.0)
+    full_error_deg: float = Field(gt=0.0, le=60.0)
+    before_first_stride: float = Field(1.0, ge=0.0, le=1.0)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> AuthorityConfig:
+        if self.full_error_deg <= self.from_error_deg:
+            raise ValueError(
+                f"full_error_deg={self.full_error_deg:g} must be above from_error_deg={self.from_error_deg:g}"
+            )
+        return self
+
+
 class ActionConfig(StrictModel):
     """What the action in [-1, 1] means. `absolute`: the servo angle over its travel.
     `residual`: a correction of up to +-`residual_range_deg` (servo deg) added to the
@@ -294,6 +317,7 @@ class ActionConfig(StrictModel):
     schedule_alone_from_pct: float = Field(100.0, gt=0.0, le=100.0)
     filter_time_constant_s: float = Field(0.0, ge=0.0, le=1.0)
     filter_input: Literal["command", "residual"] = "command"
+    authority: AuthorityConfig | None = None
 
     @model_validator(mode="after")
     def _residual_filter_needs_residual_mode(self) -> ActionConfig:
@@ -301,6 +325,11 @@ class ActionConfig(StrictModel):
             raise ValueError(
                 f"filter_input='residual' filters the correction over the schedule, so it needs "
                 f"mode='residual' (got mode={self.mode!r}); use filter_input='command'"
+            )
+        if self.authority is not None and self.mode != "residual":
+            raise ValueError(
+                f"authority scales the correction over the schedule, so it needs mode='residual' "
+                f"(got mode={self.mode!r})"
             )
         return self
 

@@ -50,7 +50,7 @@ from envs.observation import (
     reset_observation_state,
 )
 from envs.phase import PhaseParams, phase_params
-from envs.schedule import ActionParams, action_params, command_from_action
+from envs.schedule import ActionParams, action_params, command_from_action, residual_authority
 from envs.simulator import (
     S_HITS,
     S_OMEGA,
@@ -125,7 +125,8 @@ def _step_range(
         servo_before = state[i, S_SERVO]
         phase_pct = e.obs_state[i, O_PHASE_PCT]
         command, correction_deg, saturated = command_from_action(
-            act, phase_pct, e.last_command_deg[i], e.last_correction_deg[i], act_p
+            act, phase_pct, e.last_command_deg[i], e.last_correction_deg[i],
+            residual_authority(e.obs_state[i], act_p), act_p,
         )
         if saturated:
             e.saturated[i] += 1
@@ -289,8 +290,8 @@ class AnkleEnvCore:
         control_dt_s = self.batch.control_dt_s
         obs = env.observation
         self.names = observation_names(obs)
-        reference = observation_reference_deg(obs, dynamics, self.batch.gait)
-        self.obs_params = observation_params(obs, control_dt_s, reference, env.action.reads_schedule)
+        reference = observation_reference_deg(obs, dynamics, self.batch.gait, env.action)
+        self.obs_params = observation_params(obs, control_dt_s, reference, env.action)
         self.phase_params = phase_params(self.phase_cfg)
         self.action_params = action_params(env.action, dynamics.servo, self.feedforward, control_dt_s)
         self.low, self.high = self.obs_params.low, self.obs_params.high

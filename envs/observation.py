@@ -37,7 +37,7 @@ import numpy as np
 from numba import njit
 
 from envs.encoder import quantise_angle, velocity_alpha, velocity_update
-from envs.env_config import DynamicsConfig, ObservationConfig, PhaseEstimateConfig
+from envs.env_config import ActionConfig, DynamicsConfig, ObservationConfig, PhaseEstimateConfig
 from envs.kernel_args import BoundKernel
 from envs.metrics import EARLY_MID_STANCE_PCT
 from envs.phase import (
@@ -110,6 +110,7 @@ class ObservationParams(NamedTuple):
     velocity_estimated: bool
     velocity_alpha: float
     track_phase: bool  # run the phase estimator (phase, reference or last-stride terms, residual actions)
+    track_stride_error: bool  # the last stride's error figures (the last-stride term, earned authority)
 
 
 def reads_ankle_angle(names: list[str]) -> bool:
@@ -129,15 +130,16 @@ def observation_names(cfg: ObservationConfig) -> list[str]:
 
 def observation_params(
     cfg: ObservationConfig, control_dt_s: float, reference_deg: np.ndarray | None = None,
-    action_reads_schedule: bool = False,
+    action: ActionConfig | None = None,
 ) -> ObservationParams:
-    """The builder's record; `reference_deg` (over PCT_GRID) is needed when `reference` or
-    `last_stride` is on; the sensed phase is tracked when a term or the action's mapping
-    (`ActionConfig.reads_schedule`) needs it."""
+    """The builder's record; `reference_deg` (over PCT_GRID) is needed when a term or the
+    action's earned authority reads the reference (`reads_reference`); the sensed phase is
+    tracked when a term or the action's mapping (`ActionConfig.reads_schedule`) needs it."""
     names = observation_names(cfg)
     low, high = np.array([OBSERVATION_BOUNDS[n.split("@")[0]] for n in names], dtype=np.float32).T
-    if reads_reference(cfg) and reference_deg is None:
+    if reads_reference(cfg, action) and reference_deg is None:
         raise ValueError("env.observation.reference, last_stride: the builder needs the gait's reference")
+    reads_schedule = action is not None and action.reads_schedule
     enc = cfg.encoder
     return ObservationParams(
         flags=np.array([getattr(cfg, key) for key, _ in OBSERVATION_TERMS], dtype=np.bool_),
@@ -151,21 +153,25 @@ def observation_params(
         encoder_resolution_rad=math.radians(enc.resolution_deg),
         velocity_estimated=enc.velocity == "estimated",
         velocity_alpha=velocity_alpha(control_dt_s, enc.velocity_time_constant_s),
-        track_phase=bool(cfg.gait_phase or reads_reference(cfg) or action_reads_schedule),
+        track_phase=bool(cfg.gait_phase or reads_reference(cfg, action) or reads_schedule),
+        track_stride_error=bool(cfg.last_stride or (action is not None and action.authority is not None)),
     )
 
 
-def reads_reference(cfg: ObservationConfig) -> bool:
-    """Whether a term compares the angle with the reference (`reference`, `last_stride`)."""
-    return bool(cfg.reference or cfg.last_stride)
+def reads_reference(cfg: ObservationConfig, action: ActionConfig | None = None) -> bool:
+    """Whether a term compares the angle with the reference (`reference`, `last_stride`), or
+    the action's earned authority does."""
+    return bool(cfg.reference or cfg.last_stride or (action is not None and action.authority is not None))
 
 
 def observation_reference_deg(
-    cfg: ObservationConfig, dynamics: DynamicsConfig, gait: GaitModel | None = None
+    cfg: ObservationConfig, dynamics: DynamicsConfig, gait: GaitModel | None = None,
+    action: ActionConfig | None = None,
 ) -> np.ndarray | None:
     """The configured gait's mean reference angle over PCT_GRID (what the prototype knows),
-    when a term reads it (else None); `gait`: that gait's model, when one is built already."""
-    if not reads_reference(cfg):
+    when a term or the action reads it (else None); `gait`: that gait's model, when one is
+    built already."""
+    if not reads_reference(cfg, action):
         return None
     from envs.gait import GaitModel
 
@@ -239,9 +245,9 @@ def observe_into(
     theta = quantise_angle(theta_rad, p.encoder_resolution_rad)
     known = math.isfinite(phase_pct)
     theta_ref = 0.0
-    if p.flags[6] or p.flags[7]:
+    if p.flags[6] or p.track_stride_error:
         theta_ref = math.radians(interp_pct(p.reference_deg, phase_pct if known else 0.0))
-    if p.flags[7]:
+    if p.track_stride_error:
         update_stride_summary(row, row[O_PHASE + PH_STRIKES] > strikes_before, strikes_before > 0.0,
                               rear_N + fore_N, phase_pct, theta - theta_ref)
     omega = omega_rad_s
@@ -313,14 +319,14 @@ class ObservationBuilder:
 
     def __init__(
         self, cfg: ObservationConfig, dynamics: DynamicsConfig, phase: PhaseEstimateConfig | None = None,
-        action_reads_schedule: bool = False,
+        action: ActionConfig | None = None,
     ) -> None:
         self.cfg = cfg
         self.names = observation_names(cfg)
         self.phase_cfg = phase or PhaseEstimateConfig()
         self.control_dt_s = dynamics.integrator.control_dt_s
-        reference = observation_reference_deg(cfg, dynamics)
-        self.params = observation_params(cfg, self.control_dt_s, reference, action_reads_schedule)
+        reference = observation_reference_deg(cfg, dynamics, action=action)
+        self.params = observation_params(cfg, self.control_dt_s, reference, action)
         self.phase = phase_params(self.phase_cfg)
         self._kernel = BoundKernel(_build_rows)
         self.reset(1)

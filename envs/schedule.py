@@ -8,6 +8,8 @@ the cycle), and so it does for an unknown phase (NaN, before the first sensed he
 the environment kernel and by the policy controller (compare, bundles, deploy):
     absolute  servo = servo_min + (a + 1) * travel / 2
     residual  servo = schedule(sensed phase) + a * residual_range_deg   (action 0: the baseline)
+    earned    residual with `authority` (AuthorityConfig): the correction times the authority
+              the last sensed stride's tracking error earned (`residual_authority`)
     either    servo = schedule(sensed phase)   from schedule_alone_from_pct to the next strike
 then clamped to the servo's travel and, if configured, low-passed:
     command = last + alpha * (servo - last),  alpha = dt / (filter_time_constant_s + dt).
@@ -29,6 +31,8 @@ import numpy as np
 from numba import njit
 
 from envs.env_config import ActionConfig, FeedforwardConfig, ServoConfig
+from envs.observation import O_LAST_ERR_RMS, O_PHASE
+from envs.phase import PH_STRIKES
 from envs.servo import servo_deg_for_valve, servo_deg_from_action
 
 
@@ -45,6 +49,9 @@ class ActionParams(NamedTuple):
     filter_residual: bool  # the filter smooths the correction, not the command
     schedule_pct: np.ndarray  # the feedforward schedule's points (gait %, increasing)
     schedule_servo_deg: np.ndarray  # and the servo angle each asks for
+    authority_from_error_deg: float  # NaN: no authority gate (the correction always counts whole)
+    authority_full_error_deg: float
+    authority_before_first_stride: float
 
 
 def schedule_servo_points(schedule: FeedforwardConfig, servo: ServoConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -66,6 +73,7 @@ def action_params(
 ) -> ActionParams:
     """The action configuration, the servo and the schedule as the kernel's record."""
     pct, servo_deg = schedule_servo_points(schedule, servo)
+    gate = action.authority
     return ActionParams(
         residual=action.mode == "residual",
         residual_range_deg=float(action.residual_range_deg),
@@ -77,7 +85,24 @@ def action_params(
         filter_residual=action.filter_input == "residual",
         schedule_pct=pct,
         schedule_servo_deg=servo_deg,
+        authority_from_error_deg=math.nan if gate is None else float(gate.from_error_deg),
+        authority_full_error_deg=math.nan if gate is None else float(gate.full_error_deg),
+        authority_before_first_stride=1.0 if gate is None else float(gate.before_first_stride),
     )
+
+
+@njit(cache=True)
+def residual_authority(obs_row: np.ndarray, p: ActionParams) -> float:
+    """The share of the asked correction that counts (1 without a gate; AuthorityConfig),
+    earned from the last whole sensed stride's RMS tracking error over its sensed 10-55 %, as
+    one ankle's observation-state row (envs.observation) holds it."""
+    if not math.isfinite(p.authority_from_error_deg):
+        return 1.0
+    if obs_row[O_PHASE + PH_STRIKES] < 2.0:  # no whole stride yet (strike to strike)
+        return p.authority_before_first_stride
+    error_deg = math.degrees(obs_row[O_LAST_ERR_RMS])
+    span = p.authority_full_error_deg - p.authority_from_error_deg
+    return min(max((error_deg - p.authority_from_error_deg) / span, 0.0), 1.0)
 
 
 @njit(cache=True)
@@ -102,19 +127,30 @@ def schedule_alone(phase_pct: float, p: ActionParams) -> bool:
 
 
 @njit(cache=True)
+def authorities(obs_state: np.ndarray, p: ActionParams) -> np.ndarray:
+    """`residual_authority` of each of n ankles (rows of their observation state)."""
+    out = np.empty(obs_state.shape[0])
+    for i in range(obs_state.shape[0]):
+        out[i] = residual_authority(obs_state[i], p)
+    return out
+
+
+@njit(cache=True)
 def command_from_action(
-    action: float, phase_pct: float, last_command_deg: float, last_correction_deg: float, p: ActionParams
+    action: float, phase_pct: float, last_command_deg: float, last_correction_deg: float,
+    authority: float, p: ActionParams,
 ) -> tuple[float, float, bool]:
-    """The servo command (deg) for an action in [-1, 1] (see module docstring); the correction
-    the residual filter remembers for the next step (deg; 0 without it); and whether a residual
-    command had to be clamped to the servo's travel (the caller counts it)."""
+    """The servo command (deg) for an action in [-1, 1] (see module docstring) under the
+    residual's `authority` (0..1; 1 without a gate); the correction the residual filter
+    remembers for the next step (deg; 0 without it); and whether a residual command had to be
+    clamped to the servo's travel (the caller counts it)."""
     saturated = False
     correction_deg = 0.0
     if schedule_alone(phase_pct, p):
         command = schedule_servo_deg(p.schedule_pct, p.schedule_servo_deg, phase_pct)
     elif p.residual:
         base = schedule_servo_deg(p.schedule_pct, p.schedule_servo_deg, phase_pct)
-        asked = action * p.residual_range_deg
+        asked = authority * action * p.residual_range_deg
         if p.filter_residual and p.filter_alpha < 1.0:
             asked = last_correction_deg + p.filter_alpha * (asked - last_correction_deg)
         wanted = base + asked
@@ -143,16 +179,16 @@ def schedule_servo_rows(
 @njit(cache=True)
 def commands_from_actions(
     actions: np.ndarray, phase_pct: np.ndarray, last_command_deg: np.ndarray,
-    last_correction_deg: np.ndarray, p: ActionParams,
+    last_correction_deg: np.ndarray, authority: np.ndarray, p: ActionParams,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """`command_from_action` for each of n ankles (the policy controller's batch): commands
-    and the residual filter's corrections. Clamped residual commands are not counted here
-    (the environment counts its own; on the prototype the safety layer clamps again to its
-    own limits and counts those)."""
+    """`command_from_action` for each of n ankles (the policy controller's batch) under each
+    one's authority: commands and the residual filter's corrections. Clamped residual
+    commands are not counted here (the environment counts its own; on the prototype the
+    safety layer clamps again to its own limits and counts those)."""
     commands = np.empty(actions.shape[0])
     corrections = np.empty(actions.shape[0])
     for i in range(actions.shape[0]):
         commands[i], corrections[i], _ = command_from_action(
-            actions[i], phase_pct[i], last_command_deg[i], last_correction_deg[i], p
+            actions[i], phase_pct[i], last_command_deg[i], last_correction_deg[i], authority[i], p
         )
     return commands, corrections

@@ -139,6 +139,7 @@ def test_a_bundle_records_the_observation_terms_history_and_residual_action(tmp_
         "schedule_alone_from_pct": 100.0,
         "filter_time_constant_s": 0.0,
         "filter_input": "command",
+        "authority": None,
     }
     controller = PolicyController.load(tmp_path / "b", other)
     assert controller.action_cfg.mode == "residual"

@@ -141,16 +141,20 @@ class LinearActor:
         return np.tanh(obs @ self.w)
 
 
-@pytest.mark.parametrize("filter_input", ["command", "residual"])
-def test_policy_controller_sees_and_commands_exactly_what_the_env_does(paper_cfg, filter_input):
-    """All new terms on, residual actions with either filter: the controller (compare,
-    deploy) and the environment build the same observations and send the same commands."""
+@pytest.mark.parametrize(
+    ("filter_input", "authority"),
+    [("command", None), ("residual", None), ("residual", {"from_error_deg": 3.0, "full_error_deg": 6.0})],
+)
+def test_policy_controller_sees_and_commands_exactly_what_the_env_does(paper_cfg, filter_input, authority):
+    """All new terms on, residual actions with either filter, with and without earned
+    authority: the controller (compare, deploy) and the environment build the same
+    observations and send the same commands."""
     paper_cfg.env.observation = paper_cfg.env.observation.model_validate(
         {**paper_cfg.env.observation.model_dump(), **ALL_TERMS}
     )
     paper_cfg.env.action = paper_cfg.env.action.model_validate(
         {"mode": "residual", "residual_range_deg": 20.0, "filter_time_constant_s": 0.02,
-         "filter_input": filter_input}
+         "filter_input": filter_input, "authority": authority}
     )
     scenario = load_scenario("randomised")
     seeds = scenario.seed_list[:3]
@@ -253,7 +257,7 @@ def test_residual_filter_smooths_the_correction_and_passes_the_schedule_through(
     last_command, correction, clamped = servo.min_deg, 0.0, 0
     for phase, action in zip(phases, actions):
         base = schedule_servo_deg(p.schedule_pct, p.schedule_servo_deg, phase)
-        command, kept, saturated = command_from_action(action, phase, last_command, correction, p)
+        command, kept, saturated = command_from_action(action, phase, last_command, correction, 1.0, p)
         if phase >= 75.0:
             assert (command, kept, saturated) == (base, 0.0, False)
         else:
@@ -291,7 +295,7 @@ def test_residual_filter_goes_on_from_the_correction_really_sent(paper_cfg):
     assert abs(sent_deg - base - kept) > 5.0
     command = controller.act(dataclasses.replace(make_reading(batch), last_command_deg=np.array([sent_deg])))
     phase = controller.builder.phase_pct[0]
-    expected, _, _ = command_from_action(0.5, phase, sent_deg, sent_deg - base, p)
+    expected, _, _ = command_from_action(0.5, phase, sent_deg, sent_deg - base, 1.0, p)
     assert command[0] == pytest.approx(expected, abs=1e-9)
 
 
@@ -616,3 +620,54 @@ def test_the_replay_counts_requests_past_the_servos_travel(paper_cfg):
     np.testing.assert_allclose(commands[0.05, True], commands[0.05, False], atol=1e-9)
     smaller = np.abs(actions[0.05, True]) < np.abs(actions[0.05, False]) - 1e-6
     assert smaller.any() and not (np.abs(actions[0.05, True]) > np.abs(actions[0.05, False]) + 1e-6).any()
+
+
+def authority_row(strikes: float, error_rms_deg: float) -> np.ndarray:
+    """An observation-state row with `strikes` sensed and that last whole stride's error."""
+    from envs.observation import O_LAST_ERR_RMS, O_PHASE, observation_state_width
+
+    row = np.zeros(observation_state_width(PhaseEstimateConfig()))
+    row[O_PHASE + PH_STRIKES] = strikes
+    row[O_LAST_ERR_RMS] = math.radians(error_rms_deg)
+    return row
+
+
+def test_earned_authority_follows_the_last_strides_tracking_error(paper_cfg):
+    """0 below from_error_deg, 1 from full_error_deg, linear between; before a whole stride
+    (fewer than two strikes) the configured start; no gate: always 1."""
+    from envs.schedule import action_params, residual_authority
+
+    def params(authority: dict | None):
+        action = ActionConfig(mode="residual", authority=authority)
+        return action_params(action, paper_cfg.servo, paper_cfg.controllers.feedforward, 0.01)
+
+    gate = params({"from_error_deg": 3.0, "full_error_deg": 5.0, "before_first_stride": 0.25})
+    for strikes, error, expected in [(5, 2.0, 0.0), (5, 3.0, 0.0), (5, 4.0, 0.5), (5, 5.0, 1.0),
+                                     (5, 9.0, 1.0), (1, 9.0, 0.25), (0, 0.0, 0.25)]:
+        assert residual_authority(authority_row(strikes, error), gate) == pytest.approx(expected)
+    assert residual_authority(authority_row(0, 0.0), params(None)) == 1.0
+    with pytest.raises(ValueError, match="full_error_deg=2 must be above from_error_deg=3"):
+        ActionConfig(mode="residual", authority={"from_error_deg": 3.0, "full_error_deg": 2.0})
+    with pytest.raises(ValueError, match="needs mode='residual'"):
+        ActionConfig(mode="absolute", authority={"from_error_deg": 3.0, "full_error_deg": 5.0})
+
+
+def test_without_authority_any_action_is_the_schedule_exactly(paper_cfg):
+    """The no-harm guarantee's mechanism: a wearer whose last stride the schedule tracked
+    within from_error_deg gets feedforward:sensed command for command, whatever the policy
+    asks (here a policy that always asks for the most)."""
+    scenario = load_scenario("nominal")
+    seeds = scenario.seed_list[:2]
+    baseline = run_scenario(paper_cfg, scenario, make_controller("feedforward:sensed", paper_cfg), seeds)
+    env_cfg = paper_cfg.env.model_copy(update={
+        "randomisation": scenario.randomisation, "strides_per_episode": scenario.strides,
+        "action": ActionConfig(mode="residual", residual_range_deg=60.0, authority={
+            "from_error_deg": 25.0, "full_error_deg": 30.0, "before_first_stride": 0.0}),
+    })
+    c = paper_cfg.controllers
+    venv = AnkleVectorEnv(len(seeds), paper_cfg.dynamics(), env_cfg, feedforward=c.feedforward,
+                          phase=c.phase_estimate)
+    venv.reset(seed=list(seeds))
+    rows = run_env_rows(venv, lambda obs: np.ones((len(seeds), 1), dtype=np.float32))
+    for trajectory, env_rows in zip(baseline, rows):
+        np.testing.assert_array_equal(np.array(env_rows)[:, 5], trajectory.column("servo_cmd_deg"))
