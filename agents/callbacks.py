@@ -117,8 +117,10 @@ class EvaluationCallback(BaseCallback):
         listeners: tuple[EvaluationListener, ...] = (),
         watched_baselines: dict[str, Evaluation] | None = None,  # eval.watch set -> the baseline on it
         next_step: int = 0,  # the step the next evaluation is due at (a resumed run's checkpoint says)
+        guard: Callable[[], None] = lambda: None,  # before writing: raises if the run is no longer ours
     ) -> None:
         super().__init__()
+        self.guard = guard
         self.run_dir, self.cfg, self.tcfg, self.baseline = run_dir, cfg, tcfg, baseline
         self.best_rmse = best_rmse
         self.listeners = list(listeners)
@@ -152,6 +154,7 @@ class EvaluationCallback(BaseCallback):
         watched = [  # (the policy, the baseline) on each watched set
             (evaluate(self.cfg, self.tcfg, policy, ref), base) for ref, base in self.watched_baselines.items()
         ]
+        self.guard()  # what follows writes: TensorBoard, best/, the rows
         n = self.model.num_timesteps
         for key in EVAL_METRICS:
             self.logger.record(f"eval/policy_{key}", result.metrics[key])
@@ -202,8 +205,10 @@ class CheckpointCallback(BaseCallback):
         stop: StopRequest,
         restart_episodes: Callable[[int], None],
         fresh: bool,
+        guard: Callable[[], None] = lambda: None,  # before writing: raises if the run is no longer ours
     ) -> None:
         super().__init__()
+        self.guard = guard
         self.run_dir, self.tcfg, self.evaluation, self.stop = run_dir, tcfg, evaluation, stop
         self.restart_episodes, self.fresh = restart_episodes, fresh
         self.next_step = 0
@@ -237,6 +242,7 @@ class CheckpointCallback(BaseCallback):
             self.save()
 
     def save(self) -> None:
+        self.guard()
         progress = {
             "best_rmse_10_55_deg": self.evaluation.best_rmse,
             "next_evaluation_step": self.evaluation.next_step,

@@ -51,6 +51,7 @@ from agents.checkpoint import find_checkpoint, load_checkpoint, prepare_resume, 
 from agents.interrupt import Interrupted, StopRequest
 from agents.project_config import ProjectConfig, load_config
 from agents.registry import make_controller
+from agents.run_lock import RUN_LOCK_FILES, RunLock
 from agents.sb3_vec_env import SB3VecEnv, SeededDummyVecEnv
 from agents.scenario_runs import load_scenario, scenario_conditions
 from agents.train_config import (
@@ -136,7 +137,8 @@ def build_model(tcfg: TrainConfig, venv: VecNormalize, run_dir: Path) -> BaseAlg
 def check_new_run_dir(run_dir: Path) -> None:
     """Refuse to start a fresh run in a directory that holds anything (before any output)."""
     run_dir = Path(run_dir)
-    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+    held = run_dir.is_dir() and any(p.name not in RUN_LOCK_FILES for p in run_dir.iterdir())
+    if run_dir.exists() and (not run_dir.is_dir() or held):
         raise ConfigError(
             f"--out {run_dir}: exists and is not empty; --resume {run_dir} to continue the run "
             "there, or choose another --out"
@@ -198,6 +200,8 @@ def _run_plan(
 def _clear_run_dir(run_dir: Path) -> None:
     """A run stopped before its first checkpoint: its outputs go, before it starts over."""
     for item in run_dir.iterdir():
+        if item.name in RUN_LOCK_FILES:
+            continue
         shutil.rmtree(item) if item.is_dir() and not item.is_symlink() else item.unlink()
 
 
@@ -289,6 +293,7 @@ def train(
     on_evaluation: EvaluationListener | Sequence[EvaluationListener] = (),
     progress: bool = True,
     overrides: Sequence[str] = (),
+    writer: RunLock | None = None,
 ) -> TrainResult:
     """Train a fresh run into `out_dir` (which must be empty or absent), or with `resume`
     continue the run there from its newest complete checkpoint (`train_cfg` None: the run's
@@ -296,10 +301,31 @@ def train(
     over). `callbacks` are further SB3 callbacks; every `on_evaluation` listener is told
     (step, metrics) after each evaluation and stops training by returning False. The first
     SIGINT or SIGTERM during training stops it at the next rollout boundary with a checkpoint
-    (`Interrupted`, a KeyboardInterrupt); a second one at once."""
+    (`Interrupted`, a KeyboardInterrupt); a second one at once. The run directory has one
+    writer (`writer`, by default a plain lock: a second process is refused); a writer whose
+    fence says the run was taken stops without writing (`RunTaken`)."""
+    run_dir = Path(out_dir)
+    lock = writer or RunLock(run_dir)
+    try:
+        if resume and run_dir.is_dir():
+            lock.acquire()  # before a resume moves anything (a checkpoint's interrupted swap)
+        return _train(run_dir, lock, train_cfg, resume, callbacks, on_evaluation, progress, overrides)
+    finally:
+        lock.release()
+
+
+def _train(
+    run_dir: Path,
+    lock: RunLock,
+    train_cfg: TrainConfig | None,
+    resume: bool,
+    callbacks: Sequence[BaseCallback],
+    on_evaluation: EvaluationListener | Sequence[EvaluationListener],
+    progress: bool,
+    overrides: Sequence[str],
+) -> TrainResult:
     import torch
 
-    run_dir = Path(out_dir)
     tcfg, ckpt = _run_plan(run_dir, train_cfg, resume, overrides)
     torch.set_num_threads(tcfg.torch_threads)
     cfg = project_config(tcfg)
@@ -314,9 +340,12 @@ def train(
         from agents.pretrain import pretrain_scenarios
 
         pretrain_scenarios(cfg, tcfg.pretrain, (tcfg.eval.scenario, *tcfg.eval.watch))
-    if fresh and run_dir.is_dir():
+    lock.acquire()  # the first write (mkdir); a fresh run's directory is checked again under it
+    if not resume:
+        check_new_run_dir(run_dir)
+    lock.check()
+    if fresh:
         _clear_run_dir(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
     _write_train_yaml(tcfg, run_dir / "train.yaml")
     best, next_evaluation = float("inf"), 0
     if fresh:
@@ -332,40 +361,20 @@ def train(
     baseline = evaluate(cfg, tcfg, baseline_controller)
     watched = {name: evaluate(cfg, tcfg, baseline_controller, name) for name in tcfg.eval.watch}
     listeners = (on_evaluation,) if callable(on_evaluation) else tuple(on_evaluation)
-    evaluation = EvaluationCallback(run_dir, cfg, tcfg, baseline, best, listeners, watched, next_evaluation)
-    stop = StopRequest()
-    checkpoint = CheckpointCallback(
-        run_dir, tcfg, evaluation, stop, lambda step: restart_episodes(model, tcfg.seed, step), fresh
+    evaluation = EvaluationCallback(
+        run_dir, cfg, tcfg, baseline, best, listeners, watched, next_evaluation, lock.check
     )
-    planned = planned_steps(tcfg, model.num_timesteps)
-    bar = ProgressCallback(tcfg, planned, progress)
-    evaluation.subscribe(bar.on_evaluation(evaluation))
+    stop = StopRequest()
+    restart = lambda step: restart_episodes(model, tcfg.seed, step)  # noqa: E731 - named for the line
+    checkpoint = CheckpointCallback(run_dir, tcfg, evaluation, stop, restart, fresh, lock.check)
     warmup = [CriticWarmupCallback(tcfg.critic_warmup_steps)] if tcfg.critic_warmup_steps else []
-    remaining = tcfg.total_timesteps - model.num_timesteps
-    if remaining <= 0:
+    if tcfg.total_timesteps <= model.num_timesteps:
         print(f"{run_dir} has finished its {tcfg.total_timesteps:,} steps already")
     else:
-        _say_what_rounds(tcfg, planned)
+        _say_what_rounds(tcfg, planned_steps(tcfg, model.num_timesteps))
         _note_episode_restarts(cfg, tcfg)
-        try:
-            with stop.installed(), stop.deferred():
-                model.learn(
-                    remaining,
-                    callback=CallbackList([*warmup, evaluation, checkpoint, bar, *callbacks]),
-                    tb_log_name="run",
-                    reset_num_timesteps=fresh,
-                )
-        except KeyboardInterrupt as exc:
-            bar.close()
-            saved = checkpoint.saved_at
-            kept = f"checkpoint saved at step {saved:,}" if saved is not None else "no checkpoint yet"
-            print(
-                f"\ninterrupted at step {model.num_timesteps:,}; {kept}; "
-                f"continue with: ankle train --resume {run_dir}"
-            )
-            if isinstance(exc, Interrupted):
-                raise
-            raise Interrupted(signal.SIGINT) from None
+        _learn(model, tcfg, stop, [*warmup, evaluation, checkpoint, *callbacks], progress, fresh)
+    lock.check()
     save_bundle(model, venv, cfg, tcfg.algorithm, run_dir / "final")
     venv.close()
     write_training_figure(run_dir, tcfg.eval.baseline)
@@ -377,6 +386,41 @@ def train(
         evaluation.last_line,
         evaluation.stop_requested,
     )
+
+
+def _learn(
+    model: BaseAlgorithm,
+    tcfg: TrainConfig,
+    stop: StopRequest,
+    callbacks: list[BaseCallback],
+    progress: bool,
+    fresh: bool,
+) -> None:
+    """SB3's learn to `total_timesteps` with the progress bar; Ctrl-C and SIGTERM end in a
+    line saying where the run stopped and how to go on."""
+    evaluation = next(c for c in callbacks if isinstance(c, EvaluationCallback))
+    checkpoint = next(c for c in callbacks if isinstance(c, CheckpointCallback))
+    bar = ProgressCallback(tcfg, planned_steps(tcfg, model.num_timesteps), progress)
+    evaluation.subscribe(bar.on_evaluation(evaluation))
+    try:
+        with stop.installed(), stop.deferred():
+            model.learn(
+                tcfg.total_timesteps - model.num_timesteps,
+                callback=CallbackList([*callbacks, bar]),
+                tb_log_name="run",
+                reset_num_timesteps=fresh,
+            )
+    except KeyboardInterrupt as exc:
+        bar.close()
+        saved = checkpoint.saved_at
+        kept = f"checkpoint saved at step {saved:,}" if saved is not None else "no checkpoint yet"
+        print(
+            f"\ninterrupted at step {model.num_timesteps:,}; {kept}; "
+            f"continue with: ankle train --resume {checkpoint.run_dir}"
+        )
+        if isinstance(exc, Interrupted):
+            raise
+        raise Interrupted(signal.SIGINT) from None
 
 
 MAX_SEEDS = 1000

@@ -15,7 +15,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import shutil
 import socket
 import sys
 import threading
@@ -30,6 +29,7 @@ import optuna
 from optuna.storages import BaseStorage, fail_stale_trials
 from optuna.trial import FrozenTrial, TrialState
 
+from agents.run_lock import RunLock, RunTaken
 from agents.train_config import TrainConfig, load_train_config
 from ankle.oracle_gap import MIN_GAP_TO_ORACLE_DEG, gap_closed
 from ankle.sweep_config import SweepConfig, check_space, train_base_path, trial_train_config
@@ -313,7 +313,7 @@ class TrialReporter:
         value = self.value(metrics["rmse_10_55_deg"])
         self.values[step] = value
         self.evaluations += 1
-        self.trial.report(value, step)
+        self.trial.report(value, step)  # UpdateFinishedTrialError: the trial was given to another worker
         print(
             f"  trial {self.trial.number} step {step:,}: {self.sweep.objective.metric} {value:.4g}",
             flush=True,
@@ -390,6 +390,16 @@ class Worker:
             print(self.last_progress_line, flush=True)
         return tally(self.study)
 
+    def writer(self, trial: optuna.Trial, run_dir: Path) -> RunLock:
+        """The run directory's one writer: this attempt, fenced by its trial number (a retry's
+        is higher) and by the study still having its trial running; a retry waits for the
+        lock of a paused attempt on this machine, which stops when it wakes."""
+
+        def still_mine() -> bool:
+            return self.storage.get_trial(trial._trial_id).state == TrialState.RUNNING
+
+        return RunLock(run_dir, token=trial.number, still_mine=still_mine, wait=True)
+
     def run_trial(self, trial: optuna.Trial) -> None:
         # The first beat goes out before anything else: a trial without one is never stale.
         with Heartbeat(trial.storage, trial._trial_id, self.sweep.heartbeat.interval_s):
@@ -412,7 +422,7 @@ class Worker:
                         reference_rmse(self.study, tcfg, "oracle"),
                     )
                 reporter = TrialReporter(trial, self.sweep, tcfg.total_timesteps, references)
-                result = train_trial(run_dir, tcfg, reporter)
+                result = train_trial(run_dir, tcfg, reporter, self.writer(trial, run_dir))
                 trial.set_user_attr("steps", result.steps)
                 trial.set_user_attr("baseline_rmse_10_55_deg", result.baseline_rmse)
                 trial.set_user_attr("baseline", tcfg.eval.baseline)
@@ -422,6 +432,12 @@ class Worker:
                 value = reporter.objective()
                 trial.set_user_attr("best_bundle", str((run_dir / "best").resolve()))
                 self.study.tell(trial, value)
+            except (RunTaken, optuna.exceptions.UpdateFinishedTrialError) as exc:
+                print(
+                    f"trial {trial.number}: given to another worker while this one was stopped or "
+                    f"cut off ({str(exc)[:160]}); stopped without writing",
+                    flush=True,
+                )
             except KeyboardInterrupt:
                 # The run's checkpoint is saved; queue the trial again so that it is not lost.
                 self.study.tell(trial, state=TrialState.FAIL)
@@ -442,13 +458,11 @@ class Worker:
                 )
 
 
-def train_trial(run_dir: Path, tcfg: TrainConfig, reporter: TrialReporter) -> TrainResult:
-    """Train the trial's run directory, resuming its checkpoint if a lost attempt left one; an
-    attempt that died before its first checkpoint left nothing worth keeping."""
-    from agents.checkpoint import find_checkpoint
+def train_trial(run_dir: Path, tcfg: TrainConfig, reporter: TrialReporter, writer: RunLock) -> TrainResult:
+    """Train the trial's run directory, resuming its checkpoint if a lost attempt left one (an
+    attempt that died before its first checkpoint left nothing worth keeping: it starts over);
+    `writer` holds the directory and fences out a paused earlier attempt."""
     from agents.training import train
 
-    resume = find_checkpoint(run_dir) is not None
-    if not resume and run_dir.exists():
-        shutil.rmtree(run_dir)
-    return train(run_dir, tcfg, resume=resume, on_evaluation=reporter, progress=False)
+    resume = run_dir.exists()
+    return train(run_dir, tcfg, resume=resume, on_evaluation=reporter, progress=False, writer=writer)

@@ -4,6 +4,7 @@ one-line errors. Real Optuna, real training on tiny budgets, real processes; no 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -649,3 +650,57 @@ def test_sweep_plots_name_the_metric_and_draw_the_baseline(metric):
         levels = [line.get_ydata()[0] for line in ax.get_lines() if line.get_linestyle() == "--"]
         assert levels == [7.9 if metric == "rmse_10_55_deg" else 0.0]
         plt.close(ax.figure)
+
+
+def _wait_for(what: str, condition, procs: list[subprocess.Popen], logs: list[Path], timeout_s: float = 120):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        found = condition()
+        if found is not None and found is not False:
+            return found
+        if any(p.poll() is not None for p in procs):
+            break
+        time.sleep(0.2)
+    raise AssertionError(f"never {what}:\n" + "\n".join(log.read_text()[-2000:] for log in logs))
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize("kind", ["postgresql", "sqlite"])
+def test_a_paused_worker_wakes_to_find_its_trial_taken_and_stops_without_writing(tmp_path, kind):
+    """Worker A is stopped (SIGSTOP) past the heartbeat's grace; B fails A's trial, queues it
+    again, takes the retry and waits for the run directory's lock, which the paused A holds;
+    A is continued (SIGCONT), finds its trial taken at its next write and stops without
+    writing; B resumes the run and finishes it. One row per evaluation, one finished trial."""
+    if kind == "postgresql" and postgres_bindir() is None:
+        pytest.skip("PostgreSQL's initdb/pg_ctl are not installed (Debian package postgresql)")
+    with contextlib.ExitStack() as stack:
+        pg = stack.enter_context(PostgresServer()) if kind == "postgresql" else None
+        url = pg.url if pg is not None else f"sqlite:///{tmp_path / 's.db'}"
+        sweep = write_sweep(
+            tmp_path, trials=1, pruner={"kind": "none"}, overrides=["total_timesteps=4096"],
+            heartbeat={"interval_s": 1, "grace_s": 2, "max_retry": 2},
+        )
+        a, a_log = _worker(tmp_path, "a", sweep, url)
+        stack.callback(lambda: a.poll() is None and (a.kill(), a.wait()))
+        _wait_for("the study created", lambda: "created study" in a_log.read_text(), [a], [a_log])
+        b, b_log = _worker(tmp_path, "b", sweep, url)  # joins and waits: A holds the one trial
+        stack.callback(lambda: b.poll() is None and (b.kill(), b.wait()))
+        evaluations = tmp_path / "runs" / "trial-0000" / "eval" / "evaluations.csv"
+        _wait_for("a first evaluation", lambda: evaluations.is_file(), [a], [a_log])
+        a.send_signal(signal.SIGSTOP)
+        waiting = "waiting for it to stop"
+        _wait_for("B waiting for the lock", lambda: waiting in b_log.read_text(), [b], [b_log])
+        a.send_signal(signal.SIGCONT)
+        assert a.wait(120) == 0, a_log.read_text()[-3000:]
+        assert b.wait(300) == 0, b_log.read_text()[-3000:]
+        study = optuna.load_study(study_name="kill", storage=open_storage(url))
+        states = [t.state for t in study.get_trials()]
+    a_text, b_text = a_log.read_text(), b_log.read_text()
+    assert "trial 0: given to another worker" in a_text and "stopped without writing" in a_text
+    for text in (a_text, b_text):
+        assert "Traceback" not in text and "UpdateFinishedTrialError" not in text.split("stopped without")[-1]
+    assert states == [TrialState.FAIL, TrialState.COMPLETE]
+    steps = [int(row.split(",")[0]) for row in evaluations.read_text().splitlines()[1:]]
+    assert steps == sorted(set(steps)) and steps[-1] == 4096  # no evaluation twice
+    assert json.loads((evaluations.parent.parent / "fence.json").read_text())["token"] == 1
