@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.project_config import ProjectConfig
-from hardware.deploy import Deployer, DeploySummary, build_deployer
+from hardware.deploy import Deployer, DeploySummary, open_deployer
 from hardware.emulator import spawn_emulator
 from hardware.force_models import make_simulated_force_models
 from hardware.framed import unwrap_seq
@@ -51,7 +51,7 @@ def deploy_on_emulator(
         seconds + tare_s + 1, work, ["--clock-from-first-command", *(emulator_args or [])]
     )
     try:
-        deployer = build_deployer(
+        with open_deployer(
             cfg,
             hw or HardwareConfig(),
             controller,
@@ -59,8 +59,8 @@ def deploy_on_emulator(
             ports["servo_port"],
             work / "log.csv",
             tare_s=tare_s,
-        )
-        summary = deployer.run(seconds)
+        ) as deployer:
+            summary = deployer.run(seconds)
     finally:
         emulator.wait(timeout=seconds + 90)
     return summary, deployer, ports

@@ -77,7 +77,7 @@ def deploy_config_path(given: Path | None, controller: str) -> Path:
 
 
 def cmd_deploy(args: argparse.Namespace) -> int:
-    from hardware.deploy import build_deployer
+    from hardware.deploy import open_deployer
     from hardware.web_view import web_view
 
     _check("--duration", args.duration, 0.0, above=True)
@@ -86,8 +86,9 @@ def cmd_deploy(args: argparse.Namespace) -> int:
     cfg = load_config(config, args.overrides)
     hw = load_hardware(args.hardware_config, args.hw_overrides)
     print(f"configuration: {config}", flush=True)
-    with web_view(hw.view, args.view, args.view_port) as view:
-        deployer = build_deployer(
+    with (
+        web_view(hw.view, args.view, args.view_port) as view,
+        open_deployer(
             cfg,
             hw,
             args.controller,
@@ -99,7 +100,8 @@ def cmd_deploy(args: argparse.Namespace) -> int:
             models=args.force_models,
             view=view,
             tare_s=args.tare_s,
-        )
+        ) as deployer,
+    ):
         print(deployer.force_models_note, flush=True)
         print(
             f"deploying {args.controller} at {hw.loop_rate_hz:g} Hz (a cycle per fresh frame, at least "

@@ -17,11 +17,14 @@ safety:                     # angles: valve degrees 0..270 here; the servo is se
   watchdog_s: 0.05          # seconds (at most 0.5): no fresh frame this long: safe setting (the loop wakes at the expiry)
   healthy_frames_to_recover: 5
   max_rate_deg_per_s: 400.0 # servo deg/s, at most servo.slew_deg_per_s: faster commands only strain the gear
+  frame_window_s: 0.05      # seconds (0 < s <= 0.5): a frame's board time must stay this close to the host's clock
 link:
   read_timeout_s: 0.001
   write_timeout_s: 0.01     # seconds; read and write timeouts at most safety.watchdog_s
   reconnect_interval_s: 0.5 # reopening a lost port runs on a helper thread, never in the loop
   connect_timeout_s: 10.0   # a port not there by then at start-up: the deploy stops, naming it
+  handshake_timeout_s: 4.0  # the servo board's WELCOME to the start-up HELLO (an Uno resets on open)
+  ack_timeout_s: 0.25       # commands unacknowledged this long: HELLO again (the board restarted)
 view:                       # --view web
   host: 127.0.0.1           # local only
   port: 8765                # 0: any free port (the address is printed)

@@ -22,14 +22,13 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import csv
 import gc
 import json
 import math
-import os
 import signal
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,93 +42,17 @@ from agents.registry import NOT_DEPLOYABLE
 from configs.schema import ConfigError
 from envs.damper import Damper
 from envs.observation import reads_ankle_angle
+from hardware.cycle_log import RAW_COLUMNS, CycleLog, CycleRecord, Sensed, tare_record_path
 from hardware.force_models import SIMULATED_FOOT, force_model_dir
-from hardware.framed import FramedReader, PacketType, SensorFrame, encode, servo_payload
+from hardware.framed import SensorFrame
 from hardware.hardware_config import HardwareConfig
 from hardware.link import SerialLink, is_board_device
 from hardware.loop import ControlLoop, LoopStats, cpu_wakeup_latency, realtime
 from hardware.safety import SafetyGuard, safe_servo_deg
 from hardware.sensor_stream import SensorStream, channels_of
+from hardware.servo_channel import ServoChannel
 from hardware.web_view import RateMeter, SnapshotSink, ViewSnapshot
-from sensing.magnetometer import CHANNEL_NAMES
 from sensing.pipeline import SensingPipeline, SensingResult
-
-RAW_COLUMNS = tuple(f"{module}_{c}" for module in ("rear", "fore") for c in CHANNEL_NAMES)
-SENSED_COLUMNS = (
-    "force_rear_N",
-    "force_fore_N",
-    "stance",
-    "ankle_deg",
-    "ankle_vel_deg_s",
-    "observation",
-    "rezero",
-    "reference_shift_uT",  # re-zeroing in swing on this frame; max |reference - tare's|
-)
-LOG_COLUMNS = (
-    "time_s",
-    "cycle",
-    "frame_time_ms",
-    "frame_seq",
-    *RAW_COLUMNS,
-    *SENSED_COLUMNS,
-    "requested_servo_deg",
-    "command_servo_deg",
-    "command_valve_deg",
-    "sent",
-    "in_safe",
-    "events",
-)
-
-
-
-def keep_previous(path: Path) -> Path | None:
-    """Move an earlier run's file at `path` aside, named by its modification time (and its
-    tare record with it), so a new run never overwrites collected data; returns the new name."""
-    if not path.exists():
-        return None
-    stamp = time.strftime("%Y%m%dT%H%M%S", time.localtime(path.stat().st_mtime))
-    kept = path.with_name(f"{path.stem}.{stamp}{path.suffix}")
-    n = 1
-    while kept.exists():
-        kept, n = path.with_name(f"{path.stem}.{stamp}-{n}{path.suffix}"), n + 1
-    os.replace(path, kept)
-    tare = tare_record_path(path)
-    if tare.exists():
-        os.replace(tare, tare_record_path(kept))
-    return kept
-
-
-def tare_record_path(log_path: Path) -> Path:
-    """Where a deploy's start-up tare is recorded: beside its log."""
-    return log_path.with_name(log_path.name + ".tare.json")
-
-
-class CycleLog:
-    """Every cycle as a CSV row (LOG_COLUMNS: *_servo_deg are servo degrees, -60..60,
-    command_valve_deg the valve adjustment they give, 0..270; `events` holds "kind: detail"
-    entries separated by ";"); flushed every `flush_every` rows so that a crash loses at most
-    those rows, and fsynced on close. An earlier log at the path is kept (`previous`)."""
-
-    def __init__(self, path: Path, flush_every: int) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.previous = keep_previous(self.path)
-        self.file = self.path.open("w", newline="")
-        self.writer = csv.writer(self.file)
-        self.writer.writerow(LOG_COLUMNS)
-        self.flush_every = flush_every
-        self.rows = 0
-
-    def write(self, row: list) -> None:
-        self.writer.writerow(row)
-        self.rows += 1
-        if self.rows % self.flush_every == 0:
-            self.file.flush()
-
-    def close(self) -> None:
-        self.file.flush()
-        os.fsync(self.file.fileno())
-        self.file.close()
 
 
 @dataclass
@@ -143,6 +66,7 @@ class DeploySummary:
     safety: dict[str, int]
     acks: int
     stop_reason: str
+    servo: str  # what the servo link wrote and failed to write (ServoChannel.summary)
 
     def text(self) -> str:
         loop = self.loop
@@ -156,6 +80,7 @@ class DeploySummary:
                 f"fresh sensor frames {self.frames}, drops during the run: {counts_in_words(self.drops)}; "
                 f"start-up backlog {self.backlog_frames} frames (stale, not acted on)",
                 f"safety: {counts_in_words(self.safety)}; servo acks {self.acks}",
+                self.servo,
             ]
         )
 
@@ -166,10 +91,24 @@ def counts_in_words(counts: dict[str, int]) -> str:
     return ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in counts.items() if v) or "none"
 
 
+SAFETY_COUNTS = (
+    "nan_commands",
+    "clamped",
+    "rate_limited",
+    "watchdog_trips",
+    "exceptions",
+    "sensing_faults",
+    "cycles_in_safe",
+)
+
+
 class Deployer:
-    """Runs one controller on the prototype's two links (see module docstring): `run()` drives
-    the control loop, `cycle()` is one pass from sensor frame to servo command. The safety
-    guard stands between the controller and the servo in every cycle."""
+    """The control cycle of one controller on the prototype (see module docstring): `run()`
+    drives the control loop, `cycle()` is one pass from sensor frame to servo command, with the
+    safety guard between the controller and the servo in every cycle. The links' supervision
+    is `SensorStream`'s and `ServoChannel`'s, the log's formatting `CycleLog`'s; the deployer
+    owns none of the links, the log or the view: whoever opened them closes them
+    (`open_deployer`)."""
 
     def __init__(
         self,
@@ -179,7 +118,7 @@ class Deployer:
         pipeline: SensingPipeline,
         sensor_link: SerialLink,
         servo_link: SerialLink,
-        log_path: Path,
+        log: CycleLog,
         dry_run: bool = False,
         live: bool = False,
         view: SnapshotSink | None = None,
@@ -188,12 +127,11 @@ class Deployer:
     ) -> None:
         self.cfg, self.hw, self.controller, self.pipeline = cfg, hw, controller, pipeline
         self.force_models_note = force_models_note  # which force models read the field, and why
-        self.sensors = SensorStream(sensor_link, hw.sensor)
-        self.servo_link = servo_link
-        self.acks = FramedReader()
-        self.log = CycleLog(log_path, hw.log_flush_every)
+        self.sensors = SensorStream(sensor_link, hw.sensor, hw.safety.frame_window_s)
+        self.servo = ServoChannel(servo_link, hw.link, dry_run)
+        self.log = log
         if self.log.previous is not None:
-            print(f"deploy: the previous log at {log_path} was kept as {self.log.previous.name}", flush=True)
+            print(f"deploy: the previous log at {log.path} was kept as {self.log.previous.name}", flush=True)
         self.needs_angle = reads_ankle_angle(controller.observation_names)
         self.dry_run, self.live = dry_run, live
         self.view = view
@@ -210,17 +148,16 @@ class Deployer:
         )
         self._warm_up()
         gc.collect()  # once, at start-up: the loop then freezes what is left (loop.steady_heap)
-        self.command_seq = 0
         self.requested: float | None = None
         self.last_frame_s = -math.inf  # loop time of the last fresh frame, trusted or not
         self.previous_ankle: tuple[float, float] | None = None  # (time s, deg)
         self.loop = ControlLoop(hw.loop_rate_hz)
         self.snapshot: ViewSnapshot | None = None
         self.response_s: list[float] = []  # per frame: loop wake-up to command written
-        self._next_show_s = 0.0
+        self._next_show_s = -math.inf
         self._show_every_s = 1.0 / hw.view.update_hz
         self.rate = RateMeter()
-        self._sensed = (math.nan, math.nan, "")  # the last fresh frame's forces and stance, for the views
+        self.last_sensed: Sensed | None = None  # the last fresh frame's sensing, for the views
 
     def _warm_up(self) -> None:
         """The whole cycle's code once before the clock runs (on a copy of the pipeline, whose
@@ -234,14 +171,6 @@ class Deployer:
         self.controller.reset(1)
         self.controller.act(ControllerInput(z, z * np.nan, z, z, z, z, z + self.guard.safe_servo_deg))
         self.controller.reset(1)
-
-    def _send(self, angle_deg: float, sensor_seq: int) -> bool:
-        if self.dry_run:
-            return False
-        self.command_seq += 1
-        return self.servo_link.write(
-            encode(PacketType.SERVO, self.command_seq, servo_payload(angle_deg, sensor_seq))
-        )
 
     def _ankle_velocity_deg_s(self, t_frame_s: float, ankle_deg: float) -> float:
         """Backward difference of the encoder angle over the board's own frame times (not
@@ -294,28 +223,22 @@ class Deployer:
         )
         return result, velocity, float(self.controller.act(ControllerInput(*rows))[0])
 
-    def _sensed_fields(self, frame: SensorFrame, result: SensingResult, velocity: float) -> list:
-        """The log's SENSED_COLUMNS of a frame's cycle (after its command is out; its sensing
+    def _sensed(self, frame: SensorFrame, result: SensingResult, velocity: float) -> Sensed:
+        """A frame's sensing for the log and the views (after its command is out; its sensing
         faults are already events, from the guard)."""
         # a frame whose sensing was not trusted never reached the controller
         observation = self.controller.last_observation if self.requested is not None else None
-        return [
-            result.force_rear_N,
-            result.force_fore_N,
-            result.stance.label,
+        ref = self.pipeline.reference.reference_uT
+        shift = None
+        if self.tare_reference_uT is not None and ref is not None:
+            shift = float(np.max(np.abs(ref - self.tare_reference_uT)))
+        return Sensed(
+            result,
             frame.ankle_deg,
             velocity,
-            " ".join(f"{v:.5g}" for v in observation[0]) if observation is not None else "",
-            int(result.rezeroed),
-            self._reference_shift_uT(),
-        ]
-
-    def _reference_shift_uT(self) -> str:
-        """How far re-zeroing has moved the reference from the tare's, for the log."""
-        ref = self.pipeline.reference.reference_uT
-        if self.tare_reference_uT is None or ref is None:
-            return ""
-        return f"{float(np.max(np.abs(ref - self.tare_reference_uT))):.2f}"
+            None if observation is None else np.asarray(observation[0]),
+            shift,
+        )
 
     def tare(self) -> None:
         """The start-up tare: frames over `tare_s` with the damper held at the safe setting,
@@ -324,10 +247,11 @@ class Deployer:
         from sensing.tare import TareError
 
         frames: list[np.ndarray] = []
-        end_s = time.monotonic() + self.tare_s
-        while time.monotonic() < end_s:
-            self._send(self.guard.safe_servo_deg, self.sensors.last_seq)
-            frames.extend(channels_of(f) for f in self.sensors.poll())
+        end_s = self.loop.now_s() + self.tare_s
+        while (now_s := self.loop.now_s()) < end_s:
+            self.servo.send(self.guard.safe_servo_deg, self.sensors.last_seq, now_s)
+            self.servo.poll(now_s)
+            frames.extend(channels_of(f) for f in self.sensors.poll(now_s))
             time.sleep(self.period_s)
         if len(frames) < 2:
             raise TareError(
@@ -352,85 +276,88 @@ class Deployer:
     def cycle(self, k: int, now_s: float, due: bool = True) -> bool:
         """One cycle at loop time now_s: read the sensor link, and if a fresh frame came (or
         the deadline is `due`) compute and send a command. Returns whether a cycle ran. Only
-        sensing, control and safety come before the command is written; the log fields, ACKs
-        and views after it."""
-        frame, sensed = None, None
+        sensing, control and safety come before the command is written; the log, the servo
+        link's ACKs and the views after it."""
+        frame, step = None, None
         was_safe = self.guard.in_safe
         restart = False
-        if now_s - self.last_frame_s > self.hw.safety.watchdog_s:
-            # the board may have restarted and count from 0 again (PROTOCOL.md): while no
-            # fresh frame comes (a silent link, not a faulted one), the next is accepted
-            self.sensors.forget_sequence()
         try:
-            frames = self.sensors.poll()
+            # stalled: frames that keep coming refused then ask the board for a new count
+            frames = self.sensors.poll(now_s, now_s - self.last_frame_s > self.hw.safety.watchdog_s)
             if not frames and not due:
                 return False
             if frames:
                 frame = frames[-1]
                 self.last_frame_s = now_s
                 result, velocity, self.requested = self._controller_step(frame, now_s)
-                sensed = (result, velocity)
+                step = (result, velocity)
             restart = self.requested is not None and not math.isfinite(self.requested)
             command = self.guard.command(self.requested, now_s)
         except Exception as exc:  # noqa: BLE001 - any failure must reach the safe setting
             command = self.guard.fault(f"{type(exc).__name__}: {exc}")
             self.requested, restart = None, True
-        sent = self._send(command, self.sensors.last_seq)
+        sent = self.servo.send(command, self.sensors.last_seq, now_s)
         if frame is not None:
             self.response_s.append(self.loop.now_s() - now_s)
         # the command is out; the rest of the cycle adds no latency
-        fields = [""] * len(SENSED_COLUMNS)
-        if sensed:
+        sensed = None
+        if step is not None:
             try:
-                fields = self._sensed_fields(frame, *sensed)
+                sensed = self._sensed(frame, *step)
             except Exception as exc:  # noqa: BLE001 - the log must not end the run
                 self.guard.counters.events.append(f"log: {type(exc).__name__}: {exc}")
         if restart or (self.guard.in_safe and not was_safe):
             self.controller.reset(1)  # control resumes from a clean state, not a poisoned one
-        self.acks.feed(self.servo_link.read_available())
-        valve_deg = self._log_row(now_s, k, frame, fields, command, sent)
+        self.servo.poll(now_s)
+        valve_deg = self._log(now_s, k, frame, sensed, command, sent)
         if restart:
             self.requested = None  # logged once; the ticks until the next frame ask nothing
-        if fields[0] != "":  # the sensing of a fresh frame completed
-            self._sensed = (float(fields[0]), float(fields[1]), str(fields[2]))
+        if sensed is not None:
+            self.last_sensed = sensed
         self._show(now_s, command, valve_deg)
         return True
 
-    def _log_row(
-        self, now_s: float, k: int | str, frame: SensorFrame | None, fields: list, command: float, sent: bool
+    def _log(
+        self, now_s: float, k: int | None, frame: SensorFrame | None, sensed: Sensed | None, command: float,
+        sent: bool,
     ) -> float:
         """One log row (this cycle's events with it); returns the command's valve angle."""
         valve_deg = float(self.damper.damper_deg_from_servo(command))
-        raw = channels_of(frame).tolist() if frame is not None else [""] * len(RAW_COLUMNS)
-        self.log.write(
-            [
-                f"{now_s:.6f}",
+        self.log.record(
+            CycleRecord(
+                now_s,
                 k,
-                frame.time_ms if frame else "",
-                self.sensors.last_seq if frame else "",
-                *raw,
-                *fields,
-                "" if self.requested is None else f"{self.requested:.4f}",
-                f"{command:.4f}",
-                f"{valve_deg:.3f}",
-                int(sent),
-                int(self.guard.in_safe),
-                ";".join(self.guard.take_events()),
-            ]
+                frame,
+                self.sensors.last_seq if frame is not None else None,
+                sensed,
+                self.requested,
+                command,
+                valve_deg,
+                sent,
+                self.guard.in_safe,
+                self.guard.take_events(),
+            )
         )
         return valve_deg
 
     def _stop_safe(self) -> None:
         """The safe setting, three times (a lost packet must not leave the damper where
-        control left it), and a last log row that says so."""
-        sent = False
-        for _ in range(3):
-            sent = self._send(self.guard.safe_servo_deg, self.sensors.last_seq) or sent
+        control left it), and a last log row that says what was actually written."""
+        tries, written = 3, 0
+        for _ in range(tries):
+            written += self.servo.send(self.guard.safe_servo_deg, self.sensors.last_seq, self.loop.now_s())
             time.sleep(0.002)
         self.guard.in_safe, self.requested = True, None
-        self.guard.counters.events.append(f"stop: safe setting sent ({self.loop.stop_reason or 'start-up'})")
-        no_frame = [""] * len(SENSED_COLUMNS)
-        self._log_row(self.loop.now_s(), "", None, no_frame, self.guard.safe_servo_deg, sent)
+        reason = self.loop.stop_reason or "start-up"
+        if self.dry_run:
+            text = f"stop: dry run, the safe setting not sent ({reason})"
+        elif written:
+            text = f"stop: safe setting sent, {written} of {tries} writes ({reason})"
+        else:
+            error = self.servo.link.last_error or "the port is away or the write timed out"
+            text = f"stop: safe setting NOT sent, {tries} of {tries} writes failed: {error} ({reason})"
+        self.guard.counters.events.append(text)
+        self._log(self.loop.now_s(), None, None, None, self.guard.safe_servo_deg, written > 0)
 
     def _show(self, now_s: float, command: float, valve_deg: float) -> None:
         """The live views, at most `view.update_hz` times a second, from any cycle (so a stall
@@ -439,13 +366,13 @@ class Deployer:
             return
         self._next_show_s = now_s + self._show_every_s
         stats = self.loop.stats
-        rear, fore, stance = self._sensed
+        last = self.last_sensed.result if self.last_sensed is not None else None
         self.snapshot = ViewSnapshot(
             source="deploy",
             t_s=now_s,
-            force_rear_N=float(rear),
-            force_fore_N=float(fore),
-            stance=stance,
+            force_rear_N=last.force_rear_N if last is not None else math.nan,
+            force_fore_N=last.force_fore_N if last is not None else math.nan,
+            stance=last.stance.label if last is not None else "",
             servo_deg=command,
             valve_deg=valve_deg,
             in_safe=self.guard.in_safe,
@@ -466,11 +393,15 @@ class Deployer:
         return math.inf if self.guard.in_safe else self.guard.watchdog_expiry_s() + 1e-4
 
     def run(self, duration_s: float | None = None) -> DeploySummary:
+        """The servo board's handshake, the tare if asked, the loop; whatever happens, the safe
+        setting at the end (the links and the log stay open: their owner closes them)."""
         self.loop.duration_s = duration_s
         stats: LoopStats
         try:
-            if self.tare_s > 0:
-                with sigterm_interrupts(self.loop):
+            with sigterm_interrupts(self.loop):
+                if not self.dry_run:
+                    self.servo.handshake(self.hw.link.handshake_timeout_s)
+                if self.tare_s > 0:
                     self.tare()
             with (
                 realtime(self.hw.realtime_priority) as note,
@@ -487,24 +418,9 @@ class Deployer:
             try:
                 self._stop_safe()  # whatever happened
             finally:
-                self.log.close()
-                self.sensors.link.close()
-                self.servo_link.close()
                 if self.live:
                     sys.stderr.write("\n")
         c = self.guard.counters
-        safety = {
-            k: getattr(c, k)
-            for k in (
-                "nan_commands",
-                "clamped",
-                "rate_limited",
-                "watchdog_trips",
-                "exceptions",
-                "sensing_faults",
-                "cycles_in_safe",
-            )
-        }
         response_ms = 1e3 * np.array(self.response_s or [np.nan])
         loop = stats.summary() | {
             "response_p50_ms": float(np.percentile(response_ms, 50)),
@@ -515,9 +431,10 @@ class Deployer:
             self.sensors.frames,
             self.sensors.drops(),
             self.sensors.backlog_frames,
-            safety,
-            self.acks.counters.packets,
+            {k: getattr(c, k) for k in SAFETY_COUNTS},
+            self.servo.acks,
             self.loop.stop_reason,
+            self.servo.summary(),
         )
 
 
@@ -557,28 +474,12 @@ def check_deployable(controller_spec: str) -> None:
         raise ConfigError(f"--controller {controller_spec}: cannot run on the prototype: it {why}")
 
 
-def build_deployer(
-    cfg: ProjectConfig,
-    hw: HardwareConfig,
-    controller_spec: str,
-    sensor_url: str,
-    servo_url: str,
-    log: Path,
-    dry_run: bool = False,
-    live: bool = False,
-    models: Path | None = None,
-    view: SnapshotSink | None = None,
-    tare_s: float = 0.0,
-) -> Deployer:
-    """Everything a deploy needs, checked before any port is opened: the controller (and what
-    it observes against what the stream carries), the force models (looked up, never
-    trained), the safe setting, the URLs; then both links, each given `link.connect_timeout_s`."""
+def check_controller(cfg: ProjectConfig, hw: HardwareConfig, controller_spec: str) -> Controller:
+    """The controller, refused (ConfigError, one line) when it cannot run on the prototype:
+    it needs the simulator, was trained at another rate, or observes an angle the stream lacks."""
     from agents.registry import make_controller
-    from hardware.link import check_url
 
     check_deployable(controller_spec)
-    check_url(sensor_url, "--sensor-port")
-    check_url(servo_url, "--servo-port")
     check_servo_matches(cfg, hw)
     safe_servo_deg(cfg, hw)
     controller = make_controller(controller_spec, cfg)
@@ -596,6 +497,15 @@ def build_deployer(
             f"from it), but the sensor stream ({hw.sensor.protocol}, "
             f"ankle_angle_in_frames={hw.ankle_angle_in_frames}) carries none"
         )
+    return controller
+
+
+def load_pipeline(
+    cfg: ProjectConfig, hw: HardwareConfig, controller_spec: str, sensor_url: str, models: Path | None,
+    tare_s: float,
+) -> tuple[SensingPipeline, str]:
+    """The sensing pipeline on the force models a deploy reads (looked up, never trained), and
+    a line saying which they are and why."""
     bundle = None
     if controller_spec.startswith("policy:"):
         bundle = bundle_dir_of(controller_spec.partition(":")[2])
@@ -621,26 +531,48 @@ def build_deployer(
         raise ConfigError(
             f"--tare-s {tare_s:g}: the force models in {model_dir} are tared; they need a tare > 0 s"
         )
-    sensor = SerialLink(sensor_url, hw.sensor.baud, hw.link, "--sensor-port")
-    servo = SerialLink(servo_url, hw.servo.baud, hw.link, "--servo-port")
-    try:
-        sensor.connect()
-        servo.connect()
-    except BaseException:
-        sensor.close()
-        servo.close()
-        raise
-    return Deployer(
-        cfg,
-        hw,
-        controller,
-        pipeline,
-        sensor,
-        servo,
-        log,
-        dry_run=dry_run,
-        live=live,
-        view=view,
-        tare_s=tare_s,
-        force_models_note=f"force models: {model_dir} ({model_source}{caveat})",
-    )
+    return pipeline, f"force models: {model_dir} ({model_source}{caveat})"
+
+
+@contextlib.contextmanager
+def open_deployer(
+    cfg: ProjectConfig,
+    hw: HardwareConfig,
+    controller_spec: str,
+    sensor_url: str,
+    servo_url: str,
+    log: Path,
+    dry_run: bool = False,
+    live: bool = False,
+    models: Path | None = None,
+    view: SnapshotSink | None = None,
+    tare_s: float = 0.0,
+) -> Iterator[Deployer]:
+    """A deployer with everything it needs, checked before any port is opened (the controller,
+    the force models, the safe setting, the URLs); then both links (each given
+    `link.connect_timeout_s`) and the log are opened here and closed here on every path: a
+    port that does not open, a deployer whose construction raises, or the run's end."""
+    from hardware.link import check_url
+
+    check_url(sensor_url, "--sensor-port")
+    check_url(servo_url, "--servo-port")
+    controller = check_controller(cfg, hw, controller_spec)
+    pipeline, note = load_pipeline(cfg, hw, controller_spec, sensor_url, models, tare_s)
+    with contextlib.ExitStack() as owned:
+        sensor = owned.enter_context(SerialLink(sensor_url, hw.sensor.baud, hw.link, "--sensor-port"))
+        servo = owned.enter_context(SerialLink(servo_url, hw.servo.baud, hw.link, "--servo-port"))
+        cycle_log = owned.enter_context(CycleLog(log, hw.log_flush_every))
+        yield Deployer(
+            cfg,
+            hw,
+            controller,
+            pipeline,
+            sensor,
+            servo,
+            cycle_log,
+            dry_run=dry_run,
+            live=live,
+            view=view,
+            tare_s=tare_s,
+            force_models_note=note,
+        )

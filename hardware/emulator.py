@@ -52,7 +52,19 @@ from envs.env_core import episode_generator, reset_episodes
 from envs.scenario_sets import ScenarioSet
 from envs.simulator import AnkleBatch
 from hardware.anyskin import encode_anyskin
-from hardware.framed import FramedReader, PacketType, ack_payload, encode, parse_servo, sensor_payload
+from hardware.framed import (
+    SEQ_MODULUS,
+    SEQ_WINDOW,
+    FramedReader,
+    Packet,
+    PacketType,
+    ack_payload,
+    encode,
+    parse_servo,
+    parse_welcome,
+    sensor_payload,
+    welcome_payload,
+)
 from hardware.hardware_config import HardwareConfig
 from hardware.loop import steady_heap
 from hardware.safety import safe_servo_deg
@@ -204,6 +216,10 @@ class Emulator:
         self.sensor_link = self._link("sensor", self.sensor.name)
         self.servo_link = self._link("servo", self.servo.name)
         self.commands = FramedReader()
+        self.hellos = FramedReader()  # what the host sends the sensor board (HELLO)
+        self.session = False  # the servo board's: a handshake started a count since power-up
+        self.pending_base: int | None = None  # the base a WELCOME offered, until a command takes it
+        self.handshakes = 0
         self.safe_deg = safe_servo_deg(cfg, hw)  # where the servo firmware starts and times out to
         self.command_deg = self.safe_deg
         self.refused_commands = 0  # duplicated or old seqs: not applied, not acknowledged
@@ -258,17 +274,50 @@ class Emulator:
         angle = truth[2] if self.hw.ankle_angle_in_frames else float("nan")
         return encode(PacketType.SENSOR, self.seq, sensor_payload(values, angle, int(t_s * 1e3) + 1)), truth
 
+    def _answer_hellos(self) -> None:
+        """The sensor board's side of the handshake: a HELLO is answered with a WELCOME that
+        echoes its nonce and gives the seq of the last frame sent (the count goes on)."""
+        for packet in self.hellos.feed(self.sensor.read()):
+            parsed = parse_welcome(packet.payload) if packet.type == PacketType.HELLO else None
+            if parsed is not None:
+                self.sensor.write(encode(PacketType.WELCOME, 0, welcome_payload(parsed[0], self.seq)))
+
+    def _servo_hello(self, packet: Packet) -> None:
+        """The servo board's side of the handshake (hardware/firmware/servo_receiver): a base
+        half a sequence circle from the session's count (any at power-up), offered in a
+        WELCOME; the session keeps its count until a command continues the base."""
+        parsed = parse_welcome(packet.payload)
+        if parsed is None:
+            return
+        last = self.commands.counters.last_seq.get(PacketType.SERVO, 0)
+        far = (last + SEQ_MODULUS // 2) % SEQ_MODULUS
+        base = far if self.session else int(self.rng.integers(SEQ_MODULUS))
+        self.pending_base = base
+        self.servo.write(encode(PacketType.WELCOME, 0, welcome_payload(parsed[0], base)))
+
+    def _command_fresh(self, packet: Packet) -> bool:
+        """A command continues the offered base (a new session) or the session's own count."""
+        base = self.pending_base
+        if base is not None and 0 < (packet.seq - base) % SEQ_MODULUS < SEQ_WINDOW:
+            self.commands.resync(PacketType.SERVO, packet.seq)
+            self.session, self.pending_base = True, None
+            self.handshakes += 1
+            return True
+        return self.session and packet.fresh
+
     def _read_commands(self, now_s: float) -> None:
         """The servo firmware's reception (hardware/firmware/servo_receiver): a fresh command is
         clamped to the travel (NaN: the safe angle), applied and acknowledged; a duplicated or
-        older one is refused, neither applied nor acknowledged."""
+        older one, or any before a handshake, is refused, neither applied nor acknowledged."""
         for packet in self.commands.feed(self.servo.read()):
+            if packet.type == PacketType.HELLO:
+                self._servo_hello(packet)
             if packet.type != PacketType.SERVO:
                 continue
             parsed = parse_servo(packet.payload)
             if parsed is None:
                 continue
-            if not packet.fresh:
+            if not self._command_fresh(packet):
                 self.refused_commands += 1
                 continue
             angle, sensor_seq = parsed
@@ -341,6 +390,8 @@ class Emulator:
                 self.truth.append((self.seq, time.perf_counter() - t0, *truth))
                 if not (stalled or dropped or self.unplugged):
                     self.sensor.write(frame)
+                if not self.unplugged:
+                    self._answer_hellos()
             if self.view is not None and now >= next_show:
                 next_show = now + 1.0 / self.hw.view.update_hz
                 self._show(t)
@@ -350,13 +401,13 @@ class Emulator:
                 self._read_commands(time.perf_counter() - t0)
 
     def _check_command_timeout(self, t_s: float) -> None:
-        """The servo board's own watchdog: no command for COMMAND_TIMEOUT_S, the safe angle,
-        and the sequence forgotten (a restarted host counts from 1 again)."""
+        """The servo board's own watchdog: no command for COMMAND_TIMEOUT_S, the safe angle.
+        The count is kept (a command replayed after the pause is stale); a restarted host is
+        heard through a new handshake."""
         silent = t_s - self.last_command_s > COMMAND_TIMEOUT_S
         if silent and not self.timed_out:
             self.command_timeouts += 1
             self.command_deg = self.safe_deg
-            self.commands.forget_sequence()
         self.timed_out = silent
 
     def _show(self, t_s: float) -> None:

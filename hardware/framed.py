@@ -5,7 +5,8 @@
 with the CRC over type..payload (`binascii.crc_hqx`, init 0xFFFF). Types: SENSOR (u32 board
 time ms, chips x float32 {t, x, y, z}, float32 ankle angle deg, NaN if the board has no
 encoder), SERVO (float32 servo angle deg, u16 seq of the sensor frame it answers), ACK (u16
-seq of the command, float32 angle applied).
+seq of the command, float32 angle applied), HELLO (host -> board: u32 nonce, u16 zero: start a
+new count) and WELCOME (board -> host: u32 the HELLO's nonce, u16 the seq the new count follows).
 
 `FramedReader.feed(bytes)` returns the packets whose CRC checks, never raises, and counts
 every byte and packet it refused. It loses nothing: a header with an unknown type or a length
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import binascii
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum
 
@@ -32,12 +34,12 @@ import numpy as np
 SYNC = b"\xa5\x5a"
 HEADER = struct.Struct("<2sBHH")  # sync, type, seq, length
 CRC = struct.Struct("<H")
-COMMAND_PAYLOAD_BYTES = 6  # SERVO and ACK
+COMMAND_PAYLOAD_BYTES = 6  # SERVO, ACK, HELLO and WELCOME
 MAX_CHIPS = 32  # sensor.chips_per_module (<= 16) x modules (<= 2)
 # A seq 1..SEQ_WINDOW-1 ahead of the last fresh one is new. Small on purpose: a packet that
 # passes the CRC by chance (about 1 in 65536 false candidates) has a random seq, and with a
 # half-circle window it would make the next ~16000 real packets look old; a real gap this long
-# trips the watchdog first, which forgets the sequence.
+# trips the watchdog first, and the host then resynchronises with a handshake (HELLO, WELCOME).
 SEQ_WINDOW = 1024
 
 
@@ -47,6 +49,8 @@ class PacketType(IntEnum):
     SENSOR = 1
     SERVO = 2
     ACK = 3
+    HELLO = 4
+    WELCOME = 5
 
 
 def sensor_payload_bytes(chips: int) -> int:
@@ -56,7 +60,7 @@ def sensor_payload_bytes(chips: int) -> int:
 
 def length_allowed(kind: int, length: int, sensor_chips: int | None = None) -> bool:
     """Whether a packet of this type can have this payload length (the header check)."""
-    if kind in (PacketType.SERVO, PacketType.ACK):
+    if kind in (PacketType.SERVO, PacketType.ACK, PacketType.HELLO, PacketType.WELCOME):
         return length == COMMAND_PAYLOAD_BYTES
     if kind == PacketType.SENSOR:
         if sensor_chips is not None:
@@ -90,9 +94,9 @@ class FramedCounters:
     unknown_types: int = 0
     skipped_bytes: int = 0
     lost: int = 0  # sequence numbers skipped over between fresh packets, per type
-    restarts: int = 0  # after a forget, a packet that did not continue the count: a new one
+    resyncs: int = 0  # new counts taken from a handshake (`resync`)
+    unvouched: int = 0  # new by seq, refused by `vouch` (a sensor frame's board time)
     last_seq: dict[int, int] = field(default_factory=dict)  # the last fresh seq per type
-    forgotten: set[int] = field(default_factory=set)  # types whose next packet is fresh anyway
 
 
 SEQ_MODULUS = 1 << 16  # a packet's seq is sent modulo this
@@ -116,22 +120,28 @@ def encode(kind: PacketType, seq: int, payload: bytes) -> bytes:
     return SYNC + body + CRC.pack(crc16(body))
 
 
+Vouch = Callable[[int, bytes], bool]  # (type, payload): whether a packet new by its seq is fresh
+
+
 class FramedReader:
     """Stream parser of the framed protocol (see module docstring); `sensor_chips` fixes the
-    one SENSOR length accepted (None: any chip count up to MAX_CHIPS)."""
+    one SENSOR length accepted (None: any chip count up to MAX_CHIPS). `vouch`, if given, is
+    asked about every packet whose seq is new (the sensor stream's board-time check): one it
+    refuses is not fresh and does not advance the count (`unvouched`)."""
 
-    def __init__(self, sensor_chips: int | None = None) -> None:
+    def __init__(self, sensor_chips: int | None = None, vouch: Vouch | None = None) -> None:
         self.sensor_chips = sensor_chips
+        self.vouch = vouch
         self.buffer = bytearray()
         self._shared = 0  # 1: the buffer starts with the last byte of the packet returned before
         self.counters = FramedCounters()
 
-    def forget_sequence(self) -> None:
-        """The next packet of each type is fresh whatever its seq: call it when the link was
-        silent long enough for the sender to have restarted (the watchdog tripped). If that
-        packet continues the old count, the seqs it skipped are still counted as lost; if not,
-        it starts a new count (`restarts`)."""
-        self.counters.forgotten.update(self.counters.last_seq)
+    def resync(self, kind: PacketType, seq: int) -> None:
+        """A new count for this type: the next fresh packet is 1..SEQ_WINDOW-1 after `seq`.
+        Only a handshake's answer may call it (a WELCOME echoing this host's nonce): a silent
+        link or a timeout never forgets the count, so nothing replayed after it is fresh."""
+        self.counters.last_seq[int(kind)] = seq % SEQ_MODULUS
+        self.counters.resyncs += 1
 
     def feed(self, data: bytes) -> list[Packet]:
         self.buffer += data
@@ -177,7 +187,8 @@ class FramedReader:
             shared = int(self.buffer[total - 1] == SYNC[0])
             del self.buffer[: total - shared]
             self._shared = shared
-            packets.append(Packet(PacketType(kind), seq, body[HEADER.size - 2 :], self._count(kind, seq)))
+            payload = body[HEADER.size - 2 :]
+            packets.append(Packet(PacketType(kind), seq, payload, self._count(kind, seq, payload)))
 
     def _crc_ok(self, start: int, length: int) -> bool:
         end = start + HEADER.size + length
@@ -207,24 +218,21 @@ class FramedReader:
             self._shared = 0
             del self.buffer[:n]
 
-    def _count(self, kind: int, seq: int) -> bool:
-        """Count the packet; True if its seq is new for its type."""
+    def _count(self, kind: int, seq: int, payload: bytes) -> bool:
+        """Count the packet; True if its seq is new for its type (and `vouch` agrees)."""
         c = self.counters
         c.packets += 1
-        if kind in c.last_seq:
-            ahead = (seq - c.last_seq[kind]) % SEQ_MODULUS
-            forgotten = kind in c.forgotten
-            c.forgotten.discard(kind)
-            if forgotten and not 0 < ahead < SEQ_WINDOW:
-                c.restarts += 1
-            elif ahead == 0:
-                c.duplicates += 1
-                return False
-            elif ahead >= SEQ_WINDOW:
-                c.stale += 1
-                return False
-            else:
-                c.lost += ahead - 1
+        ahead = (seq - c.last_seq[kind]) % SEQ_MODULUS if kind in c.last_seq else 1
+        if ahead == 0:
+            c.duplicates += 1
+            return False
+        if ahead >= SEQ_WINDOW:
+            c.stale += 1
+            return False
+        if self.vouch is not None and not self.vouch(kind, payload):
+            c.unvouched += 1
+            return False
+        c.lost += ahead - 1
         c.last_seq[kind] = seq
         c.fresh += 1
         return True
@@ -271,3 +279,18 @@ def parse_servo(payload: bytes) -> tuple[float, int] | None:
 
 def ack_payload(command_seq: int, applied_deg: float) -> bytes:
     return struct.pack("<Hf", command_seq % SEQ_MODULUS, applied_deg)
+
+
+def hello_payload(nonce: int) -> bytes:
+    """HELLO: the host's nonce (a fresh random u32 per handshake), then two zero bytes."""
+    return struct.pack("<IH", nonce & 0xFFFFFFFF, 0)
+
+
+def welcome_payload(nonce: int, seq: int) -> bytes:
+    """WELCOME: the HELLO's nonce, and the seq the new count follows (the next is seq + 1)."""
+    return struct.pack("<IH", nonce & 0xFFFFFFFF, seq % SEQ_MODULUS)
+
+
+def parse_welcome(payload: bytes) -> tuple[int, int] | None:
+    """(nonce, seq) of a WELCOME (or of a HELLO: nonce, 0)."""
+    return struct.unpack("<IH", payload) if len(payload) == 6 else None

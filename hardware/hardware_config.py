@@ -71,6 +71,9 @@ class SafetyConfig(StrictModel):
     # servo-side rate limit of commands, servo deg/s; at most servo.slew_deg_per_s (checked
     # by HardwareConfig)
     max_rate_deg_per_s: float = Field(400.0, gt=0.0, le=10_000.0)
+    # a framed frame's board time may lag (or lead) the host's clock, along the fastest path
+    # seen, by at most this (hardware/board_clock.py): older data is stale, never control
+    frame_window_s: float = Field(0.05, gt=0.0, le=0.5)
 
 
 class ServoHardwareConfig(ServoGeometry):
@@ -92,6 +95,10 @@ class LinkConfig(StrictModel):
     write_timeout_s: float = Field(0.01, gt=0.0, le=MAX_WATCHDOG_S)
     reconnect_interval_s: float = Field(0.5, gt=0.0, le=60.0)
     connect_timeout_s: float = Field(10.0, ge=0.0, le=600.0)  # a port not there by then: the deploy stops
+    # the servo board's WELCOME to the start-up HELLO (an Uno resets when its port opens: its
+    # bootloader waits ~1-2 s), and commands unacknowledged this long ask for a new session
+    handshake_timeout_s: float = Field(4.0, gt=0.0, le=60.0)
+    ack_timeout_s: float = Field(0.25, gt=0.0, le=5.0)
 
 
 class ViewConfig(StrictModel):

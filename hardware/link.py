@@ -264,6 +264,18 @@ class SerialLink:
             self._lost(port)
             return False
 
+    def __enter__(self) -> SerialLink:
+        """Connect (a LinkError after `connect_timeout_s`); the link is closed if that fails."""
+        try:
+            self.connect()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
     def close(self, timeout_s: float = 2.0) -> None:
         """Close for good (at the end of a run, not inside the loop): waits for the helper
         thread's pending jobs, then closes the port."""

@@ -114,16 +114,16 @@ class ControlLoop:
         s = self.stats
         try:
             with steady_heap():
-                self.t0 = time.perf_counter()
-                next_tick_s = 0.0  # the first cycle is due at once
+                # loop time runs on from the loop's creation (what came before, the deployer's
+                # tare, read the same clock); the duration counts from here
+                next_tick_s = self.now_s()  # the first cycle is due at once
+                end_s = math.inf if self.duration_s is None else next_tick_s + self.duration_s
                 k = 0
                 while not self.stopping:
-                    deadline_s = min(next_tick_s, wake_by())
-                    if self.duration_s is not None:
-                        deadline_s = min(deadline_s, self.duration_s)
+                    deadline_s = min(next_tick_s, wake_by(), end_s)
                     self._wait(fileno(), deadline_s - self.now_s())
                     start_s = self.now_s()
-                    if self.duration_s is not None and start_s >= self.duration_s:
+                    if start_s >= end_s:
                         self.stop("duration reached")
                         break
                     due = start_s >= deadline_s

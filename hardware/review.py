@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hardware.deploy import LOG_COLUMNS
+from hardware.cycle_log import LOG_COLUMNS
 from hardware.framed import SEQ_MODULUS, unwrap_seq
 from sensing.stance import Stance
 from sensing.tables import csv_dict_rows

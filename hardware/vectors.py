@@ -17,7 +17,17 @@ from pathlib import Path
 
 import numpy as np
 
-from hardware.framed import SEQ_MODULUS, PacketType, ack_payload, crc16, encode, sensor_payload, servo_payload
+from hardware.framed import (
+    SEQ_MODULUS,
+    PacketType,
+    ack_payload,
+    crc16,
+    encode,
+    hello_payload,
+    sensor_payload,
+    servo_payload,
+    welcome_payload,
+)
 
 VECTORS = Path(__file__).resolve().parent / "firmware" / "test_vectors.txt"
 FALSE_HEADER = bytes.fromhex("a55a0200000004")  # SERVO, seq 0, length 1024: the case
@@ -46,6 +56,8 @@ def packets() -> list[tuple[str, int, bytes, bytes]]:
     for seq, angle in ((1, -60.0), (2, 0.0), (300, 59.75), (65535, 12.5)):
         cases.append((PacketType.SERVO, seq, servo_payload(angle, seq // 2)))
     cases.append((PacketType.ACK, 9, ack_payload(9, -12.25)))
+    cases.append((PacketType.HELLO, 0, hello_payload(0xC0FFEE42)))
+    cases.append((PacketType.WELCOME, 0, welcome_payload(0xC0FFEE42, 40000)))
     return [(kind.name.lower(), seq, payload, encode(kind, seq, payload)) for kind, seq, payload in cases]
 
 

@@ -168,7 +168,11 @@ class WebView:
         self.server = server_class((cfg.host, cfg.port), Handler)
         self.server.daemon_threads = True
         self.thread = threading.Thread(target=self.server.serve_forever, name="web-view", daemon=True)
-        self.thread.start()
+        try:
+            self.thread.start()
+        except BaseException:  # the socket is this constructor's to close
+            self.server.server_close()
+            raise
 
     def allowed_hosts(self) -> set[str]:
         """The Host header values a request may carry: the bound address and the configured
@@ -215,6 +219,12 @@ class WebView:
                     handler.wfile.flush()
                 time.sleep(period_s)
 
+    def __enter__(self) -> WebView:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
     def close(self) -> None:
         self.stopping.set()
         self.server.shutdown()
@@ -235,8 +245,6 @@ def web_view(cfg: ViewConfig, wanted: str | None, port: int | None = None) -> It
             f"--view web: cannot listen on {cfg.host}:{cfg.port} ({exc.strerror or exc}); "
             "--view-port 0 picks a free port"
         ) from None
-    print(f"live view on {view.url}", file=sys.stderr, flush=True)
-    try:
+    with view:
+        print(f"live view on {view.url}", file=sys.stderr, flush=True)
         yield view
-    finally:
-        view.close()

@@ -45,6 +45,7 @@ def pty_deployer(
     connected to two pseudo-terminals: yields (deployer, sensor pty, servo pty, links) and
     closes the log, the links and the ptys however the block ends. `pipeline_args` (tare
     config, rate) go to SensingPipeline.load after the stance, `deployer_kwargs` to Deployer."""
+    from hardware.cycle_log import CycleLog
     from hardware.deploy import Deployer
     from hardware.emulator import PseudoTerminal
     from hardware.force_models import force_model_dir
@@ -56,17 +57,11 @@ def pty_deployer(
     pipeline = SensingPipeline.load(model_dir / "rear", model_dir / "fore", stance, *pipeline_args)
     sensor, servo = PseudoTerminal(), PseudoTerminal()
     links = [SerialLink(p.name, 115200, hw.link) for p in (sensor, servo)]
-    deployer = None
     try:
-        for link in links:
-            link.connect()
-        deployer = Deployer(cfg, hw, controller, pipeline, *links, log_path, **deployer_kwargs)
-        yield deployer, sensor, servo, links
+        with links[0], links[1], CycleLog(log_path, hw.log_flush_every) as log:
+            deployer = Deployer(cfg, hw, controller, pipeline, *links, log, **deployer_kwargs)
+            yield deployer, sensor, servo, links
     finally:
-        if deployer is not None:
-            deployer.log.close()
-        for link in links:
-            link.close()
         sensor.close()
         servo.close()
 

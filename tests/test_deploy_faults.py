@@ -5,6 +5,7 @@ in-memory links, so the clock is the test's."""
 
 from __future__ import annotations
 
+import csv
 import math
 from pathlib import Path
 
@@ -14,9 +15,18 @@ import pytest
 from agents.controllers import Controller, ControllerInput
 from agents.project_config import ProjectConfig
 from configs.schema import ConfigError
-from hardware.deploy import CycleLog, Deployer, check_servo_matches, tare_record_path
+from hardware.cycle_log import CycleLog, tare_record_path
+from hardware.deploy import Deployer, check_servo_matches
 from hardware.force_models import force_model_dir
-from hardware.framed import PacketType, encode, sensor_payload
+from hardware.framed import (
+    FramedReader,
+    PacketType,
+    ack_payload,
+    encode,
+    parse_welcome,
+    sensor_payload,
+    welcome_payload,
+)
 from hardware.hardware_config import HardwareConfig
 from hardware.safety import safe_servo_deg
 from sensing.pipeline import SensingPipeline
@@ -77,26 +87,33 @@ class Recording(Controller):
         return np.full(1, np.nan if self.poisoned else 20.0)
 
 
-def deployer(cfg: ProjectConfig, tmp_path: Path, controller: Controller) -> tuple[Deployer, MemoryLink]:
+def deployer(
+    cfg: ProjectConfig, tmp_path: Path, controller: Controller, servo: MemoryLink | None = None
+) -> tuple[Deployer, MemoryLink]:
     model_dir, _ = force_model_dir(cfg)
     pipeline = SensingPipeline.load(model_dir / "rear", model_dir / "fore", cfg.sensing.stance)
     sensor = MemoryLink()
-    d = Deployer(cfg, HardwareConfig(), controller, pipeline, sensor, MemoryLink(), tmp_path / "log.csv")
+    log = CycleLog(tmp_path / "log.csv", 1)
+    d = Deployer(cfg, HardwareConfig(), controller, pipeline, sensor, servo or MemoryLink(), log)
     d.cycle(0, 0.0)  # the first read of a fresh connection: backlog
     return d, sensor
 
 
-def frame(seq: int, ankle_deg: float = 5.0, stuck: bool = False) -> bytes:
+def frame(seq: int, ankle_deg: float = 5.0, stuck: bool = False, time_ms: int | None = None) -> bytes:
+    """A sensor frame; its board time is 10 ms a seq unless given (the board's 100 Hz)."""
     rng = np.random.default_rng(0 if stuck else seq)
     values = np.hstack([np.full((10, 1), 25.0), rng.normal(0.0, 50.0, (10, 3))])
-    return encode(PacketType.SENSOR, seq, sensor_payload(values, ankle_deg, 10 * seq))
+    board_ms = 10 * seq if time_ms is None else time_ms
+    return encode(PacketType.SENSOR, seq, sensor_payload(values, ankle_deg, board_ms))
 
 
 class Clock:
-    """Feeds frames and runs one cycle per frame at the loop's period."""
+    """Feeds frames and runs one cycle per frame at the loop's period; a frame's board time
+    is the cycle's time plus `board_offset_ms` (a board that keeps its own clock)."""
 
     def __init__(self, d: Deployer, sensor: MemoryLink) -> None:
         self.d, self.sensor, self.k = d, sensor, 0
+        self.board_offset_ms = 0
 
     def cycle(self, data: bytes = b"", wait_s: float = PERIOD_S) -> float:
         self.k += 1
@@ -106,7 +123,7 @@ class Clock:
 
     def frames(self, seqs: range, **kwargs: object) -> float:
         for seq in seqs:
-            sent = self.cycle(frame(seq, **kwargs))
+            sent = self.cycle(frame(seq, time_ms=10 * (self.k + 1) + self.board_offset_ms, **kwargs))
         return sent
 
 
@@ -148,20 +165,64 @@ def test_stuck_channels_hold_the_safe_setting_until_the_field_moves_again(quick_
     assert clock.frames(range(90, 100)) != d.guard.safe_servo_deg and not d.guard.in_safe
 
 
-def test_a_board_that_restarts_during_a_stall_is_followed_from_its_new_count(quick_cfg, tmp_path):
+def _welcome_to(link: MemoryLink, seq: int) -> bytes:
+    """The board's WELCOME to the last HELLO the host wrote on `link`."""
+    hellos = [p for data in link.sent for p in FramedReader().feed(data) if p.type == PacketType.HELLO]
+    assert hellos, "the host sent no HELLO"
+    nonce, _ = parse_welcome(hellos[-1].payload)
+    return encode(PacketType.WELCOME, 0, welcome_payload(nonce, seq))
+
+
+def test_frames_replayed_after_a_watchdog_trip_never_regain_control(quick_cfg, tmp_path):
+    """The issue's attack: after a stall, frames recorded 2-5 s earlier (old seqs, old board
+    times) are replayed. The count survives the trip, so none is fresh; frames the board sent
+    during the stall and that a buffer releases late (new seqs, old board times) are refused by
+    the board-time window. Each costs only itself: the genuine stream then recovers."""
+    controller = Recording()
+    d, sensor = deployer(quick_cfg, tmp_path, controller)
+    clock = Clock(d, sensor)
+    recorded = [frame(seq, time_ms=10 * (seq + 1)) for seq in range(1, 501)]  # 5 s of frames
+    clock.frames(range(1, 501))
+    assert not d.guard.in_safe
+    for _ in range(10):  # 100 ms without a frame: the watchdog trips
+        clock.cycle()
+    assert d.guard.in_safe
+    readings = len(controller.readings)
+    for old in recorded[200:400]:  # replayed: 2-5 s old
+        assert clock.cycle(old) == d.guard.safe_servo_deg
+    assert d.guard.in_safe and len(controller.readings) == readings  # none reached the controller
+    late = [frame(seq, time_ms=10 * (seq + 1)) for seq in range(501, 511)]  # sent in the stall
+    for held in late:  # released now, 2 s after they were sent
+        assert clock.cycle(held) == d.guard.safe_servo_deg
+    drops = d.sensors.drops()
+    assert drops["stale"] + drops["duplicates"] == 200 and drops["time_outside_window"] == 10
+    assert len(controller.readings) == readings and d.guard.counters.watchdog_trips == 1
+    clock.board_offset_ms = 0
+    clock.frames(range(511, 517))  # the genuine stream, on its own clock
+    assert not d.guard.in_safe and len(controller.readings) == readings + 6
+
+
+def test_a_board_that_restarts_during_a_stall_is_followed_only_after_a_handshake(quick_cfg, tmp_path):
+    """A restarted board counts from 1 on a new clock: its frames are not fresh (the count
+    is kept), so the host asks for a new count (HELLO with a fresh nonce); a WELCOME with any
+    other nonce (replayed) changes nothing, the one echoing it starts the new count."""
     d, sensor = deployer(quick_cfg, tmp_path, Recording())
     clock = Clock(d, sensor)
     clock.frames(range(30000, 30020))
     for _ in range(10):  # no frame for 100 ms: the watchdog trips
         clock.cycle()
-    assert d.guard.in_safe
-    clock.frames(range(30020, 30023))  # the old count, once more
-    for _ in range(10):
-        clock.cycle()
-    clock.frames(range(1, 11))  # then the board restarts and counts from 1
-    assert not d.guard.in_safe and d.sensors.last_seq == 10
+    sensor.sent.clear()
+    clock.board_offset_ms = -10 * (clock.k + 1)  # the new clock starts at 0 ms
+    clock.frames(range(1, 6))  # the restarted board's first frames
+    assert d.guard.in_safe and d.sensors.frames == 20
+    stray = encode(PacketType.WELCOME, 0, welcome_payload(12345, 5))
+    clock.cycle(stray)  # a WELCOME to some other HELLO
+    assert d.sensors.foreign_welcomes == 1 and d.guard.in_safe
+    clock.cycle(_welcome_to(sensor, 5))  # the board's answer: its count goes on after seq 5
+    clock.frames(range(6, 12))
+    assert not d.guard.in_safe and d.sensors.last_seq == 11
     counters = d.sensors.reader.counters
-    assert counters.restarts == 1 and counters.lost == 0  # a new count, not 30000 frames lost
+    assert counters.resyncs == 1 and counters.lost == 0  # a new count, not 30000 frames lost
 
 
 def test_frames_lost_across_a_stall_are_still_counted(quick_cfg, tmp_path):
@@ -172,7 +233,66 @@ def test_frames_lost_across_a_stall_are_still_counted(quick_cfg, tmp_path):
         clock.cycle()
     clock.frames(range(31, 41))  # the count goes on after 10 frames that never came
     assert not d.guard.in_safe and d.sensors.drops()["lost"] == 10
-    assert d.sensors.reader.counters.restarts == 0
+    assert d.sensors.reader.counters.resyncs == 0
+
+
+class Board(MemoryLink):
+    """A servo board's link that answers HELLO with a WELCOME (base 7000) and acknowledges
+    every command while `alive`; `fail_writes` makes every write fail (the port went away)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.alive, self.fail_writes, self.reader = True, False, FramedReader()
+        self.last_error = ""
+
+    def write(self, data: bytes) -> bool:
+        if self.fail_writes:
+            self.last_error = "[Errno 5] Input/output error"
+            return False
+        super().write(data)
+        for p in self.reader.feed(data):
+            if p.type == PacketType.HELLO and self.alive:
+                nonce, _ = parse_welcome(p.payload)
+                self.inbox += encode(PacketType.WELCOME, 0, welcome_payload(nonce, 7000))
+            elif p.type == PacketType.SERVO and self.alive:
+                self.inbox += encode(PacketType.ACK, p.seq, ack_payload(p.seq, 0.0))
+        return True
+
+
+def test_commands_follow_the_servo_boards_welcome_and_a_silent_board_is_asked_again(quick_cfg, tmp_path):
+    board = Board()
+    d, sensor = deployer(quick_cfg, tmp_path, Recording(), servo=board)
+    d.servo.handshake(1.0)
+    clock = Clock(d, sensor)
+    clock.frames(range(1, 11))
+    seqs = [p.seq for data in board.sent for p in FramedReader().feed(data) if p.type == PacketType.SERVO]
+    assert seqs[-10:] == list(range(7001, 7011))  # after the base the WELCOME gave
+    board.alive = False  # the board restarted: no session, no ACKs
+    board.sent.clear()
+    clock.frames(range(11, 51))  # 400 ms of commands unacknowledged
+    hellos = [p for data in board.sent for p in FramedReader().feed(data) if p.type == PacketType.HELLO]
+    assert 1 <= len(hellos) <= 2 and d.servo.hellos >= 2  # asked again, at most every ack_timeout_s
+    board.inbox += encode(PacketType.WELCOME, 0, welcome_payload(999, 100))  # replayed: ignored
+    clock.cycle()
+    assert d.servo.foreign_welcomes == 1 and d.servo.handshakes == 1
+
+
+def test_failed_writes_are_counted_and_the_stop_line_says_what_was_sent(quick_cfg, tmp_path):
+    """The issue's case: the servo side died; the last row said `safe setting sent` with its
+    sent column 0, and the summary counted no write failure."""
+    board = Board()
+    d, sensor = deployer(quick_cfg, tmp_path, Recording(), servo=board)
+    clock = Clock(d, sensor)
+    clock.frames(range(1, 11))
+    board.fail_writes = True
+    clock.frames(range(11, 16))
+    d._stop_safe()
+    d.log.close()
+    rows = list(csv.DictReader((tmp_path / "log.csv").open()))
+    assert [r["sent"] for r in rows[-6:]] == ["0"] * 6
+    assert rows[-1]["events"].startswith("stop: safe setting NOT sent, 3 of 3 writes failed: [Errno 5]")
+    assert d.servo.write_failures == 8 and d.servo.written == 11
+    assert "write failures 8" in d.servo.summary()
 
 
 def test_the_servo_limits_are_the_hardwares_not_the_bundles(quick_cfg):
@@ -204,42 +324,61 @@ def test_a_new_log_keeps_the_earlier_runs_log_and_tare_record(tmp_path):
 
 
 def test_the_emulated_servo_board_behaves_as_its_firmware(quick_cfg):
-    """hardware/firmware/servo_receiver: it starts at the safe angle, applies and acknowledges
-    fresh commands only (a replay neither moves the servo nor counts as a sign of life), and
-    100 ms without one takes it back to the safe angle with the sequence forgotten."""
+    """hardware/firmware/servo_receiver: it starts at the safe angle and applies nothing until
+    a handshake; then it applies and acknowledges commands that continue its count only (a
+    replay neither moves the servo nor counts as a sign of life); 100 ms without one takes it
+    to the safe angle with the count kept, so a command replayed after the pause is refused
+    and the genuine host's next one applied; a restarted host is heard after its handshake."""
     import os
 
     from hardware.emulator import Emulator
-    from hardware.framed import FramedReader, servo_payload
+    from hardware.framed import hello_payload, servo_payload
 
     emulator = Emulator(quick_cfg, HardwareConfig())
     host = os.open(emulator.servo.name, os.O_RDWR | os.O_NOCTTY)
-    acks = FramedReader()
+    os.set_blocking(host, False)
+    replies = FramedReader()
+
+    def exchange(data: bytes, t_s: float) -> list:
+        os.write(host, data)
+        emulator._read_commands(t_s)
+        try:
+            return replies.feed(os.read(host, 4096))
+        except BlockingIOError:
+            return []
 
     def command(seq: int, angle_deg: float, t_s: float) -> int:
         """Send one command, let the board read it; the number of ACKs that came back."""
-        os.write(host, encode(PacketType.SERVO, seq, servo_payload(angle_deg)))
-        emulator._read_commands(t_s)
-        os.set_blocking(host, False)
-        try:
-            data = os.read(host, 4096)
-        except BlockingIOError:
-            data = b""
-        return sum(p.type == PacketType.ACK for p in acks.feed(data))
+        got = exchange(encode(PacketType.SERVO, seq, servo_payload(angle_deg)), t_s)
+        return sum(p.type == PacketType.ACK for p in got)
+
+    def handshake(nonce: int, t_s: float) -> int:
+        (welcome,) = exchange(encode(PacketType.HELLO, 0, hello_payload(nonce)), t_s)
+        assert welcome.type == PacketType.WELCOME and parse_welcome(welcome.payload)[0] == nonce
+        return parse_welcome(welcome.payload)[1]
 
     try:
         safe = safe_servo_deg(quick_cfg, HardwareConfig())
         assert emulator.command_deg == safe
-        assert command(5, 30.0, 0.00) == 1 and emulator.command_deg == 30.0
-        assert command(5, -40.0, 0.01) == 0 and command(4, -40.0, 0.02) == 0  # a duplicate, a replay
-        assert emulator.command_deg == 30.0 and emulator.refused_commands == 2
-        assert command(6, 999.0, 0.03) == 1 and emulator.command_deg == quick_cfg.servo.max_deg  # clamped
-        assert command(7, math.nan, 0.04) == 1 and emulator.command_deg == safe
-        assert command(8, 20.0, 0.05) == 1
+        assert command(1, 30.0, 0.0) == 0 and emulator.command_deg == safe  # no session yet
+        b = handshake(77, 0.0)
+        assert command(b + 5, 30.0, 0.00) == 1 and emulator.command_deg == 30.0
+        assert command(b + 5, -40.0, 0.01) == 0 and command(b + 4, -40.0, 0.02) == 0  # a duplicate, a replay
+        assert emulator.command_deg == 30.0 and emulator.refused_commands == 3
+        assert command(b + 6, 999.0, 0.03) == 1 and emulator.command_deg == quick_cfg.servo.max_deg  # clamped
+        assert command(b + 7, math.nan, 0.04) == 1 and emulator.command_deg == safe
+        assert command(b + 8, 20.0, 0.05) == 1
         emulator._check_command_timeout(0.06)  # each model step checks: commanded, not silent
         emulator._check_command_timeout(0.16)  # 110 ms of silence
         assert emulator.command_deg == safe and emulator.command_timeouts == 1
-        assert command(1, 10.0, 0.17) == 1 and emulator.command_deg == 10.0  # a restarted host is heard
+        assert command(b + 8 - 2000, 50.0, 0.17) == 0 and emulator.command_deg == safe  # the issue's replay
+        assert command(b + 9, 10.0, 0.18) == 1 and emulator.command_deg == 10.0  # the genuine host's next
+        handshake(4242, 0.19)  # a replayed HELLO: the session goes on
+        assert command(b + 10, 12.0, 0.20) == 1
+        new = handshake(99, 0.3)  # a restarted host
+        assert command(1, -10.0, 0.31) == 0  # its count from 1: not the board's
+        assert command(new + 1, -10.0, 0.32) == 1 and emulator.command_deg == -10.0
+        assert command(b + 11, 5.0, 0.33) == 0  # the old session's next: stale now
     finally:
         os.close(host)
         emulator.close()
@@ -253,9 +392,9 @@ def test_a_sensing_fault_keeps_duplicates_and_replays_out(quick_cfg, tmp_path):
     clock.frames(range(1, 21))
     clock.frames(range(21, 90), stuck=True)  # a fault far longer than the watchdog's 50 ms
     assert d.guard.in_safe
-    clock.cycle(frame(89) + frame(5))  # a duplicate and a replay
+    clock.cycle(frame(89, time_ms=10 * clock.k) + frame(5))  # a duplicate and a replay
     counters = d.sensors.reader.counters
-    assert counters.duplicates == 1 and counters.stale == 1 and counters.restarts == 0
+    assert counters.duplicates == 1 and counters.stale == 1 and counters.resyncs == 0
     clock.frames(range(90, 92))
     assert d.sensors.drops()["lost"] == 0
 
@@ -287,3 +426,41 @@ def test_sigterm_during_the_tare_stops_with_its_own_name():
         os.kill(os.getpid(), signal.SIGTERM)
     loop.stop("SIGINT")  # what the deployer's KeyboardInterrupt handler then says
     assert loop.stop_reason == "SIGTERM" and signal.getsignal(signal.SIGTERM) is before
+
+
+@pytest.mark.parametrize("failure", ["deployer", "servo port", "log"])
+def test_whatever_open_deployer_opened_is_closed_when_a_later_step_fails(
+    quick_cfg, tmp_path, monkeypatch, failure
+):
+    """Links and the log have one owner, `open_deployer`: a deployer whose construction
+    raises, a servo port that does not open, or a log that cannot be written leaves no port,
+    helper thread or file open (issue 28: the deployer used to close only in its run)."""
+    import hardware.deploy as deploy
+    from hardware.link import LinkError, SerialLink
+
+    opened: list[SerialLink] = []
+    closed: list[object] = []
+    enter = SerialLink.__enter__
+    monkeypatch.setattr(SerialLink, "__enter__", lambda self: opened.append(self) or enter(self))
+    close_log = CycleLog.close
+    monkeypatch.setattr(CycleLog, "close", lambda self: closed.append(self) or close_log(self))
+    servo_url, log = "loop://", tmp_path / "log.csv"
+    expected: type[BaseException] = RuntimeError
+    if failure == "deployer":
+
+        def explode(*args: object, **kwargs: object) -> None:
+            raise RuntimeError("injected")
+
+        monkeypatch.setattr(deploy.Deployer, "__init__", explode)
+    elif failure == "servo port":
+        servo_url, expected = str(tmp_path / "no-such-board"), LinkError
+    else:
+        (tmp_path / "taken").write_text("")  # a file where the log's folder should be
+        log, expected = tmp_path / "taken" / "log.csv", FileExistsError
+    hw = HardwareConfig(link={"connect_timeout_s": 0.0})
+    opening = deploy.open_deployer(quick_cfg, hw, "rule-based", "loop://", servo_url, log)
+    with pytest.raises(expected), opening:
+        pass
+    assert opened and all(link.port is None and not link._worker.thread.is_alive() for link in opened)
+    assert len(closed) == (failure == "deployer")  # the log, when it was opened
+    assert all(c.file.closed for c in closed)

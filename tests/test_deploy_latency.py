@@ -182,9 +182,9 @@ def test_a_cycle_writes_its_command_before_the_log_the_acks_and_the_view(quick_c
             setattr(obj, name, call)
 
         d.cycle(0, 0.0)  # the start-up backlog
-        spy(d.servo_link, "write", "command")
-        spy(d.servo_link, "read_available", "acks")
-        spy(d, "_sensed_fields", "log fields")
+        spy(d.servo.link, "write", "command")
+        spy(d.servo.link, "read_available", "acks")
+        spy(d, "_sensed", "log fields")
         spy(d.log, "write", "log")
         for k in range(1, 4):
             order.clear()

@@ -50,7 +50,8 @@ def test_the_issues_cases_by_hand():
     got = reader.feed(b"".join(servo(k) for k in (5, 6, 6, 4, 7)))
     assert [p.fresh for p in got] == [True, True, False, False, True]
     assert (reader.counters.duplicates, reader.counters.stale, reader.counters.lost) == (1, 1, 0)
-    reader.forget_sequence()  # e.g. the sender restarted: seq 1 is fresh again
+    assert [p.fresh for p in reader.feed(servo(1) + servo(2))] == [False, False]  # old: never forgotten
+    reader.resync(PacketType.SERVO, 0)  # a handshake's new count (the sender restarted)
     assert [p.fresh for p in reader.feed(servo(1) + servo(2))] == [True, True]
 
 

@@ -20,7 +20,7 @@ from agents.project_config import load_config
 from ankle.bench_deploy import deploy_on_emulator, latencies_ms
 from ankle.cli import main
 from configs.schema import ConfigError
-from hardware.deploy import build_deployer
+from hardware.deploy import open_deployer
 from hardware.emulator import PseudoTerminal
 from hardware.framed import FramedReader, PacketType, encode, parse_servo, sensor_payload
 from hardware.hardware_config import HardwareConfig, LinkConfig, SafetyConfig, load_hardware
@@ -273,7 +273,7 @@ def wait_until(condition, timeout_s: float = 2.0) -> None:
 
 def _frame(seq: int) -> bytes:
     values = np.hstack([np.full((10, 1), 25.0), np.random.default_rng(seq).normal(0.0, 50.0, (10, 3))])
-    return encode(PacketType.SENSOR, seq, sensor_payload(values, 1.0, seq))
+    return encode(PacketType.SENSOR, seq, sensor_payload(values, 1.0, 10 * seq))  # board time: 100 Hz
 
 
 def test_backlog_at_start_and_replayed_frames_are_not_fresh():
@@ -290,7 +290,7 @@ def test_backlog_at_start_and_replayed_frames_are_not_fresh():
         data = b"".join(_frame(seq) for seq in seqs)
         board.write(data)
         wait_until(lambda: link.port.in_waiting >= len(data))
-        return stream.poll()
+        return stream.poll(0.01 * seqs[-1])  # read as the last one came
 
     assert send(1, 2, 3, 4, 5) == [] and stream.backlog_frames == 5
     assert len(send(6)) == 1 and stream.last_seq == 6
@@ -396,8 +396,9 @@ def test_deploy_refuses_what_cannot_run_on_the_prototype(capsys):
 
 def test_a_safe_setting_outside_the_valve_range_is_refused(paper_cfg, tmp_path):
     hw = HardwareConfig(safety={"safe_damper_deg": 300.0})
-    with pytest.raises(ConfigError, match="safe_damper_deg=300.*adjustment_max_deg=270"):
-        build_deployer(paper_cfg, hw, "rule-based", "loop://", "loop://", tmp_path / "log.csv")
+    deploy = open_deployer(paper_cfg, hw, "rule-based", "loop://", "loop://", tmp_path / "log.csv")
+    with pytest.raises(ConfigError, match="safe_damper_deg=300.*adjustment_max_deg=270"), deploy:
+        pass
 
 
 def test_deploy_names_a_port_that_cannot_be_opened(capsys, quick_cfg, tmp_path):
@@ -447,15 +448,13 @@ def test_a_deploy_says_which_force_models_it_reads_and_warns_of_the_simulated_fo
     assert source == SIMULATED_FOOT
     assert force_model_dir(quick_cfg, simulated) == (simulated, "--force-models")
     log = tmp_path / "l.csv"
-    deployer = build_deployer(quick_cfg, HardwareConfig(), "rule-based", "loop://", "loop://", log)
-    try:
+    with open_deployer(quick_cfg, HardwareConfig(), "rule-based", "loop://", "loop://", log) as deployer:
         assert deployer.force_models_note.startswith(f"force models: {simulated} (the simulated foot's")
         assert "a real foot needs --force-models" in deployer.force_models_note
-    finally:
-        deployer.sensors.link.close()
-        deployer.servo_link.close()
-    with pytest.raises(ConfigError, match="/dev/ttyACM0 is a board, and the only force models found"):
-        build_deployer(quick_cfg, HardwareConfig(), "rule-based", "/dev/ttyACM0", "/dev/ttyACM1", log)
+    assert deployer.sensors.link.port is None and deployer.servo.link.port is None  # closed by their opener
+    board = open_deployer(quick_cfg, HardwareConfig(), "rule-based", "/dev/ttyACM0", "/dev/ttyACM1", log)
+    with pytest.raises(ConfigError, match="/dev/ttyACM0 is a board, and the only force models found"), board:
+        pass
     pty = PseudoTerminal()
     try:
         assert not is_board_device(pty.name) and not is_board_device("loop://")  # the emulator's kinds
@@ -843,8 +842,9 @@ def test_a_trained_policy_bundle_deploys_against_the_emulator(quick_cfg, tmp_pat
     assert len(rows) > 250 and len(rows[-1]["observation"].split()) == 6
     assert summary.safety["exceptions"] == 0
     anyskin = HardwareConfig(sensor={"protocol": "anyskin"})  # no ankle encoder in that stream
-    with pytest.raises(ConfigError, match="observes the ankle angle"):
-        build_deployer(cfg, anyskin, f"policy:{run / 'final'}", "loop://", "loop://", tmp_path / "l.csv")
+    deploy = open_deployer(cfg, anyskin, f"policy:{run / 'final'}", "loop://", "loop://", tmp_path / "l.csv")
+    with pytest.raises(ConfigError, match="observes the ankle angle"), deploy:
+        pass
 
 
 
@@ -890,7 +890,7 @@ def test_emulate_names_the_option_of_a_bad_seed(capsys, seed):
 
 def _five_cycles() -> list[list[str]]:
     """A deploy log's header and five cycles (uneven periods, as a real loop's)."""
-    from hardware.deploy import LOG_COLUMNS
+    from hardware.cycle_log import LOG_COLUMNS
 
     cells = {"stance": "swing", "events": ""}
     times = (0.0, 0.011, 0.019, 0.031, 0.04)

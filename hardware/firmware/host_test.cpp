@@ -33,7 +33,9 @@ static std::string decode(const std::vector<uint8_t>& stream, uint8_t chips) {
 }
 
 static bool check_packet(const std::string& kind, unsigned seq, const std::string& payload_hex, const std::string& packet_hex) {
-  uint8_t type = kind == "sensor" ? ankle::TYPE_SENSOR : kind == "servo" ? ankle::TYPE_SERVO : ankle::TYPE_ACK;
+  const char* names[] = {"sensor", "servo", "ack", "hello", "welcome"};
+  uint8_t type = 0;
+  for (uint8_t k = 0; k < 5; ++k) if (kind == names[k]) type = (uint8_t)(k + 1);
   std::vector<uint8_t> payload = unhex(payload_hex), expected = unhex(packet_hex);
   std::vector<uint8_t> out(payload.size() + 16);
   uint16_t n = ankle::encode(type, (uint16_t)seq, payload.data(), (uint16_t)payload.size(), out.data());

@@ -14,9 +14,9 @@
 namespace ankle {
 
 const uint8_t SYNC0 = 0xA5, SYNC1 = 0x5A;
-const uint8_t TYPE_SENSOR = 1, TYPE_SERVO = 2, TYPE_ACK = 3;
+const uint8_t TYPE_SENSOR = 1, TYPE_SERVO = 2, TYPE_ACK = 3, TYPE_HELLO = 4, TYPE_WELCOME = 5;
 const uint16_t HEADER_BYTES = 7, CRC_BYTES = 2;
-const uint16_t COMMAND_PAYLOAD_BYTES = 6;  // SERVO and ACK
+const uint16_t COMMAND_PAYLOAD_BYTES = 6;  // SERVO, ACK, HELLO and WELCOME
 const uint8_t MAX_CHIPS = 32;
 // A seq 1..SEQ_WINDOW-1 ahead of the last fresh one is new (framed.py says why it is small).
 const uint16_t SEQ_WINDOW = 1024;
@@ -55,7 +55,7 @@ inline float get_f32(const uint8_t* p) {
 
 // Whether a packet of this type can have this payload length (sensor_chips 0: any 1..MAX_CHIPS).
 inline bool length_allowed(uint8_t type, uint16_t n, uint8_t sensor_chips) {
-  if (type == TYPE_SERVO || type == TYPE_ACK) return n == COMMAND_PAYLOAD_BYTES;
+  if (type >= TYPE_SERVO && type <= TYPE_WELCOME) return n == COMMAND_PAYLOAD_BYTES;
   if (type != TYPE_SENSOR) return false;
   if (sensor_chips) return n == sensor_payload_bytes(sensor_chips);
   return n >= 24 && (n - 8) % 16 == 0 && (n - 8) / 16 <= MAX_CHIPS;
@@ -83,6 +83,13 @@ inline uint16_t ack_payload(uint16_t command_seq, float applied_deg, uint8_t* ou
   return COMMAND_PAYLOAD_BYTES;
 }
 
+// HELLO (host -> board): u32 nonce, u16 0. WELCOME (board -> host): u32 the HELLO's nonce, u16
+// the seq the new count follows. The nonce is the HELLO payload's first four bytes, copied.
+inline uint16_t welcome_payload(const uint8_t* hello, uint16_t seq, uint8_t* out) {
+  memcpy(out, hello, 4); put_u16(out + 4, seq);
+  return COMMAND_PAYLOAD_BYTES;
+}
+
 // Everything a decoder accepted and refused, by cause (as FramedCounters in framed.py).
 struct Counters {
   uint32_t packets = 0, fresh = 0, duplicates = 0, stale = 0;
@@ -105,8 +112,8 @@ struct Decoder {
   bool kept = false, shared = false;  // its last byte stays (0xA5); the buffer starts with one
   uint8_t sensor_chips;          // the one SENSOR length accepted (0: any)
   uint8_t type = 0; uint16_t seq = 0, length = 0; bool fresh = false;
-  uint16_t last_seq[4] = {0, 0, 0, 0};
-  bool known_seq[4] = {false, false, false, false};
+  uint16_t last_seq[6] = {0, 0, 0, 0, 0, 0};
+  bool known_seq[6] = {false, false, false, false, false, false};
   Counters counters;
 
   explicit Decoder(uint8_t chips = 0) : sensor_chips(chips) {}
@@ -126,7 +133,7 @@ struct Decoder {
       if (have < 2) return false;
       if (buf[1] != SYNC1) { drop(1, true); continue; }
       if (have < 3) return false;
-      if (buf[2] < TYPE_SENSOR || buf[2] > TYPE_ACK) { ++counters.unknown_types; drop(1, true); continue; }
+      if (buf[2] < TYPE_SENSOR || buf[2] > TYPE_WELCOME) { ++counters.unknown_types; drop(1, true); continue; }
       if (have < HEADER_BYTES) return false;
       uint16_t n = get_u16(buf + 5);
       if (!allowed(buf[2], n)) {
@@ -148,8 +155,9 @@ struct Decoder {
     return false;
   }
 
-  // The next packet of each type is fresh whatever its seq (the sender may have restarted).
-  void forget_sequence() { for (uint8_t k = 0; k < 4; ++k) known_seq[k] = false; }
+  // A new count for a type from a handshake: the next fresh packet is 1..SEQ_WINDOW-1 after s.
+  // Nothing else forgets a count (not a timeout), so nothing replayed after one is fresh.
+  void resync(uint8_t t, uint16_t s) { known_seq[t] = true; last_seq[t] = s; }
 
  private:
   bool allowed(uint8_t t, uint16_t n) const {
