@@ -74,11 +74,12 @@ def _servo_run(seqs: list[int]) -> list[tuple[int, int, bool]]:
     return [(int(PacketType.SERVO), s, True) for s in seqs]
 
 
-def _mixed(rng: np.random.Generator) -> StreamCase:
+def _mixed(rng: np.random.Generator, base: int) -> StreamCase:
     """Servo packets with random damage between and inside them (truncated, bit-flipped,
     duplicated, garbage with sync bytes): the intact ones are the expected output."""
     stream, decoded = bytearray(), []
-    for seq in range(1, 61):
+    for seq in range(1 + base, 61 + base):
+        seq %= SEQ_MODULUS
         p = bytearray(servo(seq, float(rng.uniform(-60, 60))))
         damage = rng.integers(6)
         if damage == 1:
@@ -96,11 +97,11 @@ def _mixed(rng: np.random.Generator) -> StreamCase:
     return StreamCase("mixed_servo_damage", None, bytes(stream), decoded)
 
 
-def _false_header_passing_crc() -> bytes:
+def _false_header_passing_crc(base: int) -> bytes:
     """A false SERVO header whose 15-byte candidate, made of it and the start of the real
     packet after it, passes the CRC by chance (found by search: about 1 in 65536)."""
     for angle in np.arange(0.0, 30.0, 0.5):
-        real = servo(1, float(angle))
+        real = servo((1 + base) % SEQ_MODULUS, float(angle))
         for seq in range(SEQ_MODULUS):
             header = bytes.fromhex("a55a02") + seq.to_bytes(2, "little") + bytes.fromhex("0600")
             candidate = header + real[:8]
@@ -109,13 +110,22 @@ def _false_header_passing_crc() -> bytes:
     raise RuntimeError("no false header found")  # pragma: no cover - the search always finds one
 
 
-def _ending_in_sync_byte() -> int:
-    """The first seq whose servo packet's last byte (its CRC's high byte) is 0xA5."""
-    return next(seq for seq in range(1, SEQ_MODULUS) if servo(seq)[-1] == 0xA5)
+def _ending_in_sync_byte(base: int) -> int:
+    """The first seq offset from `base` whose servo packet's last byte (its CRC's high byte)
+    is 0xA5."""
+    return next(k for k in range(1, SEQ_MODULUS) if servo((base + k) % SEQ_MODULUS)[-1] == 0xA5)
 
 
-def streams() -> list[StreamCase]:
-    """The damaged streams of the shared vectors (the issue's cases first)."""
+def streams(base: int = 0) -> list[StreamCase]:
+    """The damaged streams of the shared vectors (the issue's cases first), every servo seq
+    `base` on (the vectors file has base 0; a board in a session is sent them on its count)."""
+
+    def sv(seq: int, angle_deg: float = 10.0) -> bytes:
+        return servo((seq + base) % SEQ_MODULUS, angle_deg)
+
+    def run(seqs: list[int]) -> list[tuple[int, int, bool]]:
+        return _servo_run([(s + base) % SEQ_MODULUS for s in seqs])
+
     rng = np.random.default_rng(13)
     servo_t, sensor_t = int(PacketType.SERVO), int(PacketType.SENSOR)
     s5 = [_sensor(k, 5, rng) for k in range(1, 5)]
@@ -124,39 +134,39 @@ def streams() -> list[StreamCase]:
         StreamCase(
             "truncated_to_8_then_2_3_4",
             None,
-            servo(1)[:8] + servo(2) + servo(3) + servo(4),
-            _servo_run([2, 3, 4]),
+            sv(1)[:8] + sv(2) + sv(3) + sv(4),
+            run([2, 3, 4]),
         ),
         StreamCase(
             "false_header_then_100",
             None,
-            FALSE_HEADER + b"".join(servo(k) for k in range(1, 101)),
-            _servo_run(list(range(1, 101))),
+            FALSE_HEADER + b"".join(sv(k) for k in range(1, 101)),
+            run(list(range(1, 101))),
         ),
         StreamCase(
             "false_header_right_length",
             None,
-            bytes.fromhex("a55a0205000600") + b"".join(servo(k) for k in range(1, 6)),
-            _servo_run([1, 2, 3, 4, 5]),
+            bytes.fromhex("a55a0205000600") + b"".join(sv(k) for k in range(1, 6)),
+            run([1, 2, 3, 4, 5]),
         ),
         StreamCase(
             "false_sensor_header_any_chips",
             None,
-            false_sensor + b"".join(servo(k) for k in range(1, 41)),
-            _servo_run(list(range(1, 41))),
+            false_sensor + b"".join(sv(k) for k in range(1, 41)),
+            run(list(range(1, 41))),
         ),
         StreamCase(
             "false_sensor_header_5_chips",
             5,
-            false_sensor + b"".join(servo(k) for k in range(1, 41)),
-            _servo_run(list(range(1, 41))),
+            false_sensor + b"".join(sv(k) for k in range(1, 41)),
+            run(list(range(1, 41))),
         ),
         StreamCase(
             "duplicated_and_replayed",
             None,
-            b"".join(servo(k) for k in (1, 2, 2, 3, 1, 4, 3, 5)),
+            b"".join(sv(k) for k in (1, 2, 2, 3, 1, 4, 3, 5)),
             [
-                (servo_t, s, f)
+                (servo_t, (s + base) % SEQ_MODULUS, f)
                 for s, f in (
                     (1, True),
                     (2, True),
@@ -172,26 +182,26 @@ def streams() -> list[StreamCase]:
         StreamCase(
             "bit_flip_costs_one",
             None,
-            servo(1) + bytes([servo(2)[0]]) + bytes([servo(2)[1] ^ 4]) + servo(2)[2:] + servo(3),
-            _servo_run([1, 3]),
+            sv(1) + bytes([sv(2)[0]]) + bytes([sv(2)[1] ^ 4]) + sv(2)[2:] + sv(3),
+            run([1, 3]),
         ),
         StreamCase(
             "seq_wraps",
             None,
-            b"".join(servo(k) for k in (65534, 65535, 0, 1)),
-            _servo_run([65534, 65535, 0, 1]),
+            b"".join(sv(k) for k in (65534, 65535, 0, 1)),
+            run([65534, 65535, 0, 1]),
         ),
         StreamCase(
             "sync_bytes_inside_payload",
             None,
-            encode(PacketType.SERVO, 7, bytes.fromhex("a55a02070006")) + servo(8),
-            _servo_run([7, 8]),
+            encode(PacketType.SERVO, (7 + base) % SEQ_MODULUS, bytes.fromhex("a55a02070006")) + sv(8),
+            run([7, 8]),
         ),
         StreamCase(
             "empty_and_unknown_types",
             None,
-            encode(PacketType.SERVO, 3, b"") + encode(9, 4, bytes(6)) + servo(4),  # type: ignore[arg-type]
-            _servo_run([4]),
+            encode(PacketType.SERVO, (3 + base) % SEQ_MODULUS, b"") + encode(9, 4, bytes(6)) + sv(4),  # type: ignore[arg-type]
+            run([4]),
         ),
         StreamCase(
             "sensor_truncated_then_more",
@@ -203,16 +213,16 @@ def streams() -> list[StreamCase]:
         StreamCase(
             "false_header_passing_crc",
             None,
-            _false_header_passing_crc() + b"".join(servo(k) for k in (2, 3)),
-            _servo_run([1, 2, 3]),
+            _false_header_passing_crc(base) + b"".join(sv(k) for k in (2, 3)),
+            run([1, 2, 3]),
         ),
         StreamCase(  # the next packet's first sync byte completes the cut one: both kept
             "cut_by_its_last_byte_0xa5",
             None,
-            servo(a5 := _ending_in_sync_byte())[:-1] + servo(a5 + 1) + servo(a5 + 2),
-            _servo_run([a5, a5 + 1, a5 + 2]),
+            sv(a5 := _ending_in_sync_byte(base))[:-1] + sv(a5 + 1) + sv(a5 + 2),
+            run([a5, a5 + 1, a5 + 2]),
         ),
-        _mixed(rng),
+        _mixed(rng, base),
     ]
 
 

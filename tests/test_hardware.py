@@ -927,9 +927,11 @@ def test_the_deploy_summary_reads_as_words_not_python_dicts():
     loop = dict.fromkeys(("cycles", "frame_cycles", "tick_cycles", "misses"), 0) | dict.fromkeys(
         ("work_p50_ms", "work_p99_ms", "response_p50_ms", "response_p99_ms"), 0.5)
     summary = DeploySummary(loop, 100, {"crc": 0, "bad_payloads": 2}, 3,
-                            {"clamped": 0, "rate_limited": 12, "watchdog_trips": 1}, 90, "duration").text()
+                            {"clamped": 0, "rate_limited": 12, "watchdog_trips": 1}, 90, "duration",
+                            "servo commands written 95, write failures 5").text()
     assert "{" not in summary and "'" not in summary
     assert "drops during the run: bad payloads 2;" in summary
     assert "safety: rate limited 12, watchdog trips 1; servo acks 90" in summary
-    quiet = DeploySummary(loop, 100, {"crc": 0}, 0, {"clamped": 0}, 90, "duration").text()
+    assert summary.endswith("servo commands written 95, write failures 5")
+    quiet = DeploySummary(loop, 100, {"crc": 0}, 0, {"clamped": 0}, 90, "duration", "").text()
     assert "drops during the run: none;" in quiet and "safety: none;" in quiet

@@ -21,7 +21,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hardware.framed import FramedReader, PacketType, SensorFrame, encode, parse_sensor, servo_payload
+from hardware.framed import (
+    SEQ_MODULUS,
+    FramedReader,
+    PacketType,
+    SensorFrame,
+    encode,
+    hello_payload,
+    parse_sensor,
+    parse_welcome,
+    servo_payload,
+)
 from hardware.hardware_config import LinkConfig
 from hardware.link import SerialLink
 from hardware.vectors import streams
@@ -77,6 +87,7 @@ class SimBoard:
         self.link = SerialLink(self.port, 115200, LinkConfig(write_timeout_s=0.5), role="servo")
         self.link.connect(5.0)
         self.acks = FramedReader()
+        self.welcomes: list[tuple[int, int]] = []  # (nonce, base) of every WELCOME
 
     def _read(self) -> None:
         for line in self.proc.stdout:
@@ -100,6 +111,9 @@ class SimBoard:
         end = time.monotonic() + 10.0
         while time.monotonic() < end:
             for p in self.acks.feed(self.link.read_available()):
+                if p.type == PacketType.WELCOME:
+                    self.welcomes.append(parse_welcome(p.payload))
+                    continue
                 assert p.type == PacketType.ACK
                 seq, angle = struct.unpack("<Hf", p.payload)
                 assert seq == p.seq
@@ -111,6 +125,13 @@ class SimBoard:
                 break
             time.sleep(0.002)
         return out
+
+    def handshake(self, nonce: int) -> int:
+        """HELLO; the base of the new count the board's WELCOME (echoing the nonce) offers."""
+        n0 = len(self.welcomes)
+        self.received(self.send(encode(PacketType.HELLO, 0, hello_payload(nonce))), 0)
+        assert [w[0] for w in self.welcomes[n0:]] == [nonce]
+        return self.welcomes[-1][1]
 
     def width_after(self, t_s: float, timeout_s: float = 1.0) -> float:
         """The width of the first pulse that starts after sim time t_s."""
@@ -152,7 +173,9 @@ def test_firmware_builds_for_the_uno(build):
 
 
 def test_commands_map_to_pulse_widths_within_one_percent_and_are_acknowledged(board):
-    for seq, angle in enumerate((-60.0, -30.0, 0.0, 17.5, 45.0, 60.0, 90.0, -200.0, float("nan"), 12.5), 1):
+    base = board.handshake(0x1234)
+    for k, angle in enumerate((-60.0, -30.0, 0.0, 17.5, 45.0, 60.0, 90.0, -200.0, float("nan"), 12.5), 1):
+        seq = (base + k) % SEQ_MODULUS
         t = board.send(command(seq, angle))
         acks = board.received(t, 1)
         applied = 0.0 if math.isnan(angle) else min(max(angle, -60.0), 60.0)
@@ -161,18 +184,31 @@ def test_commands_map_to_pulse_widths_within_one_percent_and_are_acknowledged(bo
         assert abs(width - expected_us(angle)) <= 0.01 * expected_us(angle), (angle, width)
 
 
+def test_nothing_is_applied_before_a_handshake(board):
+    """A board fresh from reset has no count: a command (a genuine host's, or a replayed one)
+    is refused until a HELLO was answered and a command continues the WELCOME's base."""
+    for seq in (1, 2, 500, 40000):
+        t = board.send(command(seq, 45.0))
+        assert board.received(t, 0) == [], seq
+    assert board.width_after(t + 0.002) == pytest.approx(expected_us(0.0), rel=0.01)
+    base = board.handshake(0xBEEF)
+    t = board.send(command(base + 1, 45.0))
+    assert board.received(t, 1) == [(base + 1, pytest.approx(45.0))]
+
+
 def test_corrupted_truncated_and_replayed_commands_are_refused(board):
-    t = board.send(command(1, 30.0))
-    assert board.received(t, 1) == [(1, pytest.approx(30.0))]
-    flipped = bytearray(command(2, -30.0))
+    b = board.handshake(7)
+    t = board.send(command(b + 1, 30.0))
+    assert board.received(t, 1) == [(b + 1, pytest.approx(30.0))]
+    flipped = bytearray(command(b + 2, -30.0))
     flipped[9] ^= 0x08
     cases = [
         ("corrupted", bytes(flipped)),
-        ("truncated", command(3, -30.0)[:10]),
-        ("replayed", command(1, -30.0)),  # an old seq with a good CRC
-        ("duplicated", command(1, 30.0)),
+        ("truncated", command(b + 3, -30.0)[:10]),
+        ("replayed", command(b + 1, -30.0)),  # an old seq with a good CRC
+        ("duplicated", command(b + 1, 30.0)),
     ]
-    for seq, (name, data) in enumerate(cases, 4):
+    for seq, (name, data) in enumerate(cases, b + 4):
         t = board.send(data)
         assert board.received(t, 0) == [], name
         assert board.width_after(t + 0.002) == pytest.approx(expected_us(30.0), rel=0.01), name
@@ -180,9 +216,41 @@ def test_corrupted_truncated_and_replayed_commands_are_refused(board):
         assert board.received(t, 1) == [(seq, pytest.approx(30.0))], name  # nothing lost after the bad one
 
 
+def test_after_the_timeout_a_replay_is_refused_and_the_genuine_host_heard(board):
+    """The issue's attack on the board: after its 100 ms timeout an old command (seq - 2000)
+    was applied and then the genuine host's next one refused. The count now survives the
+    timeout: the replay is stale, the host's next command continues the count; a replayed
+    HELLO changes nothing; a restarted host is heard after its own handshake, and the old
+    session's commands are stale from then on."""
+    b = board.handshake(0xA11CE)
+    for k in range(1, 5):
+        t = board.send(command(b + k, 20.0))
+        assert board.received(t, 1) == [(b + k, pytest.approx(20.0))]
+    while board.pulses[-1][0] < t + 0.15:  # past the command timeout
+        time.sleep(0.01)
+    assert board.width_after(t + 0.13) == pytest.approx(expected_us(0.0), rel=0.01)  # safe
+    for old in (b + 4 - 2000, b + 2, b + 4):
+        t = board.send(command(old % SEQ_MODULUS, 60.0))
+        assert board.received(t, 0) == [], old
+    assert board.width_after(t + 0.002) == pytest.approx(expected_us(0.0), rel=0.01)
+    t = board.send(command(b + 5, -20.0))  # the genuine host, after a pause
+    assert board.received(t, 1) == [(b + 5, pytest.approx(-20.0))]
+    board.handshake(0xA11CE)  # the old HELLO, replayed
+    t = board.send(command(b + 6, -25.0))
+    assert board.received(t, 1) == [(b + 6, pytest.approx(-25.0))]
+    new = board.handshake(0x5EED)  # a restarted host
+    t = board.send(command(1, 10.0))  # counting from 1 on its own: refused
+    assert board.received(t, 0) == []
+    t = board.send(command(new + 1, 10.0))
+    assert board.received(t, 1) == [(new + 1, pytest.approx(10.0))]
+    t = board.send(command(b + 7, 50.0))  # the old session's next: stale now
+    assert board.received(t, 0) == []
+
+
 def test_the_command_timeout_drives_the_safe_angle_and_a_restarted_host_is_heard(board):
-    t_command = board.send(command(500, 45.0))
-    assert board.received(t_command, 1) == [(500, pytest.approx(45.0))]
+    b = board.handshake(99)
+    t_command = board.send(command(b + 500, 45.0))
+    assert board.received(t_command, 1) == [(b + 500, pytest.approx(45.0))]
     while not board.pulses or board.pulses[-1][0] < t_command + 0.3:
         time.sleep(0.01)
     pulses = [(t, w) for t, w in board.pulses if t > t_command + 0.002]  # 15 bytes: 1.3 ms
@@ -191,20 +259,23 @@ def test_the_command_timeout_drives_the_safe_angle_and_a_restarted_host_is_heard
     assert all(abs(w - 1500.0) <= 15.0 for t, w in pulses if t >= t_safe)
     # the safe angle is set 100 ms after the last command and the pulse after that carries it
     assert 0.100 <= t_safe - t_command <= 0.100 + 0.020 + 0.005
-    t = board.send(command(1, -20.0))  # a new host counting from 1: heard after the timeout
-    assert board.received(t, 1) == [(1, pytest.approx(-20.0))]
+    new = board.handshake(100)  # a new host: heard after its handshake
+    t = board.send(command(new + 1, -20.0))
+    assert board.received(t, 1) == [(new + 1, pytest.approx(-20.0))]
 
 
 def test_the_shared_damaged_streams_through_the_firmware(board):
-    """The servo receiver acknowledges exactly the fresh SERVO packets of every vector."""
-    for case in streams():
+    """The servo receiver acknowledges exactly the fresh SERVO packets of every vector, each
+    sent on the count of a new session (a handshake before each: its first fresh seq follows
+    the WELCOME's base)."""
+    for k, plain in enumerate(streams()):
+        first = next((s for t, s, f in plain.decoded if t == PacketType.SERVO and f), 1)
+        shift = (board.handshake(k) + 1 - first) % SEQ_MODULUS
+        case = next(c for c in streams(shift) if c.name == plain.name)
         t_in = board.send(case.stream)
         expected = [s for t, s, fresh in case.decoded if t == PacketType.SERVO and fresh]
         got = [seq for seq, _ in board.received(t_in, len(expected))]
         assert got == expected, case.name
-        # the UART takes 87 us a byte; then the command timeout, so the next vector's seqs are fresh
-        while board.pulses[-1][0] < t_in + len(case.stream) * 87e-6 + 0.15:
-            time.sleep(0.01)
 
 
 def test_deploy_end_to_end_on_the_simulated_board(build, tmp_path):
@@ -461,3 +532,62 @@ def test_the_whole_prototype_in_the_loop_and_faults_at_the_board_drive_the_safe_
     first = next(k for k, r in enumerate(rows) if r["sent"] == "1")
     recovered = [r for r in rows[first:] if "recovered" in r["events"]]
     assert len(recovered) >= len(faults)  # and control came back after each
+
+
+class _PtyLink:
+    """The streamer's pty as the host's sensor link (what SensorStream reads and writes)."""
+
+    opens = 1
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+
+    def read_available(self) -> bytes:
+        try:
+            return os.read(self.fd, 65536)
+        except BlockingIOError:
+            return b""
+
+    def write(self, data: bytes) -> bool:
+        os.write(self.fd, data)
+        return True
+
+
+def test_the_host_follows_a_restarted_streamer_only_through_its_handshake(sensor_board):
+    """The streamer answers HELLO with a WELCOME echoing the nonce and its last seq. After a
+    brown-out it counts from 0 on a clock from 0: the host's SensorStream (the board's time
+    against the host's, here the simulated time) takes none of those frames until its HELLO,
+    sent once the refused frames outlast the watchdog, is answered; then the new count is
+    followed."""
+    from hardware.hardware_config import HardwareConfig
+    from hardware.sensor_stream import SensorStream
+
+    board = sensor_board
+    stream = SensorStream(_PtyLink(board.fd), HardwareConfig().sensor, 0.05)
+    fresh: list[tuple[float, int]] = []  # (sim s, seq) of every fresh frame
+    last_fresh_s = [0.0]
+
+    def run_for(sim_s: float) -> None:
+        end, deadline = board.sim_s + sim_s, time.monotonic() + 20 * sim_s + 5
+        while board.sim_s < end:
+            assert time.monotonic() < deadline, "the harness fell behind"
+            now = board.sim_s
+            for _ in stream.poll(now, now - last_fresh_s[0] > 0.05):
+                fresh.append((now, stream.last_seq))
+                last_fresh_s[0] = now
+            time.sleep(0.003)
+
+    run_for(0.5)
+    assert len(fresh) >= 40 and stream.foreign_welcomes == 0  # (the HELLO on connecting may come before boot)
+    resyncs = stream.reader.counters.resyncs
+    before, t_reset = len(fresh), board.sim_s
+    hellos = stream.hellos
+    board.send("reset sensor")
+    run_for(0.6)
+    last_old = fresh[before - 1][1]
+    after = [(t, seq) for t, seq in fresh[before:] if seq < last_old]  # the new count's
+    assert after and stream.hellos > hellos and stream.reader.counters.resyncs == resyncs + 1
+    gap_s = after[0][0] - t_reset
+    assert 0.05 < gap_s < 0.3  # nothing fresh until the watchdog's time and the handshake
+    assert stream.drops()["time_behind"] + stream.drops()["stale"] >= 3  # the refused new-count frames
+    assert len(after) >= 25  # and then the stream is followed

@@ -113,6 +113,43 @@ void read_chip(uint8_t k) {
   values[4 * k + 3] = ((float)(((uint16_t)r[7] << 8) | r[8]) - 32768.0f) * UT_PER_LSB_Z;
 }
 
+// The host's HELLO (it asks for a new count: the board may have restarted) is answered between
+// two SENSOR packets with a WELCOME that echoes its nonce and gives the last seq sent. The
+// board only ever reads HELLOs (13 bytes): a sliding window of that length is its decoder.
+const uint8_t HELLO_BYTES = ankle::HEADER_BYTES + ankle::COMMAND_PAYLOAD_BYTES + ankle::CRC_BYTES;
+uint8_t hello[HELLO_BYTES];
+uint8_t hello_have = 0;
+uint8_t hello_nonce[4];
+bool hello_pending = false;
+
+__attribute__((noinline)) bool hello_complete() {
+  return hello[0] == ankle::SYNC0 && hello[1] == ankle::SYNC1 && hello[2] == ankle::TYPE_HELLO &&
+         ankle::get_u16(hello + 5) == ankle::COMMAND_PAYLOAD_BYTES &&
+         ankle::get_u16(hello + HELLO_BYTES - 2) == ankle::crc16(hello + 2, HELLO_BYTES - 4);
+}
+
+__attribute__((noinline)) void answer_hello() {  // noinline: loop()'s own code stays as it was
+  while (Serial.available() > 0) {
+    uint8_t byte = (uint8_t)Serial.read();
+    if (hello_have == 0 && byte != ankle::SYNC0) continue;  // one compare a byte between packets
+    if (hello_have == HELLO_BYTES) { memmove(hello, hello + 1, HELLO_BYTES - 1); --hello_have; }
+    hello[hello_have++] = byte;
+    if (hello_have == HELLO_BYTES && hello_complete()) {
+      memcpy(hello_nonce, hello + ankle::HEADER_BYTES, 4);
+      hello_pending = true;
+      hello_have = 0;
+    }
+  }
+  if (!hello_pending) return;
+  pump();  // the SENSOR packet on its way goes out first, whole
+  if (packet_sent < packet_len) return;
+  uint8_t payload[ankle::COMMAND_PAYLOAD_BYTES];  // sent as the packets are, by pump()
+  uint16_t n = ankle::welcome_payload(hello_nonce, (uint16_t)(seq - 1), payload);
+  packet_len = ankle::encode(ankle::TYPE_WELCOME, 0, payload, n, packet);
+  packet_sent = 0;
+  hello_pending = false;
+}
+
 void setup() {
   Serial.begin(BAUD);
   Wire.begin();
@@ -122,6 +159,7 @@ void setup() {
 }
 
 void loop() {
+  answer_hello();  // between frames, once the last packet is out
   if ((int32_t)(micros() - next_us) < 0) return;
   next_us += PERIOD_US;
   if ((int32_t)(micros() - next_us) > 0) next_us = micros() + PERIOD_US;  // late: no burst to catch up
