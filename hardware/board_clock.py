@@ -5,8 +5,8 @@ clock.
 A sequence number says a frame is new to this host, not that it is new: a frame held back (a
 buffer released after a stall, a pty's backlog) or replayed carries an old board time. The
 clock keeps the offset host time - board time along the fastest path seen (the frames' lower
-envelope); a frame is fresh when its board time is later than the last fresh one's and its
-lateness against that envelope is within `window_s`. The envelope follows a board clock that
+envelope); a frame is fresh when its board time is not before the last fresh one's (the
+same millisecond is no step back: frames at 1 kHz share some) and its lateness against that envelope is within `window_s`. The envelope follows a board clock that
 runs slower than the host's by at most `DRIFT_FRACTION` (an Uno's ceramic resonator is within
 0.5 %) and drops at once to a frame that came faster. Nothing a refused frame carries moves it,
 so a stale or replayed window costs only the frames inside it.
@@ -31,7 +31,7 @@ class BoardClock:
     board_s: float = 0.0  # the last fresh frame's board time (unwrapped)
     last_ms: int = 0
     host_s: float = 0.0  # when the last fresh frame was read
-    behind: int = 0  # frames whose board time did not advance
+    behind: int = 0  # frames whose board time went back
     outside: int = 0  # frames later (or earlier) than the window allows
 
     def reset(self) -> None:
@@ -45,7 +45,7 @@ class BoardClock:
             self.last_ms, self.host_s = time_ms, host_s
             return True
         step_ms = (time_ms - self.last_ms) % TIME_MODULUS_MS
-        if step_ms == 0 or step_ms >= TIME_MODULUS_MS // 2:
+        if step_ms >= TIME_MODULUS_MS // 2:  # the same ms is no step back (frames at >= 1 kHz)
             self.behind += 1
             return False
         board_s = self.board_s + step_ms * 1e-3

@@ -464,3 +464,23 @@ def test_whatever_open_deployer_opened_is_closed_when_a_later_step_fails(
     assert opened and all(link.port is None and not link._worker.thread.is_alive() for link in opened)
     assert len(closed) == (failure == "deployer")  # the log, when it was opened
     assert all(c.file.closed for c in closed)
+
+
+def test_the_board_clock_follows_drift_and_nothing_refused_moves_it():
+    """A board clock 0.5 % slow (an Uno's resonator) over 60 s at 100 Hz with 0-8 ms of read
+    jitter is followed; a frame delayed past the window, one dated in the future (a packet that
+    passed the CRC by chance) and one from the past are refused and change nothing."""
+    from hardware.board_clock import BoardClock
+
+    clock = BoardClock(window_s=0.05)
+    rng = np.random.default_rng(3)
+    board_ms = [round(10 * k * 0.995) for k in range(6000)]
+    host_s = [0.01 * k + rng.uniform(0.0, 0.008) for k in range(6000)]
+    assert all(clock.fresh(b, h) for b, h in zip(board_ms, host_s))
+    state = (clock.offset_s, clock.board_s, clock.last_ms)
+    assert not clock.fresh(board_ms[-1] + 10, host_s[-1] + 0.01 + 0.2)  # 200 ms late
+    assert not clock.fresh(board_ms[-1] + 3_600_000, host_s[-1] + 0.01)  # an hour ahead
+    assert not clock.fresh(board_ms[-1] - 2000, host_s[-1] + 0.01)  # 2 s old
+    assert (clock.offset_s, clock.board_s, clock.last_ms) == state
+    assert (clock.outside, clock.behind) == (2, 1)
+    assert clock.fresh(board_ms[-1] + 10, host_s[-1] + 0.012)  # the stream goes on
