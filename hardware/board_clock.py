@@ -5,11 +5,12 @@ clock.
 A sequence number says a frame is new to this host, not that it is new: a frame held back (a
 buffer released after a stall, a pty's backlog) or replayed carries an old board time. The
 clock keeps the offset host time - board time along the fastest path seen (the frames' lower
-envelope); a frame is fresh when its board time is not before the last fresh one's (the
-same millisecond is no step back: frames at 1 kHz share some) and its lateness against that envelope is within `window_s`. The envelope follows a board clock that
-runs slower than the host's by at most `DRIFT_FRACTION` (an Uno's ceramic resonator is within
-0.5 %) and drops at once to a frame that came faster. Nothing a refused frame carries moves it,
-so a stale or replayed window costs only the frames inside it.
+envelope); a frame is fresh when its board time is not before the last fresh one's (the same
+millisecond is no step back: frames at 1 kHz share some) and its lateness against that
+envelope is within `window_s`. The envelope follows a board clock that runs slower than the
+host's by at most `DRIFT_FRACTION` (an Uno's ceramic resonator is within 0.5 %) and drops at
+once to a frame that came faster. Nothing a refused frame carries moves it, so a stale or
+replayed window costs only the frames inside it.
 """
 
 from __future__ import annotations
