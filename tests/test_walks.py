@@ -278,3 +278,31 @@ def test_training_on_walks_walks_them() -> None:
     cfg = project_config(TrainConfig(training_scenario="walks"))
     assert cfg.env.walk == load_scenario("walks").walk_config
     assert project_config(TrainConfig(training_scenario="randomised")).env.walk is None
+
+
+def test_transition_strides_come_from_their_stated_sources() -> None:
+    from envs.env_config import GaitConfig, WalkSegment
+    from envs.gait import PACKED_SLICES, GaitModel
+    from envs.gait_dataset import load_dataset
+    from envs.walks import CAMARGO_DIR, REZNICK_DIR, StrideSpec, WalkLibrary
+
+    library = WalkLibrary(GaitModel(GaitConfig()))
+
+    def field(row: np.ndarray, name: str) -> np.ndarray:
+        lo, hi = PACKED_SLICES[name]
+        return row[lo:hi] if hi > lo + 1 else row[lo]
+
+    level = WalkSegment(mode="level", speed_m_s=1.2, strides=1)
+    fast = WalkSegment(mode="level", speed_m_s=1.6, strides=1)
+    ramp, stairs = WalkSegment(mode="ramp_ascent", strides=1), WalkSegment(mode="stairs_ascent", strides=1)
+    camargo, reznick = load_dataset(CAMARGO_DIR).curves, load_dataset(REZNICK_DIR).curves
+    a, b = (library.curves(s, np.nan) for s in (level, ramp))
+    row = library.row(StrideSpec("transition", level, ramp), np.nan)
+    assert np.array_equal(field(row, "angle_deg"), camargo["transition"].angle_deg)
+    assert field(row, "stride_time_s") == pytest.approx(0.5 * (a.stride_time_s + b.stride_time_s))
+    row = library.row(StrideSpec("speed_change", level, fast), np.nan)
+    assert np.array_equal(field(row, "moment_Nm_per_kg"), reznick["speed_change"].moment_Nm_per_kg)
+    row = library.row(StrideSpec("transition", ramp, stairs), np.nan)  # a crossfade: ramp to stairs
+    angle, c = field(row, "angle_deg"), library.curves(stairs, np.nan)
+    assert angle[0] == b.angle_deg[0] and angle[-1] == c.angle_deg[-1]
+    assert angle[50] == pytest.approx(0.5 * (b.angle_deg[50] + c.angle_deg[50]))
