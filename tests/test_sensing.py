@@ -185,7 +185,7 @@ def test_numpy_evaluator_equals_torch_and_round_trips(tmp_path):  # noqa: ANN001
     (tmp_path / "m" / "metadata.json").write_text(json.dumps(meta))
     weights = tmp_path / "m" / "weights.npz"
     weights.write_bytes(weights.read_bytes()[:200])  # a truncated copy
-    with pytest.raises(ModelFormatError, match="weights.npz: not the arrays of a force model"):
+    with pytest.raises(ModelFormatError, match="weights.npz: refused, not an arrays-only .npz"):
         NumpyMLP.load(tmp_path / "m")
 
 
