@@ -200,7 +200,10 @@ def cmd_damper_fit(args: argparse.Namespace) -> int:
     )
     (args.out / "damper_fit.yaml").write_text(fit.config_snippet())
     save(damper_fit_figure(fit), args.out / "damper_fit.png")
-    print(f"wrote {args.out}/damper_fit.yaml (config snippet) and damper_fit.png")
+    snippet = args.out / "damper_fit.yaml"
+    print(f"wrote {snippet} (a partial configuration) and damper_fit.png")
+    print(f"apply it: --config {snippet} (the rest as configs/paper.yaml), or over another --config:")
+    print("  " + " ".join(f"--set {line}" for line in fit.set_lines()))
     return 0
 
 

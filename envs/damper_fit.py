@@ -41,8 +41,19 @@ class DamperFit:
         phi = np.asarray(phi_deg, dtype=float)
         return damping_law_Ns_per_m(phi, self.fit_A_Ns_per_m, self.fit_k_per_deg, self.fit_c_Ns_per_m)
 
+    def set_lines(self) -> list[str]:
+        """The fit as `--set` lines, to apply it over any project configuration."""
+        return [
+            f"ankle.spring_k_N_per_m={self.spring_k_N_per_m:.1f}",
+            f"ankle.preload_N={self.preload_N:.2f}",
+            f"damper.fit_A_Ns_per_m={self.fit_A_Ns_per_m:.3f}",
+            f"damper.fit_k_per_deg={self.fit_k_per_deg:.5f}",
+            f"damper.fit_c_Ns_per_m={self.fit_c_Ns_per_m:.2f}",
+        ]
+
     def config_snippet(self) -> str:
-        """The fit as YAML to paste into a project configuration."""
+        """The fit as a partial project configuration: `--config` it as it is (what it leaves
+        out takes configs/paper.yaml's values), or paste it into another file."""
         return (
             "ankle:\n"
             f"  spring_k_N_per_m: {self.spring_k_N_per_m:.1f}\n"

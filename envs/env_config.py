@@ -169,13 +169,15 @@ class FeedforwardPoint(StrictModel):
 
 class FeedforwardConfig(StrictModel):
     """The paper's feedforward damping schedule: adjustment points over the gait cycle (the
-    `feedforward` controllers, and the base command of the residual action)."""
+    `feedforward` controllers, and the base command of the residual action). The default is
+    configs/paper.yaml's schedule, as every default is paper.yaml's value (a test holds them
+    equal), so that a partial configuration file means paper.yaml with its own changes."""
 
     points: list[FeedforwardPoint] = [
-        FeedforwardPoint(gait_pct=0.0, damper_deg=0.0),
-        FeedforwardPoint(gait_pct=8.0, damper_deg=200.0),
-        FeedforwardPoint(gait_pct=25.0, damper_deg=230.0),
-        FeedforwardPoint(gait_pct=55.0, damper_deg=0.0),
+        FeedforwardPoint(gait_pct=0.0, damper_deg=67.9),
+        FeedforwardPoint(gait_pct=9.33, damper_deg=195.1),
+        FeedforwardPoint(gait_pct=24.78, damper_deg=270.0),
+        FeedforwardPoint(gait_pct=68.73, damper_deg=114.6),
     ]
 
     @field_validator("points")

@@ -143,3 +143,23 @@ def test_damper_fit_refuses_an_angle_outside_the_valve_range(tmp_path, capsys, a
         "0..270 deg (damper.adjustment_max_deg)"
     )
     assert not (tmp_path / "fit").exists()
+
+
+def test_damper_fit_says_how_to_apply_its_result_and_both_ways_agree(tmp_path, capsys):
+    """The snippet as --config (the rest from paper.yaml) and its --set lines over paper.yaml
+    give the same configuration: the fitted values, everything else the paper's."""
+    from agents.project_config import load_config
+    from tests.conftest import PAPER_YAML
+
+    data = tmp_path / "bench.csv"
+    assert main(["damper", "example", "--out", str(data)]) == 0
+    assert main(["damper", "fit", "--data", str(data), "--out", str(tmp_path / "fit")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    snippet = tmp_path / "fit" / "damper_fit.yaml"
+    assert lines[-2].startswith(f"apply it: --config {snippet} (the rest as configs/paper.yaml)")
+    sets = lines[-1].split()
+    assert sets[0] == "--set" and len(sets) == 10
+    by_snippet, by_sets = load_config(snippet), load_config(PAPER_YAML, sets[1::2])
+    assert by_snippet == by_sets
+    assert by_snippet.damper.fit_k_per_deg == pytest.approx(0.02556, rel=0.02)
+    assert by_snippet.controllers == load_config(PAPER_YAML).controllers

@@ -132,3 +132,24 @@ def test_calibrate_says_why_its_result_differs_from_its_last_generation(capsys):
     assert lines[-1].endswith(f"= {rmse:.3f} deg")
     if len(lines) > 1:
         assert lines[-1].startswith("  polish (L-BFGS-B from the best candidate)")
+
+
+def test_a_partial_file_means_paper_yaml_with_its_changes(tmp_path):
+    """One rule for whatever a file leaves out: configs/paper.yaml's value. The built-in
+    defaults are paper.yaml's (held equal here), so `{}` is the paper's setup and a file
+    holding only a damper section (as `ankle damper fit` writes one) simulates at 2.47 deg."""
+    from agents.project_config import ProjectConfig
+
+    paper = load_config(PAPER_YAML)
+    assert ProjectConfig().model_dump() == paper.model_dump()
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("{}\n")
+    assert load_config(empty) == paper
+    damper_only = tmp_path / "damper_fit.yaml"
+    damper_only.write_text(
+        "damper:\n  fit_A_Ns_per_m: 74.41\n  fit_k_per_deg: 0.02556\n  fit_c_Ns_per_m: 310.47\n"
+    )
+    out = tmp_path / "damper-only"
+    assert main(["simulate", "--config", str(damper_only), "--out", str(out)]) == 0
+    rmse = json.loads((out / "summary.json").read_text())["strides"][0]["rmse_10_55_deg"]
+    assert round(rmse, 2) == 2.47
