@@ -24,7 +24,10 @@ def test_config_path_dict_and_overrides(tmp_path):
     assert env.dynamics_cfg == load_config(PAPER_YAML, ["gait.body_mass_kg=90"]).dynamics()
     # the residual action's base schedule comes from the same file's controllers section
     paper = load_config(PAPER_YAML)
-    assert env.core.feedforward == paper.controllers.feedforward != type(paper.controllers.feedforward)()
+    assert env.core.feedforward == paper.controllers.feedforward
+    one_point = "controllers.feedforward.points=[{gait_pct: 0.0, damper_deg: 10.0}]"
+    moved = gym.make("SemiActiveAnkle-v0", config=str(PAPER_YAML), overrides=[one_point]).unwrapped
+    assert [p.damper_deg for p in moved.core.feedforward.points] == [10.0]
     residual = gym.make(
         "SemiActiveAnkle-v0", config="paper", overrides=["env.action.mode=residual"]
     ).unwrapped
