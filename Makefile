@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint docs bench headline clean-venv firmware soak
+.PHONY: demo test lint docs bench headline clean-venv firmware soak hil
 
 $(STAMP): pyproject.toml scripts/install.sh
 	PYTHON=$(PYTHON) VENV=$(VENV) bash scripts/install.sh
@@ -67,6 +67,14 @@ bench: $(STAMP)
 # it, in build/firmware/ (needs gcc-avr, avr-libc, arduino-core-avr, libsimavr-dev).
 firmware:
 	$(MAKE) -C hardware/firmware BUILD=$(CURDIR)/build/firmware
+
+# The whole prototype in the loop for HIL_S seconds of walking: both firmwares in simavr under
+# `ankle deploy`, against the Python boards and `ankle simulate` on the same walk, and the
+# frame-to-pulse latency (docs/hardware-in-the-loop.md); in runs/hil.
+# SCHED_FIFO 10 keeps the boards in real time on a busy machine (docs say why it matters).
+HIL_S ?= 30
+hil: $(STAMP) firmware
+	$(BIN)/python -m ankle.hil_report --duration $(HIL_S) --realtime-priority 10 --out runs/hil
 
 # The decoders' seeded soak: 1 M segments of damaged streams through the Python and C++ framed
 # decoders and the AnySkin reader (a few minutes); the suite runs a small version.

@@ -49,6 +49,7 @@ nav:
   - Hardware:
       - Deploy: deploy.md
       - Deploy latency: hardware-latency.md
+      - Firmware in the loop: hardware-in-the-loop.md
       - Serial protocol: protocol.md
   - Reference:
       - Benchmarks: benchmarks.md

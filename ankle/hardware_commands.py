@@ -129,15 +129,20 @@ def _emulate_simavr(args: argparse.Namespace, cfg: ProjectConfig, hw: HardwareCo
     if given:
         raise ConfigError(f"{', '.join(given)}: not with --board simavr (its faults: --board-fault)")
     faults = [parse_board_fault(spec) for spec in args.board_fault]
+    from hardware.loop import realtime
+
     plant = SimavrPlant(cfg, hw, args.firmware_dir, seed=args.seed, rest_s=args.rest_s, faults=faults)
-    ports = plant.start()
-    print(json.dumps({**ports, "protocol": "framed", "board": "simavr"}), flush=True)
-    try:
-        plant.run(args.duration, from_first_command=args.clock_from_first_command)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        plant.close()
+    with realtime(hw.realtime_priority) as note:  # the harness inherits the policy
+        if note:
+            print(note, file=sys.stderr, flush=True)
+        ports = plant.start()
+        print(json.dumps({**ports, "protocol": "framed", "board": "simavr"}), flush=True)
+        try:
+            plant.run(args.duration, from_first_command=args.clock_from_first_command)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            plant.close()
     if args.truth:
         plant.write_truth(args.truth)
     r = plant.record

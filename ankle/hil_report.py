@@ -49,10 +49,15 @@ def chain_latency_s(chain: dict, travel_deg: float) -> dict[str, np.ndarray]:
     m1's end) to the pulse's end: I2C, encoding and the streamer's UART (conversion -> the
     frame's last byte), the host (-> the command at the servo board), the servo UART, the
     wait for the next 20 ms servo frame, the pulse itself. A pulse carries the last command
-    applied before it rose; it is counted when its width is that command's."""
+    applied before it rose (the first command for its frame: one the deployer sends on its tick,
+    without a new frame, names the last frame again); it is counted when its width is that
+    command's."""
     frames = {int(seq): (t_end, t_conv) for t_end, seq, t_conv in chain["frames"]}
     commands = np.array(chain["commands"], dtype=float).reshape(-1, 3)
     uart_s = COMMAND_BYTES * UART_BITS_PER_BYTE / SERVO_BAUD
+    # a command on the tick names the last frame again: only the first command for a frame counts
+    _, first = np.unique(commands[:, 1], return_index=True)
+    commands = commands[np.sort(first)]
     applied = commands[:, 0] + uart_s
     names = ("i2c_uart", "host", "servo_uart", "servo_frame", "pulse", "total")
     hops: dict[str, list[float]] = {k: [] for k in names}
@@ -113,7 +118,7 @@ def report(runs: dict[str, dict[str, Path]], seed: int, quick: list[str], out: P
     """The agreement and latency lines, and a figure (out/hil.png)."""
     import matplotlib.pyplot as plt
 
-    cfg = load_config(None, [*quick[1::2], f"seed={seed}"])
+    cfg = load_config(None, [v for k, v in zip(quick[::2], quick[1::2]) if k == "--set"] + [f"seed={seed}"])
     steps = {b: np.loadtxt(f["steps"], delimiter=",", skiprows=1, ndmin=2) for b, f in runs.items()}
     rmse = {b: stride_rmse_10_55(v) for b, v in steps.items()}
     n = min(len(v) for v in rmse.values())
@@ -123,6 +128,8 @@ def report(runs: dict[str, dict[str, Path]], seed: int, quick: list[str], out: P
     forces = {b: force_rmse_N(f) for b, f in runs.items()}
     chain = json.loads(runs["simavr"]["chain"].read_text())
     hops = chain_latency_s(chain, cfg.servo.travel_deg)
+    stalls = np.array(chain["stalls"], dtype=float).reshape(-1, 2)
+    walk_stalls = stalls[stalls[:, 0] > chain["commands"][0][0], 1]
     lines = [
         f"{n} strides, seed {seed}, `ankle deploy feedforward:sensed`: RMSE 10-55 % with both firmwares in "
         f"simavr {fil.mean():.3f} deg, with the Python boards {emulated.mean():.3f} deg (difference "
@@ -140,6 +147,8 @@ def report(runs: dict[str, dict[str, Path]], seed: int, quick: list[str], out: P
         )
         + f"; the env's servo.latency_s {1e3 * cfg.servo.latency_s:.0f} ms",
         f"harness: {chain['harness']}",
+        f"stalls during the walk (from the first command): {len(walk_stalls)}, "
+        f"{walk_stalls.sum():.0f} ms in all, longest {walk_stalls.max(initial=0.0):.0f} ms",
     ]
     pure = emulated
     fig, (ax_rmse, ax_lat) = plt.subplots(1, 2, figsize=(11, 4))
@@ -153,6 +162,7 @@ def report(runs: dict[str, dict[str, Path]], seed: int, quick: list[str], out: P
     ax_lat.bar(names, [1e3 * np.median(hops[n]) for n in names])
     for i, n in enumerate(names):
         ax_lat.text(i, 1e3 * np.median(hops[n]), f"{1e3 * np.median(hops[n]):.1f}", ha="center", va="bottom")
+    ax_lat.tick_params(axis="x", labelrotation=20)
     ax_lat.axhline(1e3 * cfg.servo.latency_s, color="k", ls=":", label="env servo.latency_s")
     ax_lat.set(ylabel="p50 [ms]", title=f"frame to pulse: p50 total {1e3 * np.median(hops['total']):.1f} ms")
     ax_lat.legend()
@@ -165,10 +175,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=30.0, help="seconds of walking")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None, help="folder for the run (default: a temp dir)")
+    parser.add_argument(
+        "--realtime-priority", type=int, default=0,
+        help="SCHED_FIFO priority of both emulators and the deployer (the hardware YAML's "
+        "realtime_priority): on a busy machine it keeps the boards in real time",
+    )
     args = parser.parse_args(argv)
     out = args.out or Path(tempfile.mkdtemp(prefix="ankle-hil-"))
     out.mkdir(parents=True, exist_ok=True)
     quick = ["--set", "sensing.force_model.epochs=50"]
+    quick += ["--hw-set", f"realtime_priority={args.realtime_priority}"]
     subprocess.run([sys.executable, "-m", "ankle.cli", "emulate", "--make-force-models", *quick], check=True)
     runs = {board: run_walk(out, board, args.duration, args.seed, quick) for board in ("simavr", "python")}
     lines = report(runs, args.seed, quick, out)

@@ -118,10 +118,10 @@ class ChainRecord:
     width."""
 
     truth: list[tuple] = field(default_factory=list)  # as TRUTH_COLUMNS
-    conversions: list[float] = field(default_factory=list)  # chip 0's conversion ends
     frames: list[tuple[float, int, float]] = field(default_factory=list)  # t_end, seq, t_conversion
     commands: list[tuple[float, int, float]] = field(default_factory=list)  # t_in, sensor seq, deg
     pulses: list[tuple[float, float]] = field(default_factory=list)  # rise, width us
+    stalls: list[tuple[float, float]] = field(default_factory=list)  # when, ms behind real time
 
 
 class SimavrPlant:
@@ -217,6 +217,7 @@ class SimavrPlant:
         command if asked), then stop the harness."""
         r = self.record
         start_s: float | None = None
+        conversion: tuple[float, tuple[float, ...]] | None = None  # chip 0's last: when, truth then
         for line in self.proc.stdout:
             kind, *parts = line.split()
             if kind == "step":
@@ -227,17 +228,19 @@ class SimavrPlant:
                 if clock >= duration_s:
                     break
                 self._send(self._step(t_s, float(parts[1]), clock))
-            elif kind == "conv":
-                r.conversions.append(float(parts[0]))
-            elif kind == "frame":
+            elif kind == "conv":  # the samples sent last bracket it: its truth now
+                t_conv = float(parts[0])
+                conversion = (t_conv, self._truth_at(t_conv))
+            elif kind == "frame" and conversion is not None:
                 t_end, seq = float(parts[0]), int(parts[1])
-                t_conv = r.conversions[-1] if r.conversions else t_end
-                r.frames.append((t_end, seq, t_conv))
-                r.truth.append((seq, t_end, *self._truth_at(t_conv)))
+                r.frames.append((t_end, seq, conversion[0]))
+                r.truth.append((seq, t_end, *conversion[1]))
             elif kind == "command":
                 r.commands.append((float(parts[0]), int(parts[1]), float(parts[2])))
             elif kind == "pulse":
                 r.pulses.append((float(parts[0]), float(parts[1])))
+            elif kind == "stall":
+                r.stalls.append((float(parts[0]), float(parts[1])))
         self.close()
 
     def close(self) -> None:
@@ -257,7 +260,7 @@ class SimavrPlant:
     def write_truth(self, path: Path) -> Path:
         """The truth CSV (`ankle review --truth` reads it, as the emulator's), the control
         steps beside it (suffix .steps.csv, returned) and the chain's events (.chain.json:
-        frames, commands, pulses, conversions), each replaced atomically."""
+        frames, commands, pulses, stalls), each replaced atomically."""
         truth = np.array(self.record.truth, dtype=float).reshape(-1, len(TRUTH_COLUMNS))
         write_file(Path(path), ",".join(TRUTH_COLUMNS) + "\n" + "".join(
             f"{int(s)},{t:.6f},{a:.3f},{b:.3f},{c:.4f},{int(label)}\n" for s, t, a, b, c, label in truth
@@ -265,6 +268,9 @@ class SimavrPlant:
         steps = Path(path).with_suffix(".steps.csv")
         self.walk.write_steps(steps)
         r = self.record
-        chain = {"frames": r.frames, "commands": r.commands, "pulses": r.pulses, "harness": self.harness_note}
+        chain = {
+            "frames": r.frames, "commands": r.commands, "pulses": r.pulses, "stalls": r.stalls,
+            "harness": self.harness_note,
+        }
         write_file(Path(path).with_suffix(".chain.json"), json.dumps(chain))
         return steps

@@ -32,6 +32,7 @@
 //   frame TIME_S SEQ        the last byte of SENSOR packet SEQ left the streamer's UART
 //   command TIME_S SENSOR_SEQ DEG  the servo board's UART got a SERVO packet (answering SENSOR_SEQ)
 //   conv TIME_S             chip 0 (rear m1) finished a conversion
+//   stall TIME_S MS         the boards were this far behind real time, and time slipped
 // The ptys' slaves stay open here, so a client may close and reopen them (as after a replug).
 // SIGINT/SIGTERM, the end of stdin (with --plant) or of the parent process end it (exit 0);
 // a crashed firmware exits 1.
@@ -375,6 +376,7 @@ int main(int argc, char** argv) {
       struct timespec d = {0, (long)(ahead * 1e9)};
       nanosleep(&d, NULL);
     } else if (-ahead > CATCH_UP_S) {  // a stall (the machine busy): slip, not a rush to catch up
+      if (extra_lines) printf("stall %.6f %.1f\n", sim_s(&boards[0]), -1e3 * ahead);
       t0 -= ahead;
       slips++;
       slipped_s -= ahead;
