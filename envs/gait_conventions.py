@@ -106,44 +106,48 @@ def resolve(conv: Conventions, strides: list[Stride], mass_kg: float) -> Resolve
     _check_choice(conv.moment_unit, MOMENT_UNITS, "--moment-unit")
     _check_choice(conv.moment_positive, MOMENT_POSITIVE, "--moment-positive")
     _check_choice(conv.moment_frame, MOMENT_FRAMES, "--moment-frame")
-    notes = []
+    angle_unit, angle_note = _angle_unit(conv, strides)
+    magnitude, unit_note = _moment_magnitude(conv, strides, mass_kg)
+    sign, sign_note = _moment_sign(conv, strides, magnitude)
+    unit = ANGLE_UNITS[angle_unit]
+    angle_positive, positive_note = _angle_positive(conv, strides, unit, sign * magnitude)
+    angle_factor = unit * (1.0 if angle_positive == "dorsiflexion" else -1.0)
+    return Resolved(angle_factor, sign * magnitude, (angle_note, unit_note, sign_note, positive_note))
+
+
+def _angle_unit(conv: Conventions, strides: list[Stride]) -> tuple[str, str]:
+    """The angle's unit: the one whose range over every stride is a walking ankle's."""
     lo, hi = ANGLE_RANGE_DEG
     fits = [
         (s, [u for u, f in ANGLE_UNITS.items() if lo <= float(np.ptp(s.curves["angle"])) * f <= hi])
         for s in strides
     ]
-    angle_unit = _decide(
-        "--angle-unit",
-        conv.angle_unit,
-        fits,
-        f"the angle spans {float(np.ptp(strides[0].curves['angle'])):.3g} over a stride",
-    )
+    span = float(np.ptp(strides[0].curves["angle"]))
+    unit = _decide("--angle-unit", conv.angle_unit, fits, f"the angle spans {span:.3g} over a stride")
     how = "the file's, checked" if conv.angle_unit_declared else "stated" if conv.angle_unit else "detected"
-    notes.append(f"angle unit {angle_unit} ({how})")
+    return unit, f"angle unit {unit} ({how})"
+
+
+def _moment_magnitude(conv: Conventions, strides: list[Stride], mass_kg: float) -> tuple[float, str]:
+    """N m/kg per file unit: the unit (among those the file allows) whose peak moment on every
+    stride is a walking ankle's."""
     allowed = conv.moment_units_declared or tuple(MOMENT_UNITS)
     lo, hi = PEAK_MOMENT_NM_PER_KG
-    fits = []
-    for s in strides:
-        peak = float(np.max(np.abs(s.curves["moment"])))
-        fits.append(
-            (
-                s,
-                [
-                    u
-                    for u in allowed
-                    if lo <= peak * MOMENT_UNITS[u][0] / (1.0 if MOMENT_UNITS[u][1] else mass_kg) <= hi
-                ],
-            )
-        )
-    peak0 = float(np.max(np.abs(strides[0].curves["moment"])))
-    moment_unit = _decide(
-        "--moment-unit", conv.moment_unit, fits, f"the peak moment {peak0:.3g} for {mass_kg:g} kg"
-    )
-    factor, per_kg = MOMENT_UNITS[moment_unit]
-    magnitude = factor / (1.0 if per_kg else mass_kg)
-    notes.append(f"moment unit {moment_unit} ({'stated' if conv.moment_unit else 'detected'})")
 
-    # moment sign: the push-off (second half of stance) is plantarflexor
+    def per_kg(unit: str) -> float:
+        factor, already_per_kg = MOMENT_UNITS[unit]
+        return factor / (1.0 if already_per_kg else mass_kg)
+
+    peaks = [float(np.max(np.abs(s.curves["moment"]))) for s in strides]
+    fits = [(s, [u for u in allowed if lo <= peak * per_kg(u) <= hi]) for s, peak in zip(strides, peaks)]
+    what = f"the peak moment {peaks[0]:.3g} for {mass_kg:g} kg"
+    unit = _decide("--moment-unit", conv.moment_unit, fits, what)
+    return per_kg(unit), f"moment unit {unit} ({'stated' if conv.moment_unit else 'detected'})"
+
+
+def _moment_sign(conv: Conventions, strides: list[Stride], magnitude: float) -> tuple[float, str]:
+    """+1 when the file's moment is the internal plantarflexor one, -1 when negated: the
+    push-off (second half of stance) is plantarflexor; a stated sign is checked against it."""
     signs = []
     for s in strides:
         late = (s.stance_pct / 2 <= PCT_GRID) & (s.stance_pct >= PCT_GRID)
@@ -151,8 +155,7 @@ def resolve(conv: Conventions, strides: list[Stride], mass_kg: float) -> Resolve
         if abs(push) < MIN_PUSH_OFF_NM_PER_KG:
             raise LabFileError(
                 f"moment sign: the push-off moment at {_stride_at(s)} is {push:+.2f} N m/kg, too small "
-                "to tell "
-                "plantarflexor from dorsiflexor; is this walking, and the moment of this ankle?"
+                "to tell plantarflexor from dorsiflexor; is this walking, and the moment of this ankle?"
             )
         signs.append((s, 1.0 if push > 0 else -1.0, push))
     detected = {sign for _, sign, _ in signs}
@@ -162,28 +165,27 @@ def resolve(conv: Conventions, strides: list[Stride], mass_kg: float) -> Resolve
             f"moment sign: push-off {p1:+.2f} at {_stride_at(s1)} but {p2:+.2f} at {_stride_at(s2)}"
         )
     sign = detected.pop()
-    if conv.moment_positive is not None or conv.moment_frame is not None:
-        positive = conv.moment_positive or "plantarflexor"
-        frame = conv.moment_frame or "internal"
-        stated = (1.0 if positive == "plantarflexor" else -1.0) * (1.0 if frame == "internal" else -1.0)
-        if stated != sign:
-            s, _, push = signs[0]
-            raise LabFileError(
-                f"--moment-positive {positive} --moment-frame {frame}: the file contradicts it: "
-                f"the push-off moment "
-                f"at {_stride_at(s)} is {push:+.2f} N m/kg, so its internal plantarflexor moment is "
-                f"{'positive' if sign > 0 else 'negative'}"
-            )
-        notes.append(f"moment {frame}, {positive} positive (stated, checked at push-off)")
-    else:
-        notes.append(
-            f"internal plantarflexor moment {'positive' if sign > 0 else 'negative'} in the file "
-            "(detected at push-off)"
+    if conv.moment_positive is None and conv.moment_frame is None:
+        found = "positive" if sign > 0 else "negative"
+        return sign, f"internal plantarflexor moment {found} in the file (detected at push-off)"
+    positive = conv.moment_positive or "plantarflexor"
+    frame = conv.moment_frame or "internal"
+    stated = (1.0 if positive == "plantarflexor" else -1.0) * (1.0 if frame == "internal" else -1.0)
+    if stated != sign:
+        s, _, push = signs[0]
+        raise LabFileError(
+            f"--moment-positive {positive} --moment-frame {frame}: the file contradicts it: the push-off "
+            f"moment at {_stride_at(s)} is {push:+.2f} N m/kg, so its internal plantarflexor moment is "
+            f"{'positive' if sign > 0 else 'negative'}"
         )
-    moment_factor = sign * magnitude
+    return sign, f"moment {frame}, {positive} positive (stated, checked at push-off)"
 
-    # dorsiflexion sign: from the moment's push-off peak to foot off the ankle plantarflexes
-    unit = ANGLE_UNITS[angle_unit]
+
+def _angle_positive(
+    conv: Conventions, strides: list[Stride], unit: float, moment_factor: float
+) -> tuple[str, str]:
+    """Which way the angle is positive: from the moment's push-off peak to foot off the ankle
+    plantarflexes; a stated direction is checked against it."""
     found = []
     for s in strides:
         stance = s.stance_pct >= PCT_GRID
@@ -193,9 +195,8 @@ def resolve(conv: Conventions, strides: list[Stride], mass_kg: float) -> Resolve
         if abs(change) < MIN_PUSH_OFF_DEG:
             if conv.angle_positive is None:
                 raise LabFileError(
-                    f"--angle-positive: cannot be detected: the ankle moves {change:+.1f} deg "
-                    "from the push-off "
-                    f"peak to foot off at {_stride_at(s)}; state it"
+                    f"--angle-positive: cannot be detected: the ankle moves {change:+.1f} deg from the "
+                    f"push-off peak to foot off at {_stride_at(s)}; state it"
                 )
             continue
         found.append((s, "dorsiflexion" if change < 0 else "plantarflexion", change))
@@ -203,15 +204,12 @@ def resolve(conv: Conventions, strides: list[Stride], mass_kg: float) -> Resolve
         if positive != found[0][1] or (conv.angle_positive and positive != conv.angle_positive):
             expected = conv.angle_positive or found[0][1]
             raise LabFileError(
-                f"--angle-positive {expected}: the file contradicts it: "
-                f"the ankle moves {change:+.1f} deg from "
-                f"the push-off peak to foot off at {_stride_at(s)} (push-off plantarflexes)"
+                f"--angle-positive {expected}: the file contradicts it: the ankle moves {change:+.1f} deg "
+                f"from the push-off peak to foot off at {_stride_at(s)} (push-off plantarflexes)"
             )
     angle_positive = conv.angle_positive or found[0][1]
-    notes.append(
-        f"{angle_positive} positive ({'stated' if conv.angle_positive else 'detected'}, checked at push-off)"
-    )
-    return Resolved(unit * (1.0 if angle_positive == "dorsiflexion" else -1.0), moment_factor, tuple(notes))
+    how = "stated" if conv.angle_positive else "detected"
+    return angle_positive, f"{angle_positive} positive ({how}, checked at push-off)"
 
 
 def check_side(strides: list[Stride], side: str, events_source: str) -> None:
