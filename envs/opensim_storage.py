@@ -82,8 +82,33 @@ def read_storage(path: Path) -> Storage:
     except StopIteration:
         raise LabFileError(f"{path}: no 'endheader' line; not an OpenSim Storage file") from None
     name = lines[0].strip() if end > 0 else path.stem
+    in_degrees, declared = _header(path, lines[:end])
+    label_line = end + 1
+    while label_line < len(lines) and not lines[label_line].strip():
+        label_line += 1
+    if label_line >= len(lines):
+        raise LabFileError(f"{path}: no column labels after 'endheader'")
+    labels = _labels(path, label_line + 1, lines[label_line])
+    data = _rows(path, lines, label_line + 1, labels)
+    for key, count in (("nRows", len(data)), ("nColumns", len(labels))):
+        if key in declared and declared[key][1] != str(count):
+            line, value = declared[key]
+            raise LabFileError(f"{path}:{line}: {key}={value} but the file has {count}")
+    time = data[:, 0]
+    back = np.flatnonzero(np.diff(time) <= 0)
+    if back.size:
+        k = int(back[0]) + 1
+        raise LabFileError(
+            f"{path}: column time: {time[k]:g} s after {time[k - 1]:g} s (data row {k + 1}); "
+            "time must increase strictly"
+        )
+    return Storage(path, name, in_degrees, {label: data[:, j] for j, label in enumerate(labels)})
+
+
+def _header(path: Path, header: list[str]) -> tuple[bool | None, dict[str, tuple[int, str]]]:
+    """`inDegrees` (None if absent) and the declared row and column counts with their lines."""
     in_degrees, declared = None, {}
-    for k, line in enumerate(lines[:end], start=1):
+    for k, line in enumerate(header, start=1):
         key, sep, value = line.strip().partition("=")
         words = line.split()
         if sep and key.strip() == "inDegrees":
@@ -92,28 +117,32 @@ def read_storage(path: Path) -> Storage:
             declared[key.strip()] = (k, value.strip())
         elif len(words) == 2 and words[0] in ("datarows", "datacolumns"):
             declared["nRows" if words[0] == "datarows" else "nColumns"] = (k, words[1])
-    label_line = end + 1
-    while label_line < len(lines) and not lines[label_line].strip():
-        label_line += 1
-    if label_line >= len(lines):
-        raise LabFileError(f"{path}: no column labels after 'endheader'")
-    raw = lines[label_line].strip()
+    return in_degrees, declared
+
+
+def _labels(path: Path, line: int, raw: str) -> list[str]:
+    """The column labels (tab separated, else by whitespace): `time` first, none twice."""
+    raw = raw.strip()
     labels = [c.strip() for c in (raw.split("\t") if "\t" in raw else raw.split())]
     if len(labels) > MAX_COLUMNS:
-        raise LabFileError(f"{path}:{label_line + 1}: {len(labels)} columns, more than {MAX_COLUMNS}")
+        raise LabFileError(f"{path}:{line}: {len(labels)} columns, more than {MAX_COLUMNS}")
     if labels[0].lower() != "time":
-        raise LabFileError(f"{path}:{label_line + 1}: first column {labels[0]!r}, expected 'time'")
+        raise LabFileError(f"{path}:{line}: first column {labels[0]!r}, expected 'time'")
     labels[0] = "time"
     seen: dict[str, int] = {}
     for j, label in enumerate(labels, start=1):
         if label in seen:
-            raise LabFileError(
-                f"{path}:{label_line + 1}: column {label!r} is both column {seen[label]} and {j}"
-            )
+            raise LabFileError(f"{path}:{line}: column {label!r} is both column {seen[label]} and {j}")
         seen[label] = j
-    data = np.empty((len(lines) - label_line - 1, len(labels)))  # filled row by row: no lists of floats
+    return labels
+
+
+def _rows(path: Path, lines: list[str], first: int, labels: list[str]) -> np.ndarray:
+    """The data rows from line index `first` on, each a finite number per label (blank lines
+    skipped), filled into one preallocated array: no lists of floats."""
+    data = np.empty((len(lines) - first, len(labels)))
     n = 0
-    for k in range(label_line + 1, len(lines)):
+    for k in range(first, len(lines)):
         cells = lines[k].split()
         if not cells:
             continue
@@ -128,22 +157,9 @@ def read_storage(path: Path) -> Storage:
                 raise LabFileError(f"{path}:{k + 1}: column {label}: {cell!r} is not finite")
             data[n, j] = value
         n += 1
-    data = data[:n]
     if n < 2:
         raise LabFileError(f"{path}: {n} data rows; a trial needs at least 2")
-    for key, count in (("nRows", n), ("nColumns", len(labels))):
-        if key in declared and declared[key][1] != str(count):
-            line, value = declared[key]
-            raise LabFileError(f"{path}:{line}: {key}={value} but the file has {count}")
-    time = data[:, 0]
-    back = np.flatnonzero(np.diff(time) <= 0)
-    if back.size:
-        k = int(back[0]) + 1
-        raise LabFileError(
-            f"{path}: column time: {time[k]:g} s after {time[k - 1]:g} s (data row {k + 1}); "
-            "time must increase strictly"
-        )
-    return Storage(path, name, in_degrees, {label: data[:, j] for j, label in enumerate(labels)})
+    return data[:n]
 
 
 def model_mass_kg(path: Path) -> float:
