@@ -140,32 +140,7 @@ def opensim_trial(
     force = None
     if grf is not None:
         forces = read_storage(grf)
-        columns = vertical_force_columns(forces)
-        if grf_column is not None:
-            forces.column(grf_column, "the vertical force of this foot")
-            columns = [grf_column]
-        elif not columns:
-            raise LabFileError(f"{grf}: no vertical force column (..._vy); name it with --grf-column")
-        candidates = []
-        for c in columns:
-            ev = events_from_force(forces.time_s, forces.columns[c], f"{grf.name}:{c}", threshold_N)
-            candidates.append((c, ev))
-        if events is None and grf_column is None and len(candidates) > 1:
-            cuts = [(c, ev, cut_strides(ev, t, {"moment": moment})) for c, ev in candidates]
-            if not any(cut.strides for _, _, cut in cuts):
-                raise LabFileError(
-                    f"{ik}: side {side}: no complete stride under any vertical force of {grf} "
-                    f"({', '.join(c for c, _ in candidates)}); {cuts[0][2].refusal_summary()}"
-                )
-            fitting = [(c, ev) for c, ev, cut in cuts if cut.strides and _fits_side(cut, ev)]
-            if len(fitting) != 1:
-                names = ", ".join(c for c, _ in (fitting or candidates))
-                raise LabFileError(
-                    f"{grf}: cannot tell which vertical force is side {side}'s ({names} "
-                    f"{'fit' if fitting else 'none fits'} this ankle's moment); name it with --grf-column"
-                )
-            candidates = fitting
-        column, force_events = candidates[0]
+        column, force_events = _this_foots_force(forces, grf_column, t, moment, side, ik, threshold_N)
         force = (forces.time_s, forces.columns[column])
         events = events or force_events
     if events is None:
@@ -183,6 +158,47 @@ def opensim_trial(
         subject=subject,
         trial=trial or Path(ik).stem,
     )
+
+
+def _this_foots_force(
+    forces: Storage,
+    grf_column: str | None,
+    t: np.ndarray,
+    moment: np.ndarray,
+    side: str,
+    ik: Path,
+    threshold_N: float,
+) -> tuple[str, GaitEvents]:
+    """This foot's vertical force column of a GRF file and its events: the column named, the
+    only vertical one, or the one vertical column whose contacts this ankle's moment fits
+    (small in their swing), also when the events are given (the force is this foot's curve)."""
+    grf = forces.path
+    columns = vertical_force_columns(forces)
+    if grf_column is not None:
+        forces.column(grf_column, "the vertical force of this foot")
+        columns = [grf_column]
+    elif not columns:
+        raise LabFileError(f"{grf}: no vertical force column (..._vy); name it with --grf-column")
+    candidates = [
+        (c, events_from_force(forces.time_s, forces.columns[c], f"{grf.name}:{c}", threshold_N))
+        for c in columns
+    ]
+    if grf_column is None and len(candidates) > 1:
+        cuts = [(c, ev, cut_strides(ev, t, {"moment": moment})) for c, ev in candidates]
+        if not any(cut.strides for _, _, cut in cuts):
+            raise LabFileError(
+                f"{ik}: side {side}: no complete stride under any vertical force of {grf} "
+                f"({', '.join(c for c, _ in candidates)}); {cuts[0][2].refusal_summary()}"
+            )
+        fitting = [(c, ev) for c, ev, cut in cuts if cut.strides and _fits_side(cut, ev)]
+        if len(fitting) != 1:
+            names = ", ".join(c for c, _ in (fitting or candidates))
+            raise LabFileError(
+                f"{grf}: cannot tell which vertical force is side {side}'s ({names} "
+                f"{'fit' if fitting else 'none fits'} this ankle's moment); name it with --grf-column"
+            )
+        candidates = fitting
+    return candidates[0]
 
 
 def c3d_lab_trial(

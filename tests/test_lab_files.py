@@ -59,6 +59,12 @@ def opensim_args(out, *extra, ik=IK, id_=ID, grf=GRF):
     ]
 
 
+def trials_args(trials, out):
+    """`ankle gait import --trials` of a test dataset named lab."""
+    fixed = ["gait", "import", "--name", "lab", "--source", "test", "--licence", "CC0"]
+    return [*fixed, "--trials", str(trials), "--out", str(out)]
+
+
 def crossings(time, force, threshold=20.0):
     """Threshold crossings of a force, written out plainly (the reference for the events)."""
     up, down = [], []
@@ -262,6 +268,20 @@ def test_events_from_a_list_or_a_file_and_out_of_order_ones_are_refused_and_coun
     assert f"{bad}:3: column event: 'landing'; allowed: foot_strike, foot_off" in capsys.readouterr().err
 
 
+def test_given_events_and_two_vertical_forces_take_this_foots_force(tmp_path):
+    # the left foot's events from a list; its force is the column its moment fits, not the first
+    labels, grf = loadtxt(GRF, 6)
+    up, down = crossings(grf[:, 0], grf[:, labels.index("1_ground_force_vy")])
+    strikes, offs = ",".join(f"{t:.4f}" for t in up), ",".join(f"{t:.4f}" for t in down)
+    out = tmp_path / "left"
+    assert main(opensim_args(out, "--side", "l", "--foot-strikes", strikes, "--foot-offs", offs)) == 0
+    data = load_dataset(out)
+    cond = data.meta.conditions[data.conditions[0]]
+    at = up[0] + PCT_GRID / 100 * cond.stride_time_s
+    left = np.interp(at, grf[:, 0], grf[:, labels.index("1_ground_force_vy")]) / (MASS_KG * GRAVITY_M_S2)
+    assert np.allclose(data.curves[data.conditions[0]].grf_vertical_bw, left, atol=1e-3)
+
+
 def synthetic_trial(n_strides=3, spread=0.05):
     """Strides of a half-sine moment and a push-off angle, each 1.1 s (+- spread) long."""
     rng = np.random.default_rng(0)
@@ -431,25 +451,7 @@ def test_many_trials_give_one_condition_per_subject_and_trial_and_a_set_per_subj
     ]
     trials.write_text("\n".join(rows) + "\n")
     out = tmp_path / "lab"
-    assert (
-        main(
-            [
-                "gait",
-                "import",
-                "--trials",
-                str(trials),
-                "--name",
-                "lab",
-                "--source",
-                "test",
-                "--licence",
-                "CC0",
-                "--out",
-                str(out),
-            ]
-        )
-        == 0
-    )
+    assert main(trials_args(trials, out)) == 0
     meta = load_dataset(out).meta
     assert list(meta.conditions) == ["S01_walk1_r", "S01_walk1_l", "S02_walk7_r"]
     assert [c.subject for c in meta.conditions.values()] == ["S01", "S01", "S02"]
@@ -517,25 +519,7 @@ def test_compare_groups_a_lab_dataset_by_subject(tmp_path):
         f"subject,trial,side,ik,id,grf,model\nS01,walk1,r,{IK},{ID},{GRF},{MODEL}\n"
         f"S02,walk1,l,{IK},{ID},{GRF},{MODEL}\n"
     )
-    assert (
-        main(
-            [
-                "gait",
-                "import",
-                "--trials",
-                str(trials),
-                "--name",
-                "lab",
-                "--source",
-                "test",
-                "--licence",
-                "CC0",
-                "--out",
-                str(tmp_path / "lab"),
-            ]
-        )
-        == 0
-    )
+    assert main(trials_args(trials, tmp_path / "lab")) == 0
     (tmp_path / "lab.yaml").write_text("seeds: {count: 3}\nstrides: 1\ngait: {dataset: lab}\n")
     out = tmp_path / "cmp"
     assert (
