@@ -44,8 +44,11 @@ headline: $(STAMP)
 		--scenarios nominal,randomised,held-out $(HEADLINE_SET) --cache runs/headline/compare-cache \
 		--out runs/headline/compare --tensorboard runs/headline/tb-compare
 
+# The whole suite: everything but the wall-clock tests on two workers (one per core), then
+# those alone (tests/conftest.py, REALTIME_FILES).
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 2 --dist loadfile -m "not realtime"
+	$(BIN)/python -m pytest -m realtime
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

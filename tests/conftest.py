@@ -17,6 +17,19 @@ from agents.project_config import ProjectConfig, load_config
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_YAML = ROOT / "configs" / "paper.yaml"
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
+# Files whose tests hold the wall clock to account (deploy loops at 100 Hz-1 kHz, watchdogs,
+# paused sweep workers): `make test` runs them on their own after the rest, which
+# it spreads over two workers, so that no other test takes their core.
+REALTIME_FILES = frozenset({
+    "test_hardware.py", "test_deploy_faults.py", "test_deploy_latency.py", "test_deploy_tare.py",
+    "test_simavr.py", "test_simavr_plant.py", "test_web_view.py", "test_run_lock.py",
+})
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.path.name in REALTIME_FILES:
+            item.add_marker(pytest.mark.realtime)
 QUICK_FORCE_MODEL = ["sensing.force_model.epochs=50"]  # ~10 s to train once, then cached
 
 
