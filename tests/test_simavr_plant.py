@@ -55,3 +55,20 @@ def test_stride_rmse_is_over_10_to_55_percent_of_whole_strides():
     rest = [dict.fromkeys(STEP_COLUMNS, 0.0) | {"stride": -1, "ankle_deg": 99.0}]
     steps = np.array([[r[c] for c in STEP_COLUMNS] for r in rest] + rows)
     assert stride_rmse_10_55(steps) == pytest.approx([2.0, 4.0])  # the last stride may be cut short
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--board", "simavr", "--stall", "1:1"], "--stall: not with --board simavr"),
+        (["--board", "simavr", "--board-fault", "chip3-melt@1+1"], "--board-fault 'chip3-melt@1+1'"),
+        (["--board-fault", "bus-hang@1+1"], "--board-fault: needs --board simavr"),
+        (["--board", "simavr", "--firmware-dir", "no/such"], "--firmware-dir no/such: no ankle-simavr"),
+    ],
+)
+def test_emulate_on_simavr_refuses_bad_options_in_one_line(args, says, capsys):
+    from ankle.cli import main
+
+    assert main(["emulate", *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert says in err and "\n" not in err
