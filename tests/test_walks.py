@@ -14,7 +14,7 @@ from agents.registry import make_controller
 from agents.scenario_runs import load_scenario, refuse_reporting_only, run_scenario, scenario_batch
 from configs.schema import ConfigError
 from envs.ankle_env import SemiActiveAnkleEnv
-from envs.env_config import WalkConfig
+from envs.env_config import FeedforwardConfig, FeedforwardPoint, WalkConfig
 from envs.scenario_sets import ScenarioSet
 from envs.simulator import S_THETA
 from envs.vector_env import AnkleVectorEnv
@@ -44,7 +44,12 @@ def _hash(values: list) -> str:
 
 
 def test_steady_sets_give_the_results_they_gave_before_walks() -> None:
+    # the built-in schedule of 8f9bf45 (the default became paper.yaml's later, on its own)
+    points = [(0.0, 0.0), (8.0, 200.0), (25.0, 230.0), (55.0, 0.0)]
     cfg = ProjectConfig()
+    cfg.controllers.feedforward = FeedforwardConfig(
+        points=[FeedforwardPoint(gait_pct=p, damper_deg=d) for p, d in points]
+    )
     for key, expected in STEADY_DIGESTS.items():
         name, spec = key.split("/")
         scenario = load_scenario(name)
