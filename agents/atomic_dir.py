@@ -8,7 +8,7 @@ swap's id first written into NAME as SWAPPING (into an empty NAME.old when there
 yet). A kill between the renames leaves no NAME but NAME.old and NAME.tmp carrying the same
 id; `complete_dir` then reads NAME.tmp, so a reader never sees "nothing" and never sees half a
 directory. A sibling without that proof (a hand-made backup NAME.old, a copy) never stands in
-for NAME, whatever step it claims.
+for NAME, whatever step it claims, and is removed only when the two renames need its name.
 """
 
 from __future__ import annotations
@@ -149,18 +149,23 @@ def swap_in(
         _fsync_path(final.parent)
         shutil.rmtree(tmp)  # now the previous directory
         return
-    shutil.rmtree(old, ignore_errors=True)
     swap_id = str((_marker(tmp) or {}).get("swap", ""))
+    ours = not old.exists() or (old / SWAPPING).is_file()  # else a NAME.old no swap made (a backup)
     if final.exists():
+        shutil.rmtree(old, ignore_errors=True)  # the two renames need the name, whoever made it
         write_file(final / SWAPPING, swap_id)  # NAME.old will prove it is this swap's
         rename(final, old)
-    else:  # the first write: an empty NAME.old holds the proof alone
+    elif ours:  # the first write: an empty NAME.old holds the proof alone
+        shutil.rmtree(old, ignore_errors=True)
         old.mkdir()
         write_file(old / SWAPPING, swap_id)
+    # else: a first write beside a backup named NAME.old keeps it, unproven (a kill before the
+    # rename below leaves no NAME, as a kill before the write would)
     _fsync_path(final.parent)
     rename(tmp, final)
     _fsync_path(final.parent)
-    shutil.rmtree(old, ignore_errors=True)
+    if (old / SWAPPING).is_file():
+        shutil.rmtree(old, ignore_errors=True)
 
 
 @contextmanager

@@ -403,6 +403,17 @@ def test_a_hand_made_backup_beside_a_bundle_is_not_loaded_for_it(tmp_path: Path,
     assert err.count("\n") == 0 and "interrupted swap" in err and "best.tmp (step 7)" in err
 
 
+def test_a_first_write_keeps_a_hand_made_backup_of_the_same_name(tmp_path: Path):
+    backup = tmp_path / "best.old"
+    backup.mkdir()
+    (backup / "mine.txt").write_text("backup")
+    with write_dir(tmp_path / "best", 1) as tmp:
+        (tmp / "data.txt").write_text("one")
+    assert (tmp_path / "best" / "data.txt").read_text() == "one"
+    assert [p.name for p in backup.iterdir()] == ["mine.txt"]  # untouched, no proof file added
+    assert (backup / "mine.txt").read_text() == "backup"
+
+
 def test_the_atomic_exchange_swaps_in_one_step(tmp_path: Path):
     final = tmp_path / "latest"
     write_complete(final, 1, "one")
