@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from pydantic import ValidationError
 
-from agents.atomic_dir import complete_dir, marker_step, siblings, swap_survivor, write_dir
+from agents.atomic_dir import complete_dir, marker_step, siblings, write_dir
 from agents.numpy_policy import NumpyActor, actor_ops
 from agents.project_config import ProjectConfig
 from configs.loader import dump_config, format_validation_error
@@ -242,7 +242,7 @@ def _bundle_path(bundle_dir: Path, source: str) -> Path:
             f"this version reads format {BUNDLE_FORMAT}: retrain or re-export it"
         )
     others = [p.name for p in siblings(bundle_dir)[1:] if marker_step(p) is not None]
-    if others and swap_survivor(bundle_dir) is None:
+    if others:  # complete_dir found no swap of DIR, so they are copies
         raise ConfigError(
             f"policy:{source}: not a complete policy bundle; {', '.join(others)} beside it is no "
             "interrupted swap of it (a copy?): name that directory itself to load it"
