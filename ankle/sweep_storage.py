@@ -87,18 +87,18 @@ def _rdb_url(url: str) -> str:
 
 
 _QUERY_PASSWORD = re.compile(r"([?&]password=)([^&#]*)", re.IGNORECASE)
+# USER:PASSWORD@ split as SQLAlchemy splits it (the user holds no ':' or '/', the password
+# runs to the first '@'), so an '@' later in the URL (in its query) is not taken for it
+_USER_PASSWORD = re.compile(r"^([\w+.-]+://[^:/]*):([^@]*)@")
 
 
 def split_password(url: str) -> tuple[str, str | None]:
     """The URL without its password (`USER:PASSWORD@` or `?password=`), and the password
     (percent-decoded), or None when it has none."""
     password = None
-    if "://" in url and "@" in url.split("://", 1)[1]:
-        scheme, rest = url.split("://", 1)
-        auth, host = rest.rsplit("@", 1)
-        user, colon, secret = auth.partition(":")
-        if colon:
-            password, url = unquote(secret), f"{scheme}://{user}@{host}"
+    found = _USER_PASSWORD.match(url)
+    if found:
+        password, url = unquote(found.group(2)), f"{found.group(1)}@{url[found.end() :]}"
     found = _QUERY_PASSWORD.search(url)
     if found:
         password = unquote(found.group(2))
@@ -108,10 +108,7 @@ def split_password(url: str) -> tuple[str, str | None]:
 
 def redacted(url: str) -> str:
     """The URL with *** in place of its password, for anything printed."""
-    if "://" in url and "@" in url.split("://", 1)[1]:
-        scheme, rest = url.split("://", 1)
-        auth, host = rest.rsplit("@", 1)
-        url = f"{scheme}://{auth.split(':', 1)[0]}:***@{host}" if ":" in auth else url
+    url = _USER_PASSWORD.sub(r"\1:***@", url, count=1)
     return _QUERY_PASSWORD.sub(lambda m: m.group(1) + "***", url)
 
 

@@ -565,6 +565,8 @@ def test_the_closing_hint_names_the_storage_used_and_hides_its_password():
         ("postgresql://u@h/db?sslmode=require&password=s3cret", "postgresql://u@h/db?sslmode=require",
          "s3cret", "postgresql://u@h/db?sslmode=require&password=***"),
         ("postgresql://u@h/db", "postgresql://u@h/db", None, "postgresql://u@h/db"),
+        ("postgresql://u:s3cret@h/db?application_name=a@b", "postgresql://u@h/db?application_name=a@b",
+         "s3cret", "postgresql://u:***@h/db?application_name=a@b"),  # an '@' past the host is not its end
         ("sqlite:///x.db", "sqlite:///x.db", None, "sqlite:///x.db"),
     ],
 )
