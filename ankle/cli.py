@@ -1,4 +1,4 @@
-"""`ankle`: the single command-line entry point of every workflow (docs/index.md lists them).
+"""`ankle`: the single command-line entry point of every workflow (README's table of pages lists them).
 
 Argument parsing and dispatch only; the work lives in the modules each command names."""
 
