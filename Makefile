@@ -33,15 +33,16 @@ demo: $(STAMP)
 # The headline result: five training seeds of configs/train/headline.yaml (behaviour cloning
 # of the oracle, critic warm-up, a PPO fine-tune of 12.6 M steps), then every baseline, the oracle and the five
 # bundles (as seeds of one method) on nominal, randomised and held-out. Units of the comparison
-# and the oracle's pretraining plans are cached, so a rerun redoes only what changed.
-# the policies' observation terms (env.observation as trained), and the oracle's budget
-HEADLINE_SET := --set env.observation.gait_phase=true --set env.observation.reference=true \
-	--set env.observation.history_length=4 \
-	--set controllers.oracle.generations=100 --set controllers.oracle.polish=false
+# and the oracle's pretraining plans are cached, so a rerun redoes only what changed. The
+# comparison runs under the configuration the policies were trained under (seed 0's
+# config.yaml, which `ankle train` resolves from headline.yaml: the observation the bundles
+# need is set there alone); the oracle's budget is the comparison's own.
+ORACLE_BUDGET := --set controllers.oracle.generations=100 --set controllers.oracle.polish=false
 headline: $(STAMP)
 	$(BIN)/ankle train --config configs/train/headline.yaml --seeds 0-4 --out runs/headline/train
 	$(BIN)/ankle compare --controllers 'feedforward,feedforward:sensed,rule-based,fixed:135,oracle,policy:runs/headline/train/seed-*/best' \
-		--scenarios nominal,randomised,held-out $(HEADLINE_SET) --cache runs/headline/compare-cache \
+		--scenarios nominal,randomised,held-out --config runs/headline/train/seed-0/config.yaml \
+		$(ORACLE_BUDGET) --cache runs/headline/compare-cache \
 		--out runs/headline/compare --tensorboard runs/headline/tb-compare
 
 # The whole suite: everything but the wall-clock tests on two workers (one per core), then

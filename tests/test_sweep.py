@@ -120,7 +120,8 @@ def test_trial_config_routes_training_and_project_keys(tmp_path):
 
 def test_the_seed_grid_sweep_trains_what_make_headline_trains():
     """configs/sweeps/seeds.yaml's trials are `make headline`'s runs: the training file and
-    seeds its recipe names, each trial's configuration equal to that seed's run."""
+    seeds its recipe names, each trial's configuration equal to that seed's run; the recipe's
+    comparison takes the runs' own configuration."""
     import re
 
     from agents.train_config import load_train_config
@@ -140,6 +141,10 @@ def test_the_seed_grid_sweep_trains_what_make_headline_trains():
     for cell in cells:
         trial = trial_train_config(base, sweep, cell)
         assert trial.model_dump() == headline.model_copy(update={"seed": cell["seed"]}).model_dump()
+    # the comparison runs under the configuration the runs resolved from headline.yaml: the
+    # headline's settings are in its YAML only, never repeated as --set lines in the recipe
+    out = re.search(r"--seeds \S+ --out (\S+)", recipe).group(1)
+    assert f"--config {out}/seed-0/config.yaml" in recipe and "--set env." not in recipe
 
 
 def test_queued_trials_cycle_the_grid_and_none_is_created_beyond_them():
