@@ -300,6 +300,7 @@ def load_bundle(bundle_dir: str | Path, all_weights: bool = False) -> Bundle:
         raise ConfigError(
             f"policy:{source}: bundle format {str(version)[:20]}, this version reads {BUNDLE_FORMAT}"
         )
+    _drop_legacy_observation_keys(info)
     check_interface(info, source)
     n_observations = len(info["observation"]["names"])
     normalisation = read_json_file(path / "normalisation.json", f"policy:{source}: normalisation.json")
@@ -318,6 +319,20 @@ def load_bundle(bundle_dir: str | Path, all_weights: bool = False) -> Bundle:
         what = f"{type(exc).__name__}: {str(exc)[:80]}"
         raise ConfigError(f"policy:{source}: bundle.json or weights.npz is malformed ({what})") from None
     return Bundle(path, info, normalisation, weights, actor)
+
+
+# observation settings that bundles once recorded and that are now another section's: the
+# time-since-heel-strike clock's threshold is the phase estimator's heel_strike_N (recorded
+# in the bundle's phase_estimate, equal to it in every bundle: both were sensing.stance.contact_N)
+LEGACY_OBSERVATION_KEYS = ("heel_strike_threshold_N",)
+
+
+def _drop_legacy_observation_keys(info: dict) -> None:
+    observation = info.get("observation")
+    config = observation.get("config") if isinstance(observation, dict) else None
+    if isinstance(config, dict):
+        for key in LEGACY_OBSERVATION_KEYS:
+            config.pop(key, None)
 
 
 def check_interface(info: dict, source: str) -> None:

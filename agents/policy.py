@@ -170,7 +170,7 @@ def check_observation(info: dict, provided: ObservationConfig, source: str) -> N
             "set env.observation as in the bundle's config.yaml"
         )
     trained = info["observation"]["config"]
-    for key in ("force_sensing", "heel_strike_threshold_N"):
+    for key in ("force_sensing",):  # the heel-strike threshold is the phase estimator's
         if trained.get(key) != getattr(provided, key):
             raise ConfigError(
                 f"policy:{source}: env.observation.{key}={getattr(provided, key)!r} but the "

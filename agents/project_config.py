@@ -140,23 +140,18 @@ class ProjectConfig(DynamicsConfig):
 
     @model_validator(mode="after")
     def _one_foot_loaded_setting(self) -> ProjectConfig:
-        """`sensing.stance.contact_N` is the one "foot loaded" setting: the sensed phase's and
-        the observation's heel-strike thresholds are filled from it (`sensing.stance.
-        foot_loaded` is the one test); setting either apart from it is refused."""
-        contact = self.sensing.stance.contact_N
-        copies = (
-            (self.controllers.phase_estimate, "heel_strike_N", "controllers.phase_estimate.heel_strike_N"),
-            (self.env.observation, "heel_strike_threshold_N", "env.observation.heel_strike_threshold_N"),
-        )
-        for section, name, key in copies:
-            if name in section.model_fields_set and getattr(section, name) != contact:
-                raise ValueError(
-                    f"{key}={getattr(section, name):g}: the foot-loaded threshold has one setting, "
-                    f"sensing.stance.contact_N ({contact:g}); set that instead"
-                )
-        for section, name, _ in copies:
-            if getattr(section, name) != contact:
-                setattr(section, name, contact)
+        """`sensing.stance.contact_N` is the one "foot loaded" setting (`sensing.stance.
+        foot_loaded` is the one test): the sensed phase's heel-strike threshold, which the
+        environment's time-since-heel-strike clock reads too, is filled from it; setting it
+        apart is refused."""
+        contact, phase = self.sensing.stance.contact_N, self.controllers.phase_estimate
+        if "heel_strike_N" in phase.model_fields_set and phase.heel_strike_N != contact:
+            raise ValueError(
+                f"controllers.phase_estimate.heel_strike_N={phase.heel_strike_N:g}: the foot-loaded "
+                f"threshold has one setting, sensing.stance.contact_N ({contact:g}); set that instead"
+            )
+        if phase.heel_strike_N != contact:
+            phase.heel_strike_N = contact
         return self
 
     def dynamics(self) -> DynamicsConfig:

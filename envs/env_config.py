@@ -232,7 +232,6 @@ class ObservationConfig(StrictModel):
     last_stride: bool = False
     history_length: int = Field(1, ge=1, le=32)  # K: the last K observations, newest first
     encoder: EncoderConfig = EncoderConfig()
-    heel_strike_threshold_N: float = Field(50.0, ge=0.0)
     force_sensing: Literal["gaussian", "magnetometer"] = "gaussian"
     force_model_dir: RelPath | None = None  # magnetometer: rear/ and fore/ model dirs; None trains one
 

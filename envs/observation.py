@@ -103,7 +103,6 @@ class ObservationParams(NamedTuple):
     high: np.ndarray
     n_terms: int  # entries of one observation
     history_length: int
-    heel_strike_threshold_N: float  # the time-since-heel-strike clock
     control_dt_s: float
     reference_deg: np.ndarray  # the reference angle over 0..100 % (PCT_GRID)
     encoder_resolution_rad: float
@@ -147,7 +146,6 @@ def observation_params(
         high=high.copy(),
         n_terms=len(names) // cfg.history_length,
         history_length=int(cfg.history_length),
-        heel_strike_threshold_N=float(cfg.heel_strike_threshold_N),
         control_dt_s=float(control_dt_s),
         reference_deg=np.zeros(101) if reference_deg is None else np.asarray(reference_deg, dtype=float),
         encoder_resolution_rad=math.radians(enc.resolution_deg),
@@ -231,7 +229,7 @@ def observe_into(
 ) -> None:
     """Update one ankle's detectors (heel-strike clock, phase, encoder velocity) and write its
     observation row (shifting the history)."""
-    loaded = foot_loaded(rear_N, fore_N, p.heel_strike_threshold_N)  # the one detector
+    loaded = foot_loaded(rear_N, fore_N, ph.heel_strike_N)  # the one detector, at the phase's threshold
     if loaded and row[O_LOADED] == 0.0:
         row[O_TIME_SINCE_STRIKE] = 0.0
     row[O_LOADED] = 1.0 if loaded else 0.0

@@ -622,3 +622,15 @@ def test_a_fifo_or_device_given_as_a_json_file_is_refused_without_blocking(tmp_p
         read_json_file(fifo, "state.json")  # no writer: a blocking open would never return
     with pytest.raises(ConfigError, match="not a regular file"):
         read_json_file(Path("/dev/zero"), "/dev/zero")
+
+
+def test_a_bundle_that_recorded_the_observations_own_heel_strike_threshold_still_loads(tmp_path: Path):
+    """Bundles once recorded env.observation.heel_strike_threshold_N, a copy of the phase
+    estimator's threshold that the observation now reads itself: the key is dropped on loading."""
+    cfg = load_config(ROOT / "configs" / "paper.yaml")
+    bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "b")
+    info = json.loads((bundle / "bundle.json").read_text())
+    info["observation"]["config"]["heel_strike_threshold_N"] = 50.0
+    (bundle / "bundle.json").write_text(json.dumps(info))
+    controller = PolicyController.load(bundle, cfg)
+    assert "heel_strike_threshold_N" not in controller.info["observation"]["config"]

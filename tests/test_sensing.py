@@ -453,17 +453,19 @@ def test_gait_protocol_walk_rezeroing_bounds_the_error_that_drift_grows():
     assert result.stance_agreement_fixed < result.stance_agreement_rezero
 
 
-def test_one_foot_loaded_setting_fills_the_phase_and_observation_thresholds():
+def test_one_foot_loaded_setting_fills_the_phase_threshold_that_the_observation_reads():
     from agents.project_config import load_config
     from configs.schema import ConfigError
+    from envs.observation import ObservationParams
     from tests.conftest import PAPER_YAML
 
     cfg = load_config(PAPER_YAML, ["sensing.stance.contact_N=65"])
     assert cfg.controllers.phase_estimate.heel_strike_N == 65.0
-    assert cfg.env.observation.heel_strike_threshold_N == 65.0
     again = type(cfg)(**cfg.model_dump(mode="json"))  # a bundle's saved config loads back
-    assert again.env.observation.heel_strike_threshold_N == 65.0
-    with pytest.raises(ConfigError, match="heel_strike_threshold_N=70.*sensing.stance.contact_N"):
+    assert again.controllers.phase_estimate.heel_strike_N == 65.0
+    # the observation's heel-strike clock has no threshold of its own: it reads the phase's
+    assert not any("heel_strike" in name for name in ObservationParams._fields)
+    with pytest.raises(ConfigError, match="unknown key 'env.observation.heel_strike_threshold_N'"):
         load_config(PAPER_YAML, ["env.observation.heel_strike_threshold_N=70"])
     with pytest.raises(ConfigError, match="controllers.phase_estimate.heel_strike_N=70"):
         load_config(PAPER_YAML, ["controllers.phase_estimate.heel_strike_N=70"])
