@@ -151,7 +151,7 @@ def _emulate_simavr(args: argparse.Namespace, cfg: ProjectConfig, hw: HardwareCo
         f"{len(r.pulses)} servo pulses; {plant.harness_note}",
         file=sys.stderr,
     )
-    return 0
+    return 0 if plant.returncode == 0 else 1
 
 
 def cmd_emulate(args: argparse.Namespace) -> int:

@@ -151,6 +151,7 @@ class SimavrPlant:
         self.record = ChainRecord()
         self.proc: subprocess.Popen | None = None
         self.harness_note = ""
+        self.returncode: int | None = None  # the harness's, once closed (1: a firmware crashed)
         # the last two samples sent: t, values, rear N, fore N, ankle deg
         self._sample: tuple[float, np.ndarray, float, float, float] | None = None
         self._previous_sample: tuple[float, np.ndarray, float, float, float] | None = None
@@ -255,6 +256,7 @@ class SimavrPlant:
             self.proc.terminate()
             self.proc.wait(timeout=10)
         self.harness_note = self.proc.stderr.read().strip()
+        self.returncode = self.proc.returncode
         self.proc = None
 
     def write_truth(self, path: Path) -> Path:

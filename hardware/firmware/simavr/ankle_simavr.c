@@ -347,7 +347,8 @@ int main(int argc, char** argv) {
   for (int i = 0; i < n_boards; ++i)
     while (boards[i].avr->cycle < boot) avr_run(boards[i].avr);  // Serial.begin and the timer set-up
   const avr_cycle_count_t step_cycles = (avr_cycle_count_t)(step * boards[0].avr->frequency + 0.5);
-  avr_cycle_count_t next_step = boot + step_cycles;
+  avr_cycle_count_t next_step = boot;  // the plant's first sample is for the end of the boot
+  previous.t_s = next.t_s = sim_s(&boards[0]);
   // A little behind the wall clock, the boards run flat out to catch up; more than CATCH_UP_S
   // behind (a stall: the machine busy), they do not (the host would see simulated time rush
   // by): the stall is counted and time slips.
