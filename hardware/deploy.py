@@ -52,6 +52,7 @@ from hardware.safety import SafetyGuard, safe_servo_deg
 from hardware.sensor_stream import SensorStream, channels_of
 from hardware.servo_channel import ServoChannel
 from hardware.web_view import RateMeter, SnapshotSink, ViewSnapshot
+from sensing.magnetometer import max_field_step_uT
 from sensing.pipeline import SensingPipeline, SensingResult
 
 
@@ -127,7 +128,10 @@ class Deployer:
     ) -> None:
         self.cfg, self.hw, self.controller, self.pipeline = cfg, hw, controller, pipeline
         self.force_models_note = force_models_note  # which force models read the field, and why
-        self.sensors = SensorStream(sensor_link, hw.sensor, hw.safety.frame_window_s)
+        field_step_uT = max_field_step_uT(
+            cfg.sensing.foot, hw.sensor.max_loading_rate_N_per_s, hw.sensor.frame_rate_hz
+        )
+        self.sensors = SensorStream(sensor_link, hw.sensor, hw.safety.frame_window_s, field_step_uT)
         self.servo = ServoChannel(servo_link, hw.link, dry_run)
         self.log = log
         if self.log.previous is not None:

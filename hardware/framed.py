@@ -94,7 +94,7 @@ class FramedCounters:
     unknown_types: int = 0
     skipped_bytes: int = 0
     lost: int = 0  # sequence numbers skipped over between fresh packets, per type
-    resyncs: int = 0  # new counts taken from a handshake (`resync`)
+    new_counts: int = 0  # new counts taken from a handshake (`resync`)
     unvouched: int = 0  # new by seq, refused by `vouch` (a sensor frame's board time)
     last_seq: dict[int, int] = field(default_factory=dict)  # the last fresh seq per type
 
@@ -141,7 +141,7 @@ class FramedReader:
         Only a handshake's answer may call it (a WELCOME echoing this host's nonce): a silent
         link or a timeout never forgets the count, so nothing replayed after it is fresh."""
         self.counters.last_seq[int(kind)] = seq % SEQ_MODULUS
-        self.counters.resyncs += 1
+        self.counters.new_counts += 1
 
     def feed(self, data: bytes) -> list[Packet]:
         self.buffer += data

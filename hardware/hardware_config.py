@@ -36,6 +36,11 @@ class SensorStreamConfig(StrictModel):
     temperature_range_degC: Range = (-40.0, 125.0)  # within the chip's operating range
     # the streamer's UART, up to USB full speed: a 177-byte 10-chip packet takes 3.5 ms at 500000
     baud: int = Field(500_000, ge=300, le=12_000_000)
+    # AnySkin frames carry no checksum: each channel may change between frames by at most what
+    # the foot can do (hardware/anyskin.py), here the fastest plantar loading, N/s per module
+    # (a walking heel strike reaches ~27 kN/s in the gait data) at the board's frame rate
+    max_loading_rate_N_per_s: float = Field(30_000.0, gt=0.0, le=1_000_000.0)
+    frame_rate_hz: float = Field(100.0, gt=0.0, le=5000.0)
 
     @model_validator(mode="after")
     def _temperature_within_the_chip(self) -> SensorStreamConfig:

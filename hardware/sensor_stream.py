@@ -26,7 +26,7 @@ import struct
 
 import numpy as np
 
-from hardware.anyskin import AnySkinReader, plausible
+from hardware.anyskin import AnySkinReader, max_step, plausible
 from hardware.board_clock import BoardClock
 from hardware.framed import (
     FramedReader,
@@ -41,7 +41,7 @@ from hardware.hardware_config import SensorStreamConfig
 from hardware.link import SerialLink
 
 # Reader counters that are not drops.
-_NOT_DROPS = ("packets", "fresh", "frames", "resyncs")
+_NOT_DROPS = ("packets", "fresh", "frames", "new_counts", "reanchored")
 # Frames refused in a row while stalled before the host asks for a new count (HELLO), and the
 # least time between two HELLOs.
 REFUSED_BEFORE_HELLO = 3
@@ -51,7 +51,15 @@ HELLO_INTERVAL_S = 0.1
 class SensorStream:
     """Reads and decodes one sensing board's stream; `poll()` returns the fresh frames."""
 
-    def __init__(self, link: SerialLink, cfg: SensorStreamConfig, window_s: float = 0.05) -> None:
+    def __init__(
+        self,
+        link: SerialLink,
+        cfg: SensorStreamConfig,
+        window_s: float = 0.05,
+        field_step_uT: np.ndarray | None = None,
+    ) -> None:
+        """`field_step_uT`: each channel's largest change between frames in the pipeline's
+        order (`sensing.magnetometer.max_field_step_uT`), for the AnySkin temporal check."""
         self.link, self.cfg = link, cfg
         self.clock = BoardClock(window_s)
         self.now_s = 0.0  # the host time of the poll being decoded (the clock's reference)
@@ -69,8 +77,13 @@ class SensorStream:
         self._seen_opens = 0
         self._baseline: dict[str, int] | None = None  # drop counters after the first backlog
         if cfg.protocol == "anyskin":
+            bound = None
+            if field_step_uT is not None:
+                bound = max_step(field_step_uT, cfg.frame_rate_hz)
+                if self.order is not None:  # stream chip order[j] is the pipeline's chip j
+                    bound[self.order] = bound.copy()
             self.reader: AnySkinReader | FramedReader = AnySkinReader(
-                cfg.chips, cfg.max_field_uT, cfg.temperature_range_degC
+                cfg.chips, cfg.max_field_uT, cfg.temperature_range_degC, bound
             )
         else:
             self.reader = FramedReader(cfg.chips, self._vouch)

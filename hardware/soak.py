@@ -5,13 +5,16 @@ byte, bit-flipped, false headers, garbage with sync bytes, duplicated and replay
 through `FramedReader` in random chunks and through the firmware's decoder (protocol.h, via
 the g++ host test); every intact packet must come out, duplicates and replays marked not
 fresh, nothing else accepted, and both decoders must agree packet for packet.
-AnySkin: frames with bytes dropped, inserted, flipped, cut and garbage between them go through
-`AnySkinReader`; no accepted frame may be one that was never sent (a mis-split).
+AnySkin: frames of a walk (the simulated foot's field) with bytes dropped, inserted, one bit
+flipped, cut and garbage between them go through `AnySkinReader` with its temporal check; no
+accepted frame may be one that was never sent (a mis-split), and the flipped frames it still
+accepts (the accepted corruption: no checksum can refuse them) are counted with their error.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import shutil
 import subprocess
 import sys
@@ -21,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hardware.anyskin import AnySkinReader, encode_anyskin
+from hardware.anyskin import AnySkinReader, encode_anyskin, max_step, plausible
 from hardware.framed import SEQ_MODULUS, FramedReader, PacketType, encode, sensor_payload, servo_payload
 
 HOST_TEST = Path(__file__).resolve().parent / "firmware" / "host_test.cpp"
@@ -184,19 +187,58 @@ def soak_framed(segments: int, seed: int) -> dict[str, int | str]:
     return result
 
 
-def anyskin_stream(
-    segments: int, rng: np.random.Generator, chips: int
-) -> tuple[bytes, list[bytes], set[bytes]]:
-    """The bytes, the intact frames' payloads in order, and every payload that is no mis-split:
-    each frame's payload as the board made it (damage near a terminator can leave it whole) and
-    each frame-length window at a frame's place (a flipped bit, which the reader cannot see)."""
-    parts, intact, whole = [], [], set()
+def walking_field(rng: np.random.Generator, strides: int = 12) -> tuple[np.ndarray, np.ndarray]:
+    """A walk's noise-free field (frames, 30 uT) at 100 Hz: the gait data's strides (heel
+    strikes up to ~27 kN/s) through the simulated foot, and each channel's largest change
+    between frames that the temporal check allows (`max_field_step_uT`)."""
+    from agents.project_config import DEFAULT_PROJECT_YAML, load_config
+    from envs.simulator import AnkleBatch
+    from sensing.magnetometer import FootSensor, max_field_step_uT
+
+    cfg = load_config(DEFAULT_PROJECT_YAML)
+    batch = AnkleBatch(cfg.dynamics(), 1)
+    forces = []
+    for seed in rng.integers(2**31, size=strides):
+        batch.reset(seeds=[int(seed)])
+        n = int(batch.steps_in_stride[0])
+        forces.append(np.column_stack([batch.force_rear_N[0, :n], batch.force_fore_N[0, :n]]))
+    field = FootSensor(cfg.sensing.foot).true_field_uT(np.vstack(forces), hysteresis=False)
+    rate_hz = cfg.integrator.control_rate_hz
+    return field, max_field_step_uT(cfg.sensing.foot, 30_000.0, rate_hz)
+
+
+NOISE_UT = 25.0  # a flip's error below this is within the read-out's own noise (z: 6 uT SD)
+
+
+@dataclass
+class AnySkinStream:
+    """The bytes; the intact frames' payloads in order; every payload that is no mis-split
+    (each frame's payload as the board made it, since damage near a terminator can leave it
+    whole, and each frame-length window at a frame's place); and each flipped frame's payload
+    with the one it was made from."""
+
+    data: bytes
+    intact: list[bytes]
+    whole: set[bytes]
+    flips: dict[bytes, bytes]
+
+
+def anyskin_stream(segments: int, rng: np.random.Generator, chips: int) -> AnySkinStream:
+    """Frames of a walk (the simulated foot's field with the read-out's noise, 25 degC slowly
+    varying), with bytes dropped, inserted, one bit flipped, cut, and garbage between them."""
+    path, _ = walking_field(rng)
+    parts, intact, whole, flips, k = [], [], set(), {}, 0
     for kind in rng.choice(len(ANYSKIN_KINDS), size=segments, p=ANYSKIN_P):
         name = ANYSKIN_KINDS[kind]
-        frame = bytearray(encode_anyskin(_values(rng, chips)))
         if name == "garbage":
             parts.append(rng.bytes(int(rng.integers(1, 40))))
             continue
+        field = path[k % len(path), : 3 * chips] + rng.normal(0.0, 4.0, 3 * chips)
+        temperature = 25.0 + 1.5 * np.sin(2 * np.pi * k / 30_000)
+        k += 1
+        xyz = (np.round(field / 2.4) * 2.4).reshape(chips, 3)  # whole LSBs
+        values = np.column_stack([np.full(chips, temperature), xyz])
+        frame = bytearray(encode_anyskin(values.reshape(chips, 4)))
         whole.add(bytes(frame[:-2]))
         if name == "intact":
             intact.append(bytes(frame[:-2]))
@@ -208,34 +250,58 @@ def anyskin_stream(
                 at = int(rng.integers(len(frame)))
                 frame[at:at] = rng.bytes(1)
         elif name == "flip":
+            original = bytes(frame[:-2])
             frame[int(rng.integers(len(frame) - 2))] ^= 1 << int(rng.integers(8))
+            flips[bytes(frame[:-2])] = original
         else:
             frame = frame[: int(rng.integers(1, len(frame)))]
         if len(frame) == 16 * chips + 2 and frame.endswith(b"\r\n"):
             whole.add(bytes(frame[:-2]))
         parts.append(bytes(frame))
     whole.update(intact)
-    return b"".join(parts), intact, whole
+    return AnySkinStream(b"".join(parts), intact, whole, flips)
 
 
-def soak_anyskin(segments: int, seed: int, chips: int = 10) -> dict[str, int]:
+def soak_anyskin(segments: int, seed: int, chips: int = 10) -> dict[str, int | float]:
     rng = np.random.default_rng(seed + 1)
-    data, intact, whole = anyskin_stream(segments, rng, chips)
-    reader = AnySkinReader(chips)
-    got = [f.astype("<f4").tobytes() for part in chunks(data, rng) for f in reader.feed(part)]
-    mis_split = sum(g not in whole for g in got)
-    sent_intact = set(intact)  # (a flipped frame accepted in place is neither lost nor a mis-split)
-    lost = match([(g, True) for g in got if g in sent_intact], [(p, True) for p in intact])["lost"]
+    stream = anyskin_stream(segments, rng, chips)
+    _, field_step_uT = walking_field(np.random.default_rng(0), strides=1)
+    reader = AnySkinReader(chips, max_step=max_step(field_step_uT[: 3 * chips], 100.0))
+    got = [f.astype("<f4").tobytes() for part in chunks(stream.data, rng) for f in reader.feed(part)]
+    mis_split = sum(g not in stream.whole for g in got)
+    sent_intact = set(stream.intact)  # (a flipped frame accepted in place is neither lost nor a mis-split)
+    lost = match([(g, True) for g in got if g in sent_intact], [(p, True) for p in stream.intact])["lost"]
+
+    def error_uT(flipped: bytes) -> float:
+        a, b = (np.frombuffer(x, "<f4").astype(float) for x in (flipped, stream.flips[flipped]))
+        with np.errstate(invalid="ignore"):
+            return float(np.nanmax(np.abs(a - b))) if np.isfinite(a).all() else math.inf
+
+    changed = [f for f, o in stream.flips.items() if f != o]
+    limits = (reader.max_field_uT, reader.temperature_range_degC)
+    passing_values = [
+        f for f in changed if plausible(np.frombuffer(f, "<f4").astype(float).reshape(chips, 4), *limits)
+    ]
+    accepted = [g for g in got if g in stream.flips and stream.flips[g] != g]
     c = reader.counters
     return {
         "segments": segments,
-        "intact": len(intact),
+        "intact": len(stream.intact),
         "accepted": len(got),
         "mis_split_accepted": mis_split,
         "intact_lost": lost,
         "rejected_values": c.rejected_values,
+        "rejected_steps": c.rejected_steps,
+        "reanchored": c.reanchored,
         "misaligned": c.misaligned,
         "skipped_bytes": c.skipped_bytes,
+        "bit_flips": len(changed),
+        "flips_passing_value_checks": len(passing_values),
+        "flips_max_error_passing_value_checks_uT": round(max(map(error_uT, passing_values), default=0.0), 1),
+        "flips_accepted": len(accepted),
+        "flips_accepted_over_25uT": sum(error_uT(f) > NOISE_UT for f in accepted),
+        "accepted_corruption_rate": round(len(accepted) / max(len(got), 1), 6),
+        "flips_max_error_accepted_uT": round(max(map(error_uT, accepted), default=0.0), 1),
     }
 
 

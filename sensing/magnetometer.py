@@ -277,3 +277,31 @@ class SensorSession:
         self.samples += t
         raw = field + self.offset_uT + drift + rng.normal(0.0, 1.0, (t, n_ch)) * self.noise_sd_uT
         return np.clip(np.round(raw / self.lsb_uT) * self.lsb_uT, -m.full_scale_uT, m.full_scale_uT)
+
+
+def max_field_step_uT(
+    cfg: FootSensingConfig, loading_rate_N_per_s: float, frame_rate_hz: float
+) -> np.ndarray:
+    """The largest change of each of the 30 channels from one frame to the next (uT) a working
+    foot can make: each module's force ramped (alone and both together) at the fastest loading
+    rate, sampled at the frame rate, through the whole range the chips can read (until a
+    channel reaches full scale), under the dipole and lattice model; plus the read-out's noise
+    (6 SD of a difference of two reads) and two steps of the quantiser, the model's share with
+    a quarter's margin (hysteresis, a foot not quite the model). A change larger than this
+    between consecutive frames is corruption, not the foot (hardware/anyskin.py)."""
+    m = cfg.magnetometer
+    foot = FootSensor(cfg.unperturbed())
+    step_N = loading_rate_N_per_s / frame_rate_hz
+    forces = np.arange(0.0, 20_000.0, min(step_N, 20.0))  # a fine grid to find the readable range
+    readable = np.abs(foot.true_field_uT(np.column_stack([forces, forces]), hysteresis=False)).max(axis=1)
+    top_N = forces[max(int(np.searchsorted(readable, m.full_scale_uT)), 1)]
+    ramp = np.append(np.arange(0.0, top_N, step_N), top_N)
+    zero = np.zeros_like(ramp)
+    largest = np.zeros(2 * CHANNELS_PER_MODULE)
+    for loads in ((ramp, zero), (zero, ramp), (ramp, ramp)):
+        field = foot.true_field_uT(np.column_stack(loads), hysteresis=False)
+        field = np.clip(field, -m.full_scale_uT, m.full_scale_uT)
+        largest = np.maximum(largest, np.abs(np.diff(field, axis=0)).max(axis=0))
+    lsb = np.tile([m.lsb_xy_uT, m.lsb_xy_uT, m.lsb_z_uT], 2 * N_SENSORS)
+    noise = np.tile([m.noise_xy_uT, m.noise_xy_uT, m.noise_z_uT], 2 * N_SENSORS)
+    return 1.25 * largest + 6.0 * np.sqrt(2.0) * noise + 2.0 * lsb

@@ -222,7 +222,7 @@ def test_a_board_that_restarts_during_a_stall_is_followed_only_after_a_handshake
     clock.frames(range(6, 12))
     assert not d.guard.in_safe and d.sensors.last_seq == 11
     counters = d.sensors.reader.counters
-    assert counters.resyncs == 1 and counters.lost == 0  # a new count, not 30000 frames lost
+    assert counters.new_counts == 1 and counters.lost == 0  # a new count, not 30000 frames lost
 
 
 def test_frames_lost_across_a_stall_are_still_counted(quick_cfg, tmp_path):
@@ -233,7 +233,7 @@ def test_frames_lost_across_a_stall_are_still_counted(quick_cfg, tmp_path):
         clock.cycle()
     clock.frames(range(31, 41))  # the count goes on after 10 frames that never came
     assert not d.guard.in_safe and d.sensors.drops()["lost"] == 10
-    assert d.sensors.reader.counters.resyncs == 0
+    assert d.sensors.reader.counters.new_counts == 0
 
 
 class Board(MemoryLink):
@@ -394,7 +394,7 @@ def test_a_sensing_fault_keeps_duplicates_and_replays_out(quick_cfg, tmp_path):
     assert d.guard.in_safe
     clock.cycle(frame(89, time_ms=10 * clock.k) + frame(5))  # a duplicate and a replay
     counters = d.sensors.reader.counters
-    assert counters.duplicates == 1 and counters.stale == 1 and counters.resyncs == 0
+    assert counters.duplicates == 1 and counters.stale == 1 and counters.new_counts == 0
     clock.frames(range(90, 92))
     assert d.sensors.drops()["lost"] == 0
 

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from hardware.anyskin import TERMINATOR, AnySkinReader, encode_anyskin
+from hardware.anyskin import TERMINATOR, AnySkinReader, encode_anyskin, plausible
 from hardware.framed import FramedReader, PacketType, encode, parse_sensor, sensor_payload
 
 CHIPS = 5
@@ -198,3 +198,40 @@ def test_framed_loses_no_intact_packet(data):
     assume(all(stream[at : at + len(whole)] != whole for at, whole in truncated))
     got = FramedReader().feed(bytes(stream))
     assert [p.seq for p in got] == intact
+
+
+def test_anyskin_a_flipped_bit_that_reads_plausibly_is_refused_by_the_temporal_check():
+    """The issue's case: no checksum, so a flipped exponent bit that still reads as a
+    plausible field (here +16 mT on one channel) was accepted. Each channel's change between
+    frames is now bounded by the foot's physics at the frame rate; the flipped frame is refused
+    and counted, the stream stays aligned, and every intact frame is kept. A bad reference
+    (a frame off by just under the bound) costs at most one frame."""
+    from hardware.anyskin import max_step
+    from sensing.magnetometer import max_field_step_uT
+    from sensing.sensing_config import FootSensingConfig
+
+    bound = max_step(max_field_step_uT(FootSensingConfig(), 30_000.0, 100.0)[: 3 * CHIPS], 100.0)
+    field = [np.tile(200.0 + 300.0 * np.sin(2 * k * 0.01), (CHIPS, 3)) for k in range(40)]
+    frames = [np.column_stack([np.full(CHIPS, 25.0), f]).astype(np.float32).astype(float) for f in field]
+    encoded = [bytearray(encode_anyskin(f)) for f in frames]
+    chip, axis = 4, 0  # a channel whose bound is a few tens of uT (rear m5 x)
+    flipped = bytearray(encoded[20])
+    at = 16 * chip + 4 * (axis + 1) + 3  # the float's top byte: sign and exponent
+    flipped[at] ^= 0x02  # the exponent: 16 times smaller
+    value = np.frombuffer(bytes(flipped[at - 3 : at + 1]), "<f4")[0]
+    flipped_values = np.frombuffer(bytes(flipped[:-2]), "<f4").astype(float).reshape(CHIPS, 4)
+    assert plausible(flipped_values, 50_000.0, (-40.0, 125.0))
+    assert abs(value - frames[20][chip, axis + 1]) > 5 * bound[chip, axis + 1]
+    stream = b"".join(bytes(e) for e in [*encoded[:20], flipped, *encoded[21:]])
+    unchecked = AnySkinReader(CHIPS).feed(stream)
+    assert len(unchecked) == 40  # the value checks alone take it
+    reader = AnySkinReader(CHIPS, max_step=bound)
+    got = reader.feed(stream)
+    assert len(got) == 39 and reader.counters.rejected_steps == 1 and reader.counters.resyncs == 0
+    assert all(any(np.array_equal(g, f) for f in frames) for g in got)
+    bad = frames[10].copy()
+    bad[chip, axis + 1] += 0.9 * bound[chip, axis + 1]  # accepted: within one frame's bound
+    stream = b"".join(encode_anyskin(f) for f in [*frames[:10], bad, *frames[11:]])
+    reader = AnySkinReader(CHIPS, max_step=bound)
+    got = reader.feed(stream)
+    assert len(got) >= 38 and reader.counters.rejected_steps <= 1  # at most the frame after it

@@ -579,14 +579,14 @@ def test_the_host_follows_a_restarted_streamer_only_through_its_handshake(sensor
 
     run_for(0.5)
     assert len(fresh) >= 40 and stream.foreign_welcomes == 0  # (the HELLO on connecting may come before boot)
-    resyncs = stream.reader.counters.resyncs
+    new_counts = stream.reader.counters.new_counts
     before, t_reset = len(fresh), board.sim_s
     hellos = stream.hellos
     board.send("reset sensor")
     run_for(0.6)
     last_old = fresh[before - 1][1]
     after = [(t, seq) for t, seq in fresh[before:] if seq < last_old]  # the new count's
-    assert after and stream.hellos > hellos and stream.reader.counters.resyncs == resyncs + 1
+    assert after and stream.hellos > hellos and stream.reader.counters.new_counts == new_counts + 1
     gap_s = after[0][0] - t_reset
     assert 0.05 < gap_s < 0.3  # nothing fresh until the watchdog's time and the handshake
     assert stream.drops()["time_behind"] + stream.drops()["stale"] >= 3  # the refused new-count frames

@@ -25,6 +25,9 @@ def test_anyskin_soak_accepts_no_mis_split_frame():
     assert result["mis_split_accepted"] == 0
     # the frame after damage that removes a terminator (a cut, garbage) only anchors the next
     assert result["intact_lost"] <= 0.12 * result["intact"]
+    # the temporal check refuses flips the value checks pass; what it accepts is smaller
+    assert result["rejected_steps"] > 0 and result["flips_accepted"] < result["flips_passing_value_checks"]
+    assert result["flips_max_error_accepted_uT"] < result["flips_max_error_passing_value_checks_uT"]
 
 
 def test_soak_refuses_a_bad_segment_count(capsys):
