@@ -11,7 +11,7 @@ other module's), then the read-out adds the chip's effects: temperature scaling 
 remanence along a temperature sine (amplitude and period settable), a per-session offset, a
 steady drift and a random-walk drift per channel, white noise, quantisation to the LSB and
 saturation at full scale. Before the lattices, optional load perturbations
-(`LoadPerturbationConfig`, off by default) add white noise to each module's load, carry a
+(`LoadPerturbationConfig`, off by default) add white noise to each loaded module's load, carry a
 share of it to the other module, and add a tangential load (fore-aft shear, off-axis).
 Loading/unloading hysteresis comes from a rate-independent state
 z in [-1, 1] (Bouc-Wen-like) that makes the lattice lag on unloading; creep adds a compression
@@ -156,8 +156,8 @@ def perturbed_loads(
     if p.module_cross_talk_fraction and n_mod == 2:
         c = p.module_cross_talk_fraction
         forces = (1.0 - c) * forces + c * forces[:, ::-1]
-    if p.force_noise_N:
-        forces = forces + rng.normal(0.0, p.force_noise_N, forces.shape)
+    if p.force_noise_N:  # only under load: a module off the ground (a tare's rest) feels none
+        forces = forces + rng.normal(0.0, p.force_noise_N, forces.shape) * (forces > 0.0)
     if p.shear_ap_N_per_N or p.shear_ml_N_per_N:
         normal = np.maximum(forces, 0.0)
         added = np.stack(

@@ -50,7 +50,7 @@ class LoadPerturbationConfig(StrictModel):
     models are trained without them (they are what a model has not seen). Field drift is the
     magnetometer's own setting (`magnetometer.drift_uT_per_s`)."""
 
-    force_noise_N: float = Field(0.0, ge=0.0, le=500.0)  # white noise on each module's load, SD
+    force_noise_N: float = Field(0.0, ge=0.0, le=500.0)  # white noise on a loaded module's load, SD
     # share of each module's load the plate carries over to the other module's lattice (the
     # total is kept); the magnetic cross-talk between the modules is `cross_talk`
     module_cross_talk_fraction: float = Field(0.0, ge=0.0, le=0.5)

@@ -63,6 +63,8 @@ def test_force_noise_reaches_the_field_through_the_lattice_slope():
     sd = _read(foot, forces)[:, z].std()
     assert abs(slope) * 15.0 > 2 * foot.magnetometer.noise_z_uT  # the load noise dominates
     assert sd == pytest.approx(expected, rel=0.08)
+    rest = _read(foot, np.zeros((400, 2)))[:, z]  # an unloaded module (a tare's rest) feels none
+    assert rest.std() == pytest.approx(foot.magnetometer.noise_z_uT, rel=0.15)
 
 
 def test_module_cross_talk_moves_a_share_of_each_load_to_the_other_module():
