@@ -38,6 +38,7 @@ nav:
   - Sensing:
       - Plantar-force sensing: sensing.md
       - Across sessions: sensing-cross-session.md
+      - Gait events under continuous gait: gait-events.md
   - Control and learning:
       - Damper characterisation: damper.md
       - Gymnasium environments: environments.md

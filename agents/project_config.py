@@ -96,12 +96,61 @@ class OracleConfig(StrictModel):
         return specs
 
 
+# What the mode-aware controller reads of each closed stride (agents/mode_aware.py), in order.
+MODE_FEATURES = (
+    "stride_period_s", "stance_fraction", "fore_share_at_strike", "foot_flat_angle_change_deg",
+    "foot_flat_fraction", "peak_fore_share",
+)
+
+
+class ModeClass(StrictModel):
+    """One class the mode-aware controller tells apart: the walk it was calibrated on (a mode,
+    and a speed for level walking), its schedule and its centroid in MODE_FEATURES."""
+
+    mode: str
+    speed_m_s: float | None = Field(None, gt=0.0, le=5.0)
+    schedule: FeedforwardConfig
+    centroid: list[float]
+
+    @field_validator("centroid")
+    @classmethod
+    def _one_per_feature(cls, centroid: list[float]) -> list[float]:
+        if len(centroid) != len(MODE_FEATURES):
+            raise ValueError(f"{len(centroid)} values; one per feature of {list(MODE_FEATURES)}")
+        return centroid
+
+
+class ModeAwareConfig(StrictModel):
+    """The `mode-aware` baseline, like a commercial hydraulic ankle: the mode of each stride
+    from the sensors (nearest centroid in MODE_FEATURES, each divided by its scale), then that
+    class's schedule on the sensed phase; standing (no heel strike for `standing_after_s`
+    with the foot loaded) holds `standing_damper_deg`. Written by `ankle calibrate --per-mode`
+    (empty: not calibrated)."""
+
+    classes: dict[str, ModeClass] = {}
+    feature_scale: list[float] = []
+    start: str = "level"  # the class before the first stride is classified
+    standing_after_s: float = Field(2.0, gt=0.3, le=10.0)  # above the slowest stride (stairs up: 1.67 s)
+    standing_damper_deg: float = Field(270.0, ge=0.0, le=VALVE_RANGE_DEG)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> ModeAwareConfig:
+        if not self.classes:
+            return self
+        if len(self.feature_scale) != len(MODE_FEATURES) or not all(v > 0 for v in self.feature_scale):
+            raise ValueError(f"feature_scale: one value > 0 per feature of {list(MODE_FEATURES)}")
+        if self.start not in self.classes:
+            raise ValueError(f"start={self.start!r}: not a class; allowed: {', '.join(self.classes)}")
+        return self
+
+
 class ControllersConfig(StrictModel):
     """The `controllers:` section: settings of every baseline and of the oracle."""
 
     feedforward: FeedforwardConfig = FeedforwardConfig()
     phase_estimate: PhaseEstimateConfig = PhaseEstimateConfig()
     rule_based: RuleBasedConfig = RuleBasedConfig()
+    mode_aware: ModeAwareConfig = ModeAwareConfig()
     oracle: OracleConfig = OracleConfig()
 
 

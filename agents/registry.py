@@ -18,7 +18,8 @@ from agents.project_config import ProjectConfig
 from envs.damper import Damper
 
 CONTROLLER_NAMES = (
-    "feedforward", "feedforward:sensed", "rule-based", "fixed:DEG", "oracle", "policy:BUNDLE_DIR",
+    "feedforward", "feedforward:sensed", "rule-based", "mode-aware", "fixed:DEG", "oracle",
+    "policy:BUNDLE_DIR",
 )
 # Controllers that cannot run on the prototype, and why (`ankle deploy` refuses them with this).
 _CLOCK = (
@@ -47,6 +48,10 @@ def make_controller(spec: str, cfg: ProjectConfig) -> Controller:
         return FeedforwardController(damper, c.feedforward, arg or "clock", c.phase_estimate)
     if name == "rule-based" and not arg:
         return RuleBasedController(damper, c.rule_based, cfg.sensing.stance)
+    if name == "mode-aware" and not arg:
+        from agents.mode_aware import ModeAwareController
+
+        return ModeAwareController(damper, c.mode_aware, cfg.sensing.stance, c.phase_estimate)
     if name == "fixed":
         try:
             angle = float(arg)

@@ -108,6 +108,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from configs.loader import dump_config
 
     cfg = _config(args)
+    if args.per_mode:
+        return _calibrate_per_mode(args, cfg)
     print(f"calibrating the feedforward schedule of {args.config} (differential evolution)")
     schedule, rmse = calibrate_schedule(cfg, max_iterations=args.iterations, seed=args.seed)
     cfg.controllers.feedforward = schedule
@@ -119,6 +121,22 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     for p in schedule.points:
         print(f"  - {{gait_pct: {p.gait_pct:.2f}, damper_deg: {p.damper_deg:.1f}}}")
     print(f"best RMSE 10-55 % = {rmse:.3f} deg; wrote {args.out}/calibrated.yaml and the run")
+    return 0
+
+
+def _calibrate_per_mode(args: argparse.Namespace, cfg: ProjectConfig) -> int:
+    """`ankle calibrate --per-mode`: the mode-aware baseline's schedules and centroids."""
+    from agents.atomic_dir import write_file
+    from ankle.calibrate import calibrate_mode_aware, mode_aware_yaml
+
+    print(f"calibrating the mode-aware classes of {args.config} (differential evolution per class)")
+    mode_aware, rmse = calibrate_mode_aware(cfg, max_iterations=args.iterations, seed=args.seed)
+    args.out.mkdir(parents=True, exist_ok=True)
+    command = " ".join(["ankle", *sys.argv[1:]])
+    write_file(args.out / "mode_aware.yaml", mode_aware_yaml(mode_aware, rmse, command))
+    for name, value in rmse.items():
+        print(f"  {name:>15}: best RMSE over its mode's window {value:.3f} deg")
+    print(f"wrote {args.out}/mode_aware.yaml (the controllers.mode_aware section)")
     return 0
 
 
@@ -341,6 +359,10 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
     add_config_args(p)
     p.add_argument("--iterations", type=positive_int, default=40, help="evolution generations, >= 1")
     p.add_argument("--seed", type=non_negative_int, default=0, help="optimiser seed")
+    p.add_argument(
+        "--per-mode", action="store_true",
+        help="calibrate the mode-aware baseline instead: a schedule and a centroid per mode class",
+    )
     p.add_argument("--out", type=Path, default=Path("runs/calibrate"), help="output directory")
     p.set_defaults(func=cmd_calibrate)
 

@@ -132,7 +132,7 @@ def summary_markdown(results: dict[str, dict[str, dict[str, Any]]], command: str
     """summary.md: per perturbation, a table of every group's scores."""
     lines = [f"Command: `{command}`", ""]
     for name, groups in results.items():
-        lines += [f"## {name}", "", level_verdict(groups, level), ""]
+        lines += [f"### Perturbation: {name}", "", level_verdict(groups, level), ""]
         lines += [
             "| group | strides | heel strike med / p95 (bias) ms | foot-flat | heel-off | toe-off | "
             "phase med / p95 % | stance agree % | false strikes |",

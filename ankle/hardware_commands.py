@@ -275,7 +275,7 @@ def _add_deploy(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--controller",
         default="feedforward:sensed",
-        help="policy:BUNDLE | feedforward:sensed | rule-based | fixed:VALVE_DEG (oracle and the "
+        help="policy:BUNDLE | feedforward:sensed | rule-based | mode-aware | fixed:VALVE_DEG (oracle and the "
         "clock feedforward need the simulator)",
     )
     p.add_argument("--sensor-port", required=True, help="pyserial URL or device of the sensing board")

@@ -210,6 +210,33 @@ def cmd_events(args: argparse.Namespace, cfg: ProjectConfig) -> int:
     return 0
 
 
+def cmd_modes(args: argparse.Namespace, cfg: ProjectConfig) -> int:
+    from agents.atomic_dir import write_file
+    from agents.mode_aware import mode_confusion
+    from agents.registry import make_controller
+    from agents.scenario_runs import load_scenario, scenario_batch
+    from ankle.mode_report import confusion_csv, confusion_lines
+
+    scenario = load_scenario(args.scenario)
+    if scenario.walk_config is None:
+        raise ValueError(
+            f"--scenario {args.scenario}: not a walk set; the modes need walks (e.g. walks-held-out)"
+        )
+    controller = make_controller("mode-aware", cfg)
+    seeds = scenario.seed_list[: args.seeds] if args.seeds else None
+    table = mode_confusion(scenario_batch(cfg, scenario, seeds), controller, scenario.strides)
+    classes = cfg.controllers.mode_aware.classes
+    lines = confusion_lines(table, {name: c.mode for name, c in classes.items()})
+    print("\n".join(lines))
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+        write_file(args.out / "modes.csv", confusion_csv(table))
+        command = " ".join(["ankle", *sys.argv[1:]])
+        write_file(args.out / "summary.md", f"Command: `{command}`\n\n" + "\n".join(lines) + "\n")
+        print(f"wrote {args.out}/modes.csv, summary.md")
+    return 0
+
+
 def cmd_classify(args: argparse.Namespace, cfg: ProjectConfig) -> int:
     from sensing.stance import Stance, classify
 
@@ -259,7 +286,7 @@ def _recipe_args(p: argparse.ArgumentParser) -> None:
 
 def add_parser(sub: argparse._SubParsersAction, add_config: Callable) -> None:
     sensing = sub.add_parser(
-        "sensing", help="plantar-force sensing: synth, train, eval, loso, walk, events, classify"
+        "sensing", help="plantar-force sensing: synth, train, eval, loso, walk, events, modes, classify"
     )
     tools = sensing.add_subparsers(dest="sensing_command", required=True, metavar="TOOL")
 
@@ -352,7 +379,7 @@ def add_parser(sub: argparse._SubParsersAction, add_config: Callable) -> None:
     )
     add_config(p)
     p.add_argument(
-        "--scenario", default="events", help="scenario set (name or YAML); its modes are the groups"
+        "--scenario", default="walks-events", help="scenario set (name or YAML); its modes are the groups"
     )
     p.add_argument("--seeds", type=positive_int, default=None, help="the set's first N seeds (default: all)")
     p.add_argument("--strides", type=positive_int, default=None, help="strides per seed (default: the set's)")
@@ -364,6 +391,16 @@ def add_parser(sub: argparse._SubParsersAction, add_config: Callable) -> None:
     p.add_argument("--level", default="level", help="the group the heel-strike target is checked on")
     p.add_argument("--out", type=Path, default=None, help="directory for events.csv, summary.md, events.png")
     p.set_defaults(func=cmd_events)
+
+    p = tools.add_parser(
+        "modes", help="the mode-aware baseline's mode estimates on walks against the truth",
+        formatter_class=DEFAULTS,
+    )
+    add_config(p)
+    p.add_argument("--scenario", default="walks-held-out", help="a walk scenario set (name or YAML)")
+    p.add_argument("--seeds", type=positive_int, default=None, help="the set's first N seeds (default: all)")
+    p.add_argument("--out", type=Path, default=None, help="directory for modes.csv and summary.md")
+    p.set_defaults(func=cmd_modes)
 
     p = tools.add_parser(
         "classify", help="stance label of a rearfoot/forefoot force pair", formatter_class=DEFAULTS

@@ -27,6 +27,7 @@ class EnvControllers(StrictModel):
     feedforward: FeedforwardConfig = FeedforwardConfig()
     phase_estimate: PhaseEstimateConfig = PhaseEstimateConfig()
     rule_based: dict[str, Any] = {}
+    mode_aware: dict[str, Any] = {}
     oracle: dict[str, Any] = {}
 
 

@@ -10,7 +10,11 @@ A results folder `docs/results/NAME/` holds `results.csv` as `ankle compare` wro
 
 and this script writes, between them, each controller's RMSE 10-55 % [deg] per scenario set
 (the mean over the set's scenario seeds of each seed's mean over its strides), followed by the
-command. `--check` changes nothing and exits 1 when a page is stale (`make docs` runs it).
+command. `<!-- results-by-mode:NAME -->` gives a walk set's table per mode instead (each
+controller's RMSE over the mode's own window, mean over all strides of that mode, as compare's
+summary.md), and `<!-- summary:NAME -->` the folder's summary.md whole (the tables a command
+other than compare wrote, such as `ankle sensing events`, with its command). `--check`
+changes nothing and exits 1 when a page is stale (`make docs` runs it).
 `--collect DIR NAME` copies a compare run's results.csv into docs/results/NAME/.
 """
 
@@ -66,14 +70,62 @@ def render(name: str) -> str:
     return "\n".join(lines)
 
 
+MODE_METRIC = "rmse_mode_deg"
+MODE_ORDER = (
+    "level", "ramp_ascent", "ramp_descent", "stairs_ascent", "stairs_descent", "stand", "toe_walking",
+    "heel_walking", "transition", "speed_change",
+)
+
+
+def render_by_mode(name: str) -> str:
+    """Each controller's mean RMSE over the mode's window per mode of a walk set's strides."""
+    folder = RESULTS / name
+    values: dict[tuple[str, str], list[float]] = defaultdict(list)
+    with (folder / "results.csv").open(newline="") as f:
+        for row in csv.DictReader(f):
+            if row.get("mode"):
+                values[row["controller"], row["mode"]].append(float(row[MODE_METRIC]))
+    controllers = list(dict.fromkeys(c for c, _ in values))
+    modes = sorted({m for _, m in values}, key=lambda m: (MODE_ORDER.index(m) if m in MODE_ORDER else 99, m))
+    mean = {k: sum(v) / len(v) for k, v in values.items()}
+    lines = [
+        "| mode | strides | " + " | ".join(f"`{c}`" for c in controllers) + " |",
+        "|---|---|" + "---|" * len(controllers),
+    ]
+    for m in modes:
+        row = [mean.get((c, m)) for c in controllers]
+        best = min(v for v in row if v is not None)
+        cells = ["-" if v is None else (f"**{v:.2f}**" if v == best else f"{v:.2f}") for v in row]
+        lines.append(f"| {m} | {len(values[controllers[0], m])} | " + " | ".join(cells) + " |")
+    command = (folder / "command.txt").read_text().strip()
+    lines += [
+        "",
+        f"RMSE over each mode's window [deg], mean over the strides of that mode; bold: the mode's "
+        f"best. Made by `{command}` (docs/results/{name}/results.csv; `python scripts/results_tables.py`).",
+    ]
+    return "\n".join(lines)
+
+
+def render_summary(name: str) -> str:
+    return (RESULTS / name / "summary.md").read_text().strip()
+
+
+RENDERERS = {"results": render, "results-by-mode": render_by_mode, "summary": render_summary}
+
+
 def refresh(text: str) -> str:
     out, rest = [], text
-    while (start := rest.find("<!-- results:")) >= 0:
+    while True:
+        found = [(rest.find(f"<!-- {kind}:"), kind) for kind in RENDERERS]
+        found = [(k, kind) for k, kind in found if k >= 0]
+        if not found:
+            break
+        start, kind = min(found)
         head_end = rest.index("-->", start) + 3
-        name = rest[start + len("<!-- results:") : head_end - 3].strip()
-        close = f"<!-- /results:{name} -->"
+        name = rest[start + len(f"<!-- {kind}:") : head_end - 3].strip()
+        close = f"<!-- /{kind}:{name} -->"
         end = rest.index(close, head_end)
-        out.append(rest[:head_end] + "\n" + render(name) + "\n")
+        out.append(rest[:head_end] + "\n" + RENDERERS[kind](name) + "\n")
         rest = rest[end:]
     return "".join(out) + rest
 

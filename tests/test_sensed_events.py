@@ -152,7 +152,7 @@ def test_the_command_writes_every_perturbation_and_group(linear_models, tmp_path
     assert {"level", AROUND} <= groups and {r[0] for r in rows} == {"none", "shear"}
     assert len(rows) == 2 * len(groups) * 4  # every perturbation, group and event
     assert (out / "events.png").stat().st_size > 10_000
-    assert "## shear" in (out / "summary.md").read_text()
+    assert "### Perturbation: shear" in (out / "summary.md").read_text()
 
 
 def test_the_command_refuses_an_unknown_perturbation_and_a_bad_patch(linear_models, tmp_path, capsys):
