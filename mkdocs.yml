@@ -43,6 +43,7 @@ nav:
       - Damper characterisation: damper.md
       - Gymnasium environments: environments.md
       - Controllers and compare: compare.md
+      - The mode-aware baseline: mode-aware.md
       - Training: training.md
       - The headline result: headline.md
       - The headline's history: headline_summary.md
