@@ -63,7 +63,7 @@ class ModeAwareController(Controller):
         if not cfg.classes:
             raise ValueError(
                 "controller 'mode-aware': controllers.mode_aware has no classes; calibrate them with "
-                "`ankle calibrate --per-mode` (configs/paper.yaml ships a calibration)"
+                "`ankle calibrate --per-mode` (configs/mode_aware.yaml ships one)"
             )
         self.cfg = cfg
         self.class_names = list(cfg.classes)

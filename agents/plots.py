@@ -279,6 +279,7 @@ def event_error_figure(results: dict[str, dict[str, dict]]) -> Figure:
     axes[1].axhline(20.0, color="k", lw=0.8, ls="--")
     axes[1].axhline(40.0, color="k", lw=0.8, ls=":")
     fig.tight_layout()
+    return fig
 
 
 def dataset_curves_figure(dataset: GaitDataset) -> Figure:

@@ -8,12 +8,14 @@ allowed; the command line turns it into exit code 2.
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import BaseModel, Field, field_validator, model_validator
 
-from configs.loader import load_model
+from configs import packaged
+from configs.loader import load_model, load_tree
 from configs.schema import StrictModel
 from envs.env_config import (  # the schedule and phase settings live with the env, which uses them
     VALVE_RANGE_DEG,
@@ -120,15 +122,26 @@ class ModeClass(StrictModel):
         return centroid
 
 
+MODE_AWARE_YAML = "mode_aware.yaml"  # the shipped calibration: classes and feature scales
+
+
+@functools.lru_cache(maxsize=1)
+def shipped_mode_aware() -> dict[str, Any]:
+    """configs/mode_aware.yaml's `controllers.mode_aware` section (`ankle calibrate --per-mode`)."""
+    return load_tree(packaged(MODE_AWARE_YAML))["controllers"]["mode_aware"]
+
+
 class ModeAwareConfig(StrictModel):
     """The `mode-aware` baseline, like a commercial hydraulic ankle: the mode of each stride
     from the sensors (nearest centroid in MODE_FEATURES, each divided by its scale), then that
     class's schedule on the sensed phase; standing (no heel strike for `standing_after_s`
-    with the foot loaded) holds `standing_damper_deg`. Written by `ankle calibrate --per-mode`
-    (empty: not calibrated)."""
+    with the foot loaded) holds `standing_damper_deg`. The classes and scales default to the
+    shipped calibration (configs/mode_aware.yaml, from `ankle calibrate --per-mode`)."""
 
-    classes: dict[str, ModeClass] = {}
-    feature_scale: list[float] = []
+    classes: dict[str, ModeClass] = Field(default_factory=lambda: {
+        name: ModeClass.model_validate(c) for name, c in shipped_mode_aware()["classes"].items()
+    })
+    feature_scale: list[float] = Field(default_factory=lambda: list(shipped_mode_aware()["feature_scale"]))
     start: str = "level"  # the class before the first stride is classified
     standing_after_s: float = Field(2.0, gt=0.3, le=10.0)  # above the slowest stride (stairs up: 1.67 s)
     standing_damper_deg: float = Field(270.0, ge=0.0, le=VALVE_RANGE_DEG)

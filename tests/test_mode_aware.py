@@ -124,6 +124,7 @@ def test_an_uncalibrated_config_is_refused_in_one_line():
     from agents.registry import make_controller
 
     cfg = ProjectConfig()
+    cfg.controllers.mode_aware = ModeAwareConfig(classes={}, feature_scale=[])
     with pytest.raises(ValueError, match="mode_aware has no classes; calibrate them with `ankle calibrate"):
         make_controller("mode-aware", cfg)
     with pytest.raises(ValueError, match="start='ramp'"):
