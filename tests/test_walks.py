@@ -311,3 +311,22 @@ def test_transition_strides_come_from_their_stated_sources() -> None:
     angle, c = field(row, "angle_deg"), library.curves(stairs, np.nan)
     assert angle[0] == b.angle_deg[0] and angle[-1] == c.angle_deg[-1]
     assert angle[50] == pytest.approx(0.5 * (b.angle_deg[50] + c.angle_deg[50]))
+
+
+def test_bad_chains_get_one_line_naming_the_problem(tmp_path) -> None:
+    cases = {
+        "{next: {level: {ramp_ascent: 1}, ramp_ascent: {ramp_descent: 1}, ramp_descent: {level: 1}}, "
+        "dwell_strides: {level: [1, 2], ramp_ascent: [1, 2], ramp_descent: [1, 2]}}":
+            "next.ramp_ascent.ramp_descent: no data covers a transition from ramp_ascent to ramp_descent",
+        "{next: {level: {stairs_ascent: 1}}, dwell_strides: {level: [1, 2]}}":
+            "modes ['stairs_ascent'] are reached but have no next modes",
+        "{next: {level: {level: 1}}}": "dwell_strides: modes ['level'] have no [fewest, most] strides",
+        "{next: {level: {level: 0}}, dwell_strides: {level: [1, 2]}}": "give at least one weight, each > 0",
+        "{next: {level: {level: 1}}, dwell_strides: {level: [3, 2]}}": "need 1 <= fewest <= most",
+    }
+    for k, (chain, expected) in enumerate(cases.items()):
+        path = tmp_path / f"chain{k}.yaml"
+        path.write_text(f"walk_chain: {chain}\n")
+        with pytest.raises(ConfigError) as err:
+            load_scenario(str(path))
+        assert expected in str(err.value) and "\n" not in str(err.value), str(err.value)
