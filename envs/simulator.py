@@ -385,14 +385,14 @@ class AnkleBatch:
         (in one go: at the scale of thousands of ankles this is a visible share of a step)."""
         s = self.subjects
         packed = self._packed_curves[ids]
-        for k, i in enumerate(ids):
-            plan = self.walk_plans[i]
-            if plan is not None:  # past its end, a walk repeats its last stride
-                j = min(int(self.stride_count[i]), plan.strides - 1)
-                packed[k] = plan.rows[j]
-                self.stride_label[i] = plan.labels[j]
-            else:
-                self.stride_label[i] = NOT_A_WALK
+        self.stride_label[ids] = NOT_A_WALK
+        walking = self.walk_strides[ids] > 0  # a steady batch skips the loop
+        for k in np.flatnonzero(walking):
+            i = ids[k]
+            plan = self.walk_plans[i]  # past its end, a walk repeats its last stride
+            j = min(int(self.stride_count[i]), plan.strides - 1)
+            packed[k] = plan.rows[j]
+            self.stride_label[i] = plan.labels[j]
         stride = self.gait.sample_strides(
             [self.rngs[i] for i in ids], s.body_mass_kg[ids], s.walking_speed_m_s[ids],
             s.stride_variability[ids], packed=packed,
