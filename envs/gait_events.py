@@ -12,6 +12,8 @@ and the refusal is counted with its reason.
 
 from __future__ import annotations
 
+import csv
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -20,7 +22,7 @@ from pydantic import ValidationError
 
 from envs.gait_dataset import PCT_GRID, ConditionMeta
 from envs.opensim_storage import LabFileError
-from sensing.tables import csv_dict_rows
+from sensing.tables import csv_dict_rows, open_csv
 
 CONTACT_THRESHOLD_N = 20.0
 MIN_CONTACT_S = 0.05
@@ -126,14 +128,23 @@ def events_from_lists(strikes: str, offs: str) -> GaitEvents:
     )
 
 
+def csv_records(path: Path, reader: csv.DictReader) -> Iterator[tuple[int, dict[str, str]]]:
+    """Each row of a lab CSV as (line, {column: stripped cell}); a cell past the header is
+    refused (its value belongs to no column and would be lost)."""
+    for raw in reader:
+        if any((cell or "").strip() for cell in raw.get(None) or []):  # csv keeps extra cells under None
+            raise LabFileError(
+                f"{path}:{reader.line_num}: more cells than the header's {len(reader.fieldnames or [])}"
+            )
+        yield reader.line_num, {k.strip(): (v or "").strip() for k, v in raw.items() if k}
+
+
 def events_from_csv(path: Path, side: str) -> GaitEvents:
     """An events CSV: columns time_s, event (foot_strike | foot_off, or Foot Strike, HS, TO,
     ...) and optionally side (r | l | right | left: rows of the other side are skipped)."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
     strikes, offs = [], []
-    with path.open(newline="", encoding="utf-8-sig") as f:
+    with open_csv(path) as f:
         reader = csv_dict_rows(path, f)  # a malformed row names the file and line
         header = [h.strip() for h in reader.fieldnames or []]
         missing = [c for c in ("time_s", "event") if c not in header]
@@ -141,9 +152,7 @@ def events_from_csv(path: Path, side: str) -> GaitEvents:
             raise LabFileError(
                 f"{path}:1: missing column(s) {', '.join(missing)}; header has {', '.join(header)}"
             )
-        for raw in reader:
-            row = {k.strip(): (v or "").strip() for k, v in raw.items() if k}
-            line = reader.line_num
+        for line, row in csv_records(path, reader):
             if "side" in row and row["side"] and row["side"].lower()[:1] not in ("r", "l"):
                 raise LabFileError(f"{path}:{line}: column side: {row['side']!r}; allowed: r, l, right, left")
             if row.get("side") and row["side"].lower()[:1] != side:

@@ -26,6 +26,7 @@ from envs.gait_events import (
     GaitEvents,
     Stride,
     StrideCut,
+    csv_records,
     cut_strides,
     events_from_csv,
     events_from_force,
@@ -434,13 +435,11 @@ TRIAL_COLUMNS = (
 def read_trials_csv(path: Path) -> list[tuple[int, TrialSpec]]:
     """A list of trials, one row each: subject, trial, side and the TrialSpec's files (paths
     relative to this CSV's folder), e.g. `subject,trial,side,ik,id,grf,model`."""
-    from sensing.tables import csv_dict_rows
+    from sensing.tables import csv_dict_rows, open_csv
 
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
     specs = []
-    with path.open(newline="", encoding="utf-8-sig") as f:
+    with open_csv(path) as f:
         reader = csv_dict_rows(path, f)  # a malformed row names the file and line
         header = [h.strip() for h in reader.fieldnames or []]
         unknown = [h for h in header if h not in TRIAL_COLUMNS]
@@ -450,9 +449,7 @@ def read_trials_csv(path: Path) -> list[tuple[int, TrialSpec]]:
                 f"allowed {', '.join(TRIAL_COLUMNS)}; "
                 "subject is required"
             )
-        for raw in reader:
-            row = {k.strip(): (v or "").strip() for k, v in raw.items() if k}
-            line = reader.line_num
+        for line, row in csv_records(path, reader):
             if not row["subject"]:
                 raise LabFileError(f"{path}:{line}: column subject: empty")
             files = {
@@ -468,18 +465,15 @@ def read_trials_csv(path: Path) -> list[tuple[int, TrialSpec]]:
                     raise LabFileError(
                         f"{path}:{line}: column body_mass_kg: {row['body_mass_kg'][:40]!r} is not a number"
                     ) from None
-            try:
-                spec = TrialSpec(
-                    subject=row["subject"],
-                    trial=row.get("trial") or None,
-                    side=row.get("side") or "r",
-                    grf_column=row.get("grf_column") or None,
-                    c3d_events=row.get("c3d_events") or "c3d",
-                    body_mass_kg=mass,
-                    **files,
-                )
-            except TypeError as err:
-                raise LabFileError(f"{path}:{line}: {err}") from None
+            spec = TrialSpec(
+                subject=row["subject"],
+                trial=row.get("trial") or None,
+                side=row.get("side") or "r",
+                grf_column=row.get("grf_column") or None,
+                c3d_events=row.get("c3d_events") or "c3d",
+                body_mass_kg=mass,
+                **files,
+            )
             specs.append((line, spec))
     if not specs:
         raise LabFileError(f"{path}: no trials")

@@ -266,6 +266,14 @@ def test_events_from_a_list_or_a_file_and_out_of_order_ones_are_refused_and_coun
     bad.write_text("time_s,event\n0.6,Foot Strike\n0.9,landing\n")
     assert main(opensim_args(tmp_path / "bad", "--events", str(bad), grf=None)) == 2
     assert f"{bad}:3: column event: 'landing'; allowed: foot_strike, foot_off" in capsys.readouterr().err
+    extra = tmp_path / "extra.csv"  # a value past the header belongs to no column: refused, not dropped
+    extra.write_text("time_s,event\n0.6182,Foot Strike,r\n")
+    assert main(opensim_args(tmp_path / "extra", "--events", str(extra), grf=None)) == 2
+    assert f"{extra}:2: more cells than the header's 2" in capsys.readouterr().err
+    latin = tmp_path / "latin.csv"
+    latin.write_bytes("time_s,event\n0.6182,Fu\xdfkontakt\n".encode("latin-1"))
+    assert main(opensim_args(tmp_path / "latin", "--events", str(latin), grf=None)) == 2
+    assert str(latin) in capsys.readouterr().err  # the file is named, not only the codec's complaint
 
 
 def test_given_events_and_two_vertical_forces_take_this_foots_force(tmp_path):
