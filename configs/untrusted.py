@@ -143,7 +143,11 @@ def check_tree(root: Path, source: str) -> None:
                 raise ConfigError(f"{source}: more than {MAX_DIR_ENTRIES} entries; refused")
             entry = Path(dirpath) / name
             if entry.is_symlink():
-                target = entry.resolve()
+                try:
+                    target = entry.resolve()
+                except (OSError, RuntimeError):  # a loop (RuntimeError before Python 3.13)
+                    loop = entry.relative_to(top)
+                    raise ConfigError(f"{source}: {loop} is a symlink loop; refused") from None
                 if not target.is_relative_to(top):
                     raise ConfigError(
                         f"{source}: {entry.relative_to(top)} is a symlink out of the directory "

@@ -577,7 +577,7 @@ def test_an_inflating_array_is_read_no_further_than_the_limit(tmp_path: Path):
         read_npz(path, "w.npz", 64 << 20)
 
 
-@pytest.mark.parametrize("plant", ["dev_zero", "fifo", "outside", "huge", "deep"])
+@pytest.mark.parametrize("plant", ["dev_zero", "fifo", "outside", "loop", "huge", "deep"])
 def test_a_bundle_file_that_would_hang_or_exhaust_memory_is_refused_in_one_line(
     tmp_path: Path, cfg, plant: str
 ):
@@ -596,6 +596,10 @@ def test_a_bundle_file_that_would_hang_or_exhaust_memory_is_refused_in_one_line(
         (bundle / "config.yaml").symlink_to(tmp_path / "elsewhere.json")
         target.write_text("{}")
         words = "config.yaml is a symlink out of the directory"
+    elif plant == "loop":
+        target.symlink_to(bundle / "other.json")
+        (bundle / "other.json").symlink_to(target)
+        words = "is a symlink loop; refused"
     elif plant == "huge":
         with target.open("wb") as f:
             f.truncate(40 << 30)  # sparse: 40 GB claimed, nothing on disk
@@ -606,7 +610,7 @@ def test_a_bundle_file_that_would_hang_or_exhaust_memory_is_refused_in_one_line(
     with pytest.raises(ConfigError, match=words) as err:
         load_bundle(bundle)
     assert "\n" not in str(err.value)
-    if plant in ("dev_zero", "fifo", "outside"):  # deploy reads the bundle's config.yaml first
+    if plant in ("dev_zero", "fifo", "outside", "loop"):  # deploy reads the bundle's config.yaml first
         from agents.bundle import bundle_dir_of
 
         with pytest.raises(ConfigError, match=words):
