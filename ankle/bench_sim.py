@@ -56,6 +56,21 @@ def bench_dynamics(cfg: ProjectConfig, repeats: int = 5) -> str:
     return "\n".join(lines)
 
 
+def _per_call_us(fn: Callable[[np.ndarray], object], arg: np.ndarray, n: int) -> float:
+    fn(arg)  # warm up outside the timing
+    return microseconds_per_call(lambda: fn(arg), repeat=1, number=n)
+
+
+def _stream_us_per_frame(pipeline: SensingPipeline, frames: np.ndarray) -> float:
+    """Microseconds per frame of a sensing pipeline fed a stream frame by frame (best of 3)."""
+
+    def stream(fr: np.ndarray) -> None:
+        for frame in fr:
+            pipeline.process(frame)
+
+    return min(_per_call_us(stream, frames, 1) for _ in range(3)) / len(frames)
+
+
 def bench_sensing(repeats: int = 2000) -> str:
     """Single-frame latency and batch throughput of the numpy force evaluator against torch
     eager inference of the same network, measured side by side."""
@@ -79,35 +94,18 @@ def bench_sensing(repeats: int = 2000) -> str:
             t = (torch.from_numpy(batch.astype(np.float32)) - mean32) / scale32
             return net(t).numpy()
 
-    def per_call_us(fn: Callable[[np.ndarray], object], arg: np.ndarray, n: int) -> float:
-        fn(arg)  # warm up outside the timing
-        return microseconds_per_call(lambda: fn(arg), repeat=1, number=n)
-
-    single_np = min(per_call_us(model, frame, repeats) for _ in range(3))
-    single_torch = min(per_call_us(torch_eval, frame[None], repeats) for _ in range(3))
+    single_np = min(_per_call_us(model, frame, repeats) for _ in range(3))
+    single_torch = min(_per_call_us(torch_eval, frame[None], repeats) for _ in range(3))
     from sensing.pipeline import SensingPipeline
     from sensing.sensing_config import StanceConfig
 
-    pipeline = SensingPipeline(model, model, StanceConfig())  # both modules: 30 channels a frame
-    frames = np.hstack([x, x[::-1]])
-    pipeline.process(frames[0])
-
-    def whole_stream(fr: np.ndarray) -> None:
-        for frame in fr:
-            pipeline.process(frame)
-
-    per_frame = min(per_call_us(whole_stream, frames, 1) for _ in range(3)) / len(frames)
+    frames = np.hstack([x, x[::-1]])  # both modules: 30 channels a frame
+    per_frame = _stream_us_per_frame(SensingPipeline(model, model, StanceConfig()), frames)
     window_pipeline = _cross_session_pipeline(frames[0])  # the named recipe's shape and window
-
-    def window_stream(fr: np.ndarray) -> None:
-        for frame in fr:
-            window_pipeline.process(frame)
-
-    window_stream(frames[:2])
-    per_frame_window = min(per_call_us(window_stream, frames, 1) for _ in range(3)) / len(frames)
+    per_frame_window = _stream_us_per_frame(window_pipeline, frames)
     big = np.repeat(x, 50, axis=0)  # 100k frames
-    batch_np = min(per_call_us(model, big, 3) for _ in range(3))
-    batch_torch = min(per_call_us(torch_eval, big, 3) for _ in range(3))
+    batch_np = min(_per_call_us(model, big, 3) for _ in range(3))
+    batch_torch = min(_per_call_us(torch_eval, big, 3) for _ in range(3))
     return "\n".join(
         [
             f"single frame: numpy {single_np:7.1f} us   torch eager {single_torch:7.1f} us   "
