@@ -48,6 +48,11 @@ MIN_PUSH_OFF_NM_PER_KG = 0.1
 MAX_SWING_SHARE = 0.3
 
 
+def _check_choice(value: str | None, allowed: tuple[str, ...] | dict, option: str) -> None:
+    if value is not None and value not in allowed:
+        raise LabFileError(f"{option} {value!r}: allowed: {', '.join(allowed)}")
+
+
 @dataclass(frozen=True)
 class Conventions:
     """What the user states (None: detect). `moment_units_declared` lists the units the file's
@@ -61,6 +66,13 @@ class Conventions:
     moment_units_declared: tuple[str, ...] | None = None
     angle_unit_declared: bool = False  # the unit is the file's own (inDegrees, ANGLE_UNITS)
 
+    def __post_init__(self) -> None:  # a stated value is one of its choices before any file is read
+        _check_choice(self.angle_unit, ANGLE_UNITS, "--angle-unit")
+        _check_choice(self.angle_positive, ANGLE_POSITIVE, "--angle-positive")
+        _check_choice(self.moment_unit, MOMENT_UNITS, "--moment-unit")
+        _check_choice(self.moment_positive, MOMENT_POSITIVE, "--moment-positive")
+        _check_choice(self.moment_frame, MOMENT_FRAMES, "--moment-frame")
+
 
 @dataclass(frozen=True)
 class Resolved:
@@ -73,11 +85,6 @@ class Resolved:
 
 def _stride_at(stride: Stride) -> str:
     return f"the stride at {stride.start_s:.3f} s"
-
-
-def _check_choice(value: str | None, allowed: tuple[str, ...] | dict, option: str) -> None:
-    if value is not None and value not in allowed:
-        raise LabFileError(f"{option} {value!r}: allowed: {', '.join(allowed)}")
 
 
 def _decide(option: str, stated: str | None, fits: list[tuple[Stride, list[str]]], what: str) -> str:
@@ -101,11 +108,6 @@ def _decide(option: str, stated: str | None, fits: list[tuple[Stride, list[str]]
 def resolve(conv: Conventions, strides: list[Stride], mass_kg: float) -> Resolved:
     """The angle and moment factors for `strides` (raw curves "angle", "moment"), each
     convention stated or detected and checked on every stride (see module doc)."""
-    _check_choice(conv.angle_unit, ANGLE_UNITS, "--angle-unit")
-    _check_choice(conv.angle_positive, ANGLE_POSITIVE, "--angle-positive")
-    _check_choice(conv.moment_unit, MOMENT_UNITS, "--moment-unit")
-    _check_choice(conv.moment_positive, MOMENT_POSITIVE, "--moment-positive")
-    _check_choice(conv.moment_frame, MOMENT_FRAMES, "--moment-frame")
     angle_unit, angle_note = _angle_unit(conv, strides)
     magnitude, unit_note = _moment_magnitude(conv, strides, mass_kg)
     sign, sign_note = _moment_sign(conv, strides, magnitude)

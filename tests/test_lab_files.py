@@ -184,6 +184,8 @@ def test_a_trial_shorter_than_a_stride_is_refused_and_counted(tmp_path, capsys):
         (["--side", "r", "--grf-column", "1_ground_force_vy"], "side r: the ankle moment in swing is"),
         (["--side", "x"], "--side 'x': allowed: r, l"),
         (["--strides", "all"], "--strides 'all': allowed: each, mean"),
+        (["--angle-unit", "grad"], "--angle-unit 'grad': allowed: deg, rad"),  # before the file's own
+        (["--moment-frame", "inner"], "--moment-frame 'inner': allowed: internal, external"),
     ],
 )
 def test_a_stated_convention_the_file_contradicts_is_refused_in_one_line(tmp_path, capsys, extra, words):
