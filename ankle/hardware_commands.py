@@ -122,7 +122,7 @@ def _emulate_simavr(args: argparse.Namespace, cfg: ProjectConfig, hw: HardwareCo
     python_only = {
         "--stall": args.stall, "--unplug": args.unplug, "--garbage-per-s": args.garbage_per_s,
         "--drop-fraction": args.drop_fraction, "--frame-rate-hz": args.frame_rate_hz,
-        "--link-dir": args.link_dir, "--view web": args.view == "web",
+        "--link-dir": args.link_dir, "--view web": args.view == "web", "--frame-age-s": args.frame_age_s,
     }
     given = [name for name, value in python_only.items() if value]
     given += ["--transport"] if args.transport != "pty" else []
@@ -172,6 +172,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
     _check("--garbage-per-s", args.garbage_per_s, 0.0)
     _check("--frame-rate-hz", args.frame_rate_hz, 0.0, 5000.0, above=True)
     _check("--rest-s", args.rest_s, 0.0)
+    _check("--frame-age-s", args.frame_age_s, 0.0, 1.0)
     _check_output("--truth", args.truth)
     _check_output("--link-dir", args.link_dir, folder=True)
     hw = load_hardware(args.hardware_config, args.hw_overrides)
@@ -199,6 +200,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
             view=view,
             rest_s=args.rest_s,
             scenario=load_scenario(args.scenario) if args.scenario else None,
+            frame_age_s=args.frame_age_s,
         )
 
         def ready() -> None:
@@ -360,6 +362,13 @@ def _add_emulate(sub: argparse._SubParsersAction) -> None:
         "--make-force-models",
         action="store_true",
         help="train the simulated foot's force models that `ankle deploy` uses on this stream, then exit",
+    )
+    p.add_argument(
+        "--frame-age-s",
+        type=float,
+        default=0.0,
+        help="frames carry the walk this long before they leave (a real board's conversion and "
+        "read-out: the simavr streamer's 8.7 ms); 0: as it is",
     )
     p.add_argument(
         "--board",

@@ -39,6 +39,7 @@ import subprocess
 import sys
 import time
 import tty
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -192,6 +193,7 @@ class Emulator:
         view: SnapshotSink | None = None,
         rest_s: float = 0.0,
         scenario: ScenarioSet | None = None,
+        frame_age_s: float = 0.0,
     ) -> None:
         self.cfg, self.hw = cfg, hw
         self.frame_rate_hz = frame_rate_hz or cfg.integrator.control_rate_hz
@@ -235,6 +237,10 @@ class Emulator:
         self.rate = RateMeter()
         session_rng = np.random.default_rng(int(self.rng.integers(2**63)))
         self.walk = WalkModel(cfg, self.batch, session_rng, rest_s)
+        # a frame carries the walk as it was this long before it leaves (a board's conversion and
+        # read-out; the simavr streamer's frame leaves 8.7 ms after its first conversion ends)
+        self.frame_age_s = frame_age_s
+        self._history: deque[tuple[float, np.ndarray, tuple[float, float, float, int]]] = deque()
         self.unplugged = False
 
     def _link(self, kind: str, name: str) -> str:
@@ -267,12 +273,24 @@ class Emulator:
         """The sensor frame at `fraction` (0..1) of the way from this control step to the next,
         and its truth (rear force N, fore force N, ankle deg, stride label), which `run` records
         with the time the frame leaves."""
-        values, truth = self.walk.at(fraction)
+        values, truth = self._aged(t_s, *self.walk.at(fraction))
         self.seq += 1
         if self.hw.sensor.protocol == "anyskin":
             return encode_anyskin(values), truth
         angle = truth[2] if self.hw.ankle_angle_in_frames else float("nan")
         return encode(PacketType.SENSOR, self.seq, sensor_payload(values, angle, int(t_s * 1e3) + 1)), truth
+
+    def _aged(
+        self, t_s: float, values: np.ndarray, truth: tuple[float, float, float, int]
+    ) -> tuple[np.ndarray, tuple[float, float, float, int]]:
+        """The walk `frame_age_s` before t_s (the oldest kept until it is that old)."""
+        if self.frame_age_s <= 0.0:
+            return values, truth
+        self._history.append((t_s, values, truth))
+        while len(self._history) > 1 and self._history[1][0] <= t_s - self.frame_age_s + 1e-9:
+            self._history.popleft()
+        _, values, truth = self._history[0]
+        return values, truth
 
     def _answer_hellos(self) -> None:
         """The sensor board's side of the handshake: a HELLO is answered with a WELCOME that

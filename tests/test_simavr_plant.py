@@ -72,3 +72,25 @@ def test_emulate_on_simavr_refuses_bad_options_in_one_line(args, says, capsys):
     assert main(["emulate", *args]) == 2
     err = capsys.readouterr().err.strip()
     assert says in err and "\n" not in err
+
+
+def test_the_python_boards_frame_age_sends_the_walk_as_it_was(paper_cfg):
+    """`ankle emulate --frame-age-s`: the Python boards' counterpart of a real board's read-out
+    delay; a frame 30 ms old carries what the frame of three control steps before carried."""
+    from hardware.emulator import Emulator
+    from hardware.hardware_config import HardwareConfig
+
+    fresh = Emulator(paper_cfg, HardwareConfig())
+    aged = Emulator(paper_cfg, HardwareConfig(), frame_age_s=0.03)
+    try:
+        sent = {"fresh": [], "aged": []}
+        for k in range(150):
+            for name, emulator in (("fresh", fresh), ("aged", aged)):
+                emulator._model_step(0.01 * k)
+                sent[name].append(emulator._frame(0.01 * k, 0.0)[1])
+        assert max(t[0] for t in sent["fresh"]) > 100.0  # walking, not resting
+        assert sent["aged"][3:] == sent["fresh"][:-3]
+        assert sent["aged"][:3] == [sent["fresh"][0]] * 3  # until one is that old: the first
+    finally:
+        fresh.close()
+        aged.close()
