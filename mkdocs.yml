@@ -47,6 +47,7 @@ nav:
       - Training: training.md
       - The headline result: headline.md
       - The headline's history: headline_summary.md
+      - "Do no harm: earned authority": no-harm.md
       - Sweeps: sweeps.md
   - Hardware:
       - Deploy: deploy.md
