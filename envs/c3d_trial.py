@@ -85,10 +85,13 @@ def point(c3d: Any, path: Path, label: str, component: int) -> np.ndarray:
     return np.asarray(c3d["data"]["points"][component, matches[0], :], dtype=float)
 
 
-def declared_conventions(c3d: Any, conventions: Conventions) -> Conventions:
-    """The user's conventions with the file's declared units where the user states none."""
+def declared_conventions(c3d: Any, path: Path, conventions: Conventions) -> Conventions:
+    """The user's conventions with the file's declared units where the user states none; a
+    stated angle unit the file's POINT:ANGLE_UNITS contradicts is refused."""
     update = dict(conventions.__dict__)
     angle = (_parameter(c3d, "POINT", "ANGLE_UNITS") or [""])[0].strip().lower()
+    if angle in ("deg", "rad") and conventions.angle_unit not in (None, angle):
+        raise LabFileError(f"--angle-unit {conventions.angle_unit}: {path} says POINT:ANGLE_UNITS={angle}")
     if conventions.angle_unit is None and angle in ("deg", "rad"):
         update |= {"angle_unit": angle, "angle_unit_declared": True}
     moment = (_parameter(c3d, "POINT", "MOMENT_UNITS") or [""])[0].strip().lower().replace(".", "")

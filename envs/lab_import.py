@@ -246,7 +246,7 @@ def c3d_lab_trial(
         moment=moment,
         events=events,
         body_mass_kg=body_mass_kg,
-        conventions=c3d_io.declared_conventions(c3d, conventions),
+        conventions=c3d_io.declared_conventions(c3d, path, conventions),
         subject=subject,
         trial=trial or path.stem,
     )

@@ -388,6 +388,8 @@ def test_a_plug_in_gait_c3d_imports_to_the_same_curves_as_the_opensim_files(tmp_
     assert main(c3d_args(pig, tmp_path / "from_c3d")) == 0
     printed = capsys.readouterr().out
     assert "pig.c3d's EVENT section" in printed and "moment unit Nmm_per_kg (detected)" in printed
+    assert main(c3d_args(pig, tmp_path / "rad", "--angle-unit", "rad")) == 2  # the file says deg
+    assert f"--angle-unit rad: {pig} says POINT:ANGLE_UNITS=deg" in capsys.readouterr().err
     assert main(opensim_args(tmp_path / "from_opensim")) == 0
     a, b = load_dataset(tmp_path / "from_c3d"), load_dataset(tmp_path / "from_opensim")
     ca, cb = a.curves[a.conditions[0]], b.curves[b.conditions[0]]
