@@ -484,3 +484,41 @@ def test_the_board_clock_follows_drift_and_nothing_refused_moves_it():
     assert (clock.offset_s, clock.board_s, clock.last_ms) == state
     assert (clock.outside, clock.behind) == (2, 1)
     assert clock.fresh(board_ms[-1] + 10, host_s[-1] + 0.012)  # the stream goes on
+
+
+def test_a_log_or_a_view_whose_constructor_fails_leaves_nothing_open(tmp_path, monkeypatch):
+    """The log's header write failing closes its file; the view's thread failing to start
+    closes its listening socket: a constructor that raises owns nothing afterwards."""
+    import csv as csv_module
+    import threading
+
+    from hardware.hardware_config import ViewConfig
+    from hardware.web_view import WebView
+
+    opened: list = []
+    real_open = Path.open
+    def spy_open(self: Path, *args: object, **kwargs: object) -> object:
+        opened.append(real_open(self, *args, **kwargs))
+        return opened[-1]
+
+    monkeypatch.setattr(Path, "open", spy_open)
+
+    class Failing:
+        def writerow(self, row: object) -> None:
+            raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(csv_module, "writer", lambda f: Failing())
+    with pytest.raises(OSError, match="No space left"):
+        CycleLog(tmp_path / "log.csv", 1)
+    assert len(opened) == 1 and opened[0].closed
+    sockets: list = []
+    real_init = WebView.__init__
+
+    def start(self: threading.Thread) -> None:
+        raise RuntimeError("can't start new thread")
+
+    monkeypatch.setattr(threading.Thread, "start", start)
+    monkeypatch.setattr(WebView, "__init__", lambda self, cfg: sockets.append(self) or real_init(self, cfg))
+    with pytest.raises(RuntimeError, match="new thread"):
+        WebView(ViewConfig(port=0))
+    assert sockets[0].server.socket.fileno() == -1  # closed
