@@ -110,10 +110,11 @@ def _false_header_passing_crc(base: int) -> bytes:
     raise RuntimeError("no false header found")  # pragma: no cover - the search always finds one
 
 
-def _ending_in_sync_byte(base: int) -> int:
-    """The first seq offset from `base` whose servo packet's last byte (its CRC's high byte)
-    is 0xA5."""
-    return next(k for k in range(1, SEQ_MODULUS) if servo((base + k) % SEQ_MODULUS)[-1] == 0xA5)
+def _ending_in_sync_byte(seq: int) -> bytes:
+    """A servo packet of this seq whose last byte (its CRC's high byte) is 0xA5: the first
+    answered-frame seq in its payload that gives one."""
+    packets = (encode(PacketType.SERVO, seq, servo_payload(10.0, k)) for k in range(SEQ_MODULUS))
+    return next(p for p in packets if p[-1] == 0xA5)
 
 
 def streams(base: int = 0) -> list[StreamCase]:
@@ -219,8 +220,8 @@ def streams(base: int = 0) -> list[StreamCase]:
         StreamCase(  # the next packet's first sync byte completes the cut one: both kept
             "cut_by_its_last_byte_0xa5",
             None,
-            sv(a5 := _ending_in_sync_byte(base))[:-1] + sv(a5 + 1) + sv(a5 + 2),
-            run([a5, a5 + 1, a5 + 2]),
+            _ending_in_sync_byte((1 + base) % SEQ_MODULUS)[:-1] + sv(2) + sv(3),
+            run([1, 2, 3]),
         ),
         _mixed(rng, base),
     ]
