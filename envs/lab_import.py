@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -103,24 +104,30 @@ def choose_events(
     return None
 
 
-def opensim_trial(
+class Recording(NamedTuple):
+    """What a trial's files give for one side (LabTrial's fields of that name)."""
+
+    time_s: np.ndarray
+    angle: np.ndarray
+    moment: np.ndarray
+    events: GaitEvents
+    conventions: Conventions
+    force: tuple[np.ndarray, np.ndarray] | None = None
+
+
+def opensim_recording(
     ik: Path,
     id_: Path,
     side: str,
-    body_mass_kg: float,
     conventions: Conventions,
     grf: Path | None = None,
     grf_column: str | None = None,
     events: GaitEvents | None = None,
     threshold_N: float = CONTACT_THRESHOLD_N,
-    subject: str = "S01",
-    trial: str | None = None,
-) -> LabTrial:
+) -> Recording:
     """One side of an OpenSim trial: `ankle_angle_<side>` from the IK file, its `_moment` from
     the ID file (resampled to the IK's times), events given or from the GRF's vertical force
     (the column stated, or the one vertical column whose contacts this ankle's moment fits)."""
-    if side not in SIDES:
-        raise LabFileError(f"--side {side!r}: allowed: r, l")
     kin, dyn = read_storage(ik), read_storage(id_)
     angle = kin.column(f"ankle_angle_{side}", "the ankle angle")
     moment_raw = dyn.column(f"ankle_angle_{side}_moment", "the ankle moment")
@@ -146,19 +153,7 @@ def opensim_trial(
         events = events or force_events
     if events is None:
         raise LabFileError("events: give --grf (the vertical force), --events or --foot-strikes/--foot-offs")
-    return LabTrial(
-        label=str(ik),
-        side=side,
-        time_s=t,
-        angle=angle,
-        moment=moment,
-        events=events,
-        body_mass_kg=body_mass_kg,
-        conventions=conventions,
-        force=force,
-        subject=subject,
-        trial=trial or Path(ik).stem,
-    )
+    return Recording(t, angle, moment, events, conventions, force)
 
 
 def _this_foots_force(
@@ -202,10 +197,9 @@ def _this_foots_force(
     return candidates[0]
 
 
-def c3d_lab_trial(
+def c3d_recording(
     path: Path,
     side: str,
-    body_mass_kg: float,
     conventions: Conventions,
     events_from: str = "c3d",
     events: GaitEvents | None = None,
@@ -213,15 +207,11 @@ def c3d_lab_trial(
     moment_label: str | None = None,
     component: int = 0,
     threshold_N: float = CONTACT_THRESHOLD_N,
-    subject: str = "S01",
-    trial: str | None = None,
-) -> LabTrial:
+) -> Recording:
     """One side of a C3D trial: the model's angle and moment points (Plug-in Gait's names by
     default), events given, from the EVENT section or from the force plates."""
     from envs import c3d_trial as c3d_io
 
-    if side not in SIDES:
-        raise LabFileError(f"--side {side!r}: allowed: r, l")
     if events_from not in c3d_io.EVENT_SOURCES:
         raise LabFileError(f"--c3d-events {events_from!r}: allowed: {', '.join(c3d_io.EVENT_SOURCES)}")
     if component not in (0, 1, 2):
@@ -238,18 +228,7 @@ def c3d_lab_trial(
             if events_from == "c3d"
             else c3d_io.plate_events(c3d, path, t, moment, threshold_N)
         )
-    return LabTrial(
-        label=str(path),
-        side=side,
-        time_s=t,
-        angle=angle,
-        moment=moment,
-        events=events,
-        body_mass_kg=body_mass_kg,
-        conventions=c3d_io.declared_conventions(c3d, path, conventions),
-        subject=subject,
-        trial=trial or path.stem,
-    )
+    return Recording(t, angle, moment, events, c3d_io.declared_conventions(c3d, path, conventions))
 
 
 def _fits_side(cut: StrideCut, events: GaitEvents) -> bool:
@@ -384,35 +363,29 @@ def build_trial(spec: TrialSpec, options: ReaderOptions) -> LabTrial:
         raise LabFileError("trial: --opensim-ik and --opensim-id go together")
     if spec.c3d is not None and (spec.grf is not None or spec.grf_column is not None):
         raise LabFileError("trial: --grf and --grf-column are for OpenSim trials; a C3D has its force plates")
+    if spec.side not in SIDES:
+        raise LabFileError(f"--side {spec.side!r}: allowed: r, l")
     mass = body_mass(spec.model, spec.body_mass_kg)
     events = choose_events(spec.side, spec.events, spec.foot_strikes, spec.foot_offs)
     if opensim:
-        return opensim_trial(
-            spec.ik,
-            spec.id,
-            spec.side,
-            mass,
-            options.conventions,
-            grf=spec.grf,
-            grf_column=spec.grf_column,
-            events=events,
-            threshold_N=options.threshold_N,
-            subject=spec.subject,
-            trial=spec.trial,
-        )
-    return c3d_lab_trial(
-        spec.c3d,
-        spec.side,
-        mass,
-        options.conventions,
-        spec.c3d_events,
-        events,
-        options.angle_label,
-        options.moment_label,
-        options.component,
-        options.threshold_N,
-        spec.subject,
-        spec.trial,
+        path = Path(spec.ik)
+        recording = opensim_recording(
+            path, spec.id, spec.side, options.conventions, spec.grf, spec.grf_column, events,
+            options.threshold_N,
+        )  # fmt: skip
+    else:
+        path = Path(spec.c3d)
+        recording = c3d_recording(
+            path, spec.side, options.conventions, spec.c3d_events, events, options.angle_label,
+            options.moment_label, options.component, options.threshold_N,
+        )  # fmt: skip
+    return LabTrial(
+        label=str(path),
+        side=spec.side,
+        body_mass_kg=mass,
+        subject=spec.subject,
+        trial=spec.trial or path.stem,
+        **recording._asdict(),
     )
 
 
