@@ -12,11 +12,11 @@ import functools
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, Field, field_validator, model_validator
+from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
 
 from configs import packaged
-from configs.loader import load_model, load_tree
-from configs.schema import StrictModel
+from configs.loader import format_validation_error, load_model, load_tree
+from configs.schema import ConfigError, StrictModel
 from envs.env_config import (  # the schedule and phase settings live with the env, which uses them
     VALVE_RANGE_DEG,
     DynamicsConfig,
@@ -204,17 +204,40 @@ class ProjectConfig(DynamicsConfig):
     def _one_foot_loaded_setting(self) -> ProjectConfig:
         """`sensing.stance.contact_N` is the one "foot loaded" setting (`sensing.stance.
         foot_loaded` is the one test): the sensed phase's heel-strike threshold, which the
-        environment's time-since-heel-strike clock reads too, is filled from it; setting it
-        apart is refused."""
+        environment's time-since-heel-strike clock reads too, is derived from it (written
+        past validation, so it never counts as set); setting it apart is refused. Every
+        later assignment, in any section, is checked across the whole configuration as a
+        file would be, and the threshold follows contact_N (`watch_assignments`)."""
         contact, phase = self.sensing.stance.contact_N, self.controllers.phase_estimate
         if "heel_strike_N" in phase.model_fields_set and phase.heel_strike_N != contact:
             raise ValueError(
                 f"controllers.phase_estimate.heel_strike_N={phase.heel_strike_N:g}: the foot-loaded "
                 f"threshold has one setting, sensing.stance.contact_N ({contact:g}); set that instead"
             )
-        if phase.heel_strike_N != contact:
-            phase.heel_strike_N = contact
+        self._derive()
+        self.watch_assignments(self._check_across)
         return self
+
+    def _derive(self) -> None:
+        phase = self.controllers.phase_estimate
+        phase.__dict__["heel_strike_N"] = self.sensing.stance.contact_N
+        phase.model_fields_set.discard("heel_strike_N")
+
+    def _check_across(self) -> None:
+        """After an assignment: the configuration as a whole, as `load_config` checks a file
+        (the derived threshold left out, then derived again)."""
+        phase, contact = self.controllers.phase_estimate, self.sensing.stance.contact_N
+        if "heel_strike_N" in phase.model_fields_set and phase.heel_strike_N != contact:
+            raise ConfigError(
+                f"controllers.phase_estimate.heel_strike_N={phase.heel_strike_N:g}: derived from "
+                f"sensing.stance.contact_N ({contact:g}); set that instead"
+            )
+        derived = {"controllers": {"phase_estimate": {"heel_strike_N"}}}
+        try:
+            type(self).model_validate(self.model_dump(exclude=derived))
+        except ValidationError as err:
+            raise ConfigError(format_validation_error(err, type(self), "assignment")) from None
+        self._derive()
 
     def dynamics(self) -> DynamicsConfig:
         return DynamicsConfig(**{k: getattr(self, k) for k in DynamicsConfig.model_fields})

@@ -190,12 +190,56 @@ def _first_non_finite(value: Any, where: str) -> str | None:
     return None
 
 
+# Where a section keeps its root's check across sections (`watch_assignments`): a key of the
+# instance's __dict__ that is no field, so that dumps, copies' fields and equality ignore it.
+_ROOT_CHECK = "__root_check__"
+
+
+def _sections(value: Any) -> typing.Iterator[StrictModel]:
+    """The sections directly inside a field's value (itself, or in a list or dict)."""
+    if isinstance(value, StrictModel):
+        yield value
+    elif isinstance(value, list | tuple):
+        for item in value:
+            yield from _sections(item)
+    elif isinstance(value, dict):
+        for item in value.values():
+            yield from _sections(item)
+
+
 class StrictModel(BaseModel):
     """Base for every config section: unknown keys are errors, values are validated on set,
     every float is finite (inf and NaN are refused, also inside free-form dicts) and every
-    `Range` field is an ordered [low, high] pair."""
+    `Range` field is an ordered [low, high] pair. Under a root that watches its assignments
+    (`watch_assignments`), an assignment to any section is checked across the whole
+    configuration, and undone if it fails."""
 
     model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        check = self.__dict__.get(_ROOT_CHECK)
+        if check is None or name not in type(self).model_fields:
+            super().__setattr__(name, value)
+            return
+        before, was_set = self.__dict__[name], name in self.model_fields_set
+        super().__setattr__(name, value)
+        try:
+            check()
+        except BaseException:
+            self.__dict__[name] = before
+            if not was_set:
+                self.model_fields_set.discard(name)
+            raise
+        for section in _sections(self.__dict__[name]):  # a new section is watched as well
+            section.watch_assignments(check)
+
+    def watch_assignments(self, check: typing.Callable[[], None]) -> None:
+        """Every later assignment in this section, or in any under it, runs `check` (the root's
+        checks across sections)."""
+        self.__dict__[_ROOT_CHECK] = check
+        for name in type(self).model_fields:
+            for section in _sections(self.__dict__.get(name)):
+                section.watch_assignments(check)
 
     @model_validator(mode="after")
     def _finite_and_ordered(self) -> StrictModel:

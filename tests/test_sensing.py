@@ -469,6 +469,30 @@ def test_one_foot_loaded_setting_fills_the_phase_threshold_that_the_observation_
         load_config(PAPER_YAML, ["env.observation.heel_strike_threshold_N=70"])
     with pytest.raises(ConfigError, match="controllers.phase_estimate.heel_strike_N=70"):
         load_config(PAPER_YAML, ["controllers.phase_estimate.heel_strike_N=70"])
+    # derived, never a copy: it follows an assignment of contact_N, and is refused one of its own
+    cfg.sensing.stance.contact_N = 80.0
+    assert cfg.controllers.phase_estimate.heel_strike_N == 80.0
+    assert cfg == load_config(PAPER_YAML, ["sensing.stance.contact_N=80"])
+    with pytest.raises(ConfigError, match="heel_strike_N=60: derived from sensing.stance.contact_N"):
+        cfg.controllers.phase_estimate.heel_strike_N = 60.0
+    assert cfg.controllers.phase_estimate.heel_strike_N == 80.0  # the assignment undone
+
+
+def test_an_assignment_is_checked_across_the_whole_configuration_and_undone_if_it_fails():
+    from agents.project_config import load_config
+    from configs.schema import ConfigError
+    from envs.env_config import ActionConfig
+    from tests.conftest import PAPER_YAML
+
+    cfg = load_config(PAPER_YAML)
+    with pytest.raises(ConfigError, match="residual_weight_per_deg=0.1: a cost of the correction .* needs"):
+        cfg.env.reward.residual_weight_per_deg = 0.1  # EnvConfig's check, from a section below it
+    assert cfg.env.reward.residual_weight_per_deg == 0.0 and cfg == load_config(PAPER_YAML)
+    cfg.env.action = ActionConfig(mode="residual")  # a new section is watched too
+    cfg.env.reward.residual_weight_per_deg = 0.1
+    with pytest.raises(ConfigError, match="needs action.mode=residual"):
+        cfg.env.action.mode = "absolute"
+    assert cfg.env.action.mode == "residual"
 
 
 # ---- history window (causal) -------------------------------------------------------------
