@@ -278,7 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_calibrate(sub)
     _add_gait(sub)
     _add_damper(sub)
-    sensing_commands.add_parser(sub, add_config_args)
+    sensing_commands.add_parser(sub)
     sweep_commands.add_parser(sub)
     hardware_commands.add_parsers(sub)
     _add_bench(sub)

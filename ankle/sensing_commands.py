@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +12,7 @@ import numpy as np
 from agents.project_config import ProjectConfig
 from ankle.arguments import (
     DEFAULTS,
+    add_config_args,
     hidden_widths,
     integer,
     non_negative,
@@ -284,14 +284,25 @@ def _recipe_args(p: argparse.ArgumentParser) -> None:
     )
 
 
-def add_parser(sub: argparse._SubParsersAction, add_config: Callable) -> None:
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """`ankle sensing TOOL`: one builder per tool."""
     sensing = sub.add_parser(
         "sensing", help="plantar-force sensing: synth, train, eval, loso, walk, events, modes, classify"
     )
     tools = sensing.add_subparsers(dest="sensing_command", required=True, metavar="TOOL")
+    _add_synth(tools)
+    _add_train(tools)
+    _add_eval(tools)
+    _add_loso(tools)
+    _add_walk(tools)
+    _add_events(tools)
+    _add_modes(tools)
+    _add_classify(tools)
 
+
+def _add_synth(tools: argparse._SubParsersAction) -> None:
     p = tools.add_parser("synth", help="simulate a labelled magnetometer dataset", formatter_class=DEFAULTS)
-    add_config(p)
+    add_config_args(p)
     p.add_argument("--protocol", choices=PROTOCOLS, required=True, help="loading protocol")
     p.add_argument("--module", choices=("rear", "fore"), default="rear", help="gait protocol only")
     p.add_argument("--strides", type=positive_int, default=20, help="gait protocol: strides to walk")
@@ -299,10 +310,12 @@ def add_parser(sub: argparse._SubParsersAction, add_config: Callable) -> None:
     p.add_argument("--out", type=Path, required=True, help="CSV to write")
     p.set_defaults(func=cmd_synth)
 
+
+def _add_train(tools: argparse._SubParsersAction) -> None:
     p = tools.add_parser(
         "train", help="train the force MLP (paper recipe by default)", formatter_class=DEFAULTS
     )
-    add_config(p)
+    add_config_args(p)
     p.add_argument(
         "--data",
         type=Path,
@@ -314,10 +327,12 @@ def add_parser(sub: argparse._SubParsersAction, add_config: Callable) -> None:
     _recipe_args(p)
     p.set_defaults(func=cmd_train)
 
+
+def _add_eval(tools: argparse._SubParsersAction) -> None:
     p = tools.add_parser(
         "eval", help="RMSE, MAE, %% of full scale and a plot on a dataset", formatter_class=DEFAULTS
     )
-    add_config(p)
+    add_config_args(p)
     p.add_argument(
         "--model",
         type=Path,
@@ -329,10 +344,12 @@ def add_parser(sub: argparse._SubParsersAction, add_config: Callable) -> None:
     p.add_argument("--out", type=Path, help="PNG to write (default MODEL/eval_<data name>.png)")
     p.set_defaults(func=cmd_eval)
 
+
+def _add_loso(tools: argparse._SubParsersAction) -> None:
     p = tools.add_parser(
         "loso", help="leave-one-session-out validation of a recipe, per session", formatter_class=DEFAULTS
     )
-    add_config(p)
+    add_config_args(p)
     p.add_argument(
         "--data",
         type=Path,
@@ -343,12 +360,14 @@ def add_parser(sub: argparse._SubParsersAction, add_config: Callable) -> None:
     _recipe_args(p)
     p.set_defaults(func=cmd_loso)
 
+
+def _add_walk(tools: argparse._SubParsersAction) -> None:
     p = tools.add_parser(
         "walk",
         help="gait-protocol walk with drift: re-zeroing in swing against a tare only",
         formatter_class=DEFAULTS,
     )
-    add_config(p)
+    add_config_args(p)
     p.add_argument("--strides", type=positive_int, default=200, help="strides in the one session")
     p.add_argument(
         "--seed", type=non_negative_int, default=0, help="seed of the gait and of the sensor session"
@@ -372,12 +391,14 @@ def add_parser(sub: argparse._SubParsersAction, add_config: Callable) -> None:
     p.add_argument("--out", type=Path, default=None, help="PNG of the per-stride force RMSE")
     p.set_defaults(func=cmd_walk)
 
+
+def _add_events(tools: argparse._SubParsersAction) -> None:
     p = tools.add_parser(
         "events",
         help="gait-event and phase benchmark per mode under sensing perturbations",
         formatter_class=DEFAULTS,
     )
-    add_config(p)
+    add_config_args(p)
     p.add_argument(
         "--scenario", default="walks-events", help="scenario set (name or YAML); its modes are the groups"
     )
@@ -392,20 +413,24 @@ def add_parser(sub: argparse._SubParsersAction, add_config: Callable) -> None:
     p.add_argument("--out", type=Path, default=None, help="directory for events.csv, summary.md, events.png")
     p.set_defaults(func=cmd_events)
 
+
+def _add_modes(tools: argparse._SubParsersAction) -> None:
     p = tools.add_parser(
         "modes", help="the mode-aware baseline's mode estimates on walks against the truth",
         formatter_class=DEFAULTS,
     )
-    add_config(p)
+    add_config_args(p)
     p.add_argument("--scenario", default="walks-held-out", help="a walk scenario set (name or YAML)")
     p.add_argument("--seeds", type=positive_int, default=None, help="the set's first N seeds (default: all)")
     p.add_argument("--out", type=Path, default=None, help="directory for modes.csv and summary.md")
     p.set_defaults(func=cmd_modes)
 
+
+def _add_classify(tools: argparse._SubParsersAction) -> None:
     p = tools.add_parser(
         "classify", help="stance label of a rearfoot/forefoot force pair", formatter_class=DEFAULTS
     )
-    add_config(p)
+    add_config_args(p)
     help_n = f"force, N (finite, 0..{PLAUSIBLE_MAX_FORCE_N:g})"
     p.add_argument("--rear", type=plantar_force_N, required=True, help=f"rearfoot {help_n}")
     p.add_argument("--fore", type=plantar_force_N, required=True, help=f"forefoot {help_n}")
