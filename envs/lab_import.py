@@ -459,6 +459,6 @@ def trials_from_csv(path: Path, options: ReaderOptions) -> list[LabTrial]:
     for line, spec in read_trials_csv(path):
         try:
             trials.append(build_trial(spec, options))
-        except (LabFileError, FileNotFoundError) as err:
+        except (ValueError, FileNotFoundError) as err:  # LabFileError, ConfigError, CsvFormatError
             raise LabFileError(f"{path}:{line}: {err}") from None
     return trials

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from configs.untrusted import read_text
+
 MAX_FILE_BYTES = 100 * 1024 * 1024  # 10 minutes of 19 columns at 1 kHz; more is not one trial
 MAX_COLUMNS = 10_000
 MAX_MODEL_BYTES = 50 * 1024 * 1024
@@ -53,14 +55,10 @@ class Storage:
         return self.columns[label]
 
 
-def _size_checked(path: Path, limit: int) -> Path:
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
-    size = path.stat().st_size
-    if size > limit:
-        raise LabFileError(f"{path}: {size / 2**20:.0f} MiB, more than the {limit / 2**20:.0f} MiB allowed")
-    return path
+def _text(path: Path, limit: int) -> str:
+    """A lab file's text, read as every file a user brings is (configs/untrusted.py: a regular
+    file, at most `limit` bytes, UTF-8); a spreadsheet's byte-order mark is dropped."""
+    return read_text(Path(path), str(path), limit).removeprefix("\ufeff")
 
 
 def _header_flag(path: Path, line: int, value: str) -> bool:
@@ -72,11 +70,8 @@ def _header_flag(path: Path, line: int, value: str) -> bool:
 
 def read_storage(path: Path) -> Storage:
     """A `.mot` / `.sto` file, checked line by line (see module doc)."""
-    path = _size_checked(path, MAX_FILE_BYTES)
-    try:
-        lines = path.read_text(encoding="utf-8-sig").splitlines()
-    except UnicodeDecodeError as err:
-        raise LabFileError(f"{path}: not a text file (byte {err.start} is not UTF-8)") from None
+    path = Path(path)
+    lines = _text(path, MAX_FILE_BYTES).splitlines()
     try:
         end = next(k for k, line in enumerate(lines) if line.strip().lower() == "endheader")
     except StopIteration:
@@ -165,8 +160,8 @@ def _rows(path: Path, lines: list[str], first: int, labels: list[str]) -> np.nda
 def model_mass_kg(path: Path) -> float:
     """The body mass of an OpenSim model: the sum of its bodies' `<mass>`. A file declaring a
     DOCTYPE or entities is refused (nothing a user loads may expand without bound)."""
-    path = _size_checked(path, MAX_MODEL_BYTES)
-    text = path.read_text(encoding="utf-8-sig", errors="replace")
+    path = Path(path)
+    text = _text(path, MAX_MODEL_BYTES)
     if re.search(r"<!(DOCTYPE|ENTITY)", text):
         raise LabFileError(f"{path}: declares a DOCTYPE or ENTITY; an OpenSim model has none")
     try:

@@ -115,6 +115,20 @@ def test_a_model_with_entities_is_refused_without_expanding_them(tmp_path):
         model_mass_kg(bomb)
 
 
+def test_a_lab_file_that_would_hang_or_is_too_large_is_refused_unread(tmp_path, monkeypatch):
+    import os
+
+    import envs.opensim_storage as storage
+
+    fifo = tmp_path / "walk.mot"
+    os.mkfifo(fifo)  # opened non-blocking and refused: reading it would wait forever
+    with pytest.raises(ValueError, match="walk.mot: not a regular file"):
+        read_storage(fifo)
+    monkeypatch.setattr(storage, "MAX_MODEL_BYTES", 1000)
+    with pytest.raises(ValueError, match=r"bodies.osim: .* more than the .* allowed; refused unread"):
+        model_mass_kg(MODEL)
+
+
 def test_opensims_walk_imports_each_stride_and_its_strides_simulate(tmp_path, capsys):
     out = tmp_path / "walk"
     assert main(opensim_args(out, "--strides", "each")) == 0
