@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from configs.untrusted import open_regular
 from envs.gait_conventions import Conventions
 from envs.gait_events import CONTACT_THRESHOLD_N, GaitEvents, contacts_from_force
 from envs.opensim_storage import LabFileError
@@ -43,10 +44,8 @@ OWN_CONTACT_SHARE = 0.25
 def load_c3d(path: Path, force_plates: bool) -> Any:
     """The ezc3d object of a C3D file (size-checked), or one line saying how to install ezc3d."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
-    if path.stat().st_size > MAX_C3D_BYTES:
-        raise LabFileError(f"{path}: larger than {MAX_C3D_BYTES // 2**20} MiB")
+    with open_regular(path, str(path), MAX_C3D_BYTES):  # a regular file within the limit (no FIFO)
+        pass
     try:
         import ezc3d
     except ImportError:
