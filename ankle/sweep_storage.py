@@ -137,10 +137,14 @@ def open_storage(url: str, existing: bool = False) -> BaseStorage:
     journal = journal_path(url)
     sqlite = Path(url[len("sqlite:///") :]) if url.startswith("sqlite:///") else None
     file_db = journal or sqlite
+    if file_db is not None and (file_db == Path(".") or file_db.name == ":memory:"):  # sqlite's in-memory
+        raise ConfigError(
+            f"--storage {shown}: names no file (the study would end with its process); use {FORMS}"
+        )
     if existing and file_db is not None and not file_db.is_file():
         raise ConfigError(f"--storage {shown}: no such file {file_db} (a report reads a sweep's storage)")
     if journal is not None:
-        if not str(journal) or not journal.parent.is_dir():
+        if not journal.parent.is_dir():
             raise ConfigError(f"--storage {shown}: the journal's directory {journal.parent} does not exist")
         try:
             return JournalHeartbeatStorage(journal)

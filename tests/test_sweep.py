@@ -230,6 +230,9 @@ def test_bad_storage_urls_are_one_line_and_exit_2(tmp_path, capsys):
         ["sweep", "--config", sweep, "--storage", f"journal:{tmp_path}/no/such/dir/j.log", "--study", "s"],
         "does not exist",
     )
+    for no_file in ("sqlite:///", "sqlite:///:memory:", "journal:"):  # in memory: lost with the process
+        argv = ["sweep", "--config", sweep, "--storage", no_file, "--study", "s"]
+        _one_line_exit_2(capsys, argv, "names no file")
     _one_line_exit_2(capsys, ["sweep", "--config", sweep, "--study", "s"], "--storage is needed")
 
 
