@@ -172,7 +172,7 @@ class SimavrPlant:
         while not line.startswith("{"):
             line = self.proc.stdout.readline()
             if not line:
-                raise RuntimeError(f"ankle-simavr did not start: {self.proc.stderr.read().strip()[:300]}")
+                raise OSError(f"ankle-simavr did not start: {self.proc.stderr.read().strip()[:300]}")
         ports = json.loads(line)
         self._send(self._sample_line(0.0))
         return {"sensor_port": ports["sensor_port"], "servo_port": ports["servo_port"]}
