@@ -120,41 +120,43 @@ def initial_population(
     return population
 
 
-def plan_ankle(
-    start: AnkleBatch, n_strides: int, cfg: OracleConfig, report: PlanReport,
-    baselines: list[Controller] | None = None, schedule: Controller | None = None,
-) -> np.ndarray:
-    """Optimal commands (deg) for every control step of n_strides strides of the single ankle
-    in `start` (advanced through them as it goes), stride by stride; never worse over the run
-    than any baseline's whole command sequence.
+def pair_costs(start: AnkleBatch, commands_deg: np.ndarray, next_deg: np.ndarray) -> np.ndarray:
+    """Mean RMSE over 10-55 % of the current stride and the next, for each candidate command
+    sequence of the current stride, the next stride driven by `next_deg` (one sequence) on
+    every copy; `start` is left untouched."""
+    trial = start.clone_ankle(0, len(commands_deg))
+    now = run_stride(trial, commands_deg)
+    then = run_stride(trial, np.broadcast_to(next_deg, (len(commands_deg), len(next_deg))), whole=False)
+    return 0.5 * (now + then)
 
-    Stride by stride, a baseline's own commands replace the optimiser's answer when they are
-    better from the same state. Greedy strides can still leave the next stride a worse start
-    than a baseline's run does (the command after the stance window shapes the next heel
-    strike), so at the end each baseline's whole run stands against the plan, judged by the
-    mean over strides as `ankle compare` judges a seed. `schedule` (feedforward:sensed) is
-    needed for `cfg.tail == "schedule"` and `cfg.schedule_weight`; every candidate, a
-    baseline's too, then follows it after the last knot."""
+
+def plan_strides(
+    start: AnkleBatch, n_strides: int, cfg: OracleConfig, references: list[list[np.ndarray]],
+    scheduled: list[np.ndarray], continuation: list[np.ndarray] | None = None,
+) -> tuple[list[np.ndarray], list[float], list[float], list[tuple]]:
+    """One pass over the strides of the single ankle in `start` (advanced through them): per
+    stride the commands, their RMSE, the restarts' spread and the tail (`with_tail`'s mask and
+    schedule). Without `continuation` each
+    stride minimises its own window; with it (a plan of every stride), each stride but the
+    last minimises its window and the next one's, the next driven by `continuation`, whose
+    own commands for the stride stand as a candidate."""
     servo = start.cfg.servo
-    origin = start.clone_ankle(0, 1)
     knot_pct = np.arange(0.0, cfg.last_knot_pct + 1e-9, cfg.knot_spacing_pct)
     bounds = np.array([(servo.min_deg, servo.max_deg)] * len(knot_pct))
-    references = baseline_commands(start, baselines or [], n_strides)
-    if (cfg.tail == "schedule" or cfg.schedule_weight) and schedule is None:
-        raise ValueError("controllers.oracle: tail 'schedule' and schedule_weight need the schedule")
-    scheduled = [s[0] for s in baseline_commands(start, [schedule], n_strides)] if schedule else []
     planned, best_rmse, spread, tails = [], [], [], []
     for k in range(n_strides):
         steps = int(start.steps_in_stride[0])
         pct = start.gait_pct[0, :steps]
-        tail = pct > knot_pct[-1] if cfg.tail == "schedule" else np.zeros(steps, dtype=bool)
-        tails.append((tail, scheduled[k] if scheduled else None))
+        tail = (pct > knot_pct[-1] if cfg.tail == "schedule" else np.zeros(steps, dtype=bool),
+                scheduled[k] if scheduled else None)
+        tails.append(tail)
+        ahead = continuation[k + 1] if continuation is not None and k + 1 < n_strides else None
 
-        def constrained(commands: np.ndarray, k: int = k) -> np.ndarray:  # (candidates, steps)
-            return with_tail(commands, *tails[k])
+        def constrained(commands: np.ndarray, tail: tuple = tail) -> np.ndarray:  # (candidates, steps)
+            return with_tail(commands, *tail)
 
-        def penalised(commands: np.ndarray, k: int = k) -> np.ndarray:
-            costs = stride_costs(start, commands)
+        def penalised(commands: np.ndarray, k: int = k, ahead: np.ndarray | None = ahead) -> np.ndarray:
+            costs = stride_costs(start, commands) if ahead is None else pair_costs(start, commands, ahead)
             if cfg.schedule_weight:
                 costs = costs + cfg.schedule_weight * np.abs(commands - scheduled[k]).mean(axis=-1)
             return costs
@@ -163,6 +165,8 @@ def plan_ankle(
             return penalised(constrained(knots_to_commands(np.atleast_2d(x.T), knot_pct, pct)))
 
         exact = [constrained(np.asarray(c, dtype=float)[None])[0] for c in references[k]]
+        if continuation is not None:
+            exact.append(continuation[k])
         seeds = np.array([project_to_knots(c, knot_pct, pct, servo.min_deg, servo.max_deg) for c in exact])
         size = cfg.population_per_knot * len(knot_pct)
         results = [
@@ -180,25 +184,56 @@ def plan_ankle(
             j = int(np.argmin(exact_costs))
             if exact_costs[j] < score:
                 commands, score = exact[j], exact_costs[j]
-        # the score is the RMSE itself unless the tie-break added to it
-        best_rmse.append(float(stride_costs(start, commands[None])[0] if cfg.schedule_weight else score))
+        # the score is the stride's RMSE itself unless the tie-break or the lookahead added to it
+        plain = not cfg.schedule_weight and ahead is None
+        best_rmse.append(float(score if plain else stride_costs(start, commands[None])[0]))
         spread.append(float(max(r.fun for r in results) - min(r.fun for r in results)))
         planned.append(commands)
         for t in range(steps):
             start.step(commands[t : t + 1])
-    plan = np.concatenate(planned)
-    if baselines:
-        whole = [
-            np.concatenate([with_tail(stride[j], *tail) for stride, tail in zip(references, tails)])
-            for j in range(len(baselines))
-        ]
-        runs = [plan, *whole]
+    return planned, best_rmse, spread, tails
+
+
+def plan_ankle(
+    start: AnkleBatch, n_strides: int, cfg: OracleConfig, report: PlanReport,
+    baselines: list[Controller] | None = None, schedule: Controller | None = None,
+) -> np.ndarray:
+    """Optimal commands (deg) for every control step of n_strides strides of the single ankle
+    in `start` (advanced through them as it goes), stride by stride; never worse over the run
+    than any baseline's whole command sequence.
+
+    Stride by stride, a baseline's own commands replace the optimiser's answer when they are
+    better from the same state. Greedy strides can still leave the next stride a worse start
+    than another plan does (the command after the stance window shapes the next heel strike):
+    each of `cfg.lookahead_passes` further passes plans each stride for its window and the next
+    one's (`plan_strides`), and at the end the passes' plans and each baseline's whole run stand
+    against each other, judged by the mean over strides as `ankle compare` judges a seed.
+    `schedule` (feedforward:sensed) is needed for `cfg.tail == "schedule"` and
+    `cfg.schedule_weight`; every candidate, a baseline's too, then follows it after the last
+    knot."""
+    origin = start.clone_ankle(0, 1)
+    references = baseline_commands(start, baselines or [], n_strides)
+    if (cfg.tail == "schedule" or cfg.schedule_weight) and schedule is None:
+        raise ValueError("controllers.oracle: tail 'schedule' and schedule_weight need the schedule")
+    scheduled = [s[0] for s in baseline_commands(start, [schedule], n_strides)] if schedule else []
+    passes = cfg.lookahead_passes if n_strides > 1 else 0
+    copies = [start.clone_ankle(0, 1) for _ in range(passes)]
+    planned, best_rmse, spread, tails = plan_strides(start, n_strides, cfg, references, scheduled)
+    runs = [np.concatenate(planned)]
+    for copy in copies:
+        planned, _, spread, _ = plan_strides(copy, n_strides, cfg, references, scheduled, planned)
+        runs.append(np.concatenate(planned))
+    runs += [
+        np.concatenate([with_tail(stride[j], *tail) for stride, tail in zip(references, tails)])
+        for j in range(len(baselines or []))
+    ]
+    if len(runs) > 1:
         costs = plan_costs(origin, runs, n_strides)
         j = int(np.argmin(costs.mean(axis=1)))
-        plan, best_rmse = runs[j], costs[j].tolist()
+        runs[0], best_rmse = runs[j], costs[j].tolist()
     report.best_rmse_deg.append(best_rmse)
     report.restart_spread_deg.append(spread)
-    return plan
+    return runs[0]
 
 
 class OracleController(Controller):

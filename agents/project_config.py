@@ -77,6 +77,11 @@ class OracleConfig(StrictModel):
     generations: int = Field(150, ge=1)
     restarts: int = Field(2, ge=1)
     polish: bool = True  # refine the best candidate with L-BFGS-B
+    # passes after the first that plan each stride for its own window and the next stride's,
+    # the next driven by the previous pass's plan: what a stride leaves after its window (the
+    # command at the next heel strike, the ankle's swing) then counts, which a greedy plan
+    # leaves to chance (0: greedy, stride by stride)
+    lookahead_passes: int = Field(1, ge=0, le=5)
     # baselines whose command sequences seed the search (and stand as candidates themselves),
     # so that the oracle is never worse than any of them
     seed_controllers: list[str] = [

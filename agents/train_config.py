@@ -63,7 +63,9 @@ class PretrainConfig(StrictModel):
     subjects: int = Field(64, ge=1, le=100_000)
     strides: int = Field(2, ge=1, le=100)
     seeds_start: int = Field(500_000, ge=0)
-    oracle: OracleConfig = OracleConfig(generations=40, population_per_knot=4, restarts=1, polish=False)
+    # the plans cloned: greedy stride by stride (no lookahead), as every headline so far cloned
+    oracle: OracleConfig = OracleConfig(generations=40, population_per_knot=4, restarts=1, polish=False,
+                                        lookahead_passes=0)
     jobs: int = Field(2, ge=1, le=256)  # processes planning the oracle's strides
     cache_dir: RelPath = Path("runs/pretrain-cache")
     epochs: int = Field(100, ge=1, le=100_000)

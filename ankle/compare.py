@@ -419,7 +419,7 @@ def oracle_warnings(rows: list[dict], specs: list[str], scenario_names: list[str
                     f"WARNING: {spec} beats the oracle on {name} on {len(beaten)} of {len(mine)} seeds "
                     f"(by up to {-beaten[worst]:.3f} deg, seed {worst}; its restart spread is "
                     f"{allowance:.3f}): the oracle is no limit there; raise "
-                    "controllers.oracle.generations or restarts, or refine its knots"
+                    "controllers.oracle.lookahead_passes, generations or restarts, or refine its knots"
                 )
     return lines
 

@@ -169,3 +169,26 @@ def test_a_warm_start_plan_follows_the_schedule_where_the_window_cannot_feel_it(
     distance = {k: np.abs(plans[k][late] - sched[late]).mean() for k in plans}
     assert distance["warm"] < 0.5 * distance["plain"], distance
     assert rmse["warm"] <= rmse["plain"] + 0.2
+
+
+@pytest.mark.slow
+def test_the_lookahead_pass_is_never_worse_than_the_greedy_plan_and_reports_what_it_runs(paper_cfg):
+    """Planning each stride for its window and the next one's can only help: the greedy plan
+    stands as a candidate, judged by the mean over strides; the reported RMSE per stride is
+    what the replay achieves."""
+    from agents.scenario_runs import load_scenario, run_scenario
+
+    sc = load_scenario("randomised").model_copy(update={"strides": 2})
+    seeds = sc.seed_list[6:8]
+    means = {}
+    for lookahead in (0, 1):
+        cfg = paper_cfg.model_copy(deep=True)
+        o = cfg.controllers.oracle
+        o.knot_spacing_pct, o.generations, o.population_per_knot, o.restarts = 10.0, 8, 3, 1
+        o.polish, o.lookahead_passes = False, lookahead
+        oracle = make_controller("oracle", cfg)
+        runs = run_scenario(cfg, sc, oracle, seeds)
+        achieved = [[m["rmse_10_55_deg"] for m in r.metrics] for r in runs]
+        np.testing.assert_allclose(achieved, oracle.report.best_rmse_deg, rtol=1e-9)
+        means[lookahead] = np.mean(achieved, axis=1)
+    assert np.all(means[1] <= means[0] + 1e-9), means

@@ -46,7 +46,7 @@ pretrain:
   mean_strides: true                # plans that do not foresee each stride's deviations
   # the plans' knots to 70 %, held after (`tail: schedule` with `schedule_weight` plans under the
   # residual policy's constraints: a far better clone, 0.1 deg worse after PPO; docs)
-  oracle: {knot_spacing_pct: 5.0, last_knot_pct: 70.0, population_per_knot: 4, generations: 40, restarts: 1, polish: false}
+  oracle: {knot_spacing_pct: 5.0, last_knot_pct: 70.0, population_per_knot: 4, generations: 40, restarts: 1, polish: false, lookahead_passes: 0}
   jobs: 2
   cache_dir: ../../runs/pretrain-cache
   epochs: 200
