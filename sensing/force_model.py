@@ -23,6 +23,7 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -172,6 +173,44 @@ class TrainingReport:
     n_train: int
 
 
+def _mlp(sizes: list[int]) -> Any:
+    """Linear layers of these widths with a ReLU between each two (torch, seeded before)."""
+    from torch import nn
+
+    layers: list[nn.Module] = []
+    for k in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[k], sizes[k + 1]))
+        if k < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+def _fit(net: Any, train: tuple, validation: tuple, recipe: ForceModelRecipe, y_scale: float,
+         progress: bool) -> None:
+    """Adam on minibatches in a seeded order for the recipe's epochs (MSE on the scaled force);
+    with `progress`, the validation MSE in the data's unit ten times along the way."""
+    import torch
+    from torch import nn
+
+    (x_tr, y_tr), (x_va, y_va) = train, validation
+    opt = torch.optim.Adam(net.parameters(), lr=recipe.learning_rate)
+    loss_fn = nn.MSELoss()
+    gen = torch.Generator().manual_seed(recipe.seed)
+    for epoch in range(recipe.epochs):
+        net.train()
+        perm = torch.randperm(len(x_tr), generator=gen)
+        for start in range(0, len(x_tr), recipe.batch_size):
+            batch = perm[start : start + recipe.batch_size]
+            opt.zero_grad()
+            loss = loss_fn(net(x_tr[batch]), y_tr[batch])
+            loss.backward()
+            opt.step()
+        if progress and (epoch + 1) % max(1, recipe.epochs // 10) == 0:
+            with torch.no_grad():
+                val = float(loss_fn(net(x_va), y_va)) * y_scale**2
+            print(f"  epoch {epoch + 1:4d}/{recipe.epochs}: validation MSE {val:.3f}", flush=True)
+
+
 def train_force_model(
     ds: Dataset, recipe: ForceModelRecipe, progress: bool = False
 ) -> tuple[NumpyMLP, TrainingReport, object]:
@@ -192,15 +231,7 @@ def train_force_model(
     mean = x_all[tr].mean(axis=0)
     scale = x_all[tr].std(axis=0)
     scale[scale < 1e-9] = 1.0
-    sizes = [x_all.shape[1], *recipe.hidden, 1]
-    layers: list[nn.Module] = []
-    for k in range(len(sizes) - 1):
-        layers.append(nn.Linear(sizes[k], sizes[k + 1]))
-        if k < len(sizes) - 2:
-            layers.append(nn.ReLU())
-    net = nn.Sequential(*layers)
-    opt = torch.optim.Adam(net.parameters(), lr=recipe.learning_rate)
-    loss_fn = nn.MSELoss()
+    net = _mlp([x_all.shape[1], *recipe.hidden, 1])
 
     # scale_output: the network learns force / (training peak |force|), O(1) like its inputs;
     # the scale is folded into the last layer afterwards, so the saved model reads as any other
@@ -211,23 +242,8 @@ def train_force_model(
         x = torch.from_numpy(((x_all[idx] - mean) / scale).astype(np.float32))
         return x, torch.from_numpy((y_all[idx][:, None] / y_scale).astype(np.float32))
 
-    x_tr, y_tr = tensor(tr)
-    x_va, y_va = tensor(va)
     t0 = time.perf_counter()
-    gen = torch.Generator().manual_seed(recipe.seed)
-    for epoch in range(recipe.epochs):
-        net.train()
-        perm = torch.randperm(len(tr), generator=gen)
-        for start in range(0, len(tr), recipe.batch_size):
-            batch = perm[start : start + recipe.batch_size]
-            opt.zero_grad()
-            loss = loss_fn(net(x_tr[batch]), y_tr[batch])
-            loss.backward()
-            opt.step()
-        if progress and (epoch + 1) % max(1, recipe.epochs // 10) == 0:
-            with torch.no_grad():
-                val = float(loss_fn(net(x_va), y_va)) * y_scale**2
-            print(f"  epoch {epoch + 1:4d}/{recipe.epochs}: validation MSE {val:.3f}", flush=True)
+    _fit(net, tensor(tr), tensor(va), recipe, y_scale, progress)
     seconds = time.perf_counter() - t0
     with torch.no_grad():  # the output back in the data's unit, in the module and the export
         net[-1].weight.mul_(y_scale)
