@@ -58,7 +58,10 @@ def open_regular(path: Path, source: str, max_bytes: int) -> IO[bytes]:
 def read_bytes(path: Path, source: str, max_bytes: int) -> bytes:
     """A regular file's bytes, at most `max_bytes` (also if it grows while read)."""
     with open_regular(path, source, max_bytes) as f:
-        data = f.read(max_bytes + 1)
+        size = os.fstat(f.fileno()).st_size  # at most max_bytes (checked)
+        data = f.read(size + 1)  # a buffer of the file's size: read(n) allocates n bytes first
+        if len(data) > size:  # it grew while read (or is a /proc file that claims 0 bytes)
+            data += f.read(max_bytes + 1 - len(data))
     if len(data) > max_bytes:
         raise ConfigError(f"{source}: grew past the {_mib(max_bytes)} allowed while read; refused")
     return data

@@ -542,7 +542,7 @@ def _npy_member(shape: tuple, payload: bytes = b"") -> bytes:
 
 
 def test_an_array_header_declaring_40_gb_is_refused_before_allocating(tmp_path: Path, cfg):
-    import time
+    import tracemalloc
     import zipfile
 
     bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "b")
@@ -554,11 +554,17 @@ def test_an_array_header_declaring_40_gb_is_refused_before_allocating(tmp_path: 
         archive.writestr(f"{first}.npy", _npy_member((100_000, 100_000)))  # 40 GB declared
         # a zip bomb beside the actor's arrays: 20 MB of zeros compress to 20 kB; never read
         archive.writestr("bomb.npy", _npy_member((5_000_000,), bytes(20_000_000)), zipfile.ZIP_DEFLATED)
-    start = time.perf_counter()
     declared = rf"array {first} declares \(100000, 100000\) of float32 .*refused"
-    with pytest.raises(ConfigError, match=declared) as err:
-        load_bundle(bundle)
-    assert time.perf_counter() - start < 2.0 and "\n" not in str(err.value)
+    with pytest.raises(ConfigError, match=declared):
+        load_bundle(bundle)  # once untraced: the imports it makes are not the arrays
+    tracemalloc.start()  # the mechanism, not a wall-clock bound: neither array is ever allocated
+    try:
+        with pytest.raises(ConfigError, match=declared) as err:
+            load_bundle(bundle)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 10 << 20 and "\n" not in str(err.value)  # not the 40 GB, nor the bomb's 20 MB
 
 
 def test_an_inflating_array_is_read_no_further_than_the_limit(tmp_path: Path):
