@@ -5,8 +5,11 @@ watchdog's expiry): the latest fresh frame -> the sensing pipeline (force MLPs, 
 classifier, channel health) -> the controller (a policy builds its observation with the
 environment's own `ObservationBuilder`) -> the safety layer -> the servo link. Only after the
 command is out come the log row, the ACKs, the live line and the browser view, so none of them
-adds latency. Anything that raises in a cycle sends the safe setting; on exit (duration,
-Ctrl-C, SIGTERM) the safe setting is sent, logged, and the log flushed and closed. A sensing
+adds latency. Before the loop the servo board's handshake starts a session (servo_channel.py);
+fresh frames are new by their count and their board time (sensor_stream.py, board_clock.py).
+Anything that raises in a cycle sends the safe setting; on exit (duration, Ctrl-C, SIGTERM)
+the safe setting is sent and the log's last row says what was written; `open_deployer`, which
+opened the links and the log, closes them on every path. A sensing
 fault (a stuck or saturated channel, an ankle angle the controller needs and the frame lacks)
 holds the safe setting like a stalled stream; whenever the guard goes safe, or the controller
 asks for a non-finite angle or raises, the controller's state (phase, history, filters)
