@@ -1,7 +1,8 @@
 """Policy bundles: one directory with everything deployment needs, and no pickle anywhere.
 
     weights.npz         every tensor of the SB3 policy's state dict, by its state-dict name
-                        (read with allow_pickle=False: arrays only)
+                        (read by configs/untrusted.read_npz: arrays only, bounded, and only the
+                        actor's unless load_sb3_policy rebuilds the whole policy)
     bundle.json         format version, algorithm, the architecture (the SB3 policy's
                         constructor arguments as plain values, and the deterministic actor as
                         operations, agents/numpy_policy.py), observation names and their
