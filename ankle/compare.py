@@ -622,7 +622,7 @@ def scenario_table(rows: list[dict], specs: list[str], name: str, baseline: str)
     oracle = per_seed(rows, "oracle", name, HEADLINE) if "oracle" in specs else {}
     best = best_baseline(rows, specs, name)
     best_scores = per_seed(rows, best, name, HEADLINE) if best else {}
-    best_label = best or "best baseline"
+    best_label = f"the best baseline ({best})" if best else "the best baseline"
     lines = []
     if best:
         lines += [

@@ -389,8 +389,9 @@ def test_gaps_are_measured_from_the_best_deployable_baseline_beside_the_sensed_s
                             {"s": [0.0]}, {"policy:r/seed-*/best": members})
     assert "Best deployable baseline: rule-based (8.50 deg)." in text
     header = next(line for line in text.splitlines() if line.startswith("| controller |"))
-    assert header.split("|")[9:12] == [" gap closed from feedforward:sensed ", " gap closed from rule-based ",
-                                       " seeds worse than rule-based by > 0.2 deg "]
+    assert header.split("|")[9:12] == [" gap closed from feedforward:sensed ",
+                                       " gap closed from the best baseline (rule-based) ",
+                                       " seeds worse than the best baseline (rule-based) by > 0.2 deg "]
     row = next(line for line in text.splitlines() if line.startswith(f"| {members[1]} |"))
     cells = [c.strip() for c in row.split("|")]
     assert cells[9:12] == ["82 %", "67 %", "0 of 2"]  # gap 1 of 5.5 deg, 1 of 3 deg left
