@@ -535,18 +535,22 @@ def test_the_whole_prototype_in_the_loop_and_faults_at_the_board_drive_the_safe_
 
 
 class _PtyLink:
-    """The streamer's pty as the host's sensor link (what SensorStream reads and writes)."""
+    """The streamer's pty as the host's sensor link (what SensorStream reads and writes); it
+    keeps what it read (`record`), and `replay` bytes come out ahead of the next read's."""
 
     opens = 1
 
     def __init__(self, fd: int) -> None:
-        self.fd = fd
+        self.fd, self.record, self.replay = fd, bytearray(), b""
 
     def read_available(self) -> bytes:
+        replayed, self.replay = self.replay, b""
         try:
-            return os.read(self.fd, 65536)
+            data = os.read(self.fd, 65536)
         except BlockingIOError:
-            return b""
+            data = b""
+        self.record += data
+        return replayed + data
 
     def write(self, data: bytes) -> bool:
         os.write(self.fd, data)
@@ -554,16 +558,18 @@ class _PtyLink:
 
 
 def test_the_host_follows_a_restarted_streamer_only_through_its_handshake(sensor_board):
-    """The streamer answers HELLO with a WELCOME echoing the nonce and its last seq. After a
-    brown-out it counts from 0 on a clock from 0: the host's SensorStream (the board's time
-    against the host's, here the simulated time) takes none of those frames until its HELLO,
-    sent once the refused frames outlast the watchdog, is answered; then the new count is
-    followed."""
+    """The streamer's own frames replayed into the host (what it sent 0.2-0.5 s before) are
+    none of them fresh, and the live stream goes on through them. The streamer answers HELLO
+    with a WELCOME echoing the nonce and its last seq. After a brown-out it counts from 0 on a
+    clock from 0: the host's SensorStream (the board's time against the host's, here the
+    simulated time) takes none of those frames until its HELLO, sent once the refused frames
+    outlast the watchdog, is answered; then the new count is followed."""
     from hardware.hardware_config import HardwareConfig
     from hardware.sensor_stream import SensorStream
 
     board = sensor_board
-    stream = SensorStream(_PtyLink(board.fd), HardwareConfig().sensor, 0.05)
+    link = _PtyLink(board.fd)
+    stream = SensorStream(link, HardwareConfig().sensor, 0.05)
     fresh: list[tuple[float, int]] = []  # (sim s, seq) of every fresh frame
     last_fresh_s = [0.0]
 
@@ -579,6 +585,15 @@ def test_the_host_follows_a_restarted_streamer_only_through_its_handshake(sensor
 
     run_for(0.5)
     assert len(fresh) >= 40 and stream.foreign_welcomes == 0  # (the HELLO on connecting may come before boot)
+    old = bytes(link.record[: len(link.record) // 2])
+    replayed = len(FramedReader(10).feed(old))
+    stale = stream.drops()["stale"] + stream.drops()["duplicates"]
+    n0 = len(fresh)
+    link.replay = old
+    run_for(0.2)
+    assert stream.drops()["stale"] + stream.drops()["duplicates"] - stale >= replayed - 1 >= 15
+    seqs = [seq for _, seq in fresh]
+    assert len(fresh) - n0 >= 15 and all(b >= a for a, b in zip(seqs, seqs[1:]))  # only the live ones
     new_counts = stream.reader.counters.new_counts
     before, t_reset = len(fresh), board.sim_s
     hellos = stream.hellos
