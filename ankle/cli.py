@@ -177,9 +177,25 @@ def _import_csv_curves(args: argparse.Namespace) -> DatasetMeta:
 
 
 def _import_lab_files(args: argparse.Namespace) -> DatasetMeta:
-    from envs.gait_conventions import Conventions
-    from envs.lab_import import ReaderOptions, TrialSpec, build_trial, import_trials, trials_from_csv
+    from dataclasses import fields
 
+    from envs.gait_conventions import Conventions
+    from envs.lab_import import (
+        TRIAL_COLUMNS,
+        ReaderOptions,
+        TrialSpec,
+        build_trial,
+        import_trials,
+        trials_from_csv,
+    )
+
+    if args.trials is not None:  # one trial's options (TrialSpec's, set apart from its default) would be lost
+        own = [f for f in fields(TrialSpec) if f.name not in ("ik", "id", "c3d")]
+        if given := [f"--{f.name.replace('_', '-')}" for f in own if getattr(args, f.name) != f.default]:
+            raise ConfigError(
+                f"gait import --trials: {', '.join(given)} describe one trial; give them in the trials CSV "
+                f"(columns {', '.join(TRIAL_COLUMNS)})"
+            )
     conventions = Conventions(
         args.angle_unit, args.angle_positive, args.moment_unit, args.moment_positive, args.moment_frame
     )

@@ -477,6 +477,9 @@ def test_many_trials_give_one_condition_per_subject_and_trial_and_a_set_per_subj
     ]
     trials.write_text("\n".join(rows) + "\n")
     out = tmp_path / "lab"
+    assert main([*trials_args(trials, out), "--body-mass-kg", "80", "--side", "l"]) == 2  # one trial's
+    err = capsys.readouterr().err
+    assert "--trials: --side, --body-mass-kg describe one trial; give them in the trials CSV" in err
     assert main(trials_args(trials, out)) == 0
     meta = load_dataset(out).meta
     assert list(meta.conditions) == ["S01_walk1_r", "S01_walk1_l", "S02_walk7_r"]
