@@ -181,7 +181,7 @@ def save_bundle(
         if obs.force_sensing == "magnetometer":  # the sensing model the observation was made with
             from envs.force_sensing import resolve_force_model_dir
 
-            source = resolve_force_model_dir(obs, cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
+            source = resolve_force_model_dir(obs, cfg, cfg.sensing.foot, cfg.sensing.force_model)
             shutil.copytree(source, tmp / "force_model")
             info["sensing"]["force_model_dir"] = "force_model"
         (tmp / "bundle.json").write_text(json.dumps(info, indent=2))

@@ -46,7 +46,7 @@ class PolicyController(Controller):
         # schedule and servo: `command_from_action`, as in the environment's kernel
         self.action_cfg = ActionConfig(**info["action"].get("config", {}))
         phase = cfg.controllers.phase_estimate
-        self.builder = ObservationBuilder(self.obs_cfg, cfg.dynamics(), phase, self.action_cfg)
+        self.builder = ObservationBuilder(self.obs_cfg, cfg, phase, self.action_cfg)
         control_dt_s = cfg.integrator.control_dt_s
         self.action = action_params(self.action_cfg, cfg.servo, cfg.controllers.feedforward, control_dt_s)
         self._command = BoundKernel(commands_from_actions)

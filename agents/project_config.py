@@ -198,7 +198,9 @@ class SensingSection(StrictModel):
 
 
 class ProjectConfig(DynamicsConfig):
-    """The root of every YAML file in `configs/`."""
+    """The root of every YAML file in `configs/`. Its simulator sections (ankle, damper,
+    servo, integrator, gait) make it the DynamicsConfig the simulator takes: it is passed as
+    it is, never rebuilt into a second object."""
 
     seed: int = Field(0, ge=0)
     controllers: ControllersConfig = ControllersConfig()
@@ -244,8 +246,6 @@ class ProjectConfig(DynamicsConfig):
             raise ConfigError(format_validation_error(err, type(self), "assignment")) from None
         self._derive()
 
-    def dynamics(self) -> DynamicsConfig:
-        return DynamicsConfig(**{k: getattr(self, k) for k in DynamicsConfig.model_fields})
 
 
 DEFAULT_PROJECT_YAML = "configs/paper.yaml"  # every command's --config default: the paper's setup

@@ -52,7 +52,7 @@ def scenario_batch(cfg: ProjectConfig, scenario: ScenarioSet, seeds: list[int] |
     """The simulator reset to the scenario's subjects and strides (optionally a subset of its
     seeds), sensing forces as the configuration says."""
     seeds = scenario.seed_list if seeds is None else seeds
-    dynamics = cfg.dynamics().model_copy(update={"gait": scenario.gait_config(cfg.gait)})
+    dynamics = cfg.model_copy(update={"gait": scenario.gait_config(cfg.gait)})
     sensing = make_force_sensing(
         cfg.env.observation, dynamics, cfg.sensing.foot, cfg.sensing.force_model,
         cfg.sensing.stance, cfg.sensing.tare,

@@ -104,9 +104,9 @@ def make_training_env(cfg: ProjectConfig, tcfg: TrainConfig) -> VecEnv:
     # the residual action's schedule and the sensed phase: the project's, as compare uses
     schedule = {"feedforward": cfg.controllers.feedforward, "phase": cfg.controllers.phase_estimate}
     if tcfg.vectorization == "batched":
-        venv: VecEnv = SB3VecEnv(AnkleVectorEnv(tcfg.n_envs, cfg.dynamics(), cfg.env, **schedule))
+        venv: VecEnv = SB3VecEnv(AnkleVectorEnv(tcfg.n_envs, cfg, cfg.env, **schedule))
     else:
-        single = [lambda: SemiActiveAnkleEnv(cfg.dynamics(), cfg.env, **schedule)] * tcfg.n_envs
+        single = [lambda: SemiActiveAnkleEnv(cfg, cfg.env, **schedule)] * tcfg.n_envs
         venv = SeededDummyVecEnv(single)
     venv = VecMonitor(venv)
     venv.seed(tcfg.seed)

@@ -27,7 +27,7 @@ def bench_dynamics(cfg: ProjectConfig, repeats: int = 5) -> str:
     """Integrator sub-steps per second (one ankle and a batch) and the cost of one stride."""
     lines = []
     for n in (1, 256):
-        batch = AnkleBatch(cfg.dynamics(), n_envs=n)
+        batch = AnkleBatch(cfg, n_envs=n)
         batch.reset(seeds=list(range(n)))
         command = np.zeros(n)
         steps = 2000 if n == 1 else 200
@@ -43,7 +43,7 @@ def bench_dynamics(cfg: ProjectConfig, repeats: int = 5) -> str:
             f"batch of {n:4d}: {rate:12,.0f} integrator steps/s  "
             f"({steps * n / seconds:10,.0f} control steps/s)"
         )
-    batch = AnkleBatch(cfg.dynamics(), n_envs=1)
+    batch = AnkleBatch(cfg, n_envs=1)
     controller = FeedforwardController(batch.damper, cfg.controllers.feedforward)
 
     def one_stride() -> None:

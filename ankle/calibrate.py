@@ -76,7 +76,7 @@ def calibrate_schedule(
 ) -> tuple[FeedforwardConfig, float]:
     """The best schedule found and its RMSE (deg): 10-55 % of the configured gait, or over
     the mode's window on a stride of `segment`'s mode."""
-    batch = AnkleBatch(cfg.dynamics(), n_envs=1)
+    batch = AnkleBatch(cfg, n_envs=1)
     generation, last = [0], [np.inf]
     plan = None
     if segment is not None:
@@ -112,7 +112,7 @@ def class_features(cfg: ProjectConfig, segment: WalkSegment, schedule: Feedforwa
     from agents.scenario_runs import load_scenario
 
     randomisation = load_scenario("walks").randomisation
-    batch = AnkleBatch(cfg.dynamics(), n_envs=len(FEATURE_SEEDS))
+    batch = AnkleBatch(cfg, n_envs=len(FEATURE_SEEDS))
     walk = WalkConfig(segments=[segment.model_copy(update={"strides": FEATURE_STRIDES + 1})])
     reset_episodes(batch, randomisation, [episode_generator(s) for s in FEATURE_SEEDS],
                    np.arange(batch.n_envs), walk=walk)

@@ -67,7 +67,7 @@ def event_benchmark(
     base = cfg.model_copy(deep=True)
     base.env.observation.force_sensing = "magnetometer"
     base.env.observation.force_model_dir = resolve_force_model_dir(
-        base.env.observation, base.dynamics(), base.sensing.foot.unperturbed(), base.sensing.force_model
+        base.env.observation, base, base.sensing.foot.unperturbed(), base.sensing.force_model
     )
     results: dict[str, dict[str, dict[str, Any]]] = {}
     for name, foot in feet.items():

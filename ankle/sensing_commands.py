@@ -144,7 +144,7 @@ def cmd_walk(args: argparse.Namespace, cfg: ProjectConfig) -> int:
     from ankle.sensing_protocols import walk, walk_foot
     from envs.force_sensing import default_force_models
 
-    model_dir = args.models or default_force_models(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
+    model_dir = args.models or default_force_models(cfg, cfg.sensing.foot, cfg.sensing.force_model)
     foot = walk_foot(cfg.sensing.foot, args.drift_uT_per_s, args.temperature_swing_degC, args.creep_fraction)
     result = walk(cfg, Path(model_dir), foot, args.strides, args.seed, not args.no_temperature)
     n = min(20, args.strides // 2) or 1

@@ -20,7 +20,7 @@ def simulate(cfg: ProjectConfig, controller_spec: str, n_strides: int) -> Trajec
     """One ankle under the configured conditions, seeded by `cfg.seed`."""
     if n_strides < 1:
         raise ValueError(f"--strides {n_strides}: must be at least 1")
-    batch = AnkleBatch(cfg.dynamics(), n_envs=1)
+    batch = AnkleBatch(cfg, n_envs=1)
     controller = make_controller(controller_spec, cfg)
     batch.reset(seeds=[cfg.seed])
     return run_strides(batch, controller, n_strides)[0]

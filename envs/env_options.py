@@ -70,7 +70,7 @@ def env_configs(
     if config is not None and not isinstance(config, str | Path | dict):
         raise ConfigError(f"config: a YAML path, a shipped name or a dict, not {type(config).__name__}")
     file = load_model(config, overrides, EnvFileConfig, option="config")
-    dynamics = DynamicsConfig(**{k: getattr(file, k) for k in DynamicsConfig.model_fields})
+    dynamics: DynamicsConfig = file  # the file's simulator sections (EnvFileConfig is a DynamicsConfig)
     env = file.env
     if scenario is not None:
         from envs.scenario_sets import load_scenario

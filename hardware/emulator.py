@@ -203,10 +203,10 @@ class Emulator:
         self.faults = faults or Faults()
         self.rng = np.random.default_rng(seed)
         if scenario is None:
-            self.batch = AnkleBatch(cfg.dynamics(), 1)
+            self.batch = AnkleBatch(cfg, 1)
             self.batch.reset(seeds=[seed])
         else:  # the set's subject and walk for this seed
-            dynamics = cfg.dynamics().model_copy(update={"gait": scenario.gait_config(cfg.gait)})
+            dynamics = cfg.model_copy(update={"gait": scenario.gait_config(cfg.gait)})
             self.batch = AnkleBatch(dynamics, 1)
             reset_episodes(self.batch, scenario.randomisation, [episode_generator(seed)], np.arange(1),
                            walk=scenario.walk_config)

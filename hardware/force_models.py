@@ -38,7 +38,7 @@ def force_model_dir(
         source, model_dir = "env.observation.force_model_dir", Path(cfg.env.observation.force_model_dir)
     else:
         source = SIMULATED_FOOT
-        model_dir = default_force_model_dir(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
+        model_dir = default_force_model_dir(cfg, cfg.sensing.foot, cfg.sensing.force_model)
     if not _complete(model_dir):
         raise ConfigError(
             f"force models ({source}) {model_dir}: no rear/ and fore/ models there; {MAKE_HINT}"
@@ -50,4 +50,4 @@ def make_simulated_force_models(cfg: ProjectConfig) -> Path:
     """Train (once; cached) the simulated foot's force models the emulator's stream needs."""
     from envs.force_sensing import default_force_models
 
-    return default_force_models(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
+    return default_force_models(cfg, cfg.sensing.foot, cfg.sensing.force_model)

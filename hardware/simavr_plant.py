@@ -144,7 +144,7 @@ class SimavrPlant:
         self.travel_deg = hw.servo.travel_deg
         self.safe_deg = safe_servo_deg(cfg, hw)
         rng = np.random.default_rng(seed)
-        batch = AnkleBatch(cfg.dynamics(), 1)
+        batch = AnkleBatch(cfg, 1)
         batch.reset(seeds=[seed])
         self.walk = WalkModel(cfg, batch, np.random.default_rng(int(rng.integers(2**63))), rest_s)
         self.faults = sorted(faults or [], key=lambda f: f.start_s)

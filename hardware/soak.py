@@ -196,7 +196,7 @@ def walking_field(rng: np.random.Generator, strides: int = 12) -> tuple[np.ndarr
     from sensing.magnetometer import FootSensor, max_field_step_uT
 
     cfg = load_config(DEFAULT_PROJECT_YAML)
-    batch = AnkleBatch(cfg.dynamics(), 1)
+    batch = AnkleBatch(cfg, 1)
     forces = []
     for seed in rng.integers(2**31, size=strides):
         batch.reset(seeds=[int(seed)])

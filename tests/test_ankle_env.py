@@ -68,7 +68,7 @@ def test_magnetometer_variant_senses_forces_through_the_simulator_and_mlp():
     from tests.conftest import PAPER_YAML
 
     cfg = load_config(PAPER_YAML, ["sensing.force_model.epochs=50"])  # quick model, cached
-    model_dir = default_force_models(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
+    model_dir = default_force_models(cfg, cfg.sensing.foot, cfg.sensing.force_model)
     env_cfg = EnvConfig(observation={"force_model_dir": str(model_dir)})
     env = gym.make("SemiActiveAnkleMagnetometer-v0", env=env_cfg).unwrapped
     assert isinstance(env.core.batch.force_sensing, MagnetometerForceSensing)

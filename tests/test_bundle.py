@@ -125,7 +125,7 @@ def test_a_bundle_records_the_observation_terms_history_and_residual_action(tmp_
     from envs.ankle_env import SemiActiveAnkleEnv as Env
 
     env = Env(
-        other.dynamics(),
+        other,
         other.env,
         feedforward=other.controllers.feedforward,
         phase=other.controllers.phase_estimate,

@@ -34,7 +34,7 @@ def sensed_phase_errors(phase_cfg: PhaseEstimateConfig, batch: AnkleBatch, strid
 
 
 def test_sensed_phase_follows_the_true_gait_clock_after_the_first_strides(paper_cfg):
-    batch = AnkleBatch(paper_cfg.dynamics(), 1)
+    batch = AnkleBatch(paper_cfg, 1)
     batch.reset(seeds=[0])
     phase_cfg = paper_cfg.controllers.phase_estimate
     estimator, stride, true_pct, error_pct = sensed_phase_errors(phase_cfg, batch, 4)
@@ -87,7 +87,7 @@ def test_oracle_beats_every_fixed_setting_and_its_replay_matches_its_plan(paper_
     cfg = paper_cfg.model_copy(deep=True)
     o = cfg.controllers.oracle
     o.knot_spacing_pct, o.generations, o.population_per_knot, o.restarts = 10.0, 25, 4, 2
-    batch = AnkleBatch(cfg.dynamics(), 1)
+    batch = AnkleBatch(cfg, 1)
     batch.reset(seeds=[0])
     oracle = OracleController(o)
     run = run_strides(batch, oracle, 1)[0]

@@ -70,7 +70,7 @@ def rmse(a: np.ndarray, b: np.ndarray) -> float:
     [pytest.param(0.0, marks=pytest.mark.slow), 135.0, pytest.param(270.0, marks=pytest.mark.slow)],
 )
 def test_fixed_damping_matches_radau(paper_cfg, damper_deg):
-    cfg = paper_cfg.dynamics()
+    cfg = paper_cfg
     servo = damper_deg / cfg.servo.gear_ratio + cfg.servo.min_deg
     ours, ref, _ = run_both(cfg, np.full(70, servo))
     assert rmse(ours, ref) < 0.1, (damper_deg, rmse(ours, ref))
@@ -81,7 +81,7 @@ def test_fixed_damping_matches_radau(paper_cfg, damper_deg):
 def test_abrupt_switching_schedule_matches_radau(paper_cfg):
     paper_cfg.servo.slew_deg_per_s = 1e6  # jumps within one control step
     paper_cfg.servo.latency_s = 0.0
-    cfg = paper_cfg.dynamics()
+    cfg = paper_cfg
     commands = np.where((np.arange(70) // 7) % 2 == 0, cfg.servo.min_deg, cfg.servo.max_deg)
     ours, ref, damping = run_both(cfg, commands)
     assert damping.max() / damping.min() > 100  # really switched min <-> max
@@ -91,7 +91,7 @@ def test_abrupt_switching_schedule_matches_radau(paper_cfg):
 @pytest.mark.slow
 def test_end_stop_contact_matches_radau(paper_cfg):
     paper_cfg.ankle.end_stops.dorsiflexion_deg = 5.0  # minimum damping drives it into the stop
-    cfg = paper_cfg.dynamics()
+    cfg = paper_cfg
     ours, ref, _ = run_both(cfg, np.full(70, cfg.servo.min_deg))
     assert ref.max() > 5.0 and ref.min() < 0.0  # both stops touched
     assert rmse(ours, ref) < 0.1, rmse(ours, ref)

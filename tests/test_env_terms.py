@@ -116,7 +116,7 @@ def test_zero_residual_action_reproduces_feedforward_sensed(paper_cfg, residual_
     })
     c = paper_cfg.controllers
     venv = AnkleVectorEnv(
-        len(seeds), paper_cfg.dynamics(), env_cfg,
+        len(seeds), paper_cfg, env_cfg,
         feedforward=c.feedforward, phase=c.phase_estimate,
     )
     venv.reset(seed=list(seeds))
@@ -173,7 +173,7 @@ def test_policy_controller_sees_and_commands_exactly_what_the_env_does(paper_cfg
         "randomisation": scenario.randomisation, "strides_per_episode": scenario.strides,
     })
     c = paper_cfg.controllers
-    venv = AnkleVectorEnv(len(seeds), paper_cfg.dynamics(), env_cfg, feedforward=c.feedforward,
+    venv = AnkleVectorEnv(len(seeds), paper_cfg, env_cfg, feedforward=c.feedforward,
                           phase=c.phase_estimate)
     venv.reset(seed=list(seeds))
     env_obs = []
@@ -216,12 +216,12 @@ def test_encoder_velocity_is_a_first_order_low_pass_of_the_quantised_difference(
 def test_residual_action_is_bounded_around_the_schedule_and_needs_it(paper_cfg):
     env_cfg = EnvConfig(action={"mode": "residual", "residual_range_deg": 10.0})
     with pytest.raises(ValueError, match="feedforward"):
-        AnkleVectorEnv(2, paper_cfg.dynamics(), env_cfg)
+        AnkleVectorEnv(2, paper_cfg, env_cfg)
     c = paper_cfg.controllers
     ff = make_controller("feedforward:sensed", paper_cfg)
     for action in (1.0, -1.0):
         venv = AnkleVectorEnv(
-            2, paper_cfg.dynamics(), env_cfg, feedforward=c.feedforward, phase=c.phase_estimate
+            2, paper_cfg, env_cfg, feedforward=c.feedforward, phase=c.phase_estimate
         )
         venv.reset(seed=0)
         ff.reset(2)
@@ -312,7 +312,7 @@ def test_command_filter_and_servo_travel_reward(paper_cfg):
 
     def run(action: dict, reward: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         env_cfg = EnvConfig(strides_per_episode=5, action=action, reward=reward)
-        venv = AnkleVectorEnv(1, paper_cfg.dynamics(), env_cfg)
+        venv = AnkleVectorEnv(1, paper_cfg, env_cfg)
         venv.reset(seed=1)
         b = venv.core.batch
         commands, rewards, travel = [], [], []
@@ -349,7 +349,7 @@ def test_residual_cost_charges_each_degree_of_correction_and_needs_residual_acti
         )
         c = paper_cfg.controllers
         venv = AnkleVectorEnv(
-            1, paper_cfg.dynamics(), env_cfg, feedforward=c.feedforward, phase=c.phase_estimate
+            1, paper_cfg, env_cfg, feedforward=c.feedforward, phase=c.phase_estimate
         )
         venv.reset(seed=2)
         return np.array([venv.step(a[None])[1][0] for a in actions])
@@ -364,7 +364,7 @@ def test_residual_cost_charges_each_degree_of_correction_and_needs_residual_acti
 def test_builder_resets_one_ankle_and_keeps_the_others(paper_cfg):
     base = paper_cfg.env.observation
     obs_cfg = base.model_validate({**base.model_dump(), **ALL_TERMS})
-    builder = ObservationBuilder(obs_cfg, paper_cfg.dynamics(), paper_cfg.controllers.phase_estimate)
+    builder = ObservationBuilder(obs_cfg, paper_cfg, paper_cfg.controllers.phase_estimate)
     builder.reset(2)
     rng = np.random.default_rng(0)
     for k in range(120):  # a strike at step 10, then loaded
@@ -373,7 +373,7 @@ def test_builder_resets_one_ankle_and_keeps_the_others(paper_cfg):
                             rng.normal(0.1, 0.01, 2), np.zeros(2), np.zeros(2))
     builder.reset_ankles([1])
     kept = builder.state[0].copy()
-    fresh = ObservationBuilder(obs_cfg, paper_cfg.dynamics(), paper_cfg.controllers.phase_estimate)
+    fresh = ObservationBuilder(obs_cfg, paper_cfg, paper_cfg.controllers.phase_estimate)
     fresh.reset(1)
     np.testing.assert_array_equal(builder.state[1], fresh.state[0])
     assert builder.phase_pct[0] > 0 and np.isnan(builder.phase_pct[1])
@@ -441,7 +441,7 @@ def test_last_stride_summary_holds_the_previous_whole_strides_peak_and_error():
     cfg = load_config(None)
     terms = {"gait_phase": True, "reference": True, "last_stride": True}
     obs_cfg = cfg.env.observation.model_copy(update=terms)
-    builder = ObservationBuilder(obs_cfg, cfg.dynamics(), cfg.controllers.phase_estimate)
+    builder = ObservationBuilder(obs_cfg, cfg, cfg.controllers.phase_estimate)
     names = builder.names
     rng = np.random.default_rng(4)
     dt, t, rear, fore = 0.01, [], [], []
@@ -511,7 +511,7 @@ def test_the_action_changes_nothing_where_the_schedule_commands_alone(paper_cfg)
     def run(actions_for: Callable[[int, float], float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         c = paper_cfg.controllers
         venv = AnkleVectorEnv(
-            1, paper_cfg.dynamics(), env_cfg, feedforward=c.feedforward, phase=c.phase_estimate
+            1, paper_cfg, env_cfg, feedforward=c.feedforward, phase=c.phase_estimate
         )
         venv.reset(seed=3)
         core, commands, thetas, phases = venv.core, [], [], []
@@ -575,10 +575,10 @@ def test_a_schedule_alone_window_in_absolute_mode_tracks_the_phase_and_needs_the
 
     env_cfg = EnvConfig(strides_per_episode=5, action={"schedule_alone_from_pct": 75.0})
     with pytest.raises(ValueError, match="feedforward"):
-        AnkleVectorEnv(1, paper_cfg.dynamics(), env_cfg)
+        AnkleVectorEnv(1, paper_cfg, env_cfg)
     c = paper_cfg.controllers
     venv = AnkleVectorEnv(
-        1, paper_cfg.dynamics(), env_cfg, feedforward=c.feedforward, phase=c.phase_estimate
+        1, paper_cfg, env_cfg, feedforward=c.feedforward, phase=c.phase_estimate
     )
     venv.reset(seed=2)
     ff = make_controller("feedforward:sensed", paper_cfg)
@@ -665,7 +665,7 @@ def test_without_authority_any_action_is_the_schedule_exactly(paper_cfg):
             "from_error_deg": 25.0, "full_error_deg": 30.0, "before_first_stride": 0.0}),
     })
     c = paper_cfg.controllers
-    venv = AnkleVectorEnv(len(seeds), paper_cfg.dynamics(), env_cfg, feedforward=c.feedforward,
+    venv = AnkleVectorEnv(len(seeds), paper_cfg, env_cfg, feedforward=c.feedforward,
                           phase=c.phase_estimate)
     venv.reset(seed=list(seeds))
     rows = run_env_rows(venv, lambda obs: np.ones((len(seeds), 1), dtype=np.float32))

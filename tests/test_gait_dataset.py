@@ -164,7 +164,7 @@ def test_importer_writes_a_dataset_the_simulator_walks(tmp_path, capsys):
     s2 = data.curves["S2"]
     assert s2.angle_deg[50] == pytest.approx(math.degrees(0.1 + 0.05), rel=1e-4)  # rad -> deg
     cfg = load_config(None, [f"gait.dataset={tmp_path / 'two'}", "gait.task=S2"])
-    batch = AnkleBatch(cfg.dynamics(), n_envs=1)
+    batch = AnkleBatch(cfg, n_envs=1)
     batch.reset(seeds=[0])
     assert batch.steps_in_stride[0] == 100
     assert main([*base, "--out", str(tmp_path / "two")]) == 2  # exists: refused

@@ -18,10 +18,17 @@ from envs.scenario_sets import load_scenario
 from tests.conftest import PAPER_YAML
 
 
+def same_simulator(a, b) -> bool:
+    """The simulator's sections of two configurations (a gym file's, a project's) agree."""
+    from envs.env_config import DynamicsConfig
+
+    return all(getattr(a, key) == getattr(b, key) for key in DynamicsConfig.model_fields)
+
+
 def test_config_path_dict_and_overrides(tmp_path):
     env = gym.make("SemiActiveAnkle-v0", config=str(PAPER_YAML), overrides=["gait.body_mass_kg=90"]).unwrapped
     assert env.dynamics_cfg.gait.body_mass_kg == 90.0
-    assert env.dynamics_cfg == load_config(PAPER_YAML, ["gait.body_mass_kg=90"]).dynamics()
+    assert same_simulator(env.dynamics_cfg, load_config(PAPER_YAML, ["gait.body_mass_kg=90"]))
     # the residual action's base schedule comes from the same file's controllers section
     paper = load_config(PAPER_YAML)
     assert env.core.feedforward == paper.controllers.feedforward
@@ -48,7 +55,7 @@ def test_registered_randomised_id_is_the_training_distribution():
     env = gym.make("SemiActiveAnkleRandomised-v0").unwrapped
     trained = project_config(load_train_config("configs/train/ppo.yaml"))
     assert env.cfg.randomisation == trained.env.randomisation == load_scenario("randomised").randomisation
-    assert env.dynamics_cfg == trained.dynamics()
+    assert same_simulator(env.dynamics_cfg, trained)
     masses = set()
     for seed in range(4):
         env.reset(seed=seed)

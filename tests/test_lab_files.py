@@ -514,7 +514,7 @@ def test_many_trials_give_one_condition_per_subject_and_trial_and_a_set_per_subj
         (per_subject[1], 75.0),
     ):  # 75: the gait section's
         subject = SubjectParameters.draw(
-            cfg.dynamics(),
+            cfg,
             scenario.randomisation,
             np.random.default_rng(0),
             gait.speed_range_m_s,

@@ -43,8 +43,8 @@ def test_the_force_models_are_trained_and_cached_without_the_perturbations():
 
     cfg = ProjectConfig()
     shaken = cfg.sensing.foot.model_copy(update={"perturbation": LoadPerturbationConfig(force_noise_N=20.0)})
-    key = default_force_model_dir(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
-    assert default_force_model_dir(cfg.dynamics(), shaken, cfg.sensing.force_model) == key
+    key = default_force_model_dir(cfg, cfg.sensing.foot, cfg.sensing.force_model)
+    assert default_force_model_dir(cfg, shaken, cfg.sensing.force_model) == key
     assert shaken.unperturbed() == cfg.sensing.foot
 
 

@@ -100,7 +100,7 @@ def test_it_needs_no_gait_clock_and_no_true_mode():
     cfg = load_config(PAPER_YAML)
     runs = []
     for blind in (False, True):
-        batch = AnkleBatch(cfg.dynamics(), 1)
+        batch = AnkleBatch(cfg, 1)
         plan = batch.walk_library.plan(
             [WalkSegment(mode="level", speed_m_s=1.2, strides=3),
              WalkSegment(mode="stairs_ascent", strides=3)], 7, 1.2,

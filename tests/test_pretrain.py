@@ -250,7 +250,7 @@ def test_with_a_filter_the_targets_ask_for_what_makes_the_filtered_command_the_p
     realised = run.column("servo_cmd_deg")
     unclipped = np.abs(np.concatenate(recorder.actions)) < 1.0
     if filter_input == "command":  # a request past the travel is the travel's end: not the plan
-        dt = cfg.dynamics().integrator.control_dt_s
+        dt = cfg.integrator.control_dt_s
         alpha = dt / (0.02 + dt)
         last = np.concatenate([[cfg.servo.min_deg], realised[:-1]])
         request = last + (plan[: len(realised)] - last) / alpha

@@ -106,8 +106,8 @@ def test_noise_free_sensing_in_the_simulator_times_heel_strikes_within_a_step():
     from envs.simulator import AnkleBatch, SubjectParameters
 
     cfg = ProjectConfig()
-    batch = AnkleBatch(cfg.dynamics(), 2)
-    subjects = SubjectParameters.nominal(cfg.dynamics(), 2)
+    batch = AnkleBatch(cfg, 2)
+    subjects = SubjectParameters.nominal(cfg, 2)
     subjects.force_noise_N[:] = 0.0
     subjects.stride_variability[:] = 0.0
     batch.reset(seeds=[1, 2], subjects=subjects)

@@ -445,7 +445,7 @@ def test_gait_protocol_walk_rezeroing_bounds_the_error_that_drift_grows():
     from tests.conftest import PAPER_YAML
 
     cfg = load_config(PAPER_YAML)  # the paper recipe's models (`ankle sensing walk`'s, cached once)
-    models = default_force_models(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
+    models = default_force_models(cfg, cfg.sensing.foot, cfg.sensing.force_model)
     result = walk(cfg, models, walk_foot(cfg.sensing.foot, 0.5, 5.0, 0.02), 200, 0)
     assert result.ratio(result.rmse_rezero_N) <= 1.2
     assert result.ratio(result.rmse_fixed_N) > 5.0
@@ -641,7 +641,7 @@ def test_rezeroing_takes_over_from_an_offset_that_lifts_the_swing_above_contact(
     from tests.conftest import PAPER_YAML
 
     cfg = load_config(PAPER_YAML)
-    models = default_force_models(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
+    models = default_force_models(cfg, cfg.sensing.foot, cfg.sensing.force_model)
     rate = cfg.sensing.sample_rate_hz
     forces, bounds = gait_forces(cfg, 30, 3, rate)
     foot = cfg.sensing.foot.model_copy(deep=True)

@@ -74,7 +74,7 @@ def test_the_batch_opens_a_session_per_seeded_episode_and_a_clone_its_own():
 
     foot = FootSensingConfig()
     sensing = MagnetometerForceSensing(foot, _pipeline(foot), 100.0)
-    batch = AnkleBatch(ProjectConfig().dynamics(), 2, force_sensing=sensing)
+    batch = AnkleBatch(ProjectConfig(), 2, force_sensing=sensing)
     batch.reset(seeds=[1, 2])
     first = list(batch.sensor_sessions)
     batch.step(np.zeros(2))

@@ -202,7 +202,7 @@ def test_policy_in_the_environment_and_as_a_controller_see_the_same_observations
     controller = PolicyController.load(tiny_run / "final", cfg)
     scenario = load_scenario("nominal")
     env_cfg = cfg.env.model_copy(update={"randomisation": scenario.randomisation})
-    env = SemiActiveAnkleEnv(cfg.dynamics(), env_cfg)
+    env = SemiActiveAnkleEnv(cfg, env_cfg)
     obs, _ = env.reset(seed=0)
     actions_env = []
     for _ in range(150):
@@ -490,7 +490,7 @@ def test_bundle_of_a_magnetometer_policy_carries_its_force_models(tmp_path: Path
     from tests.test_bundle import model_with_random_weights
 
     cfg = load_config(ROOT / "configs" / "paper.yaml", ["sensing.force_model.epochs=50"])
-    models = default_force_models(cfg.dynamics(), cfg.sensing.foot, cfg.sensing.force_model)
+    models = default_force_models(cfg, cfg.sensing.foot, cfg.sensing.force_model)
     cfg.env.observation.force_sensing = "magnetometer"
     bundle = save_bundle(model_with_random_weights("ppo"), None, cfg, "ppo", tmp_path / "bundle")
     info = json.loads((bundle / "bundle.json").read_text())
