@@ -32,8 +32,8 @@ class SensorStreamConfig(StrictModel):
     # Position of each chip of the board's stream in the pipeline's order (rear m1..m5, fore m1..m5).
     chip_order: list[int] | None = None
     # MLX90393's largest field: a limit above it would pass values no chip can read
-    max_field_uT: float = Field(50_000.0, gt=0.0, le=MLX90393_FULL_SCALE_UT)
-    temperature_range_degC: Range = (-40.0, 125.0)  # within the chip's operating range
+    max_field_uT: float = Field(MLX90393_FULL_SCALE_UT, gt=0.0, le=MLX90393_FULL_SCALE_UT)
+    temperature_range_degC: Range = CHIP_TEMPERATURE_DEGC  # within the chip's operating range
     # the streamer's UART, up to USB full speed: a 177-byte 10-chip packet takes 3.5 ms at 500000
     baud: int = Field(500_000, ge=300, le=12_000_000)
     # AnySkin frames carry no checksum: each channel may change between frames by at most what
