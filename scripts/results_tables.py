@@ -15,7 +15,8 @@ controller's RMSE over the mode's own window, mean over all strides of that mode
 summary.md), and `<!-- summary:NAME -->` the folder's summary.md whole (the tables a command
 other than compare wrote, such as `ankle sensing events`, with its command). `--check`
 changes nothing and exits 1 when a page is stale (`make docs` runs it).
-`--collect DIR NAME` copies a compare run's results.csv into docs/results/NAME/.
+`--collect DIR NAME` copies a compare run's results.csv into docs/results/NAME/ (its
+command.txt is written by hand). A missing results file or closing marker is one line, exit 2.
 """
 
 from __future__ import annotations
@@ -124,7 +125,9 @@ def refresh(text: str) -> str:
         head_end = rest.index("-->", start) + 3
         name = rest[start + len(f"<!-- {kind}:") : head_end - 3].strip()
         close = f"<!-- /{kind}:{name} -->"
-        end = rest.index(close, head_end)
+        end = rest.find(close, head_end)
+        if end < 0:
+            raise ValueError(f"<!-- {kind}:{name} --> has no {close} after it")
         out.append(rest[:head_end] + "\n" + RENDERERS[kind](name) + "\n")
         rest = rest[end:]
     return "".join(out) + rest
@@ -142,7 +145,11 @@ def main(argv: list[str] | None = None) -> int:
     stale = []
     for page in PAGES:
         text = page.read_text()
-        new = refresh(text)
+        try:
+            new = refresh(text)
+        except (OSError, ValueError) as exc:  # a missing results file or marker: one line, exit 2
+            print(f"results_tables: {page.relative_to(ROOT)}: {exc}", file=sys.stderr)
+            return 2
         if new != text:
             stale.append(page.relative_to(ROOT))
             if not args.check:
