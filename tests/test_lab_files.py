@@ -551,24 +551,8 @@ def test_compare_groups_a_lab_dataset_by_subject(tmp_path):
     assert main(trials_args(trials, tmp_path / "lab")) == 0
     (tmp_path / "lab.yaml").write_text("seeds: {count: 3}\nstrides: 1\ngait: {dataset: lab}\n")
     out = tmp_path / "cmp"
-    assert (
-        main(
-            [
-                "compare",
-                "--controllers",
-                "feedforward",
-                "--scenarios",
-                str(tmp_path / "lab.yaml"),
-                "--group-by",
-                "subject",
-                "--jobs",
-                "1",
-                "--out",
-                str(out),
-            ]
-        )
-        == 0
-    )
+    by_subject = ["--controllers", "feedforward", "--group-by", "subject", "--jobs", "1"]
+    assert main(["compare", *by_subject, "--scenarios", str(tmp_path / "lab.yaml"), "--out", str(out)]) == 0
     with (out / "results.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert sorted({r["scenario"] for r in rows}) == ["lab:S01", "lab:S02"]
