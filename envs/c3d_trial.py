@@ -62,11 +62,11 @@ def _parameter(c3d: Any, group: str, name: str) -> Any:
     return c3d["parameters"].get(group, {}).get(name, {}).get("value")
 
 
-def point_time_s(c3d: Any) -> np.ndarray:
+def point_time_s(c3d: Any, path: Path) -> np.ndarray:
     """Each point frame's time from the file's start (the first frame may be past 0)."""
     rate = float(c3d["header"]["points"]["frame_rate"])
     if not rate > 0:
-        raise LabFileError("C3D: POINT:RATE is not positive; the file has no point frames to time")
+        raise LabFileError(f"{path}: POINT:RATE={rate:g}; it must be > 0 to time the point frames")
     first = int(c3d["header"]["points"]["first_frame"])
     return (first + np.arange(c3d["data"]["points"].shape[2])) / rate
 

@@ -219,7 +219,7 @@ def c3d_recording(
     path = Path(path)
     c3d = c3d_io.load_c3d(path, force_plates=events is None and events_from == "force-plates")
     letter = c3d_io.SIDE_NAMES[side][1]
-    t = c3d_io.point_time_s(c3d)
+    t = c3d_io.point_time_s(c3d, path)
     angle = c3d_io.point(c3d, path, angle_label or f"{letter}AnkleAngles", component)
     moment = c3d_io.point(c3d, path, moment_label or f"{letter}AnkleMoment", component)
     if events is None:
