@@ -54,7 +54,7 @@ from hardware.loop import ControlLoop, LoopStats, cpu_wakeup_latency, realtime
 from hardware.safety import SafetyGuard, safe_servo_deg
 from hardware.sensor_stream import SensorStream, channels_of
 from hardware.servo_channel import ServoChannel
-from hardware.web_view import RateMeter, SnapshotSink, ViewSnapshot
+from hardware.web_view import LiveViews, SnapshotSink, ViewSnapshot
 from sensing.magnetometer import max_field_step_uT
 from sensing.pipeline import SensingPipeline, SensingResult
 
@@ -140,8 +140,8 @@ class Deployer:
         if self.log.previous is not None:
             print(f"deploy: the previous log at {log.path} was kept as {self.log.previous.name}", flush=True)
         self.needs_angle = reads_ankle_angle(controller.observation_names)
-        self.dry_run, self.live = dry_run, live
-        self.view = view
+        self.dry_run = dry_run
+        self.views = LiveViews(view, live, hw.view.update_hz)
         self.tare_s = tare_s  # start-up rest for the tare (sensing/tare.py); 0: none
         self.tare_reference_uT: np.ndarray | None = None
         self.damper = Damper(cfg.damper, cfg.servo)
@@ -159,11 +159,7 @@ class Deployer:
         self.last_frame_s = -math.inf  # loop time of the last fresh frame, trusted or not
         self.previous_ankle: tuple[float, float] | None = None  # (time s, deg)
         self.loop = ControlLoop(hw.loop_rate_hz)
-        self.snapshot: ViewSnapshot | None = None
         self.response_s: list[float] = []  # per frame: loop wake-up to command written
-        self._next_show_s = -math.inf
-        self._show_every_s = 1.0 / hw.view.update_hz
-        self.rate = RateMeter()
         self.last_sensed: Sensed | None = None  # the last fresh frame's sensing, for the views
 
     def _warm_up(self) -> None:
@@ -367,14 +363,12 @@ class Deployer:
         self._log(self.loop.now_s(), None, None, None, self.guard.safe_servo_deg, written > 0)
 
     def _show(self, now_s: float, command: float, valve_deg: float) -> None:
-        """The live views, at most `view.update_hz` times a second, from any cycle (so a stall
-        shows as SAFE at once), with the forces and stance of the last fresh frame; never waits."""
-        if now_s < self._next_show_s or not (self.live or self.view is not None):
+        """The live views (when due), with the forces and stance of the last fresh frame."""
+        if not self.views.due(now_s):
             return
-        self._next_show_s = now_s + self._show_every_s
         stats = self.loop.stats
         last = self.last_sensed.result if self.last_sensed is not None else None
-        self.snapshot = ViewSnapshot(
+        snapshot = ViewSnapshot(
             source="deploy",
             t_s=now_s,
             force_rear_N=last.force_rear_N if last is not None else math.nan,
@@ -383,17 +377,13 @@ class Deployer:
             servo_deg=command,
             valve_deg=valve_deg,
             in_safe=self.guard.in_safe,
-            rate_hz=self.rate.update(stats.cycles, now_s),
+            rate_hz=self.views.rate.update(stats.cycles, now_s),
             misses=stats.misses,
             drops=sum(self.sensors.drops().values()),
             backlog=self.sensors.backlog_frames,
             watchdog_trips=self.guard.counters.watchdog_trips,
         )
-        if self.view is not None:
-            self.view.publish(self.snapshot)
-        if self.live:
-            sys.stderr.write(self.snapshot.line())
-            sys.stderr.flush()
+        self.views.show(snapshot)
 
     def _wake_by(self) -> float:
         """The watchdog's expiry while controlling: the loop wakes then even between ticks."""
@@ -425,8 +415,7 @@ class Deployer:
             try:
                 self._stop_safe()  # whatever happened
             finally:
-                if self.live:
-                    sys.stderr.write("\n")
+                self.views.end()
         c = self.guard.counters
         response_ms = 1e3 * np.array(self.response_s or [np.nan])
         loop = stats.summary() | {

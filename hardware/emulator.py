@@ -70,7 +70,7 @@ from hardware.hardware_config import HardwareConfig
 from hardware.loop import steady_heap
 from hardware.safety import safe_servo_deg
 from hardware.walk_model import StrideSamples, WalkModel
-from hardware.web_view import RateMeter, SnapshotSink, ViewSnapshot
+from hardware.web_view import LiveViews, SnapshotSink, ViewSnapshot
 from sensing.stance import Stance, classify
 
 COMMAND_TIMEOUT_S = 0.1  # the servo firmware's: no command this long, the safe angle
@@ -197,7 +197,7 @@ class Emulator:
     ) -> None:
         self.cfg, self.hw = cfg, hw
         self.frame_rate_hz = frame_rate_hz or cfg.integrator.control_rate_hz
-        self.view = view
+        self.views = LiveViews(view, False, hw.view.update_hz)
         self.stance_cfg = cfg.sensing.stance
         self.damper = Damper(cfg.damper, cfg.servo)
         self.faults = faults or Faults()
@@ -234,7 +234,6 @@ class Emulator:
         self.command_timeouts = 0
         self.dropped_frames = 0
         self.late_frames = 0
-        self.rate = RateMeter()
         session_rng = np.random.default_rng(int(self.rng.integers(2**63)))
         self.walk = WalkModel(cfg, self.batch, session_rng, rest_s)
         # a frame carries the walk as it was this long before it leaves (a board's conversion and
@@ -382,7 +381,7 @@ class Emulator:
         step_period = 1.0 / self.cfg.integrator.control_rate_hz
         frame_period = 1.0 / self.frame_rate_hz
         t0 = time.perf_counter()
-        next_step = next_frame = last_step = next_show = t0
+        next_step = next_frame = last_step = t0
         while True:
             now = time.perf_counter()
             t = now - t0
@@ -410,9 +409,8 @@ class Emulator:
                     self.sensor.write(frame)
                 if not self.unplugged:
                     self._answer_hellos()
-            if self.view is not None and now >= next_show:
-                next_show = now + 1.0 / self.hw.view.update_hz
-                self._show(t)
+            if self.views.due(t):
+                self.views.show(self._snapshot(t))
             wait = max(0.0, min(next_step, next_frame) - time.perf_counter())
             ready, _, _ = select.select([self.servo.fileno()], [], [], wait)
             if ready:
@@ -428,28 +426,26 @@ class Emulator:
             self.command_deg = self.safe_deg
         self.timed_out = silent
 
-    def _show(self, t_s: float) -> None:
+    def _snapshot(self, t_s: float) -> ViewSnapshot:
         """The emulator's side on the live view: true forces, the command it applies."""
         rear, fore = (self.truth[-1][2], self.truth[-1][3]) if self.truth else (np.nan, np.nan)
         stance = (
             Stance(int(classify(rear_N=rear, fore_N=fore, cfg=self.stance_cfg))).label if self.truth else ""
         )
-        self.view.publish(
-            ViewSnapshot(
-                source="emulate",
-                t_s=t_s,
-                force_rear_N=float(rear),
-                force_fore_N=float(fore),
-                stance=stance,
-                servo_deg=self.command_deg,
-                valve_deg=float(self.damper.damper_deg_from_servo(self.command_deg)),
-                in_safe=self.timed_out,
-                rate_hz=self.rate.update(self.seq, t_s),
-                misses=self.late_frames,
-                drops=self.dropped_frames,
-                backlog=0,
-                watchdog_trips=self.command_timeouts,
-            )
+        return ViewSnapshot(
+            source="emulate",
+            t_s=t_s,
+            force_rear_N=float(rear),
+            force_fore_N=float(fore),
+            stance=stance,
+            servo_deg=self.command_deg,
+            valve_deg=float(self.damper.damper_deg_from_servo(self.command_deg)),
+            in_safe=self.timed_out,
+            rate_hz=self.views.rate.update(self.seq, t_s),
+            misses=self.late_frames,
+            drops=self.dropped_frames,
+            backlog=0,
+            watchdog_trips=self.command_timeouts,
         )
 
     def close(self) -> None:

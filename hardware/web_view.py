@@ -108,6 +108,39 @@ class SnapshotSink(Protocol):
     def publish(self, snapshot: ViewSnapshot) -> None: ...
 
 
+class LiveViews:
+    """A running loop's live views, the browser view's sink and the terminal line: fed at most
+    `update_hz` times a second from any cycle (so a stall shows at once), never waiting;
+    `rate` turns the loop's own count (cycles, frames) into a rate for them."""
+
+    def __init__(self, sink: SnapshotSink | None, terminal: bool, update_hz: float) -> None:
+        self.sink, self.terminal = sink, terminal
+        self.every_s = 1.0 / update_hz
+        self.next_s = -math.inf
+        self.rate = RateMeter()
+        self.latest: ViewSnapshot | None = None
+
+    def due(self, now_s: float) -> bool:
+        """Whether a snapshot is wanted at loop time now_s (then the next one a period on)."""
+        if (self.sink is None and not self.terminal) or now_s < self.next_s:
+            return False
+        self.next_s = now_s + self.every_s
+        return True
+
+    def show(self, snapshot: ViewSnapshot) -> None:
+        self.latest = snapshot
+        if self.sink is not None:
+            self.sink.publish(snapshot)
+        if self.terminal:
+            sys.stderr.write(snapshot.line())
+            sys.stderr.flush()
+
+    def end(self) -> None:
+        """The terminal line's end (after the loop)."""
+        if self.terminal:
+            sys.stderr.write("\n")
+
+
 class _IPv6Server(ThreadingHTTPServer):
     """The server on an IPv6 address (`view.host: "::1"`)."""
 
