@@ -466,7 +466,8 @@ def test_a_c3d_without_model_outputs_is_one_line(tmp_path, capsys):
     assert "no point 'RAnkleAngles' (the lab model's output); points include" in err and "\n" not in err
 
 
-def test_many_trials_give_one_condition_per_subject_and_trial_and_a_set_per_subject(tmp_path, capsys):
+def three_trials_csv(tmp_path):
+    """Two subjects' trials: S01's walk (OpenSim, both feet, the model's mass), S02's (a C3D, 81.5 kg)."""
     pig = write_pig_c3d(tmp_path / "pig.c3d")
     trials = tmp_path / "trials.csv"
     rows = [
@@ -476,7 +477,11 @@ def test_many_trials_give_one_condition_per_subject_and_trial_and_a_set_per_subj
         f"S02,walk7,r,,,,{pig},,81.5",
     ]
     trials.write_text("\n".join(rows) + "\n")
-    out = tmp_path / "lab"
+    return trials
+
+
+def test_many_trials_give_one_condition_per_subject_and_trial_with_its_mass(tmp_path, capsys):
+    trials, out = three_trials_csv(tmp_path), tmp_path / "lab"
     assert main([*trials_args(trials, out), "--body-mass-kg", "80", "--side", "l"]) == 2  # one trial's
     err = capsys.readouterr().err
     assert "--trials: --side, --body-mass-kg describe one trial; give them in the trials CSV" in err
@@ -485,6 +490,11 @@ def test_many_trials_give_one_condition_per_subject_and_trial_and_a_set_per_subj
     assert list(meta.conditions) == ["S01_walk1_r", "S01_walk1_l", "S02_walk7_r"]
     assert [c.subject for c in meta.conditions.values()] == ["S01", "S01", "S02"]
     assert [c.body_mass_kg for c in meta.conditions.values()] == [MASS_KG, MASS_KG, 81.5]
+
+
+def test_scenario_sets_draw_a_lab_datasets_subjects_at_their_own_mass(tmp_path, capsys):
+    out = tmp_path / "lab"
+    assert main(trials_args(three_trials_csv(tmp_path), out)) == 0
     capsys.readouterr()
     sets = tmp_path / "sets"
     sets.mkdir()
