@@ -21,6 +21,7 @@ The entry point for other code is `train` (sweeps subscribe to evaluations throu
 from __future__ import annotations
 
 import csv
+import logging
 import re
 import shutil
 import signal
@@ -518,9 +519,16 @@ def episode_rewards(run_dir: Path) -> np.ndarray:
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     points = []
-    for events in sorted((Path(run_dir) / "tb").glob("run_*")):
-        acc = EventAccumulator(str(events))
-        acc.Reload()
-        if "rollout/ep_rew_mean" in acc.Tags()["scalars"]:
-            points += [(e.step, e.value) for e in acc.Scalars("rollout/ep_rew_mean")]
+    # a resumed run's start marker makes TensorBoard drop the discarded steps' events, which
+    # it reports as a warning of its own: expected here, not a thing to tell the user
+    quiet = logging.getLogger("tensorboard")
+    level, quiet.level = quiet.level, logging.ERROR
+    try:
+        for events in sorted((Path(run_dir) / "tb").glob("run_*")):
+            acc = EventAccumulator(str(events))
+            acc.Reload()
+            if "rollout/ep_rew_mean" in acc.Tags()["scalars"]:
+                points += [(e.step, e.value) for e in acc.Scalars("rollout/ep_rew_mean")]
+    finally:
+        quiet.level = level
     return np.array(sorted(points))
