@@ -215,37 +215,21 @@ class ProjectConfig(DynamicsConfig):
         past validation, so it never counts as set); setting it apart is refused. Every
         later assignment, in any section, is checked across the whole configuration as a
         file would be, and the threshold follows contact_N (`watch_assignments`)."""
-        contact, phase = self.sensing.stance.contact_N, self.controllers.phase_estimate
-        if "heel_strike_N" in phase.model_fields_set and phase.heel_strike_N != contact:
-            raise ValueError(
-                f"controllers.phase_estimate.heel_strike_N={phase.heel_strike_N:g}: the foot-loaded "
-                f"threshold has one setting, sensing.stance.contact_N ({contact:g}); set that instead"
-            )
-        self._derive()
+        self.controllers.phase_estimate.follow_contact(self.sensing.stance.contact_N)
         self.watch_assignments(self._check_across)
         return self
 
-    def _derive(self) -> None:
-        phase = self.controllers.phase_estimate
-        phase.__dict__["heel_strike_N"] = self.sensing.stance.contact_N
-        phase.model_fields_set.discard("heel_strike_N")
-
     def _check_across(self) -> None:
         """After an assignment: the configuration as a whole, as `load_config` checks a file
-        (the derived threshold left out, then derived again)."""
-        phase, contact = self.controllers.phase_estimate, self.sensing.stance.contact_N
-        if "heel_strike_N" in phase.model_fields_set and phase.heel_strike_N != contact:
-            raise ConfigError(
-                f"controllers.phase_estimate.heel_strike_N={phase.heel_strike_N:g}: derived from "
-                f"sensing.stance.contact_N ({contact:g}); set that instead"
-            )
+        (the derived threshold left out), then the threshold derived again."""
         derived = {"controllers": {"phase_estimate": {"heel_strike_N"}}}
         try:
             type(self).model_validate(self.model_dump(exclude=derived))
+            self.controllers.phase_estimate.follow_contact(self.sensing.stance.contact_N)
         except ValidationError as err:
             raise ConfigError(format_validation_error(err, type(self), "assignment")) from None
-        self._derive()
-
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
 
 
 DEFAULT_PROJECT_YAML = "configs/paper.yaml"  # every command's --config default: the paper's setup

@@ -202,6 +202,18 @@ class PhaseEstimateConfig(StrictModel):
     # the step that first read it (the first version; up to one control step late)
     strike_timing: Literal["interpolated", "step"] = "interpolated"
 
+    def follow_contact(self, contact_N: float) -> None:
+        """`heel_strike_N` is derived from the one foot-loaded setting, sensing.stance.
+        contact_N: refused when set apart from it, else written past validation, so that it
+        never counts as set (a dumped configuration read back is not "set apart")."""
+        if "heel_strike_N" in self.model_fields_set and self.heel_strike_N != contact_N:
+            raise ValueError(
+                f"controllers.phase_estimate.heel_strike_N={self.heel_strike_N:g}: derived from "
+                f"sensing.stance.contact_N ({contact_N:g}), the one foot-loaded setting; set that instead"
+            )
+        self.__dict__["heel_strike_N"] = contact_N
+        self.model_fields_set.discard("heel_strike_N")
+
 
 class EncoderConfig(StrictModel):
     """How the ankle angle and velocity reach the observation: the encoder's resolution (0:

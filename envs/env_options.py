@@ -16,9 +16,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from pydantic import model_validator
+
 from configs.loader import load_model
 from configs.schema import ConfigError, StrictModel
 from envs.env_config import DynamicsConfig, EnvConfig, FeedforwardConfig, PhaseEstimateConfig
+from sensing.sensing_config import StanceConfig
 
 
 class EnvControllers(StrictModel):
@@ -32,12 +35,21 @@ class EnvControllers(StrictModel):
 
 
 class EnvFileConfig(DynamicsConfig):
-    """A project YAML as the environment reads it (the command-line sections pass unread)."""
+    """A project YAML as the environment reads it (the command-line sections pass unread, but
+    for sensing.stance.contact_N, from which the sensed phase's heel-strike threshold derives)."""
 
     env: EnvConfig = EnvConfig()
     seed: int | None = None
     controllers: EnvControllers = EnvControllers()
     sensing: dict[str, Any] = {}
+
+    @model_validator(mode="after")
+    def _one_foot_loaded_setting(self) -> EnvFileConfig:
+        stance = self.sensing.get("stance", {})
+        given = stance.get("contact_N") if isinstance(stance, dict) else None
+        contact = StanceConfig() if given is None else StanceConfig(contact_N=given)
+        self.controllers.phase_estimate.follow_contact(contact.contact_N)
+        return self
 
 
 class EnvSetup(NamedTuple):

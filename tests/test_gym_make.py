@@ -124,3 +124,14 @@ def test_record_video_writes_an_episode(tmp_path):
     env.close()
     videos = list((tmp_path / "video").glob("*.mp4"))
     assert len(videos) == 1 and videos[0].stat().st_size > 5_000
+
+
+def test_the_env_derives_its_heel_strike_threshold_from_contact_n_as_the_commands_do():
+    from configs.schema import ConfigError
+
+    env = gym.make("SemiActiveAnkle-v0", config={"sensing": {"stance": {"contact_N": 65}}}).unwrapped
+    assert env.core.phase_cfg.heel_strike_N == 65.0
+    project = load_config(None, ["sensing.stance.contact_N=65"])
+    assert env.core.phase_cfg.heel_strike_N == project.controllers.phase_estimate.heel_strike_N
+    with pytest.raises(ConfigError, match="heel_strike_N=70: derived from sensing.stance.contact_N"):
+        gym.make("SemiActiveAnkle-v0", config={"controllers": {"phase_estimate": {"heel_strike_N": 70}}})
