@@ -12,8 +12,6 @@ and the refusal is counted with its reason.
 
 from __future__ import annotations
 
-import csv
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,6 +19,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from envs.gait_dataset import PCT_GRID, ConditionMeta
+from envs.gait_import import csv_records
 from envs.opensim_storage import LabFileError
 from sensing.tables import csv_dict_rows, open_csv
 
@@ -126,17 +125,6 @@ def events_from_lists(strikes: str, offs: str) -> GaitEvents:
     return GaitEvents(
         np.sort(_times(strikes, "--foot-strikes")), np.sort(_times(offs, "--foot-offs")), "the event lists"
     )
-
-
-def csv_records(path: Path, reader: csv.DictReader) -> Iterator[tuple[int, dict[str, str]]]:
-    """Each row of a lab CSV as (line, {column: stripped cell}); a cell past the header is
-    refused (its value belongs to no column and would be lost)."""
-    for raw in reader:
-        if any((cell or "").strip() for cell in raw.get(None) or []):  # csv keeps extra cells under None
-            raise LabFileError(
-                f"{path}:{reader.line_num}: more cells than the header's {len(reader.fieldnames or [])}"
-            )
-        yield reader.line_num, {k.strip(): (v or "").strip() for k, v in raw.items() if k}
 
 
 def events_from_csv(path: Path, side: str) -> GaitEvents:

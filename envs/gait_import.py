@@ -17,6 +17,7 @@ import math
 import os
 import shutil
 import uuid
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -161,6 +162,41 @@ def read_quantity_csv(
     return pct, {c: (units[c], values[:, index[c]]) for c in columns}
 
 
+def csv_records(path: Path, reader: csv.DictReader) -> Iterator[tuple[int, dict[str, str]]]:
+    """Each row of a DictReader as (the file's line, {column: stripped cell}); blank lines are
+    skipped, and a value past the header is refused (check_row_length), never dropped."""
+    for raw in reader:
+        line = reader.line_num  # the file's line (DictReader skips blank ones)
+        if None in raw:  # DictReader's key for cells past the header
+            header = list(reader.fieldnames or [])
+            check_row_length(path, line, [*(raw[h] or "" for h in header), *raw[None]], header)
+        yield line, {k.strip(): (v or "").strip() for k, v in raw.items() if k}
+
+
+def _meta_entry(path: Path, line: int, row: dict[str, str]) -> dict[str, float]:
+    """One metadata row's numbers (stance_fraction given as stance_pct), checked in range."""
+    entry = {}
+    for c in ("body_mass_kg", "stride_time_s", "stance_pct", "stance_fraction", "walking_speed_m_s",
+              "stride_time_sd_s"):  # fmt: skip
+        if row.get(c):
+            try:
+                entry[c] = float(row[c])
+            except ValueError:
+                raise CsvFormatError(f"{path}:{line}: column {c}: {row[c][:40]!r} is not a number") from None
+            if not math.isfinite(entry[c]):
+                raise CsvFormatError(f"{path}:{line}: column {c}: NaN or infinite value")
+    for c in ("body_mass_kg", "stride_time_s"):
+        if c not in entry:
+            raise CsvFormatError(f"{path}:{line}: column {c}: empty for condition {row['condition']!r}")
+    if "stance_pct" not in entry:
+        if "stance_fraction" not in entry:
+            raise CsvFormatError(f"{path}:{line}: column stance_pct/stance_fraction: empty")
+        entry["stance_pct"] = 100.0 * entry.pop("stance_fraction")
+    entry.pop("stance_fraction", None)
+    _check_meta_ranges(path, line, row, entry)
+    return entry
+
+
 def read_meta_csv(
     path: Path, conditions: list[str], reference: Path | None = None
 ) -> dict[str, dict[str, float]]:
@@ -182,11 +218,7 @@ def read_meta_csv(
             )
         table: dict[str, dict[str, float]] = {}
         first_line: dict[str, int] = {}
-        for raw in reader:
-            line = reader.line_num  # the file's line (DictReader skips blank ones)
-            if None in raw:  # DictReader's key for cells past the header
-                check_row_length(path, line, [*(raw[h] for h in reader.fieldnames), *raw[None]], header)
-            row = {k.strip(): (v or "").strip() for k, v in raw.items() if k}
+        for line, row in csv_records(path, reader):
             condition = row["condition"]
             if condition in first_line:
                 raise CsvFormatError(
@@ -199,34 +231,7 @@ def read_meta_csv(
                     f"{path}:{line}: columns stance_pct and stance_fraction: both given "
                     f"({row['stance_pct']!r} and {row['stance_fraction']!r}); give one of them per row"
                 )
-            entry = {}
-            for c in (
-                "body_mass_kg",
-                "stride_time_s",
-                "stance_pct",
-                "stance_fraction",
-                "walking_speed_m_s",
-                "stride_time_sd_s",
-            ):
-                if row.get(c):
-                    try:
-                        entry[c] = float(row[c])
-                    except ValueError:
-                        raise CsvFormatError(
-                            f"{path}:{line}: column {c}: {row[c][:40]!r} is not a number"
-                        ) from None
-                    if not math.isfinite(entry[c]):
-                        raise CsvFormatError(f"{path}:{line}: column {c}: NaN or infinite value")
-            for c in ("body_mass_kg", "stride_time_s"):
-                if c not in entry:
-                    raise CsvFormatError(f"{path}:{line}: column {c}: empty for condition {condition!r}")
-            if "stance_pct" not in entry:
-                if "stance_fraction" not in entry:
-                    raise CsvFormatError(f"{path}:{line}: column stance_pct/stance_fraction: empty")
-                entry["stance_pct"] = 100.0 * entry.pop("stance_fraction")
-            entry.pop("stance_fraction", None)
-            _check_meta_ranges(path, line, row, entry)
-            table[condition] = entry
+            table[condition] = _meta_entry(path, line, row)
     known = set(conditions)
     unknown = [c for c in table if c not in known]
     if unknown:

@@ -27,13 +27,12 @@ from envs.gait_events import (
     GaitEvents,
     Stride,
     StrideCut,
-    csv_records,
     cut_strides,
     events_from_csv,
     events_from_force,
     events_from_lists,
 )
-from envs.gait_import import write_dataset
+from envs.gait_import import csv_records, write_dataset
 from envs.opensim_storage import LabFileError, Storage, model_mass_kg, read_storage
 
 KEEP = ("each", "mean")

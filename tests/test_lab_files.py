@@ -285,7 +285,7 @@ def test_events_from_a_list_or_a_file_and_out_of_order_ones_are_refused_and_coun
     extra = tmp_path / "extra.csv"  # a value past the header belongs to no column: refused, not dropped
     extra.write_text("time_s,event\n0.6182,Foot Strike,r\n")
     assert main(opensim_args(tmp_path / "extra", "--events", str(extra), grf=None)) == 2
-    assert f"{extra}:2: more cells than the header's 2" in capsys.readouterr().err
+    assert f"{extra}:2: 3 cells, header has 2; cell 3 ('r') is past the last" in capsys.readouterr().err
     latin = tmp_path / "latin.csv"
     latin.write_bytes("time_s,event\n0.6182,Fu\xdfkontakt\n".encode("latin-1"))
     assert main(opensim_args(tmp_path / "latin", "--events", str(latin), grf=None)) == 2
