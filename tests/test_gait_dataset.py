@@ -513,16 +513,14 @@ def test_a_50_mb_csv_cell_is_refused_naming_the_file_and_line(tmp_path, capsys):
 
 
 def test_an_import_of_100k_subject_columns_is_refused_at_the_header(tmp_path, capsys):
-    import time
-
     base = importer_inputs(tmp_path)
     names = [f"S{k}" for k in range(100_000)]
     quantity_csv(tmp_path / "angle.csv", names, rows=3, fn=lambda j, p: 0.0)
-    start = time.perf_counter()
+    with (tmp_path / "angle.csv").open("a") as f:
+        f.write("not,a,number\n")  # a body line read first would be refused for this instead
     assert main([*base, "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "100000 subject or trial columns; at most 2000" in err
-    assert time.perf_counter() - start < 2.0
 
 
 def test_an_import_at_the_column_limit_runs_in_linear_time(tmp_path):
