@@ -6,8 +6,9 @@ default) for at least 50 ms, its foot strike and foot off the threshold crossing
 interpolated between samples. A stride runs from one foot strike to the next of the same foot
 with exactly one foot off between them; it is normalised to 101 points (0..100 % of the
 cycle) by linear interpolation in time. A stride whose events are missing or out of order, that
-the recorded curves do not cover, or whose timing the dataset format cannot hold is refused,
-and the refusal is counted with its reason.
+the recorded curves do not cover (or cover with fewer than 20 samples or with invalid ones), or
+whose timing the dataset format cannot hold is refused, and the refusal is counted with its
+reason.
 """
 
 from __future__ import annotations
