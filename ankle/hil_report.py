@@ -2,7 +2,11 @@
 (`make hil`) walks `ankle emulate --board simavr` under the unchanged `ankle deploy`, then
 compares, on the same walk and seed, the ankle's RMSE over 10-55 % of each stride with
 `ankle simulate` and the sensed forces with the truth, and times the chain from a frame's
-conversion to the servo pulse that carries its command (docs/hardware-in-the-loop.md)."""
+conversion to the servo pulse that carries its command (docs/hardware-in-the-loop.md).
+
+Every arm runs under one project configuration (`--config` and its `--set`s): the emulator
+and the deployer get it on their command lines and `ankle simulate` loads the same, so the
+three differ only in what they are meant to (the boards, the sensing, the host)."""
 
 from __future__ import annotations
 
@@ -17,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.plots import save
-from agents.project_config import load_config
+from agents.project_config import DEFAULT_PROJECT_YAML, ProjectConfig, load_config
 from ankle.simulate import simulate
 from envs.metrics import EARLY_MID_STANCE_PCT
 from hardware.review import force_error_by_stride, read_truth
@@ -81,28 +85,59 @@ def chain_latency_s(chain: dict, travel_deg: float) -> dict[str, np.ndarray]:
     return {k: np.array(v) for k, v in hops.items()}
 
 
-def run_walk(out: Path, board: str, duration_s: float, seed: int, quick: list[str]) -> dict[str, Path]:
-    """`ankle emulate --board BOARD` and `ankle deploy feedforward:sensed` for duration_s of
-    walking after a 0.5 s rest; their files in `out` (named after the board)."""
-    cli = [sys.executable, "-m", "ankle.cli"]
-    truth, log = out / f"{board}-truth.csv", out / f"{board}-deploy.csv"
+def arm_arguments(config: Path, sets: list[str]) -> list[str]:
+    """The project configuration every arm runs under, as `ankle emulate` and `ankle deploy`
+    take it on their command lines (`arm_config` loads the same for `ankle simulate`)."""
+    return ["--config", str(config), *(arg for text in sets for arg in ("--set", text))]
+
+
+def arm_config(config: Path, sets: list[str], seed: int) -> ProjectConfig:
+    """The configuration `ankle simulate` runs the comparison under: the walks' own."""
+    return load_config(config, [*sets, f"seed={seed}"])
+
+
+CLI = [sys.executable, "-m", "ankle.cli"]
+
+
+def emulate_command(out: Path, board: str, duration_s: float, seed: int, arm: list[str]) -> list[str]:
+    """`ankle emulate --board BOARD` for duration_s of walking after a 0.5 s rest, under `arm`
+    (arm_arguments, then --hw-set ...); its truth in `out`, named after the board."""
+    return [
+        *CLI, "emulate", "--board", board, "--duration", str(duration_s + 0.5), "--rest-s", "0.5",
+        "--clock-from-first-command", "--seed", str(seed), "--truth", str(out / f"{board}-truth.csv"), *arm,
+    ]
+
+
+def deploy_command(
+    out: Path, board: str, duration_s: float, ports: dict[str, str], arm: list[str]
+) -> list[str]:
+    """`ankle deploy feedforward:sensed` on the ports the emulator printed, under the same `arm`."""
+    return [
+        *CLI, "deploy", "--controller", "feedforward:sensed", "--sensor-port", ports["sensor_port"],
+        "--servo-port", ports["servo_port"], "--duration", str(duration_s + 5.0),
+        "--log", str(out / f"{board}-deploy.csv"), "--quiet", *arm,
+    ]
+
+
+def run_walk(out: Path, board: str, duration_s: float, seed: int, arm: list[str]) -> dict[str, Path]:
+    """The emulator and the deployer on one board; their files in `out` (named after the board)."""
     emulate = subprocess.Popen(
-        [*cli, "emulate", "--board", board, "--duration", str(duration_s + 0.5), "--rest-s", "0.5",
-         "--clock-from-first-command", "--seed", str(seed), "--truth", str(truth), *quick],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        emulate_command(out, board, duration_s, seed, arm), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True,
     )
     ports = json.loads(emulate.stdout.readline())
     deploy = subprocess.run(
-        [*cli, "deploy", "--controller", "feedforward:sensed", "--sensor-port", ports["sensor_port"],
-         "--servo-port", ports["servo_port"], "--duration", str(duration_s + 5.0), "--log", str(log),
-         "--quiet", *quick],
-        capture_output=True, text=True, timeout=duration_s + 120,
+        deploy_command(out, board, duration_s, ports, arm), capture_output=True, text=True,
+        timeout=duration_s + 120,
     )
     _, emulate_err = emulate.communicate(timeout=60)
     (out / f"{board}-deploy.txt").write_text(deploy.stdout + deploy.stderr)
     (out / f"{board}-emulate.txt").write_text(emulate_err)
-    files = {"truth": truth, "log": log, "steps": truth.with_suffix(".steps.csv")}
-    return {**files, "chain": truth.with_suffix(".chain.json")}
+    truth = out / f"{board}-truth.csv"
+    return {
+        "truth": truth, "log": out / f"{board}-deploy.csv", "steps": truth.with_suffix(".steps.csv"),
+        "chain": truth.with_suffix(".chain.json"),
+    }
 
 
 def force_rmse_N(files: dict[str, Path]) -> tuple[np.ndarray, int]:
@@ -114,11 +149,12 @@ def force_rmse_N(files: dict[str, Path]) -> tuple[np.ndarray, int]:
     return np.sqrt(np.mean(error**2, axis=0)), len(error)
 
 
-def report(runs: dict[str, dict[str, Path]], seed: int, quick: list[str], out: Path) -> list[str]:
-    """The agreement and latency lines, and a figure (out/hil.png)."""
+def report(runs: dict[str, dict[str, Path]], cfg: ProjectConfig, config_name: str, out: Path) -> list[str]:
+    """The agreement and latency lines, and a figure (out/hil.png), for walks run under `cfg`
+    (arm_config: `ankle simulate` runs under it too)."""
     import matplotlib.pyplot as plt
 
-    cfg = load_config(None, [v for k, v in zip(quick[::2], quick[1::2]) if k == "--set"] + [f"seed={seed}"])
+    seed = cfg.seed
     steps = {b: np.loadtxt(f["steps"], delimiter=",", skiprows=1, ndmin=2) for b, f in runs.items()}
     rmse = {b: stride_rmse_10_55(v) for b, v in steps.items()}
     n = min(len(v) for v in rmse.values())
@@ -133,8 +169,9 @@ def report(runs: dict[str, dict[str, Path]], seed: int, quick: list[str], out: P
     lines = [
         f"{n} strides, seed {seed}, `ankle deploy feedforward:sensed`: RMSE 10-55 % with both firmwares in "
         f"simavr {fil.mean():.3f} deg, with the Python boards {emulated.mean():.3f} deg (difference "
-        f"{diff.mean():+.3f}, per stride at most {np.abs(diff).max():.3f}); `ankle simulate` (no deployer, "
-        f"the env's Gaussian force error) {simulated.mean():.3f} deg",
+        f"{diff.mean():+.3f}, per stride at most {np.abs(diff).max():.3f}); `ankle simulate` under the same "
+        f"configuration ({config_name}; no deployer: the env's Gaussian force error, simulated time) "
+        f"{simulated.mean():.3f} deg",
         *(
             f"sensed forces against the truth, {b} boards ({k} frames): RMSE rear {v[0]:.1f} N, "
             f"fore {v[1]:.1f} N"
@@ -174,6 +211,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=30.0, help="seconds of walking")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--config", type=Path, default=Path(DEFAULT_PROJECT_YAML),
+        help="project YAML of every arm: emulator, deployer and ankle simulate (default: %(default)s)",
+    )
     parser.add_argument("--out", type=Path, default=None, help="folder for the run (default: a temp dir)")
     parser.add_argument(
         "--realtime-priority", type=int, default=0,
@@ -183,11 +224,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     out = args.out or Path(tempfile.mkdtemp(prefix="ankle-hil-"))
     out.mkdir(parents=True, exist_ok=True)
-    quick = ["--set", "sensing.force_model.epochs=50"]
-    quick += ["--hw-set", f"realtime_priority={args.realtime_priority}"]
-    subprocess.run([sys.executable, "-m", "ankle.cli", "emulate", "--make-force-models", *quick], check=True)
-    runs = {board: run_walk(out, board, args.duration, args.seed, quick) for board in ("simavr", "python")}
-    lines = report(runs, args.seed, quick, out)
+    sets = ["sensing.force_model.epochs=50"]
+    arm = [*arm_arguments(args.config, sets), "--hw-set", f"realtime_priority={args.realtime_priority}"]
+    subprocess.run([*CLI, "emulate", "--make-force-models", *arm], check=True)
+    runs = {board: run_walk(out, board, args.duration, args.seed, arm) for board in ("simavr", "python")}
+    lines = report(runs, arm_config(args.config, sets, args.seed), str(args.config), out)
     (out / "summary.txt").write_text("\n".join(lines) + "\n")
     print("\n".join(lines) + f"\nin {out}")
     return 0

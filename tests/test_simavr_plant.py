@@ -6,8 +6,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import yaml
 
-from ankle.hil_report import chain_latency_s, stride_rmse_10_55
+from ankle.hil_report import (
+    arm_arguments,
+    arm_config,
+    chain_latency_s,
+    deploy_command,
+    emulate_command,
+    stride_rmse_10_55,
+)
 from configs.schema import ConfigError
 from hardware.simavr_plant import parse_board_fault
 from hardware.walk_model import STEP_COLUMNS
@@ -55,6 +63,55 @@ def test_stride_rmse_is_over_10_to_55_percent_of_whole_strides():
     rest = [dict.fromkeys(STEP_COLUMNS, 0.0) | {"stride": -1, "ankle_deg": 99.0}]
     steps = np.array([[r[c] for c in STEP_COLUMNS] for r in rest] + rows)
     assert stride_rmse_10_55(steps) == pytest.approx([2.0, 4.0])  # the last stride may be cut short
+
+
+def test_every_arm_of_the_hil_report_runs_under_one_configuration(tmp_path):
+    """The emulator, the deployer and `ankle simulate` of `make hil` get one configuration: its
+    simulate arm once loaded the built-in defaults, whose feedforward schedule was not the
+    deployer's paper.yaml (11.41 deg against the walks' 2.64). A file with a schedule of its own
+    must reach all three."""
+    from agents.project_config import load_config
+    from ankle.cli import build_parser
+    from ankle.hardware_commands import deploy_config_path
+
+    config = tmp_path / "other.yaml"
+    schedule = [{"gait_pct": 0.0, "damper_deg": 10.0}, {"gait_pct": 30.0, "damper_deg": 250.0}]
+    config.write_text(yaml.safe_dump({"controllers": {"feedforward": {"points": schedule}}}))
+    sets = ["sensing.force_model.epochs=50", "ankle.inertia_kg_m2=0.02"]
+    arm = [*arm_arguments(config, sets), "--hw-set", "realtime_priority=0"]
+    parser = build_parser()
+    emulate = parser.parse_args(emulate_command(tmp_path, "python", 30.0, 0, arm)[3:])
+    ports = {"sensor_port": "a", "servo_port": "b"}
+    deploy = parser.parse_args(deploy_command(tmp_path, "python", 30.0, ports, arm)[3:])
+    walked = load_config(emulate.config, emulate.overrides).model_copy(update={"seed": emulate.seed})
+    deployed = load_config(deploy_config_path(deploy.config, deploy.controller), deploy.overrides)
+    simulated = arm_config(config, sets, seed=0)
+    assert walked == deployed == simulated
+    assert [p.damper_deg for p in simulated.controllers.feedforward.points] == [10.0, 250.0]
+    assert simulated.ankle.inertia_kg_m2 == 0.02
+
+
+def test_the_hil_stride_rmse_of_a_walk_is_ankle_simulates_on_the_same_walk(paper_cfg):
+    """The walk model stepped under feedforward:sensed on the env's own sensed forces, scored
+    from its control steps as `make hil` scores the boards' walks, gives `ankle simulate`'s
+    per-stride RMSE: the two metrics share the reference, the window and the strides."""
+    from agents.registry import make_controller
+    from agents.rollout import reading_of
+    from ankle.simulate import simulate
+    from envs.simulator import AnkleBatch
+    from hardware.walk_model import WalkModel
+
+    batch = AnkleBatch(paper_cfg.dynamics(), 1)
+    batch.reset(seeds=[paper_cfg.seed])
+    controller = make_controller("feedforward:sensed", paper_cfg)
+    controller.reset(1)
+    walk = WalkModel(paper_cfg, batch, np.random.default_rng(1))
+    while batch.stride_count[0] < 3:
+        reading = reading_of(batch)
+        walk.step(float(controller.act(reading)[0]), np.inf, float(reading.time_s[0]))
+    simulated = [m["rmse_10_55_deg"] for m in simulate(paper_cfg, "feedforward:sensed", 3).metrics]
+    assert stride_rmse_10_55(np.array(walk.steps)) == pytest.approx(simulated, rel=1e-9)
+    assert 1.0 < simulated[0] < 5.0  # the paper's calibrated schedule (2.47 deg), not 11.41
 
 
 @pytest.mark.parametrize(
