@@ -193,8 +193,10 @@ def report(runs: dict[str, dict[str, Path]], cfg: ProjectConfig, config_name: st
     ax_rmse.plot(k, simulated, "^:", label=f"ankle simulate (mean {simulated.mean():.2f})")
     ax_rmse.plot(k, pure, "o-", label=f"deploy, Python boards (mean {pure.mean():.2f})")
     ax_rmse.plot(k, fil, "s--", label=f"deploy, firmware in simavr (mean {fil.mean():.2f})")
-    ax_rmse.set(xlabel="stride", ylabel="RMSE 10-55 % [deg]", title="same walk, same seed")
-    ax_rmse.legend()
+    ax_rmse.set(xlabel="stride", ylabel="RMSE 10-55 % [deg]", title="same walk, seed and configuration")
+    top, bottom = max(fil.max(), pure.max(), simulated.max()), min(fil.min(), pure.min(), simulated.min())
+    ax_rmse.set_ylim(top=top + 0.45 * (top - bottom))  # room for the legend above the strides
+    ax_rmse.legend(loc="upper left", fontsize="small")
     names = [n for n in hops if n != "total" and hops[n].size]
     ax_lat.bar(names, [1e3 * np.median(hops[n]) for n in names])
     for i, n in enumerate(names):
@@ -203,6 +205,7 @@ def report(runs: dict[str, dict[str, Path]], cfg: ProjectConfig, config_name: st
     ax_lat.axhline(1e3 * cfg.servo.latency_s, color="k", ls=":", label="env servo.latency_s")
     ax_lat.set(ylabel="p50 [ms]", title=f"frame to pulse: p50 total {1e3 * np.median(hops['total']):.1f} ms")
     ax_lat.legend()
+    fig.tight_layout()
     save(fig, out / "hil.png")
     return lines
 
