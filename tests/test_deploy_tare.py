@@ -48,7 +48,7 @@ def _stream(sensor: PseudoTerminal, channels: np.ndarray, stop: threading.Event)
         if stop.is_set():
             return
         values = np.hstack([np.full((10, 1), 25.0), row.reshape(10, 3)])
-        sensor.write(encode(PacketType.SENSOR, seq, sensor_payload(values, 0.0, seq)))
+        sensor.write(encode(PacketType.SENSOR, seq, sensor_payload(values, 0.0, 10 * seq)))  # 100 Hz
         time.sleep(0.01)
 
 
