@@ -101,7 +101,7 @@ def test_the_hil_stride_rmse_of_a_walk_is_ankle_simulates_on_the_same_walk(paper
     from envs.simulator import AnkleBatch
     from hardware.walk_model import WalkModel
 
-    batch = AnkleBatch(paper_cfg.dynamics(), 1)
+    batch = AnkleBatch(paper_cfg, 1)
     batch.reset(seeds=[paper_cfg.seed])
     controller = make_controller("feedforward:sensed", paper_cfg)
     controller.reset(1)
