@@ -154,6 +154,18 @@ def _emulate_simavr(args: argparse.Namespace, cfg: ProjectConfig, hw: HardwareCo
     return 0 if plant.returncode == 0 else 1
 
 
+def _check_emulate_args(args: argparse.Namespace) -> None:
+    """Every number of `ankle emulate` in its range and its outputs writable, before it starts."""
+    _check("--duration", args.duration, 0.0, above=True)
+    _check("--drop-fraction", args.drop_fraction, 0.0, 1.0)
+    _check("--garbage-per-s", args.garbage_per_s, 0.0)
+    _check("--frame-rate-hz", args.frame_rate_hz, 0.0, 5000.0, above=True)
+    _check("--rest-s", args.rest_s, 0.0)
+    _check("--frame-age-s", args.frame_age_s, 0.0, 1.0)
+    _check_output("--truth", args.truth)
+    _check_output("--link-dir", args.link_dir, folder=True)
+
+
 def cmd_emulate(args: argparse.Namespace) -> int:
     from agents.interrupt import sigterm_as_ctrl_c
     from agents.scenario_runs import load_scenario
@@ -167,14 +179,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
 
         print(f"simulated-foot force models in {make_simulated_force_models(cfg)}")
         return 0
-    _check("--duration", args.duration, 0.0, above=True)
-    _check("--drop-fraction", args.drop_fraction, 0.0, 1.0)
-    _check("--garbage-per-s", args.garbage_per_s, 0.0)
-    _check("--frame-rate-hz", args.frame_rate_hz, 0.0, 5000.0, above=True)
-    _check("--rest-s", args.rest_s, 0.0)
-    _check("--frame-age-s", args.frame_age_s, 0.0, 1.0)
-    _check_output("--truth", args.truth)
-    _check_output("--link-dir", args.link_dir, folder=True)
+    _check_emulate_args(args)
     hw = load_hardware(args.hardware_config, args.hw_overrides)
     faults = Faults(
         parse_windows("--stall", args.stall),
@@ -332,16 +337,7 @@ def _add_emulate(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="sensor frames per second (default: the control rate)",
     )
-    p.add_argument("--stall", default=None, help="stall windows START:LENGTH[,...] in s")
-    p.add_argument("--unplug", default=None, help="unplug windows START:LENGTH[,...] in s")
-    p.add_argument("--garbage-per-s", type=float, default=0.0, help="garbage bursts per second")
-    p.add_argument("--drop-fraction", type=float, default=0.0, help="share of frames dropped (0..1)")
-    p.add_argument(
-        "--clock-from-first-command",
-        action="store_true",
-        help="count the fault windows and --duration from the first servo command (tests: the "
-        "deployer's start-up does not shift them)",
-    )
+    _emulate_fault_args(p)
     p.add_argument(
         "--rest-s",
         type=float,
@@ -370,6 +366,26 @@ def _add_emulate(sub: argparse._SubParsersAction) -> None:
         help="frames carry the walk this long before they leave (a real board's conversion and "
         "read-out: the simavr streamer's 8.7 ms); 0: as it is",
     )
+    _emulate_board_args(p)
+    p.set_defaults(func=cmd_emulate)
+
+
+def _emulate_fault_args(p: argparse.ArgumentParser) -> None:
+    """The Python boards' faults: stalls, unplugs, garbage, dropped frames, and their clock."""
+    p.add_argument("--stall", default=None, help="stall windows START:LENGTH[,...] in s")
+    p.add_argument("--unplug", default=None, help="unplug windows START:LENGTH[,...] in s")
+    p.add_argument("--garbage-per-s", type=float, default=0.0, help="garbage bursts per second")
+    p.add_argument("--drop-fraction", type=float, default=0.0, help="share of frames dropped (0..1)")
+    p.add_argument(
+        "--clock-from-first-command",
+        action="store_true",
+        help="count the fault windows and --duration from the first servo command (tests: the "
+        "deployer's start-up does not shift them)",
+    )
+
+
+def _emulate_board_args(p: argparse.ArgumentParser) -> None:
+    """Which boards: the Python ones, or both firmwares in simavr (their faults, their build)."""
     p.add_argument(
         "--board",
         choices=["python", "simavr"],
@@ -390,7 +406,6 @@ def _add_emulate(sub: argparse._SubParsersAction) -> None:
         help="--board simavr: chipK-nack|stuck|error, bus-hang, sensor-noise=P, servo-noise=P @START+LENGTH, "
         "or sensor-reset@START (s, on the run's clock); repeatable",
     )
-    p.set_defaults(func=cmd_emulate)
 
 
 def _add_review(sub: argparse._SubParsersAction) -> None:
