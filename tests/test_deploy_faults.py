@@ -522,3 +522,21 @@ def test_a_log_or_a_view_whose_constructor_fails_leaves_nothing_open(tmp_path, m
     with pytest.raises(RuntimeError, match="new thread"):
         WebView(ViewConfig(port=0))
     assert sockets[0].server.socket.fileno() == -1  # closed
+
+
+def test_a_servo_board_that_never_answers_the_handshake_stops_the_deploy_naming_the_port(quick_cfg, tmp_path):
+    from hardware.link import LinkError
+
+    model_dir, _ = force_model_dir(quick_cfg)
+    pipeline = SensingPipeline.load(model_dir / "rear", model_dir / "fore", quick_cfg.sensing.stance)
+    silent = MemoryLink()
+    silent.role, silent.url, silent.last_error = "--servo-port", "/dev/ttyACM1", ""
+    hw = HardwareConfig(link={"handshake_timeout_s": 0.25})
+    with CycleLog(tmp_path / "log.csv", 1) as log:
+        d = Deployer(quick_cfg, hw, Recording(), pipeline, MemoryLink(), silent, log)
+        with pytest.raises(LinkError, match=r"--servo-port /dev/ttyACM1: the servo board did not answer"):
+            d.run(1.0)
+    hellos = [p for data in silent.sent for p in FramedReader().feed(data) if p.type == PacketType.HELLO]
+    assert 2 <= len(hellos) <= 4  # every 100 ms for 0.25 s
+    rows = list(csv.DictReader((tmp_path / "log.csv").open()))
+    assert rows[-1]["events"].startswith("stop: safe setting sent")  # still the stop row, whatever happened
