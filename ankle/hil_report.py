@@ -170,7 +170,8 @@ def report(runs: dict[str, dict[str, Path]], cfg: ProjectConfig, config_name: st
         f"{n} strides, seed {seed}, `ankle deploy feedforward:sensed`: RMSE 10-55 % with both firmwares in "
         f"simavr {fil.mean():.3f} deg, with the Python boards {emulated.mean():.3f} deg (difference "
         f"{diff.mean():+.3f}, per stride at most {np.abs(diff).max():.3f}); `ankle simulate` under the same "
-        f"configuration ({config_name}; no deployer: the env's Gaussian force error, simulated time) "
+        f"configuration ({config_name}; no deployer: the env's Gaussian force error, simulated time, no "
+        f"safety guard's rate limit) "
         f"{simulated.mean():.3f} deg",
         *(
             f"sensed forces against the truth, {b} boards ({k} frames): RMSE rear {v[0]:.1f} N, "
