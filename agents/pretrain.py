@@ -62,6 +62,7 @@ from agents.train_config import PretrainConfig
 from configs.schema import ConfigError
 from configs.untrusted import MiB, read_npz
 from envs.env_config import RandomisationConfig
+from envs.kernel_args import BoundKernel
 from envs.scenario_sets import SeedRange
 from envs.schedule import commands_from_actions
 from envs.servo import action_from_servo_deg
@@ -196,6 +197,9 @@ class PlanRecorder(Controller):
         # without a learner, the policy's action mapping with the schedule never alone (a
         # learner drives as the policy would: DAgger labels the states the policy visits)
         self.replay_params = None if learner else self.observer.action._replace(schedule_alone_from_pct=100.0)
+        self.replay = BoundKernel(commands_from_actions)  # commands_from_actions under replay_params
+        if self.replay_params is not None:
+            self.replay.bind(self.replay_params)
         self.feedforward = make_controller("feedforward:sensed", cfg)
         self.observations: list[np.ndarray] = []
         self.actions: list[np.ndarray] = []
@@ -250,8 +254,8 @@ class PlanRecorder(Controller):
             last = np.ascontiguousarray(reading.last_command_deg, dtype=float)
             phase = self.observer.builder.phase_pct
             # the oracle's plan is replayed whole: the correction at full authority
-            command, self.replay_correction_deg = commands_from_actions(
-                self.pending, phase, last, last_correction, np.ones_like(last), self.replay_params
+            command, self.replay_correction_deg = self.replay(
+                self.pending, phase, last, last_correction, np.ones_like(last)
             )
         observed = self.observer.last_observation
         self.observations.append(np.array(observed[planned_step], dtype=np.float32))

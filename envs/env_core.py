@@ -35,7 +35,7 @@ from envs.env_config import (
     WalkConfig,
 )
 from envs.force_sensing import ForceSensing
-from envs.kernel_args import BoundKernel, reuse_record
+from envs.kernel_args import BoundKernel, BoundRecords, reuse_record
 from envs.metrics import EARLY_MID_STANCE_PCT
 from envs.observation import (
     O_LAST_ACTION,
@@ -162,7 +162,7 @@ def _step_range(
     return n_done
 
 
-def _env_step(
+def _step_chunks(
     actions: np.ndarray, e: EnvArrays, a: AnkleArrays, p: EnvParams, ankle: AnkleParams,
     damper: DamperParams, obs_p: ObservationParams, phase_p: PhaseParams, act_p: ActionParams,
 ) -> int:
@@ -182,11 +182,11 @@ def _env_step(
 
 
 @njit(cache=True)
-def _observe_rows(
-    ids: np.ndarray, e: EnvArrays, a: AnkleArrays, obs_p: ObservationParams, phase_p: PhaseParams
-) -> None:
+def _observe_rows(ids: np.ndarray, bound: BoundRecords) -> None:
     """Observations of environments `ids` at their current step (after a reset or a new
-    stride, where the step kernel leaves them to the caller)."""
+    stride, where the step kernel leaves them to the caller). `bound`: EnvArrays,
+    AnkleArrays, ObservationParams, PhaseParams."""
+    e, a, obs_p, phase_p = bound.records
     for i in ids:
         k = a.step_index[i]
         observe_into(
@@ -196,10 +196,10 @@ def _observe_rows(
 
 
 @njit(cache=True)
-def _reset_rows(
-    ids: np.ndarray, obs_state: np.ndarray, clipped: np.ndarray, saturated: np.ndarray,
-    last_correction_deg: np.ndarray,
-) -> None:
+def _reset_rows(ids: np.ndarray, bound: BoundRecords) -> None:
+    """New episodes' observation state and counters; `bound`: obs_state, clipped, saturated,
+    last_correction_deg."""
+    obs_state, clipped, saturated, last_correction_deg = bound.records
     for i in ids:
         reset_observation_state(obs_state[i], 0.0)
         clipped[i] = 0
@@ -215,8 +215,23 @@ def _renamed(fn: FunctionType, name: str) -> FunctionType:
     return twin
 
 
-_env_step_serial = njit(cache=True)(_env_step)
-_env_step_parallel = njit(cache=True, parallel=True)(_renamed(_env_step, "_env_step_parallel"))
+_chunks_serial = njit(cache=True)(_step_chunks)
+_chunks_parallel = njit(cache=True, parallel=True)(_renamed(_step_chunks, "_chunks_parallel"))
+
+
+# The step kernels a BoundKernel calls. `bound`: EnvArrays, AnkleArrays, EnvParams, AnkleParams,
+# DamperParams, ObservationParams, PhaseParams, ActionParams (numba's parallel loop cannot
+# take them from the holder itself, so each unpacks them for its loop).
+@njit(cache=True)
+def _env_step_serial(actions: np.ndarray, bound: BoundRecords) -> int:
+    return _chunks_serial(actions, *bound.records)
+
+
+@njit(cache=True)
+def _env_step_parallel(actions: np.ndarray, bound: BoundRecords) -> int:
+    return _chunks_parallel(actions, *bound.records)
+
+
 # Below this many environments, starting threads costs more than it saves.
 PARALLEL_MIN_ENVS = 64
 

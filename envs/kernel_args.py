@@ -1,11 +1,14 @@
-"""Calling a compiled kernel with records of arrays, without numba's per-call type dispatch.
+"""Calling a compiled kernel with records of arrays, without numba's per-call unboxing of them.
 
-The kernels take their arguments as NamedTuples (read by field name, so no reordering can be
-misread). Numba types a NamedTuple argument in Python on every call, which costs several
-microseconds: most of a single environment's step. A `BoundKernel` is bound to its records
-once (`bind`, again whenever a record is replaced), looks the compiled entry point up for their
-types and calls it directly; the per-call arrays (commands, actions, ids) are checked against
-the kinds it was looked up for, and a different kind looks it up again.
+The kernels read their configuration and arrays from NamedTuples (by field name, so no
+reordering can be misread). Passed from Python, a NamedTuple is typed and unboxed field by
+field on every call: each array gets a fresh reference-counted wrapper, made and freed per
+call. For a single environment that was most of a step (~18 k of its ~26 k instructions in
+the kernel call). A `BoundKernel` is bound to its records once (`bind`, again whenever a record
+is replaced): they are unboxed once into a `BoundRecords`, which numba holds and a call
+unboxes as one pointer. The kernel takes the per-call arrays, then that `BoundRecords`, and
+unpacks `bound.records`. The compiled entry point is looked up once for the per-call arrays'
+kinds; a different kind looks it up again.
 """
 
 from __future__ import annotations
@@ -14,33 +17,57 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from numba import typeof
+from numba import njit, typeof, types
 from numba.core.dispatcher import Dispatcher
 from numba.core.typing.typeof import Purpose
+from numba.experimental import structref
+
+
+@structref.register
+class BoundRecordsType(types.StructRef):
+    """numba's type of a `BoundRecords`: one field, the tuple of records."""
+
+    def preprocess_fields(self, fields: tuple) -> tuple:
+        return tuple((name, types.unliteral(kind)) for name, kind in fields)
+
+
+class BoundRecords(structref.StructRefProxy):
+    """A tuple of kernel records (`records`) held by numba; made by `hold_records`."""
+
+
+structref.define_proxy(BoundRecords, BoundRecordsType, ["records"])
+
+
+@njit(cache=True)
+def hold_records(records: tuple) -> BoundRecords:
+    """The records unboxed once, into the holder the kernels take (compiled and cached once
+    per kind of record tuple, unlike the proxy's own constructor)."""
+    return BoundRecords(records)
 
 
 class BoundKernel:
     """`kernel.bind(*records)`, then `kernel(*arrays)` calls the compiled function with the
-    per-call arrays first and the bound records after them."""
+    per-call arrays first and the bound records (as one `BoundRecords`) after them."""
 
     def __init__(self, dispatcher: Dispatcher) -> None:
         self.dispatcher = dispatcher
         self.bound: tuple = ()
+        self._held: BoundRecords | None = None
         self._kinds: list = []
         self._entry: Callable[..., Any] | None = None
 
     def bind(self, *records: Any) -> None:
-        """The arguments after the per-call arrays, until the next `bind`."""
-        self.bound, self._entry = records, None
+        """The records the kernel reads after the per-call arrays, until the next `bind`."""
+        self.bound, self._held, self._entry = records, hold_records(records), None
 
     def __call__(self, *arrays: np.ndarray) -> Any:
         kinds = [(a.dtype, a.ndim, a.flags.c_contiguous) for a in arrays]
         if self._entry is None or kinds != self._kinds:
-            signature = tuple(typeof(a, Purpose.argument) for a in (*arrays, *self.bound))
+            signature = tuple(typeof(a, Purpose.argument) for a in (*arrays, self._held))
             self.dispatcher.compile(signature)  # at once if compiled (or cached on disk)
             self._entry = self.dispatcher.get_overload(signature)
             self._kinds = kinds
-        return self._entry(*arrays, *self.bound)
+        return self._entry(*arrays, self._held)
 
 
 def reuse_record(old: tuple | None, new: tuple) -> tuple:

@@ -38,7 +38,7 @@ from numba import njit
 
 from envs.encoder import quantise_angle, velocity_alpha, velocity_update
 from envs.env_config import ActionConfig, DynamicsConfig, ObservationConfig, PhaseEstimateConfig
-from envs.kernel_args import BoundKernel
+from envs.kernel_args import BoundKernel, BoundRecords
 from envs.metrics import EARLY_MID_STANCE_PCT
 from envs.phase import (
     PH_STRIKES,
@@ -301,9 +301,11 @@ def observe_into(
 @njit(cache=True)
 def _build_rows(
     time_s: np.ndarray, rear_N: np.ndarray, fore_N: np.ndarray, theta_rad: np.ndarray,
-    omega_rad_s: np.ndarray, last_action: np.ndarray, out: np.ndarray, state: np.ndarray,
-    p: ObservationParams, ph: PhaseParams,
+    omega_rad_s: np.ndarray, last_action: np.ndarray, bound: BoundRecords,
 ) -> None:
+    """One step's observations of every ankle; `bound`: out, state, ObservationParams,
+    PhaseParams."""
+    out, state, p, ph = bound.records
     for i in range(state.shape[0]):
         state[i, O_TIME_SINCE_STRIKE] += p.control_dt_s
         state[i, O_LAST_ACTION] = last_action[i]

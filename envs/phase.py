@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit
 
 from envs.env_config import PhaseEstimateConfig
-from envs.kernel_args import BoundKernel
+from envs.kernel_args import BoundKernel, BoundRecords
 from sensing.stance import foot_loaded
 
 # Layout of one ankle's estimator state row; the intervals (s, NaN: not yet seen) follow.
@@ -117,10 +117,9 @@ def phase_update(
 
 
 @njit(cache=True)
-def _update_rows(
-    time_s: np.ndarray, rear_N: np.ndarray, fore_N: np.ndarray, state: np.ndarray, p: PhaseParams,
-    phase_pct: np.ndarray, stride_s: np.ndarray,
-) -> None:
+def _update_rows(time_s: np.ndarray, rear_N: np.ndarray, fore_N: np.ndarray, bound: BoundRecords) -> None:
+    """One step of every ankle's estimator; `bound`: state, PhaseParams, phase_pct, stride_s."""
+    state, p, phase_pct, stride_s = bound.records
     for i in range(state.shape[0]):
         phase_pct[i], stride_s[i] = phase_update(state[i], time_s[i], rear_N[i], fore_N[i], p)
 

@@ -31,6 +31,7 @@ import numpy as np
 from numba import njit
 
 from envs.env_config import ActionConfig, FeedforwardConfig, ServoConfig
+from envs.kernel_args import BoundRecords
 from envs.observation import O_LAST_ERR_RMS, O_PHASE
 from envs.phase import PH_STRIKES
 from envs.servo import servo_deg_for_valve, servo_deg_from_action
@@ -179,12 +180,14 @@ def schedule_servo_rows(
 @njit(cache=True)
 def commands_from_actions(
     actions: np.ndarray, phase_pct: np.ndarray, last_command_deg: np.ndarray,
-    last_correction_deg: np.ndarray, authority: np.ndarray, p: ActionParams,
+    last_correction_deg: np.ndarray, authority: np.ndarray, bound: BoundRecords,
 ) -> tuple[np.ndarray, np.ndarray]:
     """`command_from_action` for each of n ankles (the policy controller's batch) under each
     one's authority: commands and the residual filter's corrections. Clamped residual
     commands are not counted here (the environment counts its own; on the prototype the
-    safety layer clamps again to its own limits and counts those)."""
+    safety layer clamps again to its own limits and counts those). `bound`: ActionParams
+    (a `BoundKernel` binds it)."""
+    (p,) = bound.records
     commands = np.empty(actions.shape[0])
     corrections = np.empty(actions.shape[0])
     for i in range(actions.shape[0]):

@@ -24,7 +24,7 @@ from envs.dynamics import AnkleParams, integrate_interval, pack_ankle_params
 from envs.env_config import DynamicsConfig, RandomisationConfig
 from envs.force_sensing import ForceSensing, ForceSession, GaussianForceSensing
 from envs.gait import PACKED_SLICES, GaitModel
-from envs.kernel_args import BoundKernel, reuse_record
+from envs.kernel_args import BoundKernel, BoundRecords, reuse_record
 from envs.servo import servo_advance, valve_deg_from_servo
 from envs.walks import NOT_A_WALK, WalkLibrary, WalkPlan
 
@@ -104,10 +104,10 @@ def advance_ankle(
 
 
 @njit(cache=True)
-def _step_kernel(
-    command_deg: np.ndarray, a: AnkleArrays, ankle: AnkleParams, damper: DamperParams
-) -> int:
-    """Every ankle through one control period; returns how many finished their stride."""
+def _step_kernel(command_deg: np.ndarray, bound: BoundRecords) -> int:
+    """Every ankle through one control period; returns how many finished their stride.
+    `bound`: AnkleArrays, AnkleParams, DamperParams."""
+    a, ankle, damper = bound.records
     n_done = 0
     for i in range(a.state.shape[0]):
         advance_ankle(i, command_deg[i], a, ankle, damper)
