@@ -58,6 +58,7 @@ class SemiActiveAnkleEnv(gym.Env):
         self.observation_space = gym.spaces.Box(self.core.low, self.core.high, dtype=np.float32)
         self._action = np.zeros(1)
         self._ids = np.zeros(1, dtype=np.int64)
+        self._obs = self.core.obs[0]  # the core's observation row (never replaced)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple:
         super().reset(seed=seed)
@@ -65,19 +66,21 @@ class SemiActiveAnkleEnv(gym.Env):
         self.core.reset(self._ids)
         if self.render_mode is not None:
             self._record()
-        return self.core.obs[0].copy(), {"clipped_actions": 0, "saturated_commands": 0}
+        return self._obs.copy(), {"clipped_actions": 0, "saturated_commands": 0}
 
     def step(self, action: np.ndarray) -> tuple:
-        self._action[0] = np.reshape(action, -1)[0]
-        over = self.core.step(self._action)
-        b = self.core.batch
+        # the first entry (C order) of whatever shape; `.flat` spares an ndarray the reshape
+        self._action[0] = action.flat[0] if isinstance(action, np.ndarray) else np.reshape(action, -1)[0]
+        core = self.core
+        over = core.step(self._action)
+        b = core.batch
         info = {
-            "clipped_actions": int(self.core.clipped[0]), "saturated_commands": int(self.core.saturated[0]),
-            "gait_pct": b.gait_pct[0, b.step_index[0]],
+            "clipped_actions": core.clipped.item(0), "saturated_commands": core.saturated.item(0),
+            "gait_pct": b.gait_pct[0, b.step_index.item(0)],
         }
         if self.render_mode is not None:
             self._record()
-        return self.core.obs[0].copy(), float(self.core.rewards[0]), False, over is not None, info
+        return self._obs.copy(), core.rewards.item(0), False, over is not None, info
 
     def _record(self) -> None:
         from envs.render import StrideView

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 from numba import njit, typeof, types
+from numba._dispatcher import compute_fingerprint  # numba's own per-call type key
 from numba.core.dispatcher import Dispatcher
 from numba.core.typing.typeof import Purpose
 from numba.experimental import structref
@@ -53,7 +54,7 @@ class BoundKernel:
         self.dispatcher = dispatcher
         self.bound: tuple = ()
         self._held: BoundRecords | None = None
-        self._kinds: list = []
+        self._kinds: tuple = ()
         self._entry: Callable[..., Any] | None = None
 
     def bind(self, *records: Any) -> None:
@@ -61,7 +62,7 @@ class BoundKernel:
         self.bound, self._held, self._entry = records, hold_records(records), None
 
     def __call__(self, *arrays: np.ndarray) -> Any:
-        kinds = [(a.dtype, a.ndim, a.flags.c_contiguous) for a in arrays]
+        kinds = tuple(map(compute_fingerprint, arrays))  # dtype, ndim, layout, writeable
         if self._entry is None or kinds != self._kinds:
             signature = tuple(typeof(a, Purpose.argument) for a in (*arrays, self._held))
             self.dispatcher.compile(signature)  # at once if compiled (or cached on disk)
