@@ -189,13 +189,14 @@ class EvaluationCallback(BaseCallback):
 
 class CheckpointCallback(BaseCallback):
     """A checkpoint that loads without pickle, always between two rollouts (where a rollout
-    starts, its predecessor's update done): at the start of a fresh run (after any cloning),
-    at the first boundary past each multiple of `checkpoint_every_steps`, at the end of
-    training, and at the next boundary after Ctrl-C or SIGTERM (`stop`), which then ends the
-    run (`Interrupted`). After each one every environment starts a new episode
-    (`restart_episodes`), in an uninterrupted run as in a resumed one, which cannot continue
-    the episodes that were in flight. Own saving rather than SB3's CheckpointCallback, which
-    pickles model.zip, the replay buffer and VecNormalize and counts calls rather than steps."""
+    starts, its predecessor's update done): at the first boundary past each multiple of
+    `checkpoint_every_steps`, at the end of training, and at the next boundary after Ctrl-C or
+    SIGTERM (`stop`), which then ends the run (`Interrupted`); a fresh run's first, at step 0,
+    is written before training starts (agents/training.py). After each one every environment
+    starts a new episode (`restart_episodes`), in an uninterrupted run as in a resumed one,
+    which cannot continue the episodes that were in flight. Own saving rather than SB3's
+    CheckpointCallback, which pickles model.zip, the replay buffer and VecNormalize and counts
+    calls rather than steps."""
 
     def __init__(
         self,
@@ -204,23 +205,18 @@ class CheckpointCallback(BaseCallback):
         evaluation: EvaluationCallback,
         stop: StopRequest,
         restart_episodes: Callable[[int], None],
-        fresh: bool,
         guard: Callable[[], None] = lambda: None,  # before writing: raises if the run is no longer ours
     ) -> None:
         super().__init__()
         self.guard = guard
         self.run_dir, self.tcfg, self.evaluation, self.stop = run_dir, tcfg, evaluation, stop
-        self.restart_episodes, self.fresh = restart_episodes, fresh
+        self.restart_episodes = restart_episodes
         self.next_step = 0
         self.saved_at: int | None = None
 
     def _on_training_start(self) -> None:
         n = self.model.num_timesteps
-        if self.fresh:
-            self.save()
-        else:
-            self.saved_at = n  # the checkpoint just loaded
-        self.restart_episodes(n)
+        self.saved_at = n  # a resumed run's checkpoint, or a fresh run's at step 0
         self.next_step = next_on_grid(n, self.tcfg.checkpoint_every_steps)
 
     def _on_rollout_start(self) -> None:

@@ -48,7 +48,13 @@ from agents.callbacks import (
     ProgressCallback,
     evaluate,
 )
-from agents.checkpoint import find_checkpoint, load_checkpoint, prepare_resume, restore_best
+from agents.checkpoint import (
+    find_checkpoint,
+    load_checkpoint,
+    prepare_resume,
+    restore_best,
+    save_checkpoint,
+)
 from agents.interrupt import Interrupted, StopRequest
 from agents.project_config import ProjectConfig, load_config
 from agents.registry import make_controller
@@ -358,6 +364,9 @@ def _train(
     else:
         best, next_evaluation = _resume_from(model, run_dir, ckpt)
     restart_episodes(model, tcfg.seed, model.num_timesteps)
+    if fresh:  # step 0 (the clone's weights, if any): a stop from here on resumes, not starts over
+        lock.check()
+        save_checkpoint(model, run_dir, {"best_rmse_10_55_deg": best, "next_evaluation_step": 0})
     baseline_controller = make_controller(tcfg.eval.baseline, cfg)
     baseline = evaluate(cfg, tcfg, baseline_controller)
     watched = {name: evaluate(cfg, tcfg, baseline_controller, name) for name in tcfg.eval.watch}
@@ -367,14 +376,14 @@ def _train(
     )
     stop = StopRequest()
     restart = lambda step: restart_episodes(model, tcfg.seed, step)  # noqa: E731 - named for the line
-    checkpoint = CheckpointCallback(run_dir, tcfg, evaluation, stop, restart, fresh, lock.check)
+    checkpoint = CheckpointCallback(run_dir, tcfg, evaluation, stop, restart, lock.check)
     warmup = [CriticWarmupCallback(tcfg.critic_warmup_steps)] if tcfg.critic_warmup_steps else []
     if tcfg.total_timesteps <= model.num_timesteps:
         print(f"{run_dir} has finished its {tcfg.total_timesteps:,} steps already")
     else:
         _say_what_rounds(tcfg, planned_steps(tcfg, model.num_timesteps))
         _note_episode_restarts(cfg, tcfg)
-        _learn(model, tcfg, stop, [*warmup, evaluation, checkpoint, *callbacks], progress, fresh)
+        _learn(model, tcfg, stop, [*warmup, evaluation, checkpoint, *callbacks], progress)
     lock.check()
     save_bundle(model, venv, cfg, tcfg.algorithm, run_dir / "final")
     venv.close()
@@ -395,7 +404,6 @@ def _learn(
     stop: StopRequest,
     callbacks: list[BaseCallback],
     progress: bool,
-    fresh: bool,
 ) -> None:
     """SB3's learn to `total_timesteps` with the progress bar; Ctrl-C and SIGTERM end in a
     line saying where the run stopped and how to go on."""
@@ -409,7 +417,9 @@ def _learn(
                 tcfg.total_timesteps - model.num_timesteps,
                 callback=CallbackList([*callbacks, bar]),
                 tb_log_name="run",
-                reset_num_timesteps=fresh,
+                # never SB3's own reset of the counters and episodes, a fresh run's included: the
+                # episodes are `restart_episodes`', as a resumed run's are (TensorBoard: tb/run_0)
+                reset_num_timesteps=False,
             )
     except KeyboardInterrupt as exc:
         bar.close()

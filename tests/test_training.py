@@ -245,12 +245,12 @@ def test_killed_run_resumes_with_the_step_count_continuing(tmp_path: Path):
     run = tmp_path / "killed"
     proc = start_long_run(run, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
-    while time.time() < deadline and checkpoint_steps(run) < 2048:
+    while time.time() < deadline and checkpoint_steps(run) < 1024:  # the first after step 0
         time.sleep(0.2)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     saved = checkpoint_steps(run)
-    assert saved >= 2048
+    assert saved >= 1024
     result = train(run, resume=True, progress=False, overrides=[f"total_timesteps={saved + 2048}"])
     assert result.steps == saved + 2048
     acc = EventAccumulator(str(next((run / "tb").glob("run_*"))))
