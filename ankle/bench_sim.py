@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
@@ -152,33 +153,41 @@ def _cross_session_pipeline(rest_uT: np.ndarray) -> SensingPipeline:
     return SensingPipeline(models[0], models[1], StanceConfig(), reference_uT=rest_uT)
 
 
-def _env_rate(env: Any, steps: int) -> float:  # a gymnasium Env
-    """Steps per second of a single environment under random actions (resets included)."""
+def _rates(steps: float, wall_s: float, cpu_s: float) -> tuple[float, float]:
+    """Steps per wall-clock second and per CPU second of this process (every thread's: on a
+    shared machine the CPU figure leaves out the time other jobs held the cores)."""
+    return steps / wall_s, steps / max(cpu_s, 1e-9)
+
+
+def _env_rate(env: Any, steps: int) -> tuple[float, float]:  # a gymnasium Env
+    """Steps per second (wall, CPU) of a single environment under random actions (resets
+    included)."""
     actions = np.random.default_rng(0).uniform(-1, 1, (steps, 1)).astype(np.float32)
     env.reset(seed=0)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for a in actions:
         _, _, terminated, truncated, _ = env.step(a)
         if terminated or truncated:
             env.reset()
-    return steps / (time.perf_counter() - t0)
+    return _rates(steps, time.perf_counter() - t0, time.process_time() - c0)
 
 
-def _vector_rate(venv: Any, steps: int) -> float:  # an AnkleVectorEnv
-    """Steps per second summed over a batched environment's ankles under random actions."""
+def _vector_rate(venv: Any, steps: int) -> tuple[float, float]:  # an AnkleVectorEnv
+    """Steps per second (wall, CPU) summed over a batched environment's ankles under random
+    actions."""
     actions = np.random.default_rng(0).uniform(-1, 1, (steps, venv.num_envs, 1)).astype(np.float32)
     venv.reset(seed=0)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for a in actions:
         venv.step(a)
-    return steps * venv.num_envs / (time.perf_counter() - t0)
+    return _rates(steps * venv.num_envs, time.perf_counter() - t0, time.process_time() - c0)
 
 
 def bench_env(repeats: int = 3, single_steps: int = 20_000, batch_steps: int = 300) -> str:
     """Steps per second of Pendulum-v1, our single environment (both through gymnasium.make)
     and the batched environment at 256 and 1024, and both on level walking (the `randomised`
     set) against walks (the `walks` set, same subject ranges), interleaved in one run; best of
-    `repeats`."""
+    `repeats`, by the wall clock and by this process's CPU time."""
     import gymnasium as gym
 
     import envs  # noqa: F401 - registers the environments
@@ -199,18 +208,22 @@ def bench_env(repeats: int = 3, single_steps: int = 20_000, batch_steps: int = 3
     }
     for env, rate, _ in subjects.values():
         rate(env, 200 if rate is _env_rate else 5)  # compile and warm up outside the timing
-    best = {name: 0.0 for name in subjects}
+    best = {name: np.zeros(2) for name in subjects}
     for _ in range(repeats):
         for name, (env, rate, steps) in subjects.items():
-            best[name] = max(best[name], rate(env, steps))
+            best[name] = np.maximum(best[name], rate(env, steps))
     pendulum = best["Pendulum-v1 (gymnasium.make)"]
-    lines = [f"{'environment':40s} {'steps/s':>12s} {'vs Pendulum-v1':>15s}"]
-    for name, value in best.items():
-        lines.append(f"{name:40s} {value:12,.0f} {value / pendulum:14.1f}x")
+    header = f"{'environment':40s} {'steps/s':>12s} {'vs Pendulum-v1':>15s} {'steps/CPU-s':>12s}"
+    lines = [f"{header} {'(CPU)':>7s}"]
+    for name, (wall, cpu) in best.items():
+        ratio = best[name] / pendulum
+        lines.append(f"{name:40s} {wall:12,.0f} {ratio[0]:14.1f}x {cpu:12,.0f} {ratio[1]:6.1f}x")
     for kind in ("single", "256 envs"):
-        ratio = best[f"{kind}, walks"] / best[f"{kind}, level (randomised)"]
-        lines.append(f"{kind}: a walk's step costs {1.0 / ratio:.2f}x a level step (target <= 1.10x)")
-    lines.append(f"targets: single >= 1.4x, batched at 256 >= 25x (best of {repeats} interleaved runs)")
+        cost = best[f"{kind}, level (randomised)"] / best[f"{kind}, walks"]
+        lines.append(f"{kind}: a walk's step costs {cost[0]:.2f}x a level step (CPU time {cost[1]:.2f}x; "
+                     "target <= 1.10x)")
+    lines.append(f"targets: single >= 1.4x, batched at 256 >= 25x (best of {repeats} interleaved runs; "
+                 f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
     return "\n".join(lines)
 
 

@@ -17,6 +17,7 @@ an optional filter on the command or on the correction) is `envs.schedule.comman
 from __future__ import annotations
 
 import math
+import os
 from types import FunctionType
 from typing import NamedTuple
 
@@ -234,6 +235,11 @@ def _env_step_parallel(actions: np.ndarray, bound: BoundRecords) -> int:
 
 # Below this many environments, starting threads costs more than it saves.
 PARALLEL_MIN_ENVS = 64
+# numba's OpenMP workers spin at every barrier by default (GOMP: some 300 k spins): where other
+# jobs share the cores, the spinning thread holds the core the other one waits for, and a step
+# of 256 environments took 8-15 ms instead of 0.2-0.6 ms (docs/benchmarks.md). Waiting passively
+# costs a wake-up per step instead. Read when numba starts its threads (a user's setting wins).
+os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
 
 def episode_generator(seed: int | None) -> np.random.Generator:
