@@ -296,7 +296,8 @@ class AuthorityConfig(StrictModel):
     E the RMS tracking error of the last whole sensed stride over its sensed 10-55 % (the
     measured angle against the reference at the sensed phase: what the prototype knows). A
     wearer the schedule tracks within `from_error_deg` gets the schedule and nothing else; the
-    correction earns full weight from `full_error_deg`. Until a whole stride has been seen the
+    correction earns full weight from `full_error_deg`. Until the second whole stride has been
+    seen (the first is phased on the configured initial stride time, not the wearer's) the
     authority is `before_first_stride`."""
 
     from_error_deg: float = Field(ge=0.0, le=30.0)

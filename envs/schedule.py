@@ -99,7 +99,9 @@ def residual_authority(obs_row: np.ndarray, p: ActionParams) -> float:
     one ankle's observation-state row (envs.observation) holds it."""
     if not math.isfinite(p.authority_from_error_deg):
         return 1.0
-    if obs_row[O_PHASE + PH_STRIKES] < 2.0:  # no whole stride yet (strike to strike)
+    # the first whole stride (strikes 1 to 2) was phased on the configured initial stride time,
+    # so its error says little about the wearer: trust the error from the second one on
+    if obs_row[O_PHASE + PH_STRIKES] < 3.0:
         return p.authority_before_first_stride
     error_deg = math.degrees(obs_row[O_LAST_ERR_RMS])
     span = p.authority_full_error_deg - p.authority_from_error_deg

@@ -633,8 +633,8 @@ def authority_row(strikes: float, error_rms_deg: float) -> np.ndarray:
 
 
 def test_earned_authority_follows_the_last_strides_tracking_error(paper_cfg):
-    """0 below from_error_deg, 1 from full_error_deg, linear between; before a whole stride
-    (fewer than two strikes) the configured start; no gate: always 1."""
+    """0 below from_error_deg, 1 from full_error_deg, linear between; before the second whole
+    stride (fewer than three strikes) the configured start; no gate: always 1."""
     from envs.schedule import action_params, residual_authority
 
     def params(authority: dict | None):
@@ -643,7 +643,8 @@ def test_earned_authority_follows_the_last_strides_tracking_error(paper_cfg):
 
     gate = params({"from_error_deg": 3.0, "full_error_deg": 5.0, "before_first_stride": 0.25})
     for strikes, error, expected in [(5, 2.0, 0.0), (5, 3.0, 0.0), (5, 4.0, 0.5), (5, 5.0, 1.0),
-                                     (5, 9.0, 1.0), (1, 9.0, 0.25), (0, 0.0, 0.25)]:
+                                     (5, 9.0, 1.0), (3, 4.0, 0.5), (2, 9.0, 0.25), (1, 9.0, 0.25),
+                                     (0, 0.0, 0.25)]:
         assert residual_authority(authority_row(strikes, error), gate) == pytest.approx(expected)
     assert residual_authority(authority_row(0, 0.0), params(None)) == 1.0
     with pytest.raises(ValueError, match="full_error_deg=2 must be above from_error_deg=3"):
