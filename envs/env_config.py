@@ -345,6 +345,11 @@ class ActionConfig(StrictModel):
                 f"authority scales the correction over the schedule, so it needs mode='residual' "
                 f"(got mode={self.mode!r})"
             )
+        if self.authority is not None and self.filter_time_constant_s > 0 and self.filter_input != "residual":
+            raise ValueError(
+                "authority with a command filter: without authority the command would be the "
+                "schedule lagged by the filter, not the schedule; use filter_input='residual'"
+            )
         return self
 
     @property

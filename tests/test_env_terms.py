@@ -651,6 +651,9 @@ def test_earned_authority_follows_the_last_strides_tracking_error(paper_cfg):
         ActionConfig(mode="residual", authority={"from_error_deg": 3.0, "full_error_deg": 2.0})
     with pytest.raises(ValueError, match="needs mode='residual'"):
         ActionConfig(mode="absolute", authority={"from_error_deg": 3.0, "full_error_deg": 5.0})
+    with pytest.raises(ValueError, match="use filter_input='residual'"):
+        ActionConfig(mode="residual", filter_time_constant_s=0.05,
+                     authority={"from_error_deg": 3.0, "full_error_deg": 5.0})
 
 
 def test_without_authority_any_action_is_the_schedule_exactly(paper_cfg):

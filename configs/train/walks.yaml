@@ -15,6 +15,7 @@ overrides:
   - env.reward.servo_travel_weight_per_deg=0.002
   - env.action.schedule_alone_from_pct=75
   - env.action.filter_time_constant_s=0.05
+  - env.action.filter_input=residual       # the filter on the correction: no authority = the schedule itself
   - "env.action.authority={from_error_deg: 3.0, full_error_deg: 4.0}"
 training_scenario: walks
 algorithm: ppo

@@ -7,7 +7,9 @@ of a residual policy's bundle whose action config carries `authority`, for `ankl
 
 FROM:FULL[:FIRST] gives from_error_deg, full_error_deg and before_first_stride (default 1):
 runs/gated/from3-full4-first1/ and the others hold the actor, normalisation and config as
-trained; only bundle.json's action.config.authority differs.
+trained; bundle.json's action.config gains the authority, and a low-pass filter moves from the
+command to the correction (`filter_input: residual`; ActionConfig refuses authority with a
+command filter, which would lag the schedule itself where the authority is 0).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ def gated_copy(bundle_dir: Path, out: Path, authority: dict[str, float]) -> Path
     bundle = load_bundle(bundle_dir)
     action = dict(bundle.info["action"].get("config", {}))
     action["authority"] = authority
+    action["filter_input"] = "residual"  # a command filter would lag the schedule itself
     ActionConfig(**action)  # refuses an absolute-action policy or disordered thresholds
     info = {**bundle.info, "action": {**bundle.info["action"], "config": action}}
     with write_dir(out, 0) as tmp:
