@@ -17,6 +17,7 @@ value, so foot strike is at 0 deg as in the paper's figure.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -166,14 +167,13 @@ class GaitModel:
         or, where `condition` (an index into `conditions`) is >= 0, of that condition."""
         default_speed = self.cfg.walking_speed_m_s
         index = np.full(len(speed_m_s), -1) if condition is None else np.asarray(condition)
-        keys = np.stack([np.asarray(speed_m_s, dtype=float), index.astype(float)], axis=1)
-        unique, inverse = np.unique(keys, axis=0, return_inverse=True)
+        # a cached row per ankle (cheaper than finding the distinct keys with np.unique first)
         rows = [
-            self._packed_curves(None, self.conditions[int(c)]) if c >= 0
-            else self._packed_curves(default_speed if np.isnan(v) else float(v))
-            for v, c in unique
+            self._packed_curves(None, self.conditions[c]) if c >= 0
+            else self._packed_curves(default_speed if math.isnan(v) else v)
+            for v, c in zip(np.asarray(speed_m_s, dtype=float).tolist(), index.astype(np.int64).tolist())
         ]
-        return np.stack(rows)[inverse.reshape(-1)]
+        return np.stack(rows)
 
     def rear_share(self, curves: TaskCurves) -> np.ndarray:
         """The rearfoot's share of the vertical force over the cycle, by the lever rule on the

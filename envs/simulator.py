@@ -362,22 +362,22 @@ class AnkleBatch:
         stops = self.cfg.ankle.end_stops
         theta0 = math.radians(stops.plantarflexion_deg) if stops.enabled else 0.0
         servo0 = self.cfg.servo.min_deg
-        for k, i in enumerate(ids):
-            if seeds is not None and seeds[k] is not None:
-                self.rngs[i] = np.random.default_rng(seeds[k])
-                self.sensor_sessions[i] = self.force_sensing.open_session(
-                    np.random.default_rng([seeds[k], SENSOR_STREAM])
-                )
-            self.state[i] = 0.0
-            self.state[i, S_THETA] = theta0
-            self.state[i, S_SERVO] = servo0
-            self.state[i, S_DAMPING] = self.subjects.damping_scale[i] * float(
-                self.damper.damping_Ns_per_m(0.0)
-            )
-            self.delay_line[i] = servo0
-            self.last_command_deg[i] = servo0
-            self.time_s[i] = 0.0
-            self.stride_count[i] = 0
+        if seeds is not None:
+            for k, i in enumerate(ids):
+                if seeds[k] is not None:
+                    self.rngs[i] = np.random.default_rng(seeds[k])
+                    self.sensor_sessions[i] = self.force_sensing.open_session(
+                        np.random.default_rng([seeds[k], SENSOR_STREAM])
+                    )
+        self.state[ids] = 0.0
+        self.state[ids, S_THETA] = theta0
+        self.state[ids, S_SERVO] = servo0
+        damping0_Ns_per_m = float(self.damper.damping_Ns_per_m(0.0))
+        self.state[ids, S_DAMPING] = self.subjects.damping_scale[ids] * damping0_Ns_per_m
+        self.delay_line[ids] = servo0
+        self.last_command_deg[ids] = servo0
+        self.time_s[ids] = 0.0
+        self.stride_count[ids] = 0
         self._begin_strides(ids)
 
     def _begin_strides(self, ids: np.ndarray) -> None:
@@ -409,11 +409,15 @@ class AnkleBatch:
             self.force_fore_N, self.tau_ext_Nm, self.tau_ext_sub_Nm,
         )
         true_N = np.stack([self.force_rear_N[ids], self.force_fore_N[ids]], axis=-1)
-        for k, i in enumerate(ids):
-            n = n_steps[k] + 1
+        # as Python numbers once: per ankle, numpy's scalar indexing cost more than the sensing
+        per_ankle = zip(
+            np.asarray(ids).tolist(), (n_steps + 1).tolist(), self.time_s[ids].tolist(),
+            s.force_noise_N[ids].tolist(), s.force_offset_N[ids].tolist(),
+            s.force_drift_N_per_s[ids].tolist(),
+        )
+        for k, (i, n, t0_s, noise_N, offset_N, drift_N_per_s) in enumerate(per_ankle):
             sensed = self.sensor_sessions[i].sense(
-                true_N[k, :n], float(self.time_s[i]), self.control_dt_s,
-                float(s.force_noise_N[i]), float(s.force_offset_N[i]), float(s.force_drift_N_per_s[i]),
+                true_N[k, :n], t0_s, self.control_dt_s, noise_N, offset_N, drift_N_per_s
             )
             self.sensed_rear_N[i, :n] = sensed[:, 0]
             self.sensed_fore_N[i, :n] = sensed[:, 1]
