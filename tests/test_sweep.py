@@ -353,7 +353,10 @@ def test_report_table_plots_and_tensorboard_hparams(tmp_path, capsys):
 # --- workers killed during a trial ---------------------------------------------------------
 
 
-@pytest.fixture(params=["postgresql", "sqlite", "journal"])
+# The killed worker on a journal file; on PostgreSQL and SQLite a lost heartbeat, its retry and
+# the resume are the paused worker's test below (SIGSTOP past the grace), which also checks
+# that nothing is doubled: one test of the path per storage keeps the slow set short.
+@pytest.fixture(params=["journal"])
 def storage_url(request, tmp_path):
     if request.param == "sqlite":
         yield f"sqlite:///{tmp_path / 'study.db'}"
@@ -705,12 +708,16 @@ def test_a_paused_worker_wakes_to_find_its_trial_taken_and_stops_without_writing
         assert a.wait(120) == 0, a_log.read_text()[-3000:]
         assert b.wait(300) == 0, b_log.read_text()[-3000:]
         study = optuna.load_study(study_name="kill", storage=open_storage(url))
-        states = [t.state for t in study.get_trials()]
+        trials = study.get_trials()
     a_text, b_text = a_log.read_text(), b_log.read_text()
     assert "trial 0: given to another worker" in a_text and "stopped without writing" in a_text
     for text in (a_text, b_text):
         assert "Traceback" not in text and "UpdateFinishedTrialError" not in text.split("stopped without")[-1]
-    assert states == [TrialState.FAIL, TrialState.COMPLETE]
+    assert [t.state for t in trials] == [TrialState.FAIL, TrialState.COMPLETE]
+    assert retried_numbers(trials) == {0} and root_number(trials[1]) == 0
+    assert trials[1].params == trials[0].params
+    assert trials[1].user_attrs["run_dir"] == trials[0].user_attrs["run_dir"]
+    assert "resuming" in b_text  # the retry continued the paused attempt's checkpoint
     steps = [int(row.split(",")[0]) for row in evaluations.read_text().splitlines()[1:]]
     assert steps == sorted(set(steps)) and steps[-1] == 4096  # no evaluation twice
     assert json.loads((evaluations.parent.parent / "fence.json").read_text())["token"] == 1
