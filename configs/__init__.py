@@ -12,8 +12,10 @@ from __future__ import annotations
 from importlib.resources import files
 from pathlib import Path
 
+from configs.compiled_cache import use_source_keyed_cache
 from configs.schema import ConfigError
 
+use_source_keyed_cache()  # before any compiled kernel is loaded (configs/compiled_cache.py)
 CONFIG_DIR = Path(str(files(__name__)))
 SUFFIXES = (".yaml", ".yml")
 
