@@ -9,6 +9,12 @@ e.g. `python docs/experiments/oracle_bound.py randomised:1006 -- controllers.ora
 Without seeds, the four above; without settings, the greedy plan (lookahead_passes 0) and the
 default (one lookahead pass). One line of JSON per run: the seed's mean, each stride's RMSE,
 the largest restart spread and the seconds it took.
+
+    python docs/experiments/oracle_bound.py --from-policy BUNDLE SET:SEED
+
+drives the seed's first stride with a policy bundle's own commands (the headline's observation
+terms), then plans the rest greedily from where it left the ankle: what the oracle could make
+of the state that policy set up.
 """
 
 from __future__ import annotations
@@ -43,8 +49,32 @@ def measure(where: str, overrides: list[str]) -> dict:
     }
 
 
+def from_policy(bundle: str, where: str) -> dict:
+    """The policy's RMSE per stride, and the greedy oracle's on the later strides when the
+    policy drives the first."""
+    from agents.oracle import plan_strides
+    from agents.scenario_runs import scenario_batch
+
+    name, _, seed = where.partition(":")
+    terms = ["env.observation.gait_phase=true", "env.observation.reference=true",
+             "env.observation.history_length=4"]
+    cfg = load_config("configs/paper.yaml", HEADLINE_BUDGET + terms)
+    scenario = load_scenario(name)
+    (run,) = run_scenario(cfg, scenario, make_controller(f"policy:{bundle}", cfg), [int(seed)])
+    batch = scenario_batch(cfg, scenario, [int(seed)])
+    for command in run.column("servo_cmd_deg")[run.stride == 0]:
+        batch.step(np.array([command]))
+    rest = scenario.strides - 1
+    _, oracle_deg, _, _ = plan_strides(batch, rest, cfg.controllers.oracle, [[]] * rest, [])
+    return {"seed": where, "policy_strides_deg": [round(m["rmse_10_55_deg"], 3) for m in run.metrics],
+            "oracle_after_the_policys_first_stride_deg": [round(v, 3) for v in oracle_deg]}
+
+
 if __name__ == "__main__":
     args = sys.argv[1:]
+    if args[:1] == ["--from-policy"]:
+        print(json.dumps(from_policy(args[1], args[2])))
+        sys.exit(0)
     cut = args.index("--") if "--" in args else len(args)
     seeds, settings = args[:cut] or BEATEN, args[cut + 1 :]
     for where in seeds:
