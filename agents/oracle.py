@@ -120,14 +120,30 @@ def initial_population(
     return population
 
 
-def pair_costs(start: AnkleBatch, commands_deg: np.ndarray, next_deg: np.ndarray) -> np.ndarray:
+ALTERNATIVES = 2  # starts of the next stride the lookahead plans it from, besides the last pass's
+
+
+def pair_costs(start: AnkleBatch, commands_deg: np.ndarray, next_deg: list[np.ndarray]) -> np.ndarray:
     """Mean RMSE over 10-55 % of the current stride and the next, for each candidate command
-    sequence of the current stride, the next stride driven by `next_deg` (one sequence) on
-    every copy; `start` is left untouched."""
-    trial = start.clone_ankle(0, len(commands_deg))
-    now = run_stride(trial, commands_deg)
-    then = run_stride(trial, np.broadcast_to(next_deg, (len(commands_deg), len(next_deg))), whole=False)
-    return 0.5 * (now + then)
+    sequence of the current stride, the next stride driven by whichever of the sequences in
+    `next_deg` does best after it; `start` is left untouched."""
+    n = len(commands_deg)
+    trial = start.clone_ankle(0, n * len(next_deg))
+    now = run_stride(trial, np.tile(commands_deg, (len(next_deg), 1)))[:n]
+    then = run_stride(trial, np.repeat(np.stack(next_deg), n, axis=0), whole=False)
+    return 0.5 * (now + then.reshape(len(next_deg), n).min(axis=0))
+
+
+def stride_after(
+    start: AnkleBatch, commands_deg: np.ndarray, cfg: OracleConfig, references: list[np.ndarray],
+    scheduled: list[np.ndarray],
+) -> np.ndarray:
+    """The next stride's greedy plan from where `commands_deg` leave the single ankle in
+    `start` at the end of its current stride (`start` is left untouched)."""
+    trial = start.clone_ankle(0, 1)
+    for t in range(len(commands_deg)):
+        trial.step(commands_deg[t : t + 1])
+    return plan_strides(trial, 1, cfg, [references], scheduled)[0][0]
 
 
 def plan_strides(
@@ -136,10 +152,11 @@ def plan_strides(
 ) -> tuple[list[np.ndarray], list[float], list[float], list[tuple]]:
     """One pass over the strides of the single ankle in `start` (advanced through them): per
     stride the commands, their RMSE, the restarts' spread and the tail (`with_tail`'s mask and
-    schedule). Without `continuation` each
-    stride minimises its own window; with it (a plan of every stride), each stride but the
-    last minimises its window and the next one's, the next driven by `continuation`, whose
-    own commands for the stride stand as a candidate."""
+    schedule). Without `continuation` each stride minimises its own window; with it (a plan
+    of every stride), each stride but the last minimises its window and the next one's, the
+    next driven by `continuation` or by the next stride's plan from where the best other
+    baseline leaves this one, whichever does better; `continuation`'s own commands for the
+    stride stand as a candidate."""
     servo = start.cfg.servo
     knot_pct = np.arange(0.0, cfg.last_knot_pct + 1e-9, cfg.knot_spacing_pct)
     bounds = np.array([(servo.min_deg, servo.max_deg)] * len(knot_pct))
@@ -150,12 +167,22 @@ def plan_strides(
         tail = (pct > knot_pct[-1] if cfg.tail == "schedule" else np.zeros(steps, dtype=bool),
                 scheduled[k] if scheduled else None)
         tails.append(tail)
-        ahead = continuation[k + 1] if continuation is not None and k + 1 < n_strides else None
+        exact = [with_tail(np.asarray(c, dtype=float)[None], *tail)[0] for c in references[k]]
+        ahead = None
+        if continuation is not None and k + 1 < n_strides:
+            # the next stride as the last pass planned it, and as planned from where each of
+            # the ALTERNATIVES best baselines leaves this one: a plan made for one state can be
+            # poor from another
+            ahead = [continuation[k + 1]]
+            if exact:
+                order = np.argsort(stride_costs(start, np.stack(exact)))[:ALTERNATIVES]
+                then = scheduled[k + 1 : k + 2]
+                ahead += [stride_after(start, exact[j], cfg, references[k + 1], then) for j in order]
 
         def constrained(commands: np.ndarray, tail: tuple = tail) -> np.ndarray:  # (candidates, steps)
             return with_tail(commands, *tail)
 
-        def penalised(commands: np.ndarray, k: int = k, ahead: np.ndarray | None = ahead) -> np.ndarray:
+        def penalised(commands: np.ndarray, k: int = k, ahead: list | None = ahead) -> np.ndarray:
             costs = stride_costs(start, commands) if ahead is None else pair_costs(start, commands, ahead)
             if cfg.schedule_weight:
                 costs = costs + cfg.schedule_weight * np.abs(commands - scheduled[k]).mean(axis=-1)
@@ -164,9 +191,12 @@ def plan_strides(
         def cost(x: np.ndarray, pct: np.ndarray = pct) -> np.ndarray:  # x: (knots, candidates)
             return penalised(constrained(knots_to_commands(np.atleast_2d(x.T), knot_pct, pct)))
 
-        exact = [constrained(np.asarray(c, dtype=float)[None])[0] for c in references[k]]
         if continuation is not None:
             exact.append(continuation[k])
+        if ahead is not None:  # each sequence up to the window's end, another's after it
+            _, window_end = mode_window_pct(int(start.stride_label[0]), float(start.current_stance_pct[0]))
+            inside = pct <= window_end
+            exact += [np.where(inside, a, b) for a in list(exact) for b in list(exact) if a is not b]
         seeds = np.array([project_to_knots(c, knot_pct, pct, servo.min_deg, servo.max_deg) for c in exact])
         size = cfg.population_per_knot * len(knot_pct)
         results = [
