@@ -39,7 +39,7 @@ def test_compare_writes_results_summary_plots_and_tensorboard(tmp_path, capsys):
     assert code == 0
     with (out / "results.csv").open() as f:
         rows = list(csv.DictReader(f))
-    assert tuple(rows[0]) == RESULT_COLUMNS and RESULT_COLUMNS[4:] == METRIC_NAMES
+    assert tuple(rows[0]) == RESULT_COLUMNS and RESULT_COLUMNS[4:] == ("mode", *METRIC_NAMES)
     assert len(rows) == 3 * (10 * 3 + 3 * 2)  # controllers x (nominal 10 seeds x 3 + tiny 3 x 2)
     summary = (out / "summary.md").read_text()
     assert "## nominal" in summary and "## tiny" in summary and "| fixed:135 | 3 |" in summary
