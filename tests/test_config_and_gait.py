@@ -86,16 +86,20 @@ def test_alias_bomb_is_small_and_refused_in_overrides_too():
 
 
 def test_hostile_inputs_fail_in_well_under_a_second_and_quotes_are_not_nesting(tmp_path):
-    import time
+    import tracemalloc
 
     from configs.schema import safe_load_yaml
 
-    # unguarded: the bomb took 56 s and 2.4 GB; 50,000 brackets take minutes in PyYAML's scanner
-    for text in (_alias_bomb(), "seed: " + "[" * 50_000 + "]" * 50_000):
-        start = time.perf_counter()
-        with pytest.raises(ConfigError):
+    # unguarded: the bomb took 56 s and 2.4 GB; 50,000 brackets take minutes in PyYAML's scanner.
+    # The mechanism, not a timer: each is refused by its own guard, before it is expanded
+    for text, guard in ((_alias_bomb(), "YAML aliases"), ("seed: " + "[" * 50_000 + "]" * 50_000,
+                                                         "nested deeper than 32 levels")):
+        tracemalloc.start()
+        with pytest.raises(ConfigError, match=guard):
             safe_load_yaml(text, "x")
-        assert time.perf_counter() - start < 1.0
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        assert peak < 20e6, peak
     quoted = "a: '" + "[" * 100 + "'  # " + "[" * 40 + "\nb: 1\n"
     assert safe_load_yaml(quoted, "x")["b"] == 1
     block = "".join("  " * i + f"k{i}:\n" for i in range(40))
