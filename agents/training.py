@@ -347,21 +347,13 @@ def _train(
         from agents.pretrain import pretrain_scenarios
 
         pretrain_scenarios(cfg, tcfg.pretrain, (tcfg.eval.scenario, *tcfg.eval.watch))
-    lock.acquire()  # the first write (mkdir); a fresh run's directory is checked again under it
-    if not resume:
-        check_new_run_dir(run_dir)
-    lock.check()
-    if fresh:
-        _clear_run_dir(run_dir)
-    _write_train_yaml(tcfg, run_dir / "train.yaml")
+    _take_run_dir(run_dir, lock, tcfg, cfg, resume, fresh)
     best, next_evaluation = float("inf"), 0
-    if fresh:
-        dump_config(cfg, run_dir / "config.yaml")
-        if tcfg.pretrain is not None:  # a resumed run has its weights already
-            from agents.pretrain import pretrain
+    if fresh and tcfg.pretrain is not None:  # a resumed run has its weights already
+        from agents.pretrain import pretrain
 
-            pretrain(model, venv, cfg, tcfg.pretrain, tcfg.algorithm, tcfg.seed, run_dir)
-    else:
+        pretrain(model, venv, cfg, tcfg.pretrain, tcfg.algorithm, tcfg.seed, run_dir)
+    elif not fresh:
         best, next_evaluation = _resume_from(model, run_dir, ckpt)
     restart_episodes(model, tcfg.seed, model.num_timesteps)
     if fresh:  # step 0 (the clone's weights, if any): a stop from here on resumes, not starts over
@@ -396,6 +388,22 @@ def _train(
         evaluation.last_line,
         evaluation.stop_requested,
     )
+
+
+def _take_run_dir(
+    run_dir: Path, lock: RunLock, tcfg: TrainConfig, cfg: ProjectConfig, resume: bool, fresh: bool
+) -> None:
+    """Become the run directory's one writer (its lock), check a fresh one again under the
+    lock, clear it, and write train.yaml (and a fresh run's config.yaml)."""
+    lock.acquire()  # the first write (mkdir); a fresh run's directory is checked again under it
+    if not resume:
+        check_new_run_dir(run_dir)
+    lock.check()
+    if fresh:
+        _clear_run_dir(run_dir)
+    _write_train_yaml(tcfg, run_dir / "train.yaml")
+    if fresh:
+        dump_config(cfg, run_dir / "config.yaml")
 
 
 def _learn(

@@ -228,7 +228,8 @@ def observe_into(
     omega_rad_s: float, p: ObservationParams, ph: PhaseParams,
 ) -> None:
     """Update one ankle's detectors (heel-strike clock, phase, encoder velocity) and write its
-    observation row (shifting the history)."""
+    observation row (shifting the history). One compiled pass over the terms in their order:
+    it runs every control step of every ankle, so it is not split into calls."""
     loaded = foot_loaded(rear_N, fore_N, ph.heel_strike_N)  # the one detector, at the phase's threshold
     if loaded and row[O_LOADED] == 0.0:
         row[O_TIME_SINCE_STRIKE] = 0.0

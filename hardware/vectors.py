@@ -119,7 +119,8 @@ def _ending_in_sync_byte(seq: int) -> bytes:
 
 def streams(base: int = 0) -> list[StreamCase]:
     """The damaged streams of the shared vectors (the issue's cases first), every servo seq
-    `base` on (the vectors file has base 0; a board in a session is sent them on its count)."""
+    `base` on (the vectors file has base 0; a board in a session is sent them on its count).
+    Long on purpose: one case after another, each a few lines, read as a list of vectors."""
 
     def sv(seq: int, angle_deg: float = 10.0) -> bytes:
         return servo((seq + base) % SEQ_MODULUS, angle_deg)
