@@ -22,7 +22,6 @@ from types import FunctionType
 from typing import NamedTuple
 
 import numpy as np
-from gymnasium.utils import seeding
 from numba import get_num_threads, njit, prange
 
 from envs.dynamics import AnkleParams
@@ -243,7 +242,11 @@ os.environ.setdefault("OMP_WAIT_POLICY", "passive")
 
 
 def episode_generator(seed: int | None) -> np.random.Generator:
-    """The generator an environment seeded with `seed` draws its episodes from (Gymnasium's)."""
+    """The generator an environment seeded with `seed` draws its episodes from (Gymnasium's;
+    imported here, so that the prototype's host, which has no gymnasium, can load the compiled
+    kernels whose cache names this module)."""
+    from gymnasium.utils import seeding
+
     return seeding.np_random(seed)[0]
 
 

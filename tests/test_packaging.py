@@ -16,7 +16,9 @@ import pytest
 from tests.conftest import ROOT
 
 pytestmark = pytest.mark.slow
-SOURCE_PARTS = ["pyproject.toml", "README.md", "configs", "envs", "agents", "hardware", "sensing", "scripts"]
+SOURCE_PARTS = [
+    "pyproject.toml", "README.md", "configs", "envs", "agents", "hardware", "sensing", "ankle", "scripts",
+]
 IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "*.nbi", "*.nbc", "*.egg-info", "runs")
 
 
