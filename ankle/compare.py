@@ -513,19 +513,6 @@ def group_section(
         return []
     seeds_label = ", ".join(m.removeprefix("policy:") for m in members)
 
-    def ci(s: SeedSummary, scale: float = 1.0, fmt: str = "{:.2f}") -> list[str]:
-        def bounds(interval: tuple[float, float]) -> str:
-            if not np.all(np.isfinite(interval)):
-                return ""
-            lo, hi = sorted((interval[0] * scale, interval[1] * scale))
-            return f" [{fmt.format(lo)}, {fmt.format(hi)}]"
-
-        return [
-            " / ".join(fmt.format(v * scale) for v in s.per_seed),
-            fmt.format(s.mean * scale) + bounds(s.mean_ci),
-            fmt.format(s.iqm * scale) + bounds(s.iqm_ci),
-        ]
-
     lines = [
         f"### {label}: {len(members)} training seeds",
         "",
@@ -536,44 +523,79 @@ def group_section(
         "",
         "| measure | per training seed | mean [95 % CI] | IQM [95 % CI] |",
         "|---|---|---|---|",
-        "| RMSE 10-55 % [deg] | " + " | ".join(ci(rmse)) + " |",
-        "| servo travel / stride [deg] | " + " | ".join(ci(travel, fmt="{:.0f}")) + " |",
+        "| RMSE 10-55 % [deg] | " + " | ".join(_seed_cells(rmse)) + " |",
+        "| servo travel / stride [deg] | " + " | ".join(_seed_cells(travel, fmt="{:.0f}")) + " |",
     ]
     base_travel = per_seed(rows, baseline, scenario, "servo_travel_deg")
     if base_travel:
         ratio_scale = 1.0 / float(np.mean(list(base_travel.values())))
-        lines.append(f"| travel / {baseline}'s | " + " | ".join(ci(travel, ratio_scale)) + " |")
-    oracle = per_seed(rows, "oracle", scenario, HEADLINE)
+        lines.append(f"| travel / {baseline}'s | " + " | ".join(_seed_cells(travel, ratio_scale)) + " |")
     compared = [b for b in dict.fromkeys([baseline, best]) if b and per_seed(rows, b, scenario, HEADLINE)]
+    lines += _baseline_rows(rows, rmse, len(members), scenario, compared)
+    harm_row, harm_line = _harm_lines(rows, members, scenario, best)
+    lines += [*harm_row, *harm_line, ""]
+    return lines + two_way_lines(rows, members, scenario, compared)
+
+
+def _seed_cells(s: SeedSummary, scale: float = 1.0, fmt: str = "{:.2f}") -> list[str]:
+    """A group table's cells: the training seeds' values, the mean and the IQM with intervals."""
+
+    def bounds(interval: tuple[float, float]) -> str:
+        if not np.all(np.isfinite(interval)):
+            return ""
+        lo, hi = sorted((interval[0] * scale, interval[1] * scale))
+        return f" [{fmt.format(lo)}, {fmt.format(hi)}]"
+
+    return [
+        " / ".join(fmt.format(v * scale) for v in s.per_seed),
+        fmt.format(s.mean * scale) + bounds(s.mean_ci),
+        fmt.format(s.iqm * scale) + bounds(s.iqm_ci),
+    ]
+
+
+def _baseline_rows(
+    rows: list[dict], rmse: SeedSummary, n_members: int, scenario: str, compared: list[str]
+) -> list[str]:
+    """Per baseline compared: the training seeds better than it and, with the oracle in the
+    run, the share of its gap to the oracle they close."""
+    lines = []
+    oracle = per_seed(rows, "oracle", scenario, HEADLINE)
     for name in compared:
         base = per_seed(rows, name, scenario, HEADLINE)
         base_mean = float(np.mean(list(base.values())))
         better = sum(v < base_mean for v in rmse.per_seed)
-        lines.append(f"| seeds better than {name} ({base_mean:.2f}) | {better} of {len(members)} | | |")
+        lines.append(f"| seeds better than {name} ({base_mean:.2f}) | {better} of {n_members} | | |")
         if oracle:
             shares = gap_closed(np.array(rmse.per_seed), base_mean, float(np.mean(list(oracle.values()))))
             if shares is not None:
                 closed = summarise_seeds(100.0 * shares)
-                cells = " | ".join(ci(closed, fmt="{:.0f}"))
+                cells = " | ".join(_seed_cells(closed, fmt="{:.0f}"))
                 lines.append(f"| gap to oracle closed from {name} [%] | {cells} |")
-    harm_line = []
-    if best is not None:
-        best_scores = per_seed(rows, best, scenario, HEADLINE)
-        harmed = [harmed_seeds(per_seed(rows, m, scenario, HEADLINE), best_scores) for m in members]
-        shares = summarise_seeds([100.0 * worse / max(n, 1) for worse, n in harmed])
-        lines.append(
-            f"| scenario seeds worse than {best} by > {NO_HARM_MARGIN_DEG:g} deg [%] | "
-            + " | ".join(ci(shares, fmt="{:.0f}")) + " |"
-        )
-        worse, n = (sum(v) for v in zip(*harmed))
-        harm_line = [
-            "",
-            f"No harm: worse than {best} (the best deployable baseline here) by more than "
-            f"{NO_HARM_MARGIN_DEG:g} deg on {worse} of {n} (training seed, scenario seed) pairs "
-            f"({100.0 * worse / max(n, 1):.0f} %).",
-        ]
-    lines += [*harm_line, ""]
-    return lines + two_way_lines(rows, members, scenario, compared)
+    return lines
+
+
+def _harm_lines(
+    rows: list[dict], members: list[str], scenario: str, best: str | None
+) -> tuple[list[str], list[str]]:
+    """The no-harm table row (per training seed) and the pooled no-harm line (none without a
+    best deployable baseline)."""
+    if best is None:
+        return [], []
+    best_scores = per_seed(rows, best, scenario, HEADLINE)
+    harmed = [harmed_seeds(per_seed(rows, m, scenario, HEADLINE), best_scores) for m in members]
+    shares = summarise_seeds([100.0 * worse / max(n, 1) for worse, n in harmed])
+    row = (
+        f"| scenario seeds worse than {best} by > {NO_HARM_MARGIN_DEG:g} deg [%] | "
+        + " | ".join(_seed_cells(shares, fmt="{:.0f}")) + " |"
+    )
+    worse, n = (sum(v) for v in zip(*harmed))
+    line = [
+        "",
+        f"No harm: worse than {best} (the best deployable baseline here) by more than "
+        f"{NO_HARM_MARGIN_DEG:g} deg on {worse} of {n} (training seed, scenario seed) pairs "
+        f"({100.0 * worse / max(n, 1):.0f} %).",
+    ]
+    return [row], line
 
 
 def summary_markdown(
