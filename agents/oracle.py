@@ -156,7 +156,9 @@ def plan_strides(
     of every stride), each stride but the last minimises its window and the next one's, the
     next driven by `continuation` or by the next stride's plan from where the best other
     baseline leaves this one, whichever does better; `continuation`'s own commands for the
-    stride stand as a candidate."""
+    stride stand as a candidate. Long on purpose: the loop body is one stride's search, whose
+    cost closures share that stride's tail, window and lookahead (the search's pieces are the
+    functions above)."""
     servo = start.cfg.servo
     knot_pct = np.arange(0.0, cfg.last_knot_pct + 1e-9, cfg.knot_spacing_pct)
     bounds = np.array([(servo.min_deg, servo.max_deg)] * len(knot_pct))
