@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml scripts/install.sh
 # install. On a shared machine it takes longer in proportion to the load, so it says what to
 # expect before it starts (from /proc/loadavg; 11.6 min was measured once with 8 other jobs on
 # 2 cores) and how long it took when it ends.
-DEMO_IDLE_S := 64
+DEMO_IDLE_S := 45
 demo: $(STAMP)
 	rm -rf runs/demo
 	@mkdir -p runs/demo && date +%s > runs/demo/started
