@@ -237,8 +237,12 @@ PARALLEL_MIN_ENVS = 64
 # numba's OpenMP workers spin at every barrier by default (GOMP: some 300 k spins): where other
 # jobs share the cores, the spinning thread holds the core the other one waits for, and a step
 # of 256 environments took 8-15 ms instead of 0.2-0.6 ms (docs/benchmarks.md). Waiting passively
-# costs a wake-up per step instead. Read when numba starts its threads (a user's setting wins).
+# alone cost a wake-up per step: on 2 idle cores 256 environments ran at 11.3x Pendulum-v1
+# against 17.6x spinning. A short spin (10 k, some microseconds) before sleeping keeps both:
+# 17.4x idle, 12.6x beside two busy loops (passive 10.2x, spinning 10.1x). Read when numba starts
+# its threads (a user's setting wins).
 os.environ.setdefault("OMP_WAIT_POLICY", "passive")
+os.environ.setdefault("GOMP_SPINCOUNT", "10000")
 
 
 def episode_generator(seed: int | None) -> np.random.Generator:
