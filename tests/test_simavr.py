@@ -64,22 +64,26 @@ def expected_us(angle_deg: float) -> float:
     return 1500.0 + 1000.0 * a / TRAVEL_DEG
 
 
+def launch_harness(build: Path, args: list[str], stdin: int | None = None) -> tuple[subprocess.Popen, dict]:
+    """The simavr harness with `args`, and the JSON line it prints once its ports are open."""
+    proc = subprocess.Popen(
+        [str(build / "ankle-simavr"), *args], stdin=stdin, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True,
+    )
+    line = ""
+    while not line.startswith("{"):
+        line = proc.stdout.readline()
+        assert line, proc.stderr.read()
+    return proc, json.loads(line)
+
+
 class SimBoard:
     """The harness process: its pty, and the pulses and UART input it reports (sim time)."""
 
     def __init__(self, build: Path) -> None:
         self.link: SerialLink | None = None
-        self.proc = subprocess.Popen(
-            [str(build / "ankle-simavr"), str(build / "servo_receiver.elf")],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        line = ""
-        while not line.startswith("{"):
-            line = self.proc.stdout.readline()
-            assert line, self.proc.stderr.read()
-        self.port = json.loads(line)["servo_port"]
+        self.proc, banner = launch_harness(build, [str(build / "servo_receiver.elf")])
+        self.port = banner["servo_port"]
         self.pulses: list[tuple[float, float]] = []  # (rise s, width us)
         self.inputs: list[tuple[float, int]] = []  # (s, bytes) handed to the UART
         threading.Thread(target=self._read, daemon=True).start()
@@ -349,18 +353,10 @@ class SensorBoard:
     ankle; `send(line)` queues a fault command for the next step. Decodes the pty's frames."""
 
     def __init__(self, build: Path) -> None:
-        self.proc = subprocess.Popen(
-            [str(build / "ankle-simavr"), "--sensor", str(build / "sensor_streamer.elf"), "--plant"],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
+        self.proc, banner = launch_harness(
+            build, ["--sensor", str(build / "sensor_streamer.elf"), "--plant"], stdin=subprocess.PIPE
         )
-        line = ""
-        while not line.startswith("{"):
-            line = self.proc.stdout.readline()
-            assert line, self.proc.stderr.read()
-        self.fd = os.open(json.loads(line)["sensor_port"], os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        self.fd = os.open(banner["sensor_port"], os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         tty.setraw(self.fd)
         self.reader = FramedReader(10)
         self.frames: list[tuple[int, SensorFrame]] = []  # (seq, frame)
