@@ -48,21 +48,22 @@ def rmse_by_set(results_csv: Path) -> tuple[list[str], list[str], dict[tuple[str
     return controllers, sets, {k: sum(v) / len(v) for k, v in seed_means.items()}
 
 
+def best_in_bold(row: list[float | None]) -> list[str]:
+    """A table row's cells to two decimals, its lowest in bold, "-" where a value is missing."""
+    best = min(v for v in row if v is not None)
+    return ["-" if v is None else (f"**{v:.2f}**" if v == best else f"{v:.2f}") for v in row]
+
+
 def render(name: str) -> str:
     folder = RESULTS / name
     controllers, sets, mean = rmse_by_set(folder / "results.csv")
     command = (folder / "command.txt").read_text().strip()
-    best = {s: min(mean[c, s] for c in controllers if (c, s) in mean) for s in sets}
     lines = [
         "| set | " + " | ".join(f"`{c}`" for c in controllers) + " |",
         "|---|" + "---|" * len(controllers),
     ]
     for s in sets:
-        cells = []
-        for c in controllers:
-            v = mean.get((c, s))
-            cells.append("-" if v is None else (f"**{v:.2f}**" if v == best[s] else f"{v:.2f}"))
-        lines.append(f"| {s} | " + " | ".join(cells) + " |")
+        lines.append(f"| {s} | " + " | ".join(best_in_bold([mean.get((c, s)) for c in controllers])) + " |")
     lines += [
         "",
         f"RMSE 10-55 % [deg], mean over each set's scenario seeds; bold: the set's best. Made by "
@@ -94,9 +95,7 @@ def render_by_mode(name: str) -> str:
         "|---|---|" + "---|" * len(controllers),
     ]
     for m in modes:
-        row = [mean.get((c, m)) for c in controllers]
-        best = min(v for v in row if v is not None)
-        cells = ["-" if v is None else (f"**{v:.2f}**" if v == best else f"{v:.2f}") for v in row]
+        cells = best_in_bold([mean.get((c, m)) for c in controllers])
         lines.append(f"| {m} | {len(values[controllers[0], m])} | " + " | ".join(cells) + " |")
     command = (folder / "command.txt").read_text().strip()
     lines += [
